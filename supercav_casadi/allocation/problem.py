@@ -139,6 +139,28 @@ class AllocationProblem:
         """Parameter vector P from its parts (numeric)."""
         return np.concatenate([np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]).astype(float)
 
+    def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
+
+        ``alloc_model_value -> (tau, roll)``, ``alloc_model_jac -> (tau,
+        jac_tau (4x6), roll, grad_roll (6))`` and ``alloc_model_hess -> hess
+        (30x6)``: the Hessians of tau_0..3 and of the roll moment stacked
+        (block i = rows 6i..6i+5), all dense. They depend on the model only (no
+        target, weights or scales), so their generated C keeps no state.
+        """
+        d = self.delta_sym
+        x = ca.SX.sym("x", STATE.size)
+        tau, roll = self.model.actuators(x, d)
+        jt = ca.densify(ca.jacobian(tau, d))
+        gr = ca.densify(ca.gradient(roll, d))
+        hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]
+        hs.append(ca.densify(ca.hessian(roll, d)[0]))
+        value = ca.Function("alloc_model_value", [d, x], [tau, roll], ["delta", "x"], ["tau", "roll"])
+        jac = ca.Function("alloc_model_jac", [d, x], [tau, jt, roll, gr], ["delta", "x"],
+                          ["tau", "jac_tau", "roll", "grad_roll"])
+        hess = ca.Function("alloc_model_hess", [d, x], [ca.vertcat(*hs)], ["delta", "x"], ["hess"])
+        return value, jac, hess
+
     def kkt_function(self) -> ca.Function:
         """``(delta, lam_g, lam_x, P) -> (stationarity, roll_violation, bound_violation)``.
 

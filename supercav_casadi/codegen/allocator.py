@@ -18,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import json
+import os
 import shutil
 import subprocess
 import time
@@ -29,7 +30,7 @@ import numpy as np
 from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.problem import AllocationProblem, AllocationWeights
 from ..allocation.result import AllocationResult
-from ..allocation.sqp_allocator import KKT_TOL, roll_projection, sqp_solve_function
+from ..allocation.sqp_allocator import KKT_TOL, roll_projection
 from ..layout import STATE
 from ..model import VehicleModel
 
@@ -44,6 +45,9 @@ __all__ = [
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input"}
+# test programs and target stubs copied verbatim; Makefiles per target
+TEMPLATE_FILES = ("test_alloc.c", "test_threads.c", "m7_main.c")
+TARGETS = {"host": "Makefile.host", "cortex-m7": "Makefile.cortex-m7"}
 
 
 def find_c_compiler() -> str | None:
@@ -97,36 +101,37 @@ def _c_array(name: str, a: np.ndarray) -> str:
     return f"static const double {name}[{a.shape[0]}][{a.shape[1]}] = {{\n  {rows}\n}};\n"
 
 
-def generate_allocator(
-    model: VehicleModel,
-    out_dir: str | Path,
-    max_iter: int = 20,
-    weights: AllocationWeights | None = None,
-    n_cases: int = 200,
-    seed: int = 0,
-    reach_tol: float = 1e-4,
-) -> Path:
-    """Write the C allocator and its test program into ``out_dir``.
+QP_MAX_ITER = 40  # active-set changes per QP (6 bounds: a few suffice; the bound is for the worst case)
+LS_MAX = 30  # line-search halvings per SQP iteration
+LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h")
 
-    Returns the output folder. Reference solutions come from
-    :class:`IpoptAllocator` (reachable random cases, :func:`random_cases`).
+
+def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_iter: int = 20,
+                          reach_tol: float = 1e-4) -> Path:
+    """Write the four library sources (no test cases, no Makefile) into ``out_dir``.
+
+    ``supercav_alloc_gen.c/.h``: CasADi code of the pure model functions
+    (:meth:`AllocationProblem.model_functions`); ``supercav_alloc.c/.h``: the
+    hand-written bounded solver with the problem's constants substituted.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    problem = AllocationProblem(model, weights)
-    solve = sqp_solve_function(problem, max_iter)
-    kkt = problem.kkt_function()
+    if not (isinstance(max_iter, int) and max_iter >= 1):
+        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    funcs = problem.model_functions()
     cg = ca.CodeGenerator("supercav_alloc_gen.c", {"with_header": True, "casadi_int": "long long int"})
-    for f in (solve, kkt, problem.residuals):
+    for f in funcs:
         cg.add(f)
     cg.generate(str(out) + "/")
-
     sizes = [0, 0, 0, 0]
-    for f in (solve, kkt, problem.residuals):
+    for f in funcs:
         sizes = [max(a, b) for a, b in zip(sizes, (f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()))]
+    model = problem.model
     subs = {
         "@MODEL@": Path(model.params.source).name if model.params.source else "(params)",
         "@MAX_ITER@": str(max_iter),
+        "@QP_MAX_ITER@": str(QP_MAX_ITER),
+        "@LS_MAX@": str(LS_MAX),
         "@KKT_TOL@": repr(KKT_TOL),
         "@REACH_TOL@": repr(reach_tol),
         "@SZ_ARG@": str(sizes[0]),
@@ -135,12 +140,45 @@ def generate_allocator(
         "@SZ_W@": str(sizes[3]),
         "@DELTA_MAX@": ", ".join(f"{v:.17g}" for v in problem.ubx),
         "@SCALE@": ", ".join(f"{v:.17g}" for v in problem.scales),
+        "@WEIGHTS@": ", ".join(f"{v:.17g}" for v in problem.weights.w),
+        "@MU@": f"{problem.weights.mu:.17g}",
     }
-    for name in ("supercav_alloc.h", "supercav_alloc.c", "test_alloc.c", "Makefile"):
+    for name in ("supercav_alloc.h", "supercav_alloc.c"):
         text = (TEMPLATES / name).read_text()
         for k, v in subs.items():
             text = text.replace(k, v)
         (out / name).write_text(text)
+    return out
+
+
+def generate_allocator(
+    model: VehicleModel,
+    out_dir: str | Path,
+    max_iter: int = 20,
+    weights: AllocationWeights | None = None,
+    n_cases: int = 200,
+    seed: int = 0,
+    reach_tol: float = 1e-4,
+    target: str = "host",
+) -> Path:
+    """Write the C allocator and its test programs into ``out_dir``.
+
+    Returns the output folder. Reference solutions come from
+    :class:`IpoptAllocator` (reachable random cases, :func:`random_cases`).
+    ``target`` selects the Makefile: ``"host"`` (gcc, shared library, test
+    programs, sanitizers) or ``"cortex-m7"`` (arm-none-eabi-gcc, newlib-nano,
+    sizes and stack depth; it also keeps the host rules).
+    """
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {sorted(TARGETS)}, got {target!r}")
+    if not (isinstance(n_cases, int) and n_cases >= 1):
+        raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
+    out = Path(out_dir)
+    problem = AllocationProblem(model, weights)
+    write_library_sources(problem, out, max_iter, reach_tol)
+    for name in TEMPLATE_FILES:
+        shutil.copy(TEMPLATES / name, out / name)
+    shutil.copy(TEMPLATES / TARGETS[target], out / "Makefile")
 
     xs, taus, prevs = random_cases(model, n_cases, seed)
     ref = IpoptAllocator(model, weights, reach_tol=reach_tol)
@@ -162,7 +200,8 @@ def generate_allocator(
     ]
     (out / "alloc_cases.h").write_text("\n".join(body) + "\n")
     (out / "manifest.json").write_text(json.dumps({
-        "model": str(model.params.source), "max_iter": max_iter, "kkt_tol": KKT_TOL, "reach_tol": reach_tol,
+        "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER, "ls_max": LS_MAX,
+        "kkt_tol": KKT_TOL, "reach_tol": reach_tol, "target": target,
         "n_cases": n_cases, "seed": seed, "weights": {"w": list(problem.weights.w), "mu": problem.weights.mu},
         "generated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }, indent=2) + "\n")
@@ -188,7 +227,44 @@ class _Info(ctypes.Structure):
         ("roll", ctypes.c_double),
         ("stationarity", ctypes.c_double),
         ("objective", ctypes.c_double),
+        ("lam_g", ctypes.c_double),
+        ("lam_x", ctypes.c_double * 6),
+        ("iterations", ctypes.c_int),
+        ("qp_iterations", ctypes.c_int),
+        ("exact_hessian_steps", ctypes.c_int),
+        ("flags", ctypes.c_int),
     ]
+
+
+FLAGS = {1: "non-finite input", 2: "model forces not finite or out of range at these inputs",
+         4: "target beyond 1e6 scales pulled in along its direction", 8: "SQP iteration limit",
+         16: "line search found no decrease", 32: "QP Hessian not positive definite",
+         64: "roll equality cannot be met within the deflection limits"}
+
+
+def flag_text(flags: int) -> str:
+    """The ``info.flags`` bits in words."""
+    return "; ".join(t for b, t in FLAGS.items() if flags & b)
+
+
+def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
+    """Arrays of the right shapes (float), or ValueError naming the argument."""
+    out = []
+    for name, v, n in (("x", x, STATE.size), ("tau_d", tau_d, 4), ("delta_prev", delta_prev, 6)):
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
+        if a.ndim > 1 and a.size == n and max(a.shape) == n:
+            a = a.ravel()  # a column or row vector (e.g. a CasADi DM)
+        if a.shape != (n,):
+            raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
+        out.append(np.ascontiguousarray(a))
+    try:
+        r = float(roll_d)
+    except (TypeError, ValueError):
+        raise ValueError(f"roll_d must be a number, got {roll_d!r}") from None
+    return (*out, r)
 
 
 class GeneratedAllocator:
@@ -196,17 +272,22 @@ class GeneratedAllocator:
 
     The shared library is copied to a name unique to its contents before it is
     loaded: a library re-loaded under the same path would keep the old code.
+    Each call uses its own workspace and output buffers (the C keeps no state),
+    so one instance may be used from several threads; ctypes releases the GIL
+    during the call.
     """
 
-    def __init__(self, out_dir: str | Path):
+    def __init__(self, out_dir: str | Path, library: str | Path | None = None):
         out = Path(out_dir)
-        lib = out / "libsupercav_alloc.so"
+        lib = Path(library) if library is not None else out / "libsupercav_alloc.so"
         if not lib.exists():
             build_allocator(out)
         digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
-        unique = out / f".libsupercav_alloc-{digest}.so"
+        unique = lib.parent / f".libsupercav_alloc-{digest}.so"
         if not unique.exists():
-            shutil.copy(lib, unique)
+            tmp = unique.with_suffix(f".{os.getpid()}.tmp")
+            shutil.copy(lib, tmp)
+            os.replace(tmp, unique)
         self._lib = ctypes.CDLL(str(unique))
         self._lib.supercav_alloc_solve.restype = ctypes.c_int
         dbl = ctypes.POINTER(ctypes.c_double)
@@ -214,9 +295,8 @@ class GeneratedAllocator:
         self._lib.supercav_alloc_solve_roll.restype = ctypes.c_int
         self._lib.supercav_alloc_solve_roll.argtypes = [dbl, dbl, ctypes.c_double, dbl, dbl,
                                                         ctypes.POINTER(_Info), ctypes.c_void_p]
-        self._ws = ctypes.create_string_buffer(1 << 20)  # > sizeof(supercav_alloc_workspace)
-        self._delta = (ctypes.c_double * 6)()
-        self._info = _Info()
+        self._lib.supercav_alloc_workspace_size.restype = ctypes.c_ulong
+        self.workspace_bytes = int(self._lib.supercav_alloc_workspace_size())
         arr = (ctypes.c_double * 6).in_dll(self._lib, "SUPERCAV_ALLOC_DELTA_MAX")
         self.ubx = np.array(arr[:])
         self.lbx = -self.ubx
@@ -224,38 +304,47 @@ class GeneratedAllocator:
 
     def solve_raw(self, x, tau_d, delta_prev, roll_d: float | None = None):
         """Call the C API (``supercav_alloc_solve``, or ``_solve_roll`` when
-        ``roll_d`` is given). Returns (status code, delta, info)."""
-        xa = np.ascontiguousarray(x, dtype=float)
-        ta = np.ascontiguousarray(tau_d, dtype=float)
-        pa = np.ascontiguousarray(delta_prev, dtype=float)
+        ``roll_d`` is given). Returns (status code, delta, info).
+
+        Raises ValueError (naming the argument) for a wrong shape: the C reads
+        exactly 12, 4 and 6 doubles.
+        """
+        xa, ta, pa, rd = check_inputs(x, tau_d, delta_prev, 0.0 if roll_d is None else roll_d)
         dbl = ctypes.POINTER(ctypes.c_double)
+        ws = ctypes.create_string_buffer(self.workspace_bytes + 16)
+        delta = (ctypes.c_double * 6)()
+        info = _Info()
         if roll_d is None:
             s = self._lib.supercav_alloc_solve(
                 xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), pa.ctypes.data_as(dbl),
-                self._delta, ctypes.byref(self._info), ctypes.cast(self._ws, ctypes.c_void_p),
+                delta, ctypes.byref(info), ctypes.cast(ws, ctypes.c_void_p),
             )
         else:
             s = self._lib.supercav_alloc_solve_roll(
-                xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), ctypes.c_double(float(roll_d)),
-                pa.ctypes.data_as(dbl), self._delta, ctypes.byref(self._info),
-                ctypes.cast(self._ws, ctypes.c_void_p),
+                xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), ctypes.c_double(rd),
+                pa.ctypes.data_as(dbl), delta, ctypes.byref(info), ctypes.cast(ws, ctypes.c_void_p),
             )
-        return s, np.array(self._delta[:]), self._info
+        return s, np.array(delta[:]), info
 
     def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0) -> AllocationResult:
-        """Same interface and result as :class:`IpoptAllocator.solve`."""
+        """Same interface and result as :class:`IpoptAllocator.solve` (``delta_init`` is
+        not used: the C warm-starts from ``delta_prev``)."""
         t0 = time.perf_counter()
         s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d)
         dt = time.perf_counter() - t0
         name = STATUS_NAMES.get(s, f"status {s}")
         status = {"clipped": "unreachable"}.get(name, name)
+        why = flag_text(info.flags)
         reasons = {
             "converged": "",
-            "not_converged": "KKT conditions not met within the iteration limit",
-            "unreachable": "target not reachable within the bounds: best feasible deflections",
-            "invalid_input": "state, target or previous deflections contain NaN or inf",
+            "not_converged": f"KKT conditions not met ({why or 'stopped'}) after {info.iterations} iterations",
+            "unreachable": "target not reachable within the bounds: best feasible deflections"
+                           + (f" ({why})" if why else ""),
+            "invalid_input": "state, target or previous deflections contain NaN or inf"
+                             if info.flags & 1 else f"invalid input: {why}",
         }
         return AllocationResult(
             delta, np.array(info.tau[:]), np.array(info.residual[:]), float(info.roll), s == 0, status,
-            reasons.get(status, name), 0, dt, float(info.objective), "generated-c",
+            reasons.get(status, name), int(info.iterations), dt, float(info.objective), "generated-c",
+            float(info.lam_g), np.array(info.lam_x[:]),
         )

@@ -2,8 +2,10 @@
  * supercav_alloc.h -- generated control allocator of a supercavitating vehicle
  * (Yang, Lu & Xu 2023, eqs. 58-59), from supercav_casadi @MODEL@.
  *
- * Self-contained C99: no CasADi runtime, no malloc, a bounded number of SQP
- * iterations (@MAX_ITER@, each one QP solved by qrqp).
+ * Self-contained C99: no CasADi runtime, no malloc, no static or global
+ * mutable state (reentrant: one workspace per concurrent caller), a fixed
+ * bound on the work of one call (@MAX_ITER@ SQP iterations, each one QP of at
+ * most @QP_MAX_ITER@ active-set changes and a line search of at most @LS_MAX@ halvings).
  *
  * Inputs (SI units, radians):
  *   x[12]          vehicle state  x_E y_E z_E phi psi theta u v w p q r
@@ -21,17 +23,25 @@
  * (a roll-damping loop); supercav_alloc_solve() is roll_d = 0.
  *
  * Return value (supercav_alloc_status):
- *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met and the target reached
- *   SUPERCAV_ALLOC_NOT_CONVERGED  iteration limit reached without meeting the KKT
- *                                 tolerance; delta is the last iterate clipped to
- *                                 the bounds (or delta_prev clipped, if non-finite)
+ *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met, the roll equality holds to
+ *                                 round-off and the target is reached
+ *   SUPERCAV_ALLOC_NOT_CONVERGED  the KKT tolerance was not met within the bounds on
+ *                                 the work (info.flags says why), or the roll equality
+ *                                 cannot be met within the deflection limits; delta is
+ *                                 the last iterate, its roll moment projected to zero
+ *                                 where the free deflections allow
  *   SUPERCAV_ALLOC_CLIPPED        converged, but the target is not reachable within
- *                                 the bounds: delta is the best feasible fit
- *   SUPERCAV_ALLOC_INVALID_INPUT  an input is NaN or infinite; delta is delta_prev
- *                                 clipped to the bounds (0 where NaN or infinite)
+ *                                 the bounds: delta is the best feasible fit, roll
+ *                                 equality to round-off
+ *   SUPERCAV_ALLOC_INVALID_INPUT  an input is NaN or infinite, or the model's forces
+ *                                 are not finite (or beyond 1e100 of the scales) at
+ *                                 these finite inputs (e.g. u = 0, u = 1e300): delta
+ *                                 is delta_prev clipped to the bounds (0 where NaN or
+ *                                 infinite)
  *
- * Scratch memory is in the caller's supercav_alloc_workspace; the solver keeps a
- * small static state (CasADi checkout stack): call it from one thread.
+ * Scratch memory is the caller's supercav_alloc_workspace, of a size fixed at
+ * compile time (sizeof, or supercav_alloc_workspace_size()); it needs no
+ * initialisation and holds nothing between calls.
  */
 #ifndef SUPERCAV_ALLOC_H
 #define SUPERCAV_ALLOC_H
@@ -44,8 +54,21 @@ extern "C" {
 #define SUPERCAV_ALLOC_NTAU 4
 #define SUPERCAV_ALLOC_NDELTA 6
 #define SUPERCAV_ALLOC_MAX_ITER @MAX_ITER@
+#define SUPERCAV_ALLOC_QP_MAX_ITER @QP_MAX_ITER@
+#define SUPERCAV_ALLOC_LS_MAX @LS_MAX@
+#define SUPERCAV_ALLOC_PROJ_STEPS 3
+#define SUPERCAV_ALLOC_SHIFT_TRIES 8 /* QPs per iteration with a growing Hessian shift */
 #define SUPERCAV_ALLOC_KKT_TOL @KKT_TOL@
 #define SUPERCAV_ALLOC_REACH_TOL @REACH_TOL@
+
+/* info.flags bits: why a call ended as it did */
+#define SUPERCAV_ALLOC_FLAG_NONFINITE_INPUT 1   /* NaN or inf in an input */
+#define SUPERCAV_ALLOC_FLAG_MODEL_RANGE 2       /* model forces not finite / out of range */
+#define SUPERCAV_ALLOC_FLAG_TARGET_SCALED 4     /* target > 1e6 scales away: pulled in along its direction */
+#define SUPERCAV_ALLOC_FLAG_ITER_LIMIT 8        /* SQP iteration limit */
+#define SUPERCAV_ALLOC_FLAG_LINE_SEARCH 16      /* no merit decrease along the QP step */
+#define SUPERCAV_ALLOC_FLAG_QP_FAILED 32        /* QP Hessian not positive definite */
+#define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within the bounds */
 
 typedef enum {
   SUPERCAV_ALLOC_CONVERGED = 0,
@@ -65,13 +88,28 @@ typedef struct {
   double roll;                           /* roll moment at delta [N m] */
   double stationarity;                   /* KKT stationarity (scaled) */
   double objective;
+  double lam_g;                          /* multiplier of the roll equality */
+  double lam_x[SUPERCAV_ALLOC_NDELTA];   /* bound multipliers (+ at the upper bound) */
+  int iterations;                        /* SQP iterations (QP subproblems) used */
+  int qp_iterations;                     /* active-set iterations, all QPs */
+  int exact_hessian_steps;               /* QPs solved with the exact Hessian */
+  int flags;                             /* SUPERCAV_ALLOC_FLAG_* bits */
 } supercav_alloc_info;
 
+/* Caller-owned scratch: generated-function buffers and the solver's state. */
 typedef struct {
   long long iw[@SZ_IW@ + 1];
   double w[@SZ_W@ + 1];
   const double* arg[@SZ_ARG@ + 1];
   double* res[@SZ_RES@ + 1];
+  double x[SUPERCAV_ALLOC_NX], tau_d[SUPERCAV_ALLOC_NTAU], prev[SUPERCAV_ALLOC_NDELTA], roll_d;
+  double d[SUPERCAV_ALLOC_NDELTA], dt[SUPERCAV_ALLOC_NDELTA], tau[SUPERCAV_ALLOC_NTAU], roll;
+  double jtau[SUPERCAV_ALLOC_NTAU * SUPERCAV_ALLOC_NDELTA], groll[SUPERCAV_ALLOC_NDELTA];
+  double hess[5 * SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
+  double f, g, a[SUPERCAV_ALLOC_NDELTA], grad[SUPERCAV_ALLOC_NDELTA];
+  double H[SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
+  double p[SUPERCAV_ALLOC_NDELTA], z[SUPERCAV_ALLOC_NDELTA], nu;
+  int wset[SUPERCAV_ALLOC_NDELTA];
 } supercav_alloc_workspace;
 
 supercav_alloc_status supercav_alloc_solve(const double x[SUPERCAV_ALLOC_NX],
@@ -90,6 +128,9 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
                                                 supercav_alloc_workspace* ws);
 
 const char* supercav_alloc_status_name(supercav_alloc_status s);
+
+/* sizeof(supercav_alloc_workspace), for callers that allocate it opaquely */
+unsigned long supercav_alloc_workspace_size(void);
 
 #ifdef __cplusplus
 }

@@ -1,9 +1,16 @@
 /* test_alloc.c -- checks the generated allocator against Ipopt reference
- * solutions and times it in a pure C loop. Prints one JSON line. */
+ * solutions and times it in a pure C loop. Prints one JSON line.
+ *
+ *   ./test_alloc [repeats]         checks + timing (reachable, saturated, absurd inputs)
+ *   ./test_alloc --dump            every shipped case's status and deflections (%.17g)
+ *   ./test_alloc --compare A B     two dumps agree: same statuses, deflections within 1e-12
+ */
 #define _POSIX_C_SOURCE 199309L
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "alloc_cases.h"
@@ -30,14 +37,79 @@ static int within_bounds(const double* d) {
 
 static supercav_alloc_workspace ws;
 
+/* the saturated variant of case k: every target `fac` times its scale, signs from k */
+static void saturated(int k, double fac, double tau[SUPERCAV_ALLOC_NTAU]) {
+  int i;
+  for (i = 0; i < SUPERCAV_ALLOC_NTAU; ++i) tau[i] = ((k + i) % 2 ? fac : -fac) * SUPERCAV_ALLOC_SCALE[i];
+}
+
+static const double SAT_FACTORS[4] = {2.0, 10.0, 100.0, 1000.0};
+
+static int dump(void) {
+  int k, i, v;
+  double delta[SUPERCAV_ALLOC_NDELTA], tau[SUPERCAV_ALLOC_NTAU];
+  supercav_alloc_info info;
+  for (k = 0; k < ALLOC_NCASES; ++k) {
+    for (v = 0; v < 5; ++v) {
+      supercav_alloc_status s;
+      if (v == 0) {
+        s = supercav_alloc_solve(alloc_x[k], alloc_tau[k], alloc_prev[k], delta, &info, &ws);
+      } else {
+        saturated(k, SAT_FACTORS[v - 1], tau);
+        s = supercav_alloc_solve(alloc_x[k], tau, alloc_prev[k], delta, &info, &ws);
+      }
+      printf("%d %d %d %d", k, v, (int)s, info.iterations);
+      for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) printf(" %.17g", delta[i]);
+      printf("\n");
+    }
+  }
+  return 0;
+}
+
+static int compare(const char* fa, const char* fb) {
+  FILE* a = fopen(fa, "r");
+  FILE* b = fopen(fb, "r");
+  int n = 0, bad_status = 0, i;
+  double max_diff = 0.0;
+  if (!a || !b) return 2;
+  for (;;) {
+    int ka, va, sa, ia, kb, vb, sb, ib;
+    double da[SUPERCAV_ALLOC_NDELTA], db[SUPERCAV_ALLOC_NDELTA];
+    if (fscanf(a, "%d %d %d %d", &ka, &va, &sa, &ia) != 4) break;
+    if (fscanf(b, "%d %d %d %d", &kb, &vb, &sb, &ib) != 4) { bad_status = -1; break; }
+    for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) {
+      if (fscanf(a, "%lf", &da[i]) != 1 || fscanf(b, "%lf", &db[i]) != 1) return 2;
+      if (fabs(da[i] - db[i]) > max_diff) max_diff = fabs(da[i] - db[i]);
+    }
+    if (ka != kb || va != vb || sa != sb) ++bad_status;
+    ++n;
+  }
+  fclose(a);
+  fclose(b);
+  printf("{\"compared\": %d, \"max_delta_diff_rad\": %.3e, \"status_differences\": %d}\n", n, max_diff, bad_status);
+  return (n == ALLOC_NCASES * 5 && bad_status == 0 && max_diff <= 1e-12) ? 0 : 1;
+}
+
+static void stats(const char* name, double* t, int n, int last) {
+  qsort(t, (size_t)n, sizeof(double), cmp);
+  printf("\"%s\": {\"n\": %d, \"median_us\": %.3f, \"p99_us\": %.3f, \"p999_us\": %.3f, \"max_us\": %.3f}%s", name,
+         n, t[n / 2], t[(int)(0.99 * (n - 1))], t[(int)(0.999 * (n - 1))], t[n - 1], last ? "" : ", ");
+}
+
 int main(int argc, char** argv) {
-  int repeats = argc > 1 ? atoi(argv[1]) : 20;
-  int k, i, r, failures = 0, disagree = 0, not_conv = 0, bad_bounds = 0, bad_invalid = 0;
-  double max_err = 0.0, max_obj_gap = 0.0;
+  int repeats, k, i, r, v, failures = 0, disagree = 0, not_conv = 0, bad_bounds = 0, bad_invalid = 0;
+  int it_max = 0, it_sat_max = 0, sat_clipped = 0, sat_n = 0;
+  double max_err = 0.0, max_obj_gap = 0.0, max_roll = 0.0;
   double delta[SUPERCAV_ALLOC_NDELTA];
   supercav_alloc_info info;
-  double* times;
-  int n_times = 0;
+  double *times, *times_sat, *times_abs;
+  int n_times = 0, n_sat = 0, n_abs = 0;
+  static const double absurd[] = {1e10, -1e10, 1e30, -1e30, 1e300, -1e300, DBL_MAX, -DBL_MAX, 0.0, 1e-310};
+
+  if (argc > 1 && strcmp(argv[1], "--dump") == 0) return dump();
+  if (argc > 3 && strcmp(argv[1], "--compare") == 0) return compare(argv[2], argv[3]);
+  repeats = argc > 1 ? atoi(argv[1]) : 20;
+  if (repeats < 1) repeats = 1;
 
   /* 1. agreement with the Ipopt reference on reachable cases */
   for (k = 0; k < ALLOC_NCASES; ++k) {
@@ -50,6 +122,8 @@ int main(int argc, char** argv) {
     }
     if (!within_bounds(delta)) ++bad_bounds;
     if (s != SUPERCAV_ALLOC_CONVERGED) ++not_conv;
+    if (info.iterations > it_max) it_max = info.iterations;
+    if (fabs(info.roll) / SUPERCAV_ALLOC_SCALE[1] > max_roll) max_roll = fabs(info.roll) / SUPERCAV_ALLOC_SCALE[1];
     if (err > max_err) max_err = err;
     if (err > 1e-5) {
       double gap = fabs(info.objective - alloc_ref_obj[k]) / (1e-12 + fabs(alloc_ref_obj[k]));
@@ -61,11 +135,18 @@ int main(int argc, char** argv) {
   for (k = 0; k < ALLOC_NCASES; ++k) {
     double tau[SUPERCAV_ALLOC_NTAU], x[SUPERCAV_ALLOC_NX];
     supercav_alloc_status s;
-    /* twice the cavitator drag as a side force: beyond all six actuators together */
-    for (i = 0; i < SUPERCAV_ALLOC_NTAU; ++i) tau[i] = ((k + i) % 2 ? 2.0 : -2.0) * SUPERCAV_ALLOC_SCALE[i];
-    s = supercav_alloc_solve(alloc_x[k], tau, alloc_prev[k], delta, &info, &ws);
-    if (!within_bounds(delta)) ++bad_bounds;
-    if (s == SUPERCAV_ALLOC_CONVERGED) ++bad_invalid;
+    for (v = 0; v < 4; ++v) {
+      saturated(k, SAT_FACTORS[v], tau);
+      s = supercav_alloc_solve(alloc_x[k], tau, alloc_prev[k], delta, &info, &ws);
+      if (!within_bounds(delta)) ++bad_bounds;
+      if (s == SUPERCAV_ALLOC_CONVERGED || s == SUPERCAV_ALLOC_INVALID_INPUT) ++bad_invalid;
+      if (s == SUPERCAV_ALLOC_CLIPPED) {
+        ++sat_clipped;
+        if (fabs(info.roll) / SUPERCAV_ALLOC_SCALE[1] > max_roll) max_roll = fabs(info.roll) / SUPERCAV_ALLOC_SCALE[1];
+      }
+      ++sat_n;
+      if (info.iterations > it_sat_max) it_sat_max = info.iterations;
+    }
     for (i = 0; i < SUPERCAV_ALLOC_NX; ++i) x[i] = alloc_x[k][i];
     x[k % SUPERCAV_ALLOC_NX] = (k % 2) ? NAN : -INFINITY;
     s = supercav_alloc_solve(x, alloc_tau[k], alloc_prev[k], delta, &info, &ws);
@@ -75,20 +156,54 @@ int main(int argc, char** argv) {
 
   /* 3. timing: every case, `repeats` times, one clock reading per solve */
   times = (double*)malloc(sizeof(double) * (size_t)(repeats * ALLOC_NCASES));
-  if (!times) return 2;
+  times_sat = (double*)malloc(sizeof(double) * (size_t)(repeats * ALLOC_NCASES));
+  times_abs = (double*)malloc(sizeof(double) * (size_t)(ALLOC_NCASES * 22 * 10));
+  if (!times || !times_sat || !times_abs) return 2;
   for (r = 0; r < repeats; ++r) {
     for (k = 0; k < ALLOC_NCASES; ++k) {
-      double t0 = now_us();
+      double t0 = now_us(), tau[SUPERCAV_ALLOC_NTAU];
       supercav_alloc_solve(alloc_x[k], alloc_tau[k], alloc_prev[k], delta, &info, &ws);
       times[n_times++] = now_us() - t0;
+      saturated(k, SAT_FACTORS[(k + r) % 4], tau);
+      t0 = now_us();
+      supercav_alloc_solve(alloc_x[k], tau, alloc_prev[k], delta, &info, &ws);
+      times_sat[n_sat++] = now_us() - t0;
     }
   }
+  /* absurd but finite (and u = 0, subnormal) values in every input position */
+  for (k = 0; k < ALLOC_NCASES && k < 10; ++k) {
+    for (i = 0; i < 22; ++i) {
+      for (v = 0; v < 10; ++v) {
+        double x[SUPERCAV_ALLOC_NX], tau[SUPERCAV_ALLOC_NTAU], prev[SUPERCAV_ALLOC_NDELTA], t0;
+        supercav_alloc_status s;
+        memcpy(x, alloc_x[k], sizeof x);
+        memcpy(tau, alloc_tau[k], sizeof tau);
+        memcpy(prev, alloc_prev[k], sizeof prev);
+        if (i < 12) x[i] = absurd[v];
+        else if (i < 16) tau[i - 12] = absurd[v];
+        else prev[i - 16] = absurd[v];
+        t0 = now_us();
+        s = supercav_alloc_solve(x, tau, prev, delta, &info, &ws);
+        times_abs[n_abs++] = now_us() - t0;
+        if (!within_bounds(delta)) ++bad_bounds;
+        if ((int)s < 0 || (int)s > 3) ++bad_invalid;
+      }
+    }
+  }
+  failures = disagree + bad_bounds + bad_invalid;
   qsort(times, (size_t)n_times, sizeof(double), cmp);
   printf("{\"cases\": %d, \"max_delta_err_rad\": %.3e, \"max_objective_gap\": %.3e, \"disagree\": %d, "
          "\"not_converged\": %d, \"out_of_bounds\": %d, \"bad_status\": %d, \"solves_timed\": %d, "
-         "\"median_us\": %.3f, \"p99_us\": %.3f}\n",
-         ALLOC_NCASES, max_err, max_obj_gap, disagree, not_conv, bad_bounds, bad_invalid, n_times,
-         times[n_times / 2], times[(int)(0.99 * (n_times - 1))]);
+         "\"max_iterations\": %d, \"saturated_cases\": %d, \"saturated_clipped\": %d, "
+         "\"saturated_max_iterations\": %d, \"max_roll_over_scale\": %.3e, \"median_us\": %.3f, \"p99_us\": %.3f, ",
+         ALLOC_NCASES, max_err, max_obj_gap, disagree, not_conv, bad_bounds, bad_invalid, n_times, it_max, sat_n,
+         sat_clipped, it_sat_max, max_roll, times[n_times / 2], times[(int)(0.99 * (n_times - 1))]);
+  stats("reachable", times, n_times, 0);
+  stats("saturated", times_sat, n_sat, 0);
+  stats("absurd", times_abs, n_abs, 1);
+  printf("}\n");
   free(times);
+  free(times_sat);
+  free(times_abs);
   return failures ? 1 : 0;
 }
