@@ -33,8 +33,10 @@ from supercav_casadi.layout import DEFLECTIONS, STATE  # noqa: E402
 
 N_CASES = 500
 GENERATED = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
-             "test_alloc.c", "alloc_cases.h", "Makefile")
-STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+             "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile")
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+# the generated file: strict too, except the one warning CasADi's generator is known to leave
+GEN_STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 
 
 @pytest.fixture(scope="module")
@@ -96,21 +98,26 @@ def test_no_malloc_no_casadi_headers(gen_dir):
     for name in ("supercav_alloc.c", "supercav_alloc_gen.c"):
         text = (gen_dir / name).read_text()
         assert not re.search(r"\b(malloc|calloc|realloc)\s*\(", text), name
-    for name in ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc.h", "supercav_alloc_gen.h", "test_alloc.c"):
+    for name in ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc.h", "supercav_alloc_gen.h", "test_alloc.c",
+                 "test_threads.c"):
         for inc in re.findall(r"#\s*include\s*[<\"]([^>\"]+)[>\"]", (gen_dir / name).read_text()):
             assert "casadi" not in inc.lower(), (name, inc)
-            assert inc in {"math.h", "stdio.h", "stdlib.h", "string.h", "stdarg.h", "time.h",
+            assert inc in {"math.h", "stdio.h", "stdlib.h", "string.h", "stdarg.h", "time.h", "float.h", "pthread.h",
                            "supercav_alloc.h", "supercav_alloc_gen.h", "alloc_cases.h"}, (name, inc)
+    # the library itself: libm only (no stdio, no stdlib)
+    for inc in re.findall(r"#\s*include\s*[<\"]([^>\"]+)[>\"]", (gen_dir / "supercav_alloc.c").read_text()):
+        assert inc in {"math.h", "supercav_alloc.h", "supercav_alloc_gen.h"}, inc
 
 
 def test_strict_compile(gen_dir, tmp_path):
-    """The wrapper and the test program compile with -std=c99 -Wall -Wextra -Werror."""
+    """The solver and the test program compile with -std=c99 -Wall -Wextra -Wpedantic -Werror,
+    the CasADi file with -Wall -Wextra -Werror -Wno-unused-parameter."""
     obj = tmp_path / "wrapper.o"
     r = subprocess.run([CC, *STRICT, "-fPIC", "-c", str(gen_dir / "supercav_alloc.c"), "-o", str(obj)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     gen_obj = tmp_path / "gen.o"
-    r = subprocess.run([CC, "-std=c99", "-O2", "-fPIC", "-c", str(gen_dir / "supercav_alloc_gen.c"), "-o", str(gen_obj)],
+    r = subprocess.run([CC, *GEN_STRICT, "-fPIC", "-c", str(gen_dir / "supercav_alloc_gen.c"), "-o", str(gen_obj)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     exe = tmp_path / "test_alloc_strict"

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .problem import AllocationProblem, AllocationWeights
+from .problem import AllocationProblem, AllocationWeights, check_inputs
 from .result import AllocationResult
 
 __all__ = ["IpoptAllocator"]
@@ -34,6 +34,8 @@ class IpoptAllocator:
         solution, as in a control loop, and to <= 2e-5 from far away.
     max_iter : int
         Ipopt iteration limit.
+    max_cpu_time : float
+        Ipopt CPU-time limit per solve [s] (a call never hangs).
     """
 
     def __init__(
@@ -43,6 +45,7 @@ class IpoptAllocator:
         compiled: bool = False,
         reach_tol: float = 1e-4,
         max_iter: int = 200,
+        max_cpu_time: float = 10.0,
     ):
         self.problem = AllocationProblem(model, weights)
         self.reach_tol = reach_tol
@@ -57,6 +60,7 @@ class IpoptAllocator:
                 "constr_viol_tol": 1e-12,
                 "acceptable_tol": 1e-9,
                 "max_iter": max_iter,
+                "max_cpu_time": max_cpu_time,
                 "hessian_approximation": "exact",
                 "mu_strategy": "adaptive",
                 "bound_relax_factor": 0.0,
@@ -70,9 +74,12 @@ class IpoptAllocator:
     def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0) -> AllocationResult:
         """Allocate ``tau_d`` at state ``x`` (roll moment ``roll_d``, 0 = eq. 59).
 
-        Never raises for bad numbers: NaN/inf inputs give ``status =
-        "invalid_input"`` and the previous deflections clipped to the bounds
-        (zero where those are not finite).
+        Never raises for bad numbers: NaN/inf inputs, or finite inputs at
+        which the model's forces are not finite (u = 0, 1e300), give ``status
+        = "invalid_input"`` and the previous deflections clipped to the bounds
+        (zero where those are not finite). Targets beyond 1e6 scales are
+        pulled in along their direction (as in the C). Wrong shapes raise
+        ValueError naming the argument.
         """
         pr = self.problem
         P, x0, invalid = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt")
@@ -88,22 +95,35 @@ class IpoptAllocator:
                             float(sol["lam_g"]), np.array(sol["lam_x"]).ravel())
 
     def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver):
-        """(P, warm start, None), or (None, None, result) for NaN/inf inputs."""
+        """(P, warm start, None), or (None, None, result) for invalid inputs."""
         pr = self.problem
-        delta_prev = np.asarray(delta_prev, dtype=float).ravel()
+        x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
+        if delta_init is not None:
+            delta_init = check_inputs(x, tau_d, delta_init)[2]
         P = pr.pack(x, tau_d, delta_prev, roll_d)
-        if not np.all(np.isfinite(P)):
-            safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), pr.lbx, pr.ubx)
+        safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), pr.lbx, pr.ubx)
+
+        def invalid(why):
             return None, None, AllocationResult(
-                safe, np.full(4, np.nan), np.full(4, np.nan), float("nan"), False, "invalid_input",
-                "state, target or previous deflections contain NaN or inf", solver=solver,
-            )
-        x0 = np.clip(delta_prev if delta_init is None else np.asarray(delta_init, float), pr.lbx, pr.ubx)
-        return P, x0, None
+                safe, np.full(4, np.nan), np.full(4, np.nan), float("nan"), False, "invalid_input", why,
+                solver=solver)
+
+        if not np.all(np.isfinite(P)):
+            return invalid("state, target or previous deflections contain NaN or inf")
+        x0 = np.clip(delta_prev if delta_init is None else np.where(np.isfinite(delta_init), delta_init, 0.0),
+                     pr.lbx, pr.ubx)
+        with np.errstate(all="ignore"):
+            cond = pr.precondition(x, tau_d, x0, roll_d)
+        if cond is None:
+            return invalid("invalid input: model forces not finite or out of range at these inputs")
+        tau_c, roll_c, self._note = cond
+        self._tau_d = tau_d
+        return pr.pack(x, tau_c, delta_prev, roll_c), x0, None
 
     def _finish(self, delta, P, solver_ok, solver_status, iters, dt, obj, name, lam_g, lam_x) -> AllocationResult:
         pr = self.problem
-        tau, resid, roll = (np.array(v).ravel() for v in pr.residuals(delta, P))
+        tau, _, roll = (np.array(v).ravel() for v in pr.residuals(delta, P))
+        resid = tau - self._tau_d  # against the target as given (P may hold it pulled in)
         scaled = np.abs(resid) / pr.scales
         if not solver_ok:
             status, ok, reason = "not_converged", False, f"solver stopped: {solver_status}"
@@ -118,5 +138,7 @@ class IpoptAllocator:
                       + (f"; at limit: {', '.join(at)}" if at else ""))
         else:
             status, ok, reason = "converged", True, ""
+        if self._note:
+            reason = f"{reason}; {self._note}" if reason else self._note
         return AllocationResult(delta, tau, resid, float(roll[0]), ok, status, reason, iters, dt, obj, name,
                                 lam_g, lam_x)

@@ -37,7 +37,40 @@ from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 
-__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem"]
+__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE"]
+
+# Shared with the C solver (codegen/templates/supercav_alloc.c): a target more
+# than TARGET_CLIP scales from what the actuators produce at the warm start is
+# pulled in along its direction (the best fit changes by ~1/TARGET_CLIP
+# relative, nothing overflows); model forces or slopes beyond MODEL_RANGE
+# scales are refused as outside the model's range.
+TARGET_CLIP = 1e6
+MODEL_RANGE = 1e100
+
+
+def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
+    """``(x, tau_d, delta_prev, roll_d)`` as float arrays of shapes (12,), (4,),
+    (6,) and a float; ValueError naming the argument otherwise.
+
+    A row or column vector of the right length (e.g. a CasADi DM) is accepted.
+    Values are not checked here (NaN/inf give a status, not an error).
+    """
+    out = []
+    for name, v, n in (("x", x, STATE.size), ("tau_d", tau_d, TARGETS.size), ("delta_prev", delta_prev, DEFLECTIONS.size)):
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
+        if a.ndim == 2 and a.size == n and 1 in a.shape:
+            a = a.ravel()
+        if a.shape != (n,):
+            raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
+        out.append(np.ascontiguousarray(a))
+    try:
+        r = float(np.asarray(roll_d, dtype=float).reshape(()))
+    except (TypeError, ValueError):
+        raise ValueError(f"roll_d must be one number, got {roll_d!r}") from None
+    return out[0], out[1], out[2], r
 
 TARGETS = Layout(
     "tau",
@@ -160,6 +193,32 @@ class AllocationProblem:
                           ["tau", "jac_tau", "roll", "grad_roll"])
         hess = ca.Function("alloc_model_hess", [d, x], [ca.vertcat(*hs)], ["delta", "x"], ["hess"])
         return value, jac, hess
+
+    def precondition(self, x, tau_d, delta0, roll_d):
+        """The C solver's input rule, for the Python solvers.
+
+        Returns ``(tau_d, roll_d, note)`` with targets beyond ``TARGET_CLIP``
+        scales pulled in along their direction, or ``None`` when the model's
+        forces at ``delta0`` are not finite or beyond ``MODEL_RANGE`` (e.g.
+        u = 0, u = 1e300): such inputs are invalid.
+        """
+        if getattr(self, "_jac_fn", None) is None:
+            self._jac_fn = self.model_functions()[1]
+        tau0, jt, roll0, gr = (np.array(v, dtype=float) for v in self._jac_fn(delta0, x))
+        tau0, roll0 = tau0.ravel(), float(roll0.ravel()[0])
+        values = np.concatenate([tau0, jt.ravel(), [roll0], gr.ravel()])
+        if not np.all(np.isfinite(values)) or np.max(np.abs(jt) / self.scales[:, None]) > MODEL_RANGE:
+            return None
+        note = ""
+        e = (np.asarray(tau_d, float) - tau0) / self.scales
+        emax = float(np.max(np.abs(e)))
+        if emax > TARGET_CLIP:
+            tau_d = tau0 + (np.asarray(tau_d, float) - tau0) * (TARGET_CLIP / emax)
+            note = f"target beyond {TARGET_CLIP:g} scales pulled in along its direction"
+        if abs(roll_d - roll0) / self.moment_scale > TARGET_CLIP:
+            roll_d = roll0 + np.sign(roll_d - roll0) * TARGET_CLIP * self.moment_scale
+            note = f"target beyond {TARGET_CLIP:g} scales pulled in along its direction"
+        return np.asarray(tau_d, float), float(roll_d), note
 
     def kkt_function(self) -> ca.Function:
         """``(delta, lam_g, lam_x, P) -> (stationarity, roll_violation, bound_violation)``.

@@ -22,7 +22,6 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .ipopt_allocator import IpoptAllocator
 from .problem import AllocationProblem, AllocationWeights
 from .result import AllocationResult
 
@@ -105,10 +104,20 @@ def roll_projection(problem: AllocationProblem, steps: int = 2) -> ca.Function:
     return ca.Function("alloc_roll_projection", [d, P], [x], ["delta_in", "P"], ["delta"])
 
 
-class SqpAllocator(IpoptAllocator):
-    """Allocation by the bounded Gauss-Newton SQP, in-process (CasADi VM).
+class SqpAllocator:
+    """Allocation by the bounded SQP of the generated C, in-process.
 
-    Same interface and result as :class:`IpoptAllocator`.
+    Since issue 10 this is the hand-written reentrant C solver
+    (``codegen/templates/supercav_alloc.c``: exact active-set QPs, exact or
+    shifted Hessian, l1 line search, fixed iteration bounds), compiled once
+    per model and options into a content-hashed build folder and called
+    through ctypes: one implementation, so this class and the generated C
+    give the same answers bit for bit. It needs a C compiler (gcc or cc).
+    The CasADi ``sqpmethod`` graph that the compiled closed loop embeds is
+    :func:`sqp_solve_function` (unchanged).
+
+    Same ``solve`` interface and result as :class:`IpoptAllocator`;
+    ``result.iterations`` is the real SQP iteration count.
     """
 
     def __init__(
@@ -116,28 +125,20 @@ class SqpAllocator(IpoptAllocator):
         model: VehicleModel,
         weights: AllocationWeights | None = None,
         reach_tol: float = 1e-4,
-        max_iter: int = 20,
+        max_iter: int = 40,
+        build_dir=None,
     ):
+        from ..codegen.allocator import compiled_allocator
+
         self.problem = AllocationProblem(model, weights)
         self.reach_tol = reach_tol
         self.max_iter = max_iter
-        self.solve_fn = sqp_solve_function(self.problem, max_iter)
-        self.kkt = self.problem.kkt_function()
+        self._c = compiled_allocator(self.problem, max_iter=max_iter, reach_tol=reach_tol, build_dir=build_dir)
 
     def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0) -> AllocationResult:
-        pr = self.problem
-        P, x0, invalid = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "sqp")
-        if invalid is not None:
-            return invalid
-        t0 = time.perf_counter()
-        d, lam_g, lam_x, f = self.solve_fn(ca.DM(x0), ca.DM(P))
-        dt = time.perf_counter() - t0
-        delta = np.array(d).ravel()
-        stat, roll_v, _ = (float(v) for v in self.kkt(d, lam_g, lam_x, ca.DM(P)))
-        ok = np.all(np.isfinite(delta)) and stat < KKT_TOL and roll_v < KKT_TOL
-        if not np.all(np.isfinite(delta)):
-            delta = x0
-        delta = np.clip(delta, pr.lbx, pr.ubx)
-        why = "converged" if ok else f"KKT not met after {self.max_iter} iterations (stationarity {stat:.1e}, roll {roll_v:.1e})"
-        return self._finish(delta, P, ok, why, self.max_iter, dt, float(f), "sqp", float(lam_g),
-                            np.array(lam_x).ravel())
+        """Allocate ``tau_d`` at ``x``; never raises for bad numbers (a status),
+        ValueError naming the argument for a wrong shape. ``delta_init`` is not
+        used (the C warm-starts from ``delta_prev``)."""
+        r = self._c.solve(x, tau_d, delta_prev, roll_d=roll_d)
+        r.solver = "sqp"
+        return r

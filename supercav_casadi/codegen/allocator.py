@@ -21,6 +21,7 @@ import json
 import os
 import shutil
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..allocation.problem import AllocationProblem, AllocationWeights
+from ..allocation.problem import AllocationProblem, AllocationWeights, check_inputs
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection
 from ..layout import STATE
@@ -220,6 +221,51 @@ def build_allocator(out_dir: str | Path, target: str = "all") -> Path:
     return out
 
 
+def _default_build_dir() -> Path:
+    env = os.environ.get("SUPERCAV_BUILD_DIR")
+    return Path(env) if env else Path(tempfile.gettempdir()) / f"supercav-alloc-{os.getuid()}"
+
+
+def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol: float = 1e-4,
+                       build_dir=None) -> "GeneratedAllocator":
+    """The C solver for ``problem``, built once into ``build_dir/alloc-<hash>``.
+
+    The folder name is the hash of the four library sources, so the same model
+    and options reuse one build and a changed one never loads stale code.
+    Default folder: ``$SUPERCAV_BUILD_DIR`` or the system temp folder.
+    """
+    cc = find_c_compiler()
+    if cc is None:
+        raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
+    root = Path(build_dir) if build_dir is not None else _default_build_dir()
+    root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=root, prefix=".src-") as tmp:
+        write_library_sources(problem, tmp, max_iter, reach_tol)
+        h = hashlib.sha1()
+        for name in LIBRARY_SOURCES:
+            h.update((Path(tmp) / name).read_bytes())
+        out = root / f"alloc-{h.hexdigest()[:16]}"
+        lib = out / "libsupercav_alloc.so"
+        if not lib.exists():
+            work = Path(tempfile.mkdtemp(dir=root, prefix=".build-"))
+            for name in LIBRARY_SOURCES:
+                shutil.copy(Path(tmp) / name, work / name)
+            cmds = [[cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
+                     "supercav_alloc.c", "-o", "a.o"],
+                    [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-c",
+                     "supercav_alloc_gen.c", "-o", "g.o"],
+                    [cc, "-shared", "a.o", "g.o", "-o", "libsupercav_alloc.so", "-lm"]]
+            for cmd in cmds:
+                proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise RuntimeError(f"building the C solver failed ({' '.join(cmd)}):\n{proc.stderr}")
+            try:
+                os.replace(work, out)  # atomic: concurrent builders of the same hash are harmless
+            except OSError:
+                shutil.rmtree(work, ignore_errors=True)
+    return GeneratedAllocator(out)
+
+
 class _Info(ctypes.Structure):
     _fields_ = [
         ("tau", ctypes.c_double * 4),
@@ -245,26 +291,6 @@ FLAGS = {1: "non-finite input", 2: "model forces not finite or out of range at t
 def flag_text(flags: int) -> str:
     """The ``info.flags`` bits in words."""
     return "; ".join(t for b, t in FLAGS.items() if flags & b)
-
-
-def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
-    """Arrays of the right shapes (float), or ValueError naming the argument."""
-    out = []
-    for name, v, n in (("x", x, STATE.size), ("tau_d", tau_d, 4), ("delta_prev", delta_prev, 6)):
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
-        if a.ndim > 1 and a.size == n and max(a.shape) == n:
-            a = a.ravel()  # a column or row vector (e.g. a CasADi DM)
-        if a.shape != (n,):
-            raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
-        out.append(np.ascontiguousarray(a))
-    try:
-        r = float(roll_d)
-    except (TypeError, ValueError):
-        raise ValueError(f"roll_d must be a number, got {roll_d!r}") from None
-    return (*out, r)
 
 
 class GeneratedAllocator:
