@@ -118,7 +118,7 @@ def _cmd_codegen(args) -> int:
     from .model import VehicleModel
 
     model = VehicleModel.from_file(args.model)
-    out = generate_allocator(model, args.out, max_iter=args.max_iter, n_cases=args.cases)
+    out = generate_allocator(model, args.out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
     msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
     if args.build:
         if find_c_compiler() is None:
@@ -337,7 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p_cg = sub.add_parser("codegen", help="write the self-contained C allocator")
     p_cg.add_argument("--out", required=True, metavar="DIR")
-    p_cg.add_argument("--max-iter", type=int, default=20, help="SQP iteration bound")
+    p_cg.add_argument("--max-iter", type=int, default=40, help="SQP iteration bound")
+    p_cg.add_argument("--target", choices=("host", "cortex-m7"), default="host",
+                      help="which Makefile to write: host (gcc, tests) or cortex-m7 (arm-none-eabi, newlib-nano)")
     p_cg.add_argument("--cases", type=int, default=200, help="reference cases for the C test program")
     p_cg.add_argument("--build", action="store_true", help="also run make")
     _model_arg(p_cg)
