@@ -149,7 +149,7 @@ def test_c_program_reports_saturation_and_bad_inputs(gen_dir):
     assert rep["out_of_bounds"] == 0
     assert rep["saturated_clipped"] == rep["saturated_cases"] == 4 * rep["cases"]
     assert rep["max_roll_over_scale"] <= 1e-14
-    assert 1 <= rep["max_iterations"] <= 40
+    assert 1 <= rep["max_iterations"] <= 40 and rep["saturated_max_iterations"] <= 80
     assert rep["absurd"]["n"] == 10 * 22 * 10
 
 
@@ -262,7 +262,7 @@ def unreachable_sweep(model, scales, n=360, seed=1):
         x = random_state(rng, model.params)
         prev = np.clip(rng.normal(0, 0.3, 6) * ub, -ub, ub)
         fac = [2, 5, 10, 30, 100, 1000][k % 6]
-        if k % 2 == 0:
+        if (k // 6) % 2 == 0:
             tau = rng.choice([-1.0, 1.0], 4) * fac * scales
         else:
             tau = actuators(model, x, prev)[0]
@@ -273,9 +273,10 @@ def unreachable_sweep(model, scales, n=360, seed=1):
 
 
 def test_unreachable_sweep_matches_ipopt(allocators, model):
-    """>= 99 % of 360 unreachable targets within 1e-6 (relative) of Ipopt's objective;
-    statuses 'unreachable' or 'not_converged' only; roll equality at round-off in
-    every 'unreachable' result; the real iteration count within the bound."""
+    """>= 99 % of 360 unreachable targets within 1e-6 (relative) of Ipopt's objective
+    (measured: 360/360, and 720/720 with seed 2); statuses 'unreachable' or
+    'not_converged' only, >= 99 % 'unreachable' (measured 100 %); roll equality at
+    round-off in every 'unreachable' result; the real iteration count within the bound."""
     ip, c = allocators["ipopt"], allocators["generated"]
     pr = ip.problem
     cases = unreachable_sweep(model, pr.scales)
@@ -292,9 +293,10 @@ def test_unreachable_sweep_matches_ipopt(allocators, model):
     frac = float(np.mean(gaps <= 1e-6))
     assert frac >= 0.99, f"only {frac:.3f} within 1e-6 of Ipopt (worst gap {gaps.max():.2e})"
     assert set(statuses) <= {"unreachable", "not_converged"}
-    assert statuses.count("unreachable") >= 0.95 * len(cases), {s: statuses.count(s) for s in set(statuses)}
+    assert statuses.count("unreachable") >= 0.99 * len(cases), {s: statuses.count(s) for s in set(statuses)}
     assert worst_roll <= 1e-14
-    assert 1 <= min(iters) and max(iters) <= 40 and len(set(iters)) > 3  # a real count, not a constant
+    # a real count, not a constant: at most 40 per start, two starts when saturated
+    assert 1 <= min(iters) and max(iters) <= 80 and len(set(iters)) > 3
 
 
 def test_sqp_allocator_is_the_c_solver(allocators, model):

@@ -249,13 +249,10 @@ def test_unreachable_flagged_and_within_bounds(model, allocators, unreach, unrea
 
 @pytest.mark.parametrize("name", ["ipopt", "sqp"])
 def test_unreachable_is_best_feasible_fit(model, allocators, unreach, unreach_results, name):
-    """Ipopt: status 'unreachable' (converged, target out of reach) on every case.
-
-    The bounded Gauss-Newton SQP converges only linearly on large residuals: within
-    its 20 iterations about half of these cases reach 'unreachable' (measured 33/60 on
-    this mix, which includes single-axis targets; 81 % on random sign patterns), the
-    rest stop 'not_converged' -- honestly reported, never 'converged'.
-    Either way the roll equality holds (projection after the SQP) and the bounds too.
+    """Status 'unreachable' (converged, target out of reach) on every case, for
+    Ipopt and for the SQP (the C solver: exact-Hessian SQP with a second start
+    when saturated; the old Gauss-Newton sqpmethod reached it on about half).
+    The roll equality holds and the bounds too.
     """
     pr = allocators[name].problem
     statuses = [r.status for r in unreach_results[name]]
@@ -263,12 +260,8 @@ def test_unreachable_is_best_feasible_fit(model, allocators, unreach, unreach_re
              for (x, _, _), r in zip(unreach, unreach_results[name])]
     assert max(rolls) <= ROLL_TOL, f"roll moment up to {max(rolls):.2e} of moment_scale"
     assert not any(r.success for r in unreach_results[name])
-    if name == "ipopt":
-        n_bad = sum(s != "unreachable" for s in statuses)
-        assert n_bad == 0, f"{n_bad}/{len(statuses)} not 'unreachable': {sorted(set(statuses))}"
-    else:
-        assert set(statuses) <= {"unreachable", "not_converged"}, sorted(set(statuses))
-        assert statuses.count("unreachable") >= 0.5 * len(statuses), statuses
+    n_bad = sum(s != "unreachable" for s in statuses)
+    assert n_bad == 0, f"{n_bad}/{len(statuses)} not 'unreachable': {sorted(set(statuses))}"
     for r in unreach_results[name]:
         if r.status != "unreachable":
             assert r.reason
@@ -277,13 +270,13 @@ def test_unreachable_is_best_feasible_fit(model, allocators, unreach, unreach_re
 
 
 def test_unreachable_ipopt_and_sqp_same_fit_where_both_converge(unreach_results):
-    """Where the SQP does converge on an unreachable target it finds Ipopt's best fit."""
+    """The SQP finds Ipopt's best fit on unreachable targets (deflections within 1e-6 rad)."""
     n = 0
     for ri, rs in zip(unreach_results["ipopt"], unreach_results["sqp"]):
         if rs.status == "unreachable":
             n += 1
             assert np.max(np.abs(ri.delta - rs.delta)) <= 1e-6
-    assert n >= 10
+    assert n == len(unreach_results["sqp"])
 
 
 # --- invalid input -------------------------------------------------------------

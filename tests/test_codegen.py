@@ -179,13 +179,11 @@ def test_unreachable_within_bounds_and_not_converged_status(c_alloc, cases):
 
 
 def test_unreachable_is_clipped(c_alloc, cases):
-    """Unreachable: never CONVERGED; CLIPPED (2) when the bounded SQP converged, else
-    NOT_CONVERGED (1) -- Gauss-Newton converges only linearly on large residuals
-    (about half of this mix reaches status 2 at 20 iterations)."""
+    """Unreachable: CLIPPED (2, converged to the best feasible fit) on every case
+    (the old Gauss-Newton sqpmethod C reached it on about half at 20 iterations)."""
     statuses = [c_alloc.solve_raw(x, t, d0)[0] for x, t, d0 in _unreachable(cases, c_alloc.scales)]
     counts = {c: statuses.count(c) for c in set(statuses)}
-    assert set(counts) <= {1, 2}, f"status counts {counts}"
-    assert counts.get(2, 0) >= 0.5 * len(statuses), f"status counts {counts}"
+    assert counts == {2: len(statuses)}, f"status counts {counts}"
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "+inf", "-inf"])
@@ -262,7 +260,7 @@ def test_regenerated_library_is_really_loaded(model, c_alloc, cases, tmp_path_fa
     s10 = [c_alloc.solve_raw(x, t, d0)[0] for x, t, d0 in zip(xs[:100], taus[:100], prevs[:100])]
     assert s1.count(1) > 0, "max_iter=1 never reports NOT_CONVERGED: old library reused or no convergence check"
     assert set(s1) <= {0, 1}
-    assert set(s10) == {0}  # the first library is still the 10-iteration one
+    assert set(s10) == {0}  # the first library is still the 40-iteration one
     assert one._lib._name != c_alloc._lib._name
 
 
@@ -275,9 +273,9 @@ def test_regenerated_same_folder_is_really_loaded(model, cases, tmp_path_factory
     xs, taus, prevs = (a[:60] for a in cases)
     s_first = [first.solve_raw(x, t, d0)[0] for x, t, d0 in zip(xs, taus, prevs)]
     assert 1 in s_first
-    generate_allocator(model, out, max_iter=10, n_cases=5)
+    generate_allocator(model, out, max_iter=40, n_cases=5)
     build_allocator(out)
-    assert "#define SUPERCAV_ALLOC_MAX_ITER 10\n" in (out / "supercav_alloc.h").read_text()
+    assert "#define SUPERCAV_ALLOC_MAX_ITER 40\n" in (out / "supercav_alloc.h").read_text()
     second = GeneratedAllocator(out)
     s_second = [second.solve_raw(x, t, d0)[0] for x, t, d0 in zip(xs, taus, prevs)]
     assert set(s_second) == {0}, "the re-generated library did not replace the old one"

@@ -107,7 +107,7 @@ LS_MAX = 30  # line-search halvings per SQP iteration
 LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h")
 
 
-def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_iter: int = 20,
+def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_iter: int = 40,
                           reach_tol: float = 1e-4) -> Path:
     """Write the four library sources (no test cases, no Makefile) into ``out_dir``.
 
@@ -155,7 +155,7 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
 def generate_allocator(
     model: VehicleModel,
     out_dir: str | Path,
-    max_iter: int = 20,
+    max_iter: int = 40,
     weights: AllocationWeights | None = None,
     n_cases: int = 200,
     seed: int = 0,
@@ -279,6 +279,7 @@ class _Info(ctypes.Structure):
         ("qp_iterations", ctypes.c_int),
         ("exact_hessian_steps", ctypes.c_int),
         ("flags", ctypes.c_int),
+        ("starts", ctypes.c_int),
     ]
 
 

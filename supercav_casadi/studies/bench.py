@@ -1,10 +1,14 @@
 """Benchmarks (not tests): allocation paths side by side on the same cases.
 
-Medians and 99th percentiles over repeated solves, in one run:
+Medians and percentiles over repeated solves, in one run, on the same cases:
 
 * ``ipopt``: the Ipopt allocator with JIT-compiled expressions, from Python;
-* ``generated_c_python``: the generated C allocator called through ctypes;
-* ``generated_c_loop``: the same library in a pure C loop (``test_alloc``).
+* ``casadi_sqp_vm``: the CasADi ``sqpmethod``/``qrqp`` graph the compiled
+  closed loop embeds today (:func:`sqp_solve_function`), in CasADi's VM;
+* ``generated_c_python``: the reentrant C allocator called through ctypes;
+* ``generated_c_loop``: the same library in a pure C loop (``test_alloc``):
+  reachable cases, saturated targets (2x to 1000x beyond reach) and absurd
+  but finite inputs in every position (per input the fastest of 5 calls).
 """
 
 from __future__ import annotations
@@ -26,7 +30,8 @@ __all__ = ["bench_allocation"]
 
 def _stats(times_s) -> dict:
     a = np.asarray(times_s) * 1e6
-    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)), "n": int(a.size)}
+    return {"median_us": float(np.median(a)), "p99_us": float(np.percentile(a, 99)),
+            "p999_us": float(np.percentile(a, 99.9)), "max_us": float(np.max(a)), "n": int(a.size)}
 
 
 def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, seed: int = 0,
@@ -61,6 +66,29 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
 
     t_ip, f_ip = run(ipopt, "ipopt")
     t_gp, f_gp = run(gen, "generated C via ctypes")
+    # the sqpmethod graph of the closed loop, reachable and saturated targets
+    import casadi as ca
+
+    from ..allocation.problem import AllocationProblem
+    from ..allocation.sqp_allocator import sqp_solve_function
+
+    pr = AllocationProblem(model)
+    old = sqp_solve_function(pr)
+    sat = [np.where(np.arange(4) % 2 == k % 2, 1.0, -1.0) * (2.0, 10.0, 100.0, 1000.0)[k % 4] * pr.scales
+           for k in range(n_cases)]
+    t_old, t_old_sat, t_new_sat = [], [], []
+    for r in range(repeats):
+        for x, t, d0, ts in zip(xs, taus, prevs, sat):
+            for target, bucket in ((t, t_old), (ts, t_old_sat)):
+                P = ca.DM(pr.pack(x, target, d0))
+                t1 = time.perf_counter()
+                old(ca.DM(np.clip(d0, pr.lbx, pr.ubx)), P)
+                bucket.append(time.perf_counter() - t1)
+            t1 = time.perf_counter()
+            gen.solve_raw(x, ts, d0)
+            t_new_sat.append(time.perf_counter() - t1)
+        if progress:
+            progress(f"casadi sqp (VM): repeat {r + 1}/{repeats}")
     proc = subprocess.run([str(out / "test_alloc"), str(max(repeats, 5))], capture_output=True, text=True)
     c_loop = json.loads(proc.stdout.strip().splitlines()[-1])
     ip, gp = _stats(t_ip), _stats(t_gp)
@@ -69,10 +97,16 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
         "cases": n_cases,
         "repeats": repeats,
         "ipopt": ip | {"compiled": compiled_ipopt, "build_s": t_ipopt_build},
+        "casadi_sqp_vm": _stats(t_old),
+        "casadi_sqp_vm_saturated": _stats(t_old_sat),
         "generated_c_python": gp,
+        "generated_c_python_saturated": _stats(t_new_sat),
         "generated_c_loop": {"median_us": c_loop["median_us"], "p99_us": c_loop["p99_us"],
                              "n": c_loop["solves_timed"], "check_exit_code": proc.returncode,
                              "max_delta_err_rad": c_loop["max_delta_err_rad"]},
+        "generated_c_loop_reachable": c_loop["reachable"],
+        "generated_c_loop_saturated": c_loop["saturated"],
+        "generated_c_loop_absurd": c_loop["absurd"] | {"max_iterations": c_loop["absurd_max_iterations"]},
         "ratio_ipopt_over_c_python": ip["median_us"] / gp["median_us"],
         "ratio_ipopt_over_c_loop": ip["median_us"] / c_loop["median_us"],
         "codegen_and_build_s": t_gen,

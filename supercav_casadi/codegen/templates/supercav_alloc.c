@@ -241,7 +241,25 @@ static int solve_qp(supercav_alloc_workspace* ws, const double* H, const double*
   double* p = ws->p;
   int* wset = ws->wset;
 
-  /* feasible start: p = theta * (the box corner extreme in a) */
+  /* feasible start that keeps the deflections at a bound there (the warm
+   * start of the active set): the minimum-norm change of the others that
+   * meets the equality; if that leaves the box, p = theta * (the corner of
+   * the box extreme in a), which always exists since b is within reach */
+  {
+    double n2 = 0.0, c;
+    int inside = 1;
+    for (j = 0; j < N; ++j) {
+      wset[j] = hi[j] <= 0.0 ? 1 : (lo[j] >= 0.0 ? -1 : 0);
+      if (wset[j] == 0) n2 += a[j] * a[j];
+    }
+    c = n2 > 1e-300 ? b / n2 : 0.0;
+    for (j = 0; j < N; ++j) {
+      p[j] = wset[j] == 0 ? c * a[j] : 0.0;
+      if (p[j] > hi[j] || p[j] < lo[j]) inside = 0;
+    }
+    if (!(n2 > 1e-300) && b != 0.0) inside = 0;
+    if (inside) goto start;
+  }
   for (j = 0; j < N; ++j) {
     s_lo += a[j] > 0 ? a[j] * lo[j] : a[j] * hi[j];
     s_hi += a[j] > 0 ? a[j] * hi[j] : a[j] * lo[j];
@@ -257,6 +275,7 @@ static int solve_qp(supercav_alloc_workspace* ws, const double* H, const double*
     if (p[j] >= hi[j]) { p[j] = hi[j]; wset[j] = 1; }
     else if (p[j] <= lo[j]) { p[j] = lo[j]; wset[j] = -1; }
   }
+start:
   ws->nu = 0.0;
   for (it = 0; it < SUPERCAV_ALLOC_QP_MAX_ITER; ++it) {
     ++*qp_iter;
@@ -416,13 +435,10 @@ supercav_alloc_status supercav_alloc_solve(const double x[SUPERCAV_ALLOC_NX],
   return supercav_alloc_solve_roll(x, tau_d, 0.0, delta_prev, delta, info, ws);
 }
 
-supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX],
-                                                const double tau_d[SUPERCAV_ALLOC_NTAU],
-                                                double roll_d,
-                                                const double delta_prev[SUPERCAV_ALLOC_NDELTA],
-                                                double delta[SUPERCAV_ALLOC_NDELTA],
-                                                supercav_alloc_info* info,
-                                                supercav_alloc_workspace* ws) {
+/* One SQP solve from `start` (NULL: delta_prev clipped). */
+static supercav_alloc_status solve_from(const double* x, const double* tau_d, double roll_d, const double* delta_prev,
+                                        const double* start, double* delta, supercav_alloc_info* info,
+                                        supercav_alloc_workspace* ws) {
   int i, j, it = 0, qp_iter = 0, ls, qp, converged = 0, flags = 0, exact_steps = 0;
   double r[NT], rt[NT], lo[N], hi[N], lam_x[N], He[N * N];
   double stat = INFINITY, tol_s, tol_g, jmax, rho = 0.0, phi, phi_t, dphi, alpha, b, s_lo, s_hi, ap, f_t, g_t;
@@ -454,6 +470,9 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
   if (fabs(roll_d - roll0) / SUPERCAV_ALLOC_SCALE[1] > TARGET_CLIP) {
     ws->roll_d = roll0 + (roll_d > roll0 ? TARGET_CLIP : -TARGET_CLIP) * SUPERCAV_ALLOC_SCALE[1];
     flags |= SUPERCAV_ALLOC_FLAG_TARGET_SCALED;
+  }
+  if (start) {
+    for (i = 0; i < N; ++i) ws->d[i] = clip(start[i], SUPERCAV_ALLOC_DELTA_MAX[i]);
   }
   if (eval_first(ws)) {
     flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE;
@@ -487,7 +506,18 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
       /* the exact Hessian; where its reduced part on the QP's free set is not
        * positive definite, shifted by tau I, tau growing tenfold (bounded tries) */
       double hmax = 0.0, shift = 0.0;
-      exact_hessian(ws, r, ws->nu, ws->f > F_EXACT, He);
+      /* the multiplier estimate for the Hessian: least squares at the current
+       * point over the deflections not at a bound (first-order, consistent
+       * with this iterate rather than with the previous step) */
+      double num = 0.0, den = 0.0, nu_h;
+      for (j = 0; j < N; ++j) {
+        if (ws->d[j] > -SUPERCAV_ALLOC_DELTA_MAX[j] && ws->d[j] < SUPERCAV_ALLOC_DELTA_MAX[j]) {
+          num += ws->a[j] * ws->grad[j];
+          den += ws->a[j] * ws->a[j];
+        }
+      }
+      nu_h = den > 0.0 && ws->f > F_EXACT ? -num / den : ws->nu;
+      exact_hessian(ws, r, nu_h, ws->f > F_EXACT, He);
       for (j = 0; j < N; ++j) hmax = dmax(hmax, fabs(He[j * N + j]));
       for (i = 0; i < SUPERCAV_ALLOC_SHIFT_TRIES; ++i) {
         qp = solve_qp(ws, He, ws->grad, ws->a, b, lo, hi, &qp_iter);
@@ -573,6 +603,7 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
     info->qp_iterations = qp_iter;
     info->exact_hessian_steps = exact_steps;
     info->flags = flags;
+    info->starts = 1;
   }
   return status;
 
@@ -586,6 +617,45 @@ invalid:
     info->qp_iterations = qp_iter;
     info->exact_hessian_steps = exact_steps;
     info->flags = flags;
+    info->starts = 1;
   }
   return SUPERCAV_ALLOC_INVALID_INPUT;
+}
+
+supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX],
+                                                const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                                double roll_d,
+                                                const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                                double delta[SUPERCAV_ALLOC_NDELTA],
+                                                supercav_alloc_info* info,
+                                                supercav_alloc_workspace* ws) {
+  supercav_alloc_info i1, i2;
+  double d2[N], zero[N];
+  int j;
+  supercav_alloc_status s1, s2;
+  s1 = solve_from(x, tau_d, roll_d, delta_prev, (const double*)0, delta, &i1, ws);
+  if (s1 == SUPERCAV_ALLOC_CLIPPED || s1 == SUPERCAV_ALLOC_NOT_CONVERGED) {
+    /* saturated: the problem is not convex and the best fit may lie in another
+     * basin (e.g. the elevators at opposite bounds); a second solve from the
+     * neutral deflections, and the better converged answer is kept */
+    for (j = 0; j < N; ++j) zero[j] = 0.0;
+    s2 = solve_from(x, tau_d, roll_d, delta_prev, zero, d2, &i2, ws);
+    if ((s2 == SUPERCAV_ALLOC_CLIPPED || s2 == SUPERCAV_ALLOC_CONVERGED) &&
+        (s1 == SUPERCAV_ALLOC_NOT_CONVERGED || i2.objective < i1.objective)) {
+      for (j = 0; j < N; ++j) delta[j] = d2[j];
+      i2.iterations += i1.iterations;
+      i2.qp_iterations += i1.qp_iterations;
+      i2.exact_hessian_steps += i1.exact_hessian_steps;
+      i2.starts = 2;
+      s1 = s2;
+      i1 = i2;
+    } else {
+      i1.iterations += i2.iterations;
+      i1.qp_iterations += i2.qp_iterations;
+      i1.exact_hessian_steps += i2.exact_hessian_steps;
+      i1.starts = 2;
+    }
+  }
+  if (info) *info = i1;
+  return s1;
 }

@@ -94,6 +94,7 @@ typedef struct {
   int qp_iterations;                     /* active-set iterations, all QPs */
   int exact_hessian_steps;               /* QPs solved with the exact Hessian */
   int flags;                             /* SUPERCAV_ALLOC_FLAG_* bits */
+  int starts;                            /* SQP solves (2: saturated, second start) */
 } supercav_alloc_info;
 
 /* Caller-owned scratch: generated-function buffers and the solver's state. */

@@ -98,7 +98,7 @@ static void stats(const char* name, double* t, int n, int last) {
 
 int main(int argc, char** argv) {
   int repeats, k, i, r, v, failures = 0, disagree = 0, not_conv = 0, bad_bounds = 0, bad_invalid = 0;
-  int it_max = 0, it_sat_max = 0, sat_clipped = 0, sat_n = 0;
+  int it_max = 0, it_sat_max = 0, it_abs_max = 0, sat_clipped = 0, sat_n = 0;
   double max_err = 0.0, max_obj_gap = 0.0, max_roll = 0.0;
   double delta[SUPERCAV_ALLOC_NDELTA];
   supercav_alloc_info info;
@@ -182,9 +182,16 @@ int main(int argc, char** argv) {
         if (i < 12) x[i] = absurd[v];
         else if (i < 16) tau[i - 12] = absurd[v];
         else prev[i - 16] = absurd[v];
-        t0 = now_us();
-        s = supercav_alloc_solve(x, tau, prev, delta, &info, &ws);
-        times_abs[n_abs++] = now_us() - t0;
+        /* per input the fastest of 5 calls: the input's cost without preemption noise */
+        for (r = 0; r < 5; ++r) {
+          double dt;
+          t0 = now_us();
+          s = supercav_alloc_solve(x, tau, prev, delta, &info, &ws);
+          dt = now_us() - t0;
+          if (r == 0 || dt < times_abs[n_abs]) times_abs[n_abs] = dt;
+        }
+        ++n_abs;
+        if (info.iterations > it_abs_max) it_abs_max = info.iterations;
         if (!within_bounds(delta)) ++bad_bounds;
         if ((int)s < 0 || (int)s > 3) ++bad_invalid;
       }
@@ -195,9 +202,9 @@ int main(int argc, char** argv) {
   printf("{\"cases\": %d, \"max_delta_err_rad\": %.3e, \"max_objective_gap\": %.3e, \"disagree\": %d, "
          "\"not_converged\": %d, \"out_of_bounds\": %d, \"bad_status\": %d, \"solves_timed\": %d, "
          "\"max_iterations\": %d, \"saturated_cases\": %d, \"saturated_clipped\": %d, "
-         "\"saturated_max_iterations\": %d, \"max_roll_over_scale\": %.3e, \"median_us\": %.3f, \"p99_us\": %.3f, ",
+         "\"saturated_max_iterations\": %d, \"absurd_max_iterations\": %d, \"max_roll_over_scale\": %.3e, \"median_us\": %.3f, \"p99_us\": %.3f, ",
          ALLOC_NCASES, max_err, max_obj_gap, disagree, not_conv, bad_bounds, bad_invalid, n_times, it_max, sat_n,
-         sat_clipped, it_sat_max, max_roll, times[n_times / 2], times[(int)(0.99 * (n_times - 1))]);
+         sat_clipped, it_sat_max, it_abs_max, max_roll, times[n_times / 2], times[(int)(0.99 * (n_times - 1))]);
   stats("reachable", times, n_times, 0);
   stats("saturated", times_sat, n_sat, 0);
   stats("absurd", times_abs, n_abs, 1);
