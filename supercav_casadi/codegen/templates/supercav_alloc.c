@@ -502,7 +502,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     if (b > s_hi) b = s_hi;
     if (b < s_lo) b = s_lo;
     qp = 1;
-    if (eval_second(ws) == 0) {
+    if (ws->f > F_EXACT && eval_second(ws) == 0) {
       /* the exact Hessian; where its reduced part on the QP's free set is not
        * positive definite, shifted by tau I, tau growing tenfold (bounded tries) */
       double hmax = 0.0, shift = 0.0;
