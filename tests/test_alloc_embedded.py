@@ -304,3 +304,19 @@ def test_sqp_allocator_is_the_c_solver(allocators, model):
     for x, t, d0, _ in reachable_cases(model, 10, seed=8):
         a, b = allocators["sqp"].solve(x, t, d0), allocators["generated"].solve(x, t, d0)
         assert a.delta.tobytes() == b.delta.tobytes() and a.status == b.status and a.iterations == b.iterations
+
+
+def test_reachable_from_opposite_bounds(allocators, model):
+    """Reachable targets, previous deflections at the opposite bounds (a far start
+    along the curved valley of near-exact fits; the old sqpmethod ended 13 of 50
+    'not_converged'): all converge, within 1e-8 of Ipopt's objective."""
+    ip, c = allocators["ipopt"], allocators["generated"]
+    ub = ip.problem.ubx
+    bad = []
+    for k, (x, t, _, d) in enumerate(reachable_cases(model, 50, seed=99)):
+        prev = -np.sign(d) * ub
+        ri, rc = ip.solve(x, t, prev), c.solve(x, t, prev)
+        gap = (rc.objective - ri.objective) / abs(ri.objective)
+        if rc.status != "converged" or gap > 1e-8:
+            bad.append((k, rc.status, gap))
+    assert not bad, bad

@@ -41,7 +41,7 @@ static const double MU = @MU@;
  * of the model's range (absurd states): the products in the QP would overflow. */
 #define MODEL_RANGE 1e100
 /* exact-Hessian phase once the objective exceeds this (Gauss-Newton below) */
-#define F_EXACT 1e-4
+#define F_EXACT 1e-6
 #define LS_C1 1e-4
 #define NM_MEMORY 4
 
@@ -439,7 +439,7 @@ supercav_alloc_status supercav_alloc_solve(const double x[SUPERCAV_ALLOC_NX],
 static supercav_alloc_status solve_from(const double* x, const double* tau_d, double roll_d, const double* delta_prev,
                                         const double* start, double* delta, supercav_alloc_info* info,
                                         supercav_alloc_workspace* ws) {
-  int i, j, it = 0, qp_iter = 0, ls, qp, converged = 0, flags = 0, exact_steps = 0;
+  int i, j, it = 0, qp_iter = 0, ls, qp, converged = 0, flags = 0, exact_steps = 0, exact;
   double r[NT], rt[NT], lo[N], hi[N], lam_x[N], He[N * N];
   double stat = INFINITY, tol_s, tol_g, jmax, rho = 0.0, phi, phi_t, dphi, alpha, b, s_lo, s_hi, ap, f_t, g_t;
   double emax, roll0, lm = 0.0, phist[NM_MEMORY], rho_hist = -1.0;
@@ -502,7 +502,11 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     if (b > s_hi) b = s_hi;
     if (b < s_lo) b = s_lo;
     qp = 1;
-    if (ws->f > F_EXACT && eval_second(ws) == 0) {
+    /* exact Hessian unless the objective is tiny (a start near a reachable
+     * solution, where Gauss-Newton is fast and needs no second derivatives);
+     * a far start otherwise creeps along the curved valley of near-exact fits */
+    exact = ws->f > F_EXACT;
+    if (exact && eval_second(ws) == 0) {
       /* the exact Hessian; where its reduced part on the QP's free set is not
        * positive definite, shifted by tau I, tau growing tenfold (bounded tries) */
       double hmax = 0.0, shift = 0.0;
@@ -516,8 +520,8 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
           den += ws->a[j] * ws->a[j];
         }
       }
-      nu_h = den > 0.0 && ws->f > F_EXACT ? -num / den : ws->nu;
-      exact_hessian(ws, r, nu_h, ws->f > F_EXACT, He);
+      nu_h = den > 0.0 ? -num / den : ws->nu;
+      exact_hessian(ws, r, nu_h, 1, He);
       for (j = 0; j < N; ++j) hmax = dmax(hmax, fabs(He[j * N + j]));
       for (i = 0; i < SUPERCAV_ALLOC_SHIFT_TRIES; ++i) {
         qp = solve_qp(ws, He, ws->grad, ws->a, b, lo, hi, &qp_iter);
