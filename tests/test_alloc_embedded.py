@@ -187,6 +187,7 @@ def test_cortex_m7_build(model, tmp_path):
     assert not names & {"malloc", "free", "_malloc_r", "_free_r", "printf", "puts", "fwrite"}
     su = (out / "m7_alloc.su").read_text()
     assert re.search(r"supercav_alloc_solve_roll\s+\d+\s+static", su), su
+    assert "dynamic" not in su + (out / "m7_gen.su").read_text()  # every frame of a fixed size
 
 
 # --- bad input -------------------------------------------------------------------------

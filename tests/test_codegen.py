@@ -33,7 +33,7 @@ from supercav_casadi.layout import DEFLECTIONS, STATE  # noqa: E402
 
 N_CASES = 500
 GENERATED = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
-             "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile")
+             "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile", "Makefile.host")
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 # the generated file: strict too, except the one warning CasADi's generator is known to leave
 GEN_STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
@@ -295,3 +295,24 @@ def test_cli_codegen(tmp_path, capsys):
         assert name in msg["files"]
     assert "#define ALLOC_NCASES 5" in (out / "alloc_cases.h").read_text()
     assert "built" not in msg
+
+
+def test_cli_codegen_target(model, tmp_path, capsys):
+    """--target picks the Makefile; the host rules are always there; a bad target is refused."""
+    out = tmp_path / "m7"
+    assert main(["codegen", "--out", str(out), "--cases", "2", "--target", "cortex-m7", "--json"]) == 0
+    capsys.readouterr()
+    mk = (out / "Makefile").read_text()
+    assert "-mcpu=cortex-m7 -mfpu=fpv5-d16 -mfloat-abi=hard" in mk and "nano.specs" in mk
+    assert "-fsanitize" in (out / "Makefile.host").read_text()
+    assert json.loads((out / "manifest.json").read_text())["target"] == "cortex-m7"
+    # the host library still builds from the cortex-m7 folder (through Makefile.host)
+    g = GeneratedAllocator(out)
+    xs, taus, prevs = random_cases(model, 1, seed=1)
+    assert g.solve_raw(xs[0], taus[0], prevs[0])[0] == 0
+    host = tmp_path / "host"
+    assert main(["codegen", "--out", str(host), "--cases", "2", "--json"]) == 0
+    capsys.readouterr()
+    assert "-mcpu" not in (host / "Makefile").read_text()
+    with pytest.raises(SystemExit):
+        main(["codegen", "--out", str(tmp_path / "x"), "--target", "avr"])

@@ -180,6 +180,7 @@ def generate_allocator(
     for name in TEMPLATE_FILES:
         shutil.copy(TEMPLATES / name, out / name)
     shutil.copy(TEMPLATES / TARGETS[target], out / "Makefile")
+    shutil.copy(TEMPLATES / TARGETS["host"], out / "Makefile.host")  # the host rules, whatever the target
 
     xs, taus, prevs = random_cases(model, n_cases, seed)
     ref = IpoptAllocator(model, weights, reach_tol=reach_tol)
@@ -215,6 +216,11 @@ def build_allocator(out_dir: str | Path, target: str = "all") -> Path:
     cc = find_c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler (gcc or cc) on PATH")
+    manifest = out / "manifest.json"
+    if target == "all" and manifest.exists() and json.loads(manifest.read_text()).get("target") == "cortex-m7":
+        if shutil.which("arm-none-eabi-gcc") is None:
+            raise RuntimeError("the cortex-m7 Makefile needs arm-none-eabi-gcc on PATH "
+                               "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     proc = subprocess.run(["make", "-s", f"CC={cc}", target], cwd=out, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
@@ -308,7 +314,7 @@ class GeneratedAllocator:
         out = Path(out_dir)
         lib = Path(library) if library is not None else out / "libsupercav_alloc.so"
         if not lib.exists():
-            build_allocator(out)
+            build_allocator(out, "libsupercav_alloc.so")
         digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
         unique = lib.parent / f".libsupercav_alloc-{digest}.so"
         if not unique.exists():
