@@ -2,7 +2,7 @@
 
 Both in-process solvers are checked on the same seeded cases:
 :class:`IpoptAllocator` (the reference) and :class:`SqpAllocator` (the
-Gauss-Newton SQP that code generation turns into C).
+bounded SQP of the generated C, called through ctypes).
 
 Every residual and roll moment is recomputed here from ``model.actuators`` at
 the returned deflections; ``result.tau`` / ``result.residual`` / ``result.roll``

@@ -1,25 +1,26 @@
-"""SQP allocator: the same NLP by Gauss-Newton SQP with the ``qrqp`` QP solver.
+"""SQP allocators of the allocation NLP.
 
-This is the solver that code generation turns into self-contained C
-(:mod:`supercav_casadi.codegen`) and that the compiled closed-loop step embeds.
-CasADi's ``sqpmethod`` is given the Gauss-Newton Hessian of the least-squares
-objective, ``2 J_r^T W J_r + 2 mu D^2`` (positive definite), through its
-``hess_lag`` option: the QP subproblems are then convex, which ``qrqp``
-needs, and the iteration converges in 2-5 steps from a warm start. The
-curvature of the roll equality is left out of the Hessian (Gauss-Newton); it
-changes the path, not the solution.
+Two things live here:
 
-Convergence is judged by the KKT residuals (:meth:`AllocationProblem.kkt_function`),
-not by the solver's return flag: the generated ``sqpmethod`` returns 0 even
-when it stops at its iteration limit.
+* :func:`sqp_solve_function`: CasADi's ``sqpmethod`` with the ``qrqp`` QP
+  solver as a plain ``ca.Function``, which the compiled closed loop embeds. It
+  is given the Gauss-Newton Hessian of the least-squares objective,
+  ``2 J_r^T W J_r + 2 mu D^2`` (positive definite), through ``hess_lag``; at
+  most 20 iterations, then two Newton steps on the roll equality. Kept
+  unchanged so that the studies' numbers do not move; on saturated targets it
+  converges only linearly (docs/allocation.md).
+* :class:`SqpAllocator`: the bounded, reentrant C solver of
+  :mod:`supercav_casadi.codegen` (exact active-set QPs, exact Hessian where
+  the residual is large, a second start when saturated), compiled once and
+  called through ctypes, so that it and the generated C are one implementation.
+
+Convergence is judged by the KKT residuals, never by a solver's return flag:
+the generated ``sqpmethod`` returns 0 even at its iteration limit.
 """
 
 from __future__ import annotations
 
-import time
-
 import casadi as ca
-import numpy as np
 
 from ..model import VehicleModel
 from .problem import AllocationProblem, AllocationWeights

@@ -1,14 +1,16 @@
 """Generate the self-contained C allocator, build it, and load it from Python.
 
-``generate_allocator(model, out_dir)`` writes
+``generate_allocator(model, out_dir, target="host")`` writes
 
-* ``supercav_alloc_gen.c/.h``: CasADi-generated ``alloc_solve`` (the bounded
-  Gauss-Newton SQP with qrqp), ``alloc_kkt`` and ``alloc_residuals``;
-* ``supercav_alloc.h/.c``: the documented API (status codes, input checks,
-  clipping, our own convergence test);
-* ``alloc_cases.h`` and ``test_alloc.c``: reference cases solved by Ipopt and a
-  program that checks and times the allocator in a pure C loop;
-* ``Makefile``.
+* ``supercav_alloc_gen.c/.h``: CasADi-generated pure model functions of
+  ``(delta, x)`` (forces, roll moment, Jacobians, Hessians; no state);
+* ``supercav_alloc.h/.c``: the hand-written bounded SQP solver and its API
+  (status codes, input checks, caller workspace, no static data);
+* ``alloc_cases.h``, ``test_alloc.c``, ``test_threads.c``: reference cases solved
+  by Ipopt, a program that checks and times the allocator in a pure C loop,
+  and a two-thread reentrancy test; ``m7_main.c``: a bare-metal stub;
+* ``Makefile`` for the chosen target (``host`` or ``cortex-m7``) and
+  ``Makefile.host`` (the host rules, always).
 
 Nothing is generated or compiled on import or when a solver is built.
 """
