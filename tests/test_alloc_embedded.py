@@ -74,8 +74,8 @@ def test_library_has_no_writable_data(gen_dir):
     """nm: only text and read-only data in the library objects (no static state)."""
     r = make(gen_dir, "nm-check")
     assert r.returncode == 0, r.stdout + r.stderr
-    out = subprocess.run(["nm", "supercav_alloc.o", "supercav_alloc_gen.o"], cwd=gen_dir, capture_output=True,
-                         text=True).stdout
+    out = subprocess.run(["nm", "supercav_alloc.o", "supercav_alloc_gen.o", "supercav_alloc_casadi.o"], cwd=gen_dir,
+                         capture_output=True, text=True).stdout
     kinds = {ln.split()[-2] for ln in out.splitlines() if len(ln.split()) == 3}
     assert kinds <= {"T", "t", "R", "r"}, kinds
     assert "T" in kinds and ("R" in kinds or "r" in kinds)
@@ -126,6 +126,26 @@ def test_two_python_threads_two_instances(gen_dir, model):
         t.join()
     assert got[0] == ref[0] and got[1] == ref[1]
     assert {s for s, _, _ in ref[1]} <= {1, 2} and {s for s, _, _ in ref[0]} == {0}
+
+
+def test_casadi_external_is_the_same_solver(gen_dir, model):
+    """casadi.external("supercav_alloc_ext", lib): the C solver inside CasADi graphs
+    (for the closed loop), bit-identical to the C API."""
+    import casadi as ca
+
+    g = GeneratedAllocator(gen_dir)
+    f = ca.external("supercav_alloc_ext", g._lib._name)
+    assert f.name_in() == ["x", "tau_d", "delta_prev", "roll_d"]
+    assert f.name_out() == ["delta", "status", "iterations"]
+    X, T, P = ca.MX.sym("x", 12), ca.MX.sym("t", 4), ca.MX.sym("p", 6)
+    graph = ca.Function("graph", [X, T, P], list(f(X, T, P, 0.0)))
+    scales = g.scales
+    for k, (x, t, d0, _) in enumerate(reachable_cases(model, 10, seed=21)):
+        if k % 2:
+            t = np.where(np.arange(4) % 2, 5.0, -5.0) * scales  # saturated too
+        s, d, info = g.solve_raw(x, t, d0)
+        d_ext, s_ext, it_ext = (np.array(v).ravel() for v in graph(x, t, d0))
+        assert d_ext.tobytes() == d.tobytes() and int(s_ext[0]) == s and int(it_ext[0]) == info.iterations
 
 
 # --- C builds and runtime checks ------------------------------------------------

@@ -33,7 +33,8 @@ from supercav_casadi.layout import DEFLECTIONS, STATE  # noqa: E402
 
 N_CASES = 500
 GENERATED = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
-             "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile", "Makefile.host")
+             "supercav_alloc_casadi.c", "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile",
+             "Makefile.host")
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 # the generated file: strict too, except the one warning CasADi's generator is known to leave
 GEN_STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]

@@ -106,7 +106,8 @@ def _c_array(name: str, a: np.ndarray) -> str:
 
 QP_MAX_ITER = 40  # active-set changes per QP (6 bounds: a few suffice; the bound is for the worst case)
 LS_MAX = 30  # line-search halvings per SQP iteration
-LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h")
+LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
+                   "supercav_alloc_casadi.c")
 
 
 def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_iter: int = 40,
@@ -151,6 +152,7 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
         for k, v in subs.items():
             text = text.replace(k, v)
         (out / name).write_text(text)
+    shutil.copy(TEMPLATES / "supercav_alloc_casadi.c", out / "supercav_alloc_casadi.c")
     return out
 
 
@@ -262,7 +264,9 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
                      "supercav_alloc.c", "-o", "a.o"],
                     [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-c",
                      "supercav_alloc_gen.c", "-o", "g.o"],
-                    [cc, "-shared", "a.o", "g.o", "-o", "libsupercav_alloc.so", "-lm"]]
+                    [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
+                     "supercav_alloc_casadi.c", "-o", "e.o"],
+                    [cc, "-shared", "a.o", "g.o", "e.o", "-o", "libsupercav_alloc.so", "-lm"]]
             for cmd in cmds:
                 proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
                 if proc.returncode != 0:

@@ -1,0 +1,87 @@
+/*
+ * supercav_alloc_casadi.c -- the allocator as a CasADi external function, so
+ * that a CasADi graph (the closed loop, a generated controller) can call the C
+ * solver: casadi.external("supercav_alloc_ext", "libsupercav_alloc.so").
+ *
+ *   supercav_alloc_ext(x[12], tau_d[4], delta_prev[6], roll_d) -> (delta[6], status, iterations)
+ *
+ * status and iterations are returned as doubles (0..3, see supercav_alloc.h).
+ * The workspace is a local variable (no state between calls, reentrant); the
+ * CasADi work vectors are not used.  casadi_int is long long, as in CasADi's
+ * Python builds.
+ */
+#include "supercav_alloc.h"
+
+typedef long long ext_int;
+
+static const ext_int SP_12[3] = {12, 1, 1}; /* dense 12 x 1 (CasADi's short form) */
+static const ext_int SP_6[3] = {6, 1, 1};
+static const ext_int SP_4[3] = {4, 1, 1};
+static const ext_int SP_1[3] = {1, 1, 1};
+
+int supercav_alloc_ext(const double** arg, double** res, ext_int* iw, double* w, int mem) {
+  supercav_alloc_workspace ws;
+  supercav_alloc_info info;
+  double delta[SUPERCAV_ALLOC_NDELTA];
+  supercav_alloc_status s;
+  int i;
+  (void)iw;
+  (void)w;
+  (void)mem;
+  s = supercav_alloc_solve_roll(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], delta, &info, &ws);
+  if (res[0]) {
+    for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) res[0][i] = delta[i];
+  }
+  if (res[1]) res[1][0] = (double)s;
+  if (res[2]) res[2][0] = (double)info.iterations;
+  return 0;
+}
+
+ext_int supercav_alloc_ext_n_in(void) { return 4; }
+ext_int supercav_alloc_ext_n_out(void) { return 3; }
+
+const char* supercav_alloc_ext_name_in(ext_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "tau_d";
+    case 2: return "delta_prev";
+    case 3: return "roll_d";
+    default: return 0;
+  }
+}
+
+const char* supercav_alloc_ext_name_out(ext_int i) {
+  switch (i) {
+    case 0: return "delta";
+    case 1: return "status";
+    case 2: return "iterations";
+    default: return 0;
+  }
+}
+
+const ext_int* supercav_alloc_ext_sparsity_in(ext_int i) {
+  switch (i) {
+    case 0: return SP_12;
+    case 1: return SP_4;
+    case 2: return SP_6;
+    case 3: return SP_1;
+    default: return 0;
+  }
+}
+
+const ext_int* supercav_alloc_ext_sparsity_out(ext_int i) {
+  switch (i) {
+    case 0: return SP_6;
+    case 1: return SP_1;
+    case 2: return SP_1;
+    default: return 0;
+  }
+}
+
+int supercav_alloc_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ext_int* sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
