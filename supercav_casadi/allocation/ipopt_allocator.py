@@ -82,7 +82,7 @@ class IpoptAllocator:
         ValueError naming the argument.
         """
         pr = self.problem
-        P, x0, invalid = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt")
+        P, x0, invalid, tau_given, note = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt")
         if invalid is not None:
             return invalid
         t0 = time.perf_counter()
@@ -92,10 +92,11 @@ class IpoptAllocator:
         delta = np.clip(np.array(sol["x"]).ravel(), pr.lbx, pr.ubx)
         return self._finish(delta, P, stats.get("return_status", "?") in _IPOPT_OK, stats.get("return_status", "?"),
                             int(stats.get("iter_count", 0)), dt, float(sol["f"]), "ipopt",
-                            float(sol["lam_g"]), np.array(sol["lam_x"]).ravel())
+                            float(sol["lam_g"]), np.array(sol["lam_x"]).ravel(), tau_given, note)
 
     def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver):
-        """(P, warm start, None), or (None, None, result) for invalid inputs."""
+        """(P, warm start, None, tau_d as given, note), or (None, None, result, None, "")
+        for invalid inputs. P may hold the target pulled in (``precondition``)."""
         pr = self.problem
         x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
         if delta_init is not None:
@@ -106,7 +107,7 @@ class IpoptAllocator:
         def invalid(why):
             return None, None, AllocationResult(
                 safe, np.full(4, np.nan), np.full(4, np.nan), float("nan"), False, "invalid_input", why,
-                solver=solver)
+                solver=solver), None, ""
 
         if not np.all(np.isfinite(P)):
             return invalid("state, target or previous deflections contain NaN or inf")
@@ -116,14 +117,14 @@ class IpoptAllocator:
             cond = pr.precondition(x, tau_d, x0, roll_d)
         if cond is None:
             return invalid("invalid input: model forces not finite or out of range at these inputs")
-        tau_c, roll_c, self._note = cond
-        self._tau_d = tau_d
-        return pr.pack(x, tau_c, delta_prev, roll_c), x0, None
+        tau_c, roll_c, note = cond
+        return pr.pack(x, tau_c, delta_prev, roll_c), x0, None, tau_d, note
 
-    def _finish(self, delta, P, solver_ok, solver_status, iters, dt, obj, name, lam_g, lam_x) -> AllocationResult:
+    def _finish(self, delta, P, solver_ok, solver_status, iters, dt, obj, name, lam_g, lam_x, tau_given,
+                note) -> AllocationResult:
         pr = self.problem
         tau, _, roll = (np.array(v).ravel() for v in pr.residuals(delta, P))
-        resid = tau - self._tau_d  # against the target as given (P may hold it pulled in)
+        resid = tau - tau_given  # against the target as given (P may hold it pulled in)
         scaled = np.abs(resid) / pr.scales
         if not solver_ok:
             status, ok, reason = "not_converged", False, f"solver stopped: {solver_status}"
@@ -138,7 +139,7 @@ class IpoptAllocator:
                       + (f"; at limit: {', '.join(at)}" if at else ""))
         else:
             status, ok, reason = "converged", True, ""
-        if self._note:
-            reason = f"{reason}; {self._note}" if reason else self._note
+        if note:
+            reason = f"{reason}; {note}" if reason else note
         return AllocationResult(delta, tau, resid, float(roll[0]), ok, status, reason, iters, dt, obj, name,
                                 lam_g, lam_x)
