@@ -95,6 +95,8 @@ def test_two_pthreads_under_thread_sanitizer(gen_dir, tmp_path):
                       capture_output=True).returncode != 0:
         pytest.skip("the C compiler cannot build with -fsanitize=thread")
     r = make(gen_dir, "tsan")
+    if "unexpected memory mapping" in r.stderr:  # TSan runtime vs this kernel's ASLR, not our code
+        pytest.skip("ThreadSanitizer cannot run on this kernel (unexpected memory mapping)")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "ThreadSanitizer" not in r.stderr
     assert '"differ_reachable": 0, "differ_unreachable": 0' in r.stdout
