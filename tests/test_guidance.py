@@ -1,4 +1,5 @@
-"""Tests of the planar path geometry (``supercav_casadi.guidance.path``).
+"""Tests of the planar path geometry (``supercav_casadi.guidance.path``) and the guidance laws
+(``supercav_casadi.guidance.laws``).
 
 Conventions (module docstring of ``guidance/path.py``, the yaw convention of
 the paper's R_y(psi)): a heading chi points along ``(cos chi, -sin chi)`` in
@@ -12,10 +13,13 @@ from __future__ import annotations
 import math
 import textwrap
 
+import casadi as ca
 import numpy as np
 import pytest
 
+from supercav_casadi.guidance.laws import LOSGuidance, YawRateGuidance, wrap_angle
 from supercav_casadi.guidance.path import PlanarPath, Segment, load_path
+from supercav_casadi.layout import STATE
 from supercav_casadi.params import MODELS_DIR
 
 SECTION43 = MODELS_DIR / "paths" / "section43.toml"
@@ -287,3 +291,65 @@ def test_load_path_missing_file(tmp_path):
 def test_empty_path_refused():
     with pytest.raises(ValueError):
         PlanarPath([])
+
+
+# ------------------------------------------------------------ guidance laws
+def _law(g, x, s, t):
+    """Evaluate ``g.law`` numerically through a CasADi function (as the closed loop does)."""
+    xs, ss, ts = ca.SX.sym("x", STATE.size), ca.SX.sym("s", g.state_layout.size), ca.SX.sym("t")
+    out, s_next = g.law(xs, ss, ts)
+    keys = ("psi_d", "psi_d_dot", "psi_d_ddot", "cross_track", "segment")
+    f = ca.Function("g", [xs, ss, ts], [ca.vertcat(*(out[k] for k in keys)), s_next])
+    o, sn = f(x, s, t)
+    return dict(zip(keys, np.array(o).ravel())), np.array(sn).ravel()
+
+
+def test_wrap_angle():
+    assert float(wrap_angle(1.5 * math.pi)) == pytest.approx(-0.5 * math.pi)
+    assert float(wrap_angle(-3.0)) == pytest.approx(-3.0)
+    assert float(wrap_angle(2 * math.pi + 0.1)) == pytest.approx(0.1)
+
+
+def test_yaw_rate_guidance_is_omega_t_and_keeps_its_command():
+    g = YawRateGuidance()
+    assert g.state_layout.names == ("yaw_rate_cmd",)
+    np.testing.assert_array_equal(g.initial_state(np.zeros(12), 0.2), [0.2])
+    out, s_next = _law(g, np.zeros(12), [0.2], 3.0)
+    assert out == pytest.approx({"psi_d": 0.6, "psi_d_dot": 0.2, "psi_d_ddot": 0.0, "cross_track": 0.0,
+                                 "segment": 0.0}, abs=1e-15)
+    assert s_next.tolist() == [0.2]
+    assert g.reference_path(0.2, 75.0).segments[0].curvature == pytest.approx(0.2 / 75.0)
+
+
+LOS = dict(speed=75.0, lookahead=60.0, omega=3.0, zeta=1.0, dt=0.001)
+
+
+def test_los_guidance_by_hand_on_a_line():
+    """10 m to starboard of a line heading 0: the LOS heading is atan(10/60) to port, the filter
+    accelerates towards it, and its state advances by semi-implicit Euler."""
+    g = LOSGuidance(path_of({"type": "line", "length": 1000.0}), **LOS)
+    x = STATE.pack(x_E=100.0, z_E=10.0, u=75.0)
+    assert g.initial_state(STATE.pack(psi=0.3)).tolist() == [0.3, 0.0, 0.0]
+    out, s_next = _law(g, x, [0.05, 0.01, 0.0], 1.0)
+    acc = 9.0 * (math.atan(10.0 / 60.0) - 0.05) + 2 * 1.0 * 3.0 * (0.0 - 0.01)
+    assert acc > 0  # towards port, back to the line
+    assert out == pytest.approx({"psi_d": 0.05, "psi_d_dot": 0.01, "psi_d_ddot": acc, "cross_track": 10.0,
+                                 "segment": 0.0}, rel=1e-14, abs=1e-15)
+    r_dot = 0.01 + 0.001 * acc
+    assert s_next == pytest.approx([0.05 + 0.001 * r_dot, r_dot, 0.0], rel=1e-15)
+
+
+def test_los_guidance_advances_the_segment_and_feeds_the_curvature_forward():
+    g = LOSGuidance(path_of({"type": "line", "length": 100.0}, {"type": "arc", "radius": 150.0, "angle_deg": 90.0}),
+                    **LOS)
+    x = STATE.pack(x_E=101.0, z_E=0.0, u=75.0)
+    _, s_next = _law(g, x, [0.0, 0.0, 0.0], 0.0)
+    assert s_next[2] == 1.0  # past the line's end: on to the arc
+    _, s_next = _law(g, STATE.pack(x_E=99.0, u=75.0), [0.0, 0.0, 0.0], 0.0)
+    assert s_next[2] == 0.0
+    # on the arc (its start, on the path): only the feed-forward kappa V = 75/150 drives the filter
+    out, s_next = _law(g, STATE.pack(x_E=100.0, u=75.0), [0.0, 0.0, 1.0], 0.0)
+    assert out["cross_track"] == pytest.approx(0.0, abs=1e-12)
+    assert out["psi_d_ddot"] == pytest.approx(2 * 1.0 * 3.0 * 75.0 / 150.0, rel=1e-12)
+    assert s_next[2] == 1.0  # the last segment never advances
+    assert g.reference_path(0.3, 75.0) is g.path

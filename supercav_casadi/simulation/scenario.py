@@ -17,10 +17,9 @@ except ModuleNotFoundError:  # Python 3.10
 
 from ..control.gains import PIDGains, RBFGains, SMCGains, gains_from_table
 from ..params import MODELS_DIR
+from .disturbances import DISTURBANCES
 
 __all__ = ["Scenario", "load_scenario", "DISTURBANCES", "default_scenario_path"]
-
-DISTURBANCES = ("none", "paper", "dq1")
 
 
 def default_scenario_path() -> Path:
