@@ -210,3 +210,31 @@ def test_scenario_validates_directly():
         Scenario(disturbance="gust")
     assert Scenario(disturbance="paper").disturbance == "paper"
     assert Scenario(disturbance="dq1").disturbance == "dq1"
+
+
+# ------------------------------------------------------- loop shape vs run time
+def test_every_field_is_run_time_or_loop_shaping():
+    """RUNTIME names only real fields, and the loop shape is every other field: a new Scenario
+    field shapes the loop unless it is added to RUNTIME (then test_run_time_fields_do_not_change_
+    the_compiled_loop in test_simulation.py checks the claim by building both loops)."""
+    from supercav_casadi.simulation.scenario import RUNTIME, LoopShape
+
+    names = [f.name for f in dataclasses.fields(Scenario)]
+    shape = [f.name for f in dataclasses.fields(LoopShape)]
+    assert RUNTIME <= set(names), sorted(RUNTIME - set(names))
+    assert not set(shape) & RUNTIME
+    assert shape == [n for n in names if n not in RUNTIME]  # same order, nothing dropped
+    assert RUNTIME == {"duration", "yaw_rate", "noise_q", "seed", "source"}
+
+
+def test_loop_shape_is_one_comparison():
+    a = Scenario()
+    assert a.loop_shape() == a.with_(seed=3, yaw_rate=0.1, noise_q=0.01, duration=2.0, source="x").loop_shape()
+    assert hash(a.loop_shape()) == hash(Scenario(seed=5).loop_shape())
+    for kw in (dict(controller="smc"), dict(dt=0.002), dict(substeps=2), dict(smc=SMCGains(k_psi=5.0)),
+               dict(guidance="los", path_file="p.toml"), dict(disturbance="paper"), dict(roll_feedback=False)):
+        b = a.with_(**kw)
+        assert a.loop_shape() != b.loop_shape(), kw
+        assert set(a.loop_shape().differences(b.loop_shape())) == set(kw), kw
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.loop_shape().dt = 1.0

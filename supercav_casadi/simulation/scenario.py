@@ -2,12 +2,19 @@
 
 Gains and settings come from a scenario file (``models/scenarios/paper.toml``
 by default); the study commands fill in the maneuver.
+
+A scenario splits into what shapes the compiled closed loop and what is given
+to it at run time (:data:`RUNTIME`): ``scenario.loop_shape()`` is a
+:class:`LoopShape` of every other field, so "does this compiled loop fit this
+scenario" is the one comparison ``a.loop_shape() == b.loop_shape()``. A field
+added to :class:`Scenario` shapes the loop unless it is listed in
+:data:`RUNTIME`, so the comparison can only err on the safe side.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 
 try:
@@ -19,7 +26,13 @@ from ..control.gains import PIDGains, RBFGains, SMCGains, gains_from_table
 from ..params import MODELS_DIR
 from .disturbances import DISTURBANCES
 
-__all__ = ["Scenario", "load_scenario", "DISTURBANCES", "default_scenario_path"]
+__all__ = ["Scenario", "LoopShape", "RUNTIME", "load_scenario", "DISTURBANCES", "default_scenario_path"]
+
+RUNTIME = frozenset({"duration", "yaw_rate", "noise_q", "seed", "source"})
+"""Scenario fields a compiled closed loop takes at run time: ``duration`` (the
+number of steps), ``yaw_rate`` (a state of the yaw-rate guidance), ``noise_q``
+and ``seed`` (the noise samples are an input), ``source`` (provenance only).
+Every other field shapes the compiled loop (:class:`LoopShape`)."""
 
 
 def default_scenario_path() -> Path:
@@ -105,6 +118,22 @@ class Scenario:
     @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.dt))
+
+    def loop_shape(self) -> "LoopShape":
+        """The fields that shape the compiled closed loop (all but :data:`RUNTIME`)."""
+        return LoopShape(**{f.name: getattr(self, f.name) for f in fields(LoopShape)})
+
+
+def _differences(self, other) -> list[str]:
+    """Names of the fields in which two loop shapes differ."""
+    return [f.name for f in fields(self) if getattr(self, f.name) != getattr(other, f.name)]
+
+
+LoopShape = make_dataclass(
+    "LoopShape", [(f.name, f.type) for f in fields(Scenario) if f.name not in RUNTIME], frozen=True,
+    namespace={"differences": _differences, "__module__": __name__,
+               "__doc__": "The fields of a Scenario that shape its compiled closed loop (derived: every field "
+                          "not in RUNTIME); equal shapes mean one compiled loop serves both scenarios."})
 
 
 _SECTIONS = {"smc", "rbf", "pid", "simulation", "guidance", "roll"}
