@@ -14,7 +14,13 @@ references built here:
   much less than plain SMC and its estimates follow the disturbances;
 * Section 4.1: the PID baseline cannot avoid planing, the sliding modes can;
 * a run that leaves the model's range stops with a reason and keeps what it
-  computed; a failed allocation never ends a run.
+  computed; a failed allocation never ends a run;
+* the delay-buffer class against hand-computed interpolation; the closed-loop
+  state, aux and log as composites of named blocks;
+* bit-identity: 300 steps of the circle and of the Section 4.3 path (fast and
+  ipopt paths) and 100 of PID and SMC equal those of the code before the
+  restructuring (``tests/regression/closed_loop_300.npz``);
+* one compiled loop serves every scenario of its loop shape, and refuses others.
 
 The compiled tests share one build folder for the session (the library name
 carries a hash of the generated code, so each controller/disturbance/guidance
@@ -24,21 +30,26 @@ the chunk at 1000 steps, hence one library per combination.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import re
 import shutil
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from supercav_casadi.allocation.trim import TurnTrim
-from supercav_casadi.layout import STATE
+from supercav_casadi.layout import MEMORY, STATE, Layout
 from supercav_casadi.physics.rigid_body import inertia
 from supercav_casadi.simulation import runner as runner_mod
+from supercav_casadi.simulation import scenario as scenario_mod
 from supercav_casadi.simulation.closed_loop import LOG, ClosedLoop, disturbance_expr
-from supercav_casadi.simulation.runner import VALIDITY, simulate
-from supercav_casadi.simulation.scenario import load_scenario
+from supercav_casadi.simulation.delay_buffer import DelayBuffer
+from supercav_casadi.simulation.disturbances import DISTURBANCES, REGISTRY
+from supercav_casadi.simulation.runner import VALIDITY, FastRunner, simulate
+from supercav_casadi.simulation.scenario import RUNTIME, Scenario, load_scenario
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
 needs_cc = pytest.mark.skipif(not HAVE_CC, reason="the compiled fast path needs a C compiler (gcc or cc) on PATH")
@@ -230,6 +241,65 @@ def test_buffer_interpolates_between_entries(model, dt):
     np.testing.assert_allclose(mem[6:], st[6:], rtol=0, atol=1e-8)
 
 
+def test_delay_buffer_length_push_and_fill():
+    assert DelayBuffer(MEMORY, 24.0, 0.001).K == 25
+    assert DelayBuffer(MEMORY, 23.4, 0.001).K == 25
+    assert DelayBuffer(MEMORY, 0.0, 0.001).K == 1
+    rec = Layout("r", ("a", "b"), ("1", "1"), ("", ""))
+    db = DelayBuffer(rec, 2.5, 0.01)
+    assert db.K == 4 and db.block.count == 5 and db.block.size == 10
+    B = db.fill(lambda age: [age, -2 * age])
+    np.testing.assert_array_equal(B[:, 0], [0.0, 0.01, 0.02, 0.03, 0.04])
+    np.testing.assert_array_equal(B[:, 1], -2 * B[:, 0])
+    pushed = db.push(list(B), np.array([9.0, 9.0]))
+    assert len(pushed) == 5
+    np.testing.assert_array_equal(pushed[0], [9.0, 9.0])
+    np.testing.assert_array_equal(np.array(pushed[1:]), B[:4])  # the oldest entry is dropped
+
+
+def _records(K):
+    """K+1 MEMORY records by hand: position (j, 2j, -j), direction at angle 0.1 j in the X-Z plane, shift j/10."""
+    out = []
+    for j in range(K + 1):
+        a = 0.1 * j
+        out.append(np.array([j, 2.0 * j, -j, math.cos(a), 0.0, math.sin(a), 0.1 * j, 0.0, 0.0]))
+    return out
+
+
+def test_delay_buffer_reads_entries_and_interpolates_by_hand():
+    db = DelayBuffer(MEMORY, 3.0, 0.001, unit=("ex_E", "ez_E"))
+    recs = [ca.DM(r) for r in _records(db.K)]
+    # on an entry: that entry, bit for bit (no renormalisation)
+    for j in range(db.K + 1):
+        np.testing.assert_array_equal(np.array(db.read(recs, float(j))).ravel(), _records(db.K)[j])
+    # lag 1.25: 0.75 r1 + 0.25 r2, direction renormalised; by hand:
+    m = np.array(db.read(recs, 1.25)).ravel()
+    np.testing.assert_allclose(m[:3], [1.25, 2.5, -1.25], rtol=0, atol=1e-15)
+    e = 0.75 * np.array([math.cos(0.1), 0, math.sin(0.1)]) + 0.25 * np.array([math.cos(0.2), 0, math.sin(0.2)])
+    np.testing.assert_allclose(m[3:6], e / np.linalg.norm(e), rtol=0, atol=1e-15)
+    # the chord is shorter than the arc: unnormalised it would be 1 - 0.75 * 0.25 * 0.1^2 / 2 long
+    assert np.linalg.norm(e) == pytest.approx(1 - 0.75 * 0.25 * 0.01 / 2, abs=1e-6)
+    assert math.atan2(m[5], m[3]) == pytest.approx(0.125, abs=1e-3)  # between the two angles, nearer 0.1
+    np.testing.assert_allclose(m[6:], [0.125, 0.0, 0.0], rtol=0, atol=1e-16)
+    with pytest.raises(ValueError, match="lag 4.5 outside"):
+        db.read(recs, 4.5)
+
+
+def test_delay_buffer_read_at_a_run_time_lag_equals_the_constant_lag():
+    """A symbolic lag (hat weights over every entry) gives the build-time interpolation to round-off."""
+    db = DelayBuffer(MEMORY, 3.0, 0.001, unit=("ex_E", "ez_E"))
+    recs = [ca.DM(r) for r in _records(db.K)]
+    lag = ca.SX.sym("lag")
+    f = ca.Function("read", [lag], [db.read(recs, lag)])
+    for L in (0.0, 0.3, 1.0, 1.25, 2.999, 4.0):
+        np.testing.assert_allclose(np.array(f(L)).ravel(), np.array(db.read(recs, L)).ravel(), rtol=0, atol=1e-15)
+
+
+def test_closed_loop_refuses_a_control_step_longer_than_the_delay(model):
+    with pytest.raises(ValueError, match="exceeds the cavity delay tau"):
+        ClosedLoop(model, load_scenario(dt=0.03))
+
+
 # =================================================================== paths agree
 @needs_cc
 def test_ipopt_reference_and_compiled_fast_path_agree(run):
@@ -305,6 +375,17 @@ def test_disturbance_expressions():
         disturbance_expr("gust", t)
     with pytest.raises(ValueError, match="units"):
         disturbance_expr("paper", t, "newton")
+
+
+def test_one_disturbance_registry_for_the_scenario_and_the_loop():
+    assert DISTURBANCES == tuple(REGISTRY) == scenario_mod.DISTURBANCES
+    assert set(DISTURBANCES) == {"none", "paper", "dq1"}
+    for kind in DISTURBANCES:
+        assert Scenario(disturbance=kind).disturbance == kind
+        assert REGISTRY[kind].doc
+        disturbance_expr(kind, ca.SX.sym("t"))
+    with pytest.raises(ValueError, match="disturbance must be one of"):
+        Scenario(disturbance="gust")
 
 
 DIST = dict(yaw_rate=30 * DEG, duration=15.0, disturbance="paper")
@@ -490,3 +571,89 @@ def test_log_layout_is_consistent():
     assert len(set(LOG.names)) == LOG.size
     for k in ("D_q_hat", "D_w_hat", "D_q", "D_w", "planing_force", "h_p", "alloc_ok", "alloc_residual"):
         assert k in LOG.names
+    assert LOG.names[LOG.span("alloc")] == ("alloc_stationarity", "alloc_residual", "alloc_ok")
+    assert LOG.units[LOG.index("D_q")] == "rad/s^2" and LOG.units[LOG.index("mass")] == "kg"
+
+
+# =================================================================== the closed loop's composites
+SECTION43 = str(Path(__file__).resolve().parent.parent / "models" / "paths" / "section43.toml")
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(controller="smc"), dict(controller="pid"),
+                                dict(guidance="los", path_file=SECTION43)])
+def test_closed_loop_state_blocks(model, kw):
+    cl = ClosedLoop(model, load_scenario(**kw))
+    L = cl.layout
+    assert L.block_names == ("plant", "applied", "controller", "guidance", "buffer", "alloc")
+    assert L.size == 12 + 6 + cl.ctrl.state_layout.size + cl.guidance.state_layout.size + 9 * (cl.K + 1) + 3
+    xc = cl.initial_state(yaw_rate=0.1)
+    B = L.split(xc)
+    assert B["alloc"].tolist() == [0.0, 0.0, 1.0]
+    np.testing.assert_array_equal(B["controller"], cl.ctrl.initial_state())
+    np.testing.assert_array_equal(B["buffer"], cl.buffer(xc))
+    if cl.guidance.kind == "yaw_rate":
+        assert B["guidance"].tolist() == [0.1]
+    else:
+        assert B["guidance"].tolist() == [0.0, 0.0, 0.0]  # filter at rest on the initial heading, segment 0
+    # the kept rows are every block but the buffer, and the views read them by name
+    kept = xc[cl.keep_rows][None, :]
+    assert cl.kept.size == L.size - 9 * (cl.K + 1)
+    np.testing.assert_array_equal(cl.plant(kept)[0], B["plant"])
+    np.testing.assert_array_equal(cl.deflections(kept)[0], B["applied"])
+    np.testing.assert_array_equal(cl.adaptive(kept)[0], B["controller"])
+    assert cl.pre.size_out("aux") == (cl.aux.size, 1)
+    assert cl.post.size_out("log") == (LOG.size, 1) and cl.post.size_out("xc_next") == (L.size, 1)
+
+
+# =================================================================== bit-identity with the code before
+def _reference_script():
+    path = Path(__file__).resolve().parent / "regression" / "make_closed_loop_npz.py"
+    spec = importlib.util.spec_from_file_location("make_closed_loop_npz", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+REF = _reference_script()
+REF_RUNS = [pytest.param(name, path, marks=[needs_cc] if path == "fast" else [])
+            for name, (_, paths) in REF.scenarios().items() for path in paths]
+
+
+@pytest.mark.parametrize("name, path", REF_RUNS)
+def test_trajectories_equal_those_before_the_restructuring(model, build_dir, name, path):
+    """The runs of tests/regression/make_closed_loop_npz.py, made from main's code before the
+    closed loop was rebuilt from named blocks (see the file's note). Measured: equal bit for bit
+    on the machine that made them; the tolerance only allows for another CPU's libm."""
+    ref = np.load(REF.OUT)
+    sc, _ = REF.scenarios()[name]
+    res = REF.run(model, sc, path, build_dir)
+    assert res.stopped == ""
+    for k in ("x", "delta", "adaptive", "log"):
+        want, got = ref[f"{name}_{path}_{k}"], getattr(res, k)
+        assert got.shape == want.shape, k
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=f"{name} {path} {k}")
+
+
+# =================================================================== one loop, many runs
+def test_run_time_fields_do_not_change_the_compiled_loop(model):
+    """Two loops built from scenarios differing in every RUNTIME field are the same functions."""
+    a = load_scenario(duration=1.0)
+    b = a.with_(duration=3.0, yaw_rate=0.3, noise_q=0.01, seed=9, source="elsewhere")
+    assert {k for k in RUNTIME if getattr(a, k) != getattr(b, k)} == set(RUNTIME)
+    assert a.loop_shape() == b.loop_shape()
+    la, lb = ClosedLoop(model, a), ClosedLoop(model, b)
+    for fn in ("pre", "post", "h_p_fn"):
+        assert getattr(la, fn).serialize() == getattr(lb, fn).serialize(), fn
+    la.check_fits(b)
+
+
+def test_a_loop_of_another_shape_is_refused_naming_the_field(model):
+    sc = load_scenario(duration=0.01)
+    cl = ClosedLoop(model, sc)
+    with pytest.raises(ValueError, match=r"differs in \['controller', 'dt'\]"):
+        simulate(model, sc.with_(controller="smc", dt=0.0005), path="fast-vm", closed_loop=cl)
+    with pytest.raises(ValueError, match=r"differs in \['roll_kp'\]"):
+        cl.check_fits(sc.with_(roll_kp=41.0))
+    res = simulate(model, sc.with_(seed=4, noise_q=0.001, yaw_rate=0.2), path="fast-vm", closed_loop=cl,
+                   runner=FastRunner(cl, chunk=10, compiled=False))
+    assert res.stopped == "" and len(res.log) == 10

@@ -227,7 +227,8 @@ def _run_ipopt(cl: ClosedLoop, xc0, times, noise, progress=None):
     for k, (t, nz) in enumerate(zip(times, noise)):
         P, aux = cl.pre(xc, t, nz)
         P = np.array(P).ravel()
-        r = alloc.solve(P[:12], P[12:16], P[16:22], roll_d=P[22])
+        x, tau_d, delta_prev, roll_d = alloc.problem.split(P)
+        r = alloc.solve(x, tau_d, delta_prev, roll_d=roll_d)
         solver_ok = r.status in ("converged", "unreachable")
         diag = [0.0 if solver_ok else 1.0,
                 float(np.max(np.abs(r.residual) / scales)) if np.all(np.isfinite(r.residual)) else float("nan"),
@@ -297,12 +298,7 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     """Simulate one scenario. See the module docstring for ``path``."""
     cl = closed_loop or ClosedLoop(model, scenario)
     if closed_loop is not None:
-        compiled_in = ("controller", "smc", "rbf", "pid", "dt", "substeps", "guidance", "path_file", "lookahead",
-                       "filter_omega", "filter_zeta", "disturbance", "disturbance_units", "roll_feedback",
-                       "roll_kp", "roll_kphi")
-        diff = [k for k in compiled_in if getattr(closed_loop.scenario, k) != getattr(scenario, k)]
-        if diff:
-            raise ValueError(f"the closed loop was built for another scenario (differs in {diff})")
+        closed_loop.check_fits(scenario)
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
     noise = _noise(scenario, n)
