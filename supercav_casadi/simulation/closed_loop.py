@@ -142,7 +142,7 @@ class ClosedLoop:
         zl, gl = self.ctrl.state_layout, self.guidance.state_layout
         self.layout = Composite("xc", plant=STATE, applied=APPLIED, controller=zl, guidance=gl,
                                 buffer=self.delay.block, alloc=ALLOC_DIAG)
-        self.kept = self.layout.select("plant", "applied", "controller", "guidance", "alloc")
+        self.kept = self.layout.select("plant", "applied", "controller", "guidance", "alloc", name="xc_kept")
         self.aux = Composite("aux", controller=zl, guidance=gl, desired=DESIRED, estimate=ESTIMATE,
                              surfaces=SURFACES, reference=REFERENCE)
         self.nz = zl.size
