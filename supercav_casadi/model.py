@@ -25,17 +25,27 @@ Functions (inputs and outputs named; layouts in :mod:`supercav_casadi.layout`):
     ``tau = (F_h, M_h, F_L, M_L)`` = (F_z, M_y, F_y, M_z) of cavitator + fins
     (eq. 58), and their roll moment M_x (eq. 59). Independent of the memory
     and of time.
+
+Free parameters: ``VehicleModel.build(params, free=("sigma", "m0"))`` makes
+the named parameters the entries of a run-time input ``theta`` (layout
+``model.theta``, :mod:`supercav_casadi.theta`), appended as the LAST input of
+every function above, e.g. ``dynamics(x, delta, memory, t, dist, theta)``.
+Pass it always (a named call without ``theta`` would evaluate at theta = 0);
+``model.theta_nominal`` holds the parameter file's values. With ``free=()``
+(the default) the functions have exactly the inputs listed above.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-from .layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE
+from .layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Layout
 from .params import VehicleParams, load_params
+from .theta import EMPTY_THETA, nominal_theta, symbolic_params, theta_layout
 from .physics import cavity as cav
 from .physics.cavitator import cavitator_force
 from .physics.fins import fin_efficiencies, fin_forces, fin_radius
@@ -102,6 +112,7 @@ FORCE_OUTPUTS = (
     ("planing_magnitude", "|F_p| [N]"),
     ("mass", "m(t) [kg]"),
 )
+_FORCE_INDEX = {n: i for i, (n, _) in enumerate(FORCE_OUTPUTS)}
 
 
 def model_validity(p: VehicleParams) -> None:
@@ -139,7 +150,13 @@ class VehicleModel:
     Attributes
     ----------
     params : VehicleParams
-    dynamics, forces, cavity_record, steady_memory, actuators : ca.Function
+        The nominal (numeric) parameters.
+    dynamics, forces, cavity_record, steady_memory, actuators, past_memory : ca.Function
+    theta : Layout
+        Layout of the free parameters (empty for the nominal model); when not
+        empty every function above takes ``theta`` as its last input.
+    theta_nominal : np.ndarray
+        theta at the parameter file's values.
     """
 
     params: VehicleParams
@@ -150,46 +167,85 @@ class VehicleModel:
     steady_memory: ca.Function
     actuators: ca.Function
     past_memory: ca.Function
+    theta: Layout = EMPTY_THETA
+    theta_nominal: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
-    def from_file(cls, path: str | Path | None = None, effects: Effects | None = None) -> "VehicleModel":
+    def from_file(
+        cls, path: str | Path | None = None, effects: Effects | None = None, free=()
+    ) -> "VehicleModel":
         """Load a parameter file (default ``models/yang2023.toml``) and build."""
-        return cls.build(load_params(path), effects)
+        return cls.build(load_params(path), effects, free)
 
     @classmethod
-    def build(cls, p: VehicleParams, effects: Effects | None = None) -> "VehicleModel":
-        """Build the symbolic model once from parameters."""
+    def build(cls, p: VehicleParams, effects: Effects | None = None, free=()) -> "VehicleModel":
+        """Build the symbolic model once from parameters.
+
+        Parameters
+        ----------
+        p : VehicleParams
+        effects : Effects, optional
+        free : sequence of str
+            Names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` to make
+            run-time inputs (``theta``, in this order). Empty: the nominal model.
+        """
         effects = effects or Effects()
         model_validity(p)
+        layout = theta_layout(free)
+        theta = layout.sym()
+        # symbols in place of the free fields; the fixed ones stay floats (same graph as before)
+        ps = symbolic_params(p, layout, ca.vertsplit(theta)) if layout.size else p
         x = STATE.sym()
         delta = DEFLECTIONS.sym()
         memory = MEMORY.sym()
         t = ca.SX.sym("t")
         dist = DISTURBANCE.sym()
 
-        outs = _assemble(x, delta, memory, t, p, effects)
-        xdot = _state_derivative(x, outs, dist, p)
+        def fn(name, ins, outs, in_names, out_names):
+            if layout.size:
+                ins, in_names = [*ins, theta], [*in_names, "theta"]
+            return ca.Function(name, ins, outs, in_names, out_names)
 
-        dynamics = ca.Function(
-            "dynamics", [x, delta, memory, t, dist], [xdot], ["x", "delta", "memory", "t", "dist"], ["xdot"]
-        )
+        outs = _assemble(x, delta, memory, t, ps, effects)
+        xdot = _state_derivative(x, outs, dist, ps)
+
+        dynamics = fn("dynamics", [x, delta, memory, t, dist], [xdot], ["x", "delta", "memory", "t", "dist"], ["xdot"])
         names = [n for n, _ in FORCE_OUTPUTS]
-        forces = ca.Function(
-            "forces", [x, delta, memory, t], [outs[n] for n in names], ["x", "delta", "memory", "t"], names
-        )
+        forces = fn("forces", [x, delta, memory, t], [outs[n] for n in names], ["x", "delta", "memory", "t"], names)
         S, D, R, pos, v_b, om = _parts(x, delta)
-        rec = cavity_record(pos, R, v_b, om, D["delta_psi"], D["delta_theta"], p)
-        cavity_record_f = ca.Function("cavity_record", [x, delta], [rec], ["x", "delta"], ["memory"])
-        steady = steady_record(pos, R, v_b, om, D["delta_psi"], D["delta_theta"], p)
-        steady_f = ca.Function("steady_memory", [x, delta], [steady], ["x", "delta"], ["memory"])
+        rec = cavity_record(pos, R, v_b, om, D["delta_psi"], D["delta_theta"], ps)
+        cavity_record_f = fn("cavity_record", [x, delta], [rec], ["x", "delta"], ["memory"])
+        steady = steady_record(pos, R, v_b, om, D["delta_psi"], D["delta_theta"], ps)
+        steady_f = fn("steady_memory", [x, delta], [steady], ["x", "delta"], ["memory"])
         lag = ca.SX.sym("lag")
-        past = steady_record(pos, R, v_b, om, D["delta_psi"], D["delta_theta"], p, delay=lag)
-        past_f = ca.Function("past_memory", [x, delta, lag], [past], ["x", "delta", "lag"], ["memory"])
+        past = steady_record(pos, R, v_b, om, D["delta_psi"], D["delta_theta"], ps, delay=lag)
+        past_f = fn("past_memory", [x, delta, lag], [past], ["x", "delta", "lag"], ["memory"])
         F_act = outs["F_cavitator"] + outs["F_fins"]
         M_act = outs["M_cavitator"] + outs["M_fins"]
         tau = ca.vertcat(F_act[2], M_act[1], F_act[1], M_act[2])
-        actuators = ca.Function("actuators", [x, delta], [tau, M_act[0]], ["x", "delta"], ["tau", "roll"])
-        return cls(p, effects, dynamics, forces, cavity_record_f, steady_f, actuators, past_f)
+        actuators = fn("actuators", [x, delta], [tau, M_act[0]], ["x", "delta"], ["tau", "roll"])
+        return cls(p, effects, dynamics, forces, cavity_record_f, steady_f, actuators, past_f,
+                   layout, nominal_theta(p, layout))
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        """Names of the free parameters (entries of theta)."""
+        return self.theta.names
+
+    def theta_args(self, theta=None) -> tuple:
+        """``()`` for the nominal model, else ``(theta,)`` (default: nominal) to append to a call."""
+        if not self.theta.size:
+            if theta is not None and np.size(theta):
+                raise ValueError("this model has no free parameters; build it with free=(...) to pass theta")
+            return ()
+        return (self.theta_nominal if theta is None else theta,)
+
+    def theta_of(self, **values) -> np.ndarray:
+        """theta with some entries changed from nominal, by name."""
+        th = self.theta_nominal.copy()
+        for k, v in values.items():
+            th[self.theta.index(k)] = float(v)
+        return th
 
     def transom_clearance_straight_sway(self, w: float) -> float:
         """Transom clearance [m] in steady straight flight with sway velocity w [m/s].
@@ -198,8 +254,9 @@ class VehicleModel:
         """
         x = STATE.pack(u=self.params.V, w=w)
         d = DEFLECTIONS.pack()
-        f = self.forces(x=x, delta=d, memory=self.steady_memory(x, d), t=0.0)
-        return float(f["transom_clearance"])
+        th = self.theta_args()
+        f = self.forces(x, d, self.steady_memory(x, d, *th), 0.0, *th)
+        return float(f[_FORCE_INDEX["transom_clearance"]])
 
     def planing_onset_sway(self, tol: float = 1e-9) -> float:
         """Sway velocity [m/s] at which planing starts in steady straight flight.
@@ -225,8 +282,9 @@ class VehicleModel:
         J_xx, J_yy, J_zz = inertia(p)
         x0 = STATE.pack(u=p.V)
         d0 = DEFLECTIONS.pack()
-        mem0 = self.steady_memory(x0, d0)
-        f = self.forces(x=x0, delta=d0, memory=mem0, t=0.0)
+        th = self.theta_args()
+        mem0 = self.steady_memory(x0, d0, *th)
+        f = dict(zip(self.forces.name_out(), self.forces(x0, d0, mem0, 0.0, *th)))
         return {
             "mass_kg": p.m0,
             "mass_rate_kg_s": p.mdot,

@@ -23,11 +23,10 @@ straight line through the cavitator along its velocity, measured along +Z_b:
 
 from __future__ import annotations
 
-import math
-
 import casadi as ca
 
 from ..params import VehicleParams
+from . import _num
 
 __all__ = [
     "drag_coefficient",
@@ -55,12 +54,12 @@ def correction_k(p: VehicleParams) -> float:
 
 def cavity_length(p: VehicleParams) -> float:
     """Cavity length ``L_c = (2 R_n/sigma) sqrt(C_x0 (1+sigma) ln(1/sigma))`` [m], eq. (4)."""
-    return 2.0 * p.R_n / p.sigma * math.sqrt(p.C_x0 * (1.0 + p.sigma) * math.log(1.0 / p.sigma))
+    return 2.0 * p.R_n / p.sigma * _num.sqrt(p.C_x0 * (1.0 + p.sigma) * _num.log(1.0 / p.sigma))
 
 
 def cavity_max_radius(p: VehicleParams) -> float:
     """Maximum cavity radius ``R_c = R_n sqrt(C_x/(k sigma))`` [m], eq. (5)."""
-    return p.R_n * math.sqrt(drag_coefficient(p) / (correction_k(p) * p.sigma))
+    return p.R_n * _num.sqrt(drag_coefficient(p) / (correction_k(p) * p.sigma))
 
 
 def cavity_radius(x, p: VehicleParams):
@@ -77,7 +76,7 @@ def cavity_radius(x, p: VehicleParams):
 
 
 def cavity_slope(x: float, p: VehicleParams) -> float:
-    """dR/dx [-] at a station x (float) behind the cavitator.
+    """dR/dx [-] at a station x (float) behind the cavitator (an expression if p holds symbols).
 
     Negative in the closing half (x > L_c/2). ``-V dR/dx`` is the contraction
     rate ``R_dot_c`` of eq. (9).
@@ -87,10 +86,10 @@ def cavity_slope(x: float, p: VehicleParams) -> float:
     a = 1.0 - (p.R_n / R_c) ** 2
     e = 2.0 / p.eta
     s = 1.0 - 2.0 * x / L_c
-    xi = abs(s)
-    R = R_c * math.sqrt(1.0 - a * xi**e)
+    xi = ca.fabs(s) if _num.is_symbolic(s) else abs(s)
+    R = R_c * _num.sqrt(1.0 - a * xi**e)
     # d(xi)/dx = -2/L_c * sign(s)
-    dxi = -2.0 / L_c * math.copysign(1.0, s)
+    dxi = -2.0 / L_c * _num.sign(s)
     return R_c**2 * (-a * e * xi ** (e - 1.0) * dxi) / (2.0 * R)
 
 

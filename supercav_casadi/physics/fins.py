@@ -34,6 +34,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..params import VehicleParams
+from . import _num
 from .cavity import cavity_radius, drag_coefficient
 
 __all__ = ["fin_radius", "fin_efficiencies", "fin_forces", "FIN_NAMES"]
@@ -43,7 +44,7 @@ FIN_NAMES = ("r1", "r2", "e3", "e4")
 
 def fin_radius(p: VehicleParams) -> float:
     """Cavity radius R_cf at the fin station [m] (x = x_c - x_f behind the cavitator)."""
-    return float(cavity_radius(p.x_c - p.x_f, p))
+    return _num.value(cavity_radius(p.x_c - p.x_f, p))
 
 
 def _clip01(x):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..params import VehicleParams
+from . import _num
 from .planing import planing_clearance
 from .cavity import cavity_radius
 
@@ -37,7 +38,7 @@ def _f_of_u(u):
 def wetted_area(h_p, alpha_p, p: VehicleParams):
     """Wetted area S_w [m^2] and wetted length l_p [m]."""
     gap = planing_clearance(p)
-    R_cp = float(cavity_radius(p.L_b, p))
+    R_cp = _num.value(cavity_radius(p.L_b, p))
     l_max = 2.0 / 3.0 * p.L_b
     alpha = ca.fmax(alpha_p, 0.0)
     h = ca.fmax(h_p, 0.0)

@@ -35,6 +35,7 @@ import math
 import casadi as ca
 
 from ..params import VehicleParams
+from . import _num
 from .cavity import cavity_radius, cavity_slope
 
 __all__ = ["transom_geometry", "planing_force", "planing_clearance"]
@@ -44,7 +45,7 @@ _EPS_NORM = 1e-9  # [m] keeps |d_perp| and its derivative finite at d_perp = 0
 
 def planing_clearance(p: VehicleParams) -> float:
     """Radial gap ``R_cp - R_b`` [m] between transom and a coaxial section."""
-    return float(cavity_radius(p.L_b, p)) - p.R_b
+    return _num.value(cavity_radius(p.L_b, p)) - p.R_b
 
 
 def transom_geometry(pos_E, R_bE, memory, p: VehicleParams):
@@ -68,7 +69,7 @@ def transom_geometry(pos_E, R_bE, memory, p: VehicleParams):
     h_p = ca.fmax(delta - gap, 0.0)
     x_axis_E = R_bE[:, 0]
     s_body = ca.fmin(ca.fmax(-ca.dot(x_axis_E, n_E), -0.999), 0.999)
-    wall = math.atan(-cavity_slope(p.L_b, p))
+    wall = _num.atan(-cavity_slope(p.L_b, p))
     alpha_p = ca.asin(s_body) + wall
     return {"delta": delta, "n_E": n_E, "h_p": h_p, "alpha_p": alpha_p, "clearance": gap - delta}
 

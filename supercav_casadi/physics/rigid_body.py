@@ -64,7 +64,7 @@ def rigid_body_rates(R_bE, phi, theta, v_b, omega_b, F_b, M_b, m, p: VehiclePara
     ``F_b`` includes the thrust. ``accel``/``ang_accel`` (3x1) are added to
     v_dot/omega_dot (disturbances, eqs. 42-43).
     """
-    J = ca.DM(inertia(p))
+    J = ca.vertcat(*inertia(p))
     v_dot = (F_b - _km(p) * p.mdot * v_b) / m - ca.cross(omega_b, v_b)
     omega_dot = (M_b - ca.cross(omega_b, J * omega_b)) / J
     if accel is not None:

@@ -1,0 +1,200 @@
+"""Free parameters: the run-time input ``theta`` of a parametric model.
+
+``VehicleModel.build(params, free=("sigma", "delta_r_max"))`` turns the named
+parameters into the entries of one symbolic vector ``theta`` (a
+:class:`~supercav_casadi.layout.Layout` named ``"theta"``, entries in the
+order given), appended as the last input of every named model function. One
+built (or compiled, or generated) function then serves every value of those
+parameters. The nominal model (``free=()``) has no ``theta`` input and is
+bit-identical to a model built without this module.
+
+Every parameter that may be free is declared once in :data:`FREE_PARAMETERS`
+with its unit, what it is and where it enters:
+
+* ``model``: an input of the model functions (mass, cavity, drag);
+* ``bounds``: a deflection limit, i.e. a bound of the allocation and trim
+  NLPs (a run-time bound ``lbx/ubx``; the model functions carry the entry but
+  do not depend on it);
+* ``scenario``: a closed-loop quantity (disturbance amplitude, sensor noise),
+  declared here so that one ``theta`` layout covers a whole study; the model
+  functions carry the entry and ignore it, the closed loop reads it.
+
+Derived quantities follow the free parameters exactly as they follow the
+parameter file (docs/model.md, "Free parameters"): ``m0`` free scales the body
+density (``rho_b = rho_b,nom m0/m0,nom``, Table 1's uniform body) and with it
+the inertias, J proportional to m0; ``sigma`` and ``C_x0`` free make
+``C_x``, ``k``, ``L_c``, ``R_c``, the section radii at fins and transom, the
+wall angle of eq. (9) and the cavity-shift coefficients of eq. (7)
+expressions of theta. The cavity-memory delay ``tau = L_b/V`` depends on
+neither (the transom is L_b behind the cavitator), so a free sigma leaves the
+delay buffer's length unchanged. The speed ``V`` is not a free parameter: it
+sets ``tau`` and hence the buffer length of the closed loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import casadi as ca
+import numpy as np
+
+from .layout import Layout
+from .params import VehicleParams
+
+__all__ = ["FreeParameter", "FREE_PARAMETERS", "theta_layout", "EMPTY_THETA", "symbolic_params",
+           "nominal_theta", "params_with", "check_theta"]
+
+
+@dataclass(frozen=True)
+class FreeParameter:
+    """One parameter that may be made a run-time input.
+
+    Attributes
+    ----------
+    name : str
+        Entry name in theta.
+    unit : str
+        SI unit of the entry (radians for limits).
+    doc : str
+        What it is.
+    where : str
+        ``"model"``, ``"bounds"`` or ``"scenario"`` (see the module docstring).
+    fields : tuple of str
+        The :class:`VehicleParams` fields it sets (empty for scenario entries).
+    """
+
+    name: str
+    unit: str
+    doc: str
+    where: str
+    fields: tuple[str, ...] = ()
+
+
+FREE_PARAMETERS: dict[str, FreeParameter] = {f.name: f for f in (
+    FreeParameter("m0", "kg", "initial mass; scales rho_b and the inertias (J proportional to m0)", "model",
+                  ("m0", "rho_b")),
+    FreeParameter("sigma", "1", "cavitation number: C_x, L_c, R_c, R(x), eq. (7) coefficients", "model",
+                  ("sigma",)),
+    FreeParameter("C_x0", "1", "cavitator drag coefficient at sigma = 0: C_x, L_c, R_c, eq. (7) term 3",
+                  "model", ("C_x0",)),
+    FreeParameter("delta_psi_max", "rad", "cavitator yaw deflection limit (NLP bound)", "bounds",
+                  ("delta_psi_max",)),
+    FreeParameter("delta_theta_max", "rad", "cavitator pitch deflection limit (NLP bound)", "bounds",
+                  ("delta_theta_max",)),
+    FreeParameter("delta_r_max", "rad", "rudder deflection limit, both rudders (NLP bound)", "bounds",
+                  ("delta_r_max",)),
+    FreeParameter("delta_e_max", "rad", "elevator deflection limit, both elevators (NLP bound)", "bounds",
+                  ("delta_e_max",)),
+    FreeParameter("delta_f_max", "rad", "all four fin limits together (rudders and elevators; NLP bound)",
+                  "bounds", ("delta_r_max", "delta_e_max")),
+    FreeParameter("dist_amplitude", "1", "disturbance amplitude factor (1 = the scenario's), closed loop only",
+                  "scenario"),
+    FreeParameter("noise_q", "rad/s", "std of the yaw-rate sensor noise, closed loop only", "scenario"),
+)}
+
+EMPTY_THETA = Layout("theta", (), (), ())
+
+
+def theta_layout(free) -> Layout:
+    """The theta layout of the free parameters ``free`` (names, in that order).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, a repeated one, or two names that set the same
+        parameter (``delta_f_max`` with ``delta_r_max`` or ``delta_e_max``).
+    """
+    if isinstance(free, str):
+        free = (free,)
+    names = tuple(free)
+    unknown = [n for n in names if n not in FREE_PARAMETERS]
+    if unknown:
+        raise ValueError(f"unknown free parameter(s) {unknown}; allowed: {sorted(FREE_PARAMETERS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"free parameters repeated: {list(names)}")
+    seen: dict[str, str] = {}
+    for n in names:
+        for f in FREE_PARAMETERS[n].fields:
+            if f in seen:
+                raise ValueError(f"free parameters {seen[f]!r} and {n!r} both set {f}; choose one")
+            seen[f] = n
+    return Layout(
+        "theta", names, tuple(FREE_PARAMETERS[n].unit for n in names), tuple(FREE_PARAMETERS[n].doc for n in names)
+    )
+
+
+def nominal_theta(p: VehicleParams, layout: Layout, scenario_defaults: dict | None = None) -> np.ndarray:
+    """theta at the values of the parameter file (scenario entries: 1 and 0 unless given)."""
+    defaults = {"dist_amplitude": 1.0, "noise_q": 0.0, **(scenario_defaults or {})}
+    out = np.zeros(layout.size)
+    for i, n in enumerate(layout.names):
+        fp = FREE_PARAMETERS[n]
+        out[i] = getattr(p, fp.fields[0]) if fp.fields else float(defaults[n])
+    return out
+
+
+def check_theta(layout: Layout, theta) -> np.ndarray:
+    """theta as a float vector of the layout's size; refuse NaN/inf, wrong size, impossible values."""
+    th = np.asarray(theta, dtype=float).ravel()
+    if th.size != layout.size:
+        raise ValueError(f"theta has {th.size} entries, the layout {layout.names} has {layout.size}")
+    for n, v in zip(layout.names, th):
+        if not math.isfinite(v):
+            raise ValueError(f"theta[{n}] = {v} must be finite")
+        if FREE_PARAMETERS[n].where == "bounds" and not 0.0 < v < math.pi / 2:
+            raise ValueError(f"theta[{n}] = {v} rad must lie in (0, pi/2)")
+        if n in ("m0", "C_x0", "dist_amplitude") and not v > 0.0:
+            raise ValueError(f"theta[{n}] = {v} must be > 0")
+        if n == "sigma" and not 0.0 < v < 1.0:
+            raise ValueError(f"theta[{n}] = {v} must lie in (0, 1)")
+        if n == "noise_q" and v < 0.0:
+            raise ValueError(f"theta[{n}] = {v} must be >= 0")
+    return th
+
+
+def symbolic_params(p: VehicleParams, layout: Layout, theta) -> VehicleParams:
+    """A copy of ``p`` whose free fields are entries of ``theta`` (a symbol or numbers).
+
+    Not validated (its fields may be symbols): the numeric model validity is
+    checked on the nominal ``p`` and, for numbers, by :func:`params_with`.
+    """
+    data = {f.name: getattr(p, f.name) for f in fields(p)}
+    for i, n in enumerate(layout.names):
+        fp = FREE_PARAMETERS[n]
+        th = theta[i]
+        if n == "m0":
+            # Table 1's uniform body: a heavier vehicle of the same shape is denser
+            data["m0"] = th
+            data["rho_b"] = p.rho_b * (th / p.m0)
+        else:
+            for f in fp.fields:
+                data[f] = th
+    return VehicleParams(**data)
+
+
+def params_with(p: VehicleParams, **values) -> VehicleParams:
+    """Numeric parameters with free-parameter values changed (validated), the
+    same mapping as :func:`symbolic_params`: used to rebuild a model for a check.
+
+    >>> params_with(p, sigma=0.031, delta_r_max=math.radians(30))
+    """
+    changes: dict[str, float] = {}
+    for n, v in values.items():
+        if n not in FREE_PARAMETERS:
+            raise ValueError(f"unknown free parameter {n!r}; allowed: {sorted(FREE_PARAMETERS)}")
+        fp = FREE_PARAMETERS[n]
+        if fp.where == "scenario":
+            raise ValueError(f"{n!r} is a closed-loop (scenario) quantity, not a vehicle parameter")
+        if n == "m0":
+            changes["m0"] = float(v)
+            changes["rho_b"] = p.rho_b * (float(v) / p.m0)
+        else:
+            for f in fp.fields:
+                changes[f] = float(v)
+    return p.replace(**changes)
+
+
+def theta_sym(layout: Layout):
+    """The SX symbol of a layout (size 0 for the empty layout)."""
+    return ca.SX.sym("theta", layout.size)
