@@ -24,6 +24,15 @@ The parameter vector of the NLP is
 ``P = [x (12), tau_d (4), delta_prev (6), M_x,d (1)]``. ``M_x,d = 0`` is the
 paper's roll equality (59); the closed loop may set it to a roll-damping
 moment (zero whenever roll angle and rate are zero, see docs/control.md).
+
+Free parameters: for a model built with ``free=(...)`` the parameter vector
+is ``P = [x, tau_d, delta_prev, M_x,d, theta]`` (theta last, layout
+``model.theta``), and the deflection limits in theta become run-time bounds:
+:attr:`AllocationProblem.bounds` gives ``(lbx, ubx)`` as a function of P, to
+pass to the solver at each call. The residual scales (F, M) stay fixed at the
+nominal parameters (a normalisation, not physics); the regularisation is
+normalised by the run-time limits. For the nominal model P, the bounds and
+every expression are exactly those above.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import numpy as np
 from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
+from ..theta import symbolic_params
 
 __all__ = ["TARGETS", "AllocationWeights", "AllocationProblem"]
 
@@ -92,11 +102,17 @@ class AllocationProblem:
     moment_scale : float
         M_scale of the roll equality [N m].
     lbx, ubx : np.ndarray
-        Deflection bounds [rad].
+        Deflection bounds [rad] at the nominal parameters.
+    lbx_P, ubx_P : ca.SX
+        The bounds as expressions of P (constants unless a limit is free).
+    bounds : ca.Function
+        ``(P) -> (lbx, ubx)``: the run-time bounds of the NLP.
     nlp : dict
         ``{"x", "p", "f", "g"}`` SX expressions for ``ca.nlpsol``.
     residuals : ca.Function
         ``(delta, P) -> (tau, residual, roll)``.
+    n_p : int
+        Size of P (23 without free parameters, 23 + theta size with).
     """
 
     n_p = STATE.size + TARGETS.size + DEFLECTIONS.size + 1
@@ -111,14 +127,25 @@ class AllocationProblem:
         self.scales = np.array([F, F * p.L_b, F, F * p.L_b])
         self.ubx = np.array(p.deflection_limits)
         self.lbx = -self.ubx
+        self.theta = model.theta
+        n_base = type(self).n_p
+        self.n_p = n_base + self.theta.size
 
         delta = DEFLECTIONS.sym()
         P = ca.SX.sym("P", self.n_p)
         x, tau_d, delta_prev, roll_d = self.split(P)
-        tau, roll = model.actuators(x, delta)
+        if self.theta.size:
+            theta = P[n_base:]
+            tau, roll = model.actuators(x, delta, theta)
+            ubx_P = ca.vertcat(*symbolic_params(p, self.theta, ca.vertsplit(theta)).deflection_limits)
+        else:
+            tau, roll = model.actuators(x, delta)
+            ubx_P = ca.DM(self.ubx)
+        self.ubx_P, self.lbx_P = ubx_P, -ubx_P
+        self.bounds = ca.Function("alloc_bounds", [P], [self.lbx_P, self.ubx_P], ["P"], ["lbx", "ubx"])
         res = (tau - tau_d) / ca.DM(self.scales)
         w = ca.DM(self.weights.w)
-        step = (delta - delta_prev) / ca.DM(self.ubx)
+        step = (delta - delta_prev) / ubx_P
         f = ca.dot(w * res, res) + self.weights.mu * ca.dot(step, step)
         g = (roll - roll_d) / self.moment_scale
         self.delta_sym, self.P_sym = delta, P
@@ -135,9 +162,19 @@ class AllocationProblem:
         n3 = n2 + DEFLECTIONS.size
         return P[:n1], P[n1:n2], P[n2:n3], P[n3]
 
-    def pack(self, x, tau_d, delta_prev, roll_d=0.0) -> np.ndarray:
-        """Parameter vector P from its parts (numeric)."""
-        return np.concatenate([np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]).astype(float)
+    def pack(self, x, tau_d, delta_prev, roll_d=0.0, theta=None) -> np.ndarray:
+        """Parameter vector P from its parts (numeric); ``theta`` defaults to nominal."""
+        parts = [np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]
+        if self.theta.size:
+            parts.append(np.ravel(self.model.theta_nominal if theta is None else theta))
+        elif theta is not None and np.size(theta):
+            raise ValueError("this allocation problem's model has no free parameters (build it with free=(...))")
+        return np.concatenate(parts).astype(float)
+
+    def bounds_at(self, P) -> tuple[np.ndarray, np.ndarray]:
+        """Numeric ``(lbx, ubx)`` [rad] for a parameter vector P."""
+        lb, ub = self.bounds(ca.DM(P))
+        return np.array(lb).ravel(), np.array(ub).ravel()
 
     def kkt_function(self) -> ca.Function:
         """``(delta, lam_g, lam_x, P) -> (stationarity, roll_violation, bound_violation)``.
@@ -148,7 +185,7 @@ class AllocationProblem:
         lam_g = ca.SX.sym("lam_g")
         lam_x = ca.SX.sym("lam_x", DEFLECTIONS.size)
         grad = ca.gradient(self.f, self.delta_sym) + ca.jacobian(self.g, self.delta_sym).T * lam_g + lam_x
-        bound = ca.fmax(ca.fmax(self.delta_sym - ca.DM(self.ubx), ca.DM(self.lbx) - self.delta_sym), 0)
+        bound = ca.fmax(ca.fmax(self.delta_sym - self.ubx_P, self.lbx_P - self.delta_sym), 0)
         return ca.Function(
             "alloc_kkt",
             [self.delta_sym, lam_g, lam_x, self.P_sym],

@@ -28,6 +28,7 @@ from ..layout import DEFLECTIONS, DISTURBANCE, STATE
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 from ..physics.rigid_body import inertia
+from ..theta import check_theta, symbolic_params
 
 __all__ = ["TrimResult", "TurnTrim", "MaxYawRateResult", "max_yaw_rate"]
 
@@ -98,10 +99,22 @@ class TurnTrim:
     Parameters
     ----------
     model : VehicleModel
+        With free parameters (``model.theta`` not empty) the NLPs take theta
+        as a parameter: every method accepts ``theta=`` (default: nominal) and
+        the deflection limits in theta are run-time bounds of the NLPs.
     t : float
         Time [s] at which the mass is taken (m(t) = m0 + mdot t).
     residual_tol : float
         Largest acceleration [m/s^2 or rad/s^2] accepted as zero.
+
+    Attributes
+    ----------
+    ubx : np.ndarray (6,)
+        Nominal deflection limits [rad] (:meth:`limits` gives them for a theta).
+    max_nlp : dict
+        The max-yaw-rate NLP ``{"x": (delta, Omega), "f", "g", "p": theta}``
+        and its bounds ``lbx``/``ubx`` as expressions of theta (for
+        :mod:`supercav_casadi.allocation.sensitivity`).
     """
 
     def __init__(self, model: VehicleModel, t: float = 0.0, residual_tol: float = 1e-8):
@@ -114,47 +127,81 @@ class TurnTrim:
         m = p.m0 + p.mdot * self.t
         J = inertia(p)
         # scale accelerations into force / moment units relative to the cavitator drag
+        # (a fixed normalisation at the nominal parameters, also for a free m0)
         self.eq_scale = np.array([m / F, m / F, J[0] / (F * p.L_b), J[1] / (F * p.L_b), J[2] / (F * p.L_b)])
+
+        self.layout = model.theta
+        theta = self.layout.sym()
+        th = (theta,) if self.layout.size else ()
+        if self.layout.size:
+            ubx_expr = ca.vertcat(*symbolic_params(p, self.layout, ca.vertsplit(theta)).deflection_limits)
+            self._limits_fn = ca.Function("trim_limits", [theta], [ubx_expr], ["theta"], ["ubx"])
+        else:
+            ubx_expr = ca.DM(self.ubx)
 
         delta = DEFLECTIONS.sym()
         Omega = ca.SX.sym("Omega")
         x = _turn_state(Omega, p)
-        mem = model.steady_memory(x, delta)
-        xdot = model.dynamics(x, delta, mem, self.t, ca.DM.zeros(DISTURBANCE.size))
+        mem = model.steady_memory(x, delta, *th)
+        xdot = model.dynamics(x, delta, mem, self.t, ca.DM.zeros(DISTURBANCE.size), *th)
         acc = ca.vertcat(*[xdot[i] for i in _ACC])
-        f_out = model.forces(x=x, delta=delta, memory=mem, t=self.t)
+        f_out = model.forces(x=x, delta=delta, memory=mem, t=self.t, **self._theta_kw(theta))
         clearance = f_out["transom_clearance"]
         g = ca.vertcat(acc * ca.DM(self.eq_scale), clearance / p.R_b)
-        self._g_fun = ca.Function("trim_g", [delta, Omega], [acc, clearance])
+        self._g_fun = ca.Function("trim_g", [delta, Omega, *th], [acc, clearance])
         ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-12, "constr_viol_tol": 1e-12, "max_iter": 500,
                  "bound_relax_factor": 0.0, "honor_original_bounds": "yes"}
         base = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
-        step = delta / ca.DM(self.ubx)
-        self.trim_solver = ca.nlpsol("trim", "ipopt", {"x": delta, "p": Omega, "f": ca.dot(step, step), "g": g}, base)
+        step = delta / ubx_expr
+        P_trim = ca.vertcat(Omega, theta) if self.layout.size else Omega
+        self.trim_solver = ca.nlpsol("trim", "ipopt", {"x": delta, "p": P_trim, "f": ca.dot(step, step), "g": g}, base)
         z = ca.vertcat(delta, Omega)
         scale_O = 1.0  # rad/s
-        self.max_solver = ca.nlpsol(
-            "max_yaw_rate", "ipopt",
-            {"x": z, "f": -Omega / scale_O + 1e-6 * ca.dot(step, step), "g": g}, base,
-        )
+        max_nlp = {"x": z, "f": -Omega / scale_O + 1e-6 * ca.dot(step, step), "g": g}
+        if self.layout.size:
+            max_nlp["p"] = theta
+        self.max_solver = ca.nlpsol("max_yaw_rate", "ipopt", max_nlp, base)
+        self.max_nlp = {**max_nlp, "p": theta, "lbx": ca.vertcat(-ubx_expr, 0.0),
+                        "ubx": ca.vertcat(ubx_expr, math.radians(180.0))}
         self.n_eq = 5
+
+    @staticmethod
+    def _theta_kw(theta) -> dict:
+        return {"theta": theta} if theta is not None and theta.numel() else {}
+
+    def _theta(self, theta):
+        """(theta vector, args to append to a call) for a numeric theta (default nominal)."""
+        if not self.layout.size:
+            if theta is not None and np.size(theta):
+                raise ValueError("this trim's model has no free parameters (build it with free=(...))")
+            return None, ()
+        th = self.model.theta_nominal if theta is None else check_theta(self.layout, theta)
+        return th, (th,)
+
+    def limits(self, theta=None) -> np.ndarray:
+        """Deflection limits [rad] (DEFLECTIONS order) at ``theta`` (default nominal)."""
+        th, _ = self._theta(theta)
+        return self.ubx if th is None else np.array(self._limits_fn(th)).ravel()
 
     def _bounds(self):
         lbg = np.r_[np.zeros(self.n_eq), 0.0]
         ubg = np.r_[np.zeros(self.n_eq), np.inf]
         return lbg, ubg
 
-    def evaluate(self, delta, Omega, status="evaluated", solver_ok=True) -> TrimResult:
+    def evaluate(self, delta, Omega, status="evaluated", solver_ok=True, theta=None) -> TrimResult:
         """Diagnostics of the deflections ``delta`` as a trim at yaw rate Omega."""
         p = self.model.params
+        th, targs = self._theta(theta)
+        ubx = self.limits(th)
         x = _turn_state(Omega, p)
-        mem = self.model.steady_memory(x, delta)
-        f = self.model.forces(x=x, delta=delta, memory=mem, t=self.t)
-        acc, clearance = (np.array(v).ravel() for v in self._g_fun(delta, Omega))
+        mem = self.model.steady_memory(x, delta, *targs)
+        kw = {"theta": th} if th is not None else {}
+        f = self.model.forces(x=x, delta=delta, memory=mem, t=self.t, **kw)
+        acc, clearance = (np.array(v).ravel() for v in self._g_fun(delta, Omega, *targs))
         resid = float(np.max(np.abs(acc)))
         clearance = float(clearance[0])
         planing = clearance < 0.0
-        in_bounds = bool(np.all(np.abs(delta) <= self.ubx + 1e-12))
+        in_bounds = bool(np.all(np.abs(delta) <= ubx + 1e-12))
         feasible = bool(solver_ok and resid <= self.residual_tol and not planing and in_bounds)
         return TrimResult(
             float(Omega), feasible, np.asarray(delta, float).ravel(), np.array(f["fin_efficiency"]).ravel(),
@@ -162,48 +209,57 @@ class TurnTrim:
             status, np.array(f["fin_offset"]).ravel(),
         )
 
-    def solve(self, Omega: float, delta_init=None) -> TrimResult:
-        """Trim at yaw rate ``Omega`` [rad/s]."""
+    def solve(self, Omega: float, delta_init=None, theta=None) -> TrimResult:
+        """Trim at yaw rate ``Omega`` [rad/s] (free parameters at ``theta``, default nominal)."""
+        th, _ = self._theta(theta)
+        ubx = self.limits(th)
         lbg, ubg = self._bounds()
-        x0 = np.zeros(6) if delta_init is None else np.clip(delta_init, -self.ubx, self.ubx)
-        sol = self.trim_solver(x0=x0, p=Omega, lbx=-self.ubx, ubx=self.ubx, lbg=lbg, ubg=ubg)
+        x0 = np.zeros(6) if delta_init is None else np.clip(delta_init, -ubx, ubx)
+        P = Omega if th is None else np.r_[Omega, th]
+        sol = self.trim_solver(x0=x0, p=P, lbx=-ubx, ubx=ubx, lbg=lbg, ubg=ubg)
         st = self.trim_solver.stats()["return_status"]
-        delta = np.clip(np.array(sol["x"]).ravel(), -self.ubx, self.ubx)
-        return self.evaluate(delta, Omega, st, st in _IPOPT_OK)
+        delta = np.clip(np.array(sol["x"]).ravel(), -ubx, ubx)
+        return self.evaluate(delta, Omega, st, st in _IPOPT_OK, th)
 
-    def bisect_max(self, hi: float = math.radians(90.0), tol: float = math.radians(0.01)) -> float:
+    def bisect_max(self, hi: float = math.radians(90.0), tol: float = math.radians(0.01), theta=None) -> float:
         """Largest feasible yaw rate [rad/s] by bisection on :meth:`solve`."""
         lo = 0.0
-        if not self.solve(0.0).feasible:
+        if not self.solve(0.0, theta=theta).feasible:
             return float("nan")
-        if self.solve(hi).feasible:
+        if self.solve(hi, theta=theta).feasible:
             return hi
         guess = None
         while hi - lo > tol:
             mid = 0.5 * (lo + hi)
-            r = self.solve(mid, guess)
+            r = self.solve(mid, guess, theta=theta)
             if r.feasible:
                 lo, guess = mid, r.delta
             else:
                 hi = mid
         return lo
 
-    def solve_max(self, Omega_init: float = math.radians(20.0)) -> "MaxYawRateResult":
+    def solve_max(self, Omega_init: float = math.radians(20.0), theta=None) -> "MaxYawRateResult":
         """Maximise the yaw rate over the trim set (NLP in delta and Omega)."""
+        th, _ = self._theta(theta)
+        ubx = self.limits(th)
         lbg, ubg = self._bounds()
-        start = self.solve(Omega_init)
+        start = self.solve(Omega_init, theta=th)
         z0 = np.r_[start.delta, Omega_init]
-        lbx = np.r_[-self.ubx, 0.0]
-        ubx = np.r_[self.ubx, math.radians(180.0)]
-        sol = self.max_solver(x0=z0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        lbx = np.r_[-ubx, 0.0]
+        ubx_z = np.r_[ubx, math.radians(180.0)]
+        kw = {} if th is None else {"p": th}
+        sol = self.max_solver(x0=z0, lbx=lbx, ubx=ubx_z, lbg=lbg, ubg=ubg, **kw)
         st = self.max_solver.stats()["return_status"]
         z = np.array(sol["x"]).ravel()
-        delta, Omega = np.clip(z[:6], -self.ubx, self.ubx), float(z[6])
-        trim = self.evaluate(delta, Omega, st, st in _IPOPT_OK)
-        binding = [n for n, d, u in zip(DEFLECTIONS.names, delta, self.ubx) if abs(d) >= u - 1e-7]
+        delta, Omega = np.clip(z[:6], -ubx, ubx), float(z[6])
+        trim = self.evaluate(delta, Omega, st, st in _IPOPT_OK, th)
+        binding = [n for n, d, u in zip(DEFLECTIONS.names, delta, ubx) if abs(d) >= u - 1e-7]
         if trim.transom_clearance <= 1e-7:
             binding.append("no_planing (transom clearance)")
-        return MaxYawRateResult(Omega, trim, binding, st)
+        res = MaxYawRateResult(Omega, trim, binding, st)
+        res.solution = {"x": z, "lam_x": np.array(sol["lam_x"]).ravel(), "lam_g": np.array(sol["lam_g"]).ravel(),
+                        "theta": th}
+        return res
 
 
 @dataclass
@@ -220,6 +276,9 @@ class MaxYawRateResult:
         Ipopt's return status.
     bisection : float
         Cross-check by bisection [rad/s] (NaN if not run).
+    solution : dict
+        The NLP's primal-dual solution ``x`` (delta, Omega), ``lam_x``,
+        ``lam_g`` and the ``theta`` it was solved at (None: nominal model).
     """
 
     yaw_rate: float
@@ -227,6 +286,7 @@ class MaxYawRateResult:
     binding: list
     status: str
     bisection: float = float("nan")
+    solution: dict = field(default_factory=dict, repr=False)
 
     def as_dict(self, V: float) -> dict:
         return {
@@ -241,10 +301,10 @@ class MaxYawRateResult:
         }
 
 
-def max_yaw_rate(model: VehicleModel, t: float = 0.0, check: bool = True) -> MaxYawRateResult:
+def max_yaw_rate(model: VehicleModel, t: float = 0.0, check: bool = True, theta=None) -> MaxYawRateResult:
     """Maximum steady yaw rate of a model; with ``check`` also by bisection."""
     tt = TurnTrim(model, t)
-    res = tt.solve_max()
+    res = tt.solve_max(theta=theta)
     if check:
-        res.bisection = tt.bisect_max()
+        res.bisection = tt.bisect_max(theta=theta)
     return res
