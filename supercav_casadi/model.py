@@ -45,7 +45,7 @@ import numpy as np
 
 from .layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Layout
 from .params import VehicleParams, load_params
-from .theta import EMPTY_THETA, nominal_theta, symbolic_params, theta_layout
+from .theta import EMPTY_THETA, check_theta, nominal_theta, symbolic_params, theta_layout
 from .physics import cavity as cav
 from .physics.cavitator import cavitator_force
 from .physics.fins import fin_efficiencies, fin_forces, fin_radius
@@ -238,7 +238,7 @@ class VehicleModel:
             if theta is not None and np.size(theta):
                 raise ValueError("this model has no free parameters; build it with free=(...) to pass theta")
             return ()
-        return (self.theta_nominal if theta is None else theta,)
+        return (self.theta_nominal if theta is None else check_theta(self.theta, theta),)
 
     def theta_of(self, **values) -> np.ndarray:
         """theta with some entries changed from nominal, by name."""
@@ -247,29 +247,30 @@ class VehicleModel:
             th[self.theta.index(k)] = float(v)
         return th
 
-    def transom_clearance_straight_sway(self, w: float) -> float:
+    def transom_clearance_straight_sway(self, w: float, theta=None) -> float:
         """Transom clearance [m] in steady straight flight with sway velocity w [m/s].
 
-        Zero deflections, steady cavity memory (:attr:`steady_memory`).
+        Zero deflections, steady cavity memory (:attr:`steady_memory`); free
+        parameters at ``theta`` (default nominal).
         """
         x = STATE.pack(u=self.params.V, w=w)
         d = DEFLECTIONS.pack()
-        th = self.theta_args()
+        th = self.theta_args(theta)
         f = self.forces(x, d, self.steady_memory(x, d, *th), 0.0, *th)
         return float(f[_FORCE_INDEX["transom_clearance"]])
 
-    def planing_onset_sway(self, tol: float = 1e-9) -> float:
+    def planing_onset_sway(self, tol: float = 1e-9, theta=None) -> float:
         """Sway velocity [m/s] at which planing starts in steady straight flight.
 
         Bisection on :meth:`transom_clearance_straight_sway` (monotone in w
         for w >= 0). The paper cites 1.64 m/s (Section 3.1, ref. [43]).
         """
         lo, hi = 0.0, 0.5 * self.params.V
-        if self.transom_clearance_straight_sway(hi) > 0.0:
+        if self.transom_clearance_straight_sway(hi, theta) > 0.0:
             raise ValueError("no planing onset below V/2: the cavity is wider than the model can represent")
         while hi - lo > tol:
             mid = 0.5 * (lo + hi)
-            if self.transom_clearance_straight_sway(mid) > 0.0:
+            if self.transom_clearance_straight_sway(mid, theta) > 0.0:
                 lo = mid
             else:
                 hi = mid
