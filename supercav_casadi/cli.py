@@ -299,6 +299,33 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_sensitivity(args) -> int:
+    from .allocation.sensitivity import SENSITIVITY_PARAMETERS, format_sensitivity_table, sensitivity_table
+    from .params import load_params
+
+    d = sensitivity_table(load_params(args.model), names=tuple(args.params or SENSITIVITY_PARAMETERS), fd=args.fd)
+    print(json.dumps(d, indent=2) if args.json else format_sensitivity_table(d))
+    return 0
+
+
+def _cmd_calibrate(args) -> int:
+    from .params import load_params
+    from .studies.calibrate import calibrate, from_shown, write_calibration
+
+    d = calibrate(load_params(args.model), args.param, args.target_yaw_rate,
+                  lo=from_shown(args.param, args.low), hi=from_shown(args.param, args.high))
+    if args.write:
+        d["written"] = str(write_calibration(d, args.write, base=args.model))
+    if args.json:
+        print(json.dumps(d, indent=2))
+    else:
+        print(f"{d['parameter']} = {d['value_shown']:.6f} {d['unit_shown']} gives a maximum steady yaw rate of "
+              f"{d['achieved_deg_s']:.6f} deg/s (target {d['target_deg_s']:g}; {d['iterations']} Newton/bisection "
+              f"iterations; +-{d['numerical_uncertainty_shown']:.1e} {d['unit_shown']}); binding: "
+              f"{', '.join(d['binding'])}" + (f"; wrote {d['written']}" if "written" in d else ""))
+    return 0
+
+
 def _sim_common(p):
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None, help="gains and settings (default models/scenarios/paper.toml)")
@@ -334,6 +361,21 @@ def build_parser() -> argparse.ArgumentParser:
     p_env.add_argument("--out", default="runs/envelope", metavar="DIR")
     _model_arg(p_env)
     p_env.set_defaults(func=_cmd_envelope)
+
+    p_sens = sub.add_parser("sensitivity", help="exact d(max yaw rate)/d(parameter): which parameter limits the turn")
+    p_sens.add_argument("--params", nargs="+", default=None, metavar="NAME", help="default: all vehicle parameters")
+    p_sens.add_argument("--fd", action="store_true", help="also central finite differences (rebuilt models)")
+    _model_arg(p_sens)
+    p_sens.set_defaults(func=_cmd_sensitivity)
+
+    p_cal = sub.add_parser("calibrate", help="value of one parameter at which the max steady yaw rate is a target")
+    p_cal.add_argument("--param", required=True, metavar="NAME", help="e.g. delta_r_max, delta_f_max, sigma, C_x0, m0")
+    p_cal.add_argument("--target-yaw-rate", type=float, required=True, metavar="DEG", help="target [deg/s]")
+    p_cal.add_argument("--low", type=float, default=None, help="search range low end (deg for limits, else SI)")
+    p_cal.add_argument("--high", type=float, default=None, help="search range high end")
+    p_cal.add_argument("--write", metavar="FILE", default=None, help="write the model file with the calibrated value")
+    _model_arg(p_cal)
+    p_cal.set_defaults(func=_cmd_calibrate)
 
     p_cg = sub.add_parser("codegen", help="write the self-contained C allocator")
     p_cg.add_argument("--out", required=True, metavar="DIR")
