@@ -249,3 +249,27 @@ def test_cli_max_yaw_rate_json(capsys, model, max_res):
     assert d["binding"] == list(max_res.binding)
     assert isinstance(d["method"], str) and d["method"]
     assert abs(d["bisection_deg_s"] - d["max_yaw_rate_deg_s"]) <= 0.1
+
+
+# --- free parameters -------------------------------------------------------------------
+def test_nominal_trim_refuses_theta(trim):
+    with pytest.raises(ValueError, match="no free parameters"):
+        trim.solve(0.1, theta=[0.03])
+    np.testing.assert_array_equal(trim.limits(), trim.ubx)
+
+
+def test_trim_limits_follow_theta():
+    """All-fin limit as one free parameter: the run-time bounds of rudders and elevators move together,
+    the cavitator's stay, and a trim needing more rudder than the bound is infeasible."""
+    from supercav_casadi.model import VehicleModel
+
+    m = VehicleModel.from_file(free=("delta_f_max",))
+    tt = TurnTrim(m)
+    lim = tt.limits([math.radians(12.0)])
+    np.testing.assert_allclose(lim[2:], math.radians(12.0), rtol=1e-15)
+    np.testing.assert_array_equal(lim[:2], tt.ubx[:2])
+    assert tt.solve(math.radians(15.0), theta=[math.radians(20.0)]).feasible
+    r = tt.solve(math.radians(25.0), theta=[math.radians(12.0)])
+    assert not r.feasible and np.all(np.abs(r.delta) <= lim + 1e-12)
+    with pytest.raises(ValueError, match="delta_f_max"):
+        tt.solve(0.1, theta=[float("nan")])
