@@ -254,3 +254,26 @@ def test_allocation_free_at_nominal_and_runtime_bounds(model):
     kkt = pr.kkt_function()
     viol = float(kkt(np.r_[0, 0, math.radians(6.0), 0, 0, 0], 0.0, np.zeros(6), P)[2])
     assert viol == pytest.approx(math.radians(1.0), rel=1e-9)
+
+
+def test_sqp_with_runtime_bounds_from_theta():
+    """The SQP (sqpmethod + qrqp, the code-generated solver) fed the bounds of problem.bounds(P):
+    one built solver, two rudder limits; the design the closed loop will use."""
+    from supercav_casadi.allocation.sqp_allocator import sqp_solver
+
+    mf = VehicleModel.from_file(free=("delta_r_max",))
+    pr = AllocationProblem(mf)
+    S = sqp_solver(pr)
+    x = STATE.pack(u=mf.params.V, q=0.3)
+    tau = np.array([-400.0, 0.0, 227.0, 0.0])
+    out = {}
+    for deg in (25.0, 5.0):
+        P = pr.pack(x, tau, np.zeros(6), 0.0, [math.radians(deg)])
+        lb, ub = pr.bounds_at(P)
+        sol = S(x0=np.zeros(6), p=P, lbx=lb, ubx=ub, lbg=0.0, ubg=0.0)
+        out[deg] = np.array(sol["x"]).ravel()
+        assert np.all(np.abs(out[deg]) <= ub + 1e-12)
+    # 25 deg: the target is met inside the bounds; 5 deg: the rudders stop at the run-time bound
+    _, resid, _ = (np.array(v).ravel() for v in pr.residuals(out[25.0], pr.pack(x, tau, np.zeros(6))))
+    assert np.max(np.abs(resid) / pr.scales) < 1e-4
+    np.testing.assert_allclose(np.abs(out[5.0][2:4]), math.radians(5.0), atol=1e-9)

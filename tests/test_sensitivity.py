@@ -99,3 +99,12 @@ def test_cli_sensitivity_json(capsys, table):
     for a, b in zip(d["rows"], table["rows"]):
         assert a["d_yaw_rate"] == pytest.approx(b["d_yaw_rate"], rel=1e-9, abs=1e-15)
     assert np.isfinite(d["max_yaw_rate_deg_s"])
+
+
+def test_scenario_entries_refused(model):
+    with pytest.raises(ValueError, match="noise_q: closed-loop"):
+        MaxYawRateSensitivity(model.params, ("sigma", "noise_q"))
+    with pytest.raises(ValueError, match="dist_amplitude: closed-loop"):
+        finite_difference(model.params, "dist_amplitude")
+    with pytest.raises(ValueError, match="unknown parameter"):
+        finite_difference(model.params, "V")

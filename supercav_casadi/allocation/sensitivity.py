@@ -60,6 +60,13 @@ _LIMITED = {  # deflections each limit parameter bounds
 }
 
 
+def _refuse_scenario(names) -> None:
+    bad = [n for n in names if n in FREE_PARAMETERS and FREE_PARAMETERS[n].where == "scenario"]
+    if bad:
+        raise ValueError(f"{', '.join(bad)}: closed-loop (scenario) quantities do not enter a steady turn; "
+                         f"vehicle parameters: {', '.join(n for n, f in FREE_PARAMETERS.items() if f.where != 'scenario')}")
+
+
 def _display(name: str):
     """(unit shown, factor from SI to the unit shown) of a free parameter."""
     unit = FREE_PARAMETERS[name].unit
@@ -86,6 +93,7 @@ class MaxYawRateSensitivity:
     """
 
     def __init__(self, params: VehicleParams, free=SENSITIVITY_PARAMETERS, t: float = 0.0):
+        _refuse_scenario(free)
         self.model = VehicleModel.build(params, free=tuple(free))
         self.trim = TurnTrim(self.model, t)
         nlp = self.trim.max_nlp
@@ -184,6 +192,9 @@ def finite_difference(params: VehicleParams, name: str, rel_step: float = 1e-4, 
     (:func:`~supercav_casadi.theta.params_with`, re-validated): independent
     of theta, the parametric NLP and its derivatives.
     """
+    if name not in FREE_PARAMETERS:
+        raise ValueError(f"unknown parameter {name!r}; allowed: {sorted(FREE_PARAMETERS)}")
+    _refuse_scenario((name,))
     fp = FREE_PARAMETERS[name]
     v0 = float(getattr(params, fp.fields[0]))
     h = rel_step * abs(v0)
