@@ -13,7 +13,7 @@ import math
 
 import casadi as ca
 
-__all__ = ["is_symbolic", "sqrt", "log", "atan", "sign", "value"]
+__all__ = ["is_symbolic", "sqrt", "log", "atan", "fabs", "sign", "value"]
 
 
 def is_symbolic(v) -> bool:
@@ -31,6 +31,10 @@ def log(v):
 
 def atan(v):
     return ca.atan(v) if is_symbolic(v) else math.atan(v)
+
+
+def fabs(v):
+    return ca.fabs(v) if is_symbolic(v) else abs(v)
 
 
 def sign(v):

@@ -86,7 +86,7 @@ def cavity_slope(x: float, p: VehicleParams) -> float:
     a = 1.0 - (p.R_n / R_c) ** 2
     e = 2.0 / p.eta
     s = 1.0 - 2.0 * x / L_c
-    xi = ca.fabs(s) if _num.is_symbolic(s) else abs(s)
+    xi = _num.fabs(s)
     R = R_c * _num.sqrt(1.0 - a * xi**e)
     # d(xi)/dx = -2/L_c * sign(s)
     dxi = -2.0 / L_c * _num.sign(s)
