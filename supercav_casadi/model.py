@@ -168,7 +168,7 @@ class VehicleModel:
     actuators: ca.Function
     past_memory: ca.Function
     theta: Layout = EMPTY_THETA
-    theta_nominal: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    theta_nominal: np.ndarray = field(default_factory=lambda: np.zeros(0), compare=False)
 
     @classmethod
     def from_file(
