@@ -17,6 +17,16 @@ A path is loaded from a TOML file (``models/paths/*.toml``)::
     type = "arc"
     radius = 150.0               # [m]
     angle_deg = 90.0             # > 0 turns to port, < 0 to starboard
+
+Two distance metrics, for two kinds of path at hand:
+
+* :meth:`PlanarPath.distance_to` -- exact, to the lines and arcs themselves
+  (the summaries' cross-track errors).
+* :func:`distance_to_polyline` -- to the straight chords between samples,
+  e.g. ``SimResult.path_xz`` (the path sampled every metre, all that a saved
+  run keeps; the figures' deviation). On an arc of radius R sampled every ds
+  it is larger than the exact distance outside the arc, smaller inside, by up
+  to the sagitta ds**2 / (8 R) (1 mm for R = 126 m, ds = 1 m).
 """
 
 from __future__ import annotations
@@ -33,7 +43,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-__all__ = ["Segment", "PlanarPath", "load_path"]
+__all__ = ["Segment", "PlanarPath", "load_path", "distance_to_polyline", "first_loop"]
 
 
 @dataclass(frozen=True)
@@ -217,3 +227,66 @@ def load_path(path: str | FsPath) -> PlanarPath:
         )
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{path}: malformed segment ({exc})") from None
+
+
+def distance_to_polyline(X, Z, path_xz, chunk: int = 512) -> np.ndarray:
+    """Unsigned distance of points (X, Z) to a polyline (exact for the polyline).
+
+    Parameters
+    ----------
+    X, Z : array_like (N,)
+        Points [m].
+    path_xz : array_like (M, 2)
+        Polyline vertices (X, Z) [m], e.g. ``SimResult.path_xz`` (1 m apart).
+    chunk : int
+        Points per vectorised block (memory ~ chunk * M).
+
+    Returns
+    -------
+    ndarray (N,)
+        Distances [m]; NaN for non-finite points.
+    """
+    X = np.ravel(np.asarray(X, float))
+    Z = np.ravel(np.asarray(Z, float))
+    P = np.asarray(path_xz, float)
+    if P.ndim != 2 or P.shape[1] != 2 or len(P) == 0:
+        raise ValueError("path_xz must be an (M, 2) array with M >= 1")
+    out = np.full(X.shape, np.nan)
+    if len(P) == 1:
+        return np.hypot(X - P[0, 0], Z - P[0, 1])
+    A, B = P[:-1], P[1:]
+    D = B - A
+    L2 = np.maximum(np.sum(D * D, axis=1), 1e-300)
+    ok = np.isfinite(X) & np.isfinite(Z)
+    idx = np.nonzero(ok)[0]
+    for k0 in range(0, len(idx), chunk):
+        ii = idx[k0:k0 + chunk]
+        px = X[ii, None] - A[None, :, 0]
+        pz = Z[ii, None] - A[None, :, 1]
+        s = np.clip((px * D[None, :, 0] + pz * D[None, :, 1]) / L2[None, :], 0.0, 1.0)
+        dx = px - s * D[None, :, 0]
+        dz = pz - s * D[None, :, 1]
+        out[ii] = np.sqrt(np.min(dx * dx + dz * dz, axis=1))
+    return out
+
+
+def first_loop(P: np.ndarray) -> np.ndarray:
+    """A sampled path (M, 2) up to its first return to the start, closed exactly.
+
+    A circle of several turns gives one turn (drawn and measured once); any
+    other path is returned as it is.
+    """
+    P = np.asarray(P, float)
+    if len(P) < 3:
+        return P
+    step = np.hypot(*np.diff(P, axis=0).T)
+    s = np.r_[0.0, np.cumsum(step)]
+    d0 = np.hypot(P[:, 0] - P[0, 0], P[:, 1] - P[0, 1])
+    tol = 1.5 * max(float(np.median(step)), 1e-9)
+    back = np.nonzero((s > 4 * tol) & (s > 2.0 * d0 + 4 * tol) & (d0 < tol))[0]
+    if not len(back):
+        return P
+    k = int(back[0])
+    while k + 1 < len(P) and d0[k + 1] < d0[k]:  # the sample nearest the start
+        k += 1
+    return np.vstack([P[: k + 1], P[:1]])  # closed exactly: no gap at the start
