@@ -1,8 +1,11 @@
-"""Tests of the simulation figures (``supercav_casadi.plotting.sim``).
+"""Tests of the simulation figures (``supercav_casadi.plotting``).
 
 Short closed-loop runs (1 s, the CasADi VM path: no compiler) feed every
 figure function; the tests check that the PNG files are written, are real
 images of some size, and that bad input is refused with a clear message.
+The renderer is checked on the caller's axes against the series it draws,
+and the run diagnostics (allocation failures, loss of control) against
+hand-made results.
 """
 
 from __future__ import annotations
@@ -10,10 +13,18 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
-from supercav_casadi.plotting import sim
+from supercav_casadi.guidance.path import distance_to_polyline
+from supercav_casadi.layout import STATE
+from supercav_casadi.plotting import render, sim
+from supercav_casadi.plotting import run as run_figs
+from supercav_casadi.plotting import sweep as sweep_figs
+from supercav_casadi.plotting.render import DEG, Figure, Panel, Run, Series
+from supercav_casadi.simulation import runner
+from supercav_casadi.simulation.closed_loop import LOG
 from supercav_casadi.simulation.runner import SimResult, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 
@@ -111,19 +122,65 @@ def test_plot_montecarlo(runs, tmp_path):
 
 def test_distance_to_polyline():
     path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])  # (X, Z)
-    d = sim.distance_to_polyline([5.0, 12.0, -3.0, np.nan], [2.0, 5.0, -4.0, 0.0], path)
+    d = distance_to_polyline([5.0, 12.0, -3.0, np.nan], [2.0, 5.0, -4.0, 0.0], path)
     assert d[:3] == pytest.approx([2.0, 2.0, 5.0])
     assert np.isnan(d[3])
 
 
 def test_loss_of_control_index(runs):
     res = runs["smc10"]
-    assert sim.loss_of_control_index(res) is None
+    assert res.diagnostics.loss_index is None
     # a run whose yaw rate blows up from step 600 on is dated at the blow-up
     x = res.x.copy()
-    x[600:, 10] = 50.0
+    x[600:, STATE.index("q")] = 50.0
     lost = SimResult(t=res.t, x=x, delta=res.delta, adaptive=res.adaptive, log=res.log, path_xz=res.path_xz)
-    assert sim.loss_of_control_index(lost) == 600
+    assert lost.diagnostics.loss_index == 600
+
+
+def _made(n=1000, fail=(), nan=(), blowup=None, stopped=""):
+    """A result of n steps whose allocation fails at the given steps (NaN residual at ``nan``)."""
+    log = np.zeros((n, LOG.size))
+    log[:, LOG.index("alloc_ok")] = 1.0
+    log[list(fail), LOG.index("alloc_residual")] = 1.0
+    log[list(nan), LOG.index("alloc_residual")] = np.nan
+    x = np.zeros((n + 1, 12))
+    if blowup is not None:
+        x[blowup:, STATE.index("r")] = -(runner.LOSS_OF_CONTROL_RATE_RAD_S + 0.1)
+    return SimResult(t=np.arange(n + 1) * 1e-3, x=x, delta=np.zeros((n + 1, 6)), adaptive=np.zeros((n + 1, 0)),
+                     log=log, stopped=stopped)
+
+
+def test_diagnostics_of_a_made_result():
+    """Failures: not converged, residual above REACH_TOL or NaN. The loss is dated at the first failure
+    after which most steps up to the blow-up fail (steps 400-599 here), not at an isolated one (100)."""
+    res = _made(fail=[100, *range(400, 600)], nan=[700], blowup=600)
+    d = res.diagnostics
+    assert d.n_failed == 202 and d.failed[100] and d.failed[700] and not d.failed[99]
+    assert d.loss_index == 400
+    # a residual just below REACH_TOL is met; alloc_ok = 0 is a failure whatever the residual
+    log = res.log.copy()
+    log[100, LOG.index("alloc_residual")] = 0.9 * runner.REACH_TOL
+    log[50, LOG.index("alloc_ok")] = 0.0
+    assert runner.allocation_failed(log)[[50, 100]].tolist() == [True, False]
+    # no blow-up: in control however many steps fail; stopped early: lost at the last state or the failures
+    assert _made(fail=range(400, 600)).diagnostics.loss_index is None
+    assert _made(stopped="stopped at t = 1 s").diagnostics.loss_index == 1000
+    assert _made(fail=range(900, 1000), stopped="x").diagnostics.loss_index == 900
+
+
+def test_figures_use_the_stored_diagnostics(runs, tmp_path, monkeypatch):
+    """The figures read the loss and the failures from SimResult.diagnostics, never recompute them."""
+    res = _made(fail=range(400, 600), blowup=600)
+    res.summary.update(controller="smc")
+
+    def boom(*a, **k):
+        raise AssertionError("recomputed")
+
+    monkeypatch.setattr(runner, "loss_of_control_index", boom)
+    monkeypatch.setattr(runner, "allocation_failed", boom)
+    monkeypatch.setattr(runner, "diagnose", boom)
+    paths = sim.plot_run(res, tmp_path)
+    assert len(paths) == 13
 
 
 def test_deviation_from_a_circle_of_several_turns():
@@ -138,6 +195,73 @@ def test_deviation_from_a_circle_of_several_turns():
     x[:, 0], x[:, 2] = R * np.sin(ang), -R * (1.0 - np.cos(ang))  # port turn: centre at Z = -R
     res = SimResult(t=np.arange(len(ang)) * 0.01, x=x, delta=np.zeros((len(ang), 6)),
                     adaptive=np.zeros((len(ang), 0)), log=np.zeros((len(ang) - 1, 34)), path_xz=path.sample(1.0))
-    dev = sim._deviation(res)
+    _, dev = render.series_data(res, Series("path_deviation"))
     assert np.max(dev) < 0.01
     assert np.max(dev) == pytest.approx(np.max(path.distance_to(x[:, 0], x[:, 2])), abs=0.01)
+
+
+def test_series_naming_an_unknown_quantity_is_refused():
+    with pytest.raises(ValueError, match="no series named 'yaw_rte'"):
+        Series("yaw_rte")
+    with pytest.raises(ValueError, match=r"minus: no series named 'D_qq'"):
+        Series("D_q_hat", minus="D_qq")
+    Series("delta_r1"), Series("path_deviation"), Series("psi_d_dot")  # STATE/LOG/DEFLECTIONS/derived all known
+
+
+def test_renderer_draws_on_the_callers_axes(runs):
+    """draw_figure uses the given axes and returns, per panel, artists whose data are the series scaled."""
+    res = runs["rbfnn"]
+    assert len(res.t) < render.MAX_POINTS  # not decimated: the drawn data are the samples
+    spec = next(f for f in run_figs.FIGURES if f.name == "orientations")
+    fig, axs = plt.subplots(3, 1)
+    try:
+        drawn = render.draw_figure(spec, [Run(None, res, {"color": "C0"})], axes=axs)
+        assert drawn.figure is fig and drawn.axes == list(axs)
+        cmd, psi = drawn.artists[1]
+        assert cmd.axes is axs[1] and psi.axes is axs[1]
+        np.testing.assert_allclose(psi.get_ydata(), DEG * res.series("psi"))
+        np.testing.assert_allclose(psi.get_xdata(), res.t)
+        np.testing.assert_allclose(cmd.get_ydata(), DEG * res.series("psi_d"))
+        np.testing.assert_allclose(cmd.get_xdata(), res.t[:-1])  # log quantities at the step starts
+        assert psi.get_label() == r"$\psi$" and cmd.get_linestyle() == "--"
+        assert axs[0].get_title() == "{head}: orientations"  # no context: the field stays
+        # an error series: estimate - true, scaled; an overlay labels each run
+        panel = Panel("err", (Series("D_q_hat", 2.0, minus="D_q"),))
+        _, ax = plt.subplots()
+        (line,) = render.draw_panel(ax, panel, [Run("a run", res)])
+        np.testing.assert_allclose(line.get_ydata(), 2.0 * (res.series("D_q_hat") - res.series("D_q")))
+        assert line.get_label() == "a run"
+        with pytest.raises(ValueError, match="3 panels need as many axes, got 2"):
+            render.draw_figure(spec, [Run(None, res)], axes=axs[:2])
+    finally:
+        plt.close("all")
+
+
+def test_renderer_marks_a_lost_run(runs):
+    """A lost run is drawn up to the loss (x), then faded; the y-range is clipped to the healthy data."""
+    res = runs["smc10"]
+    x = res.x.copy()
+    x[600:, STATE.index("q")] = 50.0  # 2865 deg/s from step 600 on, the allocation failing from step 500
+    log = res.log.copy()
+    log[500:, LOG.index("alloc_ok")] = 0.0
+    lost = SimResult(t=res.t, x=x, delta=res.delta, adaptive=res.adaptive, log=log, path_xz=res.path_xz)
+    assert lost.diagnostics.loss_index == 500
+    fig, ax = plt.subplots()
+    try:
+        line, mark, tail = render.draw_panel(ax, Panel("q", (Series("q", DEG),)), [Run("lost", lost)], tail_s=0.2)
+        np.testing.assert_allclose(line.get_ydata(), DEG * x[:501, STATE.index("q")])
+        assert mark.get_marker() == "x" and mark.get_xdata()[0] == lost.t[500]
+        assert tail.get_alpha() == 0.35 and tail.get_xdata()[-1] == pytest.approx(lost.t[500] + 0.2, abs=1.5e-3)
+        assert line.get_label() == "lost (lost at t = 0.50 s)"
+        assert ax.get_ylim()[1] < 0.5 * DEG * 50.0  # clipped: the healthy part stays readable
+    finally:
+        plt.close(fig)
+
+
+def test_save_all_writes_the_declared_files(runs, tmp_path):
+    runs_ = [Run(lab, runs[k], {"color": f"C{i}"}) for i, (lab, k) in enumerate((("10", "smc10"), ("20", "smc")))]
+    specs = sweep_figs.FIGURES[:3] + (Figure("one_panel", "t", (Panel("x", (Series("x_E"),)),)),)
+    before = set(plt.get_fignums())
+    paths = render.save_all(((s.name, render.draw_figure(s, runs_).figure) for s in specs), tmp_path, prefix="p_")
+    _check_pngs(paths, [f"p_{s.name}" for s in specs], tmp_path)
+    assert set(plt.get_fignums()) == before  # every figure closed
