@@ -181,6 +181,17 @@ def test_figures_use_the_stored_diagnostics(runs, tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "diagnose", boom)
     paths = sim.plot_run(res, tmp_path)
     assert len(paths) == 13
+    # a stored loss (here made up for a healthy run) is what the renderer draws
+    healthy = runs["smc10"]
+    fake = SimResult(t=healthy.t, x=healthy.x, delta=healthy.delta, adaptive=healthy.adaptive, log=healthy.log,
+                     diagnostics=runner.Diagnostics(failed=np.zeros(len(healthy.log), bool), loss_index=300))
+    fig, ax = plt.subplots()
+    try:
+        line, mark, _ = render.draw_panel(ax, Panel("u", (Series("u"),)), [Run("r", fake)])
+        assert len(line.get_xdata()) == 301 and mark.get_xdata()[0] == fake.t[300]
+        assert line.get_label() == "r (lost at t = 0.30 s)"
+    finally:
+        plt.close(fig)
 
 
 def test_deviation_from_a_circle_of_several_turns():
