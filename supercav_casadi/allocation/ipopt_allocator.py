@@ -114,11 +114,11 @@ class IpoptAllocator:
         x0 = np.clip(delta_prev if delta_init is None else np.where(np.isfinite(delta_init), delta_init, 0.0),
                      pr.lbx, pr.ubx)
         with np.errstate(all="ignore"):
-            cond = pr.precondition(x, tau_d, x0, roll_d)
+            cond = pr.precondition(P, x0)
         if cond is None:
             return invalid("invalid input: model forces not finite or out of range at these inputs")
-        tau_c, roll_c, note = cond
-        return pr.pack(x, tau_c, delta_prev, roll_c), x0, None, tau_d, note
+        P, note = cond
+        return P, x0, None, tau_d, note
 
     def _finish(self, delta, P, solver_ok, solver_status, iters, dt, obj, name, lam_g, lam_x, tau_given,
                 note) -> AllocationResult:

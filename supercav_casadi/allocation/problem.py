@@ -24,6 +24,15 @@ The parameter vector of the NLP is
 ``P = [x (12), tau_d (4), delta_prev (6), M_x,d (1)]``. ``M_x,d = 0`` is the
 paper's roll equality (59); the closed loop may set it to a roll-damping
 moment (zero whenever roll angle and rate are zero, see docs/control.md).
+
+Free parameters: for a model built with ``free=(...)`` the parameter vector
+is ``P = [x, tau_d, delta_prev, M_x,d, theta]`` (theta last, layout
+``model.theta``), and the deflection limits in theta become run-time bounds:
+:attr:`AllocationProblem.bounds` gives ``(lbx, ubx)`` as a function of P, to
+pass to the solver at each call. The residual scales (F, M) stay fixed at the
+nominal parameters (a normalisation, not physics); the regularisation is
+normalised by the run-time limits. For the nominal model P, the bounds and
+every expression are exactly those above.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import numpy as np
 from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
+from ..theta import symbolic_params
 
 __all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE"]
 
@@ -125,11 +135,17 @@ class AllocationProblem:
     moment_scale : float
         M_scale of the roll equality [N m].
     lbx, ubx : np.ndarray
-        Deflection bounds [rad].
+        Deflection bounds [rad] at the nominal parameters.
+    lbx_P, ubx_P : ca.SX
+        The bounds as expressions of P (constants unless a limit is free).
+    bounds : ca.Function
+        ``(P) -> (lbx, ubx)``: the run-time bounds of the NLP.
     nlp : dict
         ``{"x", "p", "f", "g"}`` SX expressions for ``ca.nlpsol``.
     residuals : ca.Function
         ``(delta, P) -> (tau, residual, roll)``.
+    n_p : int
+        Size of P (23 without free parameters, 23 + theta size with).
     """
 
     n_p = STATE.size + TARGETS.size + DEFLECTIONS.size + 1
@@ -144,14 +160,25 @@ class AllocationProblem:
         self.scales = np.array([F, F * p.L_b, F, F * p.L_b])
         self.ubx = np.array(p.deflection_limits)
         self.lbx = -self.ubx
+        self.theta = model.theta
+        n_base = type(self).n_p
+        self.n_p = n_base + self.theta.size
 
         delta = DEFLECTIONS.sym()
         P = ca.SX.sym("P", self.n_p)
         x, tau_d, delta_prev, roll_d = self.split(P)
-        tau, roll = model.actuators(x, delta)
+        if self.theta.size:
+            theta = P[n_base:]
+            tau, roll = model.actuators(x, delta, theta)
+            ubx_P = ca.vertcat(*symbolic_params(p, self.theta, ca.vertsplit(theta)).deflection_limits)
+        else:
+            tau, roll = model.actuators(x, delta)
+            ubx_P = ca.DM(self.ubx)
+        self.ubx_P, self.lbx_P = ubx_P, -ubx_P
+        self.bounds = ca.Function("alloc_bounds", [P], [self.lbx_P, self.ubx_P], ["P"], ["lbx", "ubx"])
         res = (tau - tau_d) / ca.DM(self.scales)
         w = ca.DM(self.weights.w)
-        step = (delta - delta_prev) / ca.DM(self.ubx)
+        step = (delta - delta_prev) / ubx_P
         f = ca.dot(w * res, res) + self.weights.mu * ca.dot(step, step)
         g = (roll - roll_d) / self.moment_scale
         self.delta_sym, self.P_sym = delta, P
@@ -168,9 +195,19 @@ class AllocationProblem:
         n3 = n2 + DEFLECTIONS.size
         return P[:n1], P[n1:n2], P[n2:n3], P[n3]
 
-    def pack(self, x, tau_d, delta_prev, roll_d=0.0) -> np.ndarray:
-        """Parameter vector P from its parts (numeric)."""
-        return np.concatenate([np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]).astype(float)
+    def pack(self, x, tau_d, delta_prev, roll_d=0.0, theta=None) -> np.ndarray:
+        """Parameter vector P from its parts (numeric); ``theta`` defaults to nominal."""
+        parts = [np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]
+        if self.theta.size:
+            parts.append(np.ravel(self.model.theta_nominal if theta is None else theta))
+        elif theta is not None and np.size(theta):
+            raise ValueError("this allocation problem's model has no free parameters (build it with free=(...))")
+        return np.concatenate(parts).astype(float)
+
+    def bounds_at(self, P) -> tuple[np.ndarray, np.ndarray]:
+        """Numeric ``(lbx, ubx)`` [rad] for a parameter vector P."""
+        lb, ub = self.bounds(ca.DM(P))
+        return np.array(lb).ravel(), np.array(ub).ravel()
 
     def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
         """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
@@ -181,6 +218,9 @@ class AllocationProblem:
         (block i = rows 6i..6i+5), all dense. They depend on the model only (no
         target, weights or scales), so their generated C keeps no state.
         """
+        if self.theta.size:
+            raise ValueError("the C allocator is generated for a model without free parameters "
+                             f"(this one has theta = {self.theta.names}); build it without free=(...)")
         d = self.delta_sym
         x = ca.SX.sym("x", STATE.size)
         tau, roll = self.model.actuators(x, d)
@@ -194,31 +234,37 @@ class AllocationProblem:
         hess = ca.Function("alloc_model_hess", [d, x], [ca.vertcat(*hs)], ["delta", "x"], ["hess"])
         return value, jac, hess
 
-    def precondition(self, x, tau_d, delta0, roll_d):
+    def precondition(self, P, delta0):
         """The C solver's input rule, for the Python solvers.
 
-        Returns ``(tau_d, roll_d, note)`` with targets beyond ``TARGET_CLIP``
-        scales pulled in along their direction, or ``None`` when the model's
-        forces at ``delta0`` are not finite or beyond ``MODEL_RANGE`` (e.g.
-        u = 0, u = 1e300): such inputs are invalid.
+        Returns ``(P, note)`` with a target more than ``TARGET_CLIP`` scales
+        from what the actuators give at ``delta0`` pulled in along its
+        direction, or ``None`` when the model's forces or slopes at ``delta0``
+        are not finite or beyond ``MODEL_RANGE`` (e.g. u = 0, u = 1e300): such
+        inputs are invalid. Works with free parameters (theta in P).
         """
-        if getattr(self, "_jac_fn", None) is None:
-            self._jac_fn = self.model_functions()[1]
-        tau0, jt, roll0, gr = (np.array(v, dtype=float) for v in self._jac_fn(delta0, x))
-        tau0, roll0 = tau0.ravel(), float(roll0.ravel()[0])
-        values = np.concatenate([tau0, jt.ravel(), [roll0], gr.ravel()])
-        if not np.all(np.isfinite(values)) or np.max(np.abs(jt) / self.scales[:, None]) > MODEL_RANGE:
+        if getattr(self, "_slopes", None) is None:
+            d, Pv = self.delta_sym, self.P_sym
+            self._slopes = ca.Function("alloc_slopes", [d, Pv], [ca.jacobian(self.res, d), ca.gradient(self.g, d)])
+        P = np.array(P, dtype=float)
+        tau0, _, roll0 = (np.array(v, dtype=float).ravel() for v in self.residuals(delta0, P))
+        jr, gr = (np.array(v, dtype=float) for v in self._slopes(delta0, P))
+        roll0 = float(roll0[0])
+        values = np.concatenate([tau0, jr.ravel(), [roll0], gr.ravel()])
+        if not np.all(np.isfinite(values)) or np.max(np.abs(jr)) > MODEL_RANGE:
             return None
+        n1, n2 = STATE.size, STATE.size + TARGETS.size
+        n3 = n2 + DEFLECTIONS.size
         note = ""
-        e = (np.asarray(tau_d, float) - tau0) / self.scales
-        emax = float(np.max(np.abs(e)))
+        tau_d, roll_d = P[n1:n2], P[n3]
+        emax = float(np.max(np.abs((tau_d - tau0) / self.scales)))
         if emax > TARGET_CLIP:
-            tau_d = tau0 + (np.asarray(tau_d, float) - tau0) * (TARGET_CLIP / emax)
+            P[n1:n2] = tau0 + (tau_d - tau0) * (TARGET_CLIP / emax)
             note = f"target beyond {TARGET_CLIP:g} scales pulled in along its direction"
         if abs(roll_d - roll0) / self.moment_scale > TARGET_CLIP:
-            roll_d = roll0 + np.sign(roll_d - roll0) * TARGET_CLIP * self.moment_scale
+            P[n3] = roll0 + np.sign(roll_d - roll0) * TARGET_CLIP * self.moment_scale
             note = f"target beyond {TARGET_CLIP:g} scales pulled in along its direction"
-        return np.asarray(tau_d, float), float(roll_d), note
+        return P, note
 
     def kkt_function(self) -> ca.Function:
         """``(delta, lam_g, lam_x, P) -> (stationarity, roll_violation, bound_violation)``.
@@ -229,7 +275,7 @@ class AllocationProblem:
         lam_g = ca.SX.sym("lam_g")
         lam_x = ca.SX.sym("lam_x", DEFLECTIONS.size)
         grad = ca.gradient(self.f, self.delta_sym) + ca.jacobian(self.g, self.delta_sym).T * lam_g + lam_x
-        bound = ca.fmax(ca.fmax(self.delta_sym - ca.DM(self.ubx), ca.DM(self.lbx) - self.delta_sym), 0)
+        bound = ca.fmax(ca.fmax(self.delta_sym - self.ubx_P, self.lbx_P - self.delta_sym), 0)
         return ca.Function(
             "alloc_kkt",
             [self.delta_sym, lam_g, lam_x, self.P_sym],
