@@ -205,10 +205,10 @@ def test_cortex_m7_build(model, tmp_path):
     assert sizes["m7_alloc.o"][0] > 1000
     nm = subprocess.run(["arm-none-eabi-nm", "m7_alloc.elf"], cwd=out, capture_output=True, text=True).stdout
     names = {ln.split()[-1] for ln in nm.splitlines()}
-    assert "supercav_alloc_solve_roll" in names
+    assert "supercav_alloc_solve_opt" in names  # the entry point every API call ends in
     assert not names & {"malloc", "free", "_malloc_r", "_free_r", "printf", "puts", "fwrite"}
     su = (out / "m7_alloc.su").read_text()
-    assert re.search(r"supercav_alloc_solve_roll\s+\d+\s+static", su), su
+    assert re.search(r"supercav_alloc_solve_opt\s+\d+\s+static", su), su
     assert "dynamic" not in su + (out / "m7_gen.su").read_text()  # every frame of a fixed size
 
 

@@ -217,13 +217,25 @@ class AllocationProblem:
         (30x6)``: the Hessians of tau_0..3 and of the roll moment stacked
         (block i = rows 6i..6i+5), all dense. They depend on the model only (no
         target, weights or scales), so their generated C keeps no state.
+        A model whose free parameters are only deflection limits (or scenario
+        entries) is accepted: the forces do not depend on them, and the C takes
+        the limits at run time (``supercav_alloc_solve_opt``, ``delta_max``);
+        free model parameters (mass, cavity) are refused by name.
         """
-        if self.theta.size:
-            raise ValueError("the C allocator is generated for a model without free parameters "
-                             f"(this one has theta = {self.theta.names}); build it without free=(...)")
+        from ..theta import FREE_PARAMETERS
+
+        model_free = [n for n in self.theta.names if FREE_PARAMETERS[n].where == "model"]
+        if model_free:
+            raise ValueError("the C allocator takes the deflection limits at run time but no free model "
+                             f"parameters: {model_free} enter the forces (build the model without them free)")
         d = self.delta_sym
         x = ca.SX.sym("x", STATE.size)
-        tau, roll = self.model.actuators(x, d)
+        if self.theta.size:
+            # only limits (run-time inputs of the C, `delta_max`) and scenario entries
+            # are free: the forces do not depend on them, so theta is fixed at nominal
+            tau, roll = self.model.actuators(x, d, ca.DM(self.model.theta_nominal))
+        else:
+            tau, roll = self.model.actuators(x, d)
         jt = ca.densify(ca.jacobian(tau, d))
         gr = ca.densify(ca.gradient(roll, d))
         hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]

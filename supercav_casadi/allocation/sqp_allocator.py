@@ -21,6 +21,7 @@ the generated ``sqpmethod`` returns 0 even at its iteration limit.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from ..model import VehicleModel
 from .problem import AllocationProblem, AllocationWeights
@@ -136,10 +137,22 @@ class SqpAllocator:
         self.max_iter = max_iter
         self._c = compiled_allocator(self.problem, max_iter=max_iter, reach_tol=reach_tol, build_dir=build_dir)
 
-    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0) -> AllocationResult:
+    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, theta=None,
+              rti: bool = False) -> AllocationResult:
         """Allocate ``tau_d`` at ``x``; never raises for bad numbers (a status),
         ValueError naming the argument for a wrong shape. ``delta_init`` is not
-        used (the C warm-starts from ``delta_prev``)."""
-        r = self._c.solve(x, tau_d, delta_prev, roll_d=roll_d)
+        used (the C warm-starts from ``delta_prev``). ``theta``: the free
+        parameters of a parametric model (free deflection limits become the C's
+        run-time limits, :meth:`AllocationProblem.bounds_at`); default nominal.
+        ``rti``: the real-time-iteration mode of the C (docs/allocation.md)."""
+        delta_max = None
+        if self.problem.theta.size:
+            from ..theta import check_theta
+
+            th = self.problem.model.theta_nominal if theta is None else check_theta(self.problem.theta, theta)
+            delta_max = self.problem.bounds_at(self.problem.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
+        elif theta is not None and np.size(theta):
+            raise ValueError("this allocator's model has no free parameters (build it with free=(...))")
+        r = self._c.solve(x, tau_d, delta_prev, roll_d=roll_d, delta_max=delta_max, rti=rti)
         r.solver = "sqp"
         return r

@@ -98,6 +98,59 @@ def random_cases(model: VehicleModel, n: int, seed: int = 0, max_deflection: flo
     return np.array(xs), np.array(taus), np.array(prevs)
 
 
+# The closed-loop cases shipped with the generated C (speed and RTI checks): the
+# 20 deg/s circle spin-up (3 s) and the disturbed circle at the maximum yaw rate
+# (34 deg/s for the default vehicle; 3 s of it), every `CL_STRIDE`-th step.
+CL_SCENARIOS = (("circle_20", 20.0, "none", 3.0), ("disturbed_circle", None, "paper", 3.0))
+CL_STRIDE = 3
+
+
+def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=None, build_dir=None):
+    """Allocation inputs recorded from closed-loop runs (fast path).
+
+    For every ``stride``-th control step of each of :data:`CL_SCENARIOS`, the
+    allocation's inputs as the closed loop forms them (``ClosedLoop._pre``):
+    the measured state (no noise in these scenarios), the control laws'
+    ``tau_d``, the deflections applied over the previous step (warm start and
+    regularisation target) and the roll-damping moment ``roll_d``.
+
+    Returns
+    -------
+    dict with ``x`` (n, 12), ``tau`` (n, 4), ``prev`` (n, 6), ``roll`` (n,),
+    ``next`` (n, 6, the deflections the closed loop applied) and ``source``
+    (n,, index into :data:`CL_SCENARIOS`).
+    """
+    import math
+
+    from ..physics.rigid_body import inertia
+    from ..simulation.closed_loop import LOG
+    from ..simulation.runner import simulate
+    from ..simulation.scenario import load_scenario
+    from ..studies.simstudies import default_disturbed_yaw_rate
+
+    base = scenario or load_scenario()
+    J_xx = inertia(model.params)[0]
+    out = {k: [] for k in ("x", "tau", "prev", "roll", "next", "source")}
+    ides = [LOG.index(n) for n in ("F_h_d", "M_h_d", "F_L_d", "M_L_d")]
+    for i, (_, rate, dist, dur) in enumerate(CL_SCENARIOS):
+        y = math.radians(rate) if rate is not None else default_disturbed_yaw_rate(model)
+        sc = base.with_(yaw_rate=y, duration=dur, disturbance=dist, noise_q=0.0)
+        r = simulate(model, sc, build_dir=build_dir)
+        n = len(r.log)
+        ks = np.arange(0, n, stride)
+        xs = r.x[ks]
+        S = {nm: xs[:, STATE.index(nm)] for nm in ("p", "phi")}
+        roll = (-J_xx * (sc.roll_kp * S["p"] + sc.roll_kphi * S["phi"]) if sc.roll_feedback
+                else np.zeros(len(ks)))
+        out["x"].append(xs)
+        out["tau"].append(r.log[ks][:, ides])
+        out["prev"].append(r.delta[ks])
+        out["roll"].append(roll)
+        out["next"].append(r.delta[ks + 1])
+        out["source"].append(np.full(len(ks), i))
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
 def _c_array(name: str, a: np.ndarray) -> str:
     a = np.atleast_2d(a)
     rows = ",\n  ".join("{" + ", ".join(f"{v:.17g}" for v in row) + "}" for row in a)
@@ -106,6 +159,7 @@ def _c_array(name: str, a: np.ndarray) -> str:
 
 QP_MAX_ITER = 40  # active-set changes per QP (6 bounds: a few suffice; the bound is for the worst case)
 LS_MAX = 30  # line-search halvings per SQP iteration
+RTI_ITER = 1  # SQP iterations per call in the real-time-iteration mode (measured: docs/allocation.md)
 LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
                    "supercav_alloc_casadi.c")
 
@@ -134,6 +188,7 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
     subs = {
         "@MODEL@": Path(model.params.source).name if model.params.source else "(params)",
         "@MAX_ITER@": str(max_iter),
+        "@RTI_ITER@": str(RTI_ITER),
         "@QP_MAX_ITER@": str(QP_MAX_ITER),
         "@LS_MAX@": str(LS_MAX),
         "@KKT_TOL@": repr(KKT_TOL),
@@ -165,6 +220,8 @@ def generate_allocator(
     seed: int = 0,
     reach_tol: float = 1e-4,
     target: str = "host",
+    cl_stride: int | None = CL_STRIDE,
+    build_dir=None,
 ) -> Path:
     """Write the C allocator and its test programs into ``out_dir``.
 
@@ -202,13 +259,31 @@ def generate_allocator(
         _c_array("alloc_prev", prevs),
         _c_array("alloc_ref", np.array(refs)),
         "static const double alloc_ref_obj[%d] = {%s};" % (n_cases, ", ".join(f"{v:.17g}" for v in objs)),
-        "#endif",
     ]
+    # closed-loop cases (speed of the converged and real-time modes on what a control loop asks)
+    if cl_stride:
+        cl = closed_loop_cases(model, cl_stride, build_dir=build_dir)
+        n_cl = len(cl["x"])
+        body += [
+            "/* Closed-loop cases: allocation inputs recorded from fast-path runs (CL_SCENARIOS in",
+            " * supercav_casadi/codegen/allocator.py: %s), every %d-th step; cl_next: the deflections"
+            % (", ".join(c[0] for c in CL_SCENARIOS), cl_stride),
+            " * the closed loop applied (CasADi sqpmethod). */",
+            f"#define ALLOC_NCL {n_cl}",
+            _c_array("cl_x", cl["x"]), _c_array("cl_tau", cl["tau"]), _c_array("cl_prev", cl["prev"]),
+            _c_array("cl_next", cl["next"]),
+            "static const double cl_roll[%d] = {%s};" % (n_cl, ", ".join(f"{v:.17g}" for v in cl["roll"])),
+        ]
+    else:
+        n_cl = 0
+        body += ["#define ALLOC_NCL 0 /* no closed-loop cases (generate_allocator(cl_stride=None)) */"]
+    body.append("#endif")
     (out / "alloc_cases.h").write_text("\n".join(body) + "\n")
     (out / "manifest.json").write_text(json.dumps({
         "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER, "ls_max": LS_MAX,
         "kkt_tol": KKT_TOL, "reach_tol": reach_tol, "target": target,
-        "n_cases": n_cases, "seed": seed, "weights": {"w": list(problem.weights.w), "mu": problem.weights.mu},
+        "n_cases": n_cases, "seed": seed, "closed_loop_cases": n_cl, "closed_loop_stride": cl_stride,
+        "rti_iter": RTI_ITER, "weights": {"w": list(problem.weights.w), "mu": problem.weights.mu},
         "generated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }, indent=2) + "\n")
     return out
@@ -295,10 +370,15 @@ class _Info(ctypes.Structure):
     ]
 
 
+class _Options(ctypes.Structure):
+    _fields_ = [("delta_max", ctypes.POINTER(ctypes.c_double)), ("max_iter", ctypes.c_int), ("rti", ctypes.c_int)]
+
+
 FLAGS = {1: "non-finite input", 2: "model forces not finite or out of range at these inputs",
          4: "target beyond 1e6 scales pulled in along its direction", 8: "SQP iteration limit",
          16: "line search found no decrease", 32: "QP Hessian not positive definite",
-         64: "roll equality cannot be met within the deflection limits"}
+         64: "roll equality cannot be met within the deflection limits",
+         128: "run-time deflection limits not finite or not > 0"}
 
 
 def flag_text(flags: int) -> str:
@@ -334,6 +414,9 @@ class GeneratedAllocator:
         self._lib.supercav_alloc_solve_roll.restype = ctypes.c_int
         self._lib.supercav_alloc_solve_roll.argtypes = [dbl, dbl, ctypes.c_double, dbl, dbl,
                                                         ctypes.POINTER(_Info), ctypes.c_void_p]
+        self._lib.supercav_alloc_solve_opt.restype = ctypes.c_int
+        self._lib.supercav_alloc_solve_opt.argtypes = [dbl, dbl, ctypes.c_double, dbl, ctypes.POINTER(_Options), dbl,
+                                                       ctypes.POINTER(_Info), ctypes.c_void_p]
         self._lib.supercav_alloc_workspace_size.restype = ctypes.c_ulong
         self.workspace_bytes = int(self._lib.supercav_alloc_workspace_size())
         arr = (ctypes.c_double * 6).in_dll(self._lib, "SUPERCAV_ALLOC_DELTA_MAX")
@@ -341,19 +424,38 @@ class GeneratedAllocator:
         self.lbx = -self.ubx
         self.scales = np.array((ctypes.c_double * 4).in_dll(self._lib, "SUPERCAV_ALLOC_SCALE")[:])
 
-    def solve_raw(self, x, tau_d, delta_prev, roll_d: float | None = None):
-        """Call the C API (``supercav_alloc_solve``, or ``_solve_roll`` when
-        ``roll_d`` is given). Returns (status code, delta, info).
+    def solve_raw(self, x, tau_d, delta_prev, roll_d: float | None = None, delta_max=None, rti: bool = False,
+                  max_iter: int = 0):
+        """Call the C API. Returns (status code, delta, info).
 
-        Raises ValueError (naming the argument) for a wrong shape: the C reads
-        exactly 12, 4 and 6 doubles.
+        ``supercav_alloc_solve`` (or ``_solve_roll`` when ``roll_d`` is given)
+        by default; ``supercav_alloc_solve_opt`` when run-time limits
+        ``delta_max`` (6, rad), the real-time mode ``rti`` or an iteration bound
+        ``max_iter`` (0: the default) are asked for. Raises ValueError (naming
+        the argument) for a wrong shape: the C reads exactly 12, 4, 6 (and 6)
+        doubles.
         """
         xa, ta, pa, rd = check_inputs(x, tau_d, delta_prev, 0.0 if roll_d is None else roll_d)
+        if delta_max is not None:
+            try:
+                lim = np.ascontiguousarray(np.asarray(delta_max, dtype=float).ravel())
+            except (TypeError, ValueError):
+                raise ValueError(f"delta_max must be an array of 6 numbers, got {type(delta_max).__name__}") from None
+            if lim.shape != (6,):
+                raise ValueError(f"delta_max must have shape (6,), got {np.shape(delta_max)}")
+        if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
+            raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
         dbl = ctypes.POINTER(ctypes.c_double)
         ws = ctypes.create_string_buffer(self.workspace_bytes + 16)
         delta = (ctypes.c_double * 6)()
         info = _Info()
-        if roll_d is None:
+        if delta_max is not None or rti or max_iter:
+            opt = _Options(lim.ctypes.data_as(dbl) if delta_max is not None else None, int(max_iter), int(bool(rti)))
+            s = self._lib.supercav_alloc_solve_opt(
+                xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), ctypes.c_double(rd), pa.ctypes.data_as(dbl),
+                ctypes.byref(opt), delta, ctypes.byref(info), ctypes.cast(ws, ctypes.c_void_p),
+            )
+        elif roll_d is None:
             s = self._lib.supercav_alloc_solve(
                 xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), pa.ctypes.data_as(dbl),
                 delta, ctypes.byref(info), ctypes.cast(ws, ctypes.c_void_p),
@@ -365,11 +467,17 @@ class GeneratedAllocator:
             )
         return s, np.array(delta[:]), info
 
-    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0) -> AllocationResult:
+    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, delta_max=None,
+              rti: bool = False, max_iter: int = 0) -> AllocationResult:
         """Same interface and result as :class:`IpoptAllocator.solve` (``delta_init`` is
-        not used: the C warm-starts from ``delta_prev``)."""
+        not used: the C warm-starts from ``delta_prev``). ``delta_max``: run-time
+        deflection limits [rad] (default: the model file's); ``rti``: the
+        real-time-iteration mode (a fixed small number of SQP iterations from
+        ``delta_prev``, no second start; status from the KKT conditions at the
+        returned point); ``max_iter``: the iteration bound (0: default)."""
         t0 = time.perf_counter()
-        s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d)
+        s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d,
+                                        delta_max=delta_max, rti=rti, max_iter=max_iter)
         dt = time.perf_counter() - t0
         name = STATUS_NAMES.get(s, f"status {s}")
         status = {"clipped": "unreachable"}.get(name, name)

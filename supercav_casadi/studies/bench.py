@@ -8,7 +8,11 @@ Medians and percentiles over repeated solves, in one run, on the same cases:
 * ``generated_c_python``: the reentrant C allocator called through ctypes;
 * ``generated_c_loop``: the same library in a pure C loop (``test_alloc``):
   reachable cases, saturated targets (2x to 1000x beyond reach) and absurd
-  but finite inputs in every position (per input the fastest of 5 calls).
+  but finite inputs in every position (per input the fastest of 5 calls),
+  and allocation inputs recorded from closed-loop runs (the 20 deg/s circle
+  spin-up and the disturbed circle), in the converged and the
+  real-time-iteration mode side by side (all calls, and per case the fastest
+  of the repeats).
 """
 
 from __future__ import annotations
@@ -107,6 +111,8 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
         "generated_c_loop_reachable": c_loop["reachable"],
         "generated_c_loop_saturated": c_loop["saturated"],
         "generated_c_loop_absurd": c_loop["absurd"] | {"max_iterations": c_loop["absurd_max_iterations"]},
+        # closed-loop cases (CL_SCENARIOS): converged mode and real-time iteration side by side
+        "generated_c_loop_closed_loop": c_loop.get("closed_loop"),
         "ratio_ipopt_over_c_python": ip["median_us"] / gp["median_us"],
         "ratio_ipopt_over_c_loop": ip["median_us"] / c_loop["median_us"],
         "codegen_and_build_s": t_gen,

@@ -117,7 +117,7 @@ static double objective(const supercav_alloc_workspace* ws, const double* d, con
     f += W_TAU[i] * r[i] * r[i];
   }
   for (i = 0; i < N; ++i) {
-    e = (d[i] - ws->prev[i]) / SUPERCAV_ALLOC_DELTA_MAX[i];
+    e = (d[i] - ws->prev[i]) / ws->lim[i];
     f += MU * e * e;
   }
   return f;
@@ -350,7 +350,7 @@ static int soc(supercav_alloc_workspace* ws, double g_full, double phi_max, doub
   if (!(n2 > 1e-300)) return 0;
   c = -g_full / n2;
   for (j = 0; j < N; ++j)
-    ws->dt[j] = clip(ws->d[j] + ws->p[j] + (ws->wset[j] == 0 ? c * ws->a[j] : 0.0), SUPERCAV_ALLOC_DELTA_MAX[j]);
+    ws->dt[j] = clip(ws->d[j] + ws->p[j] + (ws->wset[j] == 0 ? c * ws->a[j] : 0.0), ws->lim[j]);
   if (eval_value(ws, ws->dt, rt, &rl)) return 0;
   return objective(ws, ws->dt, rt, r) + rho * fabs(roll_violation(ws, rl)) <= phi_max;
 }
@@ -362,8 +362,8 @@ static double stationarity(const supercav_alloc_workspace* ws, double nu, double
   for (j = 0; j < N; ++j) {
     v = ws->grad[j] + nu * ws->a[j];
     lam_x[j] = 0.0;
-    if (ws->d[j] >= SUPERCAV_ALLOC_DELTA_MAX[j] && v <= 0.0) { lam_x[j] = -v; v = 0.0; }
-    else if (ws->d[j] <= -SUPERCAV_ALLOC_DELTA_MAX[j] && v >= 0.0) { lam_x[j] = -v; v = 0.0; }
+    if (ws->d[j] >= ws->lim[j] && v <= 0.0) { lam_x[j] = -v; v = 0.0; }
+    else if (ws->d[j] <= -ws->lim[j] && v >= 0.0) { lam_x[j] = -v; v = 0.0; }
     s = dmax(s, fabs(v));
   }
   return s;
@@ -376,7 +376,7 @@ static void derivatives(supercav_alloc_workspace* ws, double* r) {
   ws->f = objective(ws, ws->d, ws->tau, r);
   ws->g = roll_violation(ws, ws->roll);
   for (j = 0; j < N; ++j) {
-    double mj = SUPERCAV_ALLOC_DELTA_MAX[j];
+    double mj = ws->lim[j];
     ws->a[j] = ws->groll[j] / SUPERCAV_ALLOC_SCALE[1];
     ws->grad[j] = 2.0 * MU * (ws->d[j] - ws->prev[j]) / (mj * mj);
     for (k = 0; k < N; ++k) ws->H[j * N + k] = j == k ? 2.0 * MU / (mj * mj) : 0.0;
@@ -416,13 +416,13 @@ static void roll_projection(supercav_alloc_workspace* ws) {
     if (gv == 0.0) return;
     n2 = 0.0;
     for (j = 0; j < N; ++j) {
-      double lim = SUPERCAV_ALLOC_DELTA_MAX[j];
+      double lim = ws->lim[j];
       ws->p[j] = (ws->d[j] > -lim + 1e-9 && ws->d[j] < lim - 1e-9) ? ws->groll[j] / SUPERCAV_ALLOC_SCALE[1] : 0.0;
       n2 += ws->p[j] * ws->p[j];
     }
     if (!(n2 > 1e-300)) return;
     step = -gv / n2;
-    for (j = 0; j < N; ++j) ws->d[j] = clip(ws->d[j] + step * ws->p[j], SUPERCAV_ALLOC_DELTA_MAX[j]);
+    for (j = 0; j < N; ++j) ws->d[j] = clip(ws->d[j] + step * ws->p[j], ws->lim[j]);
   }
 }
 
@@ -447,7 +447,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
 
   for (j = 0; j < N; ++j) lam_x[j] = 0.0;
   ws->nu = 0.0;
-  for (i = 0; i < N; ++i) ws->d[i] = clip(delta_prev[i], SUPERCAV_ALLOC_DELTA_MAX[i]);
+  for (i = 0; i < N; ++i) ws->d[i] = clip(delta_prev[i], ws->lim[i]);
   if (!all_finite(x, NX) || !all_finite(tau_d, NT) || !all_finite(delta_prev, N) || !isfinite(roll_d)) {
     flags |= SUPERCAV_ALLOC_FLAG_NONFINITE_INPUT;
     goto invalid;
@@ -472,14 +472,14 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     flags |= SUPERCAV_ALLOC_FLAG_TARGET_SCALED;
   }
   if (start) {
-    for (i = 0; i < N; ++i) ws->d[i] = clip(start[i], SUPERCAV_ALLOC_DELTA_MAX[i]);
+    for (i = 0; i < N; ++i) ws->d[i] = clip(start[i], ws->lim[i]);
   }
   if (eval_first(ws)) {
     flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE;
     goto invalid;
   }
 
-  for (it = 0; it < SUPERCAV_ALLOC_MAX_ITER; ++it) {
+  for (it = 0; it < ws->max_iter; ++it) {
     derivatives(ws, r);
     jmax = 0.0;
     for (j = 0; j < N; ++j) jmax = dmax(jmax, fabs(ws->a[j]));
@@ -487,8 +487,8 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     tol_s = SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, sqrt(ws->f) * dmax(1.0, jmax));
     tol_g = SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jmax);
     for (j = 0; j < N; ++j) {
-      lo[j] = -SUPERCAV_ALLOC_DELTA_MAX[j] - ws->d[j];
-      hi[j] = SUPERCAV_ALLOC_DELTA_MAX[j] - ws->d[j];
+      lo[j] = -ws->lim[j] - ws->d[j];
+      hi[j] = ws->lim[j] - ws->d[j];
       if (lo[j] > 0.0) lo[j] = 0.0;
       if (hi[j] < 0.0) hi[j] = 0.0;
     }
@@ -515,7 +515,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
        * with this iterate rather than with the previous step) */
       double num = 0.0, den = 0.0, nu_h;
       for (j = 0; j < N; ++j) {
-        if (ws->d[j] > -SUPERCAV_ALLOC_DELTA_MAX[j] && ws->d[j] < SUPERCAV_ALLOC_DELTA_MAX[j]) {
+        if (ws->d[j] > -ws->lim[j] && ws->d[j] < ws->lim[j]) {
           num += ws->a[j] * ws->grad[j];
           den += ws->a[j] * ws->a[j];
         }
@@ -559,7 +559,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     }
     alpha = 1.0;
     for (ls = 0; ls < SUPERCAV_ALLOC_LS_MAX; ++ls) {
-      for (j = 0; j < N; ++j) ws->dt[j] = clip(ws->d[j] + alpha * ws->p[j], SUPERCAV_ALLOC_DELTA_MAX[j]);
+      for (j = 0; j < N; ++j) ws->dt[j] = clip(ws->d[j] + alpha * ws->p[j], ws->lim[j]);
       if (eval_value(ws, ws->dt, rt, &g_t) == 0) {
         f_t = objective(ws, ws->dt, rt, r);
         phi_t = f_t + rho * fabs(roll_violation(ws, g_t));
@@ -574,7 +574,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     for (j = 0; j < N; ++j) ws->d[j] = ws->dt[j];
     if (eval_first(ws)) { flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE; break; }
   }
-  if (it == SUPERCAV_ALLOC_MAX_ITER) flags |= SUPERCAV_ALLOC_FLAG_ITER_LIMIT;
+  if (it == ws->max_iter) flags |= SUPERCAV_ALLOC_FLAG_ITER_LIMIT;
   /* the roll equality to round-off, whatever happened above */
   roll_projection(ws);
   if (eval_first(ws)) {
@@ -585,6 +585,27 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
   for (j = 0; j < N; ++j) delta[j] = ws->d[j];
   jmax = 0.0;
   for (j = 0; j < N; ++j) jmax = dmax(jmax, fabs(ws->a[j]));
+  if (!converged && it == ws->max_iter && !(flags & ~(SUPERCAV_ALLOC_FLAG_ITER_LIMIT | SUPERCAV_ALLOC_FLAG_TARGET_SCALED))) {
+    /* stopped by the iteration bound (the real-time mode's normal end): the
+     * KKT conditions at the returned point, with the multiplier fitted by least
+     * squares on the deflections not at a bound, decide the status */
+    double num = 0.0, den = 0.0, jm2 = jmax, nu_f;
+    for (j = 0; j < N; ++j) {
+      if (ws->d[j] > -ws->lim[j] && ws->d[j] < ws->lim[j]) {
+        num += ws->a[j] * ws->grad[j];
+        den += ws->a[j] * ws->a[j];
+      }
+    }
+    nu_f = den > 0.0 ? -num / den : ws->nu;
+    for (j = 0; j < NT * N; ++j) jm2 = dmax(jm2, fabs(ws->jtau[j]) / SUPERCAV_ALLOC_SCALE[j % NT]);
+    stat = stationarity(ws, nu_f, lam_x);
+    if (stat <= SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, sqrt(ws->f) * dmax(1.0, jm2)) &&
+        fabs(ws->g) <= SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jm2)) {
+      converged = 1;
+      ws->nu = nu_f;
+      flags &= ~SUPERCAV_ALLOC_FLAG_ITER_LIMIT;
+    }
+  }
   if (!converged) {
     status = SUPERCAV_ALLOC_NOT_CONVERGED;
   } else if (fabs(ws->g) > SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jmax)) {
@@ -603,7 +624,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     info->objective = objective(ws, ws->d, ws->tau, r);
     info->lam_g = ws->nu;
     for (j = 0; j < N; ++j) info->lam_x[j] = lam_x[j];
-    info->iterations = it < SUPERCAV_ALLOC_MAX_ITER ? it + 1 : it; /* QP subproblems solved */
+    info->iterations = it < ws->max_iter ? it + 1 : it; /* QP subproblems solved */
     info->qp_iterations = qp_iter;
     info->exact_hessian_steps = exact_steps;
     info->flags = flags;
@@ -612,7 +633,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
   return status;
 
 invalid:
-  for (i = 0; i < N; ++i) delta[i] = clip(delta_prev[i], SUPERCAV_ALLOC_DELTA_MAX[i]);
+  for (i = 0; i < N; ++i) delta[i] = clip(delta_prev[i], ws->lim[i]);
   if (info) {
     for (i = 0; i < NT; ++i) info->tau[i] = info->residual[i] = NAN;
     info->roll = info->stationarity = info->objective = info->lam_g = NAN;
@@ -626,6 +647,21 @@ invalid:
   return SUPERCAV_ALLOC_INVALID_INPUT;
 }
 
+/* The limits [rad] and the iteration bound of a call into the workspace;
+ * returns 0 if the limits are usable (finite, > 0). */
+static int set_options(const supercav_alloc_options* opt, supercav_alloc_workspace* ws) {
+  int j, ok = 1;
+  const double* lim = (opt && opt->delta_max) ? opt->delta_max : SUPERCAV_ALLOC_DELTA_MAX;
+  for (j = 0; j < N; ++j) {
+    ws->lim[j] = lim[j];
+    if (!(isfinite(lim[j]) && lim[j] > 0.0)) ok = 0;
+  }
+  ws->max_iter = SUPERCAV_ALLOC_MAX_ITER;
+  if (opt && opt->rti) ws->max_iter = SUPERCAV_ALLOC_RTI_ITER;
+  if (opt && opt->max_iter > 0 && opt->max_iter < SUPERCAV_ALLOC_MAX_ITER) ws->max_iter = opt->max_iter;
+  return !ok;
+}
+
 supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX],
                                                 const double tau_d[SUPERCAV_ALLOC_NTAU],
                                                 double roll_d,
@@ -633,12 +669,36 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
                                                 double delta[SUPERCAV_ALLOC_NDELTA],
                                                 supercav_alloc_info* info,
                                                 supercav_alloc_workspace* ws) {
+  return supercav_alloc_solve_opt(x, tau_d, roll_d, delta_prev, (const supercav_alloc_options*)0, delta, info, ws);
+}
+
+supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX],
+                                               const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                               double roll_d,
+                                               const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                               const supercav_alloc_options* opt,
+                                               double delta[SUPERCAV_ALLOC_NDELTA],
+                                               supercav_alloc_info* info,
+                                               supercav_alloc_workspace* ws) {
   supercav_alloc_info i1, i2;
   double d2[N], zero[N];
   int j;
   supercav_alloc_status s1, s2;
+  if (set_options(opt, ws)) {
+    /* unusable limits: the neutral deflections lie within any bounds */
+    for (j = 0; j < N; ++j) delta[j] = 0.0;
+    if (info) {
+      for (j = 0; j < NT; ++j) info->tau[j] = info->residual[j] = NAN;
+      info->roll = info->stationarity = info->objective = info->lam_g = NAN;
+      for (j = 0; j < N; ++j) info->lam_x[j] = NAN;
+      info->iterations = info->qp_iterations = info->exact_hessian_steps = 0;
+      info->flags = SUPERCAV_ALLOC_FLAG_BAD_LIMITS;
+      info->starts = 0;
+    }
+    return SUPERCAV_ALLOC_INVALID_INPUT;
+  }
   s1 = solve_from(x, tau_d, roll_d, delta_prev, (const double*)0, delta, &i1, ws);
-  if (s1 == SUPERCAV_ALLOC_CLIPPED || s1 == SUPERCAV_ALLOC_NOT_CONVERGED) {
+  if ((s1 == SUPERCAV_ALLOC_CLIPPED || s1 == SUPERCAV_ALLOC_NOT_CONVERGED) && !(opt && opt->rti)) {
     /* saturated: the problem is not convex and the best fit may lie in another
      * basin (e.g. the elevators at opposite bounds); a second solve from the
      * neutral deflections, and the better converged answer is kept */

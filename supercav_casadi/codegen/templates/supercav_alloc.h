@@ -14,7 +14,8 @@
  *   delta_prev[6]  previous deflections (warm start and regularisation):
  *                  delta_psi delta_theta delta_r1 delta_r2 delta_e3 delta_e4
  * Outputs:
- *   delta[6]       deflections, ALWAYS within +-SUPERCAV_ALLOC_DELTA_MAX[i]
+ *   delta[6]       deflections, ALWAYS within +-SUPERCAV_ALLOC_DELTA_MAX[i] (or the
+ *                  run-time limits of supercav_alloc_solve_opt)
  *   info           optional (may be NULL): residuals and diagnostics
  *
  * Solves  min sum_i w_i ((tau_i - tau_d,i)/s_i)^2 + mu sum_j ((delta_j - delta_prev,j)/delta_max,j)^2
@@ -69,6 +70,10 @@ extern "C" {
 #define SUPERCAV_ALLOC_FLAG_LINE_SEARCH 16      /* no merit decrease along the QP step */
 #define SUPERCAV_ALLOC_FLAG_QP_FAILED 32        /* QP Hessian not positive definite */
 #define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within the bounds */
+#define SUPERCAV_ALLOC_FLAG_BAD_LIMITS 128      /* run-time deflection limits not finite or not > 0 */
+
+/* SQP iterations per call of the real-time-iteration mode (options.rti = 1) */
+#define SUPERCAV_ALLOC_RTI_ITER @RTI_ITER@
 
 typedef enum {
   SUPERCAV_ALLOC_CONVERGED = 0,
@@ -97,6 +102,26 @@ typedef struct {
   int starts;                            /* SQP solves (2: saturated, second start) */
 } supercav_alloc_info;
 
+/* Options of supercav_alloc_solve_opt(); a NULL pointer means all defaults
+ * (the converged mode with the model file's limits). */
+typedef struct {
+  /* run-time deflection limits [rad] (|delta_j| <= delta_max[j]; each finite
+   * and > 0, else SUPERCAV_ALLOC_INVALID_INPUT with FLAG_BAD_LIMITS);
+   * NULL: SUPERCAV_ALLOC_DELTA_MAX.  The regularisation is normalised by them. */
+  const double* delta_max;
+  /* SQP iteration bound of each start; 0 (or >= SUPERCAV_ALLOC_MAX_ITER):
+   * SUPERCAV_ALLOC_MAX_ITER */
+  int max_iter;
+  /* 1: real-time iteration: warm-started from delta_prev (the previous
+   * solution in a control loop), at most max_iter iterations (0:
+   * SUPERCAV_ALLOC_RTI_ITER), no second start when saturated.  The status is
+   * decided by the KKT conditions at the returned point: CONVERGED / CLIPPED
+   * when they hold, NOT_CONVERGED (flag ITER_LIMIT) when the iterations ran
+   * out first -- the returned deflections are then the last iterate, still
+   * within the bounds with the roll equality projected. */
+  int rti;
+} supercav_alloc_options;
+
 /* Caller-owned scratch: generated-function buffers and the solver's state. */
 typedef struct {
   long long iw[@SZ_IW@ + 1];
@@ -111,6 +136,8 @@ typedef struct {
   double H[SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
   double p[SUPERCAV_ALLOC_NDELTA], z[SUPERCAV_ALLOC_NDELTA], nu;
   int wset[SUPERCAV_ALLOC_NDELTA];
+  double lim[SUPERCAV_ALLOC_NDELTA]; /* this call's deflection limits */
+  int max_iter;                      /* this call's SQP iteration bound */
 } supercav_alloc_workspace;
 
 supercav_alloc_status supercav_alloc_solve(const double x[SUPERCAV_ALLOC_NX],
@@ -127,6 +154,17 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
                                                 double delta[SUPERCAV_ALLOC_NDELTA],
                                                 supercav_alloc_info* info,
                                                 supercav_alloc_workspace* ws);
+
+/* The general entry point: run-time limits, iteration bound, real-time mode
+ * (opt may be NULL: supercav_alloc_solve_roll). */
+supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX],
+                                               const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                               double roll_d,
+                                               const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                               const supercav_alloc_options* opt,
+                                               double delta[SUPERCAV_ALLOC_NDELTA],
+                                               supercav_alloc_info* info,
+                                               supercav_alloc_workspace* ws);
 
 const char* supercav_alloc_status_name(supercav_alloc_status s);
 

@@ -6,6 +6,7 @@
  *   supercav_alloc_ext(x[12], tau_d[4], delta_prev[6], roll_d) -> (delta[6], status, iterations)
  *
  * status and iterations are returned as doubles (0..3, see supercav_alloc.h).
+ * supercav_alloc_opt_ext (below) adds run-time limits and the real-time mode.
  * The workspace is a local variable (no state between calls, reentrant); the
  * CasADi work vectors are not used.  casadi_int is long long, as in CasADi's
  * Python builds.
@@ -19,22 +20,27 @@ static const ext_int SP_6[3] = {6, 1, 1};
 static const ext_int SP_4[3] = {4, 1, 1};
 static const ext_int SP_1[3] = {1, 1, 1};
 
-int supercav_alloc_ext(const double** arg, double** res, ext_int* iw, double* w, int mem) {
+/* one call with the workspace on the stack; outputs as doubles */
+static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt) {
   supercav_alloc_workspace ws;
   supercav_alloc_info info;
   double delta[SUPERCAV_ALLOC_NDELTA];
   supercav_alloc_status s;
   int i;
-  (void)iw;
-  (void)w;
-  (void)mem;
-  s = supercav_alloc_solve_roll(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], delta, &info, &ws);
+  s = supercav_alloc_solve_opt(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], opt, delta, &info, &ws);
   if (res[0]) {
     for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) res[0][i] = delta[i];
   }
   if (res[1]) res[1][0] = (double)s;
   if (res[2]) res[2][0] = (double)info.iterations;
   return 0;
+}
+
+int supercav_alloc_ext(const double** arg, double** res, ext_int* iw, double* w, int mem) {
+  (void)iw;
+  (void)w;
+  (void)mem;
+  return ext_solve(arg, res, (const supercav_alloc_options*)0);
 }
 
 ext_int supercav_alloc_ext_n_in(void) { return 4; }
@@ -80,6 +86,57 @@ const ext_int* supercav_alloc_ext_sparsity_out(ext_int i) {
 
 int supercav_alloc_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ext_int* sz_w) {
   if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+/*
+ *   supercav_alloc_opt_ext(x[12], tau_d[4], delta_prev[6], roll_d, delta_max[6], rti_iter)
+ *       -> (delta[6], status, iterations)
+ *
+ * The general entry point (supercav_alloc_solve_opt) for CasADi graphs: run-time
+ * deflection limits, and rti_iter = 0 for the converged mode or n >= 1 for the
+ * real-time-iteration mode with n SQP iterations (rounded down).
+ */
+int supercav_alloc_opt_ext(const double** arg, double** res, ext_int* iw, double* w, int mem) {
+  supercav_alloc_options opt;
+  double n = arg[5] ? arg[5][0] : 0.0;
+  (void)iw;
+  (void)w;
+  (void)mem;
+  opt.delta_max = arg[4];
+  opt.rti = n >= 1.0;
+  opt.max_iter = (n >= 1.0 && n < (double)SUPERCAV_ALLOC_MAX_ITER) ? (int)n : 0;
+  return ext_solve(arg, res, &opt);
+}
+
+ext_int supercav_alloc_opt_ext_n_in(void) { return 6; }
+ext_int supercav_alloc_opt_ext_n_out(void) { return 3; }
+
+const char* supercav_alloc_opt_ext_name_in(ext_int i) {
+  switch (i) {
+    case 4: return "delta_max";
+    case 5: return "rti_iter";
+    default: return supercav_alloc_ext_name_in(i);
+  }
+}
+
+const char* supercav_alloc_opt_ext_name_out(ext_int i) { return supercav_alloc_ext_name_out(i); }
+
+const ext_int* supercav_alloc_opt_ext_sparsity_in(ext_int i) {
+  switch (i) {
+    case 4: return SP_6;
+    case 5: return SP_1;
+    default: return supercav_alloc_ext_sparsity_in(i);
+  }
+}
+
+const ext_int* supercav_alloc_opt_ext_sparsity_out(ext_int i) { return supercav_alloc_ext_sparsity_out(i); }
+
+int supercav_alloc_opt_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ext_int* sz_w) {
+  if (sz_arg) *sz_arg = 6;
   if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;

@@ -197,7 +197,6 @@ int main(int argc, char** argv) {
       }
     }
   }
-  failures = disagree + bad_bounds + bad_invalid;
   qsort(times, (size_t)n_times, sizeof(double), cmp);
   printf("{\"cases\": %d, \"max_delta_err_rad\": %.3e, \"max_objective_gap\": %.3e, \"disagree\": %d, "
          "\"not_converged\": %d, \"out_of_bounds\": %d, \"bad_status\": %d, \"solves_timed\": %d, "
@@ -208,6 +207,70 @@ int main(int argc, char** argv) {
   stats("reachable", times, n_times, 0);
   stats("saturated", times_sat, n_sat, 0);
   stats("absurd", times_abs, n_abs, 1);
+#if ALLOC_NCL > 0
+  /* 4. closed-loop cases: the converged and the real-time-iteration mode, each
+   * call warm-started from the deflections applied over the previous step */
+  {
+    int n_cl = ALLOC_NCL, cl_conv = 0, cl_rti_conv = 0, cl_rti_iter_limit = 0, cl_bad = 0;
+    double cl_gap = 0.0, cl_sqp_gap = 0.0, *t_conv, *t_rti, *tmin_conv, *tmin_rti;
+    supercav_alloc_options rti = {0, 0, 1};
+    int m = 0;
+    t_conv = (double*)malloc(sizeof(double) * (size_t)(repeats * (n_cl > 0 ? n_cl : 1)));
+    t_rti = (double*)malloc(sizeof(double) * (size_t)(repeats * (n_cl > 0 ? n_cl : 1)));
+    if (!t_conv || !t_rti) return 2;
+    for (k = 0; k < n_cl; ++k) {
+      double dc[SUPERCAV_ALLOC_NDELTA], dr[SUPERCAV_ALLOC_NDELTA];
+      supercav_alloc_status sc, sr;
+      sc = supercav_alloc_solve_roll(cl_x[k], cl_tau[k], cl_roll[k], cl_prev[k], dc, &info, &ws);
+      sr = supercav_alloc_solve_opt(cl_x[k], cl_tau[k], cl_roll[k], cl_prev[k], &rti, dr, &info, &ws);
+      if (sc == SUPERCAV_ALLOC_CONVERGED || sc == SUPERCAV_ALLOC_CLIPPED) ++cl_conv;
+      if (sr == SUPERCAV_ALLOC_CONVERGED || sr == SUPERCAV_ALLOC_CLIPPED) ++cl_rti_conv;
+      if (info.flags & SUPERCAV_ALLOC_FLAG_ITER_LIMIT) ++cl_rti_iter_limit;
+      if (!within_bounds(dc) || !within_bounds(dr) || sr == SUPERCAV_ALLOC_INVALID_INPUT) ++cl_bad;
+      for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) {
+        if (fabs(dc[i] - dr[i]) > cl_gap) cl_gap = fabs(dc[i] - dr[i]);
+        if (sc == SUPERCAV_ALLOC_CONVERGED && fabs(dc[i] - cl_next[k][i]) > cl_sqp_gap) cl_sqp_gap = fabs(dc[i] - cl_next[k][i]);
+      }
+    }
+    /* per case also the fastest of the repeats: its cost without preemption by other jobs */
+    tmin_conv = (double*)malloc(sizeof(double) * (size_t)(n_cl > 0 ? n_cl : 1));
+    tmin_rti = (double*)malloc(sizeof(double) * (size_t)(n_cl > 0 ? n_cl : 1));
+    if (!tmin_conv || !tmin_rti) return 2;
+    for (r = 0; r < repeats; ++r) {
+      for (k = 0; k < n_cl; ++k) {
+        double t0 = now_us();
+        supercav_alloc_solve_roll(cl_x[k], cl_tau[k], cl_roll[k], cl_prev[k], delta, &info, &ws);
+        t_conv[m] = now_us() - t0;
+        t0 = now_us();
+        supercav_alloc_solve_opt(cl_x[k], cl_tau[k], cl_roll[k], cl_prev[k], &rti, delta, &info, &ws);
+        t_rti[m] = now_us() - t0;
+        if (r == 0 || t_conv[m] < tmin_conv[k]) tmin_conv[k] = t_conv[m];
+        if (r == 0 || t_rti[m] < tmin_rti[k]) tmin_rti[k] = t_rti[m];
+        ++m;
+      }
+    }
+    failures += cl_bad;
+    printf(", \"closed_loop\": {\"cases\": %d, \"rti_iter\": %d, \"converged_mode_converged\": %d, "
+           "\"rti_converged\": %d, \"rti_iteration_limit\": %d, \"rti_vs_converged_max_rad\": %.3e, "
+           "\"converged_vs_sqpmethod_max_rad\": %.3e, \"bad\": %d, ",
+           n_cl, SUPERCAV_ALLOC_RTI_ITER, cl_conv, cl_rti_conv, cl_rti_iter_limit, cl_gap, cl_sqp_gap, cl_bad);
+    if (m > 0) {
+      stats("cl_converged", t_conv, m, 0);
+      stats("cl_rti", t_rti, m, 0);
+      stats("cl_converged_fastest", tmin_conv, n_cl, 0);
+      stats("cl_rti_fastest", tmin_rti, n_cl, 1);
+    } else {
+      printf("\"cl_converged\": null, \"cl_rti\": null");
+    }
+    printf("}");
+    free(t_conv);
+    free(t_rti);
+    free(tmin_conv);
+    free(tmin_rti);
+  }
+#else
+  printf(", \"closed_loop\": null");
+#endif
   printf("}\n");
   free(times);
   free(times_sat);
