@@ -9,6 +9,12 @@ needs, and the iteration converges in 2-5 steps from a warm start. The
 curvature of the roll equality is left out of the Hessian (Gauss-Newton); it
 changes the path, not the solution.
 
+Free parameters (a model built with ``free=(...)``): the bounds of the solve
+and of the roll projection are the run-time ones, ``problem.bounds(P)``, so one
+solver (and one generated C function) serves every deflection limit in theta;
+the Hessian's regularisation term uses the same run-time limits. For the
+nominal model the bounds are the constants of before (bit-identical output).
+
 Convergence is judged by the KKT residuals (:meth:`AllocationProblem.kkt_function`),
 not by the solver's return flag: the generated ``sqpmethod`` returns 0 even
 when it stops at its iteration limit.
@@ -36,7 +42,8 @@ def gauss_newton_hessian(problem: AllocationProblem) -> ca.Function:
     d, P = problem.delta_sym, problem.P_sym
     J_r = ca.jacobian(problem.res, d)
     w = ca.DM(problem.weights.w)
-    H = 2 * ca.mtimes([J_r.T, ca.diag(w), J_r]) + 2 * problem.weights.mu * ca.diag(1 / ca.DM(problem.ubx) ** 2)
+    ubx = problem.ubx_P if problem.theta.size else ca.DM(problem.ubx)  # run-time limits when free
+    H = 2 * ca.mtimes([J_r.T, ca.diag(w), J_r]) + 2 * problem.weights.mu * ca.diag(1 / ubx ** 2)
     lam_f = ca.SX.sym("lam_f")
     lam_g = ca.SX.sym("lam_g")
     return ca.Function(
@@ -68,12 +75,14 @@ def sqp_solve_function(problem: AllocationProblem, max_iter: int = 20) -> ca.Fun
     """``alloc_solve(x0, P) -> (delta, lam_g, lam_x, f)``: a bounded SQP solve.
 
     A plain ``ca.Function`` (no Python in the loop): embeddable in other
-    CasADi expressions and code-generated to self-contained C.
+    CasADi expressions and code-generated to self-contained C. With free
+    parameters the bounds are ``problem.bounds(P)`` (run-time limits).
     """
     S = sqp_solver(problem, max_iter)
     x0 = ca.MX.sym("x0", 6)
     P = ca.MX.sym("P", problem.n_p)
-    sol = S(x0=x0, p=P, lbx=problem.lbx, ubx=problem.ubx, lbg=0.0, ubg=0.0)
+    lbx, ubx = problem.bounds(P) if problem.theta.size else (problem.lbx, problem.ubx)
+    sol = S(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
     delta = roll_projection(problem)(sol["x"], P)
     return ca.Function(
         "alloc_solve", [x0, P], [delta, sol["lam_g"], sol["lam_x"], sol["f"]],
@@ -89,10 +98,14 @@ def roll_projection(problem: AllocationProblem, steps: int = 2) -> ca.Function:
     violate the roll equality by ~1e-4 of the moment scale. Two minimum-norm
     Newton steps on the equality alone, moving only the deflections that are
     not at a bound, bring it to round-off; at a converged solution they move
-    nothing measurable.
+    nothing measurable. The bounds are the run-time ones (``problem.bounds``)
+    when the model has free parameters.
     """
     d, P = problem.delta_sym, problem.P_sym
-    lb, ub = ca.DM(problem.lbx), ca.DM(problem.ubx)
+    if problem.theta.size:
+        lb, ub = problem.lbx_P, problem.ubx_P
+    else:
+        lb, ub = ca.DM(problem.lbx), ca.DM(problem.ubx)
     x = d
     for _ in range(steps):
         g = ca.substitute(problem.g, d, x)

@@ -26,10 +26,23 @@ The closed-loop state (:attr:`ClosedLoop.layout`, a
 start and regularisation target of the next allocation), ``controller`` (the
 controller's adaptive state), ``guidance`` (the guidance law's state: the
 commanded yaw rate, or the heading reference filter and the path segment),
-``buffer`` (the K+1 cavity records of the delay buffer) and ``alloc`` (three
-allocation diagnostics of the last step). Nothing else is remembered between
+``buffer`` (the K+1 cavity records of the delay buffer), ``alloc`` (three
+allocation diagnostics of the last step) and, for a loop with free parameters,
+``theta`` (:mod:`supercav_casadi.theta`: constant over a run, carried from
+step to step like the commanded yaw rate). Nothing else is remembered between
 steps, so a run is a pure function of the initial state, the times and the
-noise samples. ``pre`` hands ``post`` the vector ``aux``
+noise samples.
+
+Free parameters (``ClosedLoop(model, scenario, free=("m0", "delta_r_max"))``,
+or a model built with ``free=``): theta is read from the state by ``pre``
+(the controller's model: mass, inertia, gravity, planing; the allocation's
+parameter vector P ends with theta, so its bounds are the run-time limits),
+by the SQP (``lbx/ubx = problem.bounds(P)``) and by ``post`` (the plant, the
+disturbance scaled by ``dist_amplitude``); ``noise_q`` free makes the noise
+input a standard-normal sample that ``pre`` scales by theta's level. The
+initial state (straight-flight trim, steady buffer fill) is computed at
+theta. The nominal loop (no free parameters) has no theta block and builds
+exactly the expressions it built before. ``pre`` hands ``post`` the vector ``aux``
 (:attr:`ClosedLoop.aux`: the controller's and guidance's next states and the
 quantities of the log they computed); the log is :data:`LOG`.
 """
@@ -49,6 +62,7 @@ from ..layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Composite, Layout
 from ..model import VehicleModel
 from ..physics.frames import rotation_body_to_earth
 from ..physics.rigid_body import gravity_force, inertia, mass_at
+from ..theta import check_theta, nominal_theta, symbolic_params
 from .delay_buffer import DelayBuffer
 from .disturbances import disturbance_expr
 from .integrator import rk4
@@ -121,12 +135,28 @@ class ClosedLoop:
     pre, post : ca.Function (SX)
     path : PlanarPath (the reference path of the run)
     n_tau : float, tau/dt; K : int, buffer length - 1
+    theta : Layout of the free parameters (empty for the nominal loop)
+    theta_nominal : np.ndarray, theta at the parameter file's values (noise level
+        of ``scenario``, disturbance amplitude 1)
     """
 
-    def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20):
-        """Build ``pre`` and ``post`` (the commanded yaw rate and the noise are
-        run-time inputs: a compiled loop is reused across yaw rates and seeds)."""
+    def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None):
+        """Build ``pre`` and ``post`` (the commanded yaw rate, the noise and the free
+        parameters theta are run-time inputs: a compiled loop is reused across yaw
+        rates, seeds and theta).
+
+        ``free``: names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` (default:
+        those of ``model``); when they differ from ``model.free`` the model is
+        rebuilt from its (nominal) parameters with ``free``.
+        """
+        if free is not None:
+            free = (free,) if isinstance(free, str) else tuple(free)
+            if free != model.free:
+                model = VehicleModel.build(model.params, model.effects, free)
         self.model, self.scenario = model, scenario
+        self.theta = model.theta
+        self.theta_nominal = nominal_theta(model.params, self.theta, {"noise_q": scenario.noise_q})
+        self._trim = None
         p, sc = model.params, scenario
         self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid)
         self.guidance = make_guidance(sc, p.V)
@@ -140,8 +170,11 @@ class ClosedLoop:
         self.K = self.delay.K
         self.path = self.guidance.reference_path(sc.yaw_rate, p.V)
         zl, gl = self.ctrl.state_layout, self.guidance.state_layout
-        self.layout = Composite("xc", plant=STATE, applied=APPLIED, controller=zl, guidance=gl,
-                                buffer=self.delay.block, alloc=ALLOC_DIAG)
+        blocks = dict(plant=STATE, applied=APPLIED, controller=zl, guidance=gl, buffer=self.delay.block,
+                      alloc=ALLOC_DIAG)
+        if self.theta.size:
+            blocks["theta"] = self.theta
+        self.layout = Composite("xc", **blocks)
         self.kept = self.layout.select("plant", "applied", "controller", "guidance", "alloc", name="xc_kept")
         self.aux = Composite("aux", controller=zl, guidance=gl, desired=DESIRED, estimate=ESTIMATE,
                              surfaces=SURFACES, reference=REFERENCE)
@@ -153,8 +186,66 @@ class ClosedLoop:
         xc, t = self.layout.sym(), ca.SX.sym("t")
         B = self.layout.split(xc)
         h_p = self.model.forces(x=B["plant"], delta=B["applied"], memory=self.delay.read(B["buffer"], self.n_tau),
-                                t=t)["h_p"]
+                                t=t, **self._theta_kw(B))["h_p"]
         return ca.Function("cl_h_p", [xc, t], [h_p], ["xc", "t"], ["h_p"])
+
+    # ------------------------------------------------------------------ free parameters
+    def _theta_args(self, B) -> tuple:
+        """``(theta,)`` to append to a model call, ``()`` for the nominal loop."""
+        return (B["theta"],) if self.theta.size else ()
+
+    def _theta_kw(self, B) -> dict:
+        return {"theta": B["theta"]} if self.theta.size else {}
+
+    def _params(self, B):
+        """The vehicle parameters with the free ones taken from the state's theta block."""
+        p = self.model.params
+        return symbolic_params(p, self.theta, ca.vertsplit(B["theta"])) if self.theta.size else p
+
+    def _theta_entry(self, B, name):
+        """theta's entry ``name`` (a symbol), or None when it is not free."""
+        return B["theta"][self.theta.index(name)] if name in self.theta.names else None
+
+    def _disturbance(self, B, p, t):
+        """(D_w, D_q) at time t, scaled by theta's ``dist_amplitude`` when it is free."""
+        sc = self.scenario
+        Dw, Dq = disturbance_expr(sc.disturbance, t, sc.disturbance_units, mass_at(t, p), inertia(p)[1])
+        a = self._theta_entry(B, "dist_amplitude")
+        return (Dw, Dq) if a is None else (a * Dw, a * Dq)
+
+    def theta_for(self, theta=None, scenario: Scenario | None = None) -> np.ndarray:
+        """theta of a run, checked (:func:`~supercav_casadi.theta.check_theta`).
+
+        ``theta=None``: the nominal values, with the noise level of ``scenario``
+        (default the loop's). A mapping ``{name: value}`` changes those entries
+        from nominal. The nominal loop takes no theta (ValueError if one is given).
+        """
+        if not self.theta.size:
+            if theta is not None and (isinstance(theta, dict) or np.size(theta)):
+                raise ValueError("this closed loop has no free parameters; build it with "
+                                 "ClosedLoop(model, scenario, free=(...)) to pass theta")
+            return np.zeros(0)
+        sc = scenario or self.scenario
+        if theta is None or isinstance(theta, dict):
+            th = nominal_theta(self.model.params, self.theta, {"noise_q": sc.noise_q})
+            for k, v in (theta or {}).items():
+                if k not in self.theta.names:
+                    raise ValueError(f"{k!r} is not a free parameter of this loop; free: {list(self.theta.names)}")
+                th[self.theta.index(k)] = float(v)
+            theta = th
+        return check_theta(self.theta, theta)
+
+    @property
+    def noise_scaled(self) -> bool:
+        """True when the noise input is a standard-normal sample scaled by theta's ``noise_q``."""
+        return "noise_q" in self.theta.names
+
+    @property
+    def trim(self) -> TurnTrim:
+        """The trim NLPs of the loop's model (built on first use)."""
+        if self._trim is None:
+            self._trim = TurnTrim(self.model)
+        return self._trim
 
     # ------------------------------------------------------------------ pre: measure, guide, control
     @staticmethod
@@ -165,11 +256,12 @@ class ClosedLoop:
 
     def _context(self, xm, B, t, g):
         """The control law's context (see :mod:`supercav_casadi.control.laws`)."""
-        model, p = self.model, self.model.params
+        model, p = self.model, self._params(B)
         S = STATE.unpack(xm)
         m = mass_at(t, p)
         R = rotation_body_to_earth(S["phi"], S["psi"], S["theta"])
-        fm = model.forces(x=xm, delta=B["applied"], memory=self.delay.read(B["buffer"], self.n_tau), t=t)
+        fm = model.forces(x=xm, delta=B["applied"], memory=self.delay.read(B["buffer"], self.n_tau), t=t,
+                          **self._theta_kw(B))
         return {
             "x": xm, "m": m, "mdot": p.mdot, "k_m": 1.0 if p.mass_rate_terms == "paper" else 0.0,
             "J": inertia(p), "G": gravity_force(R, m, p),
@@ -178,22 +270,23 @@ class ClosedLoop:
             "psi_d": g["psi_d"], "psi_d_dot": g["psi_d_dot"], "psi_d_ddot": g["psi_d_ddot"],
         }
 
-    def _roll_target(self, xm, t):
+    def _roll_target(self, xm, t, p):
         """The roll moment the allocation must produce: eq. (59) alone (0) leaves roll
         neutrally stable, so by default a roll-damping moment (see docs/control.md)."""
         sc, S = self.scenario, STATE.unpack(xm)
         if not sc.roll_feedback:
             return 0.0 * t
-        return -inertia(self.model.params)[0] * (sc.roll_kp * S["p"] + sc.roll_kphi * S["phi"])
+        return -inertia(p)[0] * (sc.roll_kp * S["p"] + sc.roll_kphi * S["phi"])
 
     def _pre(self) -> ca.Function:
         xc, t, noise = self.layout.sym(), ca.SX.sym("t"), ca.SX.sym("noise")
         B = self.layout.split(xc)
-        xm = self._measured(B["plant"], noise)
+        level = self._theta_entry(B, "noise_q")  # noise free: the input is a standard-normal sample
+        xm = self._measured(B["plant"], noise if level is None else level * noise)
         g, guidance_next = self.guidance.law(xm, B["guidance"], t)
         tau_d, zdot, diag = self.ctrl.law(self._context(xm, B, t, g), B["controller"])
-        # the allocation's parameter vector (AllocationProblem.split)
-        P = ca.vertcat(xm, tau_d, B["applied"], self._roll_target(xm, t))
+        # the allocation's parameter vector (AllocationProblem.split; theta last when free)
+        P = ca.vertcat(xm, tau_d, B["applied"], self._roll_target(xm, t, self._params(B)), *self._theta_args(B))
         aux = self.aux.join(
             controller=B["controller"] + self.scenario.dt * zdot,  # explicit Euler at the control rate
             guidance=guidance_next, desired=tau_d,
@@ -203,22 +296,23 @@ class ClosedLoop:
         return ca.Function("cl_pre", [xc, t, noise], [P, aux], ["xc", "t", "noise"], ["P", "aux"])
 
     # ------------------------------------------------------------------ post: plant, buffer, log
-    def _plant_rate(self, x, delta, buf, t, c):
+    def _plant_rate(self, x, delta, B, t, c):
         """The plant's x-dot at time t + c of the step (c a build-time constant), the
         cavity memory read at lag tau - c, the disturbances added."""
-        sc, p = self.scenario, self.model.params
-        mem = self.delay.read(buf, self.n_tau - c / sc.dt)
-        Dw, Dq = disturbance_expr(sc.disturbance, t + c, sc.disturbance_units, mass_at(t + c, p), inertia(p)[1])
+        sc = self.scenario
+        mem = self.delay.read(B["buffer"], self.n_tau - c / sc.dt)
+        Dw, Dq = self._disturbance(B, self._params(B), t + c)
         dist = ca.vertcat(*({"D_w": Dw, "D_q": Dq}.get(n, 0.0) for n in DISTURBANCE.names))
-        return self.model.dynamics(x, delta, mem, t + c, dist)
+        return self.model.dynamics(x, delta, mem, t + c, dist, *self._theta_args(B))
 
     def _log(self, B, A, t, delta, adiag):
         """The log row of a step (the state at its start, the deflections applied over it)."""
-        model, sc, p = self.model, self.scenario, self.model.params
+        model = self.model
         x = B["plant"]
-        f0 = model.forces(x=x, delta=delta, memory=self.delay.read(B["buffer"], self.n_tau), t=t)
-        tau_a, roll_a = model.actuators(x, delta)
-        Dw0, Dq0 = disturbance_expr(sc.disturbance, t, sc.disturbance_units, mass_at(t, p), inertia(p)[1])
+        f0 = model.forces(x=x, delta=delta, memory=self.delay.read(B["buffer"], self.n_tau), t=t,
+                          **self._theta_kw(B))
+        tau_a, roll_a = model.actuators(x, delta, *self._theta_args(B))
+        Dw0, Dq0 = self._disturbance(B, self._params(B), t)
         return LOG.join(
             desired=A["desired"], achieved=tau_a, roll=roll_a, alloc=adiag,
             planing=ca.vertcat(f0["planing_magnitude"], f0["h_p"], f0["transom_clearance"]),
@@ -231,12 +325,13 @@ class ClosedLoop:
         xc, t = self.layout.sym(), ca.SX.sym("t")
         delta, aux, adiag = DEFLECTIONS.sym(), self.aux.sym(), ALLOC_DIAG.sym()
         B, A = self.layout.split(xc), self.aux.split(aux)
-        x_next = rk4(lambda x, c: self._plant_rate(x, delta, B["buffer"], t, c), B["plant"], sc.dt, sc.substeps)
+        x_next = rk4(lambda x, c: self._plant_rate(x, delta, B, t, c), B["plant"], sc.dt, sc.substeps)
+        carried = {"theta": B["theta"]} if self.theta.size else {}
         xc_next = self.layout.join(
             plant=x_next, applied=delta,
             controller=A["controller"], guidance=A["guidance"],
-            buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta)),
-            alloc=adiag)
+            buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta, *self._theta_args(B))),
+            alloc=adiag, **carried)
         return ca.Function("cl_post", [xc, t, delta, aux, adiag], [xc_next, self._log(B, A, t, delta, adiag)],
                            ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
 
@@ -275,18 +370,29 @@ class ClosedLoop:
             return self.guidance.reference_path(scenario.yaw_rate, self.model.params.V)
         return self.path
 
-    def initial_state(self, x0=None, delta0=None, yaw_rate=None) -> np.ndarray:
+    def initial_state(self, x0=None, delta0=None, yaw_rate=None, theta=None) -> np.ndarray:
         """Closed-loop state at t = 0: straight level flight at the origin unless
         ``x0`` is given; deflections of the straight-flight trim unless given;
-        the delay buffer filled with the records of the steady motion of x0."""
+        the delay buffer filled with the records of the steady motion of x0.
+
+        ``theta`` (a loop with free parameters; vector or ``{name: value}``, see
+        :meth:`theta_for`; default nominal): the trim and the buffer's records
+        are those of the vehicle at theta (the mass and the limits change the
+        trim, sigma and C_x0 the cavity), and theta is stored in the state.
+        """
         p = self.model.params
+        th = self.theta_for(theta)
+        targs = (th,) if self.theta.size else ()
         x0 = np.asarray(STATE.pack(u=p.V) if x0 is None else x0, float)
-        delta0 = np.asarray(TurnTrim(self.model).solve(0.0).delta if delta0 is None else delta0, float)
+        if delta0 is None:
+            delta0 = self.trim.solve(0.0, theta=th if self.theta.size else None).delta
+        delta0 = np.asarray(delta0, float)
+        carried = {"theta": th} if self.theta.size else {}
         return self.layout.join(
             plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
-            buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age)),
-            alloc=ALLOC_DIAG.pack(alloc_ok=1.0))
+            buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
+            alloc=ALLOC_DIAG.pack(alloc_ok=1.0), **carried)
 
     # ------------------------------------------------------------------ views
     @property

@@ -159,11 +159,15 @@ class SimResult:
         return self.x[:, STATE.index(name)]
 
 
-def _noise(scenario: Scenario, n: int) -> np.ndarray:
+def _noise(scenario: Scenario, n: int, standard: bool = False) -> np.ndarray:
+    """The noise input of a run: samples of N(0, noise_q^2) from the seed, or with
+    ``standard`` the standard-normal samples of the same stream (a loop whose
+    noise level is free scales them; ``normal(0, s)`` is ``s * standard_normal``
+    bit for bit, so both give the same measured yaw rate)."""
     rng = np.random.default_rng(scenario.seed)
     if scenario.noise_q == 0.0:
         return np.zeros(n)
-    return rng.normal(0.0, scenario.noise_q, n)
+    return rng.standard_normal(n) if standard else rng.normal(0.0, scenario.noise_q, n)
 
 
 # The model's range of validity: past it (a transom buried deeper than its own
@@ -387,15 +391,28 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
 
 def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=None, build_dir=None,
              progress=None, closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None,
-             chunk: int = 1000) -> SimResult:
-    """Simulate one scenario. See the module docstring for ``path``."""
-    cl = closed_loop or ClosedLoop(model, scenario)
+             chunk: int = 1000, theta=None, free=None) -> SimResult:
+    """Simulate one scenario. See the module docstring for ``path``.
+
+    ``theta``: the free parameters of the run (a vector in the loop's theta
+    layout or ``{name: value}``; default nominal) on a loop with free
+    parameters: ``closed_loop`` (and ``runner``) built with ``free=(...)``, or
+    ``free`` here to build one. theta's ``noise_q``, when free, overrides the
+    scenario's noise level (the summary reports the level that was run).
+    """
+    cl = closed_loop or ClosedLoop(model, scenario, free=free)
     if closed_loop is not None:
         closed_loop.check_fits(scenario)
+    th = cl.theta_for(theta, scenario)
+    if cl.noise_scaled:
+        scenario = scenario.with_(noise_q=float(th[cl.theta.index("noise_q")]))
+    if cl.theta.size and path == "ipopt":
+        raise ValueError("path='ipopt' does not take free parameters (its allocator uses the nominal model); "
+                         "use path='fast' or 'fast-vm'")
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
-    noise = _noise(scenario, n)
-    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate)
+    noise = _noise(scenario, n, standard=True) if cl.noise_scaled else _noise(scenario, n)
+    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None)
     t0 = time.perf_counter()
     if path == "ipopt":
         X, L, stopped = _run_ipopt(cl, xc0, times, noise, progress)
@@ -412,4 +429,6 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
         stopped=stopped, path_xz=cl.path_for(scenario).sample(1.0),
     )
     res.summary = summarize(cl, res, wall, scenario)
+    if cl.theta.size:
+        res.summary["theta"] = dict(zip(cl.theta.names, map(float, th)))
     return res
