@@ -59,10 +59,10 @@ from ..control.laws import make_controller
 from ..guidance.laws import LOSGuidance, YawRateGuidance
 from ..guidance.path import PlanarPath, load_path
 from ..layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Composite, Layout
-from ..model import VehicleModel
+from ..model import VehicleModel, model_validity
 from ..physics.frames import rotation_body_to_earth
 from ..physics.rigid_body import gravity_force, inertia, mass_at
-from ..theta import check_theta, nominal_theta, symbolic_params
+from ..theta import FREE_PARAMETERS, check_theta, nominal_theta, params_with, symbolic_params
 from .delay_buffer import DelayBuffer
 from .disturbances import disturbance_expr
 from .integrator import rk4
@@ -219,6 +219,9 @@ class ClosedLoop:
         ``theta=None``: the nominal values, with the noise level of ``scenario``
         (default the loop's). A mapping ``{name: value}`` changes those entries
         from nominal. The nominal loop takes no theta (ValueError if one is given).
+        A theta for which the model does not hold (e.g. a sigma whose cavity is
+        shorter than the body, :func:`~supercav_casadi.model.model_validity`) is
+        refused, the entries named.
         """
         if not self.theta.size:
             if theta is not None and (isinstance(theta, dict) or np.size(theta)):
@@ -233,7 +236,13 @@ class ClosedLoop:
                     raise ValueError(f"{k!r} is not a free parameter of this loop; free: {list(self.theta.names)}")
                 th[self.theta.index(k)] = float(v)
             theta = th
-        return check_theta(self.theta, theta)
+        th = check_theta(self.theta, theta)
+        vehicle = {n: float(v) for n, v in zip(self.theta.names, th) if FREE_PARAMETERS[n].where != "scenario"}
+        try:
+            model_validity(params_with(self.model.params, **vehicle))
+        except ValueError as exc:
+            raise ValueError(f"theta {vehicle} is outside the model's validity: {exc}") from None
+        return th
 
     @property
     def noise_scaled(self) -> bool:
