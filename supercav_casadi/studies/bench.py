@@ -21,7 +21,12 @@ from ..allocation.ipopt_allocator import IpoptAllocator
 from ..codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
-__all__ = ["bench_allocation"]
+__all__ = ["bench_allocation", "bench_closed_loop"]
+
+# The parametric loop of the closed-loop benchmark: the free parameters of a robustness study
+# and the theta it runs after the nominal one (all inside the 20 deg/s envelope).
+PARAMETRIC_FREE = ("m0", "sigma", "C_x0", "delta_r_max", "dist_amplitude", "noise_q")
+PARAMETRIC_SAMPLES = ({"m0": 25.0, "sigma": 0.031}, {"C_x0": 0.85, "delta_r_max": 0.40}, {"noise_q": 0.004})
 
 
 def _stats(times_s) -> dict:
@@ -85,8 +90,11 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
 def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 300, fast_seconds: float = 10.0,
                       montecarlo_runs: int = 50, workers: int | None = None, build_dir=None, progress=None) -> dict:
     """Closed-loop cost per 1 ms control step, both paths, on the same maneuver
-    (circle at 20 deg/s, RBFNN-SMC), medians over ``repeats`` runs; and the
-    wall time of the Section 4.3 Monte Carlo on the fast path."""
+    (circle at 20 deg/s, RBFNN-SMC), medians over ``repeats`` runs; beside the
+    nominal fast path the parametric one (``fast_parametric_us_per_step``: the
+    loop built with ``free=PARAMETRIC_FREE``, repeats cycling through the nominal
+    theta and ``PARAMETRIC_SAMPLES`` on one library; ``ratio_parametric_over_fast``);
+    and the wall time of the Section 4.3 Monte Carlo on the fast path."""
     import math
     import shutil
     import tempfile
@@ -114,20 +122,34 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
             progress(f"closed loop, ipopt path: repeat {r + 1}/{repeats}")
     out["ipopt_us_per_step"] = {"median": float(np.median(per)) * 1e6, "min": float(np.min(per)) * 1e6,
                                 "steps": scs.n_steps}
-    # fast path: compiled mapaccum chunks with the generated SQP allocator
+    # fast path: compiled mapaccum chunks with the generated SQP allocator; beside it the
+    # parametric loop (free parameters theta as run-time inputs, one build for every theta),
+    # repeats interleaved so that both see the same machine load
     scf = sc.with_(duration=fast_seconds)
     cl = ClosedLoop(model, scf)
     t0 = time.perf_counter()
     fr = FastRunner(cl, chunk=1000, compiled=True, build_dir=build_dir)
     build_s = time.perf_counter() - t0
-    per = []
+    clp = ClosedLoop(model, scf, free=PARAMETRIC_FREE)
+    t0 = time.perf_counter()
+    frp = FastRunner(clp, chunk=1000, compiled=True, build_dir=build_dir)
+    build_p = time.perf_counter() - t0
+    # the nominal theta, then samples of a study (each run another vehicle, the same library)
+    thetas = [clp.theta_for()] + [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
+    per, per_p = [], []
     for r in range(repeats):
         res = simulate(model, scf, path="fast", closed_loop=cl, runner=fr)
         per.append(res.summary["wall_time_s"] / scf.n_steps)
+        res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=thetas[r % len(thetas)])
+        per_p.append(res.summary["wall_time_s"] / scf.n_steps)
         if progress:
-            progress(f"closed loop, fast path: repeat {r + 1}/{repeats}")
+            progress(f"closed loop, fast path (nominal and parametric): repeat {r + 1}/{repeats}")
     out["fast_us_per_step"] = {"median": float(np.median(per)) * 1e6, "min": float(np.min(per)) * 1e6,
                                "steps": scf.n_steps, "codegen_and_compile_s": build_s}
+    out["fast_parametric_us_per_step"] = {"median": float(np.median(per_p)) * 1e6, "min": float(np.min(per_p)) * 1e6,
+                                          "steps": scf.n_steps, "codegen_and_compile_s": build_p,
+                                          "free": list(PARAMETRIC_FREE), "thetas_run": min(repeats, len(thetas))}
+    out["ratio_parametric_over_fast"] = out["fast_parametric_us_per_step"]["median"] / out["fast_us_per_step"]["median"]
     out["ratio_ipopt_over_fast"] = out["ipopt_us_per_step"]["median"] / out["fast_us_per_step"]["median"]
     if montecarlo_runs > 0:
         path_file = str(MODELS_DIR / "paths" / "section43.toml")
