@@ -91,9 +91,10 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
                       montecarlo_runs: int = 50, workers: int | None = None, build_dir=None, progress=None) -> dict:
     """Closed-loop cost per 1 ms control step, both paths, on the same maneuver
     (circle at 20 deg/s, RBFNN-SMC), medians over ``repeats`` runs; beside the
-    nominal fast path the parametric one (``fast_parametric_us_per_step``: the
-    loop built with ``free=PARAMETRIC_FREE``, repeats cycling through the nominal
-    theta and ``PARAMETRIC_SAMPLES`` on one library; ``ratio_parametric_over_fast``);
+    nominal fast path the parametric one (the loop built with
+    ``free=PARAMETRIC_FREE``, one library): ``fast_parametric_us_per_step`` at the
+    nominal theta (``ratio_parametric_over_fast``) and
+    ``fast_parametric_samples_us_per_step`` cycling through ``PARAMETRIC_SAMPLES``;
     and the wall time of the Section 4.3 Monte Carlo on the fast path."""
     import math
     import shutil
@@ -134,22 +135,37 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     t0 = time.perf_counter()
     frp = FastRunner(clp, chunk=1000, compiled=True, build_dir=build_dir)
     build_p = time.perf_counter() - t0
-    # the nominal theta, then samples of a study (each run another vehicle, the same library)
-    thetas = [clp.theta_for()] + [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
-    per, per_p = [], []
+    # per repeat: the nominal loop; the parametric loop at the nominal theta (the same
+    # trajectory to round-off: the pure cost of theta as an input); and at one of a study's
+    # samples (another vehicle, the same library: its SQP may iterate more or less)
+    nominal_theta = clp.theta_for()
+    samples = [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
+    per, per_p, per_s = [], [], []
     for r in range(repeats):
         res = simulate(model, scf, path="fast", closed_loop=cl, runner=fr)
         per.append(res.summary["wall_time_s"] / scf.n_steps)
-        res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=thetas[r % len(thetas)])
+        res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=nominal_theta)
         per_p.append(res.summary["wall_time_s"] / scf.n_steps)
+        res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=samples[r % len(samples)])
+        per_s.append(res.summary["wall_time_s"] / scf.n_steps)
         if progress:
             progress(f"closed loop, fast path (nominal and parametric): repeat {r + 1}/{repeats}")
-    out["fast_us_per_step"] = {"median": float(np.median(per)) * 1e6, "min": float(np.min(per)) * 1e6,
-                               "steps": scf.n_steps, "codegen_and_compile_s": build_s}
-    out["fast_parametric_us_per_step"] = {"median": float(np.median(per_p)) * 1e6, "min": float(np.min(per_p)) * 1e6,
-                                          "steps": scf.n_steps, "codegen_and_compile_s": build_p,
-                                          "free": list(PARAMETRIC_FREE), "thetas_run": min(repeats, len(thetas))}
+
+    def us(v):
+        return {"median": float(np.median(v)) * 1e6, "min": float(np.min(v)) * 1e6, "steps": scf.n_steps}
+
+    out["fast_us_per_step"] = us(per) | {"codegen_and_compile_s": build_s}
+    out["fast_parametric_us_per_step"] = us(per_p) | {"codegen_and_compile_s": build_p, "free": list(PARAMETRIC_FREE),
+                                                      "theta": "nominal"}
+    out["fast_parametric_samples_us_per_step"] = us(per_s) | {"samples": [dict(v) for v in PARAMETRIC_SAMPLES]}
     out["ratio_parametric_over_fast"] = out["fast_parametric_us_per_step"]["median"] / out["fast_us_per_step"]["median"]
+    # per run, outside the steps: the initial state at theta (the straight-flight trim, an Ipopt solve)
+    setup = []
+    for th in [nominal_theta, *samples] * max(1, repeats):
+        t0 = time.perf_counter()
+        clp.initial_state(theta=th)
+        setup.append(time.perf_counter() - t0)
+    out["parametric_initial_state_ms"] = {"median": float(np.median(setup)) * 1e3, "n": len(setup)}
     out["ratio_ipopt_over_fast"] = out["ipopt_us_per_step"]["median"] / out["fast_us_per_step"]["median"]
     if montecarlo_runs > 0:
         path_file = str(MODELS_DIR / "paths" / "section43.toml")
