@@ -12,3 +12,15 @@ def rot_np(phi, psi, theta):
     Rz = np.array([[c(theta), -s(theta), 0], [s(theta), c(theta), 0], [0, 0, 1]])
     Rx = np.array([[1, 0, 0], [0, c(phi), -s(phi)], [0, s(phi), c(phi)]])
     return Ry @ Rz @ Rx
+
+
+def regression_script(name: str = "make_closed_loop_npz"):
+    """The module of a script in tests/regression/ (they are scripts, not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent / "regression" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

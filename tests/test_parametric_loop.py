@@ -22,13 +22,12 @@ block of the closed-loop state (constant over a run). What is checked:
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import regression_script
 
 from supercav_casadi.allocation.problem import AllocationProblem
 from supercav_casadi.allocation.trim import TurnTrim
@@ -51,15 +50,7 @@ ALL = ("m0", "sigma", "C_x0", "delta_psi_max", "delta_theta_max", "delta_r_max",
 RUDDERS = [DEFLECTIONS.index("delta_r1"), DEFLECTIONS.index("delta_r2")]
 
 
-def _reference_script():
-    path = Path(__file__).resolve().parent / "regression" / "make_closed_loop_npz.py"
-    spec = importlib.util.spec_from_file_location("make_closed_loop_npz", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-REF = _reference_script()
+REF = regression_script()
 
 
 def _run(model, cl, fr, sc, theta=None):
@@ -295,3 +286,13 @@ def test_bad_theta_is_refused_naming_the_entry(model):
         cl.theta_for({"sigma": 0.04})
     with pytest.raises(ValueError, match="path='ipopt' does not take free parameters"):
         simulate(model, sc, theta={"sigma": 0.031}, closed_loop=cl, path="ipopt")
+
+
+def test_simulate_builds_a_parametric_loop_from_free_or_from_the_model(model):
+    sc = load_scenario(duration=0.01)
+    a = simulate(model, sc, free=("sigma",), theta={"sigma": 0.031}, path="fast-vm")
+    b = simulate(VehicleModel.build(model.params, free=("sigma",)), sc, theta=[0.031], path="fast-vm")
+    assert a.summary["theta"] == b.summary["theta"] == {"sigma": 0.031}
+    np.testing.assert_array_equal(a.x, b.x)
+    c = simulate(model, sc, path="fast-vm")  # another sigma, another run
+    assert not np.array_equal(a.log, c.log) and "theta" not in c.summary

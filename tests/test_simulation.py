@@ -30,7 +30,6 @@ the chunk at 1000 steps, hence one library per combination.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import re
 import shutil
@@ -39,6 +38,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from helpers import regression_script
 
 from supercav_casadi.allocation.trim import TurnTrim
 from supercav_casadi.layout import MEMORY, STATE, Layout
@@ -606,15 +606,7 @@ def test_closed_loop_state_blocks(model, kw):
 
 
 # =================================================================== bit-identity with the code before
-def _reference_script():
-    path = Path(__file__).resolve().parent / "regression" / "make_closed_loop_npz.py"
-    spec = importlib.util.spec_from_file_location("make_closed_loop_npz", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-REF = _reference_script()
+REF = regression_script()
 REF_RUNS = [pytest.param(name, path, marks=[needs_cc] if path == "fast" else [])
             for name, (_, paths) in REF.scenarios().items() for path in paths]
 
