@@ -11,6 +11,11 @@
 * ``path="fast-vm"``: the same chunk function evaluated by CasADi's virtual
   machine (no compiler needed; slower).
 
+A loop with free parameters (``ClosedLoop(model, scenario, free=(...))``)
+runs any theta on one compiled library: ``simulate(..., theta=..., closed_loop=cl,
+runner=fr)``; theta travels in the closed-loop state, so ``FastRunner.run``
+takes it in ``xc0 = cl.initial_state(theta=...)`` (docs/control.md).
+
 A failed allocation never ends a run (the best feasible deflections are used
 and the failure is counted). A NaN state stops the run with a message and
 keeps everything computed before it.
