@@ -33,8 +33,11 @@ from supercav_casadi.layout import DEFLECTIONS, STATE  # noqa: E402
 
 N_CASES = 500
 GENERATED = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
-             "test_alloc.c", "alloc_cases.h", "Makefile")
-STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+             "supercav_alloc_casadi.c", "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile",
+             "Makefile.host")
+STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+# the generated file: strict too, except the one warning CasADi's generator is known to leave
+GEN_STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter"]
 
 
 @pytest.fixture(scope="module")
@@ -96,21 +99,26 @@ def test_no_malloc_no_casadi_headers(gen_dir):
     for name in ("supercav_alloc.c", "supercav_alloc_gen.c"):
         text = (gen_dir / name).read_text()
         assert not re.search(r"\b(malloc|calloc|realloc)\s*\(", text), name
-    for name in ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc.h", "supercav_alloc_gen.h", "test_alloc.c"):
+    for name in ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc.h", "supercav_alloc_gen.h", "test_alloc.c",
+                 "test_threads.c"):
         for inc in re.findall(r"#\s*include\s*[<\"]([^>\"]+)[>\"]", (gen_dir / name).read_text()):
             assert "casadi" not in inc.lower(), (name, inc)
-            assert inc in {"math.h", "stdio.h", "stdlib.h", "string.h", "stdarg.h", "time.h",
+            assert inc in {"math.h", "stdio.h", "stdlib.h", "string.h", "stdarg.h", "time.h", "float.h", "pthread.h",
                            "supercav_alloc.h", "supercav_alloc_gen.h", "alloc_cases.h"}, (name, inc)
+    # the library itself: libm only (no stdio, no stdlib)
+    for inc in re.findall(r"#\s*include\s*[<\"]([^>\"]+)[>\"]", (gen_dir / "supercav_alloc.c").read_text()):
+        assert inc in {"math.h", "supercav_alloc.h", "supercav_alloc_gen.h"}, inc
 
 
 def test_strict_compile(gen_dir, tmp_path):
-    """The wrapper and the test program compile with -std=c99 -Wall -Wextra -Werror."""
+    """The solver and the test program compile with -std=c99 -Wall -Wextra -Wpedantic -Werror,
+    the CasADi file with -Wall -Wextra -Werror -Wno-unused-parameter."""
     obj = tmp_path / "wrapper.o"
     r = subprocess.run([CC, *STRICT, "-fPIC", "-c", str(gen_dir / "supercav_alloc.c"), "-o", str(obj)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     gen_obj = tmp_path / "gen.o"
-    r = subprocess.run([CC, "-std=c99", "-O2", "-fPIC", "-c", str(gen_dir / "supercav_alloc_gen.c"), "-o", str(gen_obj)],
+    r = subprocess.run([CC, *GEN_STRICT, "-fPIC", "-c", str(gen_dir / "supercav_alloc_gen.c"), "-o", str(gen_obj)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     exe = tmp_path / "test_alloc_strict"
@@ -172,13 +180,11 @@ def test_unreachable_within_bounds_and_not_converged_status(c_alloc, cases):
 
 
 def test_unreachable_is_clipped(c_alloc, cases):
-    """Unreachable: never CONVERGED; CLIPPED (2) when the bounded SQP converged, else
-    NOT_CONVERGED (1) -- Gauss-Newton converges only linearly on large residuals
-    (about half of this mix reaches status 2 at 20 iterations)."""
+    """Unreachable: CLIPPED (2, converged to the best feasible fit) on every case
+    (the old Gauss-Newton sqpmethod C reached it on about half at 20 iterations)."""
     statuses = [c_alloc.solve_raw(x, t, d0)[0] for x, t, d0 in _unreachable(cases, c_alloc.scales)]
     counts = {c: statuses.count(c) for c in set(statuses)}
-    assert set(counts) <= {1, 2}, f"status counts {counts}"
-    assert counts.get(2, 0) >= 0.5 * len(statuses), f"status counts {counts}"
+    assert counts == {2: len(statuses)}, f"status counts {counts}"
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "+inf", "-inf"])
@@ -255,7 +261,7 @@ def test_regenerated_library_is_really_loaded(model, c_alloc, cases, tmp_path_fa
     s10 = [c_alloc.solve_raw(x, t, d0)[0] for x, t, d0 in zip(xs[:100], taus[:100], prevs[:100])]
     assert s1.count(1) > 0, "max_iter=1 never reports NOT_CONVERGED: old library reused or no convergence check"
     assert set(s1) <= {0, 1}
-    assert set(s10) == {0}  # the first library is still the 10-iteration one
+    assert set(s10) == {0}  # the first library is still the 40-iteration one
     assert one._lib._name != c_alloc._lib._name
 
 
@@ -268,9 +274,9 @@ def test_regenerated_same_folder_is_really_loaded(model, cases, tmp_path_factory
     xs, taus, prevs = (a[:60] for a in cases)
     s_first = [first.solve_raw(x, t, d0)[0] for x, t, d0 in zip(xs, taus, prevs)]
     assert 1 in s_first
-    generate_allocator(model, out, max_iter=10, n_cases=5)
+    generate_allocator(model, out, max_iter=40, n_cases=5)
     build_allocator(out)
-    assert "#define SUPERCAV_ALLOC_MAX_ITER 10\n" in (out / "supercav_alloc.h").read_text()
+    assert "#define SUPERCAV_ALLOC_MAX_ITER 40\n" in (out / "supercav_alloc.h").read_text()
     second = GeneratedAllocator(out)
     s_second = [second.solve_raw(x, t, d0)[0] for x, t, d0 in zip(xs, taus, prevs)]
     assert set(s_second) == {0}, "the re-generated library did not replace the old one"
@@ -290,3 +296,24 @@ def test_cli_codegen(tmp_path, capsys):
         assert name in msg["files"]
     assert "#define ALLOC_NCASES 5" in (out / "alloc_cases.h").read_text()
     assert "built" not in msg
+
+
+def test_cli_codegen_target(model, tmp_path, capsys):
+    """--target picks the Makefile; the host rules are always there; a bad target is refused."""
+    out = tmp_path / "m7"
+    assert main(["codegen", "--out", str(out), "--cases", "2", "--target", "cortex-m7", "--json"]) == 0
+    capsys.readouterr()
+    mk = (out / "Makefile").read_text()
+    assert "-mcpu=cortex-m7 -mfpu=fpv5-d16 -mfloat-abi=hard" in mk and "nano.specs" in mk
+    assert "-fsanitize" in (out / "Makefile.host").read_text()
+    assert json.loads((out / "manifest.json").read_text())["target"] == "cortex-m7"
+    # the host library still builds from the cortex-m7 folder (through Makefile.host)
+    g = GeneratedAllocator(out)
+    xs, taus, prevs = random_cases(model, 1, seed=1)
+    assert g.solve_raw(xs[0], taus[0], prevs[0])[0] == 0
+    host = tmp_path / "host"
+    assert main(["codegen", "--out", str(host), "--cases", "2", "--json"]) == 0
+    capsys.readouterr()
+    assert "-mcpu" not in (host / "Makefile").read_text()
+    with pytest.raises(SystemExit):
+        main(["codegen", "--out", str(tmp_path / "x"), "--target", "avr"])

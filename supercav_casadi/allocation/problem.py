@@ -47,7 +47,40 @@ from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 from ..theta import symbolic_params
 
-__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem"]
+__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE"]
+
+# Shared with the C solver (codegen/templates/supercav_alloc.c): a target more
+# than TARGET_CLIP scales from what the actuators produce at the warm start is
+# pulled in along its direction (the best fit changes by ~1/TARGET_CLIP
+# relative, nothing overflows); model forces or slopes beyond MODEL_RANGE
+# scales are refused as outside the model's range.
+TARGET_CLIP = 1e6
+MODEL_RANGE = 1e100
+
+
+def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
+    """``(x, tau_d, delta_prev, roll_d)`` as float arrays of shapes (12,), (4,),
+    (6,) and a float; ValueError naming the argument otherwise.
+
+    A row or column vector of the right length (e.g. a CasADi DM) is accepted.
+    Values are not checked here (NaN/inf give a status, not an error).
+    """
+    out = []
+    for name, v, n in (("x", x, STATE.size), ("tau_d", tau_d, TARGETS.size), ("delta_prev", delta_prev, DEFLECTIONS.size)):
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
+        if a.ndim == 2 and a.size == n and 1 in a.shape:
+            a = a.ravel()
+        if a.shape != (n,):
+            raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
+        out.append(np.ascontiguousarray(a))
+    try:
+        r = float(np.asarray(roll_d, dtype=float).reshape(()))
+    except (TypeError, ValueError):
+        raise ValueError(f"roll_d must be one number, got {roll_d!r}") from None
+    return out[0], out[1], out[2], r
 
 TARGETS = Layout(
     "tau",
@@ -175,6 +208,63 @@ class AllocationProblem:
         """Numeric ``(lbx, ubx)`` [rad] for a parameter vector P."""
         lb, ub = self.bounds(ca.DM(P))
         return np.array(lb).ravel(), np.array(ub).ravel()
+
+    def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
+
+        ``alloc_model_value -> (tau, roll)``, ``alloc_model_jac -> (tau,
+        jac_tau (4x6), roll, grad_roll (6))`` and ``alloc_model_hess -> hess
+        (30x6)``: the Hessians of tau_0..3 and of the roll moment stacked
+        (block i = rows 6i..6i+5), all dense. They depend on the model only (no
+        target, weights or scales), so their generated C keeps no state.
+        """
+        if self.theta.size:
+            raise ValueError("the C allocator is generated for a model without free parameters "
+                             f"(this one has theta = {self.theta.names}); build it without free=(...)")
+        d = self.delta_sym
+        x = ca.SX.sym("x", STATE.size)
+        tau, roll = self.model.actuators(x, d)
+        jt = ca.densify(ca.jacobian(tau, d))
+        gr = ca.densify(ca.gradient(roll, d))
+        hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]
+        hs.append(ca.densify(ca.hessian(roll, d)[0]))
+        value = ca.Function("alloc_model_value", [d, x], [tau, roll], ["delta", "x"], ["tau", "roll"])
+        jac = ca.Function("alloc_model_jac", [d, x], [tau, jt, roll, gr], ["delta", "x"],
+                          ["tau", "jac_tau", "roll", "grad_roll"])
+        hess = ca.Function("alloc_model_hess", [d, x], [ca.vertcat(*hs)], ["delta", "x"], ["hess"])
+        return value, jac, hess
+
+    def precondition(self, P, delta0):
+        """The C solver's input rule, for the Python solvers.
+
+        Returns ``(P, note)`` with a target more than ``TARGET_CLIP`` scales
+        from what the actuators give at ``delta0`` pulled in along its
+        direction, or ``None`` when the model's forces or slopes at ``delta0``
+        are not finite or beyond ``MODEL_RANGE`` (e.g. u = 0, u = 1e300): such
+        inputs are invalid. Works with free parameters (theta in P).
+        """
+        if getattr(self, "_slopes", None) is None:
+            d, Pv = self.delta_sym, self.P_sym
+            self._slopes = ca.Function("alloc_slopes", [d, Pv], [ca.jacobian(self.res, d), ca.gradient(self.g, d)])
+        P = np.array(P, dtype=float)
+        tau0, _, roll0 = (np.array(v, dtype=float).ravel() for v in self.residuals(delta0, P))
+        jr, gr = (np.array(v, dtype=float) for v in self._slopes(delta0, P))
+        roll0 = float(roll0[0])
+        values = np.concatenate([tau0, jr.ravel(), [roll0], gr.ravel()])
+        if not np.all(np.isfinite(values)) or np.max(np.abs(jr)) > MODEL_RANGE:
+            return None
+        n1, n2 = STATE.size, STATE.size + TARGETS.size
+        n3 = n2 + DEFLECTIONS.size
+        note = ""
+        tau_d, roll_d = P[n1:n2], P[n3]
+        emax = float(np.max(np.abs((tau_d - tau0) / self.scales)))
+        if emax > TARGET_CLIP:
+            P[n1:n2] = tau0 + (tau_d - tau0) * (TARGET_CLIP / emax)
+            note = f"target beyond {TARGET_CLIP:g} scales pulled in along its direction"
+        if abs(roll_d - roll0) / self.moment_scale > TARGET_CLIP:
+            P[n3] = roll0 + np.sign(roll_d - roll0) * TARGET_CLIP * self.moment_scale
+            note = f"target beyond {TARGET_CLIP:g} scales pulled in along its direction"
+        return P, note
 
     def kkt_function(self) -> ca.Function:
         """``(delta, lam_g, lam_x, P) -> (stationarity, roll_violation, bound_violation)``.
