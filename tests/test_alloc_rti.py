@@ -26,7 +26,7 @@ import pytest
 
 from supercav_casadi.allocation.problem import AllocationProblem
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator
-from supercav_casadi.codegen.allocator import (GeneratedAllocator, build_allocator, closed_loop_cases,
+from supercav_casadi.codegen.allocator import (RTI_ITER, GeneratedAllocator, build_allocator, closed_loop_cases,
                                                find_c_compiler, generate_allocator, random_cases)
 from supercav_casadi.model import VehicleModel
 
@@ -56,13 +56,14 @@ def test_c_program_closed_loop_modes(cl_gen, cases):
     assert cl["cases"] == n
     assert cl["bad"] == 0
     # the converged mode converges on every closed-loop case and reproduces what the
-    # closed loop (CasADi sqpmethod) applied, to the NLP's tolerance
+    # closed loop applied (the loop runs this C solver: equal up to the round-off of the
+    # roll-damping target, recomputed here in numpy)
     assert cl["converged_mode_converged"] == n
-    assert cl["converged_vs_sqpmethod_max_rad"] < 1e-6
-    # the real-time mode: one iteration from the previous solution suffices on most steps;
+    assert cl["converged_vs_loop_max_rad"] < 1e-9
+    # the real-time mode: two iterations from the previous solution suffice on most steps;
     # the rest (saturated, disturbed circle) end by the iteration bound, flagged
     assert cl["rti_converged"] + cl["rti_iteration_limit"] == n
-    assert cl["rti_converged"] >= 0.6 * n
+    assert cl["rti_converged"] >= 0.9 * n
 
 
 def test_rti_converged_means_the_converged_answer(cl_gen, cases):
@@ -72,7 +73,7 @@ def test_rti_converged_means_the_converged_answer(cl_gen, cases):
         s_c, d_c, _ = g.solve_raw(x, t, p, rd)
         s_r, d_r, info = g.solve_raw(x, t, p, rd, rti=True)
         assert np.all(np.abs(d_r) <= g.ubx)
-        assert info.iterations <= 1 and info.starts == 1
+        assert info.iterations <= RTI_ITER and info.starts == 1
         assert abs(info.roll - rd) / g.scales[1] < 1e-12 or s_r == 1  # roll equality projected
         if s_r in (0, 2):
             n_conv += 1
@@ -170,6 +171,7 @@ def test_opt_external_is_the_same_solver(cl_gen, cases):
         x, t, p, rd = cases["x"][k], cases["tau"][k], cases["prev"][k], cases["roll"][k]
         for n in (0, 1, 2):
             s, d, info = g.solve_raw(x, t, p, rd, delta_max=lim, rti=n > 0, max_iter=n)
-            de, se, ie = ext(x, t, p, rd, lim, n)
+            de, se, ie, st = ext(x, t, p, rd, lim, n)
             assert np.array_equal(np.array(de).ravel(), d)
             assert float(se) == s and float(ie) == info.iterations
+            assert float(st) == info.stationarity or (math.isnan(float(st)) and math.isnan(info.stationarity))

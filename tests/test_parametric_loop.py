@@ -118,8 +118,12 @@ def test_all_free_at_nominal(model, build_dir, ref_runs, name):
     force and moment scales on the achieved forces, 1.2e-13 on the adaptive states."""
     sc = REF.scenarios()[name][0]
     cl = ClosedLoop(model, sc, free=ALL)
+    # free model parameters (m0, sigma, C_x0): the loop allocates with CasADi's sqpmethod
+    # (the C solver takes run-time limits, not model parameters); the nominal reference the same
+    assert cl.allocator == "sqpmethod"
     res = _run(model, cl, FastRunner(cl, chunk=REF.CHUNK, build_dir=build_dir), sc)
-    ref = ref_runs(name)
+    cln = ClosedLoop(model, sc, allocator="sqpmethod")
+    ref = simulate(model, sc, closed_loop=cln, runner=FastRunner(cln, chunk=REF.CHUNK, build_dir=build_dir))
     assert res.stopped == ref.stopped == "" and res.x.shape == ref.x.shape
     scale = np.maximum(np.abs(ref.x).max(axis=0), 1.0)
     assert np.max(np.abs(res.x - ref.x) / scale) <= 1e-12

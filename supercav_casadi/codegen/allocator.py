@@ -108,8 +108,8 @@ CL_STRIDE = 3
 def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=None, build_dir=None):
     """Allocation inputs recorded from closed-loop runs (fast path).
 
-    For every ``stride``-th control step of each of :data:`CL_SCENARIOS`, the
-    allocation's inputs as the closed loop forms them (``ClosedLoop._pre``):
+    For every ``stride``-th control step of each of :data:`CL_SCENARIOS` (run with
+    ``roll_hold="sample"``), the allocation's inputs as the closed loop forms them:
     the measured state (no noise in these scenarios), the control laws'
     ``tau_d``, the deflections applied over the previous step (warm start and
     regularisation target) and the roll-damping moment ``roll_d``.
@@ -117,13 +117,13 @@ def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=Non
     Returns
     -------
     dict with ``x`` (n, 12), ``tau`` (n, 4), ``prev`` (n, 6), ``roll`` (n,),
-    ``next`` (n, 6, the deflections the closed loop applied) and ``source``
+    ``next`` (n, 6, the deflections the closed loop applied: its C solver, converged) and ``source``
     (n,, index into :data:`CL_SCENARIOS`).
     """
     import math
 
     from ..physics.rigid_body import inertia
-    from ..simulation.closed_loop import LOG
+    from ..simulation.closed_loop import LOG, ClosedLoop
     from ..simulation.runner import simulate
     from ..simulation.scenario import load_scenario
     from ..studies.simstudies import default_disturbed_yaw_rate
@@ -135,7 +135,9 @@ def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=Non
     for i, (_, rate, dist, dur) in enumerate(CL_SCENARIOS):
         y = math.radians(rate) if rate is not None else default_disturbed_yaw_rate(model)
         sc = base.with_(yaw_rate=y, duration=dur, disturbance=dist, noise_q=0.0)
-        r = simulate(model, sc, build_dir=build_dir)
+        # allocation at the sampling instant, so that the inputs are exactly those of the
+        # kept rows (the default mid-interval state needs the delay buffer, not kept)
+        r = simulate(model, sc, build_dir=build_dir, closed_loop=ClosedLoop(model, sc, roll_hold="sample"))
         n = len(r.log)
         ks = np.arange(0, n, stride)
         xs = r.x[ks]
@@ -159,7 +161,8 @@ def _c_array(name: str, a: np.ndarray) -> str:
 
 QP_MAX_ITER = 40  # active-set changes per QP (6 bounds: a few suffice; the bound is for the worst case)
 LS_MAX = 30  # line-search halvings per SQP iteration
-RTI_ITER = 1  # SQP iterations per call in the real-time-iteration mode (measured: docs/allocation.md)
+RTI_ITER = 2  # SQP iterations per call in the real-time-iteration mode (measured: docs/allocation.md)
+EXT_SOURCES = ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_casadi.c")  # what a graph links
 LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
                    "supercav_alloc_casadi.c")
 
@@ -268,7 +271,7 @@ def generate_allocator(
             "/* Closed-loop cases: allocation inputs recorded from fast-path runs (CL_SCENARIOS in",
             " * supercav_casadi/codegen/allocator.py: %s), every %d-th step; cl_next: the deflections"
             % (", ".join(c[0] for c in CL_SCENARIOS), cl_stride),
-            " * the closed loop applied (CasADi sqpmethod). */",
+            " * the closed loop applied (the same C solver, converged mode, roll_hold = sample). */",
             f"#define ALLOC_NCL {n_cl}",
             _c_array("cl_x", cl["x"]), _c_array("cl_tau", cl["tau"]), _c_array("cl_prev", cl["prev"]),
             _c_array("cl_next", cl["next"]),
@@ -407,6 +410,8 @@ class GeneratedAllocator:
             tmp = unique.with_suffix(f".{os.getpid()}.tmp")
             shutil.copy(lib, tmp)
             os.replace(tmp, unique)
+        self.folder = out
+        self.library = unique  # the content-named copy (casadi.external loads it as well)
         self._lib = ctypes.CDLL(str(unique))
         self._lib.supercav_alloc_solve.restype = ctypes.c_int
         dbl = ctypes.POINTER(ctypes.c_double)

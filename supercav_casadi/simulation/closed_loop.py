@@ -140,7 +140,8 @@ class ClosedLoop:
         of ``scenario``, disturbance amplitude 1)
     """
 
-    def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None):
+    def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None,
+                 allocator: str | None = None, rti_iter: int = 0, roll_hold: str = "mid"):
         """Build ``pre`` and ``post`` (the commanded yaw rate, the noise and the free
         parameters theta are run-time inputs: a compiled loop is reused across yaw
         rates, seeds and theta).
@@ -148,6 +149,24 @@ class ClosedLoop:
         ``free``: names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` (default:
         those of ``model``); when they differ from ``model.free`` the model is
         rebuilt from its (nominal) parameters with ``free``.
+
+        ``allocator``: the fast path's allocation solver. ``"c"`` (the default
+        where possible): the bounded C solver of :mod:`supercav_casadi.codegen`
+        (the same as ``SqpAllocator``/``GeneratedAllocator`` and the generated
+        C), called through ``casadi.external`` and compiled into the loop;
+        ``rti_iter`` = 0 its converged mode, n >= 1 its real-time-iteration
+        mode with n SQP iterations per step. ``"sqpmethod"``: CasADi's
+        sqpmethod graph (:func:`sqp_solve_function`, ``sqp_max_iter``), the
+        solver before issue 10, and the default for a loop with free *model*
+        parameters (mass, cavity), which the C does not take.
+
+        ``roll_hold``: the state the allocation is solved at. ``"mid"`` (default):
+        the measured state predicted to the middle of the control interval (one
+        Euler half step of the model with the deflections of the last step), so
+        that the roll equality (and the force fit) hold on average over the
+        zero-order hold, not only at its start (issue 10 item 5); in a steady
+        state the prediction is the state itself, so eq. (59) holds unchanged.
+        ``"sample"``: the measured state at the sampling instant (before).
         """
         if free is not None:
             free = (free,) if isinstance(free, str) else tuple(free)
@@ -162,6 +181,23 @@ class ClosedLoop:
         self.guidance = make_guidance(sc, p.V)
         self.problem = AllocationProblem(model)
         self.sqp_max_iter = sqp_max_iter
+        model_free = [n for n in self.theta.names if FREE_PARAMETERS[n].where == "model"]
+        if allocator is None:
+            allocator = "sqpmethod" if model_free else "c"
+        if allocator not in ("c", "sqpmethod"):
+            raise ValueError(f"allocator must be 'c' or 'sqpmethod', got {allocator!r}")
+        if allocator == "c" and model_free:
+            raise ValueError(f"allocator 'c' takes the deflection limits at run time but no free model parameters "
+                             f"({model_free}); use allocator='sqpmethod'")
+        if not (isinstance(rti_iter, (int, np.integer)) and rti_iter >= 0):
+            raise ValueError(f"rti_iter must be an integer >= 0, got {rti_iter!r}")
+        if rti_iter and allocator != "c":
+            raise ValueError("rti_iter needs allocator='c'")
+        self.allocator, self.rti_iter = allocator, int(rti_iter)
+        if roll_hold not in ("mid", "sample"):
+            raise ValueError(f"roll_hold must be 'mid' or 'sample', got {roll_hold!r}")
+        self.roll_hold = roll_hold
+        self._c_alloc = None
         self.n_tau = p.tau / sc.dt
         if self.n_tau < 1.0:
             raise ValueError(f"the control step dt = {sc.dt} s exceeds the cavity delay tau = {p.tau:.6g} s; "
@@ -287,6 +323,21 @@ class ClosedLoop:
             return 0.0 * t
         return -inertia(p)[0] * (sc.roll_kp * S["p"] + sc.roll_kphi * S["phi"])
 
+    def _allocation_state(self, xm, B, t, diag):
+        """The state the allocation is solved at (``roll_hold``): the measured one, or
+        predicted half a control step ahead by the controller's own model: the
+        deflections of the last step, the cavity memory at the half step's lag,
+        and as disturbance the control law's estimates (RBFNN: D_w_hat, D_q_hat;
+        0 for the laws without)."""
+        if self.roll_hold == "sample":
+            return xm
+        h = 0.5 * self.scenario.dt
+        mem = self.delay.read(B["buffer"], self.n_tau - 0.5)
+        est = {"D_w": diag["D_w_hat"], "D_q": diag["D_q_hat"]}
+        dist = ca.vertcat(*(est.get(n, 0.0) for n in DISTURBANCE.names))
+        xdot = self.model.dynamics(xm, B["applied"], mem, t + h, dist, *self._theta_args(B))
+        return xm + h * xdot
+
     def _pre(self) -> ca.Function:
         xc, t, noise = self.layout.sym(), ca.SX.sym("t"), ca.SX.sym("noise")
         B = self.layout.split(xc)
@@ -295,7 +346,8 @@ class ClosedLoop:
         g, guidance_next = self.guidance.law(xm, B["guidance"], t)
         tau_d, zdot, diag = self.ctrl.law(self._context(xm, B, t, g), B["controller"])
         # the allocation's parameter vector (AllocationProblem.split; theta last when free)
-        P = ca.vertcat(xm, tau_d, B["applied"], self._roll_target(xm, t, self._params(B)), *self._theta_args(B))
+        xa = self._allocation_state(xm, B, t, diag)
+        P = ca.vertcat(xa, tau_d, B["applied"], self._roll_target(xa, t, self._params(B)), *self._theta_args(B))
         aux = self.aux.join(
             controller=B["controller"] + self.scenario.dt * zdot,  # explicit Euler at the control rate
             guidance=guidance_next, desired=tau_d,
@@ -345,9 +397,29 @@ class ClosedLoop:
                            ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
 
     # ------------------------------------------------------------------ fast path
+    @property
+    def c_allocator(self):
+        """The C solver of this loop's allocation problem (built once, content-hashed
+        folder: :func:`~supercav_casadi.codegen.allocator.compiled_allocator`)."""
+        if self._c_alloc is None:
+            from ..codegen.allocator import compiled_allocator
+
+            self._c_alloc = compiled_allocator(self.problem)
+        return self._c_alloc
+
+    def alloc_sources(self):
+        """The C files the compiled step must be linked with (empty for sqpmethod)."""
+        if self.allocator != "c":
+            return ()
+        from ..codegen.allocator import EXT_SOURCES
+
+        return tuple(self.c_allocator.folder / n for n in EXT_SOURCES)
+
     def step_function(self) -> ca.Function:
         """``cl_step(xc, u) -> (xc_next, log)`` with ``u = [t, noise]``: one
-        whole step with the SQP allocator inside (a single ca.Function)."""
+        whole step with the allocator inside (a single ca.Function)."""
+        if self.allocator == "c":
+            return self._step_c()
         pr = self.problem
         solve = sqp_solve_function(pr, self.sqp_max_iter)
         kkt = pr.kkt_function()
@@ -362,6 +434,31 @@ class ClosedLoop:
         ok = (stat < KKT_TOL) * (rollv < KKT_TOL)
         xc_next, log = self.post(xc, u[0], d, aux, ca.vertcat(stat, rmax, ok))
         return ca.Function("cl_step", [xc, u], [xc_next, log], ["xc", "u"], ["xc_next", "log"])
+
+    def _step_c(self) -> ca.Function:
+        """The step with the C solver (``supercav_alloc_opt_ext``: run-time limits from
+        P, converged or real-time mode). ``alloc_ok``: status converged or clipped
+        (KKT conditions met); ``alloc_stationarity``: the C's KKT stationarity."""
+        xc = self.layout.sym(ca.MX)
+        u = ca.MX.sym("u", 2)
+        P, aux = self.pre(xc, u[0], u[1])
+        d, status, adiag = self.allocate_c(P)
+        xc_next, log = self.post(xc, u[0], d, aux, adiag)
+        return ca.Function("cl_step", [xc, u], [xc_next, log], ["xc", "u"], ["xc_next", "log"])
+
+    def allocate_c(self, P):
+        """``(delta, status, alloc_diag)`` of the C solver for the allocation parameters P (MX),
+        as the loop's step (and the generated controller) computes them."""
+        pr = self.problem
+        ext = ca.external("supercav_alloc_opt_ext", str(self.c_allocator.library))
+        x, tau_d, dprev, roll_d = pr.split(P)
+        _, ub = pr.bounds(P)
+        d, status, _, stat = ext(x, tau_d, dprev, roll_d, ub, float(self.rti_iter))
+        _, resid, _ = pr.residuals(d, P)
+        rmax = ca.mmax(ca.fabs(resid) / ca.DM(pr.scales))
+        ok = (status == 0) + (status == 2)
+        stat = ca.if_else(stat <= 1e300, stat, 1e300)  # finite in the state (inf before any QP, NaN if invalid)
+        return d, status, ca.vertcat(stat, rmax, ok)
 
     # ------------------------------------------------------------------ runs
     def check_fits(self, scenario: Scenario) -> None:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import shutil
 import subprocess
 import time
@@ -219,6 +220,50 @@ def _first_invalid(cl, X: np.ndarray, L: np.ndarray, h_p_last: float = 0.0):
     return first, why
 
 
+class _DirectChunk:
+    """A compiled chunk function called through ctypes with numpy buffers.
+
+    CasADi's generated C API: ``name(arg, res, iw, w, mem)`` with the work sizes
+    from ``name_work``; every dense input/output a column-major double array.
+    Returns ``(xc_end (n,), X (n_keep, chunk), L (n_log, chunk))`` as new arrays.
+    """
+
+    def __init__(self, lib, name: str, n: int, n_keep: int, n_log: int, chunk: int):
+        import ctypes
+
+        self._lib = ctypes.CDLL(str(lib))
+        self._f = getattr(self._lib, name)
+        ll = ctypes.c_longlong
+        sz = [ll() for _ in range(4)]
+        getattr(self._lib, f"{name}_work")(*(ctypes.byref(v) for v in sz))
+        n_arg, n_res, n_iw, n_w = (int(v.value) for v in sz)
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dp * max(n_arg, 2))()
+        self._res = (dp * max(n_res, 3))()
+        self._iw = (ll * max(n_iw, 1))()
+        self._w = np.empty(max(n_w, 1))
+        self._shapes = (n, (n_keep, chunk), (n_log, chunk))
+        self._dp = dp
+        self._f.restype = ctypes.c_int
+        self._f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        self._mem = getattr(self._lib, f"{name}_checkout")()
+
+    def __call__(self, xc: np.ndarray, U: np.ndarray):
+        xc = np.ascontiguousarray(xc, float)
+        Uf = np.asfortranarray(U, float)
+        n, sk, sl = self._shapes
+        xe = np.empty(n)
+        X = np.empty(sk, order="F")
+        L = np.empty(sl, order="F")
+        for i, a in enumerate((xc, Uf)):
+            self._arg[i] = a.ctypes.data_as(self._dp)
+        for i, a in enumerate((xe, X, L)):
+            self._res[i] = a.ctypes.data_as(self._dp)
+        if self._f(self._arg, self._res, self._iw, self._w.ctypes.data, self._mem) != 0:
+            raise RuntimeError("the compiled closed-loop chunk returned an error")
+        return xe, X, L
+
+
 class FastRunner:
     """The compiled (or VM) chunk function of one closed loop."""
 
@@ -248,16 +293,26 @@ class FastRunner:
             cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
             cg.add(fn)
             cg.generate(str(build) + "/")
-            digest = hashlib.sha1(tmp.read_bytes()).hexdigest()[:16]
+            # the C allocator's sources (casadi.external in the graph) are compiled in
+            extra = [str(f) for f in cl.alloc_sources()]
+            h = hashlib.sha1(tmp.read_bytes())
+            for f in extra:
+                h.update(Path(f).read_bytes())
+            digest = h.hexdigest()[:16]
             lib = build / f"{name}-{digest}.so"
             if not lib.exists():
-                proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", str(tmp), "-o", str(lib), "-lm"],
+                inc = [f"-I{Path(extra[0]).parent}"] if extra else []
+                part = lib.with_suffix(f".{os.getpid()}.tmp")
+                proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", *inc, str(tmp), *extra, "-o", str(part), "-lm"],
                                       capture_output=True, text=True)
+                if proc.returncode == 0:
+                    os.replace(part, lib)
                 if proc.returncode != 0:
                     raise RuntimeError(f"compiling the closed loop failed:\n{proc.stderr[-2000:]}")
             self.fn = ca.external(name, str(lib))
             self.compiled = True
             self.library = lib
+            self._direct = _DirectChunk(lib, name, cl.layout.size, len(keep), LOG.size, chunk)
 
     def _steps(self, xc, times, noise):
         """Step by step (after a chunk failed to evaluate): (X kept rows, LOG, reason or "", last full state)."""
@@ -293,7 +348,13 @@ class FastRunner:
             if m < self.chunk:  # pad with the last time; the padded steps are discarded
                 U[0, m:] = times[k0 + m - 1] if m else 0.0
             try:
-                xc_end, X, L = self.fn(xc, ca.DM(U))
+                if self.compiled:
+                    # the compiled chunk called directly on numpy buffers (no DM conversions:
+                    # they cost more than the steps' own arithmetic)
+                    xc_end, X, L = self._direct(np.asarray(xc, float).ravel(), U)
+                else:
+                    xc_end, X, L = self.fn(xc, ca.DM(U))
+                    X, L = X.full(), L.full()
             except RuntimeError:
                 # the VM raises where compiled code would return NaN: redo the chunk step by step
                 X, L, stopped, xc = self._steps(xc, times[k0:k0 + m], noise[k0:k0 + m])
@@ -303,8 +364,8 @@ class FastRunner:
                     stopped = f"stopped at t = {times[k0 + len(X)] + self.cl.scenario.dt:.4f} s: {stopped}"
                     break
                 continue
-            X = X.full().T[:m]
-            L = L.full().T[:m]
+            X = X.T[:m]
+            L = L.T[:m]
             hp_last = float(self.cl.h_p_fn(xc_end, times[k0 + m - 1] + self.cl.scenario.dt)) if m == self.chunk else 0.0
             bad, why = _first_invalid(self.cl, X, L, hp_last)
             if bad is not None:

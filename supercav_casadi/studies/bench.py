@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator, random_cases
+from ..codegen.allocator import RTI_ITER, GeneratedAllocator, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
 __all__ = ["bench_allocation", "bench_closed_loop"]
@@ -180,10 +180,34 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     # samples (another vehicle, the same library: its SQP may iterate more or less)
     nominal_theta = clp.theta_for()
     samples = [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
+    # the nominal loop's allocation variants (issue 10): the C solver's real-time mode and
+    # CasADi's sqpmethod graph (the loop before), each timed by wall and by CPU time
+    variants = {"rti": ClosedLoop(model, scf, rti_iter=RTI_ITER), "sqpmethod": ClosedLoop(model, scf, allocator="sqpmethod")}
+    runners = {k: FastRunner(v, chunk=1000, compiled=True, build_dir=build_dir) for k, v in variants.items()}
+    per_v = {k: [] for k in ("converged", *variants)}
+    cpu_v = {k: [] for k in per_v}
+    runs_v = {}
+    all_loops = {"converged": (cl, fr), **{k: (variants[k], runners[k]) for k in variants}}
+    xc0s = {k: v[0].initial_state(yaw_rate=scf.yaw_rate) for k, v in all_loops.items()}
+    steps_t, steps_noise = np.arange(scf.n_steps) * scf.dt, np.zeros(scf.n_steps)
+
+    def cpu_steps(k):
+        """CPU time of the steps alone (runner.run: no trim, no summary), per step."""
+        c0 = time.process_time()
+        all_loops[k][1].run(xc0s[k], steps_t, steps_noise)
+        return (time.process_time() - c0) / scf.n_steps
     per, per_p, per_s = [], [], []
     for r in range(repeats):
         res = simulate(model, scf, path="fast", closed_loop=cl, runner=fr)
+        cpu_v["converged"].append(cpu_steps("converged"))
         per.append(res.summary["wall_time_s"] / scf.n_steps)
+        per_v["converged"].append(per[-1])
+        runs_v["converged"] = res
+        for k in variants:
+            rv = simulate(model, scf, path="fast", closed_loop=variants[k], runner=runners[k])
+            cpu_v[k].append(cpu_steps(k))
+            per_v[k].append(rv.summary["wall_time_s"] / scf.n_steps)
+            runs_v[k] = rv
         res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=nominal_theta)
         per_p.append(res.summary["wall_time_s"] / scf.n_steps)
         res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=samples[r % len(samples)])
@@ -195,6 +219,15 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
         return {"median": float(np.median(v)) * 1e6, "min": float(np.min(v)) * 1e6, "steps": scf.n_steps}
 
     out["fast_us_per_step"] = us(per) | {"codegen_and_compile_s": build_s}
+    # side by side: the C allocator converged (the default), real time, and sqpmethod; the
+    # CPU time of the steps alone beside the wall time (the machine may be shared)
+    ref = runs_v["converged"]
+    out["fast_allocators_us_per_step"] = {
+        k: us(per_v[k]) | {"cpu_median": float(np.median(cpu_v[k])) * 1e6,
+                           "max_delta_diff_vs_converged_rad": float(np.max(np.abs(runs_v[k].delta - ref.delta))),
+                           "max_state_diff_vs_converged": float(np.max(np.abs(runs_v[k].x - ref.x)))}
+        for k in per_v}
+    out["fast_allocators_us_per_step"]["rti"]["rti_iter"] = RTI_ITER
     out["fast_parametric_us_per_step"] = us(per_p) | {"codegen_and_compile_s": build_p, "free": list(PARAMETRIC_FREE),
                                                       "theta": "nominal"}
     out["fast_parametric_samples_us_per_step"] = us(per_s) | {"samples": [dict(v) for v in PARAMETRIC_SAMPLES]}

@@ -33,6 +33,7 @@ static int ext_solve(const double** arg, double** res, const supercav_alloc_opti
   }
   if (res[1]) res[1][0] = (double)s;
   if (res[2]) res[2][0] = (double)info.iterations;
+  if (opt && res[3]) res[3][0] = info.stationarity;
   return 0;
 }
 
@@ -94,7 +95,7 @@ int supercav_alloc_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ex
 
 /*
  *   supercav_alloc_opt_ext(x[12], tau_d[4], delta_prev[6], roll_d, delta_max[6], rti_iter)
- *       -> (delta[6], status, iterations)
+ *       -> (delta[6], status, iterations, stationarity)
  *
  * The general entry point (supercav_alloc_solve_opt) for CasADi graphs: run-time
  * deflection limits, and rti_iter = 0 for the converged mode or n >= 1 for the
@@ -113,7 +114,7 @@ int supercav_alloc_opt_ext(const double** arg, double** res, ext_int* iw, double
 }
 
 ext_int supercav_alloc_opt_ext_n_in(void) { return 6; }
-ext_int supercav_alloc_opt_ext_n_out(void) { return 3; }
+ext_int supercav_alloc_opt_ext_n_out(void) { return 4; }
 
 const char* supercav_alloc_opt_ext_name_in(ext_int i) {
   switch (i) {
@@ -123,7 +124,7 @@ const char* supercav_alloc_opt_ext_name_in(ext_int i) {
   }
 }
 
-const char* supercav_alloc_opt_ext_name_out(ext_int i) { return supercav_alloc_ext_name_out(i); }
+const char* supercav_alloc_opt_ext_name_out(ext_int i) { return i == 3 ? "stationarity" : supercav_alloc_ext_name_out(i); }
 
 const ext_int* supercav_alloc_opt_ext_sparsity_in(ext_int i) {
   switch (i) {
@@ -133,11 +134,11 @@ const ext_int* supercav_alloc_opt_ext_sparsity_in(ext_int i) {
   }
 }
 
-const ext_int* supercav_alloc_opt_ext_sparsity_out(ext_int i) { return supercav_alloc_ext_sparsity_out(i); }
+const ext_int* supercav_alloc_opt_ext_sparsity_out(ext_int i) { return i == 3 ? SP_1 : supercav_alloc_ext_sparsity_out(i); }
 
 int supercav_alloc_opt_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ext_int* sz_w) {
   if (sz_arg) *sz_arg = 6;
-  if (sz_res) *sz_res = 3;
+  if (sz_res) *sz_res = 4;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;

@@ -212,7 +212,7 @@ int main(int argc, char** argv) {
    * call warm-started from the deflections applied over the previous step */
   {
     int n_cl = ALLOC_NCL, cl_conv = 0, cl_rti_conv = 0, cl_rti_iter_limit = 0, cl_bad = 0;
-    double cl_gap = 0.0, cl_sqp_gap = 0.0, *t_conv, *t_rti, *tmin_conv, *tmin_rti;
+    double cl_gap = 0.0, cl_loop_gap = 0.0, *t_conv, *t_rti, *tmin_conv, *tmin_rti;
     supercav_alloc_options rti = {0, 0, 1};
     int m = 0;
     t_conv = (double*)malloc(sizeof(double) * (size_t)(repeats * (n_cl > 0 ? n_cl : 1)));
@@ -229,7 +229,7 @@ int main(int argc, char** argv) {
       if (!within_bounds(dc) || !within_bounds(dr) || sr == SUPERCAV_ALLOC_INVALID_INPUT) ++cl_bad;
       for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) {
         if (fabs(dc[i] - dr[i]) > cl_gap) cl_gap = fabs(dc[i] - dr[i]);
-        if (sc == SUPERCAV_ALLOC_CONVERGED && fabs(dc[i] - cl_next[k][i]) > cl_sqp_gap) cl_sqp_gap = fabs(dc[i] - cl_next[k][i]);
+        if (sc == SUPERCAV_ALLOC_CONVERGED && fabs(dc[i] - cl_next[k][i]) > cl_loop_gap) cl_loop_gap = fabs(dc[i] - cl_next[k][i]);
       }
     }
     /* per case also the fastest of the repeats: its cost without preemption by other jobs */
@@ -252,8 +252,8 @@ int main(int argc, char** argv) {
     failures += cl_bad;
     printf(", \"closed_loop\": {\"cases\": %d, \"rti_iter\": %d, \"converged_mode_converged\": %d, "
            "\"rti_converged\": %d, \"rti_iteration_limit\": %d, \"rti_vs_converged_max_rad\": %.3e, "
-           "\"converged_vs_sqpmethod_max_rad\": %.3e, \"bad\": %d, ",
-           n_cl, SUPERCAV_ALLOC_RTI_ITER, cl_conv, cl_rti_conv, cl_rti_iter_limit, cl_gap, cl_sqp_gap, cl_bad);
+           "\"converged_vs_loop_max_rad\": %.3e, \"bad\": %d, ",
+           n_cl, SUPERCAV_ALLOC_RTI_ITER, cl_conv, cl_rti_conv, cl_rti_iter_limit, cl_gap, cl_loop_gap, cl_bad);
     if (m > 0) {
       stats("cl_converged", t_conv, m, 0);
       stats("cl_rti", t_rti, m, 0);

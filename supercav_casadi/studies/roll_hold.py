@@ -1,0 +1,69 @@
+"""Roll restriction over the zero-order hold (issue 10 item 5): ``roll_hold_study``.
+
+Runs the 20 deg/s circle spin-up and the disturbed circle at the maximum yaw
+rate (Section 4.2's maneuver) twice, the allocation solved at the sampling
+instant (``ClosedLoop(roll_hold="sample")``, the loop before issue 10) and at
+the state predicted to the middle of the control interval (``"mid"``, the
+default), and writes the roll-rate figures and a summary.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..layout import STATE
+from ..model import VehicleModel
+from ..plotting.roll_hold import plot_roll_hold
+from ..simulation.closed_loop import LOG, ClosedLoop
+from ..simulation.runner import simulate
+from ..simulation.scenario import Scenario, load_scenario
+
+__all__ = ["roll_hold_study", "MANEUVERS", "TARGETS_DEG_S"]
+
+#: name -> (yaw rate [deg/s] or None for the maximum of Section 4.2, disturbance)
+MANEUVERS = {"circle20": (20.0, "none"), "disturbed_circle": (None, "paper")}
+#: issue 10's targets for the peak roll rate [deg/s]
+TARGETS_DEG_S = {"circle20": 0.1, "disturbed_circle": 0.5}
+
+
+def roll_hold_study(model: VehicleModel, out, duration: float = 3.0, maneuvers=tuple(MANEUVERS),
+                    scenario: Scenario | None = None, build_dir=None, figures: bool = True) -> dict:
+    """Peak roll rates with the allocation at the sampling instant and at mid-interval.
+
+    Returns ``{maneuver: {"sample": {...}, "mid": {...}, "target_deg_s": ...}}`` with, per
+    variant, the peak and final roll rate [deg/s], the final roll angle [deg] and the
+    largest roll moment of the actuators over the last 0.5 s [N m] (the paper's
+    equality in the steady state); also written to ``out/roll_hold.json``.
+    """
+    from .simstudies import default_disturbed_yaw_rate
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = scenario or load_scenario()
+    ip, iphi = STATE.index("p"), STATE.index("phi")
+    summary = {}
+    for name in maneuvers:
+        rate, dist = MANEUVERS[name]
+        y = math.radians(rate) if rate is not None else default_disturbed_yaw_rate(model)
+        sc = base.with_(yaw_rate=y, duration=duration, disturbance=dist)
+        runs, row = {}, {"yaw_rate_deg_s": math.degrees(y), "target_deg_s": TARGETS_DEG_S[name]}
+        for hold in ("sample", "mid"):
+            res = simulate(model, sc, closed_loop=ClosedLoop(model, sc, roll_hold=hold), build_dir=build_dir)
+            p = np.degrees(res.x[:, ip])
+            tail = res.t[:-1] >= res.t[-1] - 0.5
+            runs[f"roll_hold={hold}"] = res
+            row[hold] = {"peak_roll_rate_deg_s": float(np.max(np.abs(p))), "final_roll_rate_deg_s": float(p[-1]),
+                         "final_roll_deg": float(np.degrees(res.x[-1, iphi])),
+                         "tail_max_abs_roll_moment_Nm": float(np.max(np.abs(res.log[tail, LOG.index("roll_moment")]))),
+                         "stopped": res.stopped}
+        if figures:
+            plot_roll_hold(runs, out / f"roll_rate_{name}.png",
+                           f"{name.replace('_', ' ')} at {math.degrees(y):.0f} deg/s: roll rate, allocation at the "
+                           "sampling instant vs at mid-interval", TARGETS_DEG_S[name])
+        summary[name] = row
+    (out / "roll_hold.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
