@@ -118,6 +118,26 @@ def _cmd_codegen(args) -> int:
     from .model import VehicleModel
 
     model = VehicleModel.from_file(args.model)
+    if args.controller:
+        import math
+
+        from .codegen.controller import build_controller, generate_controller
+        from .simulation.scenario import load_scenario
+
+        if args.target != "host":
+            raise ValueError("--controller writes the host build (its Makefile); --target cortex-m7 is the allocator's")
+        if not math.isfinite(args.yaw_rate):
+            raise ValueError(f"--yaw-rate must be a finite number of deg/s, got {args.yaw_rate}")
+        sc = load_scenario(args.scenario, yaw_rate=math.radians(args.yaw_rate))
+        out = generate_controller(model, sc, args.out, steps=args.steps)
+        msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
+        if args.build:
+            if find_c_compiler() is None:
+                raise ValueError("--build needs a C compiler (gcc or cc) on PATH")
+            build_controller(out)
+            msg["built"] = True
+        print(json.dumps(msg, indent=2) if args.json else f"wrote the C controller to {out}: {', '.join(msg['files'])}")
+        return 0
     out = generate_allocator(model, args.out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
     msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
     if args.build:
@@ -150,12 +170,22 @@ def _cmd_bench(args) -> int:
             print(f"  {k:<28s} {a[k]['median_us']:10.2f} {a[k]['p99_us']:10.2f}")
         print(f"  ratio ipopt / C via Python: {a['ratio_ipopt_over_c_python']:.1f}x, "
               f"ipopt / C loop: {a['ratio_ipopt_over_c_loop']:.1f}x")
+        cla = a.get("generated_c_loop_closed_loop")
+        if cla:
+            print(f"  C loop on {cla['cases']} closed-loop cases (us; all calls / fastest per case):")
+            for k, lab in (("cl_converged", "converged mode"), ("cl_rti", f"real time ({cla['rti_iter']} it)")):
+                f = cla[k + "_fastest"]
+                print(f"    {lab:<24s} median {cla[k]['median_us']:7.2f}  p99.9 {cla[k]['p999_us']:8.2f}"
+                      f"   / median {f['median_us']:6.2f}  p99.9 {f['p999_us']:6.2f}  max {f['max_us']:6.2f}")
         c = res.get("closed_loop")
         if c:
             print(f"closed loop ({c['maneuver']}), us per control step (median of {args.repeats}):")
             print(f"  ipopt path (Python-stepped)   {c['ipopt_us_per_step']['median']:10.1f}")
             print(f"  fast path (compiled mapaccum) {c['fast_us_per_step']['median']:10.1f}"
                   f"   ratio {c['ratio_ipopt_over_fast']:.0f}x")
+            for k, v in c.get("fast_allocators_us_per_step", {}).items():
+                print(f"    allocation {k:<10s} wall {v['median']:7.2f} (min {v['min']:6.2f}), cpu {v['cpu_median']:7.2f}"
+                      f" us/step; max deflection diff to converged {v['max_delta_diff_vs_converged_rad']:.2e} rad")
             if "montecarlo" in c:
                 mc = c["montecarlo"]
                 print(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
@@ -377,13 +407,20 @@ def build_parser() -> argparse.ArgumentParser:
     _model_arg(p_cal)
     p_cal.set_defaults(func=_cmd_calibrate)
 
-    p_cg = sub.add_parser("codegen", help="write the self-contained C allocator")
+    p_cg = sub.add_parser("codegen", help="write the self-contained C allocator (or, --controller, the whole controller)")
     p_cg.add_argument("--out", required=True, metavar="DIR")
     p_cg.add_argument("--max-iter", type=int, default=40, help="SQP iteration bound")
     p_cg.add_argument("--target", choices=("host", "cortex-m7"), default="host",
                       help="which Makefile to write: host (gcc, tests) or cortex-m7 (arm-none-eabi, newlib-nano)")
     p_cg.add_argument("--cases", type=int, default=200, help="reference cases for the C test program")
     p_cg.add_argument("--build", action="store_true", help="also run make")
+    p_cg.add_argument("--controller", action="store_true",
+                      help="write the whole controller (guidance, control laws, adaptation, allocation) as one C "
+                           "function instead of the allocator alone")
+    p_cg.add_argument("--scenario", metavar="FILE", default=None, help="--controller: scenario TOML (gains, dt)")
+    p_cg.add_argument("--yaw-rate", type=float, default=20.0, metavar="DEG",
+                      help="--controller: commanded yaw rate of the recorded replay run (default 20)")
+    p_cg.add_argument("--steps", type=int, default=2000, help="--controller: steps of the replay run")
     _model_arg(p_cg)
     p_cg.set_defaults(func=_cmd_codegen)
 

@@ -1,0 +1,220 @@
+"""The whole controller as generated C (issue 10 item 6): ``supercav codegen --controller``.
+
+One control step of the closed loop without the plant: measured state, time
+and command in; six deflections, the controller's updated state and a status
+out. It is the simulator's own step (:class:`~supercav_casadi.simulation.closed_loop.ClosedLoop`):
+``pre`` (guidance, sliding-mode and RBFNN laws, their state updates, the
+mid-interval prediction) and the bounded C allocator, composed in CasADi and
+generated as C; the allocator's hand-written C is compiled with it.
+
+The controller's state ``z`` (:func:`controller_layout`) is what the loop
+carries besides the plant: the deflections applied over the last step, the
+control law's adaptive state, the guidance state and the delay buffer of
+cavity records (the controller's model of the cavity memory), plus a flag
+``pending``: from the second call on, the call first pushes the cavity record
+of its measured state and the last deflections into the buffer (the loop pushes
+it at the end of its step, from the plant's new state: with noise-free
+measurements the two are the same numbers).
+
+``generate_controller(model, scenario, out_dir)`` writes
+``supercav_ctrl_gen.c/.h`` (CasADi), ``supercav_controller.c/.h`` (the C API,
+hand-written template), the allocator's library sources, ``ctrl_cases.h``
+(a recorded fast-path run to replay), ``test_controller.c``,
+``test_ctrl_threads.c``, ``Makefile`` and ``manifest.json``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..layout import STATE, Composite, Layout
+from ..model import VehicleModel
+from ..simulation.closed_loop import APPLIED, ClosedLoop
+from ..simulation.scenario import Scenario
+from .allocator import TEMPLATES, _c_array, find_c_compiler, write_library_sources
+
+__all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
+           "CTRL_STATUS_NAMES"]
+
+PENDING = Layout("pending", ("pending",), ("1",), ("1: push the record of this call's measured state first",))
+CTRL_STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input", -1: "evaluation_failed"}
+CTRL_TEMPLATES = ("supercav_controller.h", "supercav_controller.c")
+CTRL_COPIES = ("test_controller.c", "test_ctrl_threads.c")
+
+
+def controller_layout(cl: ClosedLoop) -> Composite:
+    """The controller's state z: applied deflections, adaptive state, guidance state,
+    delay buffer (K+1 cavity records) and the ``pending`` flag."""
+    return Composite("ctrl_z", applied=APPLIED, controller=cl.ctrl.state_layout, guidance=cl.guidance.state_layout,
+                     buffer=cl.delay.block, pending=PENDING)
+
+
+def _check_loop(cl: ClosedLoop) -> None:
+    if cl.theta.size:
+        raise ValueError(f"the generated controller is built for the nominal vehicle; this loop has free parameters "
+                         f"{cl.theta.names} (build it without free=...)")
+    if cl.allocator != "c":
+        raise ValueError("the generated controller needs the C allocator (allocator='c')")
+
+
+def controller_function(cl: ClosedLoop) -> ca.Function:
+    """``ctrl_step(x_meas, t, command, z) -> (delta, z_next, status)``.
+
+    ``command``: the commanded yaw rate [rad/s] of the yaw-rate guidance (the guidance
+    state is set to it); ignored by the LOS guidance. ``status``: the allocator's
+    (0 converged, 1 not converged, 2 clipped, 3 invalid input).
+    """
+    _check_loop(cl)
+    Z = controller_layout(cl)
+    x = ca.MX.sym("x_meas", STATE.size)
+    t = ca.MX.sym("t")
+    command = ca.MX.sym("command")
+    z = Z.sym(ca.MX)
+    B = Z.split(z)
+    pushed = cl.delay.push(B["buffer"], cl.model.cavity_record(x, B["applied"]))
+    buf = [ca.if_else(B["pending"] > 0.5, a, b) for a, b in zip(pushed, B["buffer"])]
+    guidance = command if cl.guidance.kind == "yaw_rate" else B["guidance"]
+    xc = cl.layout.join(plant=x, applied=B["applied"], controller=B["controller"], guidance=guidance,
+                        buffer=buf, alloc=ca.MX.zeros(cl.layout.block_size("alloc")))
+    P, aux = cl.pre(xc, t, 0.0)
+    d, status, _ = cl.allocate_c(P)
+    A = cl.aux.split(aux)
+    z_next = Z.join(applied=d, controller=A["controller"], guidance=A["guidance"], buffer=buf, pending=1.0)
+    return ca.Function("supercav_ctrl_step", [x, t, command, z], [d, z_next, status],
+                       ["x_meas", "t", "command", "z"], ["delta", "z_next", "status"])
+
+
+def initial_controller_state(cl: ClosedLoop, xc0) -> np.ndarray:
+    """z at the first call from the loop's initial state ``xc0`` (``pending`` = 0: the
+    initial buffer already holds the record of the initial state)."""
+    Z = controller_layout(cl)
+    B = cl.layout.split(np.asarray(xc0, float))
+    return np.concatenate([B["applied"], B["controller"], B["guidance"], np.ravel(B["buffer"]), [0.0]])
+
+
+def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
+    """A fast-path run of the loop: (x (N+1, 12), t (N,), delta applied at each step (N, 6), z0)."""
+    from ..simulation.runner import simulate
+
+    res = simulate(model, scenario, closed_loop=cl, build_dir=build_dir)
+    if res.stopped:
+        raise RuntimeError(f"the recorded run stopped: {res.stopped}")
+    n = len(res.log)
+    return res.x, res.t[:n], res.delta[1:n + 1], initial_controller_state(cl, cl.initial_state(
+        yaw_rate=scenario.yaw_rate))
+
+
+def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps: int = 2000,
+                        build_dir=None) -> Path:
+    """Write the generated controller and its test programs into ``out_dir`` (see the module docstring).
+
+    The replay cases are ``steps`` control steps of the scenario's fast-path run.
+    """
+    if not (isinstance(steps, int) and steps >= 1):
+        raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = scenario.with_(duration=steps * scenario.dt)
+    cl = ClosedLoop(model, sc)
+    _check_loop(cl)
+    fn = controller_function(cl)
+    write_library_sources(cl.problem, out)
+    cg = ca.CodeGenerator("supercav_ctrl_gen.c", {"with_header": True, "casadi_int": "long long int"})
+    cg.add(fn)
+    cg.generate(str(out) + "/")
+    X, T, D, z0 = _record_run(model, cl, sc, build_dir)
+    Z = controller_layout(cl)
+    subs = {"@NZ@": str(Z.size), "@NX@": str(STATE.size), "@SZ_ARG@": str(fn.sz_arg()), "@SZ_RES@": str(fn.sz_res()),
+            "@SZ_IW@": str(fn.sz_iw()), "@SZ_W@": str(fn.sz_w()),
+            "@SCENARIO@": f"{sc.controller}, {sc.guidance} guidance, dt = {sc.dt} s",
+            "@Z0@": ", ".join(f"{v:.17g}" for v in z0)}
+    for name in CTRL_TEMPLATES:
+        text = (TEMPLATES / name).read_text()
+        for k, v in subs.items():
+            text = text.replace(k, v)
+        (out / name).write_text(text)
+    for name in CTRL_COPIES:
+        shutil.copy(TEMPLATES / name, out / name)
+    shutil.copy(TEMPLATES / "Makefile.controller", out / "Makefile")
+    command = sc.yaw_rate
+    body = ["/* Replay cases: a fast-path closed-loop run (supercav_casadi), measured states,",
+            " * times and the deflections the loop applied; the command is the yaw rate [rad/s]. */",
+            "#ifndef CTRL_CASES_H\n#define CTRL_CASES_H", f"#define CTRL_NSTEPS {len(T)}",
+            f"static const double ctrl_command = {command:.17g};",
+            _c_array("ctrl_x", X[:len(T)]), _c_array("ctrl_delta", D),
+            "static const double ctrl_t[%d] = {%s};" % (len(T), ", ".join(f"{v:.17g}" for v in T)), "#endif"]
+    (out / "ctrl_cases.h").write_text("\n".join(body) + "\n")
+    (out / "manifest.json").write_text(json.dumps({
+        "model": str(model.params.source), "scenario": str(sc.source), "controller": sc.controller,
+        "guidance": sc.guidance, "yaw_rate_rad_s": sc.yaw_rate, "dt": sc.dt, "nz": Z.size,
+        "z_layout": list(Z.names), "steps": len(T), "rti_iter": cl.rti_iter, "roll_hold": cl.roll_hold,
+        "generated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }, indent=2) + "\n")
+    return out
+
+
+def build_controller(out_dir, target: str = "all") -> Path:
+    """``make`` in a generated controller folder (RuntimeError with the compiler output)."""
+    out = Path(out_dir)
+    cc = find_c_compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler (gcc or cc) on PATH")
+    proc = subprocess.run(["make", "-s", f"CC={cc}", target], cwd=out, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
+    return out
+
+
+class GeneratedController:
+    """The generated controller's library through ctypes (``supercav_controller_step``).
+
+    ``step(x_meas, t, command, z) -> (delta, z_next, status)``; each call has its own
+    workspace (the C keeps no state), so an instance may be shared between threads.
+    """
+
+    def __init__(self, out_dir):
+        out = Path(out_dir)
+        lib = out / "libsupercav_controller.so"
+        if not lib.exists():
+            build_controller(out, "libsupercav_controller.so")
+        digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
+        unique = out / f".libsupercav_controller-{digest}.so"  # a re-loaded path would keep the old code
+        if not unique.exists():
+            tmp = unique.with_suffix(f".{os.getpid()}.tmp")
+            shutil.copy(lib, tmp)
+            os.replace(tmp, unique)
+        self._lib = ctypes.CDLL(str(unique))
+        dbl = ctypes.POINTER(ctypes.c_double)
+        f = self._lib.supercav_controller_step
+        f.restype = ctypes.c_int
+        f.argtypes = [dbl, ctypes.c_double, ctypes.c_double, dbl, dbl, dbl, ctypes.c_void_p]
+        self._lib.supercav_controller_workspace_size.restype = ctypes.c_ulong
+        self.ws_bytes = int(self._lib.supercav_controller_workspace_size())
+        self.nz = int(ctypes.c_int.in_dll(self._lib, "SUPERCAV_CTRL_NZ_VALUE").value)
+        self.z0 = np.array((ctypes.c_double * self.nz).in_dll(self._lib, "SUPERCAV_CTRL_Z0")[:])
+
+    def step(self, x_meas, t: float, command: float, z):
+        x = np.ascontiguousarray(np.asarray(x_meas, float).ravel())
+        zi = np.ascontiguousarray(np.asarray(z, float).ravel())
+        if x.shape != (STATE.size,):
+            raise ValueError(f"x_meas must have shape ({STATE.size},), got {np.shape(x_meas)}")
+        if zi.shape != (self.nz,):
+            raise ValueError(f"z must have shape ({self.nz},), got {np.shape(z)}")
+        dbl = ctypes.POINTER(ctypes.c_double)
+        d = np.empty(6)
+        zo = np.empty(self.nz)
+        ws = ctypes.create_string_buffer(self.ws_bytes + 16)
+        s = self._lib.supercav_controller_step(x.ctypes.data_as(dbl), float(t), float(command), zi.ctypes.data_as(dbl),
+                                               d.ctypes.data_as(dbl), zo.ctypes.data_as(dbl),
+                                               ctypes.cast(ws, ctypes.c_void_p))
+        return d, zo, int(s)
