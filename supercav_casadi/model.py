@@ -210,7 +210,11 @@ class VehicleModel:
         lo, hi = 0.0, 0.5 * self.params.V
         if self.transom_clearance_straight_sway(hi) > 0.0:
             raise ValueError("no planing onset below V/2: the cavity is wider than the model can represent")
-        while hi - lo > tol:
+        # stop on the absolute tolerance, a relative one (the float spacing near a
+        # large onset is above tol) or the iteration bound, whichever comes first
+        for _ in range(200):
+            if not hi - lo > max(tol, 4.0 * 2.0**-52 * hi):
+                break
             mid = 0.5 * (lo + hi)
             if self.transom_clearance_straight_sway(mid) > 0.0:
                 lo = mid

@@ -8,9 +8,11 @@ and the file:
 * an unknown section or key, or a missing one;
 * a unit other than the expected one;
 * a value of the wrong type, or NaN/inf;
-* a non-positive length, area, mass, density, speed or viscosity;
-* a cavitation number outside (0, 1), eta outside (0, 2], inverted or
-  non-positive deflection limits, stations outside the body;
+* a value outside its physical range (:data:`PHYSICAL_RANGES`, below): what
+  a supercavitating vehicle in water can have, e.g. a speed of 1 to 1500 m/s
+  (up to the speed of sound in water), a water density of 500 to 2000
+  kg/m^3, gravity of 0.1 to 30 m/s^2, deflection limits of 0.1 to 89.9 deg;
+* stations outside the body;
 * a mass inconsistent with ``7/9 rho_b pi R_b^2 L_b`` (Table 1) by more
   than 0.5 %.
 
@@ -25,6 +27,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 from dataclasses import dataclass, fields
+from importlib import resources
 from pathlib import Path
 
 __all__ = [
@@ -32,9 +35,25 @@ __all__ = [
     "load_params",
     "default_model_path",
     "MODELS_DIR",
+    "PHYSICAL_RANGES",
+    "data_file",
 ]
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+def _models_dir() -> Path:
+    # Package data (supercav_casadi/models, in the repository a link to the
+    # top-level models/): found through importlib.resources so a wheel, an
+    # sdist install and an editable install all find it from any directory.
+    d = resources.files("supercav_casadi") / "models"
+    return Path(str(d))
+
+
+MODELS_DIR = _models_dir()
+
+
+def data_file(*parts: str) -> Path:
+    """Path of a file shipped with the package, e.g. ``data_file("paths", "section43.toml")``."""
+    return MODELS_DIR.joinpath(*parts)
 
 
 def default_model_path() -> Path:
@@ -170,6 +189,39 @@ class VehicleParams:
         return new
 
 
+# Physical range of every number, in the file's unit (deg for the limits):
+# what a supercavitating vehicle in water can have. Wide enough for design
+# studies (a torpedo-sized body to a large vehicle, any liquid-water
+# environment, any speed up to the speed of sound in water), narrow enough
+# that every formula of the model stays finite and meaningful.
+PHYSICAL_RANGES: dict[str, tuple[float, float]] = {
+    "vehicle.m0": (0.01, 1.0e5),  # kg
+    "vehicle.mdot": (-1.0e3, 0.0),  # kg/s (a loss)
+    "vehicle.L_b": (0.05, 100.0),  # m
+    "vehicle.R_b": (1.0e-3, 5.0),  # m
+    "vehicle.rho_b": (100.0, 25000.0),  # kg/m^3 (foam-filled shell to tungsten)
+    "vehicle.x_c_frac": (-1.0, 1.0),  # of L_b, open interval
+    "vehicle.x_f_frac": (-1.0, 1.0),
+    "vehicle.x_p_frac": (-1.0, 1.0),
+    "cavitator.R_n": (1.0e-4, 5.0),  # m
+    "cavitator.S_n": (1.0e-8, 100.0),  # m^2
+    "cavitator.C_x0": (0.1, 2.0),  # disk 0.82, cones lower
+    "fins.S_f": (1.0e-7, 100.0),  # m^2
+    "fins.L_f": (1.0e-3, 10.0),  # m
+    "fins.c": (1.0e-4, 10.0),  # m
+    "fins.s": (0.01, 100.0),  # -
+    "cavity.sigma": (1.0e-4, 0.5),  # supercavitation needs a small sigma
+    "cavity.eta": (0.1, 2.0),  # -
+    "environment.rho": (500.0, 2000.0),  # kg/m^3, liquids
+    "environment.nu_k": (1.0e-8, 1.0e-3),  # m^2/s
+    "environment.g": (0.1, 30.0),  # m/s^2
+    "flight.V": (1.0, 1500.0),  # m/s, up to the speed of sound in water
+    "limits.delta_psi_max": (0.1, 89.9),  # deg
+    "limits.delta_theta_max": (0.1, 89.9),
+    "limits.delta_r_max": (0.1, 89.9),
+    "limits.delta_e_max": (0.1, 89.9),
+}
+
 # (section, key) -> (unit, kind). kind is one of
 #   "pos": > 0, "nonpos": <= 0 (a mass rate can only be a loss),
 #   "frac": in (-1, 1), "unit_interval": in (0, 1), "eta": in (0, 2],
@@ -205,6 +257,7 @@ _SPEC: dict[tuple[str, str], tuple[str, str]] = {
 }
 _FIELD_KEY = {key: f"{sec}.{key}" for sec, key in _SPEC}
 _FIELD_KIND = {key: kind for (_, key), (_, kind) in _SPEC.items()}
+_UNIT_OF = {f"{sec}.{key}": ("" if unit == "1" else unit) for (sec, key), (unit, _) in _SPEC.items()}
 _ENTRY_KEYS = {"value", "unit", "source"}
 _MAX_MAGNITUDE = 1e12  # no SI quantity of this vehicle comes near it; keeps every formula finite
 
@@ -245,8 +298,16 @@ def _check_field(path: str, name: str, value, kind: str, unit_deg: bool = False)
         if not 0.0 < value < top:
             shown = value if unit_deg else math.degrees(value)
             raise _err(path, name, f"value {shown} deg must lie in (0, 90) (limits are symmetric: +-value)")
-        if unit_deg:
-            value = math.radians(value)
+    rng = PHYSICAL_RANGES.get(name)
+    if rng is not None:
+        lo, hi = rng
+        shown = math.degrees(value) if kind == "angle" and not unit_deg else value
+        if not lo <= shown <= hi:
+            unit = _UNIT_OF.get(name, "")
+            raise _err(path, name, f"value {shown:g} {unit} is outside the physical range [{lo:g}, {hi:g}] {unit}"
+                       .replace("  ", " "))
+    if kind == "angle" and unit_deg:
+        value = math.radians(value)
     return value
 
 

@@ -179,7 +179,9 @@ class TurnTrim:
         if self.solve(hi).feasible:
             return hi
         guess = None
-        while hi - lo > tol:
+        for _ in range(100):  # bounded even for tol <= 0
+            if not hi - lo > tol:
+                break
             mid = 0.5 * (lo + hi)
             r = self.solve(mid, guess)
             if r.feasible:
