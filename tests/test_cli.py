@@ -286,7 +286,5 @@ def test_human_readable_and_json_agree(capsys):
 
 
 def test_no_command_is_a_usage_error(capsys):
-    with pytest.raises(SystemExit) as ei:
-        main([])
-    assert ei.value.code == 2
+    assert main([]) == 2
     assert "usage" in capsys.readouterr().err

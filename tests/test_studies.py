@@ -138,7 +138,7 @@ def test_cli_simulate_bad_duration_exits_2(tmp_path, capsys):
 def test_sweep_writes_rows_and_folders(tmp_path, model, build_dir):
     sc = load_scenario(duration=1.0)
     r = simstudies.sweep(model, sc, tmp_path / "sweep", yaw_rates_deg=(20,), pid_rates_deg=(20,), figures=False,
-                         build_dir=build_dir, quiet=True)
+                         build_dir=build_dir)
     assert [(row["controller"], row["yaw_rate_deg_s"]) for row in r["rows"]] == [("rbfnn", 20), ("pid", 20)]
     assert (tmp_path / "sweep" / "rbfnn_20" / "summary.json").exists()
     assert (tmp_path / "sweep" / "pid_20" / "timeseries.npz").exists()
@@ -150,7 +150,7 @@ def test_sweep_writes_rows_and_folders(tmp_path, model, build_dir):
 
 def test_disturbed_circle_writes_both_controllers(tmp_path, model, build_dir):
     sc = load_scenario(yaw_rate=30 * DEG, duration=1.0)
-    r = simstudies.disturbed_circle(model, sc, tmp_path / "dc", figures=False, build_dir=build_dir, quiet=True)
+    r = simstudies.disturbed_circle(model, sc, tmp_path / "dc", figures=False, build_dir=build_dir)
     assert set(r["results"]) == {"rbfnn", "smc"}
     for ctrl in ("rbfnn", "smc"):
         assert r["results"][ctrl].summary["disturbance"] == "paper"
@@ -168,7 +168,7 @@ def _mtimes(run_dir):
 def test_montecarlo_resumes_only_the_missing_run(tmp_path, model, build_dir):
     out = tmp_path / "mc"
     sc = mc_scenario()
-    s1 = simstudies.montecarlo(model, sc, out, runs=3, workers=2, figures=False, build_dir=build_dir, quiet=True)
+    s1 = simstudies.montecarlo(model, sc, out, runs=3, workers=2, figures=False, build_dir=build_dir)
     run_dir = out / "runs"
     assert s1["runs"] == 3 and s1["complete"] and not s1["interrupted"]
     assert sorted(p.name for p in run_dir.glob("run_*.json")) == ["run_000.json", "run_001.json", "run_002.json"]
@@ -182,7 +182,7 @@ def test_montecarlo_resumes_only_the_missing_run(tmp_path, model, build_dir):
 
     (run_dir / "run_001.json").unlink()
     before = _mtimes(run_dir)
-    s2 = simstudies.montecarlo(model, sc, out, runs=3, workers=1, figures=False, build_dir=build_dir, quiet=True)
+    s2 = simstudies.montecarlo(model, sc, out, runs=3, workers=1, figures=False, build_dir=build_dir)
     after = _mtimes(run_dir)
     assert s2["runs"] == 3 and s2["complete"]
     for name in ("run_000.json", "run_000.npz", "run_002.json", "run_002.npz"):
@@ -205,11 +205,11 @@ def test_montecarlo_keeps_finished_runs_when_extended(tmp_path, model, build_dir
     """An interrupted study (2 of 4 done) computes only the 2 missing runs."""
     out = tmp_path / "mc"
     sc = mc_scenario()
-    s1 = simstudies.montecarlo(model, sc, out, runs=2, workers=1, figures=False, build_dir=build_dir, quiet=True)
+    s1 = simstudies.montecarlo(model, sc, out, runs=2, workers=1, figures=False, build_dir=build_dir)
     assert s1["runs"] == 2
     run_dir = out / "runs"
     before = _mtimes(run_dir)
-    s2 = simstudies.montecarlo(model, sc, out, runs=4, workers=2, figures=False, build_dir=build_dir, quiet=True)
+    s2 = simstudies.montecarlo(model, sc, out, runs=4, workers=2, figures=False, build_dir=build_dir)
     after = _mtimes(run_dir)
     assert s2["runs"] == 4 and s2["runs_requested"] == 4 and s2["complete"]
     for name, t in before.items():
@@ -218,29 +218,34 @@ def test_montecarlo_keeps_finished_runs_when_extended(tmp_path, model, build_dir
     assert new == ["run_002.json", "run_002.npz", "run_003.json", "run_003.npz"]
 
 
-def test_montecarlo_uses_existing_run_files_and_redoes_corrupt_ones(tmp_path, model, build_dir):
-    """A run JSON on disk is taken as done (its numbers enter the summary); a corrupt one is redone."""
+def test_montecarlo_uses_existing_run_files_and_redoes_damaged_ones(tmp_path, model, build_dir):
+    """A whole run on disk (JSON and NPZ) is taken as done (its numbers enter the summary); a corrupt
+    JSON, a JSON whose NPZ is missing and a truncated NPZ are each redone."""
     out = tmp_path / "mc"
     run_dir = out / "runs"
     run_dir.mkdir(parents=True)
     fake = {"run": 0, "seed": 0, "max_cross_track_m": 100.0, "rmse_cross_track_m": 50.0}
     (run_dir / "run_000.json").write_text(json.dumps(fake))
+    np.savez_compressed(run_dir / "run_000.npz", **{k: np.zeros(3) for k in ("t", "x", "delta", "adaptive", "log")})
     (run_dir / "run_001.json").write_text("{ not json")
-    s = simstudies.montecarlo(model, mc_scenario(), out, runs=2, workers=1, figures=False, build_dir=build_dir,
-                              quiet=True)
-    assert s["runs"] == 2
+    (run_dir / "run_002.json").write_text(json.dumps(fake | {"run": 2, "seed": 2}))  # its NPZ is missing
+    (run_dir / "run_003.json").write_text(json.dumps(fake | {"run": 3, "seed": 3}))
+    (run_dir / "run_003.npz").write_bytes((run_dir / "run_000.npz").read_bytes()[:40])  # truncated
+    s = simstudies.montecarlo(model, mc_scenario(), out, runs=4, workers=1, figures=False, build_dir=build_dir)
+    assert s["runs"] == 4
     assert json.loads((run_dir / "run_000.json").read_text()) == fake
-    real = json.loads((run_dir / "run_001.json").read_text())
-    assert real["run"] == 1 and real["max_cross_track_m"] < 100.0
-    assert s["mean_max_cross_track_m"] == pytest.approx((100.0 + real["max_cross_track_m"]) / 2)
-    assert s["mean_rmse_cross_track_m"] == pytest.approx((50.0 + real["rmse_cross_track_m"]) / 2)
-    assert not (run_dir / "run_000.npz").exists()
+    real = [json.loads((run_dir / f"run_{i:03d}.json").read_text()) for i in (1, 2, 3)]
+    for i, r in zip((1, 2, 3), real):
+        assert r["run"] == i and r["max_cross_track_m"] < 100.0
+        assert set(np.load(run_dir / f"run_{i:03d}.npz").files) >= {"t", "x", "delta", "adaptive", "log"}
+    assert s["mean_max_cross_track_m"] == pytest.approx((100.0 + sum(r["max_cross_track_m"] for r in real)) / 4)
+    assert not list(run_dir.glob("*.tmp")) and not list(run_dir.glob(".*"))
 
 
 def test_montecarlo_records_each_runs_seed(tmp_path, model, build_dir):
     out = tmp_path / "mc"
     simstudies.montecarlo(model, mc_scenario(), out, runs=2, workers=1, seed=10, figures=False,
-                          build_dir=build_dir, quiet=True)
+                          build_dir=build_dir)
     seeds = [json.loads((out / "runs" / f"run_{i:03d}.json").read_text())["seed"] for i in range(2)]
     assert seeds == [10, 11]
 

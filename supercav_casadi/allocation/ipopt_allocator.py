@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .problem import AllocationProblem, AllocationWeights
+from .problem import REACH_TOL, AllocationProblem, AllocationWeights
 from .result import AllocationResult
 
 __all__ = ["IpoptAllocator"]
@@ -41,7 +41,7 @@ class IpoptAllocator:
         model: VehicleModel,
         weights: AllocationWeights | None = None,
         compiled: bool = False,
-        reach_tol: float = 1e-4,
+        reach_tol: float = REACH_TOL,
         max_iter: int = 200,
     ):
         self.problem = AllocationProblem(model, weights)

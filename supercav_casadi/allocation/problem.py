@@ -37,7 +37,11 @@ from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 
-__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem"]
+__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "REACH_TOL"]
+
+# Scaled allocation residual (max |tau - tau_d| / scale) counted as "target met",
+# by the allocators, the generated C and the run summaries alike.
+REACH_TOL = 1e-4
 
 TARGETS = Layout(
     "tau",

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..model import VehicleModel
 from .ipopt_allocator import IpoptAllocator
-from .problem import AllocationProblem, AllocationWeights
+from .problem import REACH_TOL, AllocationProblem, AllocationWeights
 from .result import AllocationResult
 
 __all__ = ["gauss_newton_hessian", "sqp_solve_function", "SqpAllocator", "KKT_TOL"]
@@ -115,7 +115,7 @@ class SqpAllocator(IpoptAllocator):
         self,
         model: VehicleModel,
         weights: AllocationWeights | None = None,
-        reach_tol: float = 1e-4,
+        reach_tol: float = REACH_TOL,
         max_iter: int = 20,
     ):
         self.problem = AllocationProblem(model, weights)

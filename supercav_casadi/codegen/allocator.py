@@ -19,7 +19,6 @@ import ctypes
 import hashlib
 import json
 import shutil
-import subprocess
 import time
 from pathlib import Path
 
@@ -27,9 +26,10 @@ import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..allocation.problem import AllocationProblem, AllocationWeights
+from ..allocation.problem import REACH_TOL, AllocationProblem, AllocationWeights
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection, sqp_solve_function
+from ..build import find_c_compiler, run_make
 from ..layout import STATE
 from ..model import VehicleModel
 
@@ -44,11 +44,6 @@ __all__ = [
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input"}
-
-
-def find_c_compiler() -> str | None:
-    """Path of gcc or cc, or None."""
-    return shutil.which("gcc") or shutil.which("cc")
 
 
 def random_cases(model: VehicleModel, n: int, seed: int = 0, max_deflection: float = 0.6):
@@ -104,7 +99,7 @@ def generate_allocator(
     weights: AllocationWeights | None = None,
     n_cases: int = 200,
     seed: int = 0,
-    reach_tol: float = 1e-4,
+    reach_tol: float = REACH_TOL,
 ) -> Path:
     """Write the C allocator and its test program into ``out_dir``.
 
@@ -171,14 +166,7 @@ def generate_allocator(
 
 def build_allocator(out_dir: str | Path, target: str = "all") -> Path:
     """Run ``make`` in a generated folder (raises RuntimeError with the compiler output)."""
-    out = Path(out_dir)
-    cc = find_c_compiler()
-    if cc is None:
-        raise RuntimeError("no C compiler (gcc or cc) on PATH")
-    proc = subprocess.run(["make", "-s", f"CC={cc}", target], cwd=out, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
-    return out
+    return run_make(out_dir, target)
 
 
 class _Info(ctypes.Structure):

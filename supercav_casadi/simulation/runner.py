@@ -5,9 +5,9 @@
 * ``path="ipopt"``: Python steps ``pre``, :class:`IpoptAllocator`, ``post``.
 * ``path="fast"``: the whole step (with the SQP allocator inside) mapped over
   chunks of steps with ``mapaccum``, generated as C, compiled with gcc -O2
-  and loaded (``build_dir``, default ``build/closed_loop``; the library name
-  carries a hash of the generated code, so a changed model never reuses an
-  old library).
+  and loaded by :mod:`supercav_casadi.build` (per-user cache, or
+  ``build_dir``; the library name carries a hash of the generated code, so a
+  changed model never reuses an old library).
 * ``path="fast-vm"``: the same chunk function evaluated by CasADi's virtual
   machine (no compiler needed; slower).
 
@@ -18,10 +18,7 @@ keeps everything computed before it.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import shutil
-import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,15 +27,14 @@ import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
+from ..allocation.problem import REACH_TOL
+from ..build import build_function
 from ..layout import STATE
 from ..model import VehicleModel
 from .closed_loop import LOG, ClosedLoop
 from .scenario import Scenario
 
-__all__ = ["SimResult", "simulate", "summarize", "FastRunner", "DEFAULT_BUILD_DIR"]
-
-DEFAULT_BUILD_DIR = Path("build") / "closed_loop"
-REACH_TOL = 1e-4  # scaled allocation residual counted as "target met" (as the allocators)
+__all__ = ["SimResult", "simulate", "summarize", "FastRunner", "REACH_TOL"]
 
 
 @dataclass
@@ -118,7 +114,7 @@ class FastRunner:
     """The compiled (or VM) chunk function of one closed loop."""
 
     def __init__(self, cl: ClosedLoop, chunk: int = 1000, compiled: bool = True,
-                 build_dir: str | Path | None = None):
+                 build_dir: str | Path | None = None, progress=None):
         self.cl, self.chunk = cl, chunk
         self.step = cl.step_function()
         acc = self.step.mapaccum(f"cl_acc{chunk}", chunk)
@@ -133,26 +129,9 @@ class FastRunner:
         self.fn = fn
         self.compiled = False
         if compiled:
-            cc = shutil.which("gcc") or shutil.which("cc")
-            if cc is None:
-                raise RuntimeError("the fast path needs a C compiler (gcc or cc); use path='fast-vm'")
-            build = Path(build_dir) if build_dir is not None else DEFAULT_BUILD_DIR
-            build.mkdir(parents=True, exist_ok=True)
-            name = fn.name()
-            tmp = build / f"{name}.c"
-            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-            cg.add(fn)
-            cg.generate(str(build) + "/")
-            digest = hashlib.sha1(tmp.read_bytes()).hexdigest()[:16]
-            lib = build / f"{name}-{digest}.so"
-            if not lib.exists():
-                proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", str(tmp), "-o", str(lib), "-lm"],
-                                      capture_output=True, text=True)
-                if proc.returncode != 0:
-                    raise RuntimeError(f"compiling the closed loop failed:\n{proc.stderr[-2000:]}")
-            self.fn = ca.external(name, str(lib))
+            self.fn, self.library = build_function(fn, build_dir, progress=progress,
+                                                   label=f"the closed loop ({chunk} steps a call)")
             self.compiled = True
-            self.library = lib
 
     def _steps(self, xc, times, noise):
         """Step by step (after a chunk failed to evaluate): (X kept rows, LOG, reason or "", last full state)."""
@@ -226,8 +205,8 @@ def _run_ipopt(cl: ClosedLoop, xc0, times, noise, progress=None):
     n = len(times)
     for k, (t, nz) in enumerate(zip(times, noise)):
         P, aux = cl.pre(xc, t, nz)
-        P = np.array(P).ravel()
-        r = alloc.solve(P[:12], P[12:16], P[16:22], roll_d=P[22])
+        x_p, tau_d, delta_prev, roll_d = alloc.problem.split(np.array(P).ravel())
+        r = alloc.solve(x_p, tau_d, delta_prev, roll_d=roll_d)
         solver_ok = r.status in ("converged", "unreachable")
         diag = [0.0 if solver_ok else 1.0,
                 float(np.max(np.abs(r.residual) / scales)) if np.all(np.isfinite(r.residual)) else float("nan"),
@@ -293,7 +272,7 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
 
 def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=None, build_dir=None,
              progress=None, closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None,
-             chunk: int = 1000) -> SimResult:
+             chunk: int = 1000, build_progress=None) -> SimResult:
     """Simulate one scenario. See the module docstring for ``path``."""
     cl = closed_loop or ClosedLoop(model, scenario)
     if closed_loop is not None:
@@ -311,7 +290,8 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     if path == "ipopt":
         X, L, stopped = _run_ipopt(cl, xc0, times, noise, progress)
     elif path in ("fast", "fast-vm"):
-        fr = runner or FastRunner(cl, chunk=min(chunk, n), compiled=(path == "fast"), build_dir=build_dir)
+        fr = runner or FastRunner(cl, chunk=min(chunk, n), compiled=(path == "fast"), build_dir=build_dir,
+                                 progress=build_progress)
         X, L, stopped = fr.run(xc0, times, noise, progress)
     else:
         raise ValueError(f"path must be 'ipopt', 'fast' or 'fast-vm', got {path!r}")

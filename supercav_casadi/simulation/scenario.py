@@ -7,6 +7,7 @@ by default); the study commands fill in the maneuver.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -16,15 +17,15 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from ..control.gains import PIDGains, RBFGains, SMCGains, gains_from_table
-from ..params import MODELS_DIR
+from ..params import data_file
 
-__all__ = ["Scenario", "load_scenario", "DISTURBANCES", "default_scenario_path"]
+__all__ = ["Scenario", "load_scenario", "DISTURBANCES", "default_scenario_path", "check_duration"]
 
 DISTURBANCES = ("none", "paper", "dq1")
 
 
 def default_scenario_path() -> Path:
-    return MODELS_DIR / "scenarios" / "paper.toml"
+    return data_file("scenarios", "paper.toml")
 
 
 @dataclass(frozen=True)
@@ -168,3 +169,35 @@ def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
         return Scenario(**kw)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+# Memory a run keeps per control step [bytes]: the kept closed-loop rows, the
+# log, and the copies made while assembling the result (measured: ~1.6 kB).
+_BYTES_PER_STEP = 4096
+
+
+def _memory_bytes() -> int:
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 8 << 30
+
+
+def check_duration(scenario: Scenario, params, what: str = "duration") -> None:
+    """Refuse, before a run, a duration that outlasts the fuel or whose time series cannot fit in memory.
+
+    ``params`` is the vehicle's :class:`~supercav_casadi.params.VehicleParams`
+    (the mass m0 + mdot t reaches zero at t = m0/|mdot|).
+    """
+    if params.mdot < 0.0:
+        t_empty = params.m0 / -params.mdot
+        if scenario.duration >= t_empty:
+            raise ValueError(f"{what} {scenario.duration:g} s outlasts the fuel: the mass m0 + mdot t = "
+                             f"{params.m0:g} kg - {-params.mdot:g} kg/s t reaches zero at t = m0/|mdot| = "
+                             f"{t_empty:.1f} s")
+    need = scenario.n_steps * _BYTES_PER_STEP
+    have = _memory_bytes()
+    if need > have // 2:
+        raise ValueError(f"{what} {scenario.duration:g} s at dt = {scenario.dt:g} s is {scenario.n_steps:.3g} steps, "
+                         f"whose time series (~{need / 2**30:.3g} GiB) cannot fit in memory "
+                         f"({have / 2**30:.3g} GiB)")

@@ -91,10 +91,10 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     import shutil
     import tempfile
 
-    from ..params import MODELS_DIR
     from ..simulation.closed_loop import ClosedLoop
     from ..simulation.runner import FastRunner, simulate
     from ..simulation.scenario import load_scenario
+    from .presets import montecarlo_scenario
     from .simstudies import montecarlo
 
     tmp = None
@@ -130,18 +130,13 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
                                "steps": scf.n_steps, "codegen_and_compile_s": build_s}
     out["ratio_ipopt_over_fast"] = out["ipopt_us_per_step"]["median"] / out["fast_us_per_step"]["median"]
     if montecarlo_runs > 0:
-        path_file = str(MODELS_DIR / "paths" / "section43.toml")
-        from ..guidance.path import load_path
-
-        length = load_path(path_file).length
-        scm = sc.with_(guidance="los", path_file=path_file, duration=length / model.params.V, disturbance="dq1",
-                       noise_q=math.radians(0.25))
+        scm = montecarlo_scenario(sc, model.params.V)
         mc_dir = Path(tempfile.mkdtemp(prefix="supercav-bench-mc-"))
         # compile outside the timed region, as a user's second run would find it
         FastRunner(ClosedLoop(model, scm), chunk=1000, compiled=True, build_dir=build_dir)
         t0 = time.perf_counter()
         summ = montecarlo(model, scm, mc_dir, runs=montecarlo_runs, workers=workers, figures=False,
-                          build_dir=build_dir, quiet=True)
+                          build_dir=build_dir)
         out["montecarlo"] = {"runs": summ["runs"], "workers": summ["workers"],
                              "wall_time_s": time.perf_counter() - t0,
                              "mean_max_cross_track_m": summ["mean_max_cross_track_m"],

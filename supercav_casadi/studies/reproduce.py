@@ -3,42 +3,56 @@ Markdown table of our numbers beside the paper's."""
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
 
 from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
-from ..params import MODELS_DIR
 from ..simulation.scenario import load_scenario
+from . import runfolder as rf
 from . import simstudies
-from .simstudies import PAPER, _atomic_write, _jsonable
+from .paper import PAPER
+from .presets import MONTECARLO_RUNS, SWEEP_DURATION_S, disturbed_scenario, montecarlo_scenario
 
 __all__ = ["reproduce"]
 
 
-def reproduce(model_file, scenario_file, out, runs: int = 50, workers=None, build_dir=None, quiet=False) -> dict:
+def _figure_links(out: Path) -> list[str]:
+    lines = []
+    for sub in ("sweep", "disturbed_circle", "montecarlo"):
+        pngs = sorted(p.relative_to(out).as_posix() for p in (out / sub).rglob("*.png"))
+        if pngs:
+            lines += ["", f"### Figures: `{sub}/`", ""] + [f"- [{p}]({p})" for p in pngs]
+    return lines
+
+
+def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, workers=None, build_dir=None,
+              progress=None, fresh: bool = False) -> dict:
     """Run the studies into ``out`` and write ``report.md`` and ``report.json``."""
+    say = progress or (lambda msg: None)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     model = VehicleModel.from_file(model_file)
     base = load_scenario(scenario_file)
+    scd = disturbed_scenario(base, 0.0)  # its duration is checked before any work; yaw rate set below
+    scm = montecarlo_scenario(base, model.params.V)
+    for sc in (base.with_(duration=SWEEP_DURATION_S), scd, scm):
+        simstudies.check_duration(sc, model.params)
+    say("reproduce: maximum steady yaw rate (trim NLP and bisection)")
     mx = max_yaw_rate(model)
     onset = model.planing_onset_sway()
-    sw = simstudies.sweep(model, base.with_(duration=20.0), out / "sweep", build_dir=build_dir, quiet=quiet)
+    say("reproduce: Section 4.1 sweep")
+    sw = simstudies.sweep(model, base.with_(duration=SWEEP_DURATION_S), out / "sweep", build_dir=build_dir,
+                          progress=progress, fresh=fresh)
     y_dist = simstudies.default_disturbed_yaw_rate(model)
-    dc = simstudies.disturbed_circle(model, base.with_(yaw_rate=y_dist, duration=30.0, disturbance="paper"),
-                                     out / "disturbed_circle", build_dir=build_dir, quiet=quiet)
-    from ..guidance.path import load_path
-
-    path_file = str(MODELS_DIR / "paths" / "section43.toml")
-    length = load_path(path_file).length
-    mc = simstudies.montecarlo(
-        model, base.with_(guidance="los", path_file=path_file, duration=length / model.params.V, disturbance="dq1",
-                          noise_q=math.radians(0.25)),
-        out / "montecarlo", runs=runs, workers=workers, build_dir=build_dir, quiet=quiet)
+    say("reproduce: Section 4.2 disturbed circle")
+    dc = simstudies.disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
+                                     build_dir=build_dir, progress=progress, fresh=fresh)
+    say("reproduce: Section 4.3 Monte Carlo")
+    mc = simstudies.montecarlo(model, scm, out / "montecarlo", runs=runs, workers=workers, build_dir=build_dir,
+                               progress=progress, fresh=fresh)
     rows_smc = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") != "pid" and "error" not in r}
     rows_pid = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") == "pid" and "error" not in r}
     held = [y for y, r in rows_smc.items() if r["planing_time_fraction"] == 0 and not r["stopped"]
@@ -80,13 +94,13 @@ def reproduce(model_file, scenario_file, out, runs: int = 50, workers=None, buil
     ] + [f"| {a} | {b} | {c} |" for a, b, c in table] + [
         "",
         "Sub-folders: `sweep/` (Section 4.1, Figs. 5-17), `disturbed_circle/` (Section 4.2, Figs. 18-30), "
-        "`montecarlo/` (Section 4.3, Figs. 31-36). Each run folder holds config.json, timeseries.npz/.csv, "
-        "summary.json and figures. See docs/model.md, docs/allocation.md and docs/control.md for how the "
-        "differences arise.",
-    ]
-    (out / "report.md").write_text("\n".join(lines) + "\n")
+        "`montecarlo/` (Section 4.3, Figs. 31-36). Each run folder holds manifest.json, config.json, "
+        "timeseries.npz/.csv, summary.json and figures. See docs/model.md, docs/allocation.md and "
+        "docs/control.md for how the differences arise.",
+    ] + _figure_links(out)
+    rf.atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     report = {"table": [{"quantity": a, "paper": b, "ours": c} for a, b, c in table],
               "max_yaw_rate": mx.as_dict(model.params.V), "planing_onset_sway_m_s": onset,
               "disturbed_circle": dc["summary"], "montecarlo": mc, "sweep": sw["rows"]}
-    _atomic_write(out / "report.json", json.dumps(_jsonable(report), indent=2))
-    return _jsonable(report)
+    rf.write_json(out / "report.json", report)
+    return rf.jsonable(report)

@@ -1,0 +1,254 @@
+"""The commands of ``supercav``: check the output places, load, run, emit.
+
+Each command checks every place it will write (and the compiled-code cache
+when it compiles) before anything is computed, then loads the vehicle and
+scenario, then runs. Results go out through :func:`emit`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from ..build import cache_dir, check_writable
+from ..studies.runfolder import jsonable
+from . import text
+
+__all__ = ["COMMANDS", "emit", "progress"]
+
+
+def progress(msg: str) -> None:
+    """Progress lines go to stderr, so ``--json`` output on stdout stays clean."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+def emit(args, result, as_text) -> None:
+    """The one way a result leaves: JSON on stdout with ``--json``, else the text of ``as_text(result)``."""
+    if args.json:
+        print(json.dumps(jsonable(result), indent=2))
+    else:
+        print(as_text(result))
+
+
+def _check_out(folder, flag: str = "--out") -> Path:
+    return check_writable(folder, flag)
+
+
+def _check_build(args) -> None:
+    if getattr(args, "path", "fast") != "fast":
+        return
+    if args.build_dir is not None:
+        check_writable(args.build_dir, "--build-dir")
+    else:
+        check_writable(cache_dir(), "the compiled-code cache (set SUPERCAV_CACHE to move it)")
+
+
+def _model(args):
+    from ..model import VehicleModel
+
+    return VehicleModel.from_file(args.model)
+
+
+def _check_time(model, t: float, flag: str = "--time") -> None:
+    p = model.params
+    if p.mdot < 0 and t >= p.m0 / -p.mdot:
+        raise ValueError(f"{flag} {t:g} s is past the fuel: the mass m0 + mdot t reaches zero at "
+                         f"t = m0/|mdot| = {p.m0 / -p.mdot:.1f} s")
+
+
+def _scenario(args, **kw):
+    from ..simulation.scenario import load_scenario
+
+    if getattr(args, "disturbance_units", None):
+        kw["disturbance_units"] = args.disturbance_units
+    return load_scenario(args.scenario, **kw)
+
+
+def _check_duration(model, sc, flag: str = "--duration") -> None:
+    from ..simulation.scenario import check_duration
+
+    check_duration(sc, model.params, what=flag)
+
+
+def cmd_params(args) -> int:
+    model = _model(args)
+    d = model.derived()
+    d["planing_onset_sway_m_s"] = model.planing_onset_sway()
+    d["model_file"] = str(model.params.source)
+    emit(args, d, text.params_text)
+    return 0
+
+
+def cmd_trim(args) -> int:
+    from ..allocation.trim import TurnTrim
+
+    model = _model(args)
+    _check_time(model, args.time)
+    res = TurnTrim(model, t=args.time).solve(math.radians(args.yaw_rate))
+    d = res.as_dict()
+    d["yaw_rate_deg_s"] = float(args.yaw_rate)  # as asked, not round-tripped through radians
+    emit(args, d, text.trim_text)
+    return 0 if res.feasible else 1
+
+
+def cmd_max_yaw_rate(args) -> int:
+    from ..allocation.trim import max_yaw_rate
+
+    model = _model(args)
+    _check_time(model, args.time)
+    progress("max-yaw-rate: solving the trim NLP" + ("" if args.no_check else " and the bisection cross-check"))
+    res = max_yaw_rate(model, t=args.time, check=not args.no_check)
+    emit(args, res.as_dict(model.params.V), text.max_yaw_rate_text)
+    return 0 if res.trim.feasible else 1
+
+
+def cmd_envelope(args) -> int:
+    from ..plotting.envelope import plot_envelope
+    from ..studies import runfolder as rf
+    from ..studies.envelope import envelope, write_envelope_csv
+    from ..studies.simstudies import study_config
+
+    out = _check_out(args.out)
+    model = _model(args)
+    p = model.params
+    from ..simulation.scenario import Scenario
+
+    man = rf.manifest("envelope", study_config(model, Scenario())["model"])
+    rf.prepare_study_folder(out, man, fresh=args.fresh)
+    rows = envelope(p, progress=lambda i, n, r: progress(
+        f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"))
+    csv_path = write_envelope_csv(rows, out / "envelope.csv")
+    progress(f"envelope: figures into {out}")
+    pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,
+                                              "sigma": p.sigma})
+    summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows}
+    rf.write_json(out / "envelope.json", summary)
+    emit(args, summary, lambda s: f"wrote {s['csv']} and {', '.join(s['figures'])}")
+    return 0
+
+
+def cmd_codegen(args) -> int:
+    from ..build import find_c_compiler
+    from ..codegen.allocator import build_allocator, generate_allocator
+
+    out = _check_out(args.out)
+    if args.build and find_c_compiler() is None:
+        raise ValueError("--build needs a C compiler (gcc or cc) on PATH")
+    model = _model(args)
+    progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
+    out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases)
+    msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
+    if args.build:
+        progress(f"codegen: make in {out}")
+        build_allocator(out)
+        msg["built"] = True
+    emit(args, msg, lambda m: f"wrote the C allocator to {m['out']}: {', '.join(m['files'])}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from ..studies.bench import bench_allocation
+
+    model = _model(args)
+    res = {"allocation": bench_allocation(model, n_cases=args.cases, repeats=args.repeats, progress=progress)}
+    if not args.allocation_only:
+        from ..studies.bench import bench_closed_loop
+
+        res["closed_loop"] = bench_closed_loop(model, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs,
+                                               workers=args.workers, progress=progress)
+    emit(args, res, lambda r: text.bench_text(r, args.repeats))
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from ..studies import presets, simstudies
+
+    if args.maneuver == "circle" and args.yaw_rate is None:
+        raise ValueError("simulate circle needs --yaw-rate DEG")
+    if args.maneuver == "circle":
+        out = Path(args.out if args.out != "runs/<maneuver>" else f"runs/circle_{args.yaw_rate:g}_{args.controller}")
+    else:
+        out = Path(args.out if args.out != "runs/<maneuver>" else "runs/disturbed_circle")
+    _check_out(out)
+    _check_build(args)
+    model = _model(args)
+    figures = not args.no_figures
+    if args.maneuver == "circle":
+        sc = _scenario(args, controller=args.controller, yaw_rate=math.radians(args.yaw_rate),
+                       duration=args.duration or presets.CIRCLE_DURATION_S, disturbance=args.disturbance)
+        _check_duration(model, sc)
+        res = simstudies.circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
+                                progress=progress, fresh=args.fresh)
+        emit(args, res.summary, lambda s: text.summary_text(s, f"wrote {out}", res.stopped))
+        return 0 if not res.stopped else 1
+    base = _scenario(args, disturbance=args.disturbance)
+    _check_duration(model, presets.disturbed_scenario(base, 0.0, args.duration))
+    if args.yaw_rate is not None:
+        y = math.radians(args.yaw_rate)
+    else:
+        progress("disturbed-circle: the maximum steady yaw rate (trim NLP)")
+        y = simstudies.default_disturbed_yaw_rate(model)
+    sc = presets.disturbed_scenario(base, y, args.duration)
+    r = simstudies.disturbed_circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
+                                    progress=progress, fresh=args.fresh)
+    emit(args, r["summary"], lambda s: text.disturbed_text(s, out, math.degrees(y), sc.disturbance))
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from ..studies import simstudies
+
+    out = _check_out(args.out)
+    _check_build(args)
+    model = _model(args)
+    sc = _scenario(args, duration=args.duration)
+    _check_duration(model, sc)
+    r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
+                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh)
+    emit(args, r["rows"], lambda rows: text.sweep_text(rows, out))
+    return 0
+
+
+def cmd_montecarlo(args) -> int:
+    from ..studies import presets, simstudies
+
+    out = _check_out(args.out)
+    _check_build(args)
+    if args.path != "fast":
+        raise ValueError("--path: the Monte Carlo runs on the fast path only")
+    model = _model(args)
+    sc = presets.montecarlo_scenario(_scenario(args), model.params.V, path_file=args.path_file,
+                                     noise_deg_s=args.noise_deg_s, duration=args.duration)
+    _check_duration(model, sc)
+    summ = simstudies.montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
+                                 figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
+                                 fresh=args.fresh)
+    emit(args, summ, lambda s: text.montecarlo_text(s, out))
+    return 0 if summ["complete"] else 1
+
+
+def cmd_reproduce(args) -> int:
+    from ..studies.reproduce import reproduce
+
+    out = _check_out(args.out)
+    _check_build(args)
+    report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
+                       build_dir=args.build_dir, progress=progress, fresh=args.fresh)
+    emit(args, report, lambda r: (out / "report.md").read_text())
+    return 0
+
+
+COMMANDS = {
+    "params": cmd_params,
+    "trim": cmd_trim,
+    "max-yaw-rate": cmd_max_yaw_rate,
+    "envelope": cmd_envelope,
+    "codegen": cmd_codegen,
+    "simulate": cmd_simulate,
+    "sweep": cmd_sweep,
+    "montecarlo": cmd_montecarlo,
+    "reproduce": cmd_reproduce,
+    "bench": cmd_bench,
+}

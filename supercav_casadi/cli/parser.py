@@ -1,0 +1,217 @@
+"""The argument parser of ``supercav``: every option with plain-text help and its default.
+
+Numeric options are checked here (finite, in range, the option named in the
+message, exit status 2) before any model is loaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from .. import __version__
+from ..studies import presets
+
+__all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
+
+DESCRIPTION = ("Guidance, control and maneuverability analysis of a supercavitating vehicle "
+               "(Yang, Lu & Xu 2023), written once in CasADi.")
+EPILOG = ("Every command that reads a vehicle takes --model FILE (default: the package's yang2023.toml) and "
+          "--json for machine-readable output on stdout (progress goes to stderr). Exit status: 0 done, "
+          "1 done but a result is infeasible or stopped, 2 bad input (one line naming the file, key or "
+          "option), 3 a compiler or solver failure, 130 interrupted.")
+YAW_RATE_MAX_DEG = math.degrees(10.0)  # the scenario's range, 10 rad/s
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Shows each option's default unless the help text already states it."""
+
+    def _get_help_string(self, action):
+        h = action.help or ""
+        if ("%(default)" not in h and "default" not in h and action.option_strings
+                and action.default not in (None, False, argparse.SUPPRESS)):
+            h += " (default: %(default)s)"
+        return h
+
+
+def number(lo: float | None = None, hi: float | None = None, unit: str = "", integer: bool = False,
+           lo_open: bool = False):
+    """An argparse type: a finite number (or whole number) in [lo, hi] (``lo_open``: lo excluded)."""
+    u = f" {unit}" if unit else ""
+
+    def parse(text: str):
+        try:
+            v = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {'whole ' if integer else ''}number") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise argparse.ArgumentTypeError(f"{text}{u} must be {'>' if lo_open else '>='} {lo:g}{u}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"{text}{u} must be <= {hi:g}{u}")
+        return v
+    parse.__name__ = "number"
+    return parse
+
+
+def yaw_rate(text: str) -> float:
+    v = number(unit="deg/s")(text)
+    if abs(v) > YAW_RATE_MAX_DEG:
+        raise argparse.ArgumentTypeError(
+            f"{text} deg/s is out of range: |yaw rate| must be <= {YAW_RATE_MAX_DEG:.1f} deg/s (10 rad/s)")
+    return v
+
+
+DURATION = number(0.0, None, "s", lo_open=True)
+WORKERS = number(1, 1024, integer=True)
+
+
+def _model_arg(p):
+    p.add_argument("--model", metavar="FILE", default=None,
+                   help="vehicle TOML file (default: the package's yang2023.toml)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of a table")
+
+
+def _out_arg(p, default: str | None, what: str):
+    p.add_argument("--out", metavar="DIR", default=default, required=default is None,
+                   help=f"output folder for {what}" + ("" if default is None else
+                                                       f" (default: {default}, relative to the working directory)"))
+
+
+def _fresh_arg(p):
+    p.add_argument("--fresh", action="store_true",
+                   help="start over: remove the study previously written into --out (without it, a folder "
+                        "holding a study made with other settings is refused)")
+
+
+def _build_arg(p):
+    p.add_argument("--build-dir", metavar="DIR", default=None,
+                   help="where the fast path compiles (default: the per-user cache, $SUPERCAV_CACHE or "
+                        "$XDG_CACHE_HOME/supercav)")
+
+
+def _sim_common(p, out_default: str, what: str):
+    _model_arg(p)
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="gains and settings (default: the package's scenarios/paper.toml)")
+    _out_arg(p, out_default, what)
+    p.add_argument("--path", choices=("fast", "ipopt", "fast-vm"), default="fast",
+                   help="fast: compiled step with the generated SQP allocator; ipopt: the Python-stepped "
+                        "reference; fast-vm: the fast step in CasADi's virtual machine, no compiler")
+    _build_arg(p)
+    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    p.add_argument("--disturbance-units", choices=("force", "acceleration"), default=None,
+                   help="read the paper's disturbance numbers as N, N m or as m/s^2, rad/s^2 "
+                        "(default: the scenario file's, force)")
+    _fresh_arg(p)
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    """The parser and its sub-parsers by command name."""
+    parser = argparse.ArgumentParser(prog="supercav", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"supercav_casadi {__version__}",
+                        help="print the package version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    subs = {}
+
+    def add(name, help_text):
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
+        subs[name] = p
+        return p
+
+    p = add("params", "print the derived quantities of a vehicle file")
+    _model_arg(p)
+
+    p = add("trim", "steady level-turn trim at a yaw rate")
+    p.add_argument("--yaw-rate", type=yaw_rate, required=True, metavar="DEG",
+                   help=f"yaw rate [deg/s], |value| <= {YAW_RATE_MAX_DEG:.1f} (required, no default)")
+    p.add_argument("--time", type=number(0.0, unit="s"), default=0.0, metavar="S",
+                   help="time t for the mass m0 + mdot t [s], before the fuel runs out")
+    _model_arg(p)
+
+    p = add("max-yaw-rate", "largest yaw rate with a trim within the bounds, no planing")
+    p.add_argument("--time", type=number(0.0, unit="s"), default=0.0, metavar="S",
+                   help="time t for the mass m0 + mdot t [s], before the fuel runs out")
+    p.add_argument("--no-check", action="store_true", help="skip the bisection cross-check")
+    _model_arg(p)
+
+    p = add("envelope", "max yaw rate vs fin limit, speed and cavitation number (CSV, PNG)")
+    _out_arg(p, "runs/envelope", "envelope.csv, envelope.json and the figures")
+    _fresh_arg(p)
+    _model_arg(p)
+
+    p = add("codegen", "write the self-contained C allocator")
+    _out_arg(p, None, "the generated C sources (required)")
+    p.add_argument("--max-iter", type=number(1, 1000, integer=True), default=20, metavar="N",
+                   help="SQP iteration bound")
+    p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
+                   help="reference cases for the C test program")
+    p.add_argument("--build", action="store_true", help="also run make")
+    _model_arg(p)
+
+    p = add("simulate", "closed-loop simulations: circle, disturbed-circle")
+    p.add_argument("maneuver", choices=("circle", "disturbed-circle"), help="circle: one steady turn; "
+                   "disturbed-circle: Section 4.2, RBFNN-SMC against SMC under a disturbance")
+    p.add_argument("--yaw-rate", type=yaw_rate, metavar="DEG", default=None,
+                   help="commanded yaw rate [deg/s] (default: required for circle; for disturbed-circle the "
+                        "largest whole deg/s at least 1 below the maximum steady yaw rate)")
+    p.add_argument("--duration", type=DURATION, metavar="S", default=None,
+                   help=f"simulated time [s] (default: {presets.CIRCLE_DURATION_S:g} for circle, "
+                        f"{presets.DISTURBED_DURATION_S:g} for disturbed-circle)")
+    p.add_argument("--controller", choices=("rbfnn", "smc", "pid"), default="rbfnn",
+                   help="controller of the circle")
+    p.add_argument("--disturbance", choices=("none", "paper", "dq1"), default="none",
+                   help="disturbance (default: none; disturbed-circle reads none as paper)")
+    _sim_common(p, "runs/<maneuver>", "the run folder (default: runs/circle_<yaw rate>_<controller> or "
+                "runs/disturbed_circle)")
+
+    p = add("sweep", "Section 4.1: steady turns at several yaw rates, and the PID comparison")
+    p.add_argument("--yaw-rates", type=yaw_rate, nargs="+", default=list(presets.SWEEP_YAW_RATES_DEG),
+                   metavar="DEG", help="yaw rates of the chosen controller [deg/s]")
+    p.add_argument("--pid-rates", type=yaw_rate, nargs="+", default=list(presets.SWEEP_PID_RATES_DEG),
+                   metavar="DEG", help="yaw rates of the PID baseline [deg/s]")
+    p.add_argument("--duration", type=DURATION, default=presets.SWEEP_DURATION_S, metavar="S",
+                   help="simulated time of each turn [s]")
+    _sim_common(p, "runs/sweep", "the sweep")
+
+    p = add("montecarlo", "Section 4.3: path following, D_q1 and yaw-rate noise, many seeds")
+    p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
+                   help="number of runs (seeds seed, seed+1, ...)")
+    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
+                   help="parallel worker processes (default: the number of CPUs)")
+    p.add_argument("--seed", type=number(0, 2**32 - 100001, integer=True), default=0, metavar="N",
+                   help="seed of the first run")
+    p.add_argument("--path-file", default=None, metavar="FILE",
+                   help="path to follow (default: the package's paths/section43.toml)")
+    p.add_argument("--noise-deg-s", type=number(0.0, 100.0, "deg/s"), default=presets.MONTECARLO_NOISE_DEG_S,
+                   metavar="DEG", help="std of the white noise on the yaw-rate measurement [deg/s]")
+    p.add_argument("--duration", type=DURATION, default=None, metavar="S",
+                   help="simulated time of each run [s] (default: path length / V)")
+    _sim_common(p, "runs/montecarlo", "the study (resumable)")
+
+    p = add("reproduce", "all studies into one folder with a table of ours beside the paper's")
+    _model_arg(p)
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="gains and settings (default: the package's scenarios/paper.toml)")
+    _out_arg(p, None, "the report and every study (required; about 620 MB with 50 runs)")
+    p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
+                   help="Monte Carlo runs")
+    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
+                   help="parallel worker processes (default: the number of CPUs)")
+    _build_arg(p)
+    _fresh_arg(p)
+
+    p = add("bench", "benchmarks (medians over repeated runs, paths side by side)")
+    p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
+                   help="allocation cases")
+    p.add_argument("--repeats", type=number(1, 1000, integer=True), default=5, metavar="N",
+                   help="repeats for each median")
+    p.add_argument("--allocation-only", action="store_true", help="skip the closed-loop part")
+    p.add_argument("--montecarlo-runs", type=number(0, 100000, integer=True), default=50, metavar="N",
+                   help="Monte Carlo runs to time; 0 skips the Monte Carlo timing")
+    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
+                   help="parallel worker processes (default: the number of CPUs)")
+    _model_arg(p)
+    return parser, subs

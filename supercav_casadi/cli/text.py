@@ -1,0 +1,97 @@
+"""Plain-text tables of the command results (the ``--json`` output is the same data)."""
+
+from __future__ import annotations
+
+from ..studies.paper import PAPER
+
+__all__ = ["params_text", "trim_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
+           "sweep_text", "montecarlo_text"]
+
+
+def params_text(d: dict) -> str:
+    lines = [f"model: {d['model_file']}"]
+    for k, v in d.items():
+        if k == "model_file":
+            continue
+        if isinstance(v, dict):
+            lines.append(f"{k}:")
+            lines += [f"    {kk:<12s} {vv:.6g}" for kk, vv in v.items()]
+        else:
+            lines.append(f"{k:<32s} {v:.6g}")
+    return "\n".join(lines)
+
+
+def trim_text(d: dict) -> str:
+    lines = [f"steady level turn at {d['yaw_rate_deg_s']:.3f} deg/s: {'feasible' if d['feasible'] else 'NOT feasible'}"
+             f" ({d['status']})"]
+    lines += [f"    {k:<12s} {v:9.4f} deg" for k, v in d["deflections_deg"].items()]
+    lines.append("    fin efficiency " + "  ".join(f"{k}={v:.4f}" for k, v in d["fin_efficiency"].items()))
+    lines.append(f"    thrust {d['thrust_N']:.2f} N, roll moment {d['roll_moment_Nm']:.2e} N m, "
+                 f"max residual {d['max_equation_residual']:.2e}, transom clearance "
+                 f"{d['transom_clearance_m'] * 1e3:.3f} mm{' (PLANING)' if d['planing'] else ''}")
+    return "\n".join(lines)
+
+
+def max_yaw_rate_text(d: dict) -> str:
+    return (f"max steady yaw rate {d['max_yaw_rate_deg_s']:.3f} deg/s (bisection {d['bisection_deg_s']:.3f}), "
+            f"turn radius {d['turn_radius_m']:.2f} m; binding: {', '.join(d['binding']) or 'none'}")
+
+
+def bench_text(res: dict, repeats: int) -> str:
+    a = res["allocation"]
+    lines = [f"allocation, {a['cases']} cases x {a['repeats']} repeats (us per solve):",
+             f"  {'path':<28s} {'median':>10s} {'p99':>10s}"]
+    for k in ("ipopt", "generated_c_python", "generated_c_loop"):
+        lines.append(f"  {k:<28s} {a[k]['median_us']:10.2f} {a[k]['p99_us']:10.2f}")
+    lines.append(f"  ratio ipopt / C via Python: {a['ratio_ipopt_over_c_python']:.1f}x, "
+                 f"ipopt / C loop: {a['ratio_ipopt_over_c_loop']:.1f}x")
+    c = res.get("closed_loop")
+    if c:
+        lines.append(f"closed loop ({c['maneuver']}), us per control step (median of {repeats}):")
+        lines.append(f"  ipopt path (Python-stepped)   {c['ipopt_us_per_step']['median']:10.1f}")
+        lines.append(f"  fast path (compiled mapaccum) {c['fast_us_per_step']['median']:10.1f}"
+                     f"   ratio {c['ratio_ipopt_over_fast']:.0f}x")
+        if "montecarlo" in c:
+            mc = c["montecarlo"]
+            lines.append(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
+    return "\n".join(lines)
+
+
+def summary_text(summary: dict, title: str, stopped: str = "") -> str:
+    lines = [title]
+    for k, v in summary.items():
+        if isinstance(v, float):
+            lines.append(f"    {k:<28s} {v:.6g}")
+        elif not isinstance(v, (dict, list)):
+            lines.append(f"    {k:<28s} {v}")
+    if stopped:
+        lines.append(f"    STOPPED: {stopped}")
+    return "\n".join(lines)
+
+
+def disturbed_text(summ: dict, out, yaw_rate_deg: float, disturbance: str) -> str:
+    lines = [f"wrote {out}: yaw rate {yaw_rate_deg:g} deg/s, disturbance {disturbance}"]
+    for k in ("rbfnn", "smc"):
+        lines.append(f"    {k:<6s} largest deviation {summ[k]['max_cross_track_m']:.4f} m "
+                     f"(paper {PAPER[f'disturbed_max_deviation_{k}_m']} m)")
+    return "\n".join(lines)
+
+
+def sweep_text(rows: list[dict], out) -> str:
+    lines = [f"wrote {out}"]
+    for row in rows:
+        if "error" in row:
+            lines.append(f"    {row['controller']:<6s} {row['yaw_rate_deg_s']:>5g} deg/s: ERROR {row['error']}")
+            continue
+        lines.append(f"    {row['controller']:<6s} {row['yaw_rate_deg_s']:>5g} deg/s: final "
+                     f"{row['final_yaw_rate_deg_s']:8.3f} deg/s, planing {100 * row['planing_time_fraction']:5.1f} % "
+                     f"of the time, allocation failures {row['allocation_failures']}"
+                     f"{'  STOPPED' if row['stopped'] else ''}")
+    return "\n".join(lines)
+
+
+def montecarlo_text(summ: dict, out) -> str:
+    return (f"wrote {out}: {summ['runs']} runs, mean max cross-track {summ['mean_max_cross_track_m']:.4f} m "
+            f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
+            f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
+            f"{summ['wall_time_s']:.1f} s")

@@ -1,0 +1,217 @@
+"""Run folders: write, read, JSON conversion, atomic writes, CSV, NPZ, manifests.
+
+Every file is written under a temporary name in its folder and renamed into
+place, so an interrupted study never leaves a partial file under its final
+name. A study folder holds ``manifest.json``: the resolved configuration of
+the study and its hash; resuming (or re-running) into a folder whose manifest
+differs is refused (:class:`ManifestMismatch`) unless the caller starts fresh.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+
+__all__ = [
+    "jsonable",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "write_json",
+    "read_json",
+    "write_csv",
+    "write_npz",
+    "read_npz",
+    "npz_ok",
+    "file_digest",
+    "manifest",
+    "ManifestMismatch",
+    "prepare_study_folder",
+    "MANIFEST",
+]
+
+MANIFEST = "manifest.json"
+
+
+def _file_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_MODE = _file_mode()  # what open() would give; mkstemp's own is 0600
+
+
+def jsonable(o):
+    """Plain JSON types from dataclasses, NumPy scalars and non-finite floats (as strings)."""
+    if dataclasses.is_dataclass(o) and not isinstance(o, type):
+        return {k: jsonable(v) for k, v in dataclasses.asdict(o).items()}
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, (np.floating, np.integer)):
+        return jsonable(o.item())
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, float) and not math.isfinite(o):
+        return str(o)
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.chmod(tmp, _MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path: str | Path, obj) -> Path:
+    """JSON (2-space indent) through :func:`jsonable`, atomically."""
+    return atomic_write_text(path, json.dumps(jsonable(obj), indent=2))
+
+
+def read_json(path: str | Path):
+    """Parsed JSON, or None when the file is missing or damaged."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+
+
+def write_csv(path: str | Path, header: list[str], rows) -> Path:
+    """CSV with a header; ``rows`` are sequences (in header order) or dicts (missing keys empty)."""
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(header)
+    for r in rows:
+        w.writerow([r.get(k, "") for k in header] if isinstance(r, dict) else r)
+    return atomic_write_text(path, buf.getvalue())
+
+
+def write_npz(path: str | Path, **arrays) -> Path:
+    """Compressed NPZ, atomically (the one NPZ format of a run: named arrays)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def read_npz(path: str | Path) -> dict:
+    """All arrays of an NPZ file as a dict (ValueError when damaged or missing)."""
+    try:
+        with np.load(path) as d:
+            return {k: d[k] for k in d.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise ValueError(f"{path}: damaged or missing run file ({exc})") from None
+
+
+def npz_ok(path: str | Path, keys=()) -> bool:
+    """True when ``path`` is a readable NPZ holding ``keys`` (checks its zip directory and CRCs)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            if not all(f"{k}.npy" in names for k in keys):
+                return False
+            return z.testzip() is None
+    except (OSError, zipfile.BadZipFile, ValueError, EOFError):
+        return False
+
+
+def file_digest(path: str | Path | None) -> str | None:
+    """SHA-256 of a file's bytes (None for no file)."""
+    if path is None:
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _hash(config: dict) -> str:
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
+
+
+def manifest(study: str, config: dict) -> dict:
+    """The manifest of a study: what was asked (resolved), the package version, and its hash."""
+    config = jsonable(dict(config, study=study, package_version=__version__))
+    return {"config": config, "hash": _hash(config)}
+
+
+class ManifestMismatch(ValueError):
+    """A study folder already holds a study made with other settings."""
+
+
+def _describe(a, b, key: str, limit: int = 3) -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                out.extend(_describe(a.get(k), b.get(k), f"{key}.{k}", limit))
+        return out
+    return [f"{key} {json.dumps(a)} there, {json.dumps(b)} here"]
+
+
+def differences(old: dict, new: dict) -> list[str]:
+    """One short text per top-level field that differs (nested fields named)."""
+    out = []
+    for k in sorted(set(old) | set(new)):
+        if old.get(k) != new.get(k):
+            parts = _describe(old.get(k), new.get(k), k)
+            out.append(", ".join(parts[:3]) + (f" (+{len(parts) - 3} more)" if len(parts) > 3 else ""))
+    return out
+
+
+def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Path:
+    """Make ``out`` ready for a study with manifest ``man``.
+
+    A folder with no manifest (new, or empty) gets one. A folder with the same
+    manifest is resumed (or re-run). A folder with a different manifest is
+    refused with one line naming what differs, unless ``fresh``: then its
+    previous study (everything in it) is removed first. A folder that is not
+    empty and holds no manifest is refused with ``fresh`` rather than emptied.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    mpath = out / MANIFEST
+    old = read_json(mpath) if mpath.exists() else None
+    if fresh and (old is not None or mpath.exists()):
+        for child in out.iterdir():
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+        old = None
+    if old is not None and old.get("hash") != man["hash"]:
+        diff = differences(old.get("config", {}), man["config"])
+        raise ManifestMismatch(
+            f"{out} holds a {old.get('config', {}).get('study', '')} study made with other settings "
+            f"({'; '.join(diff) or 'manifest hash differs'}); use --fresh to start over or another --out")
+    if old is None:
+        write_json(mpath, man)
+    return out
