@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return COMMANDS[args.command](args)
     except KeyboardInterrupt as exc:
-        msg = str(exc) or f"{args.command} interrupted; nothing was written under a final name unfinished"
+        msg = str(exc) or f"{args.command} interrupted; no unfinished file was left under its final name"
         print(f"supercav: {msg}", file=sys.stderr, flush=True)
         return 130
     except ValueError as exc:

@@ -29,7 +29,8 @@ class _Formatter(argparse.HelpFormatter):
     def _get_help_string(self, action):
         h = action.help or ""
         if ("%(default)" not in h and "default" not in h and action.option_strings
-                and action.default not in (None, False, argparse.SUPPRESS)):
+                and action.default is not None and action.default is not False
+                and action.default is not argparse.SUPPRESS):
             h += " (default: %(default)s)"
         return h
 

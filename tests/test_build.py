@@ -1,0 +1,90 @@
+"""The build step (supercav_casadi.build): per-user cache, content-hash names, concurrent builds."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from supercav_casadi import build
+
+pytestmark = pytest.mark.skipif(build.find_c_compiler() is None, reason="needs a C compiler")
+
+
+def test_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("SUPERCAV_CACHE", str(tmp_path / "a"))
+    assert build.cache_dir() == tmp_path / "a"
+    monkeypatch.delenv("SUPERCAV_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    if sys.platform.startswith("linux"):
+        assert build.cache_dir() == tmp_path / "xdg" / "supercav"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    if sys.platform.startswith("linux"):
+        assert build.cache_dir() == tmp_path / "home" / ".cache" / "supercav"
+
+
+def _fn(k: float) -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    return ca.Function("sc_test_fn", [x], [k * ca.sin(x) + x**2], ["x"], ["y"])
+
+
+def test_build_caches_by_content_and_loads(tmp_path):
+    f1, lib1 = build.build_function(_fn(2.0), tmp_path)
+    f2, lib2 = build.build_function(_fn(2.0), tmp_path)
+    f3, lib3 = build.build_function(_fn(3.0), tmp_path)
+    assert lib1 == lib2 and lib1 != lib3  # same code, same library; other code, another name
+    x = np.array([0.1, -0.4, 2.0])
+    np.testing.assert_allclose(np.array(f1(x)).ravel(), 2.0 * np.sin(x) + x**2, rtol=1e-14)
+    np.testing.assert_allclose(np.array(f3(x)).ravel(), 3.0 * np.sin(x) + x**2, rtol=1e-14)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted({lib1.name, lib3.name})  # no leftovers
+
+
+def test_unwritable_folder_is_one_line_value_error(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(ValueError, match="is a file, not a directory"):
+        build.compile_function(_fn(1.0), f)
+    with pytest.raises(ValueError, match="cannot write there|is a file"):
+        build.compile_function(_fn(1.0), f / "sub")
+
+
+CHILD = textwrap.dedent("""
+    import sys, time
+    import casadi as ca
+    from supercav_casadi import build
+    x = ca.SX.sym("x", 40)
+    y = x
+    for i in range(60):  # enough code that the two compilations overlap
+        y = ca.sin(y) * (1.0 + 0.01 * i) + ca.cos(y[::-1])
+    fn = ca.Function("sc_race", [x], [y])
+    t_start = float(sys.argv[1])
+    while time.time() < t_start:
+        time.sleep(0.001)
+    f, lib = build.build_function(fn)
+    print(lib, float(f(ca.DM.ones(40))[0]))
+""")
+
+
+def test_two_processes_building_the_same_library_at_once(tmp_path):
+    """Into an empty cache, two processes build the same loop at the same moment: both
+    succeed and load the same library (written under a temporary name, renamed)."""
+    import time
+
+    env = dict(os.environ, SUPERCAV_CACHE=str(tmp_path / "cache"))
+    start = time.time() + 2.0
+    procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(start)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    for p, (out, err) in zip(procs, outs):
+        assert p.returncode == 0, err
+    (lib_a, val_a), (lib_b, val_b) = (o[0].split() for o in outs)
+    assert lib_a == lib_b and val_a == val_b
+    libs = list((tmp_path / "cache" / "closed_loop").iterdir())
+    assert [p.name for p in libs] == [Path(lib_a).name]  # one library, no temporary left behind
