@@ -12,8 +12,6 @@ import math
 import sys
 from pathlib import Path
 
-from ..build import cache_dir, check_writable
-from ..studies.runfolder import jsonable
 from . import text
 
 __all__ = ["COMMANDS", "emit", "progress"]
@@ -27,16 +25,22 @@ def progress(msg: str) -> None:
 def emit(args, result, as_text) -> None:
     """The one way a result leaves: JSON on stdout with ``--json``, else the text of ``as_text(result)``."""
     if args.json:
+        from ..studies.runfolder import jsonable
+
         print(json.dumps(jsonable(result), indent=2))
     else:
         print(as_text(result))
 
 
 def _check_out(folder, flag: str = "--out") -> Path:
+    from ..build import check_writable
+
     return check_writable(folder, flag)
 
 
 def _check_build(args) -> None:
+    from ..build import cache_dir, check_writable
+
     if getattr(args, "path", "fast") != "fast":
         return
     if args.build_dir is not None:
@@ -46,9 +50,12 @@ def _check_build(args) -> None:
 
 
 def _model(args):
+    from ..params import load_params
+
+    params = load_params(args.model)  # a bad file is refused before CasADi is imported
     from ..model import VehicleModel
 
-    return VehicleModel.from_file(args.model)
+    return VehicleModel.build(params)
 
 
 def _check_time(model, t: float, flag: str = "--time") -> None:
@@ -168,9 +175,9 @@ def cmd_simulate(args) -> int:
     if args.maneuver == "circle" and args.yaw_rate is None:
         raise ValueError("simulate circle needs --yaw-rate DEG")
     if args.maneuver == "circle":
-        out = Path(args.out if args.out != "runs/<maneuver>" else f"runs/circle_{args.yaw_rate:g}_{args.controller}")
+        out = Path(args.out or f"runs/circle_{args.yaw_rate:g}_{args.controller}")
     else:
-        out = Path(args.out if args.out != "runs/<maneuver>" else "runs/disturbed_circle")
+        out = Path(args.out or "runs/disturbed_circle")
     _check_out(out)
     _check_build(args)
     model = _model(args)

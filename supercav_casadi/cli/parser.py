@@ -74,10 +74,12 @@ def _model_arg(p):
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of a table")
 
 
-def _out_arg(p, default: str | None, what: str):
-    p.add_argument("--out", metavar="DIR", default=default, required=default is None,
-                   help=f"output folder for {what}" + ("" if default is None else
-                                                       f" (default: {default}, relative to the working directory)"))
+def _out_arg(p, default: str | None, what: str, default_text: str | None = None):
+    """``--out``: required when there is no default and no ``default_text``."""
+    shown = default_text or default
+    p.add_argument("--out", metavar="DIR", default=default, required=shown is None,
+                   help=f"output folder for {what}" + (" (required)" if shown is None else
+                                                       f" (default: {shown}, relative to the working directory)"))
 
 
 def _fresh_arg(p):
@@ -92,11 +94,11 @@ def _build_arg(p):
                         "$XDG_CACHE_HOME/supercav)")
 
 
-def _sim_common(p, out_default: str, what: str):
+def _sim_common(p, out_default: str | None, what: str, default_text: str | None = None):
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
-    _out_arg(p, out_default, what)
+    _out_arg(p, out_default, what, default_text)
     p.add_argument("--path", choices=("fast", "ipopt", "fast-vm"), default="fast",
                    help="fast: compiled step with the generated SQP allocator; ipopt: the Python-stepped "
                         "reference; fast-vm: the fast step in CasADi's virtual machine, no compiler")
@@ -144,7 +146,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _model_arg(p)
 
     p = add("codegen", "write the self-contained C allocator")
-    _out_arg(p, None, "the generated C sources (required)")
+    _out_arg(p, None, "the generated C sources")
     p.add_argument("--max-iter", type=number(1, 1000, integer=True), default=20, metavar="N",
                    help="SQP iteration bound")
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
@@ -165,8 +167,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="controller of the circle")
     p.add_argument("--disturbance", choices=("none", "paper", "dq1"), default="none",
                    help="disturbance (default: none; disturbed-circle reads none as paper)")
-    _sim_common(p, "runs/<maneuver>", "the run folder (default: runs/circle_<yaw rate>_<controller> or "
-                "runs/disturbed_circle)")
+    _sim_common(p, None, "the run folder",
+                "runs/circle_<yaw rate>_<controller> or runs/disturbed_circle")
 
     p = add("sweep", "Section 4.1: steady turns at several yaw rates, and the PID comparison")
     p.add_argument("--yaw-rates", type=yaw_rate, nargs="+", default=list(presets.SWEEP_YAW_RATES_DEG),
@@ -196,7 +198,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
-    _out_arg(p, None, "the report and every study (required; about 620 MB with 50 runs)")
+    _out_arg(p, None, "the report and every study (about 620 MB with 50 runs)")
     p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
                    help="Monte Carlo runs")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",

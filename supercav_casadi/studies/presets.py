@@ -5,9 +5,12 @@ from __future__ import annotations
 
 import math
 
-from ..guidance.path import load_path
+from typing import TYPE_CHECKING
+
 from ..params import data_file
-from ..simulation.scenario import Scenario
+
+if TYPE_CHECKING:  # the CLI's parser reads the constants without importing the simulation
+    from ..simulation.scenario import Scenario
 
 __all__ = [
     "CIRCLE_DURATION_S",
@@ -51,6 +54,8 @@ def disturbed_scenario(base: Scenario, yaw_rate: float, duration: float | None =
 def montecarlo_scenario(base: Scenario, speed: float, path_file: str | None = None,
                         noise_deg_s: float = MONTECARLO_NOISE_DEG_S, duration: float | None = None) -> Scenario:
     """Section 4.3: LOS path following with D_q1 and yaw-rate noise; default duration path length / V."""
+    from ..guidance.path import load_path
+
     path_file = str(path_file or default_path_file())
     if duration is None:
         duration = load_path(path_file).length / speed
