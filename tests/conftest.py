@@ -1,5 +1,7 @@
 """Shared fixtures for the test suite."""
 
+import os
+
 import pytest
 
 from supercav_casadi.model import VehicleModel
@@ -17,3 +19,11 @@ def build_dir(tmp_path_factory):
     d = tmp_path_factory.getbasetemp() / "closed_loop_build"
     d.mkdir(exist_ok=True)
     return d
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory):
+    """Compiled code of the session goes to a temporary cache, not the user's (unless SUPERCAV_CACHE is set)."""
+    if "SUPERCAV_CACHE" not in os.environ:
+        os.environ["SUPERCAV_CACHE"] = str(tmp_path_factory.getbasetemp() / "supercav_cache")
+    yield

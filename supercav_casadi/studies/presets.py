@@ -28,8 +28,8 @@ __all__ = [
 
 CIRCLE_DURATION_S = 20.0
 SWEEP_DURATION_S = 20.0  # Section 4.1
-SWEEP_YAW_RATES_DEG = (10.0, 20.0, 30.0, 35.0, 40.0)  # up to and beyond the limit
-SWEEP_PID_RATES_DEG = (10.0, 20.0, 30.0, 35.0)
+SWEEP_YAW_RATES_DEG = (10, 20, 30, 35, 40)  # up to and beyond the limit
+SWEEP_PID_RATES_DEG = (10, 20, 30, 35)
 DISTURBED_DURATION_S = 30.0  # Section 4.2
 MONTECARLO_RUNS = 50  # Section 4.3
 MONTECARLO_NOISE_DEG_S = 0.25  # std of the yaw-rate measurement noise
