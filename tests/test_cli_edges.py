@@ -345,3 +345,40 @@ def test_orphaned_workers_exit_quietly(tmp_path):
         raise AssertionError("workers outlived their parent by 30 s")
     text = (tmp_path / "stderr.txt").read_text()
     assert "Traceback" not in text and "BrokenPipe" not in text, text
+
+
+# ----------------------------------------------------------------- bounded loops, report links
+@pytest.mark.parametrize("speed", ["1500.0", "1.0"])
+def test_params_returns_at_the_ends_of_the_speed_range(tmp_path, speed):
+    """The planing-onset bisection stops on a relative tolerance and a count (issue 7: V = 5e8 hung)."""
+    m = tmp_path / "m.toml"
+    m.write_text(data_file("yang2023.toml").read_text().replace("value = 75.0,", f"value = {speed},"))
+    r = _cli(["params", "--json", "--model", str(m)], timeout=120)
+    assert r.returncode in (0, 2), r.stderr
+    if r.returncode == 0:
+        d = json.loads(r.stdout)
+        assert 0.0 < d["planing_onset_sway_m_s"] < 0.5 * float(speed)
+    else:
+        assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_report_links_every_figure(tmp_path):
+    from supercav_casadi.studies.reproduce import _figure_links
+
+    for rel in ("sweep/a.png", "disturbed_circle/rbfnn/b.png", "montecarlo/c.png"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_bytes(b"")
+    text = "\n".join(_figure_links(tmp_path))
+    for rel in ("sweep/a.png", "disturbed_circle/rbfnn/b.png", "montecarlo/c.png"):
+        assert f"[{rel}]({rel})" in text
+
+
+def test_a_folder_without_manifest_is_not_taken_over(tmp_path, capsys, build_dir):
+    out = tmp_path / "old"
+    (out / "runs").mkdir(parents=True)
+    (out / "runs" / "run_000.json").write_text(json.dumps({"run": 0, "seed": 0}))  # an older version's run
+    for extra in ([], ["--fresh"]):
+        assert _mc(out, build_dir, *extra) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "no manifest.json" in err[0], err
+    assert (out / "runs" / "run_000.json").exists()  # nothing removed

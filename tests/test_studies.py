@@ -222,8 +222,8 @@ def test_montecarlo_uses_existing_run_files_and_redoes_damaged_ones(tmp_path, mo
     """A whole run on disk (JSON and NPZ) is taken as done (its numbers enter the summary); a corrupt
     JSON, a JSON whose NPZ is missing and a truncated NPZ are each redone."""
     out = tmp_path / "mc"
-    run_dir = out / "runs"
-    run_dir.mkdir(parents=True)
+    simstudies.montecarlo(model, mc_scenario(), out, runs=0, workers=1, figures=False, build_dir=build_dir)
+    run_dir = out / "runs"  # a study folder (with its manifest) and no runs yet
     fake = {"run": 0, "seed": 0, "max_cross_track_m": 100.0, "rmse_cross_track_m": 50.0}
     (run_dir / "run_000.json").write_text(json.dumps(fake))
     np.savez_compressed(run_dir / "run_000.npz", **{k: np.zeros(3) for k in ("t", "x", "delta", "adaptive", "log")})

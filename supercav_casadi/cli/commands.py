@@ -115,14 +115,12 @@ def cmd_envelope(args) -> int:
     from ..plotting.envelope import plot_envelope
     from ..studies import runfolder as rf
     from ..studies.envelope import envelope, write_envelope_csv
-    from ..studies.simstudies import study_config
+    from ..studies.simstudies import model_config
 
     out = _check_out(args.out)
     model = _model(args)
     p = model.params
-    from ..simulation.scenario import Scenario
-
-    man = rf.manifest("envelope", study_config(model, Scenario())["model"])
+    man = rf.manifest("envelope", {"model": model_config(model)})
     rf.prepare_study_folder(out, man, fresh=args.fresh)
     rows = envelope(p, progress=lambda i, n, r: progress(
         f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"))

@@ -38,6 +38,7 @@ __all__ = [
     "file_digest",
     "manifest",
     "ManifestMismatch",
+    "differences",
     "prepare_study_folder",
     "MANIFEST",
 ]
@@ -190,17 +191,26 @@ def differences(old: dict, new: dict) -> list[str]:
 def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Path:
     """Make ``out`` ready for a study with manifest ``man``.
 
-    A folder with no manifest (new, or empty) gets one. A folder with the same
-    manifest is resumed (or re-run). A folder with a different manifest is
-    refused with one line naming what differs, unless ``fresh``: then its
-    previous study (everything in it) is removed first. A folder that is not
-    empty and holds no manifest is refused with ``fresh`` rather than emptied.
+    A new or empty folder gets the manifest. A folder with the same manifest
+    is resumed (or re-run). A folder with a different manifest is refused
+    with one line naming what differs, unless ``fresh``: then its previous
+    study (everything in it) is removed first. A folder that is not empty
+    and holds no manifest (files of an older version, or not a study) is
+    refused, ``fresh`` or not: nothing that this package did not write is removed.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     mpath = out / MANIFEST
-    old = read_json(mpath) if mpath.exists() else None
-    if fresh and (old is not None or mpath.exists()):
+    if not mpath.exists():
+        if any(out.iterdir()):
+            raise ManifestMismatch(f"{out} is not empty and holds no {MANIFEST} (not a study of this "
+                                   f"version); choose another --out or empty it")
+        old = None
+    else:
+        old = read_json(mpath)
+        if not isinstance(old, dict):
+            old = {"hash": "damaged", "config": {}}
+    if fresh and old is not None:
         for child in out.iterdir():
             if child.is_dir() and not child.is_symlink():
                 shutil.rmtree(child)
@@ -211,7 +221,7 @@ def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Pat
         diff = differences(old.get("config", {}), man["config"])
         raise ManifestMismatch(
             f"{out} holds a {old.get('config', {}).get('study', '')} study made with other settings "
-            f"({'; '.join(diff) or 'manifest hash differs'}); use --fresh to start over or another --out")
+            f"({'; '.join(diff) or 'its manifest is damaged'}); use --fresh to start over or another --out")
     if old is None:
         write_json(mpath, man)
     return out

@@ -24,7 +24,6 @@ import ctypes
 import math
 import os
 import signal
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -52,6 +51,7 @@ __all__ = [
     "montecarlo",
     "default_disturbed_yaw_rate",
     "study_config",
+    "model_config",
     "StudyInterrupted",
     "PAPER",
 ]
@@ -83,6 +83,13 @@ def _step_reporter(progress: Progress, label: str, every_s: float = 2.0):
     return show
 
 
+def model_config(model: VehicleModel) -> dict:
+    """The vehicle as a study depends on it: every parameter and effect switch (not the file name)."""
+    params = rf.jsonable(model.params)
+    params.pop("source", None)
+    return {"params": params, "effects": rf.jsonable(model.effects)}
+
+
 def study_config(model: VehicleModel, scenario: Scenario, **extra) -> dict:
     """What a study's result depends on, resolved (for its manifest).
 
@@ -93,10 +100,8 @@ def study_config(model: VehicleModel, scenario: Scenario, **extra) -> dict:
     sc = rf.jsonable(scenario)
     for k in ("source", "path_file", "seed", "noise_q", "controller"):
         sc.pop(k, None)
-    params = rf.jsonable(model.params)
-    params.pop("source", None)
     cfg = {
-        "model": {"params": params, "effects": rf.jsonable(model.effects)},
+        "model": model_config(model),
         "scenario": sc,
         "path": rf.file_digest(scenario.path_file) if scenario.path_file else None,
         "seed": scenario.seed,
@@ -272,8 +277,6 @@ class _MonteCarloWorker:
     def init(cls, parent, model, scenario, build_dir, chunk):
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
         _die_with_parent(parent)
-        # a worker orphaned on a platform without PDEATHSIG ends without a traceback
-        sys.excepthook = lambda *a: os._exit(0) if isinstance(a[1], (BrokenPipeError, EOFError)) else None
         cls.current = cls(model, scenario, build_dir, chunk)
 
     @classmethod
@@ -289,6 +292,11 @@ class _MonteCarloWorker:
                      adaptive=res.adaptive)
         rf.write_json(Path(run_dir) / f"run_{i:03d}.json", row)  # last: marks the run done
         return row
+
+
+def _remove_partial(run_dir: Path) -> None:
+    for f in run_dir.glob(".run_*.tmp"):
+        f.unlink(missing_ok=True)
 
 
 def _done_run(run_dir: Path, i: int, seed: int):
@@ -330,6 +338,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     _say(progress, "montecarlo: building the closed loop")
     cl = ClosedLoop(model, scenario)
     FastRunner(cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir, progress=progress)
+    _remove_partial(run_dir)  # left by a study killed with -9
     todo, rows = [], {}
     for i in range(runs):
         row = _done_run(run_dir, i, seed + i)
@@ -357,6 +366,8 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
         except KeyboardInterrupt:
             if pool is not None:
                 pool.terminate()
+                pool.join()
+            _remove_partial(run_dir)  # a worker stopped while writing leaves its temporary file
             raise StudyInterrupted(f"montecarlo interrupted; {len(rows)} finished runs kept in {run_dir}; "
                                    "run the same command again to resume") from None
         finally:
