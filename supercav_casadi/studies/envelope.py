@@ -10,7 +10,6 @@ stops on one bad case.
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
@@ -19,9 +18,11 @@ import numpy as np
 from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
 from ..params import VehicleParams
+from .runfolder import write_csv
 
 __all__ = ["ENVELOPE_AXES", "envelope", "write_envelope_csv"]
 
+ENVELOPE_CSV_KEYS = ["axis", "value", "max_yaw_rate_deg_s", "turn_radius_m", "binding", "status"]
 ENVELOPE_AXES = {
     "fin_limit_deg": np.arange(10.0, 35.01, 2.5),
     "speed_m_s": np.arange(50.0, 100.01, 5.0),
@@ -67,11 +68,5 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None) -> li
 
 
 def write_envelope_csv(rows: list[dict], path: str | Path) -> Path:
-    path = Path(path)
-    keys = ["axis", "value", "max_yaw_rate_deg_s", "turn_radius_m", "binding", "status"]
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k, "") for k in keys})
-    return path
+    """The envelope rows as CSV (through the one CSV writer of the run folders)."""
+    return write_csv(path, ENVELOPE_CSV_KEYS, rows)

@@ -45,6 +45,7 @@ from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturb
 
 __all__ = [
     "write_run",
+    "run_arrays",
     "circle",
     "disturbed_circle",
     "sweep",
@@ -128,6 +129,14 @@ def _figures(out: Path, draw) -> None:
                 os.replace(f, out / f.name)
 
 
+def run_arrays(res: SimResult) -> dict:
+    """The one NPZ layout of a run (run folders and Monte Carlo runs alike): the series and their names."""
+    return dict(t=res.t, x=res.x, delta=res.delta, adaptive=res.adaptive, log=res.log,
+                state_names=np.array(STATE.names), deflection_names=np.array(DEFLECTIONS.names),
+                log_names=np.array(LOG.names),
+                path_xz=res.path_xz if res.path_xz is not None else np.zeros((0, 2)))
+
+
 def write_run(out: str | Path, model: VehicleModel, scenario: Scenario, res: SimResult, figures: bool = True,
               extra: dict | None = None) -> Path:
     """Write one run folder (see the module docstring). Returns its path."""
@@ -146,11 +155,7 @@ def write_run(out: str | Path, model: VehicleModel, scenario: Scenario, res: Sim
     if extra:
         config["extra"] = rf.jsonable(extra)
     rf.write_json(out / "config.json", config)
-    rf.write_npz(
-        out / "timeseries.npz", t=res.t, x=res.x, delta=res.delta, adaptive=res.adaptive, log=res.log,
-        state_names=np.array(STATE.names), deflection_names=np.array(DEFLECTIONS.names),
-        log_names=np.array(LOG.names), path_xz=res.path_xz if res.path_xz is not None else np.zeros((0, 2)),
-    )
+    rf.write_npz(out / "timeseries.npz", **run_arrays(res))
     n = len(res.log)
     rows = ([f"{res.t[k]:.6g}"] + [f"{v:.9g}" for v in res.x[k]] + [f"{v:.9g}" for v in res.delta[k + 1]]
             + [f"{v:.9g}" for v in res.log[k]] for k in range(n))
@@ -200,6 +205,7 @@ def disturbed_circle(model: VehicleModel, scenario: Scenario, out, path: str = "
     for ctrl in ("rbfnn", "smc"):
         sc = scenario.with_(controller=ctrl, disturbance=disturbed_disturbance(scenario.disturbance))
         res = _run(model, sc, path, build_dir, progress, f"disturbed circle, {ctrl}")
+        _say(progress, f"disturbed circle, {ctrl}: writing {out / ctrl}" + (" and its figures" if figures else ""))
         write_run(out / ctrl, model, sc, res, figures)
         results[ctrl] = res
     summary = {k: r.summary for k, r in results.items()}
@@ -238,6 +244,7 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
             except (RuntimeError, ValueError) as exc:  # one failed case never ends the sweep
                 rows.append({"controller": ctrl, "yaw_rate_deg_s": y, "error": str(exc)})
                 continue
+            _say(progress, f"sweep {ctrl} {label}: writing {out / f'{ctrl}_{y:g}'}")
             write_run(out / f"{ctrl}_{y:g}", model, sc, res, figures=False)
             store[label] = res
             rows.append({"controller": ctrl, "yaw_rate_deg_s": y} | res.summary)
@@ -288,8 +295,7 @@ class _MonteCarloWorker:
         # the closed loop does not depend on the seed (noise is an input): reuse it
         res = simulate(self.model, sc, path="fast", closed_loop=self.cl, runner=self.runner)
         row = {"run": i, "seed": seed} | res.summary
-        rf.write_npz(Path(run_dir) / f"run_{i:03d}.npz", t=res.t, x=res.x, delta=res.delta, log=res.log,
-                     adaptive=res.adaptive)
+        rf.write_npz(Path(run_dir) / f"run_{i:03d}.npz", **run_arrays(res))
         rf.write_json(Path(run_dir) / f"run_{i:03d}.json", row)  # last: marks the run done
         return row
 
