@@ -272,3 +272,17 @@ def test_cli_montecarlo_bad_runs_exits_2(tmp_path, capsys):
     rc = main(["montecarlo", "--runs", "0", "--out", str(tmp_path / "mc"), "--json", "--no-figures"])
     assert rc == 2
     assert "--runs" in capsys.readouterr().err
+
+
+def test_read_run_returns_what_write_run_wrote(tmp_path, model, circle_run):
+    from supercav_casadi.studies.runfolder import read_run
+
+    sc, res = circle_run
+    out = simstudies.write_run(tmp_path / "run", model, sc, res, figures=False)
+    back = read_run(out)
+    for k in ("t", "x", "delta", "adaptive", "log"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(res, k), err_msg=k)
+    assert back.summary["max_cross_track_m"] == res.summary["max_cross_track_m"]
+    (out / "timeseries.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match="damaged"):
+        read_run(out)

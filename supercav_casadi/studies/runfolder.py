@@ -1,5 +1,9 @@
 """Run folders: write, read, JSON conversion, atomic writes, CSV, NPZ, manifests.
 
+A run folder (:func:`write_run`, :func:`read_run`) holds ``config.json``,
+``timeseries.npz`` (:func:`run_arrays`, the one NPZ layout of a run, also of
+each Monte Carlo run), ``timeseries.csv``, ``summary.json`` and figures.
+
 Every file is written under a temporary name in its folder and renamed into
 place, so an interrupted study never leaves a partial file under its final
 name. A study folder holds ``manifest.json``: the resolved configuration of
@@ -20,12 +24,23 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import __version__
 
+if TYPE_CHECKING:
+    from ..model import VehicleModel
+    from ..simulation.runner import SimResult
+    from ..simulation.scenario import Scenario
+
 __all__ = [
+    "write_run",
+    "run_arrays",
+    "read_run",
+    "read_run_arrays",
+    "figures_into",
     "jsonable",
     "atomic_write_bytes",
     "atomic_write_text",
@@ -224,4 +239,83 @@ def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Pat
             f"({'; '.join(diff) or 'its manifest is damaged'}); use --fresh to start over or another --out")
     if old is None:
         write_json(mpath, man)
+    return out
+
+
+# ---------------------------------------------------------------- run folders
+def run_arrays(res: "SimResult") -> dict:
+    """The one NPZ layout of a run (run folders and Monte Carlo runs alike): the series and their names."""
+    from ..layout import DEFLECTIONS, STATE
+    from ..simulation.closed_loop import LOG
+
+    return dict(t=res.t, x=res.x, delta=res.delta, adaptive=res.adaptive, log=res.log,
+                state_names=np.array(STATE.names), deflection_names=np.array(DEFLECTIONS.names),
+                log_names=np.array(LOG.names),
+                path_xz=res.path_xz if res.path_xz is not None else np.zeros((0, 2)))
+
+
+def read_run_arrays(path: str | Path, path_xz=None) -> "SimResult":
+    """A :class:`SimResult` from an NPZ of :func:`run_arrays` (ValueError when damaged)."""
+    from ..simulation.runner import SimResult
+
+    d = read_npz(path)
+    if path_xz is None and "path_xz" in d and len(d["path_xz"]):
+        path_xz = d["path_xz"]
+    return SimResult(t=d["t"], x=d["x"], delta=d["delta"], adaptive=d["adaptive"], log=d["log"], path_xz=path_xz)
+
+
+def read_run(folder: str | Path) -> "SimResult":
+    """The run written by :func:`write_run` into ``folder``, with its summary."""
+    folder = Path(folder)
+    res = read_run_arrays(folder / "timeseries.npz")
+    summary = read_json(folder / "summary.json")
+    if not isinstance(summary, dict):
+        raise ValueError(f"{folder / 'summary.json'}: damaged or missing")
+    res.summary = summary
+    res.stopped = summary.get("stopped", "")
+    return res
+
+
+def figures_into(out: Path, draw) -> None:
+    """Draw figures into a temporary folder and rename them into ``out`` (no partial PNG under its name)."""
+    with tempfile.TemporaryDirectory(prefix=".figures-", dir=out) as tmp:
+        draw(Path(tmp))
+        for f in sorted(Path(tmp).iterdir()):
+            if f.is_file():
+                os.replace(f, out / f.name)
+
+
+def write_run(out: str | Path, model: "VehicleModel", scenario: "Scenario", res: "SimResult", figures: bool = True,
+              extra: dict | None = None) -> Path:
+    """Write one run folder (see the module docstring). Returns its path."""
+    import casadi as ca
+
+    from ..layout import DEFLECTIONS, STATE
+    from ..simulation.closed_loop import LOG
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = {
+        "package": f"supercav_casadi {__version__}",
+        "casadi": ca.__version__,
+        "vehicle": jsonable(model.params),
+        "effects": jsonable(model.effects),
+        "scenario": jsonable(scenario),
+        "state_layout": list(STATE.names),
+        "deflection_layout": list(DEFLECTIONS.names),
+        "log_layout": list(LOG.names),
+    }
+    if extra:
+        config["extra"] = jsonable(extra)
+    write_json(out / "config.json", config)
+    write_npz(out / "timeseries.npz", **run_arrays(res))
+    n = len(res.log)
+    rows = ([f"{res.t[k]:.6g}"] + [f"{v:.9g}" for v in res.x[k]] + [f"{v:.9g}" for v in res.delta[k + 1]]
+            + [f"{v:.9g}" for v in res.log[k]] for k in range(n))
+    write_csv(out / "timeseries.csv", ["t"] + list(STATE.names) + list(DEFLECTIONS.names) + list(LOG.names), rows)
+    write_json(out / "summary.json", res.summary)
+    if figures and n > 1:
+        from ..plotting.sim import plot_run
+
+        figures_into(out, lambda d: plot_run(res, d, limits_deg=np.degrees(model.params.deflection_limits)))
     return out

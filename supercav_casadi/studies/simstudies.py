@@ -24,24 +24,22 @@ import ctypes
 import math
 import os
 import signal
-import tempfile
 import time
 from pathlib import Path
 from typing import Callable
 
-import casadi as ca
 import numpy as np
 
-from .. import __version__
 from ..allocation.trim import max_yaw_rate
-from ..layout import DEFLECTIONS, STATE
+from ..layout import STATE
 from ..model import VehicleModel
-from ..simulation.closed_loop import LOG, ClosedLoop
+from ..simulation.closed_loop import ClosedLoop
 from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .paper import PAPER
 from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturbance
+from .runfolder import figures_into, run_arrays, write_run
 
 __all__ = [
     "write_run",
@@ -120,55 +118,6 @@ def _start(out, study: str, model: VehicleModel, scenario: Scenario, fresh: bool
     return rf.prepare_study_folder(out, man, fresh=fresh)
 
 
-def _figures(out: Path, draw) -> None:
-    """Draw figures into a temporary folder and rename them into ``out`` (no partial PNG under its name)."""
-    with tempfile.TemporaryDirectory(prefix=".figures-", dir=out) as tmp:
-        draw(Path(tmp))
-        for f in sorted(Path(tmp).iterdir()):
-            if f.is_file():
-                os.replace(f, out / f.name)
-
-
-def run_arrays(res: SimResult) -> dict:
-    """The one NPZ layout of a run (run folders and Monte Carlo runs alike): the series and their names."""
-    return dict(t=res.t, x=res.x, delta=res.delta, adaptive=res.adaptive, log=res.log,
-                state_names=np.array(STATE.names), deflection_names=np.array(DEFLECTIONS.names),
-                log_names=np.array(LOG.names),
-                path_xz=res.path_xz if res.path_xz is not None else np.zeros((0, 2)))
-
-
-def write_run(out: str | Path, model: VehicleModel, scenario: Scenario, res: SimResult, figures: bool = True,
-              extra: dict | None = None) -> Path:
-    """Write one run folder (see the module docstring). Returns its path."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    config = {
-        "package": f"supercav_casadi {__version__}",
-        "casadi": ca.__version__,
-        "vehicle": rf.jsonable(model.params),
-        "effects": rf.jsonable(model.effects),
-        "scenario": rf.jsonable(scenario),
-        "state_layout": list(STATE.names),
-        "deflection_layout": list(DEFLECTIONS.names),
-        "log_layout": list(LOG.names),
-    }
-    if extra:
-        config["extra"] = rf.jsonable(extra)
-    rf.write_json(out / "config.json", config)
-    rf.write_npz(out / "timeseries.npz", **run_arrays(res))
-    n = len(res.log)
-    rows = ([f"{res.t[k]:.6g}"] + [f"{v:.9g}" for v in res.x[k]] + [f"{v:.9g}" for v in res.delta[k + 1]]
-            + [f"{v:.9g}" for v in res.log[k]] for k in range(n))
-    rf.write_csv(out / "timeseries.csv", ["t"] + list(STATE.names) + list(DEFLECTIONS.names) + list(LOG.names),
-                 rows)
-    rf.write_json(out / "summary.json", res.summary)
-    if figures and n > 1:
-        from ..plotting.sim import plot_run
-
-        _figures(out, lambda d: plot_run(res, d, limits_deg=np.degrees(model.params.deflection_limits)))
-    return out
-
-
 def _run(model, sc, path, build_dir, progress, label, **kw) -> SimResult:
     check_duration(sc, model.params)
     _say(progress, f"{label}: building the closed loop")
@@ -216,7 +165,7 @@ def disturbed_circle(model: VehicleModel, scenario: Scenario, out, path: str = "
         from ..plotting.sim import plot_comparison
 
         _say(progress, f"disturbed circle: figures into {out}")
-        _figures(out, lambda d: plot_comparison(results["rbfnn"], results["smc"], d))
+        figures_into(out, lambda d: plot_comparison(results["rbfnn"], results["smc"], d))
     return {"results": results, "summary": summary}
 
 
@@ -254,7 +203,7 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
         from ..plotting.sim import plot_sweep
 
         _say(progress, f"sweep: figures into {out}")
-        _figures(out, lambda d: plot_sweep(results, d, pid_results=pid or None))
+        figures_into(out, lambda d: plot_sweep(results, d, pid_results=pid or None))
     return {"results": results, "pid": pid, "rows": rows}
 
 
@@ -410,11 +359,9 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
         for i in sorted(rows)[1:]:
             d = rf.read_npz(run_dir / f"run_{i:03d}.npz")
             others.append((d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")]))
-        _figures(out, lambda d: plot_montecarlo(first, ordered, d, others=others))
+        figures_into(out, lambda d: plot_montecarlo(first, ordered, d, others=others))
     return summary
 
 
 def _load_run(path: Path, cl: ClosedLoop) -> SimResult:
-    d = rf.read_npz(path)
-    return SimResult(t=d["t"], x=d["x"], delta=d["delta"], adaptive=d["adaptive"], log=d["log"],
-                     path_xz=cl.path.sample(1.0))
+    return rf.read_run_arrays(path, path_xz=cl.path.sample(1.0))
