@@ -25,6 +25,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return COMMANDS[args.command](args)
+    except BrokenPipeError:  # stdout closed early (e.g. piped into head): not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt as exc:
         msg = str(exc) or f"{args.command} interrupted; no unfinished file was left under its final name"
         print(f"supercav: {msg}", file=sys.stderr, flush=True)
