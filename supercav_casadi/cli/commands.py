@@ -134,6 +134,38 @@ def cmd_envelope(args) -> int:
     return 0
 
 
+def cmd_sensitivity(args) -> int:
+    from ..allocation.sensitivity import SENSITIVITY_PARAMETERS, format_sensitivity_table, sensitivity_table
+    from ..params import load_params
+
+    params = load_params(args.model)
+    progress("sensitivity: solving the max-yaw-rate NLP and its KKT system" + (" and finite differences"
+                                                                               if args.fd else ""))
+    d = sensitivity_table(params, names=tuple(args.params or SENSITIVITY_PARAMETERS), fd=args.fd)
+    emit(args, d, format_sensitivity_table)
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from ..build import check_writable
+    from ..params import load_params
+    from ..studies.calibrate import calibrate, from_shown, write_calibration
+
+    if args.write is not None:
+        w = Path(args.write)
+        if w.is_dir():
+            raise ValueError(f"--write {w}: is a directory, not a file")
+        check_writable(w.parent if str(w.parent) else ".", "--write")
+    params = load_params(args.model)
+    progress(f"calibrate: {args.param} for a maximum steady yaw rate of {args.target_yaw_rate:g} deg/s")
+    d = calibrate(params, args.param, args.target_yaw_rate,
+                  lo=from_shown(args.param, args.low), hi=from_shown(args.param, args.high))
+    if args.write:
+        d["written"] = str(write_calibration(d, args.write, base=args.model))
+    emit(args, d, text.calibrate_text)
+    return 0
+
+
 def cmd_codegen(args) -> int:
     from ..build import find_c_compiler
     from ..codegen.allocator import build_allocator, generate_allocator
@@ -250,6 +282,8 @@ COMMANDS = {
     "trim": cmd_trim,
     "max-yaw-rate": cmd_max_yaw_rate,
     "envelope": cmd_envelope,
+    "sensitivity": cmd_sensitivity,
+    "calibrate": cmd_calibrate,
     "codegen": cmd_codegen,
     "simulate": cmd_simulate,
     "sweep": cmd_sweep,

@@ -10,6 +10,7 @@ import argparse
 import math
 
 from .. import __version__
+from ..simulation.disturbances import DISTURBANCES  # the one registry (the scenario check uses it too)
 from ..studies import presets
 
 __all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
@@ -145,6 +146,25 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _fresh_arg(p)
     _model_arg(p)
 
+    p = add("sensitivity", "exact d(max yaw rate)/d(parameter): which parameter limits the turn")
+    p.add_argument("--params", nargs="+", default=None, metavar="NAME",
+                   help="parameters to differentiate by (default: all vehicle parameters)")
+    p.add_argument("--fd", action="store_true", help="also central finite differences (rebuilt models)")
+    _model_arg(p)
+
+    p = add("calibrate", "value of one parameter at which the max steady yaw rate is a target")
+    p.add_argument("--param", required=True, metavar="NAME",
+                   help="parameter to calibrate, e.g. delta_r_max, delta_f_max, sigma, C_x0, m0 (required)")
+    p.add_argument("--target-yaw-rate", type=yaw_rate, required=True, metavar="DEG",
+                   help="target maximum steady yaw rate [deg/s] (required)")
+    p.add_argument("--low", type=number(), default=None, metavar="X",
+                   help="search range low end, deg for limits, else SI (default: the parameter's own range)")
+    p.add_argument("--high", type=number(), default=None, metavar="X",
+                   help="search range high end (default: the parameter's own range)")
+    p.add_argument("--write", metavar="FILE", default=None,
+                   help="write the model file with the calibrated value (default: write nothing)")
+    _model_arg(p)
+
     p = add("codegen", "write the self-contained C allocator")
     _out_arg(p, None, "the generated C sources")
     p.add_argument("--max-iter", type=number(1, 1000, integer=True), default=20, metavar="N",
@@ -165,7 +185,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                         f"{presets.DISTURBED_DURATION_S:g} for disturbed-circle)")
     p.add_argument("--controller", choices=("rbfnn", "smc", "pid"), default="rbfnn",
                    help="controller of the circle")
-    p.add_argument("--disturbance", choices=("none", "paper", "dq1"), default="none",
+    p.add_argument("--disturbance", choices=DISTURBANCES, default="none",
                    help="disturbance (default: none; disturbed-circle reads none as paper)")
     _sim_common(p, None, "the run folder",
                 "runs/circle_<yaw rate>_<controller> or runs/disturbed_circle")

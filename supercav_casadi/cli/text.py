@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..studies.paper import PAPER
 
-__all__ = ["params_text", "trim_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
+__all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
            "sweep_text", "montecarlo_text"]
 
 
@@ -35,6 +35,13 @@ def trim_text(d: dict) -> str:
 def max_yaw_rate_text(d: dict) -> str:
     return (f"max steady yaw rate {d['max_yaw_rate_deg_s']:.3f} deg/s (bisection {d['bisection_deg_s']:.3f}), "
             f"turn radius {d['turn_radius_m']:.2f} m; binding: {', '.join(d['binding']) or 'none'}")
+
+
+def calibrate_text(d: dict) -> str:
+    return (f"{d['parameter']} = {d['value_shown']:.6f} {d['unit_shown']} gives a maximum steady yaw rate of "
+            f"{d['achieved_deg_s']:.6f} deg/s (target {d['target_deg_s']:g}; {d['iterations']} Newton/bisection "
+            f"iterations; +-{d['numerical_uncertainty_shown']:.1e} {d['unit_shown']}); binding: "
+            f"{', '.join(d['binding'])}" + (f"; wrote {d['written']}" if "written" in d else ""))
 
 
 def bench_text(res: dict, repeats: int) -> str:
