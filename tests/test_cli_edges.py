@@ -299,8 +299,9 @@ def test_ctrl_c_during_simulate(tmp_path):
     _wait_for(tmp_path / "stderr.txt", "steps (", p)
     marker = (tmp_path / "stderr.txt").read_text()
     os.killpg(p.pid, signal.SIGINT)
-    assert p.wait(timeout=120) == 130
+    rc = p.wait(timeout=120)
     text = (tmp_path / "stderr.txt").read_text()
+    assert rc == 130, text
     tail = [ln for ln in text[len(marker):].splitlines() if ln.strip() and "steps (" not in ln]
     assert len(tail) == 1 and tail[0].startswith("supercav: ") and "interrupted" in tail[0], text
     assert "Traceback" not in text

@@ -23,23 +23,51 @@ def main(argv: list[str] | None = None) -> int:
             subs[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     except SystemExit as exc:  # --help, --version (0) or a usage error (2)
         return int(exc.code or 0)
+    interrupted: list[KeyboardInterrupt] = []
+
+    def on_sigint(signum, frame):
+        # remembered, because CasADi can turn the KeyboardInterrupt raised here into a
+        # RuntimeError or a None result that then fails elsewhere
+        interrupted.append(KeyboardInterrupt())
+        raise interrupted[-1]
+
+    import signal
+    import threading
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, on_sigint) if in_main else None
     try:
-        return COMMANDS[args.command](args)
+        rc = COMMANDS[args.command](args)
+        if interrupted:
+            raise interrupted[-1]
+        return rc
     except BrokenPipeError:  # stdout closed early (e.g. piped into head): not an error of ours
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as exc:
+        if interrupted:  # whatever surfaced after Ctrl-C is the interrupt
+            return _interrupted(args, None)
+        if isinstance(exc, ValueError):
+            print(f"supercav: error: {exc}", file=sys.stderr)
+            return 2
+        if isinstance(exc, RuntimeError):  # a compiler or solver failure, reported without a traceback
+            print(f"supercav: failed: {exc}", file=sys.stderr)
+            return 3
+        raise
     except KeyboardInterrupt as exc:
-        msg = str(exc) or f"{args.command} interrupted; no unfinished file was left under its final name"
-        print(f"supercav: {msg}", file=sys.stderr, flush=True)
-        return 130
-    except ValueError as exc:
-        print(f"supercav: error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # a compiler or solver failure, reported without a traceback
-        print(f"supercav: failed: {exc}", file=sys.stderr)
-        return 3
+        return _interrupted(args, exc)
+    finally:
+        if in_main:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _interrupted(args, exc) -> int:
+    msg = (str(exc) if exc is not None else "") or (f"{args.command} interrupted; no unfinished file was left "
+                                                    "under its final name")
+    print(f"supercav: {msg}", file=sys.stderr, flush=True)
+    return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -206,6 +206,12 @@ def _first_invalid(cl, X: np.ndarray, L: np.ndarray, h_p_last: float = 0.0):
     return first, why
 
 
+def _raise_if_interrupt(exc: RuntimeError) -> None:
+    """CasADi's virtual machine reports Ctrl-C as a RuntimeError: turn it back into the interrupt it is."""
+    if "KeyboardInterrupt" in str(exc):
+        raise KeyboardInterrupt from None
+
+
 class FastRunner:
     """The compiled (or VM) chunk function of one closed loop."""
 
@@ -237,6 +243,7 @@ class FastRunner:
             try:
                 xn, log = self.step(xc, ca.DM([t, nz]))
             except RuntimeError as exc:
+                _raise_if_interrupt(exc)
                 return (np.array(Xs).reshape(-1, len(keep)), np.array(Ls).reshape(-1, LOG.size),
                         f"the step failed to evaluate ({str(exc).splitlines()[0][:120]}); the state was probably NaN/inf",
                         xc)
@@ -264,7 +271,8 @@ class FastRunner:
                 U[0, m:] = times[k0 + m - 1] if m else 0.0
             try:
                 xc_end, X, L = self.fn(xc, ca.DM(U))
-            except RuntimeError:
+            except RuntimeError as exc:
+                _raise_if_interrupt(exc)
                 # the VM raises where compiled code would return NaN: redo the chunk step by step
                 X, L, stopped, xc = self._steps(xc, times[k0:k0 + m], noise[k0:k0 + m])
                 Xs.append(X)
