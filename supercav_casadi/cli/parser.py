@@ -10,7 +10,6 @@ import argparse
 import math
 
 from .. import __version__
-from ..simulation.disturbances import DISTURBANCES  # the one registry (the scenario check uses it too)
 from ..studies import presets
 
 __all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
@@ -63,6 +62,26 @@ def yaw_rate(text: str) -> float:
         raise argparse.ArgumentTypeError(
             f"{text} deg/s is out of range: |yaw rate| must be <= {YAW_RATE_MAX_DEG:.1f} deg/s (10 rad/s)")
     return v
+
+
+class _Disturbances:
+    """The names of the one registry of disturbances (:data:`simulation.disturbances.DISTURBANCES`, used by
+    the scenario check too), read when first needed: importing it imports CasADi, which every command
+    would otherwise pay for at start-up, even one refusing a bad file."""
+
+    def _names(self):
+        from ..simulation.disturbances import DISTURBANCES
+
+        return DISTURBANCES
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __contains__(self, name):
+        return name in self._names()
+
+    def __len__(self):
+        return len(self._names())
 
 
 DURATION = number(0.0, None, "s", lo_open=True)
@@ -185,8 +204,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                         f"{presets.DISTURBED_DURATION_S:g} for disturbed-circle)")
     p.add_argument("--controller", choices=("rbfnn", "smc", "pid"), default="rbfnn",
                    help="controller of the circle")
-    p.add_argument("--disturbance", choices=DISTURBANCES, default="none",
-                   help="disturbance (default: none; disturbed-circle reads none as paper)")
+    p.add_argument("--disturbance", choices=_Disturbances(), default="none", metavar="NAME",
+                   help="disturbance, one of %(choices)s (default: none; disturbed-circle reads none as paper)")
     _sim_common(p, None, "the run folder",
                 "runs/circle_<yaw rate>_<controller> or runs/disturbed_circle")
 
