@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .problem import AllocationProblem, AllocationWeights, check_inputs
+from .problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
 from .result import AllocationResult
 
 __all__ = ["IpoptAllocator"]
@@ -43,7 +43,7 @@ class IpoptAllocator:
         model: VehicleModel,
         weights: AllocationWeights | None = None,
         compiled: bool = False,
-        reach_tol: float = 1e-4,
+        reach_tol: float = REACH_TOL,
         max_iter: int = 200,
         max_cpu_time: float = 10.0,
     ):

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .problem import AllocationProblem, AllocationWeights
+from .problem import REACH_TOL, AllocationProblem, AllocationWeights
 from .result import AllocationResult
 
 __all__ = ["gauss_newton_hessian", "sqp_solve_function", "SqpAllocator", "KKT_TOL"]
@@ -137,7 +137,7 @@ class SqpAllocator:
         self,
         model: VehicleModel,
         weights: AllocationWeights | None = None,
-        reach_tol: float = 1e-4,
+        reach_tol: float = REACH_TOL,
         max_iter: int = 40,
         build_dir=None,
     ):

@@ -30,7 +30,6 @@ import hashlib
 import json
 import os
 import shutil
-import subprocess
 import time
 from pathlib import Path
 
@@ -41,7 +40,8 @@ from ..layout import STATE, Composite, Layout
 from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
 from ..simulation.scenario import Scenario
-from .allocator import TEMPLATES, _c_array, find_c_compiler, write_library_sources
+from ..build import run_make
+from .allocator import TEMPLATES, _c_array, write_library_sources
 
 __all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
            "CTRL_STATUS_NAMES"]
@@ -165,14 +165,7 @@ def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps:
 
 def build_controller(out_dir, target: str = "all") -> Path:
     """``make`` in a generated controller folder (RuntimeError with the compiler output)."""
-    out = Path(out_dir)
-    cc = find_c_compiler()
-    if cc is None:
-        raise RuntimeError("no C compiler (gcc or cc) on PATH")
-    proc = subprocess.run(["make", "-s", f"CC={cc}", target], cwd=out, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
-    return out
+    return run_make(out_dir, target)
 
 
 class GeneratedController:
