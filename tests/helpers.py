@@ -24,3 +24,22 @@ def regression_script(name: str = "make_closed_loop_npz"):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def run_tsan(cc, folder, tmp_path, target="tsan"):
+    """``make <target>`` (a ThreadSanitizer build and run) in ``folder``; skips the calling test
+    where the compiler cannot build with -fsanitize=thread or the TSan runtime cannot run on
+    this kernel. Returns the CompletedProcess."""
+    import subprocess
+
+    import pytest
+
+    probe = tmp_path / "p.c"
+    probe.write_text("int main(void){return 0;}\n")
+    if subprocess.run([cc, "-fsanitize=thread", str(probe), "-o", str(tmp_path / "p")],
+                      capture_output=True).returncode != 0:
+        pytest.skip("the C compiler cannot build with -fsanitize=thread")
+    r = subprocess.run(["make", "-s", target], cwd=folder, capture_output=True, text=True, timeout=600)
+    if "unexpected memory mapping" in r.stderr:  # TSan runtime vs this kernel's ASLR, not our code
+        pytest.skip("ThreadSanitizer cannot run on this kernel (unexpected memory mapping)")
+    return r

@@ -33,6 +33,7 @@ from supercav_casadi.layout import STATE  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_allocation import actuators, random_state, reachable_cases  # noqa: E402
+from helpers import run_tsan  # noqa: E402
 
 VALID = {"converged", "unreachable", "not_converged", "invalid_input"}
 
@@ -89,14 +90,7 @@ def test_two_pthreads_equal_single_thread(gen_dir):
 
 
 def test_two_pthreads_under_thread_sanitizer(gen_dir, tmp_path):
-    probe = tmp_path / "p.c"
-    probe.write_text("int main(void){return 0;}\n")
-    if subprocess.run([CC, "-fsanitize=thread", str(probe), "-o", str(tmp_path / "p")],
-                      capture_output=True).returncode != 0:
-        pytest.skip("the C compiler cannot build with -fsanitize=thread")
-    r = make(gen_dir, "tsan")
-    if "unexpected memory mapping" in r.stderr:  # TSan runtime vs this kernel's ASLR, not our code
-        pytest.skip("ThreadSanitizer cannot run on this kernel (unexpected memory mapping)")
+    r = run_tsan(CC, gen_dir, tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "ThreadSanitizer" not in r.stderr
     assert '"differ_reachable": 0, "differ_unreachable": 0' in r.stdout

@@ -18,6 +18,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from helpers import run_tsan
 
 from supercav_casadi.cli import main as cli_main
 from supercav_casadi.codegen.controller import (GeneratedController, build_controller, controller_layout,
@@ -94,14 +95,7 @@ def test_two_pthreads_equal_single_thread(ctrl_dir):
 
 
 def test_two_pthreads_under_thread_sanitizer(ctrl_dir, tmp_path):
-    probe = tmp_path / "p.c"
-    probe.write_text("int main(void){return 0;}\n")
-    if subprocess.run([CC, "-fsanitize=thread", str(probe), "-o", str(tmp_path / "p")],
-                      capture_output=True).returncode != 0:
-        pytest.skip("the C compiler cannot build with -fsanitize=thread")
-    r = make(ctrl_dir, "tsan")
-    if "unexpected memory mapping" in r.stderr:  # TSan runtime vs this kernel's ASLR, not our code
-        pytest.skip("ThreadSanitizer cannot run on this kernel (unexpected memory mapping)")
+    r = run_tsan(CC, ctrl_dir, tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "ThreadSanitizer" not in r.stderr
     assert '"differences": 0' in r.stdout

@@ -178,12 +178,17 @@ def cmd_codegen(args) -> int:
         return _codegen_controller(args, model, out)
     progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
     out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
+    return _codegen_done(args, out, build_allocator, "allocator")
+
+
+def _codegen_done(args, out, build, what: str) -> int:
+    """List the written files, run make when asked, report."""
     msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
     if args.build:
         progress(f"codegen: make in {out}")
-        build_allocator(out)
+        build(out)
         msg["built"] = True
-    emit(args, msg, lambda m: f"wrote the C allocator to {m['out']}: {', '.join(m['files'])}")
+    emit(args, msg, lambda m: f"wrote the C {what} to {m['out']}: {', '.join(m['files'])}")
     return 0
 
 
@@ -197,13 +202,7 @@ def _codegen_controller(args, model, out) -> int:
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate))
     progress(f"codegen: generating the C controller and a {args.steps}-step replay run into {out}")
     out = generate_controller(model, sc, out, steps=args.steps)
-    msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
-    if args.build:
-        progress(f"codegen: make in {out}")
-        build_controller(out)
-        msg["built"] = True
-    emit(args, msg, lambda m: f"wrote the C controller to {m['out']}: {', '.join(m['files'])}")
-    return 0
+    return _codegen_done(args, out, build_controller, "controller")
 
 
 def cmd_bench(args) -> int:
