@@ -72,8 +72,12 @@ def _default_folder(kind: str) -> Path:
 
 
 def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
-                     progress: Callable[[str], None] | None = None, label: str | None = None) -> Path:
+                     progress: Callable[[str], None] | None = None, label: str | None = None,
+                     extra_sources=()) -> Path:
     """Generate C for ``fn``, compile it with ``-O2`` (once per content hash), return the library path.
+
+    ``extra_sources``: C files compiled into the same library (the C allocator that ``fn``
+    calls as a ``casadi.external``), their folder on the include path; part of the hash.
 
     ``build_dir`` overrides the cache folder (default ``cache_dir()/closed_loop``).
     Raises RuntimeError without a compiler or when compiling fails, ValueError
@@ -91,7 +95,11 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         cg.add(fn)
         cg.generate(tmp + "/")
         src = Path(tmp) / f"{name}.c"
-        digest = hashlib.sha1(src.read_bytes()).hexdigest()[:16]
+        h = hashlib.sha1(src.read_bytes())
+        extra = [str(f) for f in extra_sources]
+        for f in extra:
+            h.update(Path(f).read_bytes())
+        digest = h.hexdigest()[:16]
         lib = folder / f"{name}-{digest}.so"
         if lib.exists():
             return lib
@@ -99,7 +107,8 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
             progress(f"compiling {label or name} with {Path(cc).name} -O2 (once per model and settings, "
                      f"cached in {folder}) ...")
         part = Path(tmp) / f"{name}-{digest}.so"
-        proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", str(src), "-o", str(part), "-lm"],
+        inc = sorted({f"-I{Path(f).parent}" for f in extra})
+        proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", *inc, str(src), *extra, "-o", str(part), "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
@@ -115,9 +124,9 @@ def load_function(name: str, lib: str | Path) -> ca.Function:
 
 
 def build_function(fn: ca.Function, build_dir: str | Path | None = None,
-                   progress: Callable[[str], None] | None = None, label: str | None = None):
+                   progress: Callable[[str], None] | None = None, label: str | None = None, extra_sources=()):
     """Generate, compile (cached) and load ``fn``. Returns ``(loaded Function, library path)``."""
-    lib = compile_function(fn, build_dir, progress=progress, label=label)
+    lib = compile_function(fn, build_dir, progress=progress, label=label, extra_sources=extra_sources)
     return load_function(fn.name(), lib), lib
 
 

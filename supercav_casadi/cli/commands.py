@@ -174,15 +174,35 @@ def cmd_codegen(args) -> int:
     if args.build and find_c_compiler() is None:
         raise ValueError("--build needs a C compiler (gcc or cc) on PATH")
     model = _model(args)
+    if args.controller:
+        return _codegen_controller(args, model, out)
     progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
     out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
+    return _codegen_done(args, out, build_allocator, "allocator")
+
+
+def _codegen_done(args, out, build, what: str) -> int:
+    """List the written files, run make when asked, report."""
     msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
     if args.build:
         progress(f"codegen: make in {out}")
-        build_allocator(out)
+        build(out)
         msg["built"] = True
-    emit(args, msg, lambda m: f"wrote the C allocator to {m['out']}: {', '.join(m['files'])}")
+    emit(args, msg, lambda m: f"wrote the C {what} to {m['out']}: {', '.join(m['files'])}")
     return 0
+
+
+def _codegen_controller(args, model, out) -> int:
+    import math
+
+    from ..codegen.controller import build_controller, generate_controller
+
+    if args.target != "host":
+        raise ValueError("--controller writes the host build; --target cortex-m7 is the allocator's")
+    sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate))
+    progress(f"codegen: generating the C controller and a {args.steps}-step replay run into {out}")
+    out = generate_controller(model, sc, out, steps=args.steps)
+    return _codegen_done(args, out, build_controller, "controller")
 
 
 def cmd_bench(args) -> int:

@@ -184,7 +184,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="write the model file with the calibrated value (default: write nothing)")
     _model_arg(p)
 
-    p = add("codegen", "write the self-contained C allocator")
+    p = add("codegen", "write the self-contained C allocator (or, --controller, the whole controller)")
     _out_arg(p, None, "the generated C sources")
     p.add_argument("--max-iter", type=number(1, 1000, integer=True), default=40, metavar="N",
                    help="SQP iteration bound of one solve")
@@ -194,6 +194,15 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
                    help="reference cases for the C test program")
     p.add_argument("--build", action="store_true", help="also run make")
+    p.add_argument("--controller", action="store_true",
+                   help="write the whole controller (guidance, control laws, adaptation, allocation) as one C "
+                        "function instead of the allocator alone (host build)")
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="--controller: gains and settings (default: the package's scenarios/paper.toml)")
+    p.add_argument("--yaw-rate", type=yaw_rate, metavar="DEG", default=20.0,
+                   help="--controller: commanded yaw rate of the recorded replay run [deg/s]")
+    p.add_argument("--steps", type=number(1, 100000, integer=True), default=2000, metavar="N",
+                   help="--controller: control steps of the recorded replay run")
     _model_arg(p)
 
     p = add("simulate", "closed-loop simulations: circle, disturbed-circle")

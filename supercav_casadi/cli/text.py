@@ -52,12 +52,23 @@ def bench_text(res: dict, repeats: int) -> str:
         lines.append(f"  {k:<28s} {a[k]['median_us']:10.2f} {a[k]['p99_us']:10.2f}")
     lines.append(f"  ratio ipopt / C via Python: {a['ratio_ipopt_over_c_python']:.1f}x, "
                  f"ipopt / C loop: {a['ratio_ipopt_over_c_loop']:.1f}x")
+    cla = a.get("generated_c_loop_closed_loop")
+    if cla:
+        lines.append(f"  C loop on {cla['cases']} closed-loop cases (us; all calls / fastest per case):")
+        for k, lab in (("cl_converged", "converged mode"), ("cl_rti", f"real time ({cla['rti_iter']} it)")):
+            f = cla[k + "_fastest"]
+            lines.append(f"    {lab:<24s} median {cla[k]['median_us']:7.2f}  p99.9 {cla[k]['p999_us']:8.2f}"
+                         f"   / median {f['median_us']:6.2f}  p99.9 {f['p999_us']:6.2f}  max {f['max_us']:6.2f}")
     c = res.get("closed_loop")
     if c:
         lines.append(f"closed loop ({c['maneuver']}), us per control step (median of {repeats}):")
         lines.append(f"  ipopt path (Python-stepped)   {c['ipopt_us_per_step']['median']:10.1f}")
         lines.append(f"  fast path (compiled mapaccum) {c['fast_us_per_step']['median']:10.1f}"
                      f"   ratio {c['ratio_ipopt_over_fast']:.0f}x")
+        for k, v in c.get("fast_allocators_us_per_step", {}).items():
+            lines.append(f"    allocation {k:<10s} wall {v['median']:7.2f} (min {v['min']:6.2f}), cpu "
+                         f"{v['cpu_median']:7.2f} us/step; max deflection diff to converged "
+                         f"{v['max_delta_diff_vs_converged_rad']:.2e} rad")
         if "montecarlo" in c:
             mc = c["montecarlo"]
             lines.append(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
