@@ -47,7 +47,11 @@ from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 from ..theta import symbolic_params
 
-__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE"]
+__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE", "REACH_TOL"]
+
+# Scaled allocation residual (max |tau - tau_d| / scale) counted as "target met",
+# by the allocators, the generated C and the run summaries alike.
+REACH_TOL = 1e-4
 
 # Shared with the C solver (codegen/templates/supercav_alloc.c): a target more
 # than TARGET_CLIP scales from what the actuators produce at the warm start is

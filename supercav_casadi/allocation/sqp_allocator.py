@@ -27,7 +27,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..model import VehicleModel
-from .problem import AllocationProblem, AllocationWeights
+from .problem import REACH_TOL, AllocationProblem, AllocationWeights
 from .result import AllocationResult
 
 __all__ = ["gauss_newton_hessian", "sqp_solve_function", "SqpAllocator", "KKT_TOL"]
@@ -136,7 +136,7 @@ class SqpAllocator:
         self,
         model: VehicleModel,
         weights: AllocationWeights | None = None,
-        reach_tol: float = 1e-4,
+        reach_tol: float = REACH_TOL,
         max_iter: int = 40,
         build_dir=None,
     ):

@@ -31,9 +31,10 @@ import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..allocation.problem import AllocationProblem, AllocationWeights, check_inputs
+from ..allocation.problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection
+from ..build import cache_dir, check_writable, find_c_compiler, run_make
 from ..layout import STATE
 from ..model import VehicleModel
 
@@ -51,11 +52,6 @@ STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_in
 # test programs and target stubs copied verbatim; Makefiles per target
 TEMPLATE_FILES = ("test_alloc.c", "test_threads.c", "m7_main.c")
 TARGETS = {"host": "Makefile.host", "cortex-m7": "Makefile.cortex-m7"}
-
-
-def find_c_compiler() -> str | None:
-    """Path of gcc or cc, or None."""
-    return shutil.which("gcc") or shutil.which("cc")
 
 
 def random_cases(model: VehicleModel, n: int, seed: int = 0, max_deflection: float = 0.6):
@@ -111,7 +107,7 @@ LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c
 
 
 def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_iter: int = 40,
-                          reach_tol: float = 1e-4) -> Path:
+                          reach_tol: float = REACH_TOL) -> Path:
     """Write the four library sources (no test cases, no Makefile) into ``out_dir``.
 
     ``supercav_alloc_gen.c/.h``: CasADi code of the pure model functions
@@ -163,7 +159,7 @@ def generate_allocator(
     weights: AllocationWeights | None = None,
     n_cases: int = 200,
     seed: int = 0,
-    reach_tol: float = 1e-4,
+    reach_tol: float = REACH_TOL,
     target: str = "host",
 ) -> Path:
     """Write the C allocator and its test programs into ``out_dir``.
@@ -225,30 +221,28 @@ def build_allocator(out_dir: str | Path, target: str = "all") -> Path:
         if shutil.which("arm-none-eabi-gcc") is None:
             raise RuntimeError("the cortex-m7 Makefile needs arm-none-eabi-gcc on PATH "
                                "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
-    proc = subprocess.run(["make", "-s", f"CC={cc}", target], cwd=out, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
-    return out
+    return run_make(out, target)
 
 
 def _default_build_dir() -> Path:
-    env = os.environ.get("SUPERCAV_BUILD_DIR")
-    return Path(env) if env else Path(tempfile.gettempdir()) / f"supercav-alloc-{os.getuid()}"
+    return cache_dir() / "allocator"
 
 
-def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol: float = 1e-4,
+def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol: float = REACH_TOL,
                        build_dir=None) -> "GeneratedAllocator":
     """The C solver for ``problem``, built once into ``build_dir/alloc-<hash>``.
 
     The folder name is the hash of the four library sources, so the same model
     and options reuse one build and a changed one never loads stale code.
-    Default folder: ``$SUPERCAV_BUILD_DIR`` or the system temp folder.
+    Default folder: ``allocator/`` in the per-user compiled-code cache
+    (:func:`supercav_casadi.build.cache_dir`; ``$SUPERCAV_CACHE`` overrides).
     """
     cc = find_c_compiler()
     if cc is None:
         raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
     root = Path(build_dir) if build_dir is not None else _default_build_dir()
-    root.mkdir(parents=True, exist_ok=True)
+    check_writable(root, "the compiled-code cache (set SUPERCAV_CACHE to move it)" if build_dir is None
+                   else "the allocator build folder")
     with tempfile.TemporaryDirectory(dir=root, prefix=".src-") as tmp:
         write_library_sources(problem, tmp, max_iter, reach_tol)
         h = hashlib.sha1()
