@@ -79,9 +79,6 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
     Raises RuntimeError without a compiler or when compiling fails, ValueError
     when the folder cannot be written.
     """
-    cc = find_c_compiler()
-    if cc is None:
-        raise RuntimeError("compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'")
     folder = Path(build_dir) if build_dir is not None else _default_folder("closed_loop")
     what = "--build-dir" if build_dir is not None else "the compiled-code cache (set SUPERCAV_CACHE to move it)"
     check_writable(folder, what)
@@ -93,8 +90,11 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         src = Path(tmp) / f"{name}.c"
         digest = hashlib.sha1(src.read_bytes()).hexdigest()[:16]
         lib = folder / f"{name}-{digest}.so"
-        if lib.exists():
+        if lib.exists():  # found by its content hash (compiled here, or installed by a batch worker)
             return lib
+        cc = find_c_compiler()
+        if cc is None:
+            raise RuntimeError("compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'")
         if progress:
             progress(f"compiling {label or name} with {Path(cc).name} -O2 (once per model and settings, "
                      f"cached in {folder}) ...")
