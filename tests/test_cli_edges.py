@@ -38,7 +38,7 @@ def test_every_option_of_every_command_has_plain_help_and_its_default():
     parser, subs = build_parser()
     assert set(subs) == {"params", "trim", "max-yaw-rate", "envelope", "sensitivity", "calibrate", "codegen",
                          "simulate", "sweep",
-                         "montecarlo", "reproduce", "bench"}
+                         "montecarlo", "reproduce", "report", "bench"}
     n = 0
     for name, p in _actions():
         text = p.format_help()
@@ -321,8 +321,10 @@ def test_ctrl_c_during_montecarlo_keeps_finished_runs_whole(tmp_path):
     last = text.strip().splitlines()[-1]
     assert last.startswith("supercav: montecarlo interrupted;") and "resume" in last
     _all_files_load(out)
-    for j in (out / "runs").glob("run_*.json"):
-        assert j.with_suffix(".npz").exists()
+    from supercav_casadi.studies.store import read_study
+
+    st = read_study(out)  # every row written is whole; every series a row names loads
+    assert 1 <= len(st.rows) < 6 and st.series_ids == ([0] if 0 in st.rows else [])
     time.sleep(0.5)
     with pytest.raises(ProcessLookupError):  # no worker left behind
         os.killpg(p.pid, 0)

@@ -22,6 +22,7 @@ from supercav_casadi.simulation.closed_loop import LOG
 from supercav_casadi.simulation.runner import simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import simstudies
+from supercav_casadi.studies.store import read_study
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
 pytestmark = pytest.mark.skipif(not HAVE_CC, reason="the studies run the compiled fast path: needs gcc or cc on PATH")
@@ -161,38 +162,40 @@ def test_disturbed_circle_writes_both_controllers(tmp_path, model, build_dir):
 
 
 # ----------------------------------------------------------------- Monte Carlo
-def _mtimes(run_dir):
-    return {p.name: p.stat().st_mtime_ns for p in run_dir.iterdir()}
+def _store_lines(out):
+    return (out / "rows.jsonl").read_text().splitlines()
+
+
+def _no_wall(row):
+    return {k: v for k, v in row.items() if k != "wall_time_s"}
 
 
 def test_montecarlo_resumes_only_the_missing_run(tmp_path, model, build_dir):
     out = tmp_path / "mc"
     sc = mc_scenario()
     s1 = simstudies.montecarlo(model, sc, out, runs=3, workers=2, figures=False, build_dir=build_dir)
-    run_dir = out / "runs"
     assert s1["runs"] == 3 and s1["complete"] and not s1["interrupted"]
-    assert sorted(p.name for p in run_dir.glob("run_*.json")) == ["run_000.json", "run_001.json", "run_002.json"]
-    first = {i: json.loads((run_dir / f"run_{i:03d}.json").read_text()) for i in range(3)}
-    assert [first[i]["run"] for i in range(3)] == [0, 1, 2]
+    first = read_study(out).rows
+    assert list(sorted(first)) == [0, 1, 2] and [first[i]["run"] for i in range(3)] == [0, 1, 2]
     for row in first.values():
         assert row["sim_time_s"] == pytest.approx(1.0) and row["stopped"] == ""
         assert row["guidance"] == "los" and row["disturbance"] == "dq1"
     # different seeds, different noise, different runs
     assert len({row["max_cross_track_m"] for row in first.values()}) == 3
+    assert s1["kept_series"] == [0]  # the default: the first run and the failed ones (none)
+    assert sorted(p.name for p in (out / "series").iterdir()) == ["run_000000.npz"]
 
-    (run_dir / "run_001.json").unlink()
-    before = _mtimes(run_dir)
+    # a study killed after runs 0 and 2: run 1's line never came
+    lines = _store_lines(out)
+    keep = [ln for ln in lines if json.loads(ln)["id"] != 1]
+    (out / "rows.jsonl").write_text("\n".join(keep) + "\n")
     s2 = simstudies.montecarlo(model, sc, out, runs=3, workers=1, figures=False, build_dir=build_dir)
-    after = _mtimes(run_dir)
     assert s2["runs"] == 3 and s2["complete"]
-    for name in ("run_000.json", "run_000.npz", "run_002.json", "run_002.npz"):
-        assert after[name] == before[name], f"{name} was redone"
-    assert "run_001.json" in after
-    assert after["run_001.npz"] != before["run_001.npz"]  # run 1 was computed again
-    redone = json.loads((run_dir / "run_001.json").read_text())
-    # the same seed gives the same run
-    for k in ("max_cross_track_m", "rmse_cross_track_m", "final_yaw_rate_deg_s", "allocation_failures"):
-        assert redone[k] == first[1][k], k
+    after = _store_lines(out)
+    assert after[:2] == keep  # runs 0 and 2 were not redone (their lines are untouched)
+    assert len(after) == 3 and json.loads(after[2])["id"] == 1
+    redone = read_study(out).rows[1]
+    assert _no_wall(redone) == _no_wall(first[1])  # the same seed gives the same run, exactly
     assert s2["mean_max_cross_track_m"] == pytest.approx(s1["mean_max_cross_track_m"], rel=1e-12)
     assert s2["mean_rmse_cross_track_m"] == pytest.approx(s1["mean_rmse_cross_track_m"], rel=1e-12)
     summ = json.loads((out / "summary.json").read_text())
@@ -207,50 +210,58 @@ def test_montecarlo_keeps_finished_runs_when_extended(tmp_path, model, build_dir
     sc = mc_scenario()
     s1 = simstudies.montecarlo(model, sc, out, runs=2, workers=1, figures=False, build_dir=build_dir)
     assert s1["runs"] == 2
-    run_dir = out / "runs"
-    before = _mtimes(run_dir)
+    before = _store_lines(out)
     s2 = simstudies.montecarlo(model, sc, out, runs=4, workers=2, figures=False, build_dir=build_dir)
-    after = _mtimes(run_dir)
+    after = _store_lines(out)
     assert s2["runs"] == 4 and s2["runs_requested"] == 4 and s2["complete"]
-    for name, t in before.items():
-        assert after[name] == t, f"{name} was redone"
-    new = sorted(set(after) - set(before))
-    assert new == ["run_002.json", "run_002.npz", "run_003.json", "run_003.npz"]
+    assert after[:2] == before and sorted(json.loads(ln)["id"] for ln in after[2:]) == [2, 3]
 
 
-def test_montecarlo_uses_existing_run_files_and_redoes_damaged_ones(tmp_path, model, build_dir):
-    """A whole run on disk (JSON and NPZ) is taken as done (its numbers enter the summary); a corrupt
-    JSON, a JSON whose NPZ is missing and a truncated NPZ are each redone."""
+def test_montecarlo_keep_series_and_the_figures_from_the_kept_series(tmp_path, model, build_dir):
     out = tmp_path / "mc"
-    simstudies.montecarlo(model, mc_scenario(), out, runs=0, workers=1, figures=False, build_dir=build_dir)
-    run_dir = out / "runs"  # a study folder (with its manifest) and no runs yet
-    fake = {"run": 0, "seed": 0, "max_cross_track_m": 100.0, "rmse_cross_track_m": 50.0}
-    (run_dir / "run_000.json").write_text(json.dumps(fake))
-    np.savez_compressed(run_dir / "run_000.npz", **{k: np.zeros(3) for k in ("t", "x", "delta", "adaptive", "log")})
-    (run_dir / "run_001.json").write_text("{ not json")
-    (run_dir / "run_002.json").write_text(json.dumps(fake | {"run": 2, "seed": 2}))  # its NPZ is missing
-    (run_dir / "run_003.json").write_text(json.dumps(fake | {"run": 3, "seed": 3}))
-    (run_dir / "run_003.npz").write_bytes((run_dir / "run_000.npz").read_bytes()[:40])  # truncated
-    s = simstudies.montecarlo(model, mc_scenario(), out, runs=4, workers=1, figures=False, build_dir=build_dir)
-    assert s["runs"] == 4
-    assert json.loads((run_dir / "run_000.json").read_text()) == fake
-    real = [json.loads((run_dir / f"run_{i:03d}.json").read_text()) for i in (1, 2, 3)]
-    for i, r in zip((1, 2, 3), real):
-        assert r["run"] == i and r["max_cross_track_m"] < 100.0
-        assert set(np.load(run_dir / f"run_{i:03d}.npz").files) >= {"t", "x", "delta", "adaptive", "log"}
-    assert s["mean_max_cross_track_m"] == pytest.approx((100.0 + sum(r["max_cross_track_m"] for r in real)) / 4)
-    assert not list(run_dir.glob("*.tmp")) and not list(run_dir.glob(".*"))
+    s = simstudies.montecarlo(model, mc_scenario(0.5), out, runs=3, workers=1, figures=True, build_dir=build_dir,
+                              keep="all")
+    assert s["kept_series"] == [0, 1, 2]
+    st = read_study(out)
+    for i in range(3):
+        d = st.series(i)
+        assert set(d) >= {"t", "x", "delta", "adaptive", "log"}
+        assert d["x"].dtype == np.float64 and len(d["t"]) == 501
+    # the kept series is the run: its metric recomputed from the series is the row's
+    x = st.series(2)["x"]
+    assert np.max(np.abs(x[:, STATE.index("p")])) * 180 / math.pi == st.rows[2]["max_abs_roll_rate_deg_s"]
+    assert sorted(p.name for p in out.glob("mc_*.png")) == sorted(
+        ["mc_paths.png", "mc_errors.png", "mc_actuators.png", "mc_fin_efficiency.png", "mc_velocities.png",
+         "mc_disturbance.png", "mc_sliding_surface.png"])
+    out2 = tmp_path / "none"
+    s = simstudies.montecarlo(model, mc_scenario(0.5), out2, runs=2, workers=1, figures=True, build_dir=build_dir,
+                              keep="none")
+    assert s["kept_series"] == [] and not list((out2 / "series").iterdir()) and not list(out2.glob("*.png"))
+    assert [_no_wall(r) for r in read_study(out2).rows.values()] == [_no_wall(st.rows[i]) for i in (0, 1)]
+
+
+def test_montecarlo_refuses_a_folder_of_the_per_run_file_layout(tmp_path, model, build_dir):
+    """A folder written before the store (its manifest lacks the store layout) is refused, not mixed."""
+    from supercav_casadi.studies import runfolder as rf
+
+    out = tmp_path / "mc"
+    sc = mc_scenario().with_(seed=0)
+    old = simstudies._manifest("montecarlo", model, sc)
+    rf.prepare_study_folder(out, old)
+    (out / "runs").mkdir()
+    with pytest.raises(rf.ManifestMismatch, match="layout"):
+        simstudies.montecarlo(model, mc_scenario(), out, runs=1, workers=1, figures=False, build_dir=build_dir)
 
 
 def test_montecarlo_records_each_runs_seed(tmp_path, model, build_dir):
     out = tmp_path / "mc"
     simstudies.montecarlo(model, mc_scenario(), out, runs=2, workers=1, seed=10, figures=False,
                           build_dir=build_dir)
-    seeds = [json.loads((out / "runs" / f"run_{i:03d}.json").read_text())["seed"] for i in range(2)]
-    assert seeds == [10, 11]
+    rows = read_study(out).rows
+    assert [rows[i]["seed"] for i in range(2)] == [10, 11]
 
 
-def test_cli_montecarlo_json(tmp_path, capsys, build_dir):
+def test_cli_montecarlo_json_and_report(tmp_path, capsys, build_dir):
     out = tmp_path / "mc"
     rc = main(["montecarlo", "--runs", "2", "--workers", "1", "--duration", "1", "--out", str(out), "--json",
                "--no-figures", "--build-dir", str(build_dir)])
@@ -264,8 +275,20 @@ def test_cli_montecarlo_json(tmp_path, capsys, build_dir):
     assert summ["mean_rmse_cross_track_m"] <= summ["mean_max_cross_track_m"]
     assert summ["path_length_m"] == pytest.approx(1575.0)
     assert summ["paper"] == {"mean_max_cross_track_m": 2.1938, "mean_rmse_cross_track_m": 1.0635}
-    rows = [json.loads((out / "runs" / f"run_{i:03d}.json").read_text()) for i in range(2)]
-    assert summ["mean_max_cross_track_m"] == pytest.approx(np.mean([r["max_cross_track_m"] for r in rows]))
+    rows = read_study(out).rows
+    assert summ["mean_max_cross_track_m"] == pytest.approx(np.mean([r["max_cross_track_m"] for r in rows.values()]))
+    # supercav report: the same summary, its statistics recomputed from the store's rows
+    (out / "summary.json").write_text(json.dumps(summ | {"mean_max_cross_track_m": 99.0}))
+    assert main(["report", str(out), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["study"] == "montecarlo" and rep["rows"] == 2 and rep["series"] == 1
+    for k, v in summ.items():
+        assert rep["summary"][k] == v, k
+    assert main(["report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "montecarlo study" in text and f"{summ['mean_max_cross_track_m']:.4f}" in text
+    assert main(["report", str(tmp_path)]) == 2
+    assert "not a study folder" in capsys.readouterr().err
 
 
 def test_cli_montecarlo_bad_runs_exits_2(tmp_path, capsys):

@@ -49,6 +49,15 @@ def _check_build(args) -> None:
         check_writable(cache_dir(), "the compiled-code cache (set SUPERCAV_CACHE to move it)")
 
 
+def _check_scheduler(args) -> None:
+    """A bad --scheduler, or one without Dask installed: one line before any work."""
+    if getattr(args, "scheduler", None) is None:
+        return
+    from ..studies.batch import check_scheduler
+
+    check_scheduler(args.scheduler)
+
+
 def _model(args):
     from ..params import load_params
 
@@ -118,12 +127,13 @@ def cmd_envelope(args) -> int:
     from ..studies.simstudies import model_config
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     model = _model(args)
     p = model.params
     man = rf.manifest("envelope", {"model": model_config(model)})
-    rf.prepare_study_folder(out, man, fresh=args.fresh)
     rows = envelope(p, progress=lambda i, n, r: progress(
-        f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"))
+        f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"),
+        store=(out, man, args.fresh), workers=args.workers, scheduler=args.scheduler)
     csv_path = write_envelope_csv(rows, out / "envelope.csv")
     progress(f"envelope: figures into {out}")
     pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,
@@ -195,6 +205,10 @@ def cmd_bench(args) -> int:
 
         res["closed_loop"] = bench_closed_loop(model, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs,
                                                workers=args.workers, progress=progress)
+        from ..studies.bench import bench_batch
+
+        res["batch"] = bench_batch(model, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
+                                   workers=args.workers, progress=progress)
     emit(args, res, lambda r: text.bench_text(r, args.repeats))
     return 0
 
@@ -252,6 +266,7 @@ def cmd_montecarlo(args) -> int:
     from ..studies import presets, simstudies
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     _check_build(args)
     if args.path != "fast":
         raise ValueError("--path: the Monte Carlo runs on the fast path only")
@@ -261,7 +276,7 @@ def cmd_montecarlo(args) -> int:
     _check_duration(model, sc)
     summ = simstudies.montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
                                  figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
-                                 fresh=args.fresh)
+                                 fresh=args.fresh, scheduler=args.scheduler, keep=args.keep_series)
     emit(args, summ, lambda s: text.montecarlo_text(s, out))
     return 0 if summ["complete"] else 1
 
@@ -270,10 +285,20 @@ def cmd_reproduce(args) -> int:
     from ..studies.reproduce import reproduce
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     _check_build(args)
     report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
-                       build_dir=args.build_dir, progress=progress, fresh=args.fresh)
+                       build_dir=args.build_dir, progress=progress, fresh=args.fresh, scheduler=args.scheduler,
+                       keep=args.keep_series)
     emit(args, report, lambda r: (out / "report.md").read_text())
+    return 0
+
+
+def cmd_report(args) -> int:
+    from ..studies.simstudies import study_summary
+
+    d = study_summary(args.folder)
+    emit(args, d, text.report_text)
     return 0
 
 
@@ -289,5 +314,6 @@ COMMANDS = {
     "sweep": cmd_sweep,
     "montecarlo": cmd_montecarlo,
     "reproduce": cmd_reproduce,
+    "report": cmd_report,
     "bench": cmd_bench,
 }

@@ -95,6 +95,21 @@ def _build_arg(p):
                         "$XDG_CACHE_HOME/supercav)")
 
 
+def _scheduler_arg(p):
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the batch on Dask: local:N for a LocalCluster of N worker processes, or the "
+                        "address of a Dask scheduler (tcp://host:port); needs the cluster extra "
+                        "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
+
+
+def _keep_series_arg(p):
+    p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
+                   default="first,failed",
+                   help="which runs keep their full time series (compressed NPZ in series/): the first run, "
+                        "the failed ones (stopped, planing or an allocation failure), all or none; every run "
+                        "keeps its row (default: first,failed)")
+
+
 def _sim_common(p, out_default: str | None, what: str, default_text: str | None = None):
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
@@ -144,6 +159,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     p = add("envelope", "max yaw rate vs fin limit, speed and cavitation number (CSV, PNG)")
     _out_arg(p, "runs/envelope", "envelope.csv, envelope.json and the figures")
     _fresh_arg(p)
+    p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
+                   help="parallel worker processes (default: 1, in this process)")
+    _scheduler_arg(p)
     _model_arg(p)
 
     p = add("sensitivity", "exact d(max yaw rate)/d(parameter): which parameter limits the turn")
@@ -200,6 +218,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    metavar="DEG", help="yaw rates of the PID baseline [deg/s]")
     p.add_argument("--duration", type=DURATION, default=presets.SWEEP_DURATION_S, metavar="S",
                    help="simulated time of each turn [s]")
+    p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
+                   help="parallel worker processes (default: 1, in this process)")
+    _scheduler_arg(p)
     _sim_common(p, "runs/sweep", "the sweep")
 
     p = add("montecarlo", "Section 4.3: path following, D_q1 and yaw-rate noise, many seeds")
@@ -215,19 +236,27 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    metavar="DEG", help="std of the white noise on the yaw-rate measurement [deg/s]")
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: path length / V)")
+    _scheduler_arg(p)
+    _keep_series_arg(p)
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
     p = add("reproduce", "all studies into one folder with a table of ours beside the paper's")
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
-    _out_arg(p, None, "the report and every study (about 620 MB with 50 runs)")
+    _out_arg(p, None, "the report and every study")
     p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
                    help="Monte Carlo runs")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
+    _scheduler_arg(p)
+    _keep_series_arg(p)
     _build_arg(p)
     _fresh_arg(p)
+
+    p = add("report", "a study's summary from its folder (written by montecarlo, sweep, envelope, ...)")
+    p.add_argument("folder", metavar="DIR", help="the study folder (holding manifest.json)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of a table")
 
     p = add("bench", "benchmarks (medians over repeated runs, paths side by side)")
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
@@ -239,5 +268,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="Monte Carlo runs to time; 0 skips the Monte Carlo timing")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
+    p.add_argument("--batch-runs", type=number(0, 100000, integer=True), default=200, metavar="N",
+                   help="runs of the Dask speed-up study (1 against 2 LocalCluster workers; 0 skips it, as "
+                        "does a missing Dask)")
     _model_arg(p)
     return parser, subs

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text"]
+           "sweep_text", "montecarlo_text", "report_text"]
 
 
 def params_text(d: dict) -> str:
@@ -102,3 +102,13 @@ def montecarlo_text(summ: dict, out) -> str:
             f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
             f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
             f"{summ['wall_time_s']:.1f} s")
+
+
+def report_text(d: dict) -> str:
+    """``supercav report``: the study, its store and its summary."""
+    summ = d["summary"]
+    head = (f"{d['folder']}: {d['study']} study (manifest {str(d['manifest_hash'])[:12]}), {d['rows']} rows, "
+            f"{d['series']} kept series")
+    if d["study"] == "montecarlo":
+        return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
+    return summary_text(summ, head)

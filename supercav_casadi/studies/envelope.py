@@ -5,12 +5,15 @@ Each point rebuilds the model from the base parameters with one value changed
 (:meth:`VehicleParams.replace`, re-validated) and solves the max-yaw-rate NLP.
 A point whose parameters the model refuses (e.g. a cavity shorter than the
 body) is kept with ``max_yaw_rate_deg_s = nan`` and the reason: a sweep never
-stops on one bad case.
+stops on one bad case. ``supercav envelope`` keeps its points in a study
+store (:mod:`.store`), so an interrupted envelope resumes, and takes
+``--workers`` and ``--scheduler`` (:mod:`.batch`).
 """
 
 from __future__ import annotations
 
 import math
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +21,9 @@ import numpy as np
 from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
 from ..params import VehicleParams
+from .batch import run_batch
 from .runfolder import write_csv
+from .store import StudyStore
 
 __all__ = ["ENVELOPE_AXES", "envelope", "write_envelope_csv"]
 
@@ -40,31 +45,59 @@ def _params_for(base: VehicleParams, axis: str, value: float) -> VehicleParams:
     raise ValueError(f"unknown envelope axis {axis!r}; axes: {sorted(ENVELOPE_AXES)}")
 
 
-def envelope(base: VehicleParams, axes: dict | None = None, progress=None) -> list[dict]:
-    """Rows ``{axis, value, max_yaw_rate_deg_s, turn_radius_m, binding, status}``."""
+def _point(base: VehicleParams, task) -> dict:
+    """One envelope point: the max-yaw-rate NLP of the vehicle with one value changed."""
+    axis, value = task
+    row = {"axis": axis, "value": float(value)}
+    try:
+        p = _params_for(base, axis, value)
+        res = max_yaw_rate(VehicleModel.build(p), check=False)
+        ok = res.trim.feasible
+        row.update(
+            max_yaw_rate_deg_s=math.degrees(res.yaw_rate) if ok else float("nan"),
+            turn_radius_m=p.V / res.yaw_rate if ok and res.yaw_rate > 0 else float("nan"),
+            binding=";".join(res.binding),
+            status=res.status if ok else f"infeasible: {res.status}",
+        )
+    except ValueError as exc:
+        row.update(max_yaw_rate_deg_s=float("nan"), turn_radius_m=float("nan"), binding="",
+                   status=f"refused: {exc}")
+    return row
+
+
+def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store=None, workers: int = 1,
+             scheduler: str | None = None) -> list[dict]:
+    """Rows ``{axis, value, max_yaw_rate_deg_s, turn_radius_m, binding, status}``, in axis and value order.
+
+    The points run through :func:`.batch.run_batch` (``workers`` local
+    processes, default this one, or Dask with ``scheduler``). With ``store =
+    (folder, manifest, fresh)`` each point is a row of a
+    :class:`.store.StudyStore` (run id ``<axis>-<index>``) as soon as it is
+    solved, and a resumed envelope solves only the missing points.
+    """
     axes = axes or ENVELOPE_AXES
-    rows = []
-    total = sum(len(v) for v in axes.values())
-    for axis, values in axes.items():
-        for value in values:
-            row = {"axis": axis, "value": float(value)}
-            try:
-                p = _params_for(base, axis, value)
-                res = max_yaw_rate(VehicleModel.build(p), check=False)
-                ok = res.trim.feasible
-                row.update(
-                    max_yaw_rate_deg_s=math.degrees(res.yaw_rate) if ok else float("nan"),
-                    turn_radius_m=p.V / res.yaw_rate if ok and res.yaw_rate > 0 else float("nan"),
-                    binding=";".join(res.binding),
-                    status=res.status if ok else f"infeasible: {res.status}",
-                )
-            except ValueError as exc:
-                row.update(max_yaw_rate_deg_s=float("nan"), turn_radius_m=float("nan"), binding="",
-                           status=f"refused: {exc}")
-            rows.append(row)
-            if progress:
-                progress(len(rows), total, row)
-    return rows
+    tasks = [(f"{axis}-{k}", (axis, float(v))) for axis, values in axes.items() for k, v in enumerate(values)]
+    st = StudyStore.open(*store) if store is not None else None
+    rows = dict(st.rows()) if st is not None else {}
+    total = len(tasks)
+
+    def on_result(run_id, row):
+        rows[run_id] = row
+        if st is not None:
+            st.append(run_id, row)
+        if progress:
+            progress(len(rows), total, row)
+    try:
+        run_batch([t for t in tasks if t[0] not in rows], partial(_make_point, base), on_result, workers=workers,
+                  scheduler=scheduler)
+    finally:
+        if st is not None:
+            st.close()
+    return [rows[run_id] for run_id, _ in tasks]
+
+
+def _make_point(base: VehicleParams):
+    return partial(_point, base)
 
 
 def write_envelope_csv(rows: list[dict], path: str | Path) -> Path:

@@ -9,9 +9,11 @@ from pathlib import Path
 
 from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
+from ..params import default_model_path
 from ..simulation.scenario import load_scenario
 from . import runfolder as rf
 from . import simstudies
+from .calibrate import calibrated_model_path, format_limit_sets_table, limit_sets_table
 from .paper import PAPER
 from .presets import MONTECARLO_RUNS, SWEEP_DURATION_S, disturbed_scenario, montecarlo_scenario
 
@@ -28,8 +30,16 @@ def _figure_links(out: Path) -> list[str]:
 
 
 def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, workers=None, build_dir=None,
-              progress=None, fresh: bool = False) -> dict:
-    """Run the studies into ``out`` and write ``report.md`` and ``report.json``."""
+              progress=None, fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed") -> dict:
+    """Run the studies into ``out`` and write ``report.md`` and ``report.json``.
+
+    Beside the studies, the trims and maximum steady yaw rate of two limit
+    sets (:func:`.calibrate.limit_sets_table`): the assumed deflection limits
+    of the vehicle file and the paper-calibrated set
+    (``models/yang2023_calibrated.toml``, rudder limit such that the steady
+    limit is the paper's 42 deg/s). ``scheduler`` and ``keep`` go to the Monte
+    Carlo (:func:`.simstudies.montecarlo`).
+    """
     say = progress or (lambda msg: None)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -52,7 +62,10 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
                                      build_dir=build_dir, progress=progress, fresh=fresh)
     say("reproduce: Section 4.3 Monte Carlo")
     mc = simstudies.montecarlo(model, scm, out / "montecarlo", runs=runs, workers=workers, build_dir=build_dir,
-                               progress=progress, fresh=fresh)
+                               progress=progress, fresh=fresh, scheduler=scheduler, keep=keep)
+    say("reproduce: trims of the assumed and the paper-calibrated limit sets")
+    limits = limit_sets_table({"assumed": model.params.source or default_model_path(),
+                               "paper-calibrated": calibrated_model_path()})
     rows_smc = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") != "pid" and "error" not in r}
     rows_pid = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") == "pid" and "error" not in r}
     held = [y for y, r in rows_smc.items() if r["planing_time_fraction"] == 0 and not r["stopped"]
@@ -95,12 +108,22 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
         "",
         "Sub-folders: `sweep/` (Section 4.1, Figs. 5-17), `disturbed_circle/` (Section 4.2, Figs. 18-30), "
         "`montecarlo/` (Section 4.3, Figs. 31-36). Each run folder holds manifest.json, config.json, "
-        "timeseries.npz/.csv, summary.json and figures. See docs/model.md, docs/allocation.md and "
-        "docs/control.md for how the differences arise.",
+        "timeseries.npz/.csv, summary.json and figures; the Monte Carlo is a study store (manifest.json, "
+        "rows.jsonl with one row per run, series/ with the kept time series, montecarlo.csv, summary.json "
+        "and figures). See docs/model.md, docs/allocation.md and docs/control.md for how the differences arise.",
+        "",
+        "## Limit sets: assumed and paper-calibrated",
+        "",
+        "The paper gives no deflection limits; it reports that the allocation has no solution above "
+        "42 deg/s. `assumed`: the limits of the vehicle file; `paper-calibrated`: the rudder limit at which "
+        "the maximum steady yaw rate is 42 deg/s (`supercav calibrate`, models/yang2023_calibrated.toml). "
+        "Trims of a steady level turn (deflections in deg, fin efficiencies n, thrust, transom clearance).",
+        "",
+        format_limit_sets_table(limits),
     ] + _figure_links(out)
     rf.atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     report = {"table": [{"quantity": a, "paper": b, "ours": c} for a, b, c in table],
               "max_yaw_rate": mx.as_dict(model.params.V), "planing_onset_sway_m_s": onset,
-              "disturbed_circle": dc["summary"], "montecarlo": mc, "sweep": sw["rows"]}
+              "disturbed_circle": dc["summary"], "montecarlo": mc, "sweep": sw["rows"], "limit_sets": limits}
     rf.write_json(out / "report.json", report)
     return rf.jsonable(report)

@@ -40,6 +40,7 @@ __all__ = [
     "run_arrays",
     "read_run",
     "read_run_arrays",
+    "result_from_arrays",
     "figures_into",
     "jsonable",
     "atomic_write_bytes",
@@ -256,9 +257,13 @@ def run_arrays(res: "SimResult") -> dict:
 
 def read_run_arrays(path: str | Path, path_xz=None) -> "SimResult":
     """A :class:`SimResult` from an NPZ of :func:`run_arrays` (ValueError when damaged)."""
+    return result_from_arrays(read_npz(path), path_xz)
+
+
+def result_from_arrays(d: dict, path_xz=None) -> "SimResult":
+    """A :class:`SimResult` from the arrays of :func:`run_arrays` (a run's NPZ, or a kept series of a study)."""
     from ..simulation.runner import SimResult
 
-    d = read_npz(path)
     if path_xz is None and "path_xz" in d and len(d["path_xz"]):
         path_xz = d["path_xz"]
     return SimResult(t=d["t"], x=d["x"], delta=d["delta"], adaptive=d["adaptive"], log=d["log"], path_xz=path_xz)

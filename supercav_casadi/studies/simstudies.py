@@ -11,19 +11,23 @@ Every study writes a run folder (:mod:`.runfolder`):
 * ``summary.json``;
 * PNG figures (when ``figures`` is True).
 
-Every file is written under a temporary name and renamed into place. A long
-study never loses finished work: every run is written as soon as it
-finishes; the Monte Carlo keeps one JSON per run and resumes from them (a run
-whose files are damaged is redone). Studies never print: they report
+The Monte Carlo is a batch study: its folder is a compact study store
+(:mod:`.store`: ``manifest.json``, one row per run in ``rows.jsonl``, the
+series of the runs asked in ``series/``) beside ``montecarlo.csv``,
+``summary.json`` and its figures; its runs go through :mod:`.batch` (local
+processes or Dask).
+
+Every file is written under a temporary name and renamed into place (the
+store's row table is appended one fsync'd line per run). A long study never
+loses finished work: every run is recorded as soon as it finishes and a
+resumed study redoes only the missing runs. Studies never print: they report
 progress through a ``progress(message)`` callback.
 """
 
 from __future__ import annotations
 
-import ctypes
 import math
 import os
-import signal
 import time
 from pathlib import Path
 from typing import Callable
@@ -37,9 +41,11 @@ from ..simulation.closed_loop import ClosedLoop
 from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
+from .batch import LibraryBlob, run_batch
 from .paper import PAPER
 from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturbance
 from .runfolder import figures_into, run_arrays, write_run
+from .store import StudyStore, keep_series, read_study
 
 __all__ = [
     "write_run",
@@ -48,6 +54,10 @@ __all__ = [
     "disturbed_circle",
     "sweep",
     "montecarlo",
+    "montecarlo_failed",
+    "montecarlo_stats",
+    "MonteCarloWorker",
+    "study_summary",
     "default_disturbed_yaw_rate",
     "study_config",
     "model_config",
@@ -56,7 +66,7 @@ __all__ = [
 ]
 
 Progress = Callable[[str], None] | None
-RUN_ARRAYS = ("t", "x", "delta", "adaptive", "log")
+STORE_LAYOUT = "store-1"  # in a batch study's manifest: a folder of the per-run-file layout is refused
 
 
 class StudyInterrupted(KeyboardInterrupt):
@@ -111,11 +121,15 @@ def study_config(model: VehicleModel, scenario: Scenario, **extra) -> dict:
     return cfg
 
 
-def _start(out, study: str, model: VehicleModel, scenario: Scenario, fresh: bool, **extra) -> Path:
+def _manifest(study: str, model: VehicleModel, scenario: Scenario, **extra) -> dict:
     man = rf.manifest(study, study_config(model, scenario, **extra))
     man["files"] = {"model": str(model.params.source), "scenario": str(scenario.source),
                     "path": str(scenario.path_file) if scenario.path_file else None}
-    return rf.prepare_study_folder(out, man, fresh=fresh)
+    return man
+
+
+def _start(out, study: str, model: VehicleModel, scenario: Scenario, fresh: bool, **extra) -> Path:
+    return rf.prepare_study_folder(out, _manifest(study, model, scenario, **extra), fresh=fresh)
 
 
 def _run(model, sc, path, build_dir, progress, label, **kw) -> SimResult:
@@ -208,60 +222,41 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
 
 
 # ---------------------------------------------------------------- Monte Carlo
-def _die_with_parent(parent: int) -> None:
-    """Linux: the kernel kills this worker when its parent dies (no orphan, no BrokenPipe traceback)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:  # the parent died before prctl
-        os._exit(0)
+def montecarlo_failed(row: dict) -> bool:
+    """A Monte Carlo run that failed: it stopped (lost validity), planed or had an allocation failure."""
+    return bool(row.get("stopped")) or bool(row.get("allocation_failures")) or bool(row.get("planing_time_fraction"))
 
 
-class _MonteCarloWorker:
-    """The state of one pool worker: its closed loop and compiled runner (made once per worker)."""
+class MonteCarloWorker:
+    """``make_worker`` of the Monte Carlo (:func:`.batch.run_batch`): picklable, builds one loop per process.
 
-    current: "_MonteCarloWorker | None" = None
+    The vehicle travels as its parameters and effect switches (rebuilt on the
+    worker, 10 ms), the compiled loop as a :class:`.batch.LibraryBlob` when
+    the worker is not this machine's fork (Dask).
+    """
 
-    def __init__(self, model, scenario, build_dir, chunk):
-        self.model = model
-        self.cl = ClosedLoop(model, scenario)
-        self.runner = FastRunner(self.cl, chunk=chunk, compiled=True, build_dir=build_dir)
+    def __init__(self, model, scenario, chunk, build_dir=None, library=None, keep="first,failed"):
+        self.params, self.effects = model.params, model.effects
+        self.scenario, self.chunk, self.build_dir = scenario, chunk, build_dir
+        self.library, self.keep = library, keep
 
-    @classmethod
-    def init(cls, parent, model, scenario, build_dir, chunk):
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-        _die_with_parent(parent)
-        cls.current = cls(model, scenario, build_dir, chunk)
+    def __call__(self):
+        build_dir = self.build_dir
+        if self.library is not None:
+            build_dir = self.library.install()  # into this worker's own cache: no compiler needed
+            build_dir = build_dir.parent
+        model = VehicleModel.build(self.params, self.effects)
+        cl = ClosedLoop(model, self.scenario)
+        runner = FastRunner(cl, chunk=self.chunk, compiled=True, build_dir=build_dir)
 
-    @classmethod
-    def run(cls, args):
-        return cls.current.one(*args)
-
-    def one(self, i, seed, run_dir):
-        sc = self.cl.scenario.with_(seed=seed)
-        # the closed loop does not depend on the seed (noise is an input): reuse it
-        res = simulate(self.model, sc, path="fast", closed_loop=self.cl, runner=self.runner)
-        row = {"run": i, "seed": seed} | res.summary
-        rf.write_npz(Path(run_dir) / f"run_{i:03d}.npz", **run_arrays(res))
-        rf.write_json(Path(run_dir) / f"run_{i:03d}.json", row)  # last: marks the run done
-        return row
-
-
-def _remove_partial(run_dir: Path) -> None:
-    for f in run_dir.glob(".run_*.tmp"):
-        f.unlink(missing_ok=True)
-
-
-def _done_run(run_dir: Path, i: int, seed: int):
-    """The row of a finished run, or None when it must be (re)done: missing, damaged or another seed."""
-    row = rf.read_json(run_dir / f"run_{i:03d}.json")
-    if not isinstance(row, dict) or row.get("run") != i or row.get("seed") != seed:
-        return None
-    if not rf.npz_ok(run_dir / f"run_{i:03d}.npz", RUN_ARRAYS):
-        return None
-    return row
+        def one(task):
+            i, seed = task
+            # the closed loop does not depend on the seed (noise is an input): reuse it
+            res = simulate(model, cl.scenario.with_(seed=seed), path="fast", closed_loop=cl, runner=runner)
+            row = {"run": i, "seed": seed} | res.summary
+            keep = keep_series(self.keep, first=(i == 0), failed=montecarlo_failed(row))
+            return row, (run_arrays(res) if keep else None)
+        return one
 
 
 MONTECARLO_CSV_KEYS = ["run", "seed", "max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s",
@@ -271,97 +266,125 @@ MONTECARLO_CSV_KEYS = ["run", "seed", "max_cross_track_m", "rmse_cross_track_m",
 
 def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, workers: int | None = None,
                seed: int = 0, figures: bool = True, build_dir=None, progress: Progress = None,
-               fresh: bool = False) -> dict:
+               fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed") -> dict:
     """``supercav montecarlo`` (Section 4.3): LOS path following with D_q1 and
-    noise on the yaw-rate measurement, ``runs`` seeds, in parallel workers.
+    noise on the yaw-rate measurement, ``runs`` seeds (run i: seed + i).
 
-    Resumable: runs whose ``runs/run_NNN.json`` and ``.npz`` are whole are not
-    redone; a folder made with other settings is refused (see
-    :func:`.runfolder.prepare_study_folder`). Ctrl-C raises
-    :class:`StudyInterrupted` after the pool is stopped; finished runs stay.
+    The study is a :class:`.store.StudyStore`: one row per run in
+    ``rows.jsonl`` (the run's summary with ``run`` and ``seed``), the series of
+    the runs ``keep`` asks for (:func:`.store.keep_series`: run 0 is the
+    first; failed: :func:`montecarlo_failed`) in ``series/``, and
+    ``montecarlo.csv``, ``summary.json`` and the figures (from the kept
+    series). Runs go through :func:`.batch.run_batch` (``workers`` local
+    processes, or Dask with ``scheduler``). Resumable: finished runs are not
+    redone; a folder made with other settings is refused. Ctrl-C raises
+    :class:`StudyInterrupted` after the workers are stopped; finished runs stay.
     """
-    import multiprocessing as mp
-
     check_duration(scenario, model.params)
+    keep_series(keep, False, False)  # a bad policy is refused before any work
     scenario = scenario.with_(seed=seed)  # the base seed is part of the study; run i uses seed + i
-    out = _start(out, "montecarlo", model, scenario, fresh)
-    run_dir = out / "runs"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    workers = max(1, workers or (os.cpu_count() or 1))
-    chunk = 1000
-    # compile once in the parent so the workers only load the library
+    man = _manifest("montecarlo", model, scenario, layout=STORE_LAYOUT)
+    chunk = min(1000, scenario.n_steps)
+    # compile once here so that the workers only load the library
     _say(progress, "montecarlo: building the closed loop")
     cl = ClosedLoop(model, scenario)
-    FastRunner(cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir, progress=progress)
-    _remove_partial(run_dir)  # left by a study killed with -9
-    todo, rows = [], {}
-    for i in range(runs):
-        row = _done_run(run_dir, i, seed + i)
-        if row is not None:
-            rows[i] = row
-        else:
-            todo.append((i, seed + i, str(run_dir)))
-    if rows:
-        _say(progress, f"montecarlo: resuming, {len(rows)} of {runs} runs already done")
-    t0 = time.perf_counter()
-    if todo:
-        ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
-        init = (os.getpid(), model, scenario, build_dir, min(chunk, scenario.n_steps))
-        n_workers = min(workers, len(todo))
-        _say(progress, f"montecarlo: {len(todo)} runs on {n_workers} worker(s)")
-        pool = None
-        try:
-            pool = ctx.Pool(n_workers, initializer=_MonteCarloWorker.init, initargs=init)
-            for row in pool.imap_unordered(_MonteCarloWorker.run, todo):
-                rows[row["run"]] = row
-                _say(progress, f"[{len(rows)}/{runs}] run {row['run']:3d}: max cross-track "
-                     f"{row['max_cross_track_m']:.3f} m, RMSE {row['rmse_cross_track_m']:.3f} m "
-                     f"({time.perf_counter() - t0:.1f} s)")
-            pool.close()
-        except KeyboardInterrupt:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
-            _remove_partial(run_dir)  # a worker stopped while writing leaves its temporary file
-            raise StudyInterrupted(f"montecarlo interrupted; {len(rows)} finished runs kept in {run_dir}; "
-                                   "run the same command again to resume") from None
-        finally:
-            if pool is not None:
-                pool.join()
-    wall = time.perf_counter() - t0
-    ordered = [rows[i] for i in sorted(rows)]
-    rf.write_csv(out / "montecarlo.csv", MONTECARLO_CSV_KEYS, ordered)
+    fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=build_dir, progress=progress)
+    store = StudyStore.open(out, man, fresh=fresh)
+    out = store.folder
+    try:
+        done = store.done_ids()
+        todo = [(i, (i, seed + i)) for i in range(runs) if i not in done]
+        if len(done & set(range(runs))):
+            _say(progress, f"montecarlo: resuming, {len(done & set(range(runs)))} of {runs} runs already done")
+        n_workers = max(1, workers or (os.cpu_count() or 1))
+        t0 = time.perf_counter()
+        count = [runs - len(todo)]
+
+        def on_result(i, result):
+            row, series = result
+            store.append(i, row, series)
+            count[0] += 1
+            _say(progress, f"[{count[0]}/{runs}] run {i:3d}: max cross-track {row['max_cross_track_m']:.3f} m, "
+                 f"RMSE {row['rmse_cross_track_m']:.3f} m ({time.perf_counter() - t0:.1f} s)")
+
+        if todo:
+            where = f"Dask scheduler {scheduler}" if scheduler else f"{min(n_workers, len(todo))} worker(s)"
+            _say(progress, f"montecarlo: {len(todo)} runs on {where}")
+            mw = MonteCarloWorker(model, scenario, chunk, build_dir=build_dir, keep=keep,
+                                  library=LibraryBlob(fr.library) if scheduler else None)
+            try:
+                run_batch(todo, mw, on_result, workers=n_workers, scheduler=scheduler, progress=progress)
+            except KeyboardInterrupt:
+                raise StudyInterrupted(f"montecarlo interrupted; {count[0]} finished runs kept in {out}; "
+                                       "run the same command again to resume") from None
+        wall = time.perf_counter() - t0
+        rows = store.rows()
+        ordered = [rows[i] for i in range(runs) if i in rows]
+        kept = [i for i in store.series_ids() if isinstance(i, int) and i < runs]
+        rf.write_csv(out / "montecarlo.csv", MONTECARLO_CSV_KEYS, ordered)
+        summary = {"runs_requested": runs, "interrupted": False, "workers": n_workers, "scheduler": scheduler}
+        summary |= montecarlo_stats(ordered, runs)
+        summary |= {
+            "path_length_m": cl.path.length,
+            "wall_time_s": wall,
+            "kept_series": kept,
+            "paper": {"mean_max_cross_track_m": PAPER["montecarlo_mean_max_cross_track_m"],
+                      "mean_rmse_cross_track_m": PAPER["montecarlo_mean_rmse_cross_track_m"]},
+        }
+        rf.write_json(out / "summary.json", summary)
+        if figures and 0 in kept:
+            from ..plotting.sim import plot_montecarlo
+
+            _say(progress, f"montecarlo: figures into {out}")
+            path_xz = cl.path.sample(1.0)
+            first = rf.result_from_arrays(store.series(0), path_xz=path_xz)
+            others = []
+            for i in kept[1:]:
+                d = store.series(i)
+                others.append((d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")]))
+            figures_into(out, lambda d: plot_montecarlo(first, ordered, d, others=others))
+    finally:
+        store.close()
+    return summary
+
+
+def montecarlo_stats(ordered: list[dict], runs: int) -> dict:
+    """The statistics of a Monte Carlo summary from its rows (in run order)."""
     mx = np.array([r["max_cross_track_m"] for r in ordered]) if ordered else np.zeros(0)
     rm = np.array([r["rmse_cross_track_m"] for r in ordered]) if ordered else np.zeros(0)
-    summary = {
+    return {
         "runs": len(ordered),
-        "runs_requested": runs,
         "complete": len(ordered) == runs,
         "stopped_runs": [r["run"] for r in ordered if r.get("stopped")],
-        "interrupted": False,
-        "workers": workers,
+        "failed_runs": [r["run"] for r in ordered if montecarlo_failed(r)],
         "mean_max_cross_track_m": float(np.mean(mx)) if len(mx) else float("nan"),
         "std_max_cross_track_m": float(np.std(mx)) if len(mx) else float("nan"),
         "mean_rmse_cross_track_m": float(np.mean(rm)) if len(rm) else float("nan"),
         "std_rmse_cross_track_m": float(np.std(rm)) if len(rm) else float("nan"),
-        "path_length_m": cl.path.length,
-        "wall_time_s": wall,
-        "paper": {"mean_max_cross_track_m": PAPER["montecarlo_mean_max_cross_track_m"],
-                  "mean_rmse_cross_track_m": PAPER["montecarlo_mean_rmse_cross_track_m"]},
     }
-    rf.write_json(out / "summary.json", summary)
-    if figures and 0 in rows:
-        from ..plotting.sim import plot_montecarlo
-
-        _say(progress, f"montecarlo: figures into {out}")
-        first = _load_run(run_dir / "run_000.npz", cl)
-        others = []
-        for i in sorted(rows)[1:]:
-            d = rf.read_npz(run_dir / f"run_{i:03d}.npz")
-            others.append((d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")]))
-        figures_into(out, lambda d: plot_montecarlo(first, ordered, d, others=others))
-    return summary
 
 
-def _load_run(path: Path, cl: ClosedLoop) -> SimResult:
-    return rf.read_run_arrays(path, path_xz=cl.path.sample(1.0))
+def study_summary(folder) -> dict:
+    """``supercav report DIR``: a study's summary from its folder.
+
+    For a batch study the numbers are recomputed from the store's rows
+    (:func:`.store.read_study`), so they are what the table holds; the
+    other entries (wall time, workers, paths) come from its ``summary.json``.
+    """
+    folder = Path(folder)
+    if not (folder / rf.MANIFEST).is_file():
+        raise ValueError(f"{folder}: not a study folder (no {rf.MANIFEST})")
+    st = read_study(folder)
+    summ = rf.read_json(folder / "summary.json")
+    if not isinstance(summ, dict):
+        summ = {}
+    cfg = st.manifest.get("config", {})
+    study = cfg.get("study")
+    if study == "montecarlo":
+        runs = int(summ.get("runs_requested", len(st.rows)))
+        ordered = [st.rows[i] for i in range(runs) if i in st.rows]
+        summ = summ | montecarlo_stats(ordered, runs) | {"kept_series": [i for i in st.series_ids if i in range(runs)]}
+    elif not summ and not st.rows:
+        raise ValueError(f"{folder}: the {study} study holds no result yet (no summary.json, no rows)")
+    return {"study": study, "folder": str(folder), "manifest_hash": st.manifest.get("hash"),
+            "rows": len(st.rows), "series": len(st.series_ids), "summary": summ}

@@ -1,0 +1,146 @@
+"""The batch executor (issue 9 item 5): local processes and Dask give the same rows; a lost worker or a
+killed study loses no finished run and doubles none."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from supercav_casadi.cli import main
+from supercav_casadi.studies import batch, simstudies
+from supercav_casadi.studies.store import StudyStore, read_study
+
+from test_studies import mc_scenario
+
+distributed = pytest.importorskip("distributed")  # part of the test extra: CI has it
+
+
+def _rows(out):
+    return {i: {k: v for k, v in r.items() if k != "wall_time_s"} for i, r in read_study(out).rows.items()}
+
+
+def test_the_same_study_on_local_processes_and_dask_clusters_of_1_and_2(tmp_path, model, build_dir):
+    """Rows equal exactly (every metric, bit for bit; the wall time is the one column that varies)."""
+    sc = mc_scenario(0.5)
+    got = {}
+    for name, kw in {"inline": dict(workers=1), "processes": dict(workers=2),
+                     "local1": dict(scheduler="local:1"), "local2": dict(scheduler="local:2")}.items():
+        s = simstudies.montecarlo(model, sc, tmp_path / name, runs=4, figures=False, build_dir=build_dir, **kw)
+        assert s["complete"], name
+        got[name] = (_rows(tmp_path / name), s["mean_max_cross_track_m"], s["std_rmse_cross_track_m"])
+        assert read_study(tmp_path / name).series_ids == [0]
+    ref = got.pop("inline")
+    assert len(ref[0]) == 4 and len({r["max_cross_track_m"] for r in ref[0].values()}) == 4
+    for name, g in got.items():
+        assert g == ref, name
+
+
+def test_a_killed_dask_worker_loses_no_run_and_doubles_none(tmp_path, model, build_dir):
+    """One of two worker processes is killed (SIGKILL) after the first result: the nanny restarts it,
+    Dask reruns its tasks, and every run is stored exactly once (the store refuses a second row)."""
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       silence_logs=50)
+    try:
+        with distributed.Client(cluster) as client:
+            pids = sorted(client.run(os.getpid).values())
+        assert len(pids) == 2
+        runs = 12
+        sc = mc_scenario(1.5)
+        out = tmp_path / "mc"
+        killed = []
+        man = simstudies._manifest("montecarlo-kill-test", model, sc)
+        st = StudyStore.open(out, man)
+        mw = simstudies.MonteCarloWorker(model, sc, 1000, keep="first,failed",
+                                         library=batch.LibraryBlob(_library(model, sc, build_dir)))
+
+        def on_result(i, res):
+            row, series = res
+            st.append(i, row, series)
+            if not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+        batch.run_batch([(i, (i, i)) for i in range(runs)], mw, on_result, scheduler=cluster.scheduler_address)
+        st.close()
+        assert killed
+        with distributed.Client(cluster) as client:
+            assert pids[0] not in client.run(os.getpid).values()  # the kill took: another process now
+        lines = (out / "rows.jsonl").read_text().splitlines()
+        assert sorted(json.loads(ln)["id"] for ln in lines) == list(range(runs))
+        ref = tmp_path / "ref"
+        simstudies.montecarlo(model, sc, ref, runs=runs, workers=1, figures=False, build_dir=build_dir)
+        assert _rows(out) == _rows(ref)  # the rerun tasks gave the same rows
+    finally:
+        cluster.close()
+
+
+def _library(model, sc, build_dir):
+    from supercav_casadi.simulation.closed_loop import ClosedLoop
+    from supercav_casadi.simulation.runner import FastRunner
+
+    return FastRunner(ClosedLoop(model, sc), chunk=1000, compiled=True, build_dir=build_dir).library
+
+
+def test_a_task_that_raises_is_reported_not_fatal_and_dask_is_optional(monkeypatch):
+    seen, errors = {}, {}
+    batch.run_batch([(i, i) for i in range(3)], _failing_worker, seen.__setitem__, workers=1,
+                    on_error=errors.__setitem__)
+    assert seen == {0: 0, 2: 4} and list(errors) == [1] and "ValueError: odd one 1" in errors[1]
+    with pytest.raises(RuntimeError, match="task 1 failed: ValueError: odd one"):
+        batch.run_batch([(i, i) for i in range(3)], _failing_worker, lambda *a: None, workers=1)
+    for bad in ("local:0", "local:x", "nowhere"):
+        with pytest.raises(ValueError, match="--scheduler"):
+            batch.check_scheduler(bad)
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if Dask were not installed
+    with pytest.raises(ValueError, match=r"--scheduler needs Dask: pip install 'supercav_casadi\[cluster\]'"):
+        batch.check_scheduler("local:2")
+
+
+def _failing_worker():
+    def one(task):
+        if task == 1:
+            raise ValueError("odd one 1")
+        return task * task
+    return one
+
+
+def test_cli_scheduler_without_dask_is_one_line_exit_2_before_any_work(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("SUPERCAV_CACHE", str(cache))
+    rc = main(["montecarlo", "--runs", "2", "--out", str(tmp_path / "mc"), "--scheduler", "local:2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "needs Dask" in err[0]
+    assert not list(cache.rglob("*.so")) and not (tmp_path / "mc" / "rows.jsonl").exists()
+
+
+def test_a_killed_study_resumes_without_losing_or_doubling_a_run(tmp_path, build_dir):
+    """SIGKILL of the whole study (parent and workers) after some runs; the same command finishes it."""
+    out = tmp_path / "mc"
+    cmd = [sys.executable, "-m", "supercav_casadi", "montecarlo", "--runs", "10", "--workers", "2", "--duration",
+           "3", "--no-figures", "--out", str(out), "--build-dir", str(build_dir)]
+    err = open(tmp_path / "stderr.txt", "w")
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+    t0 = time.monotonic()
+    while "[3/10]" not in (tmp_path / "stderr.txt").read_text():
+        assert p.poll() is None and time.monotonic() - t0 < 120, (tmp_path / "stderr.txt").read_text()
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=60)
+    before = (out / "rows.jsonl").read_text()
+    done = [json.loads(ln)["id"] for ln in before.splitlines(keepends=True) if ln.endswith("\n")]
+    assert 3 <= len(done) < 10 and len(set(done)) == len(done)
+    r = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"resuming, {len(done)} of 10 runs already done" in r.stderr
+    after = (out / "rows.jsonl").read_text()
+    whole = before[: before.rfind("\n") + 1]
+    assert after.startswith(whole)  # the finished runs' rows are untouched
+    ids = [json.loads(ln)["id"] for ln in after.splitlines()]
+    assert sorted(ids) == list(range(10))
+    assert json.loads(r.stdout)["runs"] == 10

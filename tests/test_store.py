@@ -1,0 +1,176 @@
+"""The compact study store (issue 9 item 4): read-back exactness, resume after a kill, refusals, size per run."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from supercav_casadi.studies import runfolder as rf
+from supercav_casadi.studies import simstudies
+from supercav_casadi.studies.store import (ROWS, SERIES, DuplicateRun, StudyStore, keep_series, read_study)
+
+from test_studies import mc_scenario
+
+
+def _man(**kw):
+    return rf.manifest("test-study", {"seed": 1} | kw)
+
+
+def _same(a, b) -> bool:
+    """Equal values of the same type; floats bit for bit (NaN, -0.0)."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, float):
+        return struct.pack("<d", a) == struct.pack("<d", b)
+    return a == b
+
+
+ROW = {"i": 3, "big": 2**53 + 1, "x": 0.1 + 0.2, "tiny": 5e-324, "neg0": -0.0, "nan": float("nan"),
+       "inf": float("inf"), "minf": -float("inf"), "ok": True, "no": False, "name": "é,\"q\"\n", "none": None,
+       "np_f": np.float64(1 / 3), "np_i": np.int32(-7), "np_b": np.bool_(True), "np_f32": np.float32(0.1)}
+EXPECTED = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in ROW.items()}
+
+
+def test_rows_and_series_read_back_exactly_with_their_types(tmp_path):
+    series = {"t": np.linspace(0, 1, 101), "x": np.random.default_rng(0).normal(size=(101, 12)),
+              "k": np.arange(5, dtype=np.int32), "names": np.array(["u", "w", "q"]),
+              "empty": np.zeros((0, 2))}
+    with StudyStore.open(tmp_path / "s", _man()) as st:
+        st.append(0, ROW, series)
+        st.append("case-b.1", {"y": 1.5})
+        st.append(7, {"y": float("nan")})
+    back = read_study(tmp_path / "s")
+    assert list(back.rows) == [0, "case-b.1", 7]  # the order written, ids with their types
+    assert set(back.rows[0]) == set(EXPECTED)
+    for k, v in EXPECTED.items():
+        assert _same(back.rows[0][k], v), (k, back.rows[0][k], v)
+    assert back.series_ids == [0]
+    got = back.series(0)
+    assert set(got) == set(series)
+    for k, a in series.items():
+        assert got[k].dtype == a.dtype and got[k].shape == a.shape and np.array_equal(got[k], a), k
+    with pytest.raises(KeyError, match="kept no series"):
+        back.series(7)
+    assert back.manifest == _man()
+
+
+def test_a_row_must_be_flat_scalars_and_an_id_is_an_int_or_a_plain_str(tmp_path):
+    with StudyStore.open(tmp_path / "s", _man()) as st:
+        with pytest.raises(TypeError, match="'theta'"):
+            st.append(0, {"theta": {"m0": 1.0}})
+        with pytest.raises(ValueError, match="run id"):
+            st.append("a/b", {"x": 1})
+        with pytest.raises(TypeError, match="run id"):
+            st.append(1.0, {"x": 1})
+        assert st.done_ids() == set()
+
+
+def test_an_id_twice_is_refused_also_after_reopening(tmp_path):
+    with StudyStore.open(tmp_path / "s", _man()) as st:
+        st.append(1, {"x": 1.0})
+        with pytest.raises(DuplicateRun):
+            st.append(1, {"x": 2.0})
+    with StudyStore.open(tmp_path / "s", _man()) as st:
+        assert st.done_ids() == {1}
+        with pytest.raises(DuplicateRun):
+            st.append(1, {"x": 3.0})
+    assert read_study(tmp_path / "s").rows == {1: {"x": 1.0}}
+    assert (tmp_path / "s" / ROWS).read_text().count("\n") == 1
+
+
+def test_a_kill_loses_only_the_runs_in_flight(tmp_path):
+    """What a SIGKILL can leave: a row line cut short, a series written without its row, a temporary file."""
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        st.append(0, {"x": 0.5}, {"a": np.ones(3)})
+        st.append(1, {"x": 1.5})
+    whole = (folder / ROWS).read_bytes()
+    with open(folder / ROWS, "ab") as fh:
+        fh.write(b'{"id":2,"series":true,"row":{"x":2.')  # the kill came mid-line
+    rf.write_npz(folder / SERIES / "run_000002.npz", a=np.zeros(3))  # its series came first
+    (folder / SERIES / ".run_000003.npz.x.tmp").write_bytes(b"PK")
+    assert set(read_study(folder).rows) == {0, 1}  # a reader skips the cut line
+    with StudyStore.open(folder, _man()) as st:
+        assert st.done_ids() == {0, 1}
+        assert (folder / ROWS).read_bytes() == whole  # the cut tail is gone, the whole lines untouched
+        assert sorted(p.name for p in (folder / SERIES).iterdir()) == ["run_000000.npz"]
+        st.append(2, {"x": 2.5}, {"a": np.full(3, 2.0)})
+    back = read_study(folder)
+    assert back.rows == {0: {"x": 0.5}, 1: {"x": 1.5}, 2: {"x": 2.5}}
+    assert np.array_equal(back.series(2)["a"], np.full(3, 2.0))
+
+
+def test_a_damaged_line_and_everything_after_it_are_redone(tmp_path):
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        for i in range(3):
+            st.append(i, {"x": float(i)})
+    lines = (folder / ROWS).read_text().splitlines(keepends=True)
+    (folder / ROWS).write_text(lines[0] + "{ damaged\n" + lines[2])
+    with StudyStore.open(folder, _man()) as st:
+        assert st.done_ids() == {0}
+
+
+def test_a_missing_kept_series_is_refused_in_one_line(tmp_path):
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        st.append(0, {"x": 0.5}, {"a": np.ones(3)})
+    (folder / SERIES / "run_000000.npz").write_bytes(b"PK\x03\x04 truncated")
+    with pytest.raises(ValueError, match="kept series of run 0 is missing or damaged"):
+        StudyStore.open(folder, _man())
+
+
+def test_another_studys_folder_is_refused_and_fresh_starts_over(tmp_path):
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        st.append(0, {"x": 0.5}, {"a": np.ones(3)})
+    with pytest.raises(rf.ManifestMismatch, match="seed 1 there, 2 here"):
+        StudyStore.open(folder, _man(seed=2))
+    with StudyStore.open(folder, _man(seed=2), fresh=True) as st:
+        assert st.done_ids() == set()
+    assert read_study(folder).rows == {} and not list((folder / SERIES).iterdir())
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "x.txt").write_text("not a study")
+    with pytest.raises(rf.ManifestMismatch, match="not empty"):
+        StudyStore.open(tmp_path / "other", _man(), fresh=True)
+
+
+def test_keep_series_policies():
+    assert [keep_series("first,failed", f, x) for f, x in ((1, 0), (0, 1), (0, 0))] == [True, True, False]
+    assert [keep_series("first", f, x) for f, x in ((1, 0), (0, 1))] == [True, False]
+    assert [keep_series("failed", f, x) for f, x in ((1, 0), (0, 1))] == [False, True]
+    assert keep_series("all", False, False) and not keep_series("none", True, True)
+    with pytest.raises(ValueError, match="--keep-series"):
+        keep_series("some", True, True)
+
+
+def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
+    """A short Monte Carlo (1 s runs, every series kept) measured and scaled: per-run row cost and
+    per-step series cost. Targets (issue 9): the 50-run Section 4.3 Monte Carlo (21 s runs, the first
+    series kept) <= 30 MB; a 10,000-run study <= 200 MB with the first series kept (and 10 failed)."""
+    out = tmp_path / "mc"
+    runs = 3
+    s = simstudies.montecarlo(model, mc_scenario(), out, runs=runs, workers=1, figures=False, build_dir=build_dir,
+                              keep="all")
+    assert s["kept_series"] == [0, 1, 2]
+    row_bytes = (out / ROWS).stat().st_size / runs
+    steps = len(read_study(out).series(0)["t"])
+    series_bytes = np.mean([p.stat().st_size for p in (out / SERIES).iterdir()])
+    per_step = series_bytes / steps
+    manifest = (out / rf.MANIFEST).stat().st_size
+    steps_43 = 21001  # the Section 4.3 path at V = 75 m/s: 21 s at dt = 1 ms
+    series_43 = per_step * steps_43
+    assert row_bytes < 1500, row_bytes  # about 0.8 kB
+    assert 100 < per_step < 600, per_step  # 71 float64 a step, compressed: about 430 B
+    mc50 = manifest + 50 * row_bytes + 1 * series_43
+    big = manifest + 10_000 * row_bytes + 11 * series_43
+    assert mc50 <= 30e6, mc50
+    assert big <= 200e6, big
+    for f in out.iterdir():  # the folder holds the store, the table and the summary only
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json"}, f.name
+    summ = json.loads((out / "summary.json").read_text())
+    assert math.isfinite(summ["mean_max_cross_track_m"])
