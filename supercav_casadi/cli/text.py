@@ -61,6 +61,18 @@ def bench_text(res: dict, repeats: int) -> str:
         if "montecarlo" in c:
             mc = c["montecarlo"]
             lines.append(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
+    b = res.get("batch")
+    if b:
+        lines.append(f"batch studies (machine: {b['machine']['cpus']} CPUs, load {b['machine']['load_average_1_5_15']}):")
+        p = b["profile"]
+        lines.append(f"  one run {p['simulate_s']:.3f} s (initial trim {p['initial_state_ms']:.1f} ms), worker build "
+                     f"{p['worker_build_s']:.2f} s, store row {p['row_append_ms']:.2f} ms, kept series "
+                     f"{p['series_append_s']:.2f} s")
+        if "montecarlo_50_s" in b:
+            lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_50_s']:.1f} s (median)")
+        if "dask_speedup_2_over_1" in b:
+            lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
+                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x")
     return "\n".join(lines)
 
 

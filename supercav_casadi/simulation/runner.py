@@ -238,11 +238,40 @@ class FastRunner:
         fn = ca.Function(f"cl_chunk{chunk}", [xc0, U], [Xf[:, chunk - 1], Xf[keep, :], L],
                          ["xc0", "U"], ["xc_end", "X", "log"])
         self.fn = fn
+        self._buffer = None
         self.compiled = False
         if compiled:
             self.fn, self.library = build_function(fn, build_dir, progress=progress,
                                                    label=f"the closed loop ({chunk} steps a call)")
             self.compiled = True
+
+    def _chunk(self, xc, U):
+        """One chunk call: ``(xc_end, X (chunk, kept rows), L (chunk, LOG))`` as NumPy arrays.
+
+        A compiled chunk writes straight into NumPy buffers (``Function.buffer``):
+        converting its DM outputs cost about a quarter of a Monte Carlo run. The
+        VM, or a compiled call that reports an error, goes through the ordinary
+        call, which raises RuntimeError where the evaluation fails.
+        """
+        if self.compiled:
+            if self._buffer is None:
+                buf, trigger = self.fn.buffer()
+                outs = (np.empty(self.cl.layout.size), np.empty((self.chunk, len(self.cl.keep_rows))),
+                        np.empty((self.chunk, LOG.size)))
+                for i, a in enumerate(outs):
+                    buf.set_res(i, memoryview(a))
+                self._buffer = (buf, trigger, outs)
+            buf, trigger, outs = self._buffer
+            # column-major inputs: x as a vector, U (2, chunk) as a C-ordered (chunk, 2) array
+            xin = np.ascontiguousarray(np.asarray(xc, dtype=float).ravel())
+            uin = np.ascontiguousarray(U.T)
+            buf.set_arg(0, memoryview(xin))
+            buf.set_arg(1, memoryview(uin))
+            trigger()
+            if buf.ret() == 0:
+                return outs[0].copy(), outs[1].copy(), outs[2].copy()
+        xc_end, X, L = self.fn(xc, ca.DM(U))
+        return xc_end, X.full().T, L.full().T
 
     def _steps(self, xc, times, noise):
         """Step by step (after a chunk failed to evaluate): (X kept rows, LOG, reason or "", last full state)."""
@@ -279,7 +308,7 @@ class FastRunner:
             if m < self.chunk:  # pad with the last time; the padded steps are discarded
                 U[0, m:] = times[k0 + m - 1] if m else 0.0
             try:
-                xc_end, X, L = self.fn(xc, ca.DM(U))
+                xc_end, X, L = self._chunk(xc, U)
             except RuntimeError as exc:
                 _raise_if_interrupt(exc)
                 # the VM raises where compiled code would return NaN: redo the chunk step by step
@@ -290,8 +319,8 @@ class FastRunner:
                     stopped = f"stopped at t = {times[k0 + len(X)] + self.cl.scenario.dt:.4f} s: {stopped}"
                     break
                 continue
-            X = X.full().T[:m]
-            L = L.full().T[:m]
+            X = X[:m]
+            L = L[:m]
             hp_last = float(self.cl.h_p_fn(xc_end, times[k0 + m - 1] + self.cl.scenario.dt)) if m == self.chunk else 0.0
             bad, why = _first_invalid(self.cl, X, L, hp_last)
             if bad is not None:

@@ -25,7 +25,7 @@ from ..allocation.ipopt_allocator import IpoptAllocator
 from ..codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
-__all__ = ["bench_allocation", "bench_closed_loop"]
+__all__ = ["bench_allocation", "bench_closed_loop", "bench_batch"]
 
 # The parametric loop of the closed-loop benchmark: the free parameters of a robustness study
 # and the theta it runs after the nominal one (all inside the 20 deg/s envelope).
@@ -216,4 +216,112 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
         shutil.rmtree(mc_dir, ignore_errors=True)
     if tmp is not None:
         tmp.cleanup()
+    return out
+
+
+def _machine() -> dict:
+    import os
+    import platform
+
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(), "load_average_1_5_15": [round(v, 2) for v in load]}
+
+
+def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int = 200, workers: int | None = None,
+                repeats: int = 3, build_dir=None, progress=None) -> dict:
+    """The batch path of the studies (issue 9 item 6), under ``res["batch"]`` of ``supercav bench --json``:
+
+    * ``montecarlo_50_s``: wall time of the Section 4.3 Monte Carlo of
+      ``montecarlo_runs`` runs (``workers`` local processes, the default store
+      keeping the first series, no figures, the loop compiled beforehand),
+      median of ``repeats``; ``montecarlo_50_runs_s`` all of them;
+    * ``profile``: where a run's time goes, measured in this process:
+      ``worker_build_s`` (closed loop and runner of one worker, library cached),
+      ``initial_state_ms`` (the straight-flight trim, its solver built), ``simulate_s`` (one whole
+      run: chunks, conversion, summary), ``row_append_ms`` and
+      ``series_append_s`` (the store writing a row, and a kept series);
+    * ``dask_local_1_s``, ``dask_local_2_s``: the same study of ``dask_runs``
+      runs on a Dask LocalCluster of 1 and of 2 workers (cluster start
+      included), and ``dask_speedup_2_over_1``; absent when Dask is missing;
+    * ``machine``: CPUs, processor, and the load average when the bench started
+      (the numbers are wall times: other work on the machine slows them).
+    """
+    import shutil
+
+    from ..simulation.closed_loop import ClosedLoop
+    from ..simulation.runner import FastRunner, simulate
+    from ..simulation.scenario import load_scenario
+    from .presets import montecarlo_scenario
+    from .runfolder import manifest, run_arrays
+    from .simstudies import montecarlo
+    from .store import StudyStore
+
+    tmp = tempfile.TemporaryDirectory(prefix="supercav-bench-batch-")
+    build_dir = build_dir or Path(tmp.name) / "build"
+    out = {"machine": _machine(), "montecarlo_runs": montecarlo_runs, "dask_runs": dask_runs}
+    scm = montecarlo_scenario(load_scenario(), model.params.V)
+    t0 = time.perf_counter()
+    cl = ClosedLoop(model, scm)
+    fr = FastRunner(cl, chunk=1000, compiled=True, build_dir=build_dir)
+    out["compile_s"] = time.perf_counter() - t0
+    # per-run profile, in this process
+    t0 = time.perf_counter()
+    cl2 = ClosedLoop(model, scm)
+    FastRunner(cl2, chunk=1000, compiled=True, build_dir=build_dir)
+    prof = {"worker_build_s": time.perf_counter() - t0}
+    cl.initial_state(yaw_rate=scm.yaw_rate)  # the first call builds the trim's solver
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        cl.initial_state(yaw_rate=scm.yaw_rate)
+    prof["initial_state_ms"] = (time.perf_counter() - t0) / repeats * 1e3
+    sims = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        res = simulate(model, scm.with_(seed=r), path="fast", closed_loop=cl, runner=fr)
+        sims.append(time.perf_counter() - t0)
+    prof["simulate_s"] = float(np.median(sims))
+    with StudyStore.open(Path(tmp.name) / "store", manifest("bench", {})) as st:
+        row = {"run": 0, "seed": 0} | res.summary
+        t0 = time.perf_counter()
+        for i in range(100):
+            st.append(i, row)
+        prof["row_append_ms"] = (time.perf_counter() - t0) / 100 * 1e3
+        t0 = time.perf_counter()
+        st.append(100, row, run_arrays(res))
+        prof["series_append_s"] = time.perf_counter() - t0
+    out["profile"] = prof
+    if progress:
+        progress(f"batch: one run {prof['simulate_s']:.3f} s, a kept series {prof['series_append_s']:.2f} s")
+    if montecarlo_runs > 0:
+        walls = []
+        for r in range(repeats):
+            d = Path(tmp.name) / f"mc{r}"
+            t0 = time.perf_counter()
+            summ = montecarlo(model, scm, d, runs=montecarlo_runs, workers=workers, figures=False,
+                              build_dir=build_dir)
+            walls.append(time.perf_counter() - t0)
+            shutil.rmtree(d, ignore_errors=True)
+            if progress:
+                progress(f"batch: Monte Carlo of {montecarlo_runs} runs in {walls[-1]:.1f} s ({r + 1}/{repeats})")
+        out["montecarlo_50_s"] = float(np.median(walls))
+        out["montecarlo_50_runs_s"] = walls
+        out["montecarlo_workers"] = summ["workers"]
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        dask_runs = 0
+        out["dask"] = "not installed"
+    if dask_runs > 0:
+        for n in (1, 2):
+            d = Path(tmp.name) / f"dask{n}"
+            t0 = time.perf_counter()
+            montecarlo(model, scm, d, runs=dask_runs, figures=False, build_dir=build_dir, scheduler=f"local:{n}")
+            out[f"dask_local_{n}_s"] = time.perf_counter() - t0
+            shutil.rmtree(d, ignore_errors=True)
+            if progress:
+                progress(f"batch: {dask_runs} runs on a LocalCluster of {n}: {out[f'dask_local_{n}_s']:.1f} s")
+        out["dask_speedup_2_over_1"] = out["dask_local_1_s"] / out["dask_local_2_s"]
+    out["machine_after"] = _machine()["load_average_1_5_15"]
+    tmp.cleanup()
     return out

@@ -235,19 +235,27 @@ class MonteCarloWorker:
     the worker is not this machine's fork (Dask).
     """
 
-    def __init__(self, model, scenario, chunk, build_dir=None, library=None, keep="first,failed"):
+    def __init__(self, model, scenario, chunk, build_dir=None, library=None, keep="first,failed", prebuilt=None):
         self.params, self.effects = model.params, model.effects
         self.scenario, self.chunk, self.build_dir = scenario, chunk, build_dir
         self.library, self.keep = library, keep
+        # (model, closed loop, runner) of the parent: a forked worker inherits them (no
+        # rebuild); they are never pickled (a Dask worker builds its own)
+        self.prebuilt = prebuilt
+
+    def __getstate__(self):
+        return self.__dict__ | {"prebuilt": None}
 
     def __call__(self):
-        build_dir = self.build_dir
-        if self.library is not None:
-            build_dir = self.library.install()  # into this worker's own cache: no compiler needed
-            build_dir = build_dir.parent
-        model = VehicleModel.build(self.params, self.effects)
-        cl = ClosedLoop(model, self.scenario)
-        runner = FastRunner(cl, chunk=self.chunk, compiled=True, build_dir=build_dir)
+        if self.prebuilt is not None:
+            model, cl, runner = self.prebuilt
+        else:
+            build_dir = self.build_dir
+            if self.library is not None:
+                build_dir = self.library.install().parent  # into this worker's own cache: no compiler needed
+            model = VehicleModel.build(self.params, self.effects)
+            cl = ClosedLoop(model, self.scenario)
+            runner = FastRunner(cl, chunk=self.chunk, compiled=True, build_dir=build_dir)
 
         def one(task):
             i, seed = task
@@ -311,7 +319,8 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
             where = f"Dask scheduler {scheduler}" if scheduler else f"{min(n_workers, len(todo))} worker(s)"
             _say(progress, f"montecarlo: {len(todo)} runs on {where}")
             mw = MonteCarloWorker(model, scenario, chunk, build_dir=build_dir, keep=keep,
-                                  library=LibraryBlob(fr.library) if scheduler else None)
+                                  library=LibraryBlob(fr.library) if scheduler else None,
+                                  prebuilt=None if scheduler else (model, cl, fr))
             try:
                 run_batch(todo, mw, on_result, workers=n_workers, scheduler=scheduler, progress=progress)
             except KeyboardInterrupt:
