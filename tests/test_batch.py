@@ -144,3 +144,24 @@ def test_a_killed_study_resumes_without_losing_or_doubling_a_run(tmp_path, build
     ids = [json.loads(ln)["id"] for ln in after.splitlines()]
     assert sorted(ids) == list(range(10))
     assert json.loads(r.stdout)["runs"] == 10
+
+
+def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model, build_dir):
+    from supercav_casadi.simulation.scenario import load_scenario
+    from supercav_casadi.studies.envelope import envelope
+
+    sc = load_scenario(duration=0.5)
+    got = {}
+    for name, kw in {"inline": dict(), "processes": dict(workers=2), "local2": dict(scheduler="local:2")}.items():
+        r = simstudies.sweep(model, sc, tmp_path / name, yaw_rates_deg=(10, 20), pid_rates_deg=(20,), figures=False,
+                             build_dir=build_dir, **kw)
+        got[name] = [{k: v for k, v in row.items() if k != "wall_time_s"} for row in r["rows"]]
+        assert [(row["controller"], row["yaw_rate_deg_s"]) for row in r["rows"]] == [
+            ("rbfnn", 10), ("rbfnn", 20), ("pid", 20)], name
+        assert (tmp_path / name / "pid_20" / "timeseries.npz").exists()
+    assert got["processes"] == got["inline"] and got["local2"] == got["inline"]
+    axes = {"fin_limit_deg": [15.0, 25.0], "sigma": [0.026, 0.030]}
+    ref = envelope(model.params, axes)
+    assert envelope(model.params, axes, workers=2) == ref
+    assert envelope(model.params, axes, scheduler="local:2") == ref
+    assert ref[0]["max_yaw_rate_deg_s"] < ref[1]["max_yaw_rate_deg_s"]  # a larger fin limit turns harder

@@ -252,12 +252,14 @@ def cmd_sweep(args) -> int:
     from ..studies import simstudies
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     _check_build(args)
     model = _model(args)
     sc = _scenario(args, duration=args.duration)
     _check_duration(model, sc)
     r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
-                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh)
+                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
+                         workers=args.workers, scheduler=args.scheduler)
     emit(args, r["rows"], lambda rows: text.sweep_text(rows, out))
     return 0
 

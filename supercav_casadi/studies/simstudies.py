@@ -54,6 +54,7 @@ __all__ = [
     "disturbed_circle",
     "sweep",
     "montecarlo",
+    "SweepWorker",
     "montecarlo_failed",
     "montecarlo_stats",
     "MonteCarloWorker",
@@ -188,30 +189,84 @@ SWEEP_CSV_KEYS = ["controller", "yaw_rate_deg_s", "final_yaw_rate_deg_s", "max_c
                   "allocation_failures", "max_allocation_residual", "stopped", "error"]
 
 
+class SweepWorker:
+    """``make_worker`` of the sweep (:func:`.batch.run_batch`): one turn per task ``(controller, yaw rate deg/s)``.
+
+    Each case is its own closed loop (the controller and the commanded yaw
+    rate are part of the compiled step). On Dask the libraries travel as
+    :class:`.batch.LibraryBlob` (compiled by the client), elsewhere a worker
+    finds them in the build folder.
+    """
+
+    def __init__(self, model, scenario, path, build_dir=None, libraries=None):
+        self.params, self.effects = model.params, model.effects
+        self.scenario, self.path, self.build_dir, self.libraries = scenario, path, build_dir, libraries
+
+    def case(self, ctrl, y):
+        return self.scenario.with_(controller=ctrl, yaw_rate=math.radians(y), disturbance="none")
+
+    def __call__(self):
+        model = VehicleModel.build(self.params, self.effects)
+
+        def one(task):
+            ctrl, y = task
+            build_dir = self.build_dir
+            if self.libraries and task in self.libraries:
+                build_dir = self.libraries[task].install().parent
+            try:
+                return simulate(model, self.case(ctrl, y), path=self.path, build_dir=build_dir)
+            except (RuntimeError, ValueError) as exc:  # one failed case never ends the sweep
+                return str(exc)
+        return one
+
+
 def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_RATES_DEG,
           pid_rates_deg=SWEEP_PID_RATES_DEG, path: str = "fast", figures: bool = True, build_dir=None,
-          progress: Progress = None, fresh: bool = False) -> dict:
+          progress: Progress = None, fresh: bool = False, workers: int = 1, scheduler: str | None = None) -> dict:
     """``supercav sweep`` (Section 4.1): steady turns without disturbance at
-    several yaw rates (up to and beyond the limit), and the PID baseline."""
+    several yaw rates (up to and beyond the limit), and the PID baseline.
+
+    The cases run through :func:`.batch.run_batch` (default: one after the
+    other in this process; ``workers`` local processes or Dask with
+    ``scheduler``); this process writes each case's run folder as it arrives.
+    """
     check_duration(scenario, model.params)
     out = _start(out, "sweep", model, scenario.with_(disturbance="none"), fresh, yaw_rates_deg=list(yaw_rates_deg),
                  pid_rates_deg=list(pid_rates_deg), path_kind=path)
-    results, pid = {}, {}
-    rows = []
-    for ctrl, rates, store in ((scenario.controller, yaw_rates_deg, results), ("pid", pid_rates_deg, pid)):
-        for y in rates:
-            sc = scenario.with_(controller=ctrl, yaw_rate=math.radians(y), disturbance="none")
-            label = f"{y:g} deg/s"
+    cases = [(scenario.controller, y) for y in yaw_rates_deg] + [("pid", y) for y in pid_rates_deg]
+    sw = SweepWorker(model, scenario, path, build_dir)
+    if scheduler and path == "fast":  # compile here, ship the libraries to the workers
+        libs = {}
+        for ctrl, y in cases:
+            _say(progress, f"sweep {ctrl} {y:g} deg/s: building the closed loop")
+            fr = FastRunner(ClosedLoop(model, sw.case(ctrl, y)), chunk=min(1000, scenario.n_steps), compiled=True,
+                            build_dir=build_dir, progress=progress)
+            libs[(ctrl, y)] = LibraryBlob(fr.library)
+        sw.libraries = libs
+    done: dict = {}
+
+    def on_result(k, res):
+        ctrl, y = cases[k]
+        if isinstance(res, str):
+            done[k] = ({"controller": ctrl, "yaw_rate_deg_s": y, "error": res}, None)
+        else:
+            _say(progress, f"sweep {ctrl} {y:g} deg/s: writing {out / f'{ctrl}_{y:g}'}")
+            write_run(out / f"{ctrl}_{y:g}", model, sw.case(ctrl, y), res, figures=False)
+            done[k] = ({"controller": ctrl, "yaw_rate_deg_s": y} | res.summary, res)
+        rf.write_json(out / "sweep.json", [done[i][0] for i in sorted(done)])
+    if workers == 1 and scheduler is None:
+        # in this process, one case after another, with the progress of each (as before the executor)
+        for k, (ctrl, y) in enumerate(cases):
             try:
-                res = _run(model, sc, path, build_dir, progress, f"sweep {ctrl} {label}")
-            except (RuntimeError, ValueError) as exc:  # one failed case never ends the sweep
-                rows.append({"controller": ctrl, "yaw_rate_deg_s": y, "error": str(exc)})
-                continue
-            _say(progress, f"sweep {ctrl} {label}: writing {out / f'{ctrl}_{y:g}'}")
-            write_run(out / f"{ctrl}_{y:g}", model, sc, res, figures=False)
-            store[label] = res
-            rows.append({"controller": ctrl, "yaw_rate_deg_s": y} | res.summary)
-            rf.write_json(out / "sweep.json", rows)
+                res = _run(model, sw.case(ctrl, y), path, build_dir, progress, f"sweep {ctrl} {y:g} deg/s")
+            except (RuntimeError, ValueError) as exc:
+                res = str(exc)
+            on_result(k, res)
+    else:
+        run_batch(list(enumerate(cases)), sw, on_result, workers=workers, scheduler=scheduler, progress=progress)
+    rows = [done[i][0] for i in sorted(done)]
+    results = {f"{y:g} deg/s": done[k][1] for k, (c, y) in enumerate(cases) if c != "pid" and done[k][1] is not None}
+    pid = {f"{y:g} deg/s": done[k][1] for k, (c, y) in enumerate(cases) if c == "pid" and done[k][1] is not None}
     rf.write_csv(out / "sweep.csv", SWEEP_CSV_KEYS, rows)
     if figures and results:
         from ..plotting.sim import plot_sweep
