@@ -160,6 +160,8 @@ def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model
             ("rbfnn", 10), ("rbfnn", 20), ("pid", 20)], name
         assert (tmp_path / name / "pid_20" / "timeseries.npz").exists()
     assert got["processes"] == got["inline"] and got["local2"] == got["inline"]
+    rep = simstudies.study_summary(tmp_path / "local2")  # supercav report of a sweep: its rows
+    assert rep["study"] == "sweep" and [r["controller"] for r in rep["summary"]["rows"]] == ["rbfnn", "rbfnn", "pid"]
     axes = {"fin_limit_deg": [15.0, 25.0], "sigma": [0.026, 0.030]}
     ref = envelope(model.params, axes)
     assert envelope(model.params, axes, workers=2) == ref

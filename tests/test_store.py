@@ -11,7 +11,8 @@ import pytest
 
 from supercav_casadi.studies import runfolder as rf
 from supercav_casadi.studies import simstudies
-from supercav_casadi.studies.store import (ROWS, SERIES, DuplicateRun, StudyStore, keep_series, read_study)
+from supercav_casadi.studies.store import (ROWS, SERIES, DuplicateRun, StudyStore, flatten, keep_series,
+                                           read_study)
 
 from test_studies import mc_scenario
 
@@ -67,6 +68,11 @@ def test_a_row_must_be_flat_scalars_and_an_id_is_an_int_or_a_plain_str(tmp_path)
         with pytest.raises(TypeError, match="run id"):
             st.append(1.0, {"x": 1})
         assert st.done_ids() == set()
+
+
+def test_flatten_makes_nested_dicts_columns():
+    assert flatten({"run": 1, "theta": {"m0": 25.0, "lim": {"r": 0.4}}, "ok": True}) == {
+        "run": 1, "theta.m0": 25.0, "theta.lim.r": 0.4, "ok": True}
 
 
 def test_an_id_twice_is_refused_also_after_reopening(tmp_path):

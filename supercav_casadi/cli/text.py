@@ -123,4 +123,11 @@ def report_text(d: dict) -> str:
             f"{d['series']} kept series")
     if d["study"] == "montecarlo":
         return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
-    return summary_text(summ, head)
+    if d["study"] == "sweep" and "rows" in summ:
+        return head + "\n" + sweep_text(summ["rows"], d["folder"]).split("\n", 1)[-1]
+    if d["study"] == "envelope" and "rows" in summ:
+        return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
+                                    f"  {r['status']}" for r in summ["rows"]])
+    from ..studies.store import flatten
+
+    return summary_text(flatten(summ), head)

@@ -448,7 +448,11 @@ def study_summary(folder) -> dict:
         runs = int(summ.get("runs_requested", len(st.rows)))
         ordered = [st.rows[i] for i in range(runs) if i in st.rows]
         summ = summ | montecarlo_stats(ordered, runs) | {"kept_series": [i for i in st.series_ids if i in range(runs)]}
-    elif not summ and not st.rows:
+    elif not summ and study == "sweep" and isinstance(rf.read_json(folder / "sweep.json"), list):
+        summ = {"rows": rf.read_json(folder / "sweep.json")}
+    elif not summ and st.rows:
+        summ = {"rows": list(st.rows.values())}
+    elif not summ:
         raise ValueError(f"{folder}: the {study} study holds no result yet (no summary.json, no rows)")
     return {"study": study, "folder": str(folder), "manifest_hash": st.manifest.get("hash"),
             "rows": len(st.rows), "series": len(st.series_ids), "summary": summ}

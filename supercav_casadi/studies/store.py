@@ -37,7 +37,8 @@ API
 ``store.done_ids() -> set``, ``store.append(run_id, row, series=None)``,
 ``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
 ``store.close()`` (also a context manager); ``read_study(folder) -> Study``
-(manifest, rows, series ids) without writing; ``keep_series(policy, first, failed) -> bool``.
+(manifest, rows, series ids) without writing; ``keep_series(policy, first, failed) -> bool``;
+``flatten(row) -> dict`` (nested dicts such as a run's ``theta`` as ``theta.m0`` columns).
 Run ids are ``int`` or ``str`` (``[A-Za-z0-9_.-]``).
 """
 
@@ -53,7 +54,8 @@ import numpy as np
 
 from . import runfolder as rf
 
-__all__ = ["StudyStore", "Study", "read_study", "keep_series", "KEEP_SERIES", "DuplicateRun", "ROWS", "SERIES"]
+__all__ = ["StudyStore", "Study", "read_study", "keep_series", "flatten", "KEEP_SERIES", "DuplicateRun", "ROWS",
+           "SERIES"]
 
 ROWS = "rows.jsonl"
 SERIES = "series"
@@ -71,6 +73,18 @@ def keep_series(policy: str, first: bool, failed: bool) -> bool:
         raise ValueError(f"--keep-series {policy!r}: choose one of {', '.join(KEEP_SERIES)}")
     parts = set(policy.split(","))
     return policy == "all" or (first and "first" in parts) or (failed and "failed" in parts)
+
+
+def flatten(row: dict, sep: str = ".") -> dict:
+    """A row with nested dicts made flat: ``{"theta": {"m0": 1.0}}`` -> ``{"theta.m0": 1.0}``."""
+    out = {}
+    for k, v in row.items():
+        if isinstance(v, dict):
+            for kk, vv in flatten(v, sep).items():
+                out[f"{k}{sep}{kk}"] = vv
+        else:
+            out[str(k)] = v
+    return out
 
 
 def _scalar(key: str, v):
