@@ -167,3 +167,24 @@ def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model
     assert envelope(model.params, axes, workers=2) == ref
     assert envelope(model.params, axes, scheduler="local:2") == ref
     assert ref[0]["max_yaw_rate_deg_s"] < ref[1]["max_yaw_rate_deg_s"]  # a larger fin limit turns harder
+
+
+def test_ctrl_c_on_a_local_dask_cluster_is_one_line_and_keeps_finished_runs(tmp_path, build_dir):
+    """SIGINT to the process group (what a terminal sends): the workers ignore it, the client stops the
+    cluster and ends with one line, exit 130; the rows written are whole and resume."""
+    out = tmp_path / "mc"
+    cmd = [sys.executable, "-m", "supercav_casadi", "montecarlo", "--runs", "30", "--duration", "3", "--no-figures",
+           "--scheduler", "local:2", "--out", str(out), "--build-dir", str(build_dir)]
+    err = open(tmp_path / "stderr.txt", "w")
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+    t0 = time.monotonic()
+    while "[2/30]" not in (tmp_path / "stderr.txt").read_text():
+        assert p.poll() is None and time.monotonic() - t0 < 120, (tmp_path / "stderr.txt").read_text()
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGINT)
+    assert p.wait(timeout=120) == 130
+    text = (tmp_path / "stderr.txt").read_text()
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    assert text.strip().splitlines()[-1].startswith("supercav: montecarlo interrupted;")
+    n = len(read_study(out).rows)
+    assert 2 <= n < 30

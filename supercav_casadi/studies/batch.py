@@ -189,8 +189,18 @@ def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
     if spec[0] == "local":
         if progress:
             progress(f"starting a Dask LocalCluster of {spec[1]} worker process(es)")
-        cluster = distributed.LocalCluster(n_workers=spec[1], threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.ERROR)
+        # the worker processes inherit an ignored SIGINT: Ctrl-C (sent to the whole process
+        # group) is the client's to handle, and they print no KeyboardInterrupt traceback
+        try:
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: leave the handlers alone
+            previous = None
+        try:
+            cluster = distributed.LocalCluster(n_workers=spec[1], threads_per_worker=1, processes=True,
+                                               dashboard_address=None, silence_logs=logging.ERROR)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
         client = distributed.Client(cluster)
     else:
         try:

@@ -219,6 +219,14 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     return out
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children reaped so far (user + system)."""
+    import resource
+
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
 def _machine() -> dict:
     import os
     import platform
@@ -236,6 +244,7 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
       ``montecarlo_runs`` runs (``workers`` local processes, the default store
       keeping the first series, no figures, the loop compiled beforehand),
       median of ``repeats``; ``montecarlo_50_runs_s`` all of them;
+      ``montecarlo_50_cpu_s`` its CPU seconds (this process and the workers);
     * ``profile``: where a run's time goes, measured in this process:
       ``worker_build_s`` (closed loop and runner of one worker, library cached),
       ``initial_state_ms`` (the straight-flight trim, its solver built), ``simulate_s`` (one whole
@@ -243,7 +252,8 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
       ``series_append_s`` (the store writing a row, and a kept series);
     * ``dask_local_1_s``, ``dask_local_2_s``: the same study of ``dask_runs``
       runs on a Dask LocalCluster of 1 and of 2 workers (cluster start
-      included), and ``dask_speedup_2_over_1``; absent when Dask is missing;
+      included), their CPU seconds ``dask_local_N_cpu_s``, and
+      ``dask_speedup_2_over_1``; absent when Dask is missing;
     * ``machine``: CPUs, processor, and the load average when the bench started
       (the numbers are wall times: other work on the machine slows them).
     """
@@ -294,18 +304,21 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
     if progress:
         progress(f"batch: one run {prof['simulate_s']:.3f} s, a kept series {prof['series_append_s']:.2f} s")
     if montecarlo_runs > 0:
-        walls = []
+        walls, cpus = [], []
         for r in range(repeats):
             d = Path(tmp.name) / f"mc{r}"
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _cpu_s()
             summ = montecarlo(model, scm, d, runs=montecarlo_runs, workers=workers, figures=False,
                               build_dir=build_dir)
             walls.append(time.perf_counter() - t0)
+            cpus.append(_cpu_s() - c0)
             shutil.rmtree(d, ignore_errors=True)
             if progress:
                 progress(f"batch: Monte Carlo of {montecarlo_runs} runs in {walls[-1]:.1f} s ({r + 1}/{repeats})")
         out["montecarlo_50_s"] = float(np.median(walls))
         out["montecarlo_50_runs_s"] = walls
+        # CPU seconds of the study (parent and workers): what it costs when the cores are not shared
+        out["montecarlo_50_cpu_s"] = float(np.median(cpus))
         out["montecarlo_workers"] = summ["workers"]
     try:
         import distributed  # noqa: F401
@@ -315,9 +328,10 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
     if dask_runs > 0:
         for n in (1, 2):
             d = Path(tmp.name) / f"dask{n}"
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _cpu_s()
             montecarlo(model, scm, d, runs=dask_runs, figures=False, build_dir=build_dir, scheduler=f"local:{n}")
             out[f"dask_local_{n}_s"] = time.perf_counter() - t0
+            out[f"dask_local_{n}_cpu_s"] = _cpu_s() - c0
             shutil.rmtree(d, ignore_errors=True)
             if progress:
                 progress(f"batch: {dask_runs} runs on a LocalCluster of {n}: {out[f'dask_local_{n}_s']:.1f} s")
