@@ -204,13 +204,13 @@ def test_resume_with_other_settings_is_refused_naming_the_difference(tmp_path, c
                                                                      field):
     flags, name = CHANGES[field]
     capsys.readouterr()
-    before = {p.name: p.stat().st_mtime_ns for p in (first_study / "runs").iterdir()}
+    before = {p.name: p.stat().st_mtime_ns for p in first_study.rglob("*")}
     assert _mc(first_study, build_dir, *flags(tmp_path)) == 2
     cap = capsys.readouterr()
     lines = cap.err.strip().splitlines()
     assert len(lines) == 1 and cap.out == "", cap.err
     assert name in lines[0] and "--fresh" in lines[0] and str(first_study) in lines[0]
-    assert {p.name: p.stat().st_mtime_ns for p in (first_study / "runs").iterdir()} == before
+    assert {p.name: p.stat().st_mtime_ns for p in first_study.rglob("*")} == before
 
 
 def test_resume_with_the_same_settings_gives_identical_results(tmp_path, capsys, build_dir, first_study):
@@ -232,7 +232,9 @@ def test_fresh_starts_over(tmp_path, capsys, build_dir):
     assert _mc(out, build_dir, "--runs", "1", "--seed", "9") == 2
     capsys.readouterr()
     assert _mc(out, build_dir, "--runs", "1", "--seed", "9", "--fresh") == 0
-    assert json.loads((out / "runs" / "run_000.json").read_text())["seed"] == 9
+    from supercav_casadi.studies.store import read_study
+
+    assert read_study(out).rows[0]["seed"] == 9
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["seed"] == 9 and len(man["hash"]) == 64
 

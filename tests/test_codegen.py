@@ -315,5 +315,4 @@ def test_cli_codegen_target(model, tmp_path, capsys):
     assert main(["codegen", "--out", str(host), "--cases", "2", "--json"]) == 0
     capsys.readouterr()
     assert "-mcpu" not in (host / "Makefile").read_text()
-    with pytest.raises(SystemExit):
-        main(["codegen", "--out", str(tmp_path / "x"), "--target", "avr"])
+    assert main(["codegen", "--out", str(tmp_path / "x"), "--target", "avr"]) == 2  # a usage error

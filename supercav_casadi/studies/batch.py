@@ -197,7 +197,7 @@ def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
             previous = None
         try:
             cluster = distributed.LocalCluster(n_workers=spec[1], threads_per_worker=1, processes=True,
-                                               dashboard_address=None, silence_logs=logging.ERROR)
+                                               dashboard_address=None, silence_logs=logging.CRITICAL)
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)

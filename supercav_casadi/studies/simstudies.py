@@ -348,13 +348,13 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     scenario = scenario.with_(seed=seed)  # the base seed is part of the study; run i uses seed + i
     man = _manifest("montecarlo", model, scenario, layout=STORE_LAYOUT)
     chunk = min(1000, scenario.n_steps)
-    # compile once here so that the workers only load the library
-    _say(progress, "montecarlo: building the closed loop")
-    cl = ClosedLoop(model, scenario)
-    fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=build_dir, progress=progress)
-    store = StudyStore.open(out, man, fresh=fresh)
+    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
     out = store.folder
     try:
+        # compile once here so that the workers only load the library
+        _say(progress, "montecarlo: building the closed loop")
+        cl = ClosedLoop(model, scenario)
+        fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=build_dir, progress=progress)
         done = store.done_ids()
         todo = [(i, (i, seed + i)) for i in range(runs) if i not in done]
         if len(done & set(range(runs))):
