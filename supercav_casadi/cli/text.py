@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text"]
+           "sweep_text", "montecarlo_text", "report_text"]
 
 
 def params_text(d: dict) -> str:
@@ -72,6 +72,18 @@ def bench_text(res: dict, repeats: int) -> str:
         if "montecarlo" in c:
             mc = c["montecarlo"]
             lines.append(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
+    b = res.get("batch")
+    if b:
+        lines.append(f"batch studies (machine: {b['machine']['cpus']} CPUs, load {b['machine']['load_average_1_5_15']}):")
+        p = b["profile"]
+        lines.append(f"  one run {p['simulate_s']:.3f} s (initial trim {p['initial_state_ms']:.1f} ms), worker build "
+                     f"{p['worker_build_s']:.2f} s, store row {p['row_append_ms']:.2f} ms, kept series "
+                     f"{p['series_append_s']:.2f} s")
+        if "montecarlo_50_s" in b:
+            lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_50_s']:.1f} s (median)")
+        if "dask_speedup_2_over_1" in b:
+            lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
+                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x")
     return "\n".join(lines)
 
 
@@ -113,3 +125,20 @@ def montecarlo_text(summ: dict, out) -> str:
             f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
             f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
             f"{summ['wall_time_s']:.1f} s")
+
+
+def report_text(d: dict) -> str:
+    """``supercav report``: the study, its store and its summary."""
+    summ = d["summary"]
+    head = (f"{d['folder']}: {d['study']} study (manifest {str(d['manifest_hash'])[:12]}), {d['rows']} rows, "
+            f"{d['series']} kept series")
+    if d["study"] == "montecarlo":
+        return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
+    if d["study"] == "sweep" and "rows" in summ:
+        return head + "\n" + sweep_text(summ["rows"], d["folder"]).split("\n", 1)[-1]
+    if d["study"] == "envelope" and "rows" in summ:
+        return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
+                                    f"  {r['status']}" for r in summ["rows"]])
+    from ..studies.store import flatten
+
+    return summary_text(flatten(summ), head)
