@@ -119,18 +119,23 @@ def test_cli_scheduler_without_dask_is_one_line_exit_2_before_any_work(tmp_path,
     assert not list(cache.rglob("*.so")) and not (tmp_path / "mc" / "rows.jsonl").exists()
 
 
+def _start_and_signal(cmd, stderr, marker, sig):
+    """Start ``cmd`` in its own process group, wait for ``marker`` on its stderr, send ``sig`` to the group."""
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(stderr, "w"), start_new_session=True)
+    t0 = time.monotonic()
+    while marker not in stderr.read_text():
+        assert p.poll() is None and time.monotonic() - t0 < 120, stderr.read_text()
+        time.sleep(0.05)
+    os.killpg(p.pid, sig)
+    return p
+
+
 def test_a_killed_study_resumes_without_losing_or_doubling_a_run(tmp_path, build_dir):
     """SIGKILL of the whole study (parent and workers) after some runs; the same command finishes it."""
     out = tmp_path / "mc"
     cmd = [sys.executable, "-m", "supercav_casadi", "montecarlo", "--runs", "10", "--workers", "2", "--duration",
            "3", "--no-figures", "--out", str(out), "--build-dir", str(build_dir)]
-    err = open(tmp_path / "stderr.txt", "w")
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
-    t0 = time.monotonic()
-    while "[3/10]" not in (tmp_path / "stderr.txt").read_text():
-        assert p.poll() is None and time.monotonic() - t0 < 120, (tmp_path / "stderr.txt").read_text()
-        time.sleep(0.05)
-    os.killpg(p.pid, signal.SIGKILL)
+    p = _start_and_signal(cmd, tmp_path / "stderr.txt", "[3/10]", signal.SIGKILL)
     p.wait(timeout=60)
     before = (out / "rows.jsonl").read_text()
     done = [json.loads(ln)["id"] for ln in before.splitlines(keepends=True) if ln.endswith("\n")]
@@ -175,13 +180,7 @@ def test_ctrl_c_on_a_local_dask_cluster_is_one_line_and_keeps_finished_runs(tmp_
     out = tmp_path / "mc"
     cmd = [sys.executable, "-m", "supercav_casadi", "montecarlo", "--runs", "30", "--duration", "3", "--no-figures",
            "--scheduler", "local:2", "--out", str(out), "--build-dir", str(build_dir)]
-    err = open(tmp_path / "stderr.txt", "w")
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
-    t0 = time.monotonic()
-    while "[2/30]" not in (tmp_path / "stderr.txt").read_text():
-        assert p.poll() is None and time.monotonic() - t0 < 120, (tmp_path / "stderr.txt").read_text()
-        time.sleep(0.05)
-    os.killpg(p.pid, signal.SIGINT)
+    p = _start_and_signal(cmd, tmp_path / "stderr.txt", "[2/30]", signal.SIGINT)
     assert p.wait(timeout=120) == 130
     text = (tmp_path / "stderr.txt").read_text()
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
