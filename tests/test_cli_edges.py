@@ -313,9 +313,12 @@ def test_ctrl_c_during_simulate(tmp_path):
 
 def test_ctrl_c_during_montecarlo_keeps_finished_runs_whole(tmp_path):
     out = tmp_path / "mc"
-    p, err = _start(["montecarlo", "--runs", "6", "--workers", "2", "--duration", "4", "--no-figures",
+    # 40 runs of the whole path (~0.25 s of CPU each): the study is still running when
+    # the interrupt arrives, however fast the machine (6 short runs could all finish
+    # between the first progress line and the signal)
+    p, err = _start(["montecarlo", "--runs", "40", "--workers", "2", "--no-figures",
                      "--out", str(out)], tmp_path)
-    _wait_for(tmp_path / "stderr.txt", "[1/6]", p)
+    _wait_for(tmp_path / "stderr.txt", "[1/40]", p)
     os.killpg(p.pid, signal.SIGINT)
     assert p.wait(timeout=120) == 130
     text = (tmp_path / "stderr.txt").read_text()
@@ -326,7 +329,7 @@ def test_ctrl_c_during_montecarlo_keeps_finished_runs_whole(tmp_path):
     from supercav_casadi.studies.store import read_study
 
     st = read_study(out)  # every row written is whole; every series a row names loads
-    assert 1 <= len(st.rows) < 6 and st.series_ids == ([0] if 0 in st.rows else [])
+    assert 1 <= len(st.rows) < 40 and st.series_ids == ([0] if 0 in st.rows else [])
     time.sleep(0.5)
     with pytest.raises(ProcessLookupError):  # no worker left behind
         os.killpg(p.pid, 0)
