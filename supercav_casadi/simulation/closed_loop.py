@@ -140,7 +140,8 @@ class ClosedLoop:
         of ``scenario``, disturbance amplitude 1)
     """
 
-    def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None):
+    def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None,
+                 mismatch: bool = False):
         """Build ``pre`` and ``post`` (the commanded yaw rate, the noise and the free
         parameters theta are run-time inputs: a compiled loop is reused across yaw
         rates, seeds and theta).
@@ -148,6 +149,11 @@ class ClosedLoop:
         ``free``: names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` (default:
         those of ``model``); when they differ from ``model.free`` the model is
         rebuilt from its (nominal) parameters with ``free``.
+
+        ``mismatch`` (a loop with free parameters): the controller and the
+        allocation read a second block ``theta_ctrl`` (the vehicle the
+        controller was designed for) while the plant reads ``theta`` (the
+        vehicle that flies); see :meth:`controller_theta` for its default.
         """
         if free is not None:
             free = (free,) if isinstance(free, str) else tuple(free)
@@ -155,6 +161,9 @@ class ClosedLoop:
                 model = VehicleModel.build(model.params, model.effects, free)
         self.model, self.scenario = model, scenario
         self.theta = model.theta
+        if mismatch and not self.theta.size:
+            raise ValueError("mismatch=True needs free parameters: ClosedLoop(model, scenario, free=(...), mismatch=True)")
+        self.mismatch = bool(mismatch)
         self.theta_nominal = nominal_theta(model.params, self.theta, {"noise_q": scenario.noise_q})
         self._trim = None
         p, sc = model.params, scenario
@@ -174,6 +183,9 @@ class ClosedLoop:
                       alloc=ALLOC_DIAG)
         if self.theta.size:
             blocks["theta"] = self.theta
+        if self.mismatch:
+            blocks["theta_ctrl"] = Layout("theta_ctrl", tuple(f"{n}_ctrl" for n in self.theta.names),
+                                          self.theta.units, tuple(f"controller's {d}" for d in self.theta.doc))
         self.layout = Composite("xc", **blocks)
         self.kept = self.layout.select("plant", "applied", "controller", "guidance", "alloc", name="xc_kept")
         self.aux = Composite("aux", controller=zl, guidance=gl, desired=DESIRED, estimate=ESTIMATE,
@@ -293,9 +305,12 @@ class ClosedLoop:
         level = self._theta_entry(B, "noise_q")  # noise free: the input is a standard-normal sample
         xm = self._measured(B["plant"], noise if level is None else level * noise)
         g, guidance_next = self.guidance.law(xm, B["guidance"], t)
-        tau_d, zdot, diag = self.ctrl.law(self._context(xm, B, t, g), B["controller"])
+        # model mismatch: the controller's model and the allocation see the design vehicle
+        # theta_ctrl; the noise level above and the plant (post) see the true theta
+        Bc = dict(B, theta=B["theta_ctrl"]) if self.mismatch else B
+        tau_d, zdot, diag = self.ctrl.law(self._context(xm, Bc, t, g), B["controller"])
         # the allocation's parameter vector (AllocationProblem.split; theta last when free)
-        P = ca.vertcat(xm, tau_d, B["applied"], self._roll_target(xm, t, self._params(B)), *self._theta_args(B))
+        P = ca.vertcat(xm, tau_d, B["applied"], self._roll_target(xm, t, self._params(Bc)), *self._theta_args(Bc))
         aux = self.aux.join(
             controller=B["controller"] + self.scenario.dt * zdot,  # explicit Euler at the control rate
             guidance=guidance_next, desired=tau_d,
@@ -336,6 +351,8 @@ class ClosedLoop:
         B, A = self.layout.split(xc), self.aux.split(aux)
         x_next = rk4(lambda x, c: self._plant_rate(x, delta, B, t, c), B["plant"], sc.dt, sc.substeps)
         carried = {"theta": B["theta"]} if self.theta.size else {}
+        if self.mismatch:
+            carried["theta_ctrl"] = B["theta_ctrl"]
         xc_next = self.layout.join(
             plant=x_next, applied=delta,
             controller=A["controller"], guidance=A["guidance"],
@@ -379,7 +396,26 @@ class ClosedLoop:
             return self.guidance.reference_path(scenario.yaw_rate, self.model.params.V)
         return self.path
 
-    def initial_state(self, x0=None, delta0=None, yaw_rate=None, theta=None) -> np.ndarray:
+    def controller_theta(self, theta, known: bool = False) -> np.ndarray:
+        """The controller's theta (``theta_ctrl``) of a run whose plant has ``theta``.
+
+        Default (model mismatch): the controller was designed for the nominal
+        vehicle of the parameter file, so the ``model`` entries (m0, sigma,
+        C_x0) are nominal; the deflection limits (``bounds``: known hardware)
+        and the scenario entries (the noise level and disturbance amplitude,
+        which only the plant and the sensor use) are the plant's. ``known``:
+        the controller knows the vehicle (theta_ctrl = theta).
+        """
+        th = self.theta_for(theta)
+        if known:
+            return th.copy()
+        out = th.copy()
+        for i, n in enumerate(self.theta.names):
+            if FREE_PARAMETERS[n].where == "model":
+                out[i] = self.theta_nominal[i]
+        return out
+
+    def initial_state(self, x0=None, delta0=None, yaw_rate=None, theta=None, theta_ctrl=None) -> np.ndarray:
         """Closed-loop state at t = 0: straight level flight at the origin unless
         ``x0`` is given; deflections of the straight-flight trim unless given;
         the delay buffer filled with the records of the steady motion of x0.
@@ -388,6 +424,11 @@ class ClosedLoop:
         :meth:`theta_for`; default nominal): the trim and the buffer's records
         are those of the vehicle at theta (the mass and the limits change the
         trim, sigma and C_x0 the cavity), and theta is stored in the state.
+
+        ``theta_ctrl`` (a loop built with ``mismatch=True``; vector or mapping
+        of plant-layout names): the controller's vehicle, default
+        :meth:`controller_theta` of theta (nominal vehicle, the plant's limits).
+        The plant starts in the straight-flight trim of the true vehicle.
         """
         p = self.model.params
         th = self.theta_for(theta)
@@ -397,6 +438,10 @@ class ClosedLoop:
             delta0 = self.trim.solve(0.0, theta=th if self.theta.size else None).delta
         delta0 = np.asarray(delta0, float)
         carried = {"theta": th} if self.theta.size else {}
+        if self.mismatch:
+            carried["theta_ctrl"] = self.controller_theta(th) if theta_ctrl is None else self.theta_for(theta_ctrl)
+        elif theta_ctrl is not None:
+            raise ValueError("theta_ctrl needs a loop built with mismatch=True")
         return self.layout.join(
             plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),

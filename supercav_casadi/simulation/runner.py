@@ -239,10 +239,37 @@ class FastRunner:
                          ["xc0", "U"], ["xc_end", "X", "log"])
         self.fn = fn
         self.compiled = False
+        self._buffer = None
         if compiled:
             self.fn, self.library = build_function(fn, build_dir, progress=progress,
                                                    label=f"the closed loop ({chunk} steps a call)")
             self.compiled = True
+
+    def _chunk(self, xc, U):
+        """One chunk call: ``(xc_end, X (chunk, kept), L (chunk, nlog))`` as numpy.
+
+        The compiled library is called through a CasADi function buffer (numpy
+        memory in and out, the same C code: bit-identical results) because
+        converting the outputs to DM and back costs about a quarter of the
+        compiled chunk itself; the VM path keeps the DM call (it raises on NaN).
+        """
+        if not self.compiled:
+            xc_end, X, L = self.fn(xc, ca.DM(U))
+            return np.array(xc_end).ravel(), X.full().T, L.full().T
+        if self._buffer is None:
+            buf, ev = self.fn.buffer()
+            io = [np.zeros(self.fn.nnz_in(0)), np.zeros(self.fn.nnz_in(1))]
+            out = [np.zeros(self.fn.nnz_out(k)) for k in range(3)]
+            for k, a in enumerate(io):
+                buf.set_arg(k, memoryview(a))
+            for k, a in enumerate(out):
+                buf.set_res(k, memoryview(a))
+            self._buffer = (buf, ev, io, out)
+        _, ev, io, out = self._buffer
+        io[0][:] = np.asarray(xc, float).ravel()
+        io[1][:] = np.asarray(U, float).T.ravel()  # column-major (2, chunk)
+        ev()
+        return out[0].copy(), out[1].reshape(self.chunk, -1).copy(), out[2].reshape(self.chunk, -1).copy()
 
     def _steps(self, xc, times, noise):
         """Step by step (after a chunk failed to evaluate): (X kept rows, LOG, reason or "", last full state)."""
@@ -279,7 +306,7 @@ class FastRunner:
             if m < self.chunk:  # pad with the last time; the padded steps are discarded
                 U[0, m:] = times[k0 + m - 1] if m else 0.0
             try:
-                xc_end, X, L = self.fn(xc, ca.DM(U))
+                xc_end, X, L = self._chunk(xc, U)
             except RuntimeError as exc:
                 _raise_if_interrupt(exc)
                 # the VM raises where compiled code would return NaN: redo the chunk step by step
@@ -290,8 +317,7 @@ class FastRunner:
                     stopped = f"stopped at t = {times[k0 + len(X)] + self.cl.scenario.dt:.4f} s: {stopped}"
                     break
                 continue
-            X = X.full().T[:m]
-            L = L.full().T[:m]
+            X, L = X[:m], L[:m]
             hp_last = float(self.cl.h_p_fn(xc_end, times[k0 + m - 1] + self.cl.scenario.dt)) if m == self.chunk else 0.0
             bad, why = _first_invalid(self.cl, X, L, hp_last)
             if bad is not None:
@@ -383,7 +409,7 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
 
 def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=None, build_dir=None,
              progress=None, closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None,
-             chunk: int = 1000, theta=None, free=None, build_progress=None) -> SimResult:
+             chunk: int = 1000, theta=None, free=None, build_progress=None, theta_ctrl=None) -> SimResult:
     """Simulate one scenario. See the module docstring for ``path``.
 
     ``theta``: the free parameters of the run (a vector in the loop's theta
@@ -391,6 +417,8 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     parameters: ``closed_loop`` (and ``runner``) built with ``free=(...)``, or
     ``free`` here to build one. theta's ``noise_q``, when free, overrides the
     scenario's noise level (the summary reports the level that was run).
+    ``theta_ctrl``: the controller's vehicle on a loop built with
+    ``mismatch=True`` (default :meth:`ClosedLoop.controller_theta`).
     """
     cl = closed_loop or ClosedLoop(model, scenario, free=free)
     if closed_loop is not None:
@@ -404,7 +432,8 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
     noise = _noise(scenario, n, standard=True) if cl.noise_scaled else _noise(scenario, n)
-    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None)
+    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None,
+                           theta_ctrl=theta_ctrl)
     t0 = time.perf_counter()
     if path == "ipopt":
         X, L, stopped = _run_ipopt(cl, xc0, times, noise, progress)
