@@ -1,0 +1,752 @@
+"""``supercav robustness``: a Monte Carlo over parameter uncertainty and seeds (issue 9, item 2).
+
+What a study is:
+
+* an uncertainty file (``models/uncertainty/*.toml``, :func:`load_uncertainty`):
+  one distribution per free parameter (:data:`~supercav_casadi.theta.FREE_PARAMETERS`)
+  with its bounds and where the range comes from, and the pass/fail criteria;
+* ``runs`` samples of it (:func:`sample`: a seeded Latin hypercube or plain
+  random), run ``i`` with the noise seed ``seed + i``;
+* one maneuver (the Section 4.3 path, a circle at a yaw rate, the disturbed circle);
+* model mismatch by default: the plant flies the sampled vehicle, the controller
+  and the allocation use the nominal (design) vehicle except for the deflection
+  limits (known hardware) (:meth:`ClosedLoop.controller_theta`); with
+  ``known=True`` the controller knows the vehicle.
+
+One compiled closed loop (free parameters = the file's, ``mismatch=True``)
+serves every run; a worker builds it once and runs many samples
+(:class:`RobustnessWorker`, :func:`robustness_run`).
+
+The study folder: ``manifest.json`` (configuration and hash: the uncertainty
+file by content, runs, seed, sampler, maneuver, criteria, mismatch),
+``runs.jsonl`` (one JSON row per finished run, appended and fsynced as each
+run finishes: a killed study loses only the runs in flight; a resume keeps
+every whole row, drops a torn last line and never doubles a run),
+``summary.json`` (:func:`report`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
+
+The statistics are written here without scipy: :func:`wilson_interval`,
+:func:`clopper_pearson_interval`, :func:`spearman`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..params import PHYSICAL_RANGES, data_file
+from ..theta import FREE_PARAMETERS
+
+__all__ = [
+    "Distribution", "Criteria", "Uncertainty", "load_uncertainty", "default_uncertainty_path",
+    "lhs_unit", "random_unit", "sample", "norm_cdf", "norm_ppf",
+    "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman",
+    "evaluate", "robustness_run", "RobustnessWorker", "robustness", "read_robustness", "report",
+    "robustness_scenario", "METRICS", "WORST_METRIC", "MANEUVERS",
+]
+
+Progress = Callable[[str], None] | None
+
+#: The unit each free parameter has in an uncertainty file, and its factor to SI.
+FILE_UNITS: dict[str, tuple[str, float]] = {
+    "m0": ("kg", 1.0), "sigma": ("1", 1.0), "C_x0": ("1", 1.0),
+    "delta_psi_max": ("deg", math.pi / 180), "delta_theta_max": ("deg", math.pi / 180),
+    "delta_r_max": ("deg", math.pi / 180), "delta_e_max": ("deg", math.pi / 180),
+    "delta_f_max": ("deg", math.pi / 180),
+    "dist_amplitude": ("1", 1.0), "noise_q": ("deg/s", math.pi / 180),
+}
+
+#: Physical range of each entry in the file's unit: the parameter file's
+#: (:data:`~supercav_casadi.params.PHYSICAL_RANGES`) for vehicle entries.
+RANGES: dict[str, tuple[float, float]] = {
+    "m0": PHYSICAL_RANGES["vehicle.m0"], "sigma": PHYSICAL_RANGES["cavity.sigma"],
+    "C_x0": PHYSICAL_RANGES["cavitator.C_x0"],
+    "delta_psi_max": PHYSICAL_RANGES["limits.delta_psi_max"],
+    "delta_theta_max": PHYSICAL_RANGES["limits.delta_theta_max"],
+    "delta_r_max": PHYSICAL_RANGES["limits.delta_r_max"], "delta_e_max": PHYSICAL_RANGES["limits.delta_e_max"],
+    "delta_f_max": PHYSICAL_RANGES["limits.delta_r_max"],
+    "dist_amplitude": (1e-6, 100.0),  # a factor on the scenario's disturbance
+    "noise_q": (0.0, 20.0),  # deg/s rms: a gyro worse than 20 deg/s is no gyro
+}
+
+_DIST_KEYS = {"uniform": ("low", "high"), "normal": ("mean", "std", "low", "high"),
+              "triangular": ("low", "mode", "high")}
+_CRITERIA_KEYS = ("max_cross_track_m", "max_planing_fraction", "max_allocation_failures", "require_valid")
+MANEUVERS = ("path", "circle", "disturbed-circle")
+
+#: The per-run metrics of a row (from the run's summary), and the one the drivers are ranked on.
+METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "max_abs_sway_m_s",
+           "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
+           "final_yaw_rate_deg_s")
+WORST_METRIC = "max_cross_track_m"
+
+
+# ====================================================================== the uncertainty file
+@dataclass(frozen=True)
+class Distribution:
+    """One uncertain parameter (values in the file's unit, :data:`FILE_UNITS`).
+
+    Attributes
+    ----------
+    name : str, a :data:`~supercav_casadi.theta.FREE_PARAMETERS` name
+    kind : "uniform", "normal" (truncated to [low, high]) or "triangular"
+    low, high : float, the bounds (every sample lies in [low, high])
+    mean, std : float, the normal's (before truncation); NaN otherwise
+    mode : float, the triangular's; NaN otherwise
+    unit : str, the file's unit
+    source : str, where the range comes from
+    """
+
+    name: str
+    kind: str
+    low: float
+    high: float
+    unit: str
+    source: str
+    mean: float = math.nan
+    std: float = math.nan
+    mode: float = math.nan
+
+    def ppf(self, u) -> np.ndarray:
+        """The inverse CDF at u in [0, 1) (file units)."""
+        u = np.asarray(u, float)
+        a, b = self.low, self.high
+        if self.kind == "uniform":
+            return a + u * (b - a)
+        if self.kind == "triangular":
+            c = self.mode
+            fc = (c - a) / (b - a)
+            left = a + np.sqrt(u * (b - a) * (c - a))
+            right = b - np.sqrt((1.0 - u) * (b - a) * (b - c))
+            return np.where(u < fc, left, right)
+        lo, hi = norm_cdf((a - self.mean) / self.std), norm_cdf((b - self.mean) / self.std)
+        x = self.mean + self.std * norm_ppf(lo + u * (hi - lo))
+        return np.clip(x, a, b)  # round-off at the tails
+
+    def to_si(self, v: float) -> float:
+        return float(v) * FILE_UNITS[self.name][1]
+
+
+@dataclass(frozen=True)
+class Criteria:
+    """Pass/fail of a run: every criterion must hold.
+
+    Attributes
+    ----------
+    max_cross_track_m : float, largest allowed distance to the reference path [m]
+    max_planing_fraction : float, largest allowed fraction of steps with the transom planing
+    max_allocation_failures : int, largest allowed number of failed allocation steps
+    require_valid : bool, the run must never leave the model's validity (never stopped)
+    """
+
+    max_cross_track_m: float = 3.0
+    max_planing_fraction: float = 0.0
+    max_allocation_failures: int = 0
+    require_valid: bool = True
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """An uncertainty file: its distributions (in file order) and criteria."""
+
+    name: str
+    description: str
+    parameters: tuple[Distribution, ...]
+    criteria: Criteria
+    source: str = ""
+    digest: str = field(default="", compare=False)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(d.name for d in self.parameters)
+
+    def theta(self, row) -> dict:
+        """``{name: SI value}`` of one sample (file units, in :attr:`names` order)."""
+        return {d.name: d.to_si(v) for d, v in zip(self.parameters, row)}
+
+
+def default_uncertainty_path() -> Path:
+    """``models/uncertainty/yang2023.toml``, shipped with the package."""
+    return data_file("uncertainty", "yang2023.toml")
+
+
+def _num(where: str, key: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{where}: {key} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _distribution(path, name: str, entry) -> Distribution:
+    where = f"{path}: [parameters.{name}]"
+    if name not in FREE_PARAMETERS:
+        raise ValueError(f"{path}: unknown parameter [parameters.{name}]; allowed: {sorted(FREE_PARAMETERS)}")
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where} must be a table")
+    kind = entry.get("distribution")
+    if kind not in _DIST_KEYS:
+        raise ValueError(f"{where}: distribution must be one of {sorted(_DIST_KEYS)}, got {kind!r}")
+    need = set(_DIST_KEYS[kind]) | {"distribution", "unit", "source"}
+    unknown, missing = set(entry) - need, need - set(entry)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)} for a {kind} distribution; "
+                         f"expected {sorted(need)}")
+    if missing:
+        raise ValueError(f"{where}: missing key(s) {sorted(missing)}")
+    unit = FILE_UNITS[name][0]
+    if entry["unit"] != unit:
+        raise ValueError(f"{where}: unit must be {unit!r}, got {entry['unit']!r}")
+    if not isinstance(entry["source"], str) or not entry["source"].strip():
+        raise ValueError(f"{where}: source must say where the range comes from")
+    vals = {k: _num(where, k, entry[k]) for k in _DIST_KEYS[kind]}
+    lo, hi = vals["low"], vals["high"]
+    if not lo < hi:
+        raise ValueError(f"{where}: low = {lo:g} must be below high = {hi:g}")
+    plo, phi = RANGES[name]
+    for k in ("low", "high"):
+        if not plo <= vals[k] <= phi:
+            raise ValueError(f"{where}: {k} = {vals[k]:g} {unit} is outside the physical range "
+                             f"[{plo:g}, {phi:g}] {unit}")
+    if kind == "triangular" and not lo <= vals["mode"] <= hi:
+        raise ValueError(f"{where}: mode = {vals['mode']:g} must lie in [low, high] = [{lo:g}, {hi:g}]")
+    if kind == "normal":
+        if not vals["std"] > 0:
+            raise ValueError(f"{where}: std = {vals['std']:g} must be > 0")
+        if not lo <= vals["mean"] <= hi:
+            raise ValueError(f"{where}: mean = {vals['mean']:g} must lie in [low, high] = [{lo:g}, {hi:g}]")
+    return Distribution(name, kind, lo, hi, unit, entry["source"], **{k: v for k, v in vals.items()
+                                                                      if k in ("mean", "std", "mode")})
+
+
+def _criteria(path, c) -> Criteria:
+    if not isinstance(c, dict):
+        raise ValueError(f"{path}: [criteria] must be a table")
+    unknown, missing = set(c) - set(_CRITERIA_KEYS), set(_CRITERIA_KEYS) - set(c)
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} in [criteria]; expected {list(_CRITERIA_KEYS)}")
+    if missing:
+        raise ValueError(f"{path}: missing key(s) {sorted(missing)} in [criteria]")
+    ct = _num(f"{path}: [criteria]", "max_cross_track_m", c["max_cross_track_m"])
+    pf = _num(f"{path}: [criteria]", "max_planing_fraction", c["max_planing_fraction"])
+    af = c["max_allocation_failures"]
+    if not ct > 0:
+        raise ValueError(f"{path}: [criteria] max_cross_track_m = {ct:g} must be > 0")
+    if not 0 <= pf <= 1:
+        raise ValueError(f"{path}: [criteria] max_planing_fraction = {pf:g} must lie in [0, 1]")
+    if isinstance(af, bool) or not isinstance(af, int) or af < 0:
+        raise ValueError(f"{path}: [criteria] max_allocation_failures must be an integer >= 0, got {af!r}")
+    if not isinstance(c["require_valid"], bool):
+        raise ValueError(f"{path}: [criteria] require_valid must be true or false")
+    return Criteria(ct, pf, af, c["require_valid"])
+
+
+def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty:
+    """Read an uncertainty file (default :func:`default_uncertainty_path`); the
+    corners are checked on ``params`` (default the nominal vehicle file).
+
+    Refused, the key named: an unknown top-level key, parameter or entry key; a
+    missing one; a wrong unit; a bound outside the parameter's physical range
+    (:data:`RANGES`); low >= high, a mode or mean outside the bounds, std <= 0;
+    two entries that set the same vehicle parameter (``delta_f_max`` with a
+    fin limit); a vehicle at a corner of the ranges where the model does not
+    hold (a sigma whose cavity is shorter than the body).
+    """
+    import hashlib
+
+    from ..model import model_validity
+    from ..params import load_params
+    from ..theta import params_with, theta_layout
+
+    path = Path(path) if path is not None else default_uncertainty_path()
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read the uncertainty file {path}: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(raw.decode())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a TOML file ({exc})") from None
+    top = {"name", "description", "criteria", "parameters"}
+    unknown, missing = set(data) - top, top - set(data)
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; expected {sorted(top)}")
+    if missing:
+        raise ValueError(f"{path}: missing key(s) {sorted(missing)}")
+    if not isinstance(data["parameters"], dict) or not data["parameters"]:
+        raise ValueError(f"{path}: [parameters] must hold at least one parameter")
+    dists = tuple(_distribution(path, n, e) for n, e in data["parameters"].items())
+    try:
+        theta_layout([d.name for d in dists])
+    except ValueError as exc:
+        raise ValueError(f"{path}: [parameters]: {exc}") from None
+    nominal = params if params is not None else load_params()
+    for d in dists:
+        if FREE_PARAMETERS[d.name].where == "scenario":
+            continue
+        for k, v in (("low", d.low), ("high", d.high)):
+            try:
+                model_validity(params_with(nominal, **{d.name: d.to_si(v)}))
+            except ValueError as exc:
+                raise ValueError(f"{path}: [parameters.{d.name}] {k} = {v:g} {d.unit}: the model does not "
+                                 f"hold there ({exc})") from None
+    return Uncertainty(str(data["name"]), str(data["description"]), dists, _criteria(path, data["criteria"]),
+                       source=str(path), digest=hashlib.sha256(raw).hexdigest())
+
+
+# ====================================================================== sampling
+def lhs_unit(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
+    """Latin hypercube in [0, 1)^d: in every dimension exactly one of the n samples
+    in each stratum [k/n, (k+1)/n), placed uniformly inside it, strata paired at random."""
+    u = np.empty((n, d))
+    for j in range(d):
+        u[:, j] = (rng.permutation(n) + rng.random(n)) / n
+    return u
+
+
+def random_unit(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
+    """Plain random samples in [0, 1)^d."""
+    return rng.random((n, d))
+
+
+def sample(unc: Uncertainty, n: int, seed: int = 0, sampler: str = "lhs") -> np.ndarray:
+    """``n`` samples (n, len(unc.names)) of the file's distributions, file units.
+    The same seed gives the same samples."""
+    if sampler not in ("lhs", "random"):
+        raise ValueError(f"sampler must be 'lhs' or 'random', got {sampler!r}")
+    rng = np.random.default_rng(seed)
+    d = len(unc.parameters)
+    u = lhs_unit(n, d, rng) if sampler == "lhs" else random_unit(n, d, rng)
+    return np.column_stack([dist.ppf(u[:, j]) for j, dist in enumerate(unc.parameters)]) if d else u
+
+
+def norm_cdf(x) -> np.ndarray:
+    """Standard normal CDF."""
+    x = np.asarray(x, float)
+    return 0.5 * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
+
+
+def norm_ppf(p) -> np.ndarray:
+    """Standard normal quantile: Acklam's rational approximation (relative error
+    1.2e-9) refined by two Newton steps on :func:`norm_cdf` (then to round-off)."""
+    p = np.asarray(p, float)
+    a = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02, 1.383577518672690e+02,
+         -3.066479806614716e+01, 2.506628277459239e+00)
+    b = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02, 6.680131188771972e+01,
+         -1.328068155288572e+01)
+    c = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00, -2.549732539343734e+00,
+         4.374664141464968e+00, 2.938163982698783e+00)
+    dd = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00)
+    pc = np.clip(p, 1e-300, 1 - 1e-16)
+    q = np.where(pc < 0.5, pc, 1.0 - pc)
+    tail = q < 0.02425
+    r = np.sqrt(-2.0 * np.log(np.where(tail, q, 0.5)))
+    xt = (((((c[0] * r + c[1]) * r + c[2]) * r + c[3]) * r + c[4]) * r + c[5]) / \
+        ((((dd[0] * r + dd[1]) * r + dd[2]) * r + dd[3]) * r + 1.0)
+    s = q - 0.5
+    t = s * s
+    xc = (((((a[0] * t + a[1]) * t + a[2]) * t + a[3]) * t + a[4]) * t + a[5]) * s / \
+        (((((b[0] * t + b[1]) * t + b[2]) * t + b[3]) * t + b[4]) * t + 1.0)
+    x = np.where(tail, xt, xc)  # x is the quantile of q (<= 0.5): negative
+    x = np.where(pc < 0.5, x, -x)
+    for _ in range(2):
+        x = x - (norm_cdf(x) - pc) * math.sqrt(2 * math.pi) * np.exp(0.5 * x * x)
+    return np.where(p <= 0, -np.inf, np.where(p >= 1, np.inf, x))
+
+
+# ====================================================================== statistics
+Z95 = 1.959963984540054  # the 97.5 % quantile of the standard normal
+
+
+def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (95 % for the default z)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _binom_cdf(k: int, n: int, p: float) -> float:
+    """P(X <= k) for X ~ Binomial(n, p), summed in logs."""
+    if k < 0:
+        return 0.0
+    if k >= n:
+        return 1.0
+    if p <= 0.0:
+        return 1.0
+    if p >= 1.0:
+        return 0.0
+    i = np.arange(k + 1)
+    logc = math.lgamma(n + 1) - np.array([math.lgamma(j + 1) + math.lgamma(n - j + 1) for j in i])
+    terms = logc + i * math.log(p) + (n - i) * math.log1p(-p)
+    mx = terms.max()
+    return float(min(1.0, math.exp(mx) * np.sum(np.exp(terms - mx))))
+
+
+def _bisect(f, lo=0.0, hi=1.0, iters=200) -> float:
+    """Root of a decreasing f on [lo, hi] (f(lo) > 0 > f(hi))."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if f(mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-15:
+            break
+    return 0.5 * (lo + hi)
+
+
+def clopper_pearson_interval(k: int, n: int, alpha: float = 0.05) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) interval: lower L with P(X >= k | L) = alpha/2, upper U
+    with P(X <= k | U) = alpha/2 (L = 0 for k = 0, U = 1 for k = n)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    lo = 0.0 if k == 0 else _bisect(lambda p: alpha / 2 - (1.0 - _binom_cdf(k - 1, n, p)))
+    hi = 1.0 if k == n else _bisect(lambda p: _binom_cdf(k, n, p) - alpha / 2)
+    return (lo, hi)
+
+
+def rankdata(x) -> np.ndarray:
+    """Ranks 1..n, ties given their average rank (NaN ranks as +inf: the worst)."""
+    x = np.nan_to_num(np.asarray(x, float), nan=np.inf)
+    order = np.argsort(x, kind="mergesort")
+    xs = x[order]
+    ranks = np.empty(len(x))
+    i = 0
+    while i < len(x):
+        j = i
+        while j + 1 < len(x) and xs[j + 1] == xs[i]:
+            j += 1
+        ranks[order[i:j + 1]] = 0.5 * (i + j) + 1.0
+        i = j + 1
+    return ranks
+
+
+def spearman(x, y) -> float:
+    """Spearman rank correlation: the Pearson correlation of the ranks (ties averaged).
+    NaN when either has no spread."""
+    rx, ry = rankdata(x), rankdata(y)
+    if len(rx) < 2:
+        return float("nan")
+    dx, dy = rx - rx.mean(), ry - ry.mean()
+    den = math.sqrt(float(np.sum(dx * dx) * np.sum(dy * dy)))
+    return float(np.sum(dx * dy) / den) if den > 0 else float("nan")
+
+
+# ====================================================================== one run
+def evaluate(summary: dict, criteria: Criteria) -> tuple[bool, list[str]]:
+    """Pass/fail of a run's summary and the reasons it failed (empty when it passed)."""
+    why = []
+    if criteria.require_valid and summary.get("stopped"):
+        why.append("validity: " + str(summary["stopped"]))
+    ct = summary.get("max_cross_track_m", math.nan)
+    if not ct <= criteria.max_cross_track_m:
+        why.append(f"cross-track {ct:.3f} m > {criteria.max_cross_track_m:g} m")
+    pf = summary.get("planing_time_fraction", math.nan)
+    if not pf <= criteria.max_planing_fraction:
+        why.append(f"planing in {100 * pf:.2f} % of the steps > {100 * criteria.max_planing_fraction:g} %")
+    af = summary.get("allocation_failures", 0)
+    if af > criteria.max_allocation_failures:
+        why.append(f"{af} allocation failures > {criteria.max_allocation_failures}")
+    return (not why, why)
+
+
+def robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
+                   seed: int, values, known: bool = False) -> dict:
+    """One run of a robustness study: the row it writes.
+
+    ``values``: the sample (file units, ``unc.names`` order); ``seed``: the noise
+    seed; ``closed_loop`` and ``runner``: the study's loop (free = ``unc.names``,
+    ``mismatch=True``) and its compiled runner, made once per worker. Pure: the
+    row depends on its inputs only (but ``wall_time_s``).
+    """
+    from ..simulation.runner import simulate
+
+    cl = closed_loop
+    values = [float(v) for v in values]
+    sc = scenario.with_(seed=int(seed))
+    row = {"run": int(i), "seed": int(seed), "params": dict(zip(unc.names, values))}
+    t0 = time.perf_counter()
+    try:
+        th = cl.theta_for(unc.theta(values), sc)
+        res = simulate(model, sc, theta=th, theta_ctrl=cl.controller_theta(th, known=known),
+                       closed_loop=cl, runner=runner)
+    except (ValueError, RuntimeError) as exc:  # one bad sample never ends the study
+        row.update({m: None for m in METRICS})  # JSON null: no number
+        row.update(stopped="", error=str(exc).splitlines()[0][:300], passed=False,
+                   reasons=[f"error: {str(exc).splitlines()[0][:200]}"], wall_time_s=time.perf_counter() - t0)
+        return row
+    s = res.summary
+    row.update({m: (float(s[m]) if s.get(m) is not None else math.nan) for m in METRICS})
+    row["allocation_failures"] = int(s["allocation_failures"])
+    row["sim_time_s"] = float(s["sim_time_s"])
+    row["stopped"] = s["stopped"]
+    row["error"] = ""
+    ok, why = evaluate(s, criteria)
+    row.update(passed=ok, reasons=why, wall_time_s=time.perf_counter() - t0)
+    return row
+
+
+class RobustnessWorker:
+    """One worker of a study: the closed loop and compiled runner made once, many runs."""
+
+    current: "RobustnessWorker | None" = None
+
+    def __init__(self, model, scenario, unc: Uncertainty, criteria: Criteria, known: bool, build_dir=None,
+                 chunk: int = 1000, progress=None):
+        from ..simulation.closed_loop import ClosedLoop
+        from ..simulation.runner import FastRunner
+
+        self.model, self.scenario, self.unc, self.criteria, self.known = model, scenario, unc, criteria, known
+        self.cl = ClosedLoop(model, scenario, free=unc.names, mismatch=True)
+        self.runner = FastRunner(self.cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir,
+                                 progress=progress)
+
+    def one(self, i, seed, values) -> dict:
+        return robustness_run(self.model, self.scenario, self.cl, self.runner, self.unc, self.criteria, i, seed,
+                              values, self.known)
+
+    @classmethod
+    def init(cls, parent, *args):
+        import signal
+
+        from .simstudies import _die_with_parent
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+        _die_with_parent(parent)
+        cls.current = cls(*args)
+
+    @classmethod
+    def run(cls, args):
+        return cls.current.one(*args)
+
+
+# ====================================================================== the study
+ROWS = "runs.jsonl"
+
+
+def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
+                        duration: float | None = None):
+    """The scenario of a maneuver: ``path`` (Section 4.3: LOS, D_q1, 0.25 deg/s noise),
+    ``circle`` (a steady turn, default 30 deg/s, no disturbance) or ``disturbed-circle``
+    (Section 4.2's disturbance, default yaw rate :func:`~.simstudies.default_disturbed_yaw_rate`)."""
+    from . import presets
+
+    if maneuver == "path":
+        if yaw_rate_deg is not None:
+            raise ValueError("--yaw-rate applies to the circle maneuvers, not to 'path'")
+        return presets.montecarlo_scenario(base, model.params.V, duration=duration)
+    if maneuver == "circle":
+        return base.with_(yaw_rate=math.radians(30.0 if yaw_rate_deg is None else yaw_rate_deg),
+                          duration=duration or presets.CIRCLE_DURATION_S)
+    if maneuver == "disturbed-circle":
+        from .simstudies import default_disturbed_yaw_rate
+
+        w = default_disturbed_yaw_rate(model) if yaw_rate_deg is None else math.radians(yaw_rate_deg)
+        return presets.disturbed_scenario(base, w, duration)
+    raise ValueError(f"maneuver must be one of {MANEUVERS}, got {maneuver!r}")
+
+
+def _fsync_append(path: Path, lines: list[str]) -> None:
+    with open(path, "a", encoding="utf-8") as f:
+        f.write("".join(lines))
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _read_rows(path: Path) -> tuple[list[dict], int]:
+    """The whole rows of ``runs.jsonl`` and the number of lines dropped (torn or damaged)."""
+    rows, bad = [], 0
+    if not path.exists():
+        return rows, 0
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            bad += 1
+            continue
+        if isinstance(r, dict) and isinstance(r.get("run"), int):
+            rows.append(r)
+        else:
+            bad += 1
+    return rows, bad
+
+
+def _row_line(row: dict) -> str:
+    return json.dumps(row, sort_keys=True) + "\n"
+
+
+def read_robustness(out) -> dict:
+    """A study folder read back: ``{"manifest", "rows" (by run), "summary"}`` exactly as written."""
+    from . import runfolder as rf
+
+    out = Path(out)
+    rows, _ = _read_rows(out / ROWS)
+    return {"manifest": rf.read_json(out / rf.MANIFEST), "rows": sorted(rows, key=lambda r: r["run"]),
+            "summary": rf.read_json(out / "summary.json")}
+
+
+def _say(progress: Progress, msg: str) -> None:
+    if progress:
+        progress(msg)
+
+
+def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int = 100, seed: int = 0,
+               sampler: str = "lhs", known: bool = False, criteria: Criteria | None = None,
+               workers: int | None = None, figures: bool = True, build_dir=None, progress: Progress = None,
+               fresh: bool = False, maneuver: str = "path") -> dict:
+    """Run a robustness study into ``out`` and return its :func:`report` (also ``summary.json``).
+
+    ``scenario``: the maneuver's (:func:`robustness_scenario`); ``criteria``
+    default the file's. Resumable: rows already in ``runs.jsonl`` with the same
+    run index, seed and sample are kept; a folder made with other settings is
+    refused (the manifest names what differs) unless ``fresh``.
+    """
+    import multiprocessing as mp
+
+    from ..simulation.scenario import check_duration
+    from . import runfolder as rf
+    from .simstudies import StudyInterrupted, study_config
+
+    unc = unc or load_uncertainty()
+    criteria = criteria or unc.criteria
+    check_duration(scenario, model.params)
+    samples = sample(unc, runs, seed, sampler)
+    cfg = study_config(model, scenario.with_(seed=seed), maneuver=maneuver, runs=runs, sampler=sampler,
+                       controller_knows_vehicle=bool(known), criteria=rf.jsonable(criteria),
+                       uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names)})
+    man = rf.manifest("robustness", cfg)
+    man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
+                    "path": str(scenario.path_file) if scenario.path_file else None}
+    out = rf.prepare_study_folder(out, man, fresh=fresh)
+    rows_path = out / ROWS
+    old, bad = _read_rows(rows_path)
+    rows: dict[int, dict] = {}
+    for r in old:
+        i = r["run"]
+        if 0 <= i < runs and i not in rows and r.get("seed") == seed + i and \
+                [r.get("params", {}).get(n) for n in unc.names] == [float(v) for v in samples[i]]:
+            rows[i] = r
+    if bad or len(rows) != len(old):  # a torn last line or a double: rewrite the whole rows only
+        rf.atomic_write_text(rows_path, "".join(_row_line(rows[i]) for i in sorted(rows)))
+    if rows:
+        _say(progress, f"robustness: resuming, {len(rows)} of {runs} runs already done")
+    todo = [(i, seed + i, [float(v) for v in samples[i]]) for i in range(runs) if i not in rows]
+    workers = max(1, workers or (os.cpu_count() or 1))
+    t0 = time.perf_counter()
+    if todo:
+        _say(progress, "robustness: building the closed loop")
+        args = (model, scenario, unc, criteria, known, build_dir)
+        parent = RobustnessWorker(*args, progress=progress)  # compiles once; the workers load the library
+        n_workers = min(workers, len(todo))
+        _say(progress, f"robustness: {len(todo)} runs on {n_workers} worker(s)")
+
+        def take(row):
+            rows[row["run"]] = row
+            _fsync_append(rows_path, [_row_line(row)])
+            n = len(rows)
+            if n == runs or n % max(1, runs // 50) == 0 or runs <= 50:
+                npass = sum(r["passed"] for r in rows.values())
+                _say(progress, f"[{n}/{runs}] run {row['run']}: {'pass' if row['passed'] else 'FAIL'}; "
+                      f"{npass} passed so far ({time.perf_counter() - t0:.1f} s)")
+
+        pool = None
+        try:
+            if n_workers == 1:
+                for job in todo:
+                    take(parent.one(*job))
+            else:
+                ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
+                pool = ctx.Pool(n_workers, initializer=RobustnessWorker.init, initargs=(os.getpid(), *args))
+                for row in pool.imap_unordered(RobustnessWorker.run, todo, chunksize=1):
+                    take(row)
+                pool.close()
+        except KeyboardInterrupt:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+            raise StudyInterrupted(f"robustness interrupted; {len(rows)} finished runs kept in {rows_path}; "
+                                   "run the same command again to resume") from None
+        finally:
+            if pool is not None:
+                pool.join()
+    wall = time.perf_counter() - t0
+    ordered = [rows[i] for i in sorted(rows)]
+    summ = report(ordered, unc, criteria)
+    summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
+                maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
+                workers=workers, wall_time_s=wall)
+    rf.write_json(out / "summary.json", summ)
+    if figures and ordered:
+        from ..plotting.robustness import plot_robustness
+
+        _say(progress, f"robustness: figures into {out}")
+        rf.figures_into(out, lambda d: plot_robustness(ordered, summ, d))
+    return summ
+
+
+def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
+    """Success probability with 95 % intervals, the metrics' distributions and the drivers of failure.
+
+    Drivers: for each parameter the Spearman rank correlation with the worst
+    metric (:data:`WORST_METRIC`; a run stopped early or in error ranks worst)
+    and with the failure indicator (1 = failed); ordered by the failure
+    correlation when some run failed (else by the worst metric's).
+    """
+    n = len(rows)
+    k = sum(bool(r["passed"]) for r in rows)
+    reasons: dict[str, int] = {}
+    for r in rows:
+        for why in r["reasons"]:
+            key = why.split(":")[0] if ":" in why else why.split(" ")[0]
+            key = {"cross-track": "cross-track", "planing": "planing"}.get(key, key)
+            if "allocation failures" in why:
+                key = "allocation"
+            reasons[key] = reasons.get(key, 0) + 1
+    metrics = {}
+    for m in METRICS:
+        v = np.array([r.get(m, math.nan) for r in rows], float)
+        v = v[np.isfinite(v)]
+        metrics[m] = ({"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()),
+                       "p05": float(np.percentile(v, 5)), "median": float(np.median(v)),
+                       "p95": float(np.percentile(v, 95)), "max": float(v.max())} if len(v) else {})
+    worst = np.array([math.inf if (r.get("stopped") or r.get("error")) else r.get(WORST_METRIC, math.nan)
+                      for r in rows], float)
+    failed = np.array([0.0 if r["passed"] else 1.0 for r in rows])
+    drivers = []
+    for name in unc.names:
+        x = np.array([r["params"][name] for r in rows], float)
+        rw = spearman(x, worst) if n > 1 else math.nan
+        rf_ = spearman(x, failed) if n > 1 and 0 < k < n else math.nan
+        # None (JSON null) where a correlation is undefined: no spread, or no failure at all
+        drivers.append({"parameter": name, "spearman_worst": rw if math.isfinite(rw) else None,
+                        "spearman_failure": rf_ if math.isfinite(rf_) else None})
+    key = "spearman_failure" if 0 < k < n else "spearman_worst"
+    drivers.sort(key=lambda d: -abs(d[key]) if d[key] is not None else 0.0)
+    return {
+        "runs": n, "passed": k, "failed": n - k,
+        "success_probability": k / n if n else None,
+        "ci95_wilson": list(wilson_interval(k, n)),
+        "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
+        "failure_reasons": reasons,
+        "criteria": {"max_cross_track_m": criteria.max_cross_track_m,
+                     "max_planing_fraction": criteria.max_planing_fraction,
+                     "max_allocation_failures": criteria.max_allocation_failures,
+                     "require_valid": criteria.require_valid},
+        "worst_metric": WORST_METRIC,
+        "metrics": metrics,
+        "drivers": drivers,
+        "drivers_ranked_by": key,
+        "parameters": {d.name: {"distribution": d.kind, "low": d.low, "high": d.high, "unit": d.unit,
+                                "source": d.source} for d in unc.parameters},
+    }

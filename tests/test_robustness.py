@@ -1,0 +1,342 @@
+"""Robustness studies (issue 9, item 2): model mismatch, the uncertainty file, the sampler,
+the statistics, and a small study that is reproducible, resumable and reads back exactly.
+
+Hand values:
+
+* Wilson 95 % interval of 8/10: (0.4902, 0.9433); of 0/10: (0, z^2/(n + z^2)) = (0, 0.2775).
+* Clopper-Pearson 95 % of 8/10: (0.4439, 0.9748); of 0/10 the upper bound solves
+  (1 - U)^10 = 0.025, U = 1 - 0.025^(1/10) = 0.30850; of 10/10 the lower is 0.025^(1/10).
+* Spearman of x = 1..5, y = (2, 1, 4, 3, 5): d = (-1, 1, -1, 1, 0), 1 - 6*4/(5*24) = 0.8;
+  with ties, x = 1..4, y = (1, 2, 2, 3): ranks (1, 2.5, 2.5, 4), rho = 4.5/sqrt(5*4.5) = 3/sqrt(10).
+* Model mismatch, plant 10 % heavier on the 20 deg/s circle: the controller's sway law
+  (eq. 31/52) computes F_h = -m_c (u q) - ... - m_c D_w-hat with its nominal mass m_c while the
+  plant needs -m_t (u q): in the steady turn the estimate must absorb
+  D_w-hat = (m_t - m_c) u q / m_c (2.65 m/s^2 at u q = 26.2 m/s^2), and the force the plant
+  receives is the one the controller that knows the vehicle commands.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from supercav_casadi.layout import STATE
+from supercav_casadi.simulation.closed_loop import ClosedLoop
+from supercav_casadi.simulation.runner import FastRunner, simulate
+from supercav_casadi.simulation.scenario import load_scenario
+from supercav_casadi.studies import robustness as rb
+
+DEG = math.pi / 180.0
+STUDY = ("m0", "sigma", "C_x0", "delta_r_max", "dist_amplitude", "noise_q")
+needs_cc = pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
+                              reason="the compiled fast path needs a C compiler (gcc or cc) on PATH")
+SHIPPED = rb.default_uncertainty_path().read_text()
+
+
+def _write(tmp_path, text, name="u.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+# =================================================================== model mismatch
+@pytest.fixture(scope="module")
+def mm(model, build_dir):
+    """The 20 deg/s circle, 3 s, on a mismatch loop and on the plain parametric loop."""
+    sc = load_scenario(duration=3.0, yaw_rate=20 * DEG)
+    cl = ClosedLoop(model, sc, free=STUDY, mismatch=True)
+    plain = ClosedLoop(model, sc, free=STUDY)
+    return {"sc": sc, "cl": cl, "fr": FastRunner(cl, build_dir=build_dir), "plain": plain,
+            "fp": FastRunner(plain, build_dir=build_dir)}
+
+
+@needs_cc
+def test_mismatch_at_nominal_is_the_nominal_run_bit_for_bit(model, mm):
+    a = simulate(model, mm["sc"], closed_loop=mm["cl"], runner=mm["fr"])
+    b = simulate(model, mm["sc"], closed_loop=mm["plain"], runner=mm["fp"])
+    for k in ("x", "delta", "adaptive", "log"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+@needs_cc
+def test_controller_knowing_the_vehicle_is_the_plain_loop_bit_for_bit(model, mm):
+    cl = mm["cl"]
+    th = cl.theta_for({"m0": 25.0, "sigma": 0.031, "delta_r_max": 22 * DEG})
+    a = simulate(model, mm["sc"], theta=th, theta_ctrl=th, closed_loop=cl, runner=mm["fr"])
+    b = simulate(model, mm["sc"], theta=th, closed_loop=mm["plain"], runner=mm["fp"])
+    for k in ("x", "delta", "adaptive", "log"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    # the default theta_ctrl is the nominal vehicle: a different run
+    c = simulate(model, mm["sc"], theta=th, closed_loop=cl, runner=mm["fr"])
+    assert not np.array_equal(a.x, c.x)
+
+
+def test_controller_theta_nominal_vehicle_known_limits_plant_noise(model, mm):
+    cl = mm["cl"]
+    th = cl.theta_for({"m0": 25.0, "sigma": 0.031, "C_x0": 0.8, "delta_r_max": 22 * DEG,
+                       "dist_amplitude": 1.3, "noise_q": 0.4 * DEG})
+    tc = dict(zip(cl.theta.names, cl.controller_theta(th)))
+    p = model.params
+    assert (tc["m0"], tc["sigma"], tc["C_x0"]) == (p.m0, p.sigma, p.C_x0)
+    assert (tc["delta_r_max"], tc["dist_amplitude"], tc["noise_q"]) == (22 * DEG, 1.3, 0.4 * DEG)
+    np.testing.assert_array_equal(cl.controller_theta(th, known=True), th)
+    xc = cl.layout.split(cl.initial_state(theta=th))
+    np.testing.assert_array_equal(xc["theta"], th)
+    np.testing.assert_array_equal(xc["theta_ctrl"], cl.controller_theta(th))
+
+
+def test_mismatch_needs_free_parameters_and_theta_ctrl_a_mismatch_loop(model, mm):
+    with pytest.raises(ValueError, match="mismatch=True needs free parameters"):
+        ClosedLoop(model, mm["sc"], mismatch=True)
+    with pytest.raises(ValueError, match="theta_ctrl needs a loop built with mismatch=True"):
+        mm["plain"].initial_state(theta_ctrl=mm["plain"].theta_for())
+
+
+@needs_cc
+def test_heavier_plant_the_D_w_estimate_absorbs_the_mass_difference(model, mm):
+    cl = mm["cl"]
+    m_t0 = 1.1 * model.params.m0
+    th = cl.theta_for({"m0": m_t0})
+    runs = {known: simulate(model, mm["sc"], theta=th, theta_ctrl=cl.controller_theta(th, known=known),
+                            closed_loop=cl, runner=mm["fr"]) for known in (False, True)}
+    mis, kn = runs[False], runs[True]
+    assert mis.summary["allocation_failures"] == kn.summary["allocation_failures"] == 0
+    end = -1
+    t_end = mis.t[-2]  # the log row's time
+    m_t = mis.series("mass")[end]  # the plant's mass at that time (log)
+    m_c = model.params.m0 + model.params.mdot * t_end  # the controller's
+    assert m_t == pytest.approx(m_t0 + model.params.mdot * t_end, rel=1e-12)
+    uq = mis.x[-2, STATE.index("u")] * mis.x[-2, STATE.index("q")]
+    want = (m_t - m_c) * uq / m_c
+    assert want == pytest.approx(2.65, abs=0.02)
+    assert mis.series("D_w_hat")[end] == pytest.approx(want, rel=0.01)
+    assert abs(kn.series("D_w_hat")[end]) < 1e-3  # nothing to absorb
+    # the sway error is removed either way, and the plant receives the same force
+    assert abs(mis.series("e_w")[end]) < 2e-3 and abs(kn.series("e_w")[end]) < 2e-3
+    assert mis.series("F_h")[end] == pytest.approx(kn.series("F_h")[end], rel=1e-3)
+    # the controller that does not know the mass starts from the wrong feed-forward: a transient
+    assert np.max(np.abs(mis.series("e_w"))) > 2 * np.max(np.abs(kn.series("e_w")))
+
+
+# =================================================================== the uncertainty file
+def test_shipped_file_loads_with_every_source_stated():
+    u = rb.load_uncertainty()
+    assert u.names == STUDY
+    assert all(d.source for d in u.parameters)
+    assert u.criteria == rb.Criteria(3.0, 0.0, 0, True)
+    assert u.theta([23.0, 0.03, 0.82, 25.0, 1.0, 0.25]) == pytest.approx(
+        {"m0": 23.0, "sigma": 0.03, "C_x0": 0.82, "delta_r_max": 25 * DEG, "dist_amplitude": 1.0,
+         "noise_q": 0.25 * DEG})
+
+
+@pytest.mark.parametrize("old, new, match", [
+    ('name = "yang2023"', 'name = "yang2023"\nfoo = 1', r"unknown key\(s\) \['foo'\]"),
+    ('description = ', 'descr = ', r"unknown key\(s\) \['descr'\]"),
+    ("[parameters.C_x0]", "[parameters.C_y0]", r"unknown parameter \[parameters.C_y0\]"),
+    ('unit = "kg"', 'unit = "kg"\nmode = 23.0', r"\[parameters.m0\]: unknown key\(s\) \['mode'\]"),
+    ('unit = "kg"\n', "", r"\[parameters.m0\]: missing key\(s\) \['unit'\]"),
+    ('source = "Table 1 gives 23.1545', 'sauce = "Table 1 gives 23.1545', r"\[parameters.m0\]: unknown key"),
+    ('unit = "deg"', 'unit = "rad"', r"\[parameters.delta_r_max\]: unit must be 'deg'"),
+    ("low = 22.0", "low = 0.001", r"\[parameters.m0\]: low = 0.001 kg is outside the physical range"),
+    ("low = 20.0", "low = -5.0", r"\[parameters.delta_r_max\]: low = -5 deg is outside the physical range"),
+    ("high = 0.032", "high = 0.06", r"\[parameters.sigma\] high = 0.06 1: the model does not hold"),
+    ("std = 0.001", "std = 0.0", r"\[parameters.sigma\]: std = 0 must be > 0"),
+    ("mode = 0.82", "mode = 0.9", r"\[parameters.C_x0\]: mode = 0.9 must lie in"),
+    ("low = 22.0", "low = 24.5", r"\[parameters.m0\]: low = 24.5 must be below high"),
+    ('distribution = "uniform"\nlow = 22.0', 'distribution = "lognormal"\nlow = 22.0',
+     r"\[parameters.m0\]: distribution must be one of"),
+    ("max_planing_fraction = 0.0 ", "", r"missing key\(s\) \['max_planing_fraction'\] in \[criteria\]"),
+    ("require_valid = true", "require_valid = true\nmin_speed = 1", r"unknown key\(s\) \['min_speed'\] in \[criteria\]"),
+    ("max_allocation_failures = 0", "max_allocation_failures = 0.5", "max_allocation_failures must be an integer"),
+    ("[parameters.dist_amplitude]", '[parameters.delta_f_max]\ndistribution = "uniform"\nlow = 20.0\nhigh = 30.0\n'
+     'unit = "deg"\nsource = "x"\n\n[parameters.dist_amplitude]', "both set delta_r_max"),
+])
+def test_uncertainty_file_refusals_name_the_key(tmp_path, old, new, match):
+    assert old in SHIPPED
+    with pytest.raises(ValueError, match=match):
+        rb.load_uncertainty(_write(tmp_path, SHIPPED.replace(old, new, 1)))
+
+
+# =================================================================== sampling
+def _stratified(u):
+    n = len(u)
+    return all(sorted(np.floor(u[:, j] * n).astype(int)) == list(range(n)) for j in range(u.shape[1]))
+
+
+def test_lhs_one_sample_per_stratum_in_every_dimension():
+    u = rb.lhs_unit(40, 5, np.random.default_rng(7))
+    assert u.min() >= 0 and u.max() < 1 and _stratified(u)
+    # plain random samples are not stratified (20!/20^20 = 2e-8 chance that they are)
+    assert not _stratified(rb.random_unit(20, 3, np.random.default_rng(7)))
+
+
+def test_samples_seeded_and_stratified_through_the_distributions():
+    u = rb.load_uncertainty()
+    a, b, c = rb.sample(u, 30, seed=4), rb.sample(u, 30, seed=4), rb.sample(u, 30, seed=5)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert not np.array_equal(rb.sample(u, 30, 4, "random"), a)
+    for j, d in enumerate(u.parameters):
+        assert np.all((a[:, j] >= d.low) & (a[:, j] <= d.high)), d.name
+        if d.kind == "uniform":  # the strata of the uniform ones, in parameter units
+            k = np.floor((a[:, j] - d.low) / (d.high - d.low) * 30).astype(int)
+            assert sorted(k) == list(range(30)), d.name
+    with pytest.raises(ValueError, match="sampler must be"):
+        rb.sample(u, 3, sampler="sobol")
+
+
+def test_inverse_cdfs_hand_values():
+    assert rb.norm_ppf(0.975) == pytest.approx(1.959963984540054, abs=1e-13)
+    assert rb.norm_ppf(0.001) == pytest.approx(-3.090232306167813, abs=1e-12)
+    assert rb.norm_ppf(0.5) == pytest.approx(0.0, abs=1e-15)
+    tri = rb.Distribution("C_x0", "triangular", 0.0, 3.0, "1", "x", mode=1.0)  # F = x^2/3 below the mode
+    assert tri.ppf(1 / 3) == pytest.approx(1.0) and tri.ppf(0.25) == pytest.approx(math.sqrt(0.75))
+    assert tri.ppf(1 - 1 / 6) == pytest.approx(2.0)  # 1 - (3 - x)^2/6 above it
+    nrm = rb.Distribution("sigma", "normal", 0.028, 0.032, "1", "x", mean=0.030, std=0.001)
+    assert nrm.ppf(0.5) == pytest.approx(0.030, abs=1e-15)
+    # truncation at +-2 std: the 75 % point of the truncated normal
+    lo, hi = rb.norm_cdf(-2.0), rb.norm_cdf(2.0)
+    assert nrm.ppf(0.75) == pytest.approx(0.030 + 0.001 * rb.norm_ppf(lo + 0.75 * (hi - lo)), abs=1e-15)
+    # by hand: Phi(-2) = 0.02275, u' = 0.02275 + 0.75 * 0.9545 = 0.7386, Phi^-1(u') = 0.6391 std,
+    # inside the untruncated 0.6745 std (truncation pulls the quartiles in)
+    assert (nrm.ppf(0.75) - 0.030) / 0.001 == pytest.approx(0.6391, abs=2e-4)
+
+
+# =================================================================== statistics
+def test_wilson_and_clopper_pearson_hand_values():
+    assert rb.wilson_interval(8, 10) == pytest.approx((0.4902, 0.9433), abs=1e-4)
+    assert rb.wilson_interval(0, 10) == pytest.approx((0.0, 3.8414588 / 13.8414588), abs=1e-6)
+    assert rb.clopper_pearson_interval(8, 10) == pytest.approx((0.4439, 0.9748), abs=1e-4)
+    assert rb.clopper_pearson_interval(0, 10) == pytest.approx((0.0, 1 - 0.025 ** 0.1), abs=1e-12)
+    assert rb.clopper_pearson_interval(10, 10) == pytest.approx((0.025 ** 0.1, 1.0), abs=1e-12)
+    lo, hi = rb.clopper_pearson_interval(950, 1000)
+    wl, wh = rb.wilson_interval(950, 1000)
+    assert lo < wl < 0.95 < wh < hi  # the exact interval is the wider
+
+
+def test_spearman_hand_values():
+    assert rb.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(0.8, abs=1e-15)
+    assert rb.spearman([1, 2, 3, 4], [1, 2, 2, 3]) == pytest.approx(3 / math.sqrt(10), abs=1e-15)
+    np.testing.assert_array_equal(rb.rankdata([10, 30, 20, 20]), [1, 4, 2.5, 2.5])
+    assert rb.spearman([1, 2, 3], [3, 2, 1]) == -1.0
+    assert rb.spearman([1, 2, 3], [np.nan, 1, 2]) == pytest.approx(-0.5)  # NaN ranks worst
+    assert math.isnan(rb.spearman([1, 2, 3], [5, 5, 5]))
+
+
+def test_evaluate_names_every_reason():
+    c = rb.Criteria(3.0, 0.0, 0, True)
+    ok, why = rb.evaluate({"max_cross_track_m": 2.0, "planing_time_fraction": 0.0, "allocation_failures": 0,
+                           "stopped": ""}, c)
+    assert ok and why == []
+    ok, why = rb.evaluate({"max_cross_track_m": 3.5, "planing_time_fraction": 0.02, "allocation_failures": 4,
+                           "stopped": "stopped at t = 1 s: x"}, c)
+    assert not ok and len(why) == 4
+    assert why[0].startswith("validity") and "cross-track 3.500 m > 3 m" in why[1]
+    assert "planing" in why[2] and why[3] == "4 allocation failures > 0"
+    ok, why = rb.evaluate({"max_cross_track_m": float("nan"), "planing_time_fraction": 0.0,
+                           "allocation_failures": 0, "stopped": ""}, c)
+    assert not ok  # NaN never passes
+
+
+# =================================================================== a small study
+@pytest.fixture(scope="module")
+def small(model, build_dir, tmp_path_factory):
+    """6 runs of 2 s of the Section 4.3 path, 2 workers."""
+    from supercav_casadi.simulation.scenario import load_scenario as ls
+
+    unc = rb.load_uncertainty()
+    sc = rb.robustness_scenario(model, ls(), "path", duration=2.0)
+    out = tmp_path_factory.mktemp("rob") / "study"
+    summ = rb.robustness(model, sc, out, unc, runs=6, seed=3, workers=2, build_dir=build_dir)
+    return {"unc": unc, "sc": sc, "out": out, "summ": summ}
+
+
+def _no_wall(rows):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
+
+
+@needs_cc
+def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build_dir, small):
+    back = rb.read_robustness(small["out"])
+    assert back["summary"] == json.loads(json.dumps(small["summ"]))
+    rows = back["rows"]
+    assert [r["run"] for r in rows] == list(range(6)) and [r["seed"] for r in rows] == list(range(3, 9))
+    # every row is the pure per-run function of its sample and seed (one worker, in this process)
+    unc, sc = small["unc"], small["sc"]
+    w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
+    S = rb.sample(unc, 6, seed=3)
+    again = [w.one(i, 3 + i, S[i]) for i in range(6)]
+    assert _no_wall(rows) == _no_wall(json.loads(json.dumps(again)))
+    assert back["summary"]["runs"] == 6 and back["summary"]["complete"]
+    assert sorted(p.name for p in small["out"].glob("*.png")) == [
+        "robustness_failure_map.png", "robustness_metrics.png", "robustness_scatter.png"]
+    # the same command again does no run (resumed, all done) and gives the same summary
+    s2 = rb.robustness(model, sc, small["out"], unc, runs=6, seed=3, workers=2, build_dir=build_dir, figures=False)
+    assert {k: v for k, v in s2.items() if k != "wall_time_s"} == \
+        {k: v for k, v in small["summ"].items() if k != "wall_time_s"}
+    assert len((small["out"] / rb.ROWS).read_text().splitlines()) == 6
+    # another seed: another study, refused in the same folder with the difference named
+    with pytest.raises(ValueError, match="seed"):
+        rb.robustness(model, sc, small["out"], unc, runs=6, seed=4, workers=1, build_dir=build_dir)
+
+
+@needs_cc
+def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build_dir, small):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--runs", "30", "--duration", "2",
+           "--seed", "3", "--workers", "1", "--out", str(out), "--build-dir", str(build_dir), "--no-figures"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    rows_path = out / rb.ROWS
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 240:
+        if rows_path.exists() and len(rows_path.read_text().splitlines()) >= 4:
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = rows_path.read_text().splitlines()
+    assert 4 <= len(done) < 30, "the study must be killed in the middle"
+    with open(rows_path, "a") as f:  # a row torn by the kill
+        f.write(done[-1][: len(done[-1]) // 2])
+    r = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert f"resuming, {len(done)} of 30 runs already done" in r.stderr
+    rows = [json.loads(line) for line in rows_path.read_text().splitlines()]
+    assert sorted(x["run"] for x in rows) == list(range(30))  # none lost, none doubled
+    # the runs before the kill are kept as they were, and equal those of the uninterrupted study
+    kept = {json.loads(line)["run"]: json.loads(line) for line in done}
+    by_run = {x["run"]: x for x in rows}
+    assert all(by_run[i] == kept[i] for i in kept)
+    # and the whole equals the uninterrupted study
+    ref = rb.robustness(model, small["sc"], tmp_path / "whole", small["unc"], runs=30, seed=3, workers=1,
+                        build_dir=build_dir, figures=False)
+    whole = rb.read_robustness(tmp_path / "whole")["rows"]
+    assert _no_wall(sorted(rows, key=lambda x: x["run"])) == _no_wall(whole)
+    summ = json.loads(r.stdout)
+    assert summ["runs"] == 30 and summ["complete"]
+    assert {k: v for k, v in summ.items() if k not in ("wall_time_s", "uncertainty")} == \
+        {k: v for k, v in ref.items() if k not in ("wall_time_s", "uncertainty")}
+
+
+@needs_cc
+def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tmp_path):
+    text = SHIPPED.replace("low = 20.0\nhigh = 30.0", "low = 1.0\nhigh = 2.0")
+    unc = rb.load_uncertainty(_write(tmp_path, text))
+    sc = rb.robustness_scenario(model, load_scenario(), "circle", yaw_rate_deg=20.0, duration=1.0)
+    w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
+    S = rb.sample(unc, 2, seed=0)
+    for i in range(2):
+        row = w.one(i, i, S[i])
+        assert not row["passed"] and row["allocation_failures"] > 100
+        assert any(x.endswith("allocation failures > 0") for x in row["reasons"])
+    nominal = w.one(0, 0, [23.1545, 0.03, 0.82, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
+    assert nominal["passed"] and nominal["reasons"] == []
