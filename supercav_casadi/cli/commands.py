@@ -266,6 +266,32 @@ def cmd_montecarlo(args) -> int:
     return 0 if summ["complete"] else 1
 
 
+def cmd_robustness(args) -> int:
+    import dataclasses
+
+    from ..studies import robustness as rb
+
+    out = _check_out(args.out)
+    _check_build(args)
+    if args.maneuver == "path" and args.yaw_rate is not None:
+        raise ValueError("--yaw-rate applies to --maneuver circle or disturbed-circle, not to path")
+    model = _model(args)
+    unc = rb.load_uncertainty(args.uncertainty, params=model.params)
+    criteria = unc.criteria
+    if args.max_cross_track is not None:
+        criteria = dataclasses.replace(criteria, max_cross_track_m=args.max_cross_track)
+    if args.maneuver == "disturbed-circle" and args.yaw_rate is None:
+        progress("robustness: the maximum steady yaw rate (trim NLP)")
+    sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, args.yaw_rate, args.duration)
+    _check_duration(model, sc)
+    summ = rb.robustness(model, sc, out, unc, runs=args.runs, seed=args.seed, sampler=args.sampler,
+                         known=args.controller_knows_vehicle, criteria=criteria, workers=args.workers,
+                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
+                         fresh=args.fresh, maneuver=args.maneuver)
+    emit(args, summ, lambda s: text.robustness_text(s, out))
+    return 0 if summ["complete"] else 1
+
+
 def cmd_reproduce(args) -> int:
     from ..studies.reproduce import reproduce
 
@@ -288,6 +314,7 @@ COMMANDS = {
     "simulate": cmd_simulate,
     "sweep": cmd_sweep,
     "montecarlo": cmd_montecarlo,
+    "robustness": cmd_robustness,
     "reproduce": cmd_reproduce,
     "bench": cmd_bench,
 }

@@ -217,6 +217,39 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="simulated time of each run [s] (default: path length / V)")
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
+    p = add("robustness", "Monte Carlo over parameter uncertainty and seeds: success probability, "
+                          "what drives failures")
+    p.add_argument("--uncertainty", metavar="FILE", default=None,
+                   help="uncertainty ranges and criteria (default: the package's uncertainty/yang2023.toml)")
+    p.add_argument("--runs", type=number(1, 1000000, integer=True), default=100, metavar="N",
+                   help="number of samples (run i: sample i, noise seed seed+i)")
+    p.add_argument("--seed", type=number(0, 2**32 - 1000001, integer=True), default=0, metavar="S",
+                   help="seed of the sampler and of the first run's noise")
+    p.add_argument("--sampler", choices=("lhs", "random"), default="lhs",
+                   help="lhs: Latin hypercube (one sample per stratum in each parameter); random: plain random")
+    p.add_argument("--maneuver", choices=("path", "circle", "disturbed-circle"), default="path",
+                   help="path: the Section 4.3 path (LOS, D_q1, noise); circle: a steady turn at --yaw-rate; "
+                        "disturbed-circle: Section 4.2's disturbed turn")
+    p.add_argument("--yaw-rate", type=yaw_rate, default=None, metavar="DEG",
+                   help="yaw rate of the circle maneuvers [deg/s] (default: 30 for circle, the maximum "
+                        "steady yaw rate less 1 deg/s for disturbed-circle; not for path)")
+    p.add_argument("--duration", type=DURATION, default=None, metavar="S",
+                   help="simulated time of each run [s] (default: the maneuver's: path length / V, 20 s, 30 s)")
+    p.add_argument("--controller-knows-vehicle", action="store_true",
+                   help="the controller and allocation use the sampled vehicle (default: model mismatch, "
+                        "they use the nominal vehicle and the sampled deflection limits)")
+    p.add_argument("--max-cross-track", type=number(0.0, None, "m", lo_open=True), default=None, metavar="M",
+                   help="pass/fail limit on the max cross-track [m] (default: the uncertainty file's)")
+    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
+                   help="parallel worker processes (default: the number of CPUs)")
+    _model_arg(p)
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="gains and settings (default: the package's scenarios/paper.toml)")
+    _out_arg(p, "runs/robustness", "the study (resumable)")
+    _build_arg(p)
+    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    _fresh_arg(p)
+
     p = add("reproduce", "all studies into one folder with a table of ours beside the paper's")
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text"]
+           "sweep_text", "montecarlo_text", "robustness_text"]
 
 
 def params_text(d: dict) -> str:
@@ -102,3 +102,32 @@ def montecarlo_text(summ: dict, out) -> str:
             f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
             f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
             f"{summ['wall_time_s']:.1f} s")
+
+
+def robustness_text(summ: dict, out) -> str:
+    """The report of a robustness study: success probability, failure reasons, drivers."""
+    c = summ["criteria"]
+    lo, hi = summ["ci95_wilson"]
+    cl, ch = summ["ci95_clopper_pearson"]
+    lines = [
+        f"robustness ({summ['maneuver']}, {'controller knows the vehicle' if summ['controller_knows_vehicle'] else 'model mismatch: controller at the nominal vehicle'}): "
+        f"{summ['passed']}/{summ['runs']} runs pass",
+        f"  success probability {summ['success_probability']:.3f}, 95 % CI Wilson [{lo:.3f}, {hi:.3f}], "
+        f"Clopper-Pearson [{cl:.3f}, {ch:.3f}]",
+        f"  criteria: max cross-track <= {c['max_cross_track_m']:g} m, planing fraction <= "
+        f"{c['max_planing_fraction']:g}, allocation failures <= {c['max_allocation_failures']}, "
+        f"{'never stopped' if c['require_valid'] else 'stops allowed'}",
+    ]
+    if summ["failure_reasons"]:
+        lines.append("  failures by reason: " + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
+    ct = summ["metrics"].get("max_cross_track_m") or {}
+    if ct:
+        lines.append(f"  max cross-track: median {ct['median']:.3f} m, 5-95 % [{ct['p05']:.3f}, {ct['p95']:.3f}] m, "
+                     f"max {ct['max']:.3f} m")
+    lines.append(f"  drivers (Spearman rank correlation; ranked by {summ['drivers_ranked_by']}):")
+    for d in summ["drivers"]:
+        rho = {k: "undefined" if d[k] is None else f"{d[k]:+.3f}" for k in ("spearman_worst", "spearman_failure")}
+        lines.append(f"    {d['parameter']:>15s}: with {summ['worst_metric']} {rho['spearman_worst']}, "
+                     f"with failure {rho['spearman_failure']}")
+    lines.append(f"  wall time {summ['wall_time_s']:.1f} s on {summ['workers']} worker(s); wrote {out}")
+    return "\n".join(lines)
