@@ -340,3 +340,32 @@ def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tm
         assert any(x.endswith("allocation failures > 0") for x in row["reasons"])
     nominal = w.one(0, 0, [23.1545, 0.03, 0.82, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
     assert nominal["passed"] and nominal["reasons"] == []
+
+
+# =================================================================== the command line
+@pytest.mark.parametrize("args, words", [
+    (["--runs", "0"], "--runs: 0 must be >= 1"),
+    (["--sampler", "sobol"], "--sampler: invalid choice"),
+    (["--maneuver", "spiral"], "--maneuver: invalid choice"),
+    (["--yaw-rate", "10"], "--yaw-rate applies to --maneuver circle or disturbed-circle"),
+    (["--max-cross-track", "0"], "--max-cross-track: 0 m must be > 0"),
+    (["--duration", "nan"], "--duration"),
+    (["--workers", "0"], "--workers: 0 must be >= 1"),
+    (["--uncertainty", "/nonexistent/u.toml"], "cannot read the uncertainty file /nonexistent/u.toml"),
+])
+def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, args, words):
+    from supercav_casadi.cli import main
+
+    out = tmp_path / "o"
+    assert main(["robustness", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err
+    assert not (out / rb.ROWS).exists()
+
+
+def test_bad_uncertainty_file_is_refused_by_the_cli_naming_the_key(tmp_path, capsys):
+    from supercav_casadi.cli import main
+
+    bad = _write(tmp_path, SHIPPED.replace('unit = "kg"', 'unit = "g"'))
+    assert main(["robustness", "--uncertainty", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert "[parameters.m0]: unit must be 'kg'" in capsys.readouterr().err

@@ -195,6 +195,11 @@ def cmd_bench(args) -> int:
 
         res["closed_loop"] = bench_closed_loop(model, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs,
                                                workers=args.workers, progress=progress)
+        if args.robustness_runs > 0:
+            from ..studies.bench import bench_robustness
+
+            res["robustness"] = bench_robustness(model, runs=args.robustness_runs, workers=args.workers,
+                                                 progress=progress)
     emit(args, res, lambda r: text.bench_text(r, args.repeats))
     return 0
 

@@ -270,6 +270,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     p.add_argument("--allocation-only", action="store_true", help="skip the closed-loop part")
     p.add_argument("--montecarlo-runs", type=number(0, 100000, integer=True), default=50, metavar="N",
                    help="Monte Carlo runs to time; 0 skips the Monte Carlo timing")
+    p.add_argument("--robustness-runs", type=number(0, 1000000, integer=True), default=1000, metavar="N",
+                   help="runs of the Section 4.3 robustness study to time (issue target: 1000 in <= 3 min on "
+                        "2 cores); 0 skips it")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
     _model_arg(p)

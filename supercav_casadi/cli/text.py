@@ -61,6 +61,13 @@ def bench_text(res: dict, repeats: int) -> str:
         if "montecarlo" in c:
             mc = c["montecarlo"]
             lines.append(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
+    rb = res.get("robustness")
+    if rb:
+        p = rb["per_run_ms"]
+        lines.append(f"robustness ({rb['maneuver']}): {rb['runs']} runs on {rb['workers']} workers in "
+                     f"{rb['wall_time_s']:.1f} s ({rb['runs_per_s']:.2f} runs/s)")
+        lines.append(f"  one run: {p['total']:.0f} ms = initial state {p['initial_state']:.1f} + steps {p['steps']:.0f} "
+                     f"({rb['us_per_step']:.1f} us/step) + rest {p['rest']:.1f}")
     return "\n".join(lines)
 
 

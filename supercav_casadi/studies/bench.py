@@ -25,7 +25,7 @@ from ..allocation.ipopt_allocator import IpoptAllocator
 from ..codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
-__all__ = ["bench_allocation", "bench_closed_loop"]
+__all__ = ["bench_allocation", "bench_closed_loop", "bench_robustness"]
 
 # The parametric loop of the closed-loop benchmark: the free parameters of a robustness study
 # and the theta it runs after the nominal one (all inside the 20 deg/s envelope).
@@ -217,3 +217,64 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     if tmp is not None:
         tmp.cleanup()
     return out
+
+
+def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None = None, profile_runs: int = 5,
+                     build_dir=None, progress=None) -> dict:
+    """Wall time of a ``runs``-run robustness study of the Section 4.3 path (issue 9's
+    target: 1000 runs in at most 3 minutes on 2 cores), the loop compiled beforehand
+    as a user's second study finds it, and where one run's time goes (median over
+    ``profile_runs`` samples on one process).
+
+    Keys: ``runs``, ``workers``, ``wall_time_s`` (the study: sampling, runs, rows,
+    report; no figures), ``runs_per_s``, ``success_probability``, ``ci95_wilson``;
+    ``per_run_ms``: ``initial_state`` (straight-flight trim at theta and buffer fill),
+    ``steps`` (the compiled chunks and the validity check), ``rest`` (noise, result,
+    summary, pass/fail), ``total``; ``us_per_step`` (steps / number of steps).
+    """
+    import shutil
+    import tempfile
+
+    from ..simulation.runner import _noise
+    from ..simulation.scenario import load_scenario
+    from . import robustness as rb
+
+    tmp = None
+    if build_dir is None:
+        tmp = tempfile.TemporaryDirectory(prefix="supercav-bench-rb-")
+        build_dir = tmp.name
+    unc = rb.load_uncertainty(params=model.params)
+    sc = rb.robustness_scenario(model, load_scenario(), "path")
+    w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)  # compiles (cached by hash)
+    S = rb.sample(unc, max(profile_runs, 1), seed=1)
+    parts = {"initial_state": [], "steps": [], "total": []}
+    n = sc.n_steps
+    times = np.arange(n) * sc.dt
+    for i, v in enumerate(S):
+        t0 = time.perf_counter()
+        w.one(i, i, v)
+        parts["total"].append(time.perf_counter() - t0)
+        th = w.cl.theta_for(unc.theta(v), sc)
+        t0 = time.perf_counter()
+        xc0 = w.cl.initial_state(theta=th)
+        parts["initial_state"].append(time.perf_counter() - t0)
+        noise = _noise(sc.with_(seed=i), n, standard=w.cl.noise_scaled)
+        t0 = time.perf_counter()
+        w.runner.run(xc0, times, noise)
+        parts["steps"].append(time.perf_counter() - t0)
+    med = {k: float(np.median(v)) * 1e3 for k, v in parts.items()}
+    med["rest"] = med["total"] - med["initial_state"] - med["steps"]
+    if progress:
+        progress(f"robustness bench: one run {med['total']:.0f} ms; now {runs} runs")
+    out_dir = Path(tempfile.mkdtemp(prefix="supercav-bench-rbstudy-"))
+    t0 = time.perf_counter()
+    summ = rb.robustness(model, sc, out_dir, unc, runs=runs, seed=0, workers=workers, figures=False,
+                         build_dir=build_dir)
+    wall = time.perf_counter() - t0
+    shutil.rmtree(out_dir, ignore_errors=True)
+    if tmp is not None:
+        tmp.cleanup()
+    return {"maneuver": "Section 4.3 path, model mismatch, models/uncertainty/yang2023.toml", "runs": summ["runs"],
+            "workers": summ["workers"], "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
+            "success_probability": summ["success_probability"], "ci95_wilson": summ["ci95_wilson"],
+            "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n}
