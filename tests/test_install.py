@@ -101,3 +101,14 @@ def test_four_commands_from_an_empty_directory(installed):
     assert list(work.iterdir()) == []  # nothing written to the working directory
     libs = list((base / "cache").rglob("*.so"))
     assert libs  # the compiled loops went to the per-user cache
+
+
+def test_installed_wheel_ships_the_uncertainty_file_for_robustness(installed):
+    exe, py, work, env, base = installed
+    r = _run([str(exe), "robustness", "--runs", "2", "--workers", "1", "--duration", "0.5", "--no-figures",
+              "--json", "--out", str(base / "out" / "rb")], work, env)
+    summ = json.loads(r.stdout)
+    assert summ["runs"] == 2 and summ["complete"]
+    shipped = Path(summ["uncertainty"])
+    assert shipped.name == "yang2023.toml" and shipped.parent.name == "uncertainty"
+    assert shipped.is_relative_to(base / "venv") and shipped.is_file()

@@ -232,6 +232,27 @@ def test_spearman_hand_values():
     assert math.isnan(rb.spearman([1, 2, 3], [5, 5, 5]))
 
 
+def test_binned_failure_rates_see_what_a_rank_correlation_misses():
+    x = np.arange(10.0)[::-1]  # any order: the bins follow x
+    failed = np.array([1, 1, 0, 0, 0, 0, 0, 0, 1, 1])[::-1]  # both ends fail
+    np.testing.assert_array_equal(rb.binned_failure_rates(x, failed, 5), [1, 0, 0, 0, 1])
+    assert rb.spearman(x, failed) == pytest.approx(0.0, abs=1e-15)
+    np.testing.assert_array_equal(rb.binned_failure_rates(np.arange(7.0), [0, 0, 0, 1, 0, 1, 1], 3),
+                                  [0, 0.5, 1])  # bins of 3, 2, 2 runs (j * 3 // 7)
+    # in a report: the U-shaped parameter is ranked first, the monotone one second
+    u = rb.load_uncertainty()
+    # sigma: the failures at both ends (range 1); the others: a permutation i -> 3i mod 10 that
+    # spreads them (bins by value: 0.5 0.5 0.5 0.5 0, range 0.5)
+    rows = [{"params": {n: float(i if n == "sigma" else i * 3 % 10) for n in u.names},
+             "passed": not f, "reasons": [] if not f else ["cross-track 9 m > 3 m"], "stopped": "", "error": "",
+             "max_cross_track_m": 9.0 if f else 1.0} for i, f in enumerate([1, 1, 0, 0, 0, 0, 0, 0, 1, 1])]
+    rep = rb.report(rows, u, u.criteria)
+    assert rep["drivers_ranked_by"] == "failure_rate_range"
+    assert rep["drivers"][0]["parameter"] == "sigma" and rep["drivers"][0]["failure_rate_range"] == 1.0
+    assert [d["failure_rate_range"] for d in rep["drivers"][1:]] == [0.5] * 5
+    assert rep["passed"] == 6 and rep["failure_reasons"] == {"cross-track": 4}
+
+
 def test_evaluate_names_every_reason():
     c = rb.Criteria(3.0, 0.0, 0, True)
     ok, why = rb.evaluate({"max_cross_track_m": 2.0, "planing_time_fraction": 0.0, "allocation_failures": 0,

@@ -131,10 +131,13 @@ def robustness_text(summ: dict, out) -> str:
     if ct:
         lines.append(f"  max cross-track: median {ct['median']:.3f} m, 5-95 % [{ct['p05']:.3f}, {ct['p95']:.3f}] m, "
                      f"max {ct['max']:.3f} m")
-    lines.append(f"  drivers (Spearman rank correlation; ranked by {summ['drivers_ranked_by']}):")
+    lines.append(f"  drivers (ranked by {summ['drivers_ranked_by']}):")
     for d in summ["drivers"]:
         rho = {k: "undefined" if d[k] is None else f"{d[k]:+.3f}" for k in ("spearman_worst", "spearman_failure")}
-        lines.append(f"    {d['parameter']:>15s}: with {summ['worst_metric']} {rho['spearman_worst']}, "
-                     f"with failure {rho['spearman_failure']}")
+        rates = d.get("failure_rate_by_quintile")
+        binned = "" if rates is None else (f"; failure-rate range over its quintiles {d['failure_rate_range']:.2f} "
+                                           f"({' '.join(f'{r:.2f}' for r in rates)})")
+        lines.append(f"    {d['parameter']:>15s}: Spearman with {summ['worst_metric']} {rho['spearman_worst']}, "
+                     f"with failure {rho['spearman_failure']}{binned}")
     lines.append(f"  wall time {summ['wall_time_s']:.1f} s on {summ['workers']} worker(s); wrote {out}")
     return "\n".join(lines)

@@ -13,6 +13,7 @@ import math
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from .render import finish_axes, save_all
 
@@ -77,6 +78,7 @@ def _scatter(rows, summ):
         rho_w = "n/a" if d["spearman_worst"] is None else f"{d['spearman_worst']:+.2f}"
         finish_axes(ax, _param_label(name, summ), "max cross-track [m]",
                     f"Spearman {rho_w}{extra}", legend=(name == names[0]))
+        ax.xaxis.set_major_locator(MaxNLocator(5))
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     fig.suptitle("Each parameter against the worst metric (stopped runs drawn at the top)", fontsize=11)
@@ -94,6 +96,7 @@ def _failure_map(rows, summ):
     y = np.array([r["params"][names[1]] for r in rows], float)
     ax.plot(x[~failed], y[~failed], "o", ms=3, color="tab:blue", alpha=0.6, label=f"passed ({np.sum(~failed)})")
     ax.plot(x[failed], y[failed], "x", ms=5, color="tab:red", label=f"failed ({np.sum(failed)})")
+    ax.xaxis.set_major_locator(MaxNLocator(6))
     finish_axes(ax, _param_label(names[0], summ), _param_label(names[1], summ),
                 f"Failure map: the two most influential parameters ({summ['drivers_ranked_by']})")
     return fig

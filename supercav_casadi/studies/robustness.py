@@ -47,7 +47,7 @@ from ..theta import FREE_PARAMETERS
 __all__ = [
     "Distribution", "Criteria", "Uncertainty", "load_uncertainty", "default_uncertainty_path",
     "lhs_unit", "random_unit", "sample", "norm_cdf", "norm_ppf",
-    "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman",
+    "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates",
     "evaluate", "robustness_run", "RobustnessWorker", "robustness", "read_robustness", "report",
     "robustness_scenario", "METRICS", "WORST_METRIC", "MANEUVERS",
 ]
@@ -86,6 +86,7 @@ METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s",
            "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
            "final_yaw_rate_deg_s")
 WORST_METRIC = "max_cross_track_m"
+DRIVER_BINS = 5  # equal-count bins of the binned failure rates
 
 
 # ====================================================================== the uncertainty file
@@ -441,6 +442,21 @@ def spearman(x, y) -> float:
     return float(np.sum(dx * dy) / den) if den > 0 else float("nan")
 
 
+def binned_failure_rates(x, failed, bins: int = 5) -> np.ndarray:
+    """Failure rate in each of ``bins`` equal-count bins of x (sorted by x; ties in run order).
+
+    Its range (max - min) is the sensitivity index of :func:`report`: unlike a rank
+    correlation it sees a parameter that fails runs at both ends of its range.
+    """
+    x, f = np.asarray(x, float), np.asarray(failed, float)
+    n = len(x)
+    if n < bins:
+        return np.full(bins, np.nan)
+    order = np.argsort(x, kind="mergesort")
+    which = np.arange(n) * bins // n
+    return np.array([f[order[which == b]].mean() for b in range(bins)])
+
+
 # ====================================================================== one run
 def evaluate(summary: dict, criteria: Criteria) -> tuple[bool, list[str]]:
     """Pass/fail of a run's summary and the reasons it failed (empty when it passed)."""
@@ -700,8 +716,10 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
 
     Drivers: for each parameter the Spearman rank correlation with the worst
     metric (:data:`WORST_METRIC`; a run stopped early or in error ranks worst)
-    and with the failure indicator (1 = failed); ordered by the failure
-    correlation when some run failed (else by the worst metric's).
+    and with the failure indicator (1 = failed), and the failure rate in each
+    fifth of the runs sorted by the parameter (:func:`binned_failure_rates`)
+    with its range, the sensitivity index the drivers are ordered by when some
+    but not all runs failed (else by the worst metric's correlation).
     """
     n = len(rows)
     k = sum(bool(r["passed"]) for r in rows)
@@ -728,10 +746,14 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
         x = np.array([r["params"][name] for r in rows], float)
         rw = spearman(x, worst) if n > 1 else math.nan
         rf_ = spearman(x, failed) if n > 1 and 0 < k < n else math.nan
-        # None (JSON null) where a correlation is undefined: no spread, or no failure at all
+        rates = binned_failure_rates(x, failed, DRIVER_BINS)
+        spread = float(np.max(rates) - np.min(rates)) if np.all(np.isfinite(rates)) and 0 < k < n else math.nan
+        # None (JSON null) where a number is undefined: no spread, too few runs, no failure at all
         drivers.append({"parameter": name, "spearman_worst": rw if math.isfinite(rw) else None,
-                        "spearman_failure": rf_ if math.isfinite(rf_) else None})
-    key = "spearman_failure" if 0 < k < n else "spearman_worst"
+                        "spearman_failure": rf_ if math.isfinite(rf_) else None,
+                        "failure_rate_by_quintile": [float(r) for r in rates] if np.all(np.isfinite(rates)) else None,
+                        "failure_rate_range": spread if math.isfinite(spread) else None})
+    key = "failure_rate_range" if 0 < k < n and n >= DRIVER_BINS else "spearman_worst"
     drivers.sort(key=lambda d: -abs(d[key]) if d[key] is not None else 0.0)
     return {
         "runs": n, "passed": k, "failed": n - k,
