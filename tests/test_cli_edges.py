@@ -38,7 +38,7 @@ def test_every_option_of_every_command_has_plain_help_and_its_default():
     parser, subs = build_parser()
     assert set(subs) == {"params", "trim", "max-yaw-rate", "envelope", "sensitivity", "calibrate", "codegen",
                          "simulate", "sweep",
-                         "montecarlo", "robustness", "reproduce", "bench"}
+                         "montecarlo", "robustness", "reproduce", "report", "bench"}
     n = 0
     for name, p in _actions():
         text = p.format_help()
@@ -204,13 +204,13 @@ def test_resume_with_other_settings_is_refused_naming_the_difference(tmp_path, c
                                                                      field):
     flags, name = CHANGES[field]
     capsys.readouterr()
-    before = {p.name: p.stat().st_mtime_ns for p in (first_study / "runs").iterdir()}
+    before = {p.name: p.stat().st_mtime_ns for p in first_study.rglob("*")}
     assert _mc(first_study, build_dir, *flags(tmp_path)) == 2
     cap = capsys.readouterr()
     lines = cap.err.strip().splitlines()
     assert len(lines) == 1 and cap.out == "", cap.err
     assert name in lines[0] and "--fresh" in lines[0] and str(first_study) in lines[0]
-    assert {p.name: p.stat().st_mtime_ns for p in (first_study / "runs").iterdir()} == before
+    assert {p.name: p.stat().st_mtime_ns for p in first_study.rglob("*")} == before
 
 
 def test_resume_with_the_same_settings_gives_identical_results(tmp_path, capsys, build_dir, first_study):
@@ -232,7 +232,9 @@ def test_fresh_starts_over(tmp_path, capsys, build_dir):
     assert _mc(out, build_dir, "--runs", "1", "--seed", "9") == 2
     capsys.readouterr()
     assert _mc(out, build_dir, "--runs", "1", "--seed", "9", "--fresh") == 0
-    assert json.loads((out / "runs" / "run_000.json").read_text())["seed"] == 9
+    from supercav_casadi.studies.store import read_study
+
+    assert read_study(out).rows[0]["seed"] == 9
     man = json.loads((out / "manifest.json").read_text())
     assert man["config"]["seed"] == 9 and len(man["hash"]) == 64
 
@@ -321,8 +323,10 @@ def test_ctrl_c_during_montecarlo_keeps_finished_runs_whole(tmp_path):
     last = text.strip().splitlines()[-1]
     assert last.startswith("supercav: montecarlo interrupted;") and "resume" in last
     _all_files_load(out)
-    for j in (out / "runs").glob("run_*.json"):
-        assert j.with_suffix(".npz").exists()
+    from supercav_casadi.studies.store import read_study
+
+    st = read_study(out)  # every row written is whole; every series a row names loads
+    assert 1 <= len(st.rows) < 6 and st.series_ids == ([0] if 0 in st.rows else [])
     time.sleep(0.5)
     with pytest.raises(ProcessLookupError):  # no worker left behind
         os.killpg(p.pid, 0)

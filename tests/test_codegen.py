@@ -315,5 +315,7 @@ def test_cli_codegen_target(model, tmp_path, capsys):
     assert main(["codegen", "--out", str(host), "--cases", "2", "--json"]) == 0
     capsys.readouterr()
     assert "-mcpu" not in (host / "Makefile").read_text()
-    with pytest.raises(SystemExit):
-        main(["codegen", "--out", str(tmp_path / "x"), "--target", "avr"])
+    assert main(["codegen", "--out", str(tmp_path / "x"), "--target", "avr"]) == 2  # usage error, not a traceback
+    err = capsys.readouterr().err
+    assert "--target" in err and "avr" in err
+    assert not (tmp_path / "x").exists()

@@ -49,6 +49,15 @@ def _check_build(args) -> None:
         check_writable(cache_dir(), "the compiled-code cache (set SUPERCAV_CACHE to move it)")
 
 
+def _check_scheduler(args) -> None:
+    """A bad --scheduler, or one without Dask installed: one line before any work."""
+    if getattr(args, "scheduler", None) is None:
+        return
+    from ..studies.batch import check_scheduler
+
+    check_scheduler(args.scheduler)
+
+
 def _model(args):
     from ..params import load_params
 
@@ -118,12 +127,13 @@ def cmd_envelope(args) -> int:
     from ..studies.simstudies import model_config
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     model = _model(args)
     p = model.params
     man = rf.manifest("envelope", {"model": model_config(model)})
-    rf.prepare_study_folder(out, man, fresh=args.fresh)
     rows = envelope(p, progress=lambda i, n, r: progress(
-        f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"))
+        f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"),
+        store=(out, man, args.fresh), workers=args.workers, scheduler=args.scheduler)
     csv_path = write_envelope_csv(rows, out / "envelope.csv")
     progress(f"envelope: figures into {out}")
     pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,
@@ -174,15 +184,35 @@ def cmd_codegen(args) -> int:
     if args.build and find_c_compiler() is None:
         raise ValueError("--build needs a C compiler (gcc or cc) on PATH")
     model = _model(args)
+    if args.controller:
+        return _codegen_controller(args, model, out)
     progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
     out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
+    return _codegen_done(args, out, build_allocator, "allocator")
+
+
+def _codegen_done(args, out, build, what: str) -> int:
+    """List the written files, run make when asked, report."""
     msg = {"out": str(out), "files": sorted(p.name for p in out.iterdir() if not p.name.startswith("."))}
     if args.build:
         progress(f"codegen: make in {out}")
-        build_allocator(out)
+        build(out)
         msg["built"] = True
-    emit(args, msg, lambda m: f"wrote the C allocator to {m['out']}: {', '.join(m['files'])}")
+    emit(args, msg, lambda m: f"wrote the C {what} to {m['out']}: {', '.join(m['files'])}")
     return 0
+
+
+def _codegen_controller(args, model, out) -> int:
+    import math
+
+    from ..codegen.controller import build_controller, generate_controller
+
+    if args.target != "host":
+        raise ValueError("--controller writes the host build; --target cortex-m7 is the allocator's")
+    sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate))
+    progress(f"codegen: generating the C controller and a {args.steps}-step replay run into {out}")
+    out = generate_controller(model, sc, out, steps=args.steps)
+    return _codegen_done(args, out, build_controller, "controller")
 
 
 def cmd_bench(args) -> int:
@@ -195,6 +225,10 @@ def cmd_bench(args) -> int:
 
         res["closed_loop"] = bench_closed_loop(model, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs,
                                                workers=args.workers, progress=progress)
+        from ..studies.bench import bench_batch
+
+        res["batch"] = bench_batch(model, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
+                                   workers=args.workers, progress=progress)
         if args.robustness_runs > 0:
             from ..studies.bench import bench_robustness
 
@@ -243,12 +277,14 @@ def cmd_sweep(args) -> int:
     from ..studies import simstudies
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     _check_build(args)
     model = _model(args)
     sc = _scenario(args, duration=args.duration)
     _check_duration(model, sc)
     r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
-                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh)
+                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
+                         workers=args.workers, scheduler=args.scheduler)
     emit(args, r["rows"], lambda rows: text.sweep_text(rows, out))
     return 0
 
@@ -257,6 +293,7 @@ def cmd_montecarlo(args) -> int:
     from ..studies import presets, simstudies
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     _check_build(args)
     if args.path != "fast":
         raise ValueError("--path: the Monte Carlo runs on the fast path only")
@@ -266,7 +303,7 @@ def cmd_montecarlo(args) -> int:
     _check_duration(model, sc)
     summ = simstudies.montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
                                  figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
-                                 fresh=args.fresh)
+                                 fresh=args.fresh, scheduler=args.scheduler, keep=args.keep_series)
     emit(args, summ, lambda s: text.montecarlo_text(s, out))
     return 0 if summ["complete"] else 1
 
@@ -301,10 +338,20 @@ def cmd_reproduce(args) -> int:
     from ..studies.reproduce import reproduce
 
     out = _check_out(args.out)
+    _check_scheduler(args)
     _check_build(args)
     report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
-                       build_dir=args.build_dir, progress=progress, fresh=args.fresh)
+                       build_dir=args.build_dir, progress=progress, fresh=args.fresh, scheduler=args.scheduler,
+                       keep=args.keep_series)
     emit(args, report, lambda r: (out / "report.md").read_text())
+    return 0
+
+
+def cmd_report(args) -> int:
+    from ..studies.simstudies import study_summary
+
+    d = study_summary(args.folder)
+    emit(args, d, text.report_text)
     return 0
 
 
@@ -321,5 +368,6 @@ COMMANDS = {
     "montecarlo": cmd_montecarlo,
     "robustness": cmd_robustness,
     "reproduce": cmd_reproduce,
+    "report": cmd_report,
     "bench": cmd_bench,
 }

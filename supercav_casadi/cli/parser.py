@@ -10,7 +10,6 @@ import argparse
 import math
 
 from .. import __version__
-from ..simulation.disturbances import DISTURBANCES  # the one registry (the scenario check uses it too)
 from ..studies import presets
 
 __all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
@@ -65,6 +64,26 @@ def yaw_rate(text: str) -> float:
     return v
 
 
+class _Disturbances:
+    """The names of the one registry of disturbances (:data:`simulation.disturbances.DISTURBANCES`, used by
+    the scenario check too), read when first needed: importing it imports CasADi, which every command
+    would otherwise pay for at start-up, even one refusing a bad file."""
+
+    def _names(self):
+        from ..simulation.disturbances import DISTURBANCES
+
+        return DISTURBANCES
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __contains__(self, name):
+        return name in self._names()
+
+    def __len__(self):
+        return len(self._names())
+
+
 DURATION = number(0.0, None, "s", lo_open=True)
 WORKERS = number(1, 1024, integer=True)
 
@@ -93,6 +112,21 @@ def _build_arg(p):
     p.add_argument("--build-dir", metavar="DIR", default=None,
                    help="where the fast path compiles (default: the per-user cache, $SUPERCAV_CACHE or "
                         "$XDG_CACHE_HOME/supercav)")
+
+
+def _scheduler_arg(p):
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run the batch on Dask: local:N for a LocalCluster of N worker processes, or the "
+                        "address of a Dask scheduler (tcp://host:port); needs the cluster extra "
+                        "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
+
+
+def _keep_series_arg(p):
+    p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
+                   default="first,failed",
+                   help="which runs keep their full time series (compressed NPZ in series/): the first run, "
+                        "the failed ones (stopped, planing or an allocation failure), all or none; every run "
+                        "keeps its row (default: first,failed)")
 
 
 def _sim_common(p, out_default: str | None, what: str, default_text: str | None = None):
@@ -144,6 +178,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     p = add("envelope", "max yaw rate vs fin limit, speed and cavitation number (CSV, PNG)")
     _out_arg(p, "runs/envelope", "envelope.csv, envelope.json and the figures")
     _fresh_arg(p)
+    p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
+                   help="parallel worker processes (default: 1, in this process)")
+    _scheduler_arg(p)
     _model_arg(p)
 
     p = add("sensitivity", "exact d(max yaw rate)/d(parameter): which parameter limits the turn")
@@ -165,7 +202,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="write the model file with the calibrated value (default: write nothing)")
     _model_arg(p)
 
-    p = add("codegen", "write the self-contained C allocator")
+    p = add("codegen", "write the self-contained C allocator (or, --controller, the whole controller)")
     _out_arg(p, None, "the generated C sources")
     p.add_argument("--max-iter", type=number(1, 1000, integer=True), default=40, metavar="N",
                    help="SQP iteration bound of one solve")
@@ -175,6 +212,15 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
                    help="reference cases for the C test program")
     p.add_argument("--build", action="store_true", help="also run make")
+    p.add_argument("--controller", action="store_true",
+                   help="write the whole controller (guidance, control laws, adaptation, allocation) as one C "
+                        "function instead of the allocator alone (host build)")
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="--controller: gains and settings (default: the package's scenarios/paper.toml)")
+    p.add_argument("--yaw-rate", type=yaw_rate, metavar="DEG", default=20.0,
+                   help="--controller: commanded yaw rate of the recorded replay run [deg/s]")
+    p.add_argument("--steps", type=number(1, 100000, integer=True), default=2000, metavar="N",
+                   help="--controller: control steps of the recorded replay run")
     _model_arg(p)
 
     p = add("simulate", "closed-loop simulations: circle, disturbed-circle")
@@ -188,8 +234,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                         f"{presets.DISTURBED_DURATION_S:g} for disturbed-circle)")
     p.add_argument("--controller", choices=("rbfnn", "smc", "pid"), default="rbfnn",
                    help="controller of the circle")
-    p.add_argument("--disturbance", choices=DISTURBANCES, default="none",
-                   help="disturbance (default: none; disturbed-circle reads none as paper)")
+    p.add_argument("--disturbance", choices=_Disturbances(), default="none", metavar="NAME",
+                   help="disturbance, one of %(choices)s (default: none; disturbed-circle reads none as paper)")
     _sim_common(p, None, "the run folder",
                 "runs/circle_<yaw rate>_<controller> or runs/disturbed_circle")
 
@@ -200,6 +246,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    metavar="DEG", help="yaw rates of the PID baseline [deg/s]")
     p.add_argument("--duration", type=DURATION, default=presets.SWEEP_DURATION_S, metavar="S",
                    help="simulated time of each turn [s]")
+    p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
+                   help="parallel worker processes (default: 1, in this process)")
+    _scheduler_arg(p)
     _sim_common(p, "runs/sweep", "the sweep")
 
     p = add("montecarlo", "Section 4.3: path following, D_q1 and yaw-rate noise, many seeds")
@@ -215,6 +264,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    metavar="DEG", help="std of the white noise on the yaw-rate measurement [deg/s]")
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: path length / V)")
+    _scheduler_arg(p)
+    _keep_series_arg(p)
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
     p = add("robustness", "Monte Carlo over parameter uncertainty and seeds: success probability, "
@@ -254,13 +305,19 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
-    _out_arg(p, None, "the report and every study (about 620 MB with 50 runs)")
+    _out_arg(p, None, "the report and every study")
     p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
                    help="Monte Carlo runs")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
+    _scheduler_arg(p)
+    _keep_series_arg(p)
     _build_arg(p)
     _fresh_arg(p)
+
+    p = add("report", "a study's summary from its folder (written by montecarlo, sweep, envelope, ...)")
+    p.add_argument("folder", metavar="DIR", help="the study folder (holding manifest.json)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of a table")
 
     p = add("bench", "benchmarks (medians over repeated runs, paths side by side)")
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
@@ -275,5 +332,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                         "2 cores); 0 skips it")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
+    p.add_argument("--batch-runs", type=number(0, 100000, integer=True), default=200, metavar="N",
+                   help="runs of the Dask speed-up study (1 against 2 LocalCluster workers; 0 skips it, as "
+                        "does a missing Dask)")
     _model_arg(p)
     return parser, subs

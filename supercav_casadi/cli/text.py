@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text", "robustness_text"]
+           "sweep_text", "montecarlo_text", "report_text", "robustness_text"]
 
 
 def params_text(d: dict) -> str:
@@ -52,15 +52,38 @@ def bench_text(res: dict, repeats: int) -> str:
         lines.append(f"  {k:<28s} {a[k]['median_us']:10.2f} {a[k]['p99_us']:10.2f}")
     lines.append(f"  ratio ipopt / C via Python: {a['ratio_ipopt_over_c_python']:.1f}x, "
                  f"ipopt / C loop: {a['ratio_ipopt_over_c_loop']:.1f}x")
+    cla = a.get("generated_c_loop_closed_loop")
+    if cla:
+        lines.append(f"  C loop on {cla['cases']} closed-loop cases (us; all calls / fastest per case):")
+        for k, lab in (("cl_converged", "converged mode"), ("cl_rti", f"real time ({cla['rti_iter']} it)")):
+            f = cla[k + "_fastest"]
+            lines.append(f"    {lab:<24s} median {cla[k]['median_us']:7.2f}  p99.9 {cla[k]['p999_us']:8.2f}"
+                         f"   / median {f['median_us']:6.2f}  p99.9 {f['p999_us']:6.2f}  max {f['max_us']:6.2f}")
     c = res.get("closed_loop")
     if c:
         lines.append(f"closed loop ({c['maneuver']}), us per control step (median of {repeats}):")
         lines.append(f"  ipopt path (Python-stepped)   {c['ipopt_us_per_step']['median']:10.1f}")
         lines.append(f"  fast path (compiled mapaccum) {c['fast_us_per_step']['median']:10.1f}"
                      f"   ratio {c['ratio_ipopt_over_fast']:.0f}x")
+        for k, v in c.get("fast_allocators_us_per_step", {}).items():
+            lines.append(f"    allocation {k:<10s} wall {v['median']:7.2f} (min {v['min']:6.2f}), cpu "
+                         f"{v['cpu_median']:7.2f} us/step; max deflection diff to converged "
+                         f"{v['max_delta_diff_vs_converged_rad']:.2e} rad")
         if "montecarlo" in c:
             mc = c["montecarlo"]
             lines.append(f"  Monte Carlo: {mc['runs']} runs on {mc['workers']} workers in {mc['wall_time_s']:.1f} s")
+    b = res.get("batch")
+    if b:
+        lines.append(f"batch studies (machine: {b['machine']['cpus']} CPUs, load {b['machine']['load_average_1_5_15']}):")
+        p = b["profile"]
+        lines.append(f"  one run {p['simulate_s']:.3f} s (initial trim {p['initial_state_ms']:.1f} ms), worker build "
+                     f"{p['worker_build_s']:.2f} s, store row {p['row_append_ms']:.2f} ms, kept series "
+                     f"{p['series_append_s']:.2f} s")
+        if "montecarlo_50_s" in b:
+            lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_50_s']:.1f} s (median)")
+        if "dask_speedup_2_over_1" in b:
+            lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
+                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x")
     rb = res.get("robustness")
     if rb:
         p = rb["per_run_ms"]
@@ -109,6 +132,23 @@ def montecarlo_text(summ: dict, out) -> str:
             f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
             f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
             f"{summ['wall_time_s']:.1f} s")
+
+
+def report_text(d: dict) -> str:
+    """``supercav report``: the study, its store and its summary."""
+    summ = d["summary"]
+    head = (f"{d['folder']}: {d['study']} study (manifest {str(d['manifest_hash'])[:12]}), {d['rows']} rows, "
+            f"{d['series']} kept series")
+    if d["study"] == "montecarlo":
+        return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
+    if d["study"] == "sweep" and "rows" in summ:
+        return head + "\n" + sweep_text(summ["rows"], d["folder"]).split("\n", 1)[-1]
+    if d["study"] == "envelope" and "rows" in summ:
+        return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
+                                    f"  {r['status']}" for r in summ["rows"]])
+    from ..studies.store import flatten
+
+    return summary_text(flatten(summ), head)
 
 
 def robustness_text(summ: dict, out) -> str:

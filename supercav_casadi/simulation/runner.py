@@ -215,6 +215,50 @@ def _first_invalid(cl, X: np.ndarray, L: np.ndarray, h_p_last: float = 0.0):
     return first, why
 
 
+class _DirectChunk:
+    """A compiled chunk function called through ctypes with numpy buffers.
+
+    CasADi's generated C API: ``name(arg, res, iw, w, mem)`` with the work sizes
+    from ``name_work``; every dense input/output a column-major double array.
+    Returns ``(xc_end (n,), X (n_keep, chunk), L (n_log, chunk))`` as new arrays.
+    """
+
+    def __init__(self, lib, name: str, n: int, n_keep: int, n_log: int, chunk: int):
+        import ctypes
+
+        self._lib = ctypes.CDLL(str(lib))
+        self._f = getattr(self._lib, name)
+        ll = ctypes.c_longlong
+        sz = [ll() for _ in range(4)]
+        getattr(self._lib, f"{name}_work")(*(ctypes.byref(v) for v in sz))
+        n_arg, n_res, n_iw, n_w = (int(v.value) for v in sz)
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._arg = (dp * max(n_arg, 2))()
+        self._res = (dp * max(n_res, 3))()
+        self._iw = (ll * max(n_iw, 1))()
+        self._w = np.empty(max(n_w, 1))
+        self._shapes = (n, (n_keep, chunk), (n_log, chunk))
+        self._dp = dp
+        self._f.restype = ctypes.c_int
+        self._f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
+        self._mem = getattr(self._lib, f"{name}_checkout")()
+
+    def __call__(self, xc: np.ndarray, U: np.ndarray):
+        xc = np.ascontiguousarray(xc, float)
+        Uf = np.asfortranarray(U, float)
+        n, sk, sl = self._shapes
+        xe = np.empty(n)
+        X = np.empty(sk, order="F")
+        L = np.empty(sl, order="F")
+        for i, a in enumerate((xc, Uf)):
+            self._arg[i] = a.ctypes.data_as(self._dp)
+        for i, a in enumerate((xe, X, L)):
+            self._res[i] = a.ctypes.data_as(self._dp)
+        if self._f(self._arg, self._res, self._iw, self._w.ctypes.data, self._mem) != 0:
+            raise RuntimeError("the compiled closed-loop chunk returned an error")
+        return xe, X, L
+
+
 def _raise_if_interrupt(exc: RuntimeError) -> None:
     """CasADi's virtual machine reports Ctrl-C as a RuntimeError: turn it back into the interrupt it is."""
     if "KeyboardInterrupt" in str(exc):
@@ -239,37 +283,12 @@ class FastRunner:
                          ["xc0", "U"], ["xc_end", "X", "log"])
         self.fn = fn
         self.compiled = False
-        self._buffer = None
         if compiled:
             self.fn, self.library = build_function(fn, build_dir, progress=progress,
-                                                   label=f"the closed loop ({chunk} steps a call)")
+                                                   label=f"the closed loop ({chunk} steps a call)",
+                                                   extra_sources=cl.alloc_sources())
             self.compiled = True
-
-    def _chunk(self, xc, U):
-        """One chunk call: ``(xc_end, X (chunk, kept), L (chunk, nlog))`` as numpy.
-
-        The compiled library is called through a CasADi function buffer (numpy
-        memory in and out, the same C code: bit-identical results) because
-        converting the outputs to DM and back costs about a quarter of the
-        compiled chunk itself; the VM path keeps the DM call (it raises on NaN).
-        """
-        if not self.compiled:
-            xc_end, X, L = self.fn(xc, ca.DM(U))
-            return np.array(xc_end).ravel(), X.full().T, L.full().T
-        if self._buffer is None:
-            buf, ev = self.fn.buffer()
-            io = [np.zeros(self.fn.nnz_in(0)), np.zeros(self.fn.nnz_in(1))]
-            out = [np.zeros(self.fn.nnz_out(k)) for k in range(3)]
-            for k, a in enumerate(io):
-                buf.set_arg(k, memoryview(a))
-            for k, a in enumerate(out):
-                buf.set_res(k, memoryview(a))
-            self._buffer = (buf, ev, io, out)
-        _, ev, io, out = self._buffer
-        io[0][:] = np.asarray(xc, float).ravel()
-        io[1][:] = np.asarray(U, float).T.ravel()  # column-major (2, chunk)
-        ev()
-        return out[0].copy(), out[1].reshape(self.chunk, -1).copy(), out[2].reshape(self.chunk, -1).copy()
+            self._direct = _DirectChunk(self.library, fn.name(), cl.layout.size, len(keep), LOG.size, chunk)
 
     def _steps(self, xc, times, noise):
         """Step by step (after a chunk failed to evaluate): (X kept rows, LOG, reason or "", last full state)."""
@@ -306,7 +325,13 @@ class FastRunner:
             if m < self.chunk:  # pad with the last time; the padded steps are discarded
                 U[0, m:] = times[k0 + m - 1] if m else 0.0
             try:
-                xc_end, X, L = self._chunk(xc, U)
+                if self.compiled:
+                    # the compiled chunk called directly on numpy buffers (no DM conversions:
+                    # they cost more than the steps' own arithmetic)
+                    xc_end, X, L = self._direct(np.asarray(xc, float).ravel(), U)
+                else:
+                    xc_end, X, L = self.fn(xc, ca.DM(U))
+                    X, L = X.full(), L.full()
             except RuntimeError as exc:
                 _raise_if_interrupt(exc)
                 # the VM raises where compiled code would return NaN: redo the chunk step by step
@@ -317,7 +342,8 @@ class FastRunner:
                     stopped = f"stopped at t = {times[k0 + len(X)] + self.cl.scenario.dt:.4f} s: {stopped}"
                     break
                 continue
-            X, L = X[:m], L[:m]
+            X = X.T[:m]
+            L = L.T[:m]
             hp_last = float(self.cl.h_p_fn(xc_end, times[k0 + m - 1] + self.cl.scenario.dt)) if m == self.chunk else 0.0
             bad, why = _first_invalid(self.cl, X, L, hp_last)
             if bad is not None:

@@ -8,7 +8,11 @@ Medians and percentiles over repeated solves, in one run, on the same cases:
 * ``generated_c_python``: the reentrant C allocator called through ctypes;
 * ``generated_c_loop``: the same library in a pure C loop (``test_alloc``):
   reachable cases, saturated targets (2x to 1000x beyond reach) and absurd
-  but finite inputs in every position (per input the fastest of 5 calls).
+  but finite inputs in every position (per input the fastest of 5 calls),
+  and allocation inputs recorded from closed-loop runs (the 20 deg/s circle
+  spin-up and the disturbed circle), in the converged and the
+  real-time-iteration mode side by side (all calls, and per case the fastest
+  of the repeats).
 """
 
 from __future__ import annotations
@@ -22,10 +26,10 @@ from pathlib import Path
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator, random_cases
+from ..codegen.allocator import RTI_ITER, GeneratedAllocator, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
-__all__ = ["bench_allocation", "bench_closed_loop", "bench_robustness"]
+__all__ = ["bench_allocation", "bench_closed_loop", "bench_batch", "bench_robustness"]
 
 # The parametric loop of the closed-loop benchmark: the free parameters of a robustness study
 # and the theta it runs after the nominal one (all inside the 20 deg/s envelope).
@@ -112,6 +116,8 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
         "generated_c_loop_reachable": c_loop["reachable"],
         "generated_c_loop_saturated": c_loop["saturated"],
         "generated_c_loop_absurd": c_loop["absurd"] | {"max_iterations": c_loop["absurd_max_iterations"]},
+        # closed-loop cases (CL_SCENARIOS): converged mode and real-time iteration side by side
+        "generated_c_loop_closed_loop": c_loop.get("closed_loop"),
         "ratio_ipopt_over_c_python": ip["median_us"] / gp["median_us"],
         "ratio_ipopt_over_c_loop": ip["median_us"] / c_loop["median_us"],
         "codegen_and_build_s": t_gen,
@@ -174,10 +180,34 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     # samples (another vehicle, the same library: its SQP may iterate more or less)
     nominal_theta = clp.theta_for()
     samples = [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
+    # the nominal loop's allocation variants (issue 10): the C solver's real-time mode and
+    # CasADi's sqpmethod graph (the loop before), each timed by wall and by CPU time
+    variants = {"rti": ClosedLoop(model, scf, rti_iter=RTI_ITER), "sqpmethod": ClosedLoop(model, scf, allocator="sqpmethod")}
+    runners = {k: FastRunner(v, chunk=1000, compiled=True, build_dir=build_dir) for k, v in variants.items()}
+    per_v = {k: [] for k in ("converged", *variants)}
+    cpu_v = {k: [] for k in per_v}
+    runs_v = {}
+    all_loops = {"converged": (cl, fr), **{k: (variants[k], runners[k]) for k in variants}}
+    xc0s = {k: v[0].initial_state(yaw_rate=scf.yaw_rate) for k, v in all_loops.items()}
+    steps_t, steps_noise = np.arange(scf.n_steps) * scf.dt, np.zeros(scf.n_steps)
+
+    def cpu_steps(k):
+        """CPU time of the steps alone (runner.run: no trim, no summary), per step."""
+        c0 = time.process_time()
+        all_loops[k][1].run(xc0s[k], steps_t, steps_noise)
+        return (time.process_time() - c0) / scf.n_steps
     per, per_p, per_s = [], [], []
     for r in range(repeats):
         res = simulate(model, scf, path="fast", closed_loop=cl, runner=fr)
+        cpu_v["converged"].append(cpu_steps("converged"))
         per.append(res.summary["wall_time_s"] / scf.n_steps)
+        per_v["converged"].append(per[-1])
+        runs_v["converged"] = res
+        for k in variants:
+            rv = simulate(model, scf, path="fast", closed_loop=variants[k], runner=runners[k])
+            cpu_v[k].append(cpu_steps(k))
+            per_v[k].append(rv.summary["wall_time_s"] / scf.n_steps)
+            runs_v[k] = rv
         res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=nominal_theta)
         per_p.append(res.summary["wall_time_s"] / scf.n_steps)
         res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=samples[r % len(samples)])
@@ -189,6 +219,15 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
         return {"median": float(np.median(v)) * 1e6, "min": float(np.min(v)) * 1e6, "steps": scf.n_steps}
 
     out["fast_us_per_step"] = us(per) | {"codegen_and_compile_s": build_s}
+    # side by side: the C allocator converged (the default), real time, and sqpmethod; the
+    # CPU time of the steps alone beside the wall time (the machine may be shared)
+    ref = runs_v["converged"]
+    out["fast_allocators_us_per_step"] = {
+        k: us(per_v[k]) | {"cpu_median": float(np.median(cpu_v[k])) * 1e6,
+                           "max_delta_diff_vs_converged_rad": float(np.max(np.abs(runs_v[k].delta - ref.delta))),
+                           "max_state_diff_vs_converged": float(np.max(np.abs(runs_v[k].x - ref.x)))}
+        for k in per_v}
+    out["fast_allocators_us_per_step"]["rti"]["rti_iter"] = RTI_ITER
     out["fast_parametric_us_per_step"] = us(per_p) | {"codegen_and_compile_s": build_p, "free": list(PARAMETRIC_FREE),
                                                       "theta": "nominal"}
     out["fast_parametric_samples_us_per_step"] = us(per_s) | {"samples": [dict(v) for v in PARAMETRIC_SAMPLES]}
@@ -216,6 +255,128 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
         shutil.rmtree(mc_dir, ignore_errors=True)
     if tmp is not None:
         tmp.cleanup()
+    return out
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children reaped so far (user + system)."""
+    import resource
+
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def _machine() -> dict:
+    import os
+    import platform
+
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+            "python": platform.python_version(), "load_average_1_5_15": [round(v, 2) for v in load]}
+
+
+def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int = 200, workers: int | None = None,
+                repeats: int = 3, build_dir=None, progress=None) -> dict:
+    """The batch path of the studies (issue 9 item 6), under ``res["batch"]`` of ``supercav bench --json``:
+
+    * ``montecarlo_50_s``: wall time of the Section 4.3 Monte Carlo of
+      ``montecarlo_runs`` runs (``workers`` local processes, the default store
+      keeping the first series, no figures, the loop compiled beforehand),
+      median of ``repeats``; ``montecarlo_50_runs_s`` all of them;
+      ``montecarlo_50_cpu_s`` its CPU seconds (this process and the workers);
+    * ``profile``: where a run's time goes, measured in this process:
+      ``worker_build_s`` (closed loop and runner of one worker, library cached),
+      ``initial_state_ms`` (the straight-flight trim, its solver built), ``simulate_s`` (one whole
+      run: chunks, conversion, summary), ``row_append_ms`` and
+      ``series_append_s`` (the store writing a row, and a kept series);
+    * ``dask_local_1_s``, ``dask_local_2_s``: the same study of ``dask_runs``
+      runs on a Dask LocalCluster of 1 and of 2 workers (cluster start
+      included), their CPU seconds ``dask_local_N_cpu_s``, and
+      ``dask_speedup_2_over_1``; absent when Dask is missing;
+    * ``machine``: CPUs, processor, and the load average when the bench started
+      (the numbers are wall times: other work on the machine slows them).
+    """
+    import shutil
+
+    from ..simulation.closed_loop import ClosedLoop
+    from ..simulation.runner import FastRunner, simulate
+    from ..simulation.scenario import load_scenario
+    from .presets import montecarlo_scenario
+    from .runfolder import manifest, run_arrays
+    from .simstudies import montecarlo
+    from .store import StudyStore
+
+    tmp = tempfile.TemporaryDirectory(prefix="supercav-bench-batch-")
+    build_dir = build_dir or Path(tmp.name) / "build"
+    out = {"machine": _machine(), "montecarlo_runs": montecarlo_runs, "dask_runs": dask_runs}
+    scm = montecarlo_scenario(load_scenario(), model.params.V)
+    t0 = time.perf_counter()
+    cl = ClosedLoop(model, scm)
+    fr = FastRunner(cl, chunk=1000, compiled=True, build_dir=build_dir)
+    out["compile_s"] = time.perf_counter() - t0
+    # per-run profile, in this process
+    t0 = time.perf_counter()
+    cl2 = ClosedLoop(model, scm)
+    FastRunner(cl2, chunk=1000, compiled=True, build_dir=build_dir)
+    prof = {"worker_build_s": time.perf_counter() - t0}
+    cl.initial_state(yaw_rate=scm.yaw_rate)  # the first call builds the trim's solver
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        cl.initial_state(yaw_rate=scm.yaw_rate)
+    prof["initial_state_ms"] = (time.perf_counter() - t0) / repeats * 1e3
+    sims = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        res = simulate(model, scm.with_(seed=r), path="fast", closed_loop=cl, runner=fr)
+        sims.append(time.perf_counter() - t0)
+    prof["simulate_s"] = float(np.median(sims))
+    with StudyStore.open(Path(tmp.name) / "store", manifest("bench", {})) as st:
+        row = {"run": 0, "seed": 0} | res.summary
+        t0 = time.perf_counter()
+        for i in range(100):
+            st.append(i, row)
+        prof["row_append_ms"] = (time.perf_counter() - t0) / 100 * 1e3
+        t0 = time.perf_counter()
+        st.append(100, row, run_arrays(res))
+        prof["series_append_s"] = time.perf_counter() - t0
+    out["profile"] = prof
+    if progress:
+        progress(f"batch: one run {prof['simulate_s']:.3f} s, a kept series {prof['series_append_s']:.2f} s")
+    if montecarlo_runs > 0:
+        walls, cpus = [], []
+        for r in range(repeats):
+            d = Path(tmp.name) / f"mc{r}"
+            t0, c0 = time.perf_counter(), _cpu_s()
+            summ = montecarlo(model, scm, d, runs=montecarlo_runs, workers=workers, figures=False,
+                              build_dir=build_dir)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(_cpu_s() - c0)
+            shutil.rmtree(d, ignore_errors=True)
+            if progress:
+                progress(f"batch: Monte Carlo of {montecarlo_runs} runs in {walls[-1]:.1f} s ({r + 1}/{repeats})")
+        out["montecarlo_50_s"] = float(np.median(walls))
+        out["montecarlo_50_runs_s"] = walls
+        # CPU seconds of the study (parent and workers): what it costs when the cores are not shared
+        out["montecarlo_50_cpu_s"] = float(np.median(cpus))
+        out["montecarlo_workers"] = summ["workers"]
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        dask_runs = 0
+        out["dask"] = "not installed"
+    if dask_runs > 0:
+        for n in (1, 2):
+            d = Path(tmp.name) / f"dask{n}"
+            t0, c0 = time.perf_counter(), _cpu_s()
+            montecarlo(model, scm, d, runs=dask_runs, figures=False, build_dir=build_dir, scheduler=f"local:{n}")
+            out[f"dask_local_{n}_s"] = time.perf_counter() - t0
+            out[f"dask_local_{n}_cpu_s"] = _cpu_s() - c0
+            shutil.rmtree(d, ignore_errors=True)
+            if progress:
+                progress(f"batch: {dask_runs} runs on a LocalCluster of {n}: {out[f'dask_local_{n}_s']:.1f} s")
+        out["dask_speedup_2_over_1"] = out["dask_local_1_s"] / out["dask_local_2_s"]
+    out["machine_after"] = _machine()["load_average_1_5_15"]
+    tmp.cleanup()
     return out
 
 

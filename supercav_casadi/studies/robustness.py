@@ -534,7 +534,7 @@ class RobustnessWorker:
     def init(cls, parent, *args):
         import signal
 
-        from .simstudies import _die_with_parent
+        from .batch import _die_with_parent
 
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
         _die_with_parent(parent)
