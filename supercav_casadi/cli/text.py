@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text", "report_text"]
+           "sweep_text", "montecarlo_text", "report_text", "robustness_text"]
 
 
 def params_text(d: dict) -> str:
@@ -84,6 +84,13 @@ def bench_text(res: dict, repeats: int) -> str:
         if "dask_speedup_2_over_1" in b:
             lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
                          f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x")
+    rb = res.get("robustness")
+    if rb:
+        p = rb["per_run_ms"]
+        lines.append(f"robustness ({rb['maneuver']}): {rb['runs']} runs on {rb['workers']} workers in "
+                     f"{rb['wall_time_s']:.1f} s ({rb['runs_per_s']:.2f} runs/s)")
+        lines.append(f"  one run: {p['total']:.0f} ms = initial state {p['initial_state']:.1f} + steps {p['steps']:.0f} "
+                     f"({rb['us_per_step']:.1f} us/step) + rest {p['rest']:.1f}")
     return "\n".join(lines)
 
 
@@ -142,3 +149,35 @@ def report_text(d: dict) -> str:
     from ..studies.store import flatten
 
     return summary_text(flatten(summ), head)
+
+
+def robustness_text(summ: dict, out) -> str:
+    """The report of a robustness study: success probability, failure reasons, drivers."""
+    c = summ["criteria"]
+    lo, hi = summ["ci95_wilson"]
+    cl, ch = summ["ci95_clopper_pearson"]
+    lines = [
+        f"robustness ({summ['maneuver']}, {'controller knows the vehicle' if summ['controller_knows_vehicle'] else 'model mismatch: controller at the nominal vehicle'}): "
+        f"{summ['passed']}/{summ['runs']} runs pass",
+        f"  success probability {summ['success_probability']:.3f}, 95 % CI Wilson [{lo:.3f}, {hi:.3f}], "
+        f"Clopper-Pearson [{cl:.3f}, {ch:.3f}]",
+        f"  criteria: max cross-track <= {c['max_cross_track_m']:g} m, planing fraction <= "
+        f"{c['max_planing_fraction']:g}, allocation failures <= {c['max_allocation_failures']}, "
+        f"{'never stopped' if c['require_valid'] else 'stops allowed'}",
+    ]
+    if summ["failure_reasons"]:
+        lines.append("  failures by reason: " + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
+    ct = summ["metrics"].get("max_cross_track_m") or {}
+    if ct:
+        lines.append(f"  max cross-track: median {ct['median']:.3f} m, 5-95 % [{ct['p05']:.3f}, {ct['p95']:.3f}] m, "
+                     f"max {ct['max']:.3f} m")
+    lines.append(f"  drivers (ranked by {summ['drivers_ranked_by']}):")
+    for d in summ["drivers"]:
+        rho = {k: "undefined" if d[k] is None else f"{d[k]:+.3f}" for k in ("spearman_worst", "spearman_failure")}
+        rates = d.get("failure_rate_by_quintile")
+        binned = "" if rates is None else (f"; failure-rate range over its quintiles {d['failure_rate_range']:.2f} "
+                                           f"({' '.join(f'{r:.2f}' for r in rates)})")
+        lines.append(f"    {d['parameter']:>15s}: Spearman with {summ['worst_metric']} {rho['spearman_worst']}, "
+                     f"with failure {rho['spearman_failure']}{binned}")
+    lines.append(f"  wall time {summ['wall_time_s']:.1f} s on {summ['workers']} worker(s); wrote {out}")
+    return "\n".join(lines)

@@ -435,7 +435,7 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
 
 def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=None, build_dir=None,
              progress=None, closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None,
-             chunk: int = 1000, theta=None, free=None, build_progress=None) -> SimResult:
+             chunk: int = 1000, theta=None, free=None, build_progress=None, theta_ctrl=None) -> SimResult:
     """Simulate one scenario. See the module docstring for ``path``.
 
     ``theta``: the free parameters of the run (a vector in the loop's theta
@@ -443,6 +443,8 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     parameters: ``closed_loop`` (and ``runner``) built with ``free=(...)``, or
     ``free`` here to build one. theta's ``noise_q``, when free, overrides the
     scenario's noise level (the summary reports the level that was run).
+    ``theta_ctrl``: the controller's vehicle on a loop built with
+    ``mismatch=True`` (default :meth:`ClosedLoop.controller_theta`).
     """
     cl = closed_loop or ClosedLoop(model, scenario, free=free)
     if closed_loop is not None:
@@ -456,7 +458,8 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
     noise = _noise(scenario, n, standard=True) if cl.noise_scaled else _noise(scenario, n)
-    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None)
+    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None,
+                           theta_ctrl=theta_ctrl)
     t0 = time.perf_counter()
     if path == "ipopt":
         X, L, stopped = _run_ipopt(cl, xc0, times, noise, progress)
