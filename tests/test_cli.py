@@ -288,3 +288,13 @@ def test_human_readable_and_json_agree(capsys):
 def test_no_command_is_a_usage_error(capsys):
     assert main([]) == 2
     assert "usage" in capsys.readouterr().err
+
+
+def test_misspelt_flag_is_refused_not_abbreviated(capsys):
+    """``--yaw-rat`` is not taken for ``--yaw-rate`` (argparse's prefix matching is off):
+    a typo is a usage error naming the flag, with the subcommand's usage, before any work."""
+    from supercav_casadi.cli import main
+
+    assert main(["simulate", "circle", "--yaw-rat", "10"]) == 2
+    err = capsys.readouterr().err
+    assert "--yaw-rat" in err and "usage: supercav simulate" in err

@@ -145,37 +145,30 @@ def _sim_common(p, out_default: str | None, what: str, default_text: str | None 
     _fresh_arg(p)
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict]:
-    """The parser and its sub-parsers by command name."""
-    parser = argparse.ArgumentParser(prog="supercav", description=DESCRIPTION, epilog=EPILOG,
-                                     formatter_class=_Formatter)
-    parser.add_argument("--version", action="version", version=f"supercav_casadi {__version__}",
-                        help="print the package version and exit")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    subs = {}
-
-    def add(name, help_text):
-        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
-        subs[name] = p
-        return p
-
-    p = add("params", "print the derived quantities of a vehicle file")
+def _opts_params(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav params``."""
     _model_arg(p)
 
-    p = add("trim", "steady level-turn trim at a yaw rate")
+
+def _opts_trim(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav trim``."""
     p.add_argument("--yaw-rate", type=yaw_rate, required=True, metavar="DEG",
                    help=f"yaw rate [deg/s], |value| <= {YAW_RATE_MAX_DEG:.1f} (required, no default)")
     p.add_argument("--time", type=number(0.0, unit="s"), default=0.0, metavar="S",
                    help="time t for the mass m0 + mdot t [s], before the fuel runs out")
     _model_arg(p)
 
-    p = add("max-yaw-rate", "largest yaw rate with a trim within the bounds, no planing")
+
+def _opts_max_yaw_rate(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav max-yaw-rate``."""
     p.add_argument("--time", type=number(0.0, unit="s"), default=0.0, metavar="S",
                    help="time t for the mass m0 + mdot t [s], before the fuel runs out")
     p.add_argument("--no-check", action="store_true", help="skip the bisection cross-check")
     _model_arg(p)
 
-    p = add("envelope", "max yaw rate vs fin limit, speed and cavitation number (CSV, PNG)")
+
+def _opts_envelope(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav envelope``."""
     _out_arg(p, "runs/envelope", "envelope.csv, envelope.json and the figures")
     _fresh_arg(p)
     p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
@@ -183,13 +176,17 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _scheduler_arg(p)
     _model_arg(p)
 
-    p = add("sensitivity", "exact d(max yaw rate)/d(parameter): which parameter limits the turn")
+
+def _opts_sensitivity(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav sensitivity``."""
     p.add_argument("--params", nargs="+", default=None, metavar="NAME",
                    help="parameters to differentiate by (default: all vehicle parameters)")
     p.add_argument("--fd", action="store_true", help="also central finite differences (rebuilt models)")
     _model_arg(p)
 
-    p = add("calibrate", "value of one parameter at which the max steady yaw rate is a target")
+
+def _opts_calibrate(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav calibrate``."""
     p.add_argument("--param", required=True, metavar="NAME",
                    help="parameter to calibrate, e.g. delta_r_max, delta_f_max, sigma, C_x0, m0 (required)")
     p.add_argument("--target-yaw-rate", type=yaw_rate, required=True, metavar="DEG",
@@ -202,7 +199,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="write the model file with the calibrated value (default: write nothing)")
     _model_arg(p)
 
-    p = add("codegen", "write the self-contained C allocator (or, --controller, the whole controller)")
+
+def _opts_codegen(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav codegen``."""
     _out_arg(p, None, "the generated C sources")
     p.add_argument("--max-iter", type=number(1, 1000, integer=True), default=40, metavar="N",
                    help="SQP iteration bound of one solve")
@@ -223,7 +222,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="--controller: control steps of the recorded replay run")
     _model_arg(p)
 
-    p = add("simulate", "closed-loop simulations: circle, disturbed-circle")
+
+def _opts_simulate(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav simulate``."""
     p.add_argument("maneuver", choices=("circle", "disturbed-circle"), help="circle: one steady turn; "
                    "disturbed-circle: Section 4.2, RBFNN-SMC against SMC under a disturbance")
     p.add_argument("--yaw-rate", type=yaw_rate, metavar="DEG", default=None,
@@ -239,7 +240,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _sim_common(p, None, "the run folder",
                 "runs/circle_<yaw rate>_<controller> or runs/disturbed_circle")
 
-    p = add("sweep", "Section 4.1: steady turns at several yaw rates, and the PID comparison")
+
+def _opts_sweep(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav sweep``."""
     p.add_argument("--yaw-rates", type=yaw_rate, nargs="+", default=list(presets.SWEEP_YAW_RATES_DEG),
                    metavar="DEG", help="yaw rates of the chosen controller [deg/s]")
     p.add_argument("--pid-rates", type=yaw_rate, nargs="+", default=list(presets.SWEEP_PID_RATES_DEG),
@@ -251,7 +254,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _scheduler_arg(p)
     _sim_common(p, "runs/sweep", "the sweep")
 
-    p = add("montecarlo", "Section 4.3: path following, D_q1 and yaw-rate noise, many seeds")
+
+def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav montecarlo``."""
     p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
                    help="number of runs (seeds seed, seed+1, ...)")
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
@@ -268,8 +273,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _keep_series_arg(p)
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
-    p = add("robustness", "Monte Carlo over parameter uncertainty and seeds: success probability, "
-                          "what drives failures")
+
+def _opts_robustness(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav robustness``."""
     p.add_argument("--uncertainty", metavar="FILE", default=None,
                    help="uncertainty ranges and criteria (default: the package's uncertainty/yang2023.toml)")
     p.add_argument("--runs", type=number(1, 1000000, integer=True), default=100, metavar="N",
@@ -301,7 +307,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     _fresh_arg(p)
 
-    p = add("reproduce", "all studies into one folder with a table of ours beside the paper's")
+
+def _opts_reproduce(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav reproduce``."""
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
@@ -315,11 +323,15 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     _build_arg(p)
     _fresh_arg(p)
 
-    p = add("report", "a study's summary from its folder (written by montecarlo, sweep, envelope, ...)")
+
+def _opts_report(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav report``."""
     p.add_argument("folder", metavar="DIR", help="the study folder (holding manifest.json)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of a table")
 
-    p = add("bench", "benchmarks (medians over repeated runs, paths side by side)")
+
+def _opts_bench(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav bench``."""
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
                    help="allocation cases")
     p.add_argument("--repeats", type=number(1, 1000, integer=True), default=5, metavar="N",
@@ -336,4 +348,39 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
                    help="runs of the Dask speed-up study (1 against 2 LocalCluster workers; 0 skips it, as "
                         "does a missing Dask)")
     _model_arg(p)
+
+
+# (command, one-line help, its options), in the order of ``supercav --help``
+COMMANDS = (
+    ("params", "print the derived quantities of a vehicle file", _opts_params),
+    ("trim", "steady level-turn trim at a yaw rate", _opts_trim),
+    ("max-yaw-rate", "largest yaw rate with a trim within the bounds, no planing", _opts_max_yaw_rate),
+    ("envelope", "max yaw rate vs fin limit, speed and cavitation number (CSV, PNG)", _opts_envelope),
+    ("sensitivity", "exact d(max yaw rate)/d(parameter): which parameter limits the turn", _opts_sensitivity),
+    ("calibrate", "value of one parameter at which the max steady yaw rate is a target", _opts_calibrate),
+    ("codegen", "write the self-contained C allocator (or, --controller, the whole controller)", _opts_codegen),
+    ("simulate", "closed-loop simulations: circle, disturbed-circle", _opts_simulate),
+    ("sweep", "Section 4.1: steady turns at several yaw rates, and the PID comparison", _opts_sweep),
+    ("montecarlo", "Section 4.3: path following, D_q1 and yaw-rate noise, many seeds", _opts_montecarlo),
+    ("robustness", "Monte Carlo over parameter uncertainty and seeds: success probability, what drives failures", _opts_robustness),
+    ("reproduce", "all studies into one folder with a table of ours beside the paper's", _opts_reproduce),
+    ("report", "a study's summary from its folder (written by montecarlo, sweep, envelope, ...)", _opts_report),
+    ("bench", "benchmarks (medians over repeated runs, paths side by side)", _opts_bench),
+)
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict]:
+    """The parser and its sub-parsers by command name."""
+    parser = argparse.ArgumentParser(prog="supercav", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=_Formatter, allow_abbrev=False)
+    parser.add_argument("--version", action="version", version=f"supercav_casadi {__version__}",
+                        help="print the package version and exit")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    subs = {}
+
+    for name, help_text, options in COMMANDS:
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter,
+                           allow_abbrev=False)  # a misspelt flag is refused, never taken for another
+        options(p)
+        subs[name] = p
     return parser, subs
