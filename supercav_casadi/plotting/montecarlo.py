@@ -59,7 +59,10 @@ def _paths(first, rows, others):
         tracks.draw_other(ax, ext, X, Z, color="0.55", lw=0.7, alpha=0.7, label="other runs" if i == 0 else None)
     tracks.draw_track(ax, ext, first, label=lost_label(first, "run 1"), color="C0", lw=1.4)
     nrun = len(rows) if rows else 1 + len(others or [])
-    tracks.finish_tracks(ax, ext, f"Desired path and actual paths ({nrun} runs) (Fig. 31)")
+    drawn = 1 + len(others or [])
+    # the store keeps the series of only some runs (--keep-series): say how many are drawn
+    what = f"{nrun} runs" if drawn == nrun else f"{drawn} of {nrun} runs drawn, the series kept in the store"
+    tracks.finish_tracks(ax, ext, f"Desired path and actual paths ({what}) (Fig. 31)")
     return fig
 
 
