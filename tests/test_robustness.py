@@ -34,6 +34,7 @@ from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.runner import FastRunner, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import robustness as rb
+from supercav_casadi.studies.store import ROWS, read_study
 
 DEG = math.pi / 180.0
 STUDY = ("m0", "sigma", "C_x0", "delta_r_max", "dist_amplitude", "noise_q")
@@ -304,7 +305,8 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
     s2 = rb.robustness(model, sc, small["out"], unc, runs=6, seed=3, workers=2, build_dir=build_dir, figures=False)
     assert {k: v for k, v in s2.items() if k != "wall_time_s"} == \
         {k: v for k, v in small["summ"].items() if k != "wall_time_s"}
-    assert len((small["out"] / rb.ROWS).read_text().splitlines()) == 6
+    assert len((small["out"] / ROWS).read_text().splitlines()) == 6
+    assert sorted(read_study(small["out"]).rows) == list(range(6))
     # another seed: another study, refused in the same folder with the difference named
     with pytest.raises(ValueError, match="seed"):
         rb.robustness(model, sc, small["out"], unc, runs=6, seed=4, workers=1, build_dir=build_dir)
@@ -316,7 +318,7 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
     cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--runs", "30", "--duration", "2",
            "--seed", "3", "--workers", "1", "--out", str(out), "--build-dir", str(build_dir), "--no-figures"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    rows_path = out / rb.ROWS
+    rows_path = out / ROWS
     t0 = time.monotonic()
     while time.monotonic() - t0 < 240:
         if rows_path.exists() and len(rows_path.read_text().splitlines()) >= 4:
@@ -324,24 +326,25 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
         time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    kept = read_study(out).rows  # the whole rows at the kill
     done = rows_path.read_text().splitlines()
-    assert 4 <= len(done) < 30, "the study must be killed in the middle"
+    assert 4 <= len(kept) < 30 and len(done) == len(kept), "the study must be killed in the middle"
     with open(rows_path, "a") as f:  # a row torn by the kill
         f.write(done[-1][: len(done[-1]) // 2])
     r = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert f"resuming, {len(done)} of 30 runs already done" in r.stderr
-    rows = [json.loads(line) for line in rows_path.read_text().splitlines()]
-    assert sorted(x["run"] for x in rows) == list(range(30))  # none lost, none doubled
+    assert f"resuming, {len(kept)} of 30 runs already done" in r.stderr
+    ids = [json.loads(line)["id"] for line in rows_path.read_text().splitlines()]
+    assert sorted(ids) == list(range(30))  # none lost, none doubled
     # the runs before the kill are kept as they were, and equal those of the uninterrupted study
-    kept = {json.loads(line)["run"]: json.loads(line) for line in done}
-    by_run = {x["run"]: x for x in rows}
+    by_run = read_study(out).rows
     assert all(by_run[i] == kept[i] for i in kept)
+    rows = rb.read_robustness(out)["rows"]
     # and the whole equals the uninterrupted study
     ref = rb.robustness(model, small["sc"], tmp_path / "whole", small["unc"], runs=30, seed=3, workers=1,
                         build_dir=build_dir, figures=False)
     whole = rb.read_robustness(tmp_path / "whole")["rows"]
-    assert _no_wall(sorted(rows, key=lambda x: x["run"])) == _no_wall(whole)
+    assert _no_wall(rows) == _no_wall(whole)
     summ = json.loads(r.stdout)
     assert summ["runs"] == 30 and summ["complete"]
     assert {k: v for k, v in summ.items() if k not in ("wall_time_s", "uncertainty")} == \
@@ -381,7 +384,7 @@ def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, args, words):
     assert main(["robustness", "--out", str(out), *args]) == 2
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err
-    assert not (out / rb.ROWS).exists()
+    assert not (out / ROWS).exists()
 
 
 def test_bad_uncertainty_file_is_refused_by_the_cli_naming_the_key(tmp_path, capsys):
@@ -390,3 +393,75 @@ def test_bad_uncertainty_file_is_refused_by_the_cli_naming_the_key(tmp_path, cap
     bad = _write(tmp_path, SHIPPED.replace('unit = "kg"', 'unit = "g"'))
     assert main(["robustness", "--uncertainty", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "[parameters.m0]: unit must be 'kg'" in capsys.readouterr().err
+
+
+# =================================================================== the store and the batch executor
+@needs_cc
+def test_same_rows_on_local_processes_and_a_dask_cluster_of_2_and_report_reads_the_store(model, tmp_path, build_dir,
+                                                                                           capsys):
+    """The study's rows are bit-identical wherever the runs ran (the wall time is the one column that
+    varies); the series kept follow --keep-series; ``supercav report DIR`` recomputes the study's
+    success probability and drivers from the stored rows."""
+    pytest.importorskip("distributed")  # part of the test extra: CI has it
+    from supercav_casadi.cli import main
+
+    base = ["robustness", "--runs", "4", "--duration", "1", "--seed", "5", "--no-figures", "--json",
+            "--build-dir", str(build_dir), "--max-cross-track", "1.5"]
+    got = {}
+    for name, extra in {"processes": ["--workers", "2"], "local2": ["--scheduler", "local:2"],
+                        "none": ["--workers", "1", "--keep-series", "none"]}.items():
+        out = tmp_path / name
+        assert main(base + ["--out", str(out), *extra]) == 0, name
+        summ = json.loads(capsys.readouterr().out)
+        st = read_study(out)
+        rows = {i: {k: v for k, v in r.items() if k != "wall_time_s"} for i, r in st.rows.items()}
+        got[name] = (rows, sorted(st.series_ids), summ)
+    ref_rows, ref_series, ref_summ = got["processes"]
+    assert sorted(ref_rows) == [0, 1, 2, 3] and len({r["max_cross_track_m"] for r in ref_rows.values()}) == 4
+    failed = [i for i, r in ref_rows.items() if not r["passed"]]
+    assert 0 < len(failed) < 4, "the 1.5 m criterion must split the runs (1 s of the path: 1.07 to 2.43 m)"
+    assert ref_series == sorted({0, *failed})  # first,failed
+    assert got["local2"][0] == ref_rows and got["local2"][1] == ref_series
+    assert got["none"][0] == ref_rows and got["none"][1] == []
+    for name, (_, _, summ) in got.items():
+        assert summ["success_probability"] == (4 - len(failed)) / 4, name
+        assert summ["drivers"] == ref_summ["drivers"], name
+    assert main(["report", str(tmp_path / "local2"), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["study"] == "robustness" and rep["rows"] == 4 and rep["series"] == len(ref_series)
+    s = rep["summary"]
+    assert s["success_probability"] == got["local2"][2]["success_probability"]
+    assert s["ci95_wilson"] == got["local2"][2]["ci95_wilson"] and s["drivers"] == got["local2"][2]["drivers"]
+    assert s["complete"] and s["kept_series"] == ref_series
+    # the kept series is the run's: the max cross-track computed from it is the row's
+    d = read_study(tmp_path / "local2").series(failed[-1])
+    assert d["t"][-1] == pytest.approx(1.0)
+    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    ct = ClosedLoop(model, sc).path_for(sc).distance_to(d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")])
+    assert float(np.max(ct)) == ref_rows[failed[-1]]["max_cross_track_m"]
+
+
+def test_report_recomputes_from_the_rows_not_the_summary(tmp_path):
+    """A robustness folder whose summary.json is gone (a study killed before its end): report still
+    gives the success probability of the rows the store holds."""
+    from supercav_casadi.studies.simstudies import study_summary
+
+    model_rows = []
+    unc = rb.load_uncertainty()
+    for i, ok in enumerate([True, False, True]):
+        model_rows.append({"run": i, "seed": i, "params": dict(zip(unc.names, [float(i)] * len(unc.names))),
+                           "passed": ok, "reasons": [] if ok else ["cross-track 9.000 m > 3 m"], "stopped": "",
+                           "error": "", "max_cross_track_m": 1.0 if ok else 9.0, "wall_time_s": 0.1})
+    from supercav_casadi.studies import runfolder as rf
+    from supercav_casadi.studies.store import StudyStore
+
+    man = rf.manifest("robustness", {"runs": 5, "criteria": rf.jsonable(unc.criteria),
+                                     "uncertainty": {"distributions": rf.jsonable(list(unc.parameters))}})
+    with StudyStore.open(tmp_path / "s", man) as st:
+        for r in model_rows:
+            st.append(r["run"], rb.store_row(r))
+    assert rb.read_robustness(tmp_path / "s")["rows"] == model_rows  # reasons and params back as written
+    s = study_summary(tmp_path / "s")["summary"]
+    assert s["runs"] == 3 and s["passed"] == 2 and s["success_probability"] == 2 / 3
+    assert s["failure_reasons"] == {"cross-track": 1} and not s["complete"]
+    assert s == s | rb.report(model_rows, unc, unc.criteria)

@@ -315,6 +315,7 @@ def cmd_robustness(args) -> int:
 
     out = _check_out(args.out)
     _check_build(args)
+    _check_scheduler(args)
     if args.maneuver == "path" and args.yaw_rate is not None:
         raise ValueError("--yaw-rate applies to --maneuver circle or disturbed-circle, not to path")
     model = _model(args)
@@ -329,7 +330,8 @@ def cmd_robustness(args) -> int:
     summ = rb.robustness(model, sc, out, unc, runs=args.runs, seed=args.seed, sampler=args.sampler,
                          known=args.controller_knows_vehicle, criteria=criteria, workers=args.workers,
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
-                         fresh=args.fresh, maneuver=args.maneuver)
+                         fresh=args.fresh, maneuver=args.maneuver, scheduler=args.scheduler,
+                         keep=args.keep_series)
     emit(args, summ, lambda s: text.robustness_text(s, out))
     return 0 if summ["complete"] else 1
 

@@ -306,6 +306,8 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
     _build_arg(p)
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     _fresh_arg(p)
+    _scheduler_arg(p)
+    _keep_series_arg(p)
 
 
 def _opts_reproduce(p: argparse.ArgumentParser) -> None:

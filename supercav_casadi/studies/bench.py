@@ -388,7 +388,7 @@ def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None 
     ``profile_runs`` samples on one process).
 
     Keys: ``runs``, ``workers``, ``wall_time_s`` (the study: sampling, runs, rows,
-    report; no figures), ``runs_per_s``, ``success_probability``, ``ci95_wilson``;
+    report; no figures; the series of run 0 only, ``keep_series``), ``runs_per_s``, ``success_probability``, ``ci95_wilson``;
     ``per_run_ms``: ``initial_state`` (straight-flight trim at theta and buffer fill),
     ``steps`` (the compiled chunks and the validity check), ``rest`` (noise, result,
     summary, pass/fail), ``total``; ``us_per_step`` (steps / number of steps).
@@ -429,8 +429,11 @@ def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None 
         progress(f"robustness bench: one run {med['total']:.0f} ms; now {runs} runs")
     out_dir = Path(tempfile.mkdtemp(prefix="supercav-bench-rbstudy-"))
     t0 = time.perf_counter()
+    # keep="first": the runs and their rows are timed, not the compression of the series of the
+    # failed runs (about 9 MB each for the 21 s path; with 60 % failing, the default first,failed
+    # would write some 5 GB for 1000 runs)
     summ = rb.robustness(model, sc, out_dir, unc, runs=runs, seed=0, workers=workers, figures=False,
-                         build_dir=build_dir)
+                         build_dir=build_dir, keep="first")
     wall = time.perf_counter() - t0
     shutil.rmtree(out_dir, ignore_errors=True)
     if tmp is not None:
@@ -438,4 +441,4 @@ def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None 
     return {"maneuver": "Section 4.3 path, model mismatch, models/uncertainty/yang2023.toml", "runs": summ["runs"],
             "workers": summ["workers"], "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
             "success_probability": summ["success_probability"], "ci95_wilson": summ["ci95_wilson"],
-            "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n}
+            "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n, "keep_series": "first"}

@@ -17,12 +17,17 @@ One compiled closed loop (free parameters = the file's, ``mismatch=True``)
 serves every run; a worker builds it once and runs many samples
 (:class:`RobustnessWorker`, :func:`robustness_run`).
 
-The study folder: ``manifest.json`` (configuration and hash: the uncertainty
-file by content, runs, seed, sampler, maneuver, criteria, mismatch),
-``runs.jsonl`` (one JSON row per finished run, appended and fsynced as each
-run finishes: a killed study loses only the runs in flight; a resume keeps
-every whole row, drops a torn last line and never doubles a run),
-``summary.json`` (:func:`report`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
+The study folder is a compact study store (:mod:`.store`, as the Monte Carlo's):
+``manifest.json`` (configuration and hash: the uncertainty file by content and
+its distributions, runs, seed, sampler, maneuver, criteria, mismatch),
+``rows.jsonl`` (one flat row per finished run, :func:`store_row`, appended and
+fsynced as each run finishes: a killed study loses only the runs in flight; a
+resume drops a torn last line and never doubles a run), ``series/`` (the full
+time series of the runs ``keep`` asks for, default the first and the failed),
+``summary.json`` (:func:`report`; ``supercav report DIR`` recomputes it from the
+rows, :func:`stored_report`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
+The runs go through :func:`.batch.run_batch` (:class:`RobustnessMaker`): local
+processes, a Dask LocalCluster (``local:N``) or a Dask cluster.
 
 The statistics are written here without scipy: :func:`wilson_interval`,
 :func:`clopper_pearson_interval`, :func:`spearman`.
@@ -48,7 +53,8 @@ __all__ = [
     "Distribution", "Criteria", "Uncertainty", "load_uncertainty", "default_uncertainty_path",
     "lhs_unit", "random_unit", "sample", "norm_cdf", "norm_ppf",
     "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates",
-    "evaluate", "robustness_run", "RobustnessWorker", "robustness", "read_robustness", "report",
+    "evaluate", "robustness_run", "RobustnessWorker", "RobustnessMaker", "robustness", "read_robustness", "report",
+    "stored_report", "store_row", "unstore_row",
     "robustness_scenario", "METRICS", "WORST_METRIC", "MANEUVERS",
 ]
 
@@ -475,15 +481,9 @@ def evaluate(summary: dict, criteria: Criteria) -> tuple[bool, list[str]]:
     return (not why, why)
 
 
-def robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
-                   seed: int, values, known: bool = False) -> dict:
-    """One run of a robustness study: the row it writes.
-
-    ``values``: the sample (file units, ``unc.names`` order); ``seed``: the noise
-    seed; ``closed_loop`` and ``runner``: the study's loop (free = ``unc.names``,
-    ``mismatch=True``) and its compiled runner, made once per worker. Pure: the
-    row depends on its inputs only (but ``wall_time_s``).
-    """
+def _robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
+                    seed: int, values, known: bool = False):
+    """:func:`robustness_run` and the run's :class:`SimResult` (None when the run raised)."""
     from ..simulation.runner import simulate
 
     cl = closed_loop
@@ -499,7 +499,7 @@ def robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, crite
         row.update({m: None for m in METRICS})  # JSON null: no number
         row.update(stopped="", error=str(exc).splitlines()[0][:300], passed=False,
                    reasons=[f"error: {str(exc).splitlines()[0][:200]}"], wall_time_s=time.perf_counter() - t0)
-        return row
+        return row, None
     s = res.summary
     row.update({m: (float(s[m]) if s.get(m) is not None else math.nan) for m in METRICS})
     row["allocation_failures"] = int(s["allocation_failures"])
@@ -508,13 +508,23 @@ def robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, crite
     row["error"] = ""
     ok, why = evaluate(s, criteria)
     row.update(passed=ok, reasons=why, wall_time_s=time.perf_counter() - t0)
-    return row
+    return row, res
+
+
+def robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
+                   seed: int, values, known: bool = False) -> dict:
+    """One run of a robustness study: the row it writes.
+
+    ``values``: the sample (file units, ``unc.names`` order); ``seed``: the noise
+    seed; ``closed_loop`` and ``runner``: the study's loop (free = ``unc.names``,
+    ``mismatch=True``) and its compiled runner, made once per worker. Pure: the
+    row depends on its inputs only (but ``wall_time_s``).
+    """
+    return _robustness_run(model, scenario, closed_loop, runner, unc, criteria, i, seed, values, known)[0]
 
 
 class RobustnessWorker:
-    """One worker of a study: the closed loop and compiled runner made once, many runs."""
-
-    current: "RobustnessWorker | None" = None
+    """The closed loop and compiled runner of a study made once, many runs (:meth:`one`)."""
 
     def __init__(self, model, scenario, unc: Uncertainty, criteria: Criteria, known: bool, build_dir=None,
                  chunk: int = 1000, progress=None):
@@ -527,26 +537,73 @@ class RobustnessWorker:
                                  progress=progress)
 
     def one(self, i, seed, values) -> dict:
-        return robustness_run(self.model, self.scenario, self.cl, self.runner, self.unc, self.criteria, i, seed,
-                              values, self.known)
+        return self.one_with_result(i, seed, values)[0]
 
-    @classmethod
-    def init(cls, parent, *args):
-        import signal
+    def one_with_result(self, i, seed, values):
+        return _robustness_run(self.model, self.scenario, self.cl, self.runner, self.unc, self.criteria, i, seed,
+                               values, self.known)
 
-        from .batch import _die_with_parent
 
-        signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-        _die_with_parent(parent)
-        cls.current = cls(*args)
+class RobustnessMaker:
+    """``make_worker`` of a robustness study (:func:`.batch.run_batch`): picklable, one loop per process.
 
-    @classmethod
-    def run(cls, args):
-        return cls.current.one(*args)
+    The vehicle travels as its parameters and effect switches (rebuilt on the
+    worker), the compiled loop as a :class:`.batch.LibraryBlob` on Dask; a
+    forked local worker inherits the parent's :class:`RobustnessWorker`
+    (``prebuilt``, never pickled). A task is ``(run, seed, sample)``; the
+    result ``(stored row, series or None)`` (:func:`store_row`, the series
+    kept per ``keep``: run 0 is the first, failed: did not pass).
+    """
+
+    def __init__(self, model, scenario, unc, criteria, known, build_dir=None, library=None,
+                 keep="first,failed", prebuilt=None):
+        self.params, self.effects = model.params, model.effects
+        self.scenario, self.unc, self.criteria, self.known = scenario, unc, criteria, known
+        self.build_dir, self.library, self.keep, self.prebuilt = build_dir, library, keep, prebuilt
+
+    def __getstate__(self):
+        return self.__dict__ | {"prebuilt": None}
+
+    def __call__(self):
+        from ..model import VehicleModel
+        from .runfolder import run_arrays
+        from .store import keep_series
+
+        w = self.prebuilt
+        if w is None:
+            build_dir = self.build_dir
+            if self.library is not None:
+                build_dir = self.library.install().parent  # into this worker's own cache: no compiler needed
+            model = VehicleModel.build(self.params, self.effects)
+            w = RobustnessWorker(model, self.scenario, self.unc, self.criteria, self.known, build_dir)
+
+        def one(task):
+            i, seed, values = task
+            row, res = w.one_with_result(i, seed, values)
+            keep = res is not None and keep_series(self.keep, first=(i == 0), failed=not row["passed"])
+            return store_row(row), (run_arrays(res) if keep else None)
+        return one
 
 
 # ====================================================================== the study
-ROWS = "runs.jsonl"
+def store_row(row: dict) -> dict:
+    """A run's row as the study store holds it: flat (``params.m0``), the reasons one JSON string."""
+    from .store import flatten
+
+    return flatten(row | {"reasons": json.dumps(row["reasons"])})
+
+
+def unstore_row(flat: dict) -> dict:
+    """The row of :func:`robustness_run` back from :func:`store_row`."""
+    row, params = {}, {}
+    for k, v in flat.items():
+        if k.startswith("params."):
+            params[k[len("params."):]] = v
+        else:
+            row[k] = v
+    row["params"] = params
+    row["reasons"] = json.loads(row["reasons"])
+    return row
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
@@ -571,45 +628,38 @@ def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float
     raise ValueError(f"maneuver must be one of {MANEUVERS}, got {maneuver!r}")
 
 
-def _fsync_append(path: Path, lines: list[str]) -> None:
-    with open(path, "a", encoding="utf-8") as f:
-        f.write("".join(lines))
-        f.flush()
-        os.fsync(f.fileno())
-
-
-def _read_rows(path: Path) -> tuple[list[dict], int]:
-    """The whole rows of ``runs.jsonl`` and the number of lines dropped (torn or damaged)."""
-    rows, bad = [], 0
-    if not path.exists():
-        return rows, 0
-    for line in path.read_text(encoding="utf-8").splitlines():
-        if not line.strip():
-            continue
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            bad += 1
-            continue
-        if isinstance(r, dict) and isinstance(r.get("run"), int):
-            rows.append(r)
-        else:
-            bad += 1
-    return rows, bad
-
-
-def _row_line(row: dict) -> str:
-    return json.dumps(row, sort_keys=True) + "\n"
+def _stored(study, runs: int | None = None) -> list[dict]:
+    """The rows of a :class:`.store.Study` (or store) in run order, as :func:`robustness_run` made them."""
+    rows = study.rows if isinstance(study.rows, dict) else study.rows()
+    ids = sorted(i for i in rows if isinstance(i, int) and (runs is None or 0 <= i < runs))
+    return [unstore_row(rows[i]) for i in ids]
 
 
 def read_robustness(out) -> dict:
-    """A study folder read back: ``{"manifest", "rows" (by run), "summary"}`` exactly as written."""
+    """A study folder read back (:func:`.store.read_study`): ``{"manifest", "rows" (in run order), "summary",
+    "series_ids"}`` exactly as written."""
     from . import runfolder as rf
+    from .store import read_study
 
-    out = Path(out)
-    rows, _ = _read_rows(out / ROWS)
-    return {"manifest": rf.read_json(out / rf.MANIFEST), "rows": sorted(rows, key=lambda r: r["run"]),
-            "summary": rf.read_json(out / "summary.json")}
+    st = read_study(out)
+    return {"manifest": st.manifest, "rows": _stored(st), "summary": rf.read_json(Path(out) / "summary.json"),
+            "series_ids": list(st.series_ids)}
+
+
+def _from_manifest(manifest: dict) -> tuple[Uncertainty, Criteria]:
+    """The study's distributions and criteria as its manifest records them (for ``supercav report``)."""
+    cfg = manifest["config"]
+    num = ("low", "high", "mean", "std", "mode")  # NaN is stored as the string "nan" (runfolder.jsonable)
+    dists = tuple(Distribution(**{k: float(v) if k in num else v for k, v in d.items()})
+                  for d in cfg["uncertainty"]["distributions"])
+    criteria = Criteria(**cfg["criteria"])
+    return Uncertainty("", "", dists, criteria), criteria
+
+
+def stored_report(study) -> dict:
+    """:func:`report` recomputed from a :class:`.store.Study`'s rows and manifest (``supercav report DIR``)."""
+    unc, criteria = _from_manifest(study.manifest)
+    return report(_stored(study, study.manifest["config"].get("runs")), unc, criteria)
 
 
 def _say(progress: Progress, msg: str) -> None:
@@ -620,88 +670,64 @@ def _say(progress: Progress, msg: str) -> None:
 def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int = 100, seed: int = 0,
                sampler: str = "lhs", known: bool = False, criteria: Criteria | None = None,
                workers: int | None = None, figures: bool = True, build_dir=None, progress: Progress = None,
-               fresh: bool = False, maneuver: str = "path") -> dict:
+               fresh: bool = False, maneuver: str = "path", scheduler: str | None = None,
+               keep: str = "first,failed") -> dict:
     """Run a robustness study into ``out`` and return its :func:`report` (also ``summary.json``).
 
     ``scenario``: the maneuver's (:func:`robustness_scenario`); ``criteria``
-    default the file's. Resumable: rows already in ``runs.jsonl`` with the same
-    run index, seed and sample are kept; a folder made with other settings is
-    refused (the manifest names what differs) unless ``fresh``.
+    default the file's. The folder is a :class:`.store.StudyStore` (a row per
+    run, :func:`store_row`; the series ``keep`` asks for, :func:`.store.keep_series`);
+    the runs go through :func:`.batch.run_batch` (``workers`` local processes,
+    or Dask with ``scheduler``). Resumable: finished runs are not redone; a
+    folder made with other settings is refused (the manifest names what
+    differs) unless ``fresh``. Ctrl-C raises :class:`.simstudies.StudyInterrupted`.
     """
-    import multiprocessing as mp
-
     from ..simulation.scenario import check_duration
     from . import runfolder as rf
-    from .simstudies import StudyInterrupted, study_config
+    from .batch import LibraryBlob
+    from .simstudies import STORE_LAYOUT, run_into_store, study_config
+    from .store import StudyStore, keep_series
 
     unc = unc or load_uncertainty()
     criteria = criteria or unc.criteria
     check_duration(scenario, model.params)
+    keep_series(keep, False, False)  # a bad policy is refused before any work
     samples = sample(unc, runs, seed, sampler)
     cfg = study_config(model, scenario.with_(seed=seed), maneuver=maneuver, runs=runs, sampler=sampler,
                        controller_knows_vehicle=bool(known), criteria=rf.jsonable(criteria),
-                       uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names)})
+                       uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names),
+                                    "distributions": rf.jsonable(list(unc.parameters))},
+                       layout=STORE_LAYOUT)
     man = rf.manifest("robustness", cfg)
     man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
                     "path": str(scenario.path_file) if scenario.path_file else None}
-    out = rf.prepare_study_folder(out, man, fresh=fresh)
-    rows_path = out / ROWS
-    old, bad = _read_rows(rows_path)
-    rows: dict[int, dict] = {}
-    for r in old:
-        i = r["run"]
-        if 0 <= i < runs and i not in rows and r.get("seed") == seed + i and \
-                [r.get("params", {}).get(n) for n in unc.names] == [float(v) for v in samples[i]]:
-            rows[i] = r
-    if bad or len(rows) != len(old):  # a torn last line or a double: rewrite the whole rows only
-        rf.atomic_write_text(rows_path, "".join(_row_line(rows[i]) for i in sorted(rows)))
-    if rows:
-        _say(progress, f"robustness: resuming, {len(rows)} of {runs} runs already done")
-    todo = [(i, seed + i, [float(v) for v in samples[i]]) for i in range(runs) if i not in rows]
-    workers = max(1, workers or (os.cpu_count() or 1))
-    t0 = time.perf_counter()
-    if todo:
-        _say(progress, "robustness: building the closed loop")
-        args = (model, scenario, unc, criteria, known, build_dir)
-        parent = RobustnessWorker(*args, progress=progress)  # compiles once; the workers load the library
-        n_workers = min(workers, len(todo))
-        _say(progress, f"robustness: {len(todo)} runs on {n_workers} worker(s)")
+    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
+    out = store.folder
+    try:
+        todo = [(i, (i, seed + i, [float(v) for v in samples[i]])) for i in range(runs) if i not in store.done_ids()]
+        workers = max(1, workers or (os.cpu_count() or 1))
 
-        def take(row):
-            rows[row["run"]] = row
-            _fsync_append(rows_path, [_row_line(row)])
-            n = len(rows)
+        def line(n, i, row, elapsed):
             if n == runs or n % max(1, runs // 50) == 0 or runs <= 50:
-                npass = sum(r["passed"] for r in rows.values())
-                _say(progress, f"[{n}/{runs}] run {row['run']}: {'pass' if row['passed'] else 'FAIL'}; "
-                      f"{npass} passed so far ({time.perf_counter() - t0:.1f} s)")
+                return f"[{n}/{runs}] run {i}: {'pass' if row['passed'] else 'FAIL'} ({elapsed:.1f} s)"
+            return None
 
-        pool = None
-        try:
-            if n_workers == 1:
-                for job in todo:
-                    take(parent.one(*job))
-            else:
-                ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
-                pool = ctx.Pool(n_workers, initializer=RobustnessWorker.init, initargs=(os.getpid(), *args))
-                for row in pool.imap_unordered(RobustnessWorker.run, todo, chunksize=1):
-                    take(row)
-                pool.close()
-        except KeyboardInterrupt:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
-            raise StudyInterrupted(f"robustness interrupted; {len(rows)} finished runs kept in {rows_path}; "
-                                   "run the same command again to resume") from None
-        finally:
-            if pool is not None:
-                pool.join()
-    wall = time.perf_counter() - t0
-    ordered = [rows[i] for i in sorted(rows)]
+        def make_worker():
+            _say(progress, "robustness: building the closed loop")
+            parent = RobustnessWorker(model, scenario, unc, criteria, known, build_dir, progress=progress)
+            return RobustnessMaker(model, scenario, unc, criteria, known, build_dir=build_dir, keep=keep,
+                                   library=LibraryBlob(parent.runner.library) if scheduler else None,
+                                   prebuilt=None if scheduler else parent)
+
+        wall = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress)
+        ordered = _stored(store, runs)
+        kept = sorted(i for i in store.series_ids() if isinstance(i, int) and i < runs)
+    finally:
+        store.close()
     summ = report(ordered, unc, criteria)
     summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
                 maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
-                workers=workers, wall_time_s=wall)
+                workers=workers, scheduler=scheduler, kept_series=kept, wall_time_s=wall)
     rf.write_json(out / "summary.json", summ)
     if figures and ordered:
         from ..plotting.robustness import plot_robustness

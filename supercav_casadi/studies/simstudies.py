@@ -63,6 +63,7 @@ __all__ = [
     "study_config",
     "model_config",
     "StudyInterrupted",
+    "run_into_store",
     "PAPER",
 ]
 
@@ -276,6 +277,45 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
     return {"results": results, "pid": pid, "rows": rows}
 
 
+# ---------------------------------------------------------------- batch studies into a store
+def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_worker: Callable, line: Callable,
+                   workers: int, scheduler: str | None = None, progress: Progress = None) -> float:
+    """Run a batch study's missing runs through :func:`.batch.run_batch` into its store; the wall time [s].
+
+    ``todo``: ``(run id, task)`` pairs of the runs not in ``store`` (ids in
+    ``range(runs)``); ``make_worker()``: the study's picklable ``make_worker``,
+    called only when there is work (it may compile); a task's result is
+    ``(row, series or None)``, appended by this process as it arrives;
+    ``line(count, run id, row, elapsed s)``: the progress line of a finished
+    run (None: no line). Ctrl-C raises :class:`StudyInterrupted` after the
+    workers are stopped, naming what was kept.
+    """
+    done = len(store.done_ids() & set(range(runs)))
+    if done:
+        _say(progress, f"{name}: resuming, {done} of {runs} runs already done")
+    t0 = time.perf_counter()
+    count = [runs - len(todo)]
+
+    def on_result(i, result):
+        row, series = result
+        store.append(i, row, series)
+        count[0] += 1
+        msg = line(count[0], i, row, time.perf_counter() - t0)
+        if msg:
+            _say(progress, msg)
+
+    if todo:
+        mw = make_worker()
+        where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
+        _say(progress, f"{name}: {len(todo)} runs on {where}")
+        try:
+            run_batch(todo, mw, on_result, workers=workers, scheduler=scheduler, progress=progress)
+        except KeyboardInterrupt:
+            raise StudyInterrupted(f"{name} interrupted; {count[0]} finished runs kept in {store.folder}; "
+                                   "run the same command again to resume") from None
+    return time.perf_counter() - t0
+
+
 # ---------------------------------------------------------------- Monte Carlo
 def montecarlo_failed(row: dict) -> bool:
     """A Monte Carlo run that failed: it stopped (lost validity), planed or had an allocation failure."""
@@ -357,31 +397,18 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
         fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=build_dir, progress=progress)
         done = store.done_ids()
         todo = [(i, (i, seed + i)) for i in range(runs) if i not in done]
-        if len(done & set(range(runs))):
-            _say(progress, f"montecarlo: resuming, {len(done & set(range(runs)))} of {runs} runs already done")
         n_workers = max(1, workers or (os.cpu_count() or 1))
-        t0 = time.perf_counter()
-        count = [runs - len(todo)]
 
-        def on_result(i, result):
-            row, series = result
-            store.append(i, row, series)
-            count[0] += 1
-            _say(progress, f"[{count[0]}/{runs}] run {i:3d}: max cross-track {row['max_cross_track_m']:.3f} m, "
-                 f"RMSE {row['rmse_cross_track_m']:.3f} m ({time.perf_counter() - t0:.1f} s)")
+        def line(n, i, row, elapsed):
+            return (f"[{n}/{runs}] run {i:3d}: max cross-track {row['max_cross_track_m']:.3f} m, "
+                    f"RMSE {row['rmse_cross_track_m']:.3f} m ({elapsed:.1f} s)")
 
-        if todo:
-            where = f"Dask scheduler {scheduler}" if scheduler else f"{min(n_workers, len(todo))} worker(s)"
-            _say(progress, f"montecarlo: {len(todo)} runs on {where}")
-            mw = MonteCarloWorker(model, scenario, chunk, build_dir=build_dir, keep=keep,
-                                  library=LibraryBlob(fr.library) if scheduler else None,
-                                  prebuilt=None if scheduler else (model, cl, fr))
-            try:
-                run_batch(todo, mw, on_result, workers=n_workers, scheduler=scheduler, progress=progress)
-            except KeyboardInterrupt:
-                raise StudyInterrupted(f"montecarlo interrupted; {count[0]} finished runs kept in {out}; "
-                                       "run the same command again to resume") from None
-        wall = time.perf_counter() - t0
+        def make_worker():
+            return MonteCarloWorker(model, scenario, chunk, build_dir=build_dir, keep=keep,
+                                    library=LibraryBlob(fr.library) if scheduler else None,
+                                    prebuilt=None if scheduler else (model, cl, fr))
+
+        wall = run_into_store(store, "montecarlo", runs, todo, make_worker, line, n_workers, scheduler, progress)
         rows = store.rows()
         ordered = [rows[i] for i in range(runs) if i in rows]
         kept = [i for i in store.series_ids() if isinstance(i, int) and i < runs]
@@ -448,6 +475,12 @@ def study_summary(folder) -> dict:
         runs = int(summ.get("runs_requested", len(st.rows)))
         ordered = [st.rows[i] for i in range(runs) if i in st.rows]
         summ = summ | montecarlo_stats(ordered, runs) | {"kept_series": [i for i in st.series_ids if i in range(runs)]}
+    elif study == "robustness":
+        from .robustness import stored_report
+
+        runs = int(cfg.get("runs", len(st.rows)))
+        summ = summ | stored_report(st) | {"complete": all(i in st.rows for i in range(runs)),
+                                           "kept_series": sorted(i for i in st.series_ids if i in range(runs))}
     elif not summ and study == "sweep" and isinstance(rf.read_json(folder / "sweep.json"), list):
         summ = {"rows": rf.read_json(folder / "sweep.json")}
     elif not summ and st.rows:
