@@ -25,7 +25,7 @@ from typing import Callable
 
 import casadi as ca
 
-__all__ = ["cache_dir", "find_c_compiler", "check_writable", "compile_function", "load_function",
+__all__ = ["cache_dir", "find_c_compiler", "check_writable", "compile_function", "load_function", "content_named_copy",
            "build_function", "run_make"]
 
 
@@ -116,6 +116,24 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         # finds the finished library or replaces it by an identical one
         os.replace(part, lib)
     return lib
+
+
+def content_named_copy(lib: str | Path) -> Path:
+    """A copy of the shared library ``lib`` beside it, named by a hash of its bytes
+    (``.<stem>-<sha1[:12]>.so``), made atomically once; load that path, not ``lib``.
+
+    A library re-loaded under the same path keeps the old code (the dynamic loader
+    returns the handle it already has), so a rebuilt ``lib`` must be loaded under a
+    new name.
+    """
+    lib = Path(lib)
+    digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
+    unique = lib.parent / f".{lib.stem}-{digest}.so"
+    if not unique.exists():
+        tmp = unique.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copy(lib, tmp)
+        os.replace(tmp, unique)
+    return unique
 
 
 def load_function(name: str, lib: str | Path) -> ca.Function:

@@ -319,3 +319,21 @@ def test_cli_codegen_target(model, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--target" in err and "avr" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_cached_c_solver_loads_without_a_compiler(model, tmp_path, monkeypatch):
+    """A batch worker may have no compiler: a C solver already in the cache loads without
+    one; a missing one is refused with a message naming the compiler, and leaves no
+    half-built folder behind."""
+    from supercav_casadi.allocation.problem import AllocationProblem
+    from supercav_casadi.codegen import allocator as al
+
+    problem = AllocationProblem(model)
+    first = al.compiled_allocator(problem, build_dir=tmp_path)
+    monkeypatch.setattr(al, "find_c_compiler", lambda: None)
+    again = al.compiled_allocator(problem, build_dir=tmp_path)
+    xs, taus, prevs = random_cases(model, 1, seed=3)
+    assert np.array_equal(first.solve_raw(xs[0], taus[0], prevs[0])[1], again.solve_raw(xs[0], taus[0], prevs[0])[1])
+    with pytest.raises(RuntimeError, match="C compiler"):
+        al.compiled_allocator(problem, max_iter=7, build_dir=tmp_path)  # another hash: not cached
+    assert not list(tmp_path.glob(".build-*"))

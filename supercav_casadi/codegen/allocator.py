@@ -34,7 +34,7 @@ from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection
-from ..build import cache_dir, check_writable, find_c_compiler, run_make
+from ..build import cache_dir, check_writable, content_named_copy, find_c_compiler, run_make
 from ..layout import STATE
 from ..model import VehicleModel
 
@@ -315,9 +315,6 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
     Default folder: ``allocator/`` in the per-user compiled-code cache
     (:func:`supercav_casadi.build.cache_dir`; ``$SUPERCAV_CACHE`` overrides).
     """
-    cc = find_c_compiler()
-    if cc is None:
-        raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
     root = Path(build_dir) if build_dir is not None else _default_build_dir()
     check_writable(root, "the compiled-code cache (set SUPERCAV_CACHE to move it)" if build_dir is None
                    else "the allocator build folder")
@@ -329,6 +326,10 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
         out = root / f"alloc-{h.hexdigest()[:16]}"
         lib = out / "libsupercav_alloc.so"
         if not lib.exists():
+            # a compiler is needed only when the build is not cached (a batch worker may have none)
+            cc = find_c_compiler()
+            if cc is None:
+                raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
             work = Path(tempfile.mkdtemp(dir=root, prefix=".build-"))
             for name in LIBRARY_SOURCES:
                 shutil.copy(Path(tmp) / name, work / name)
@@ -342,6 +343,7 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
             for cmd in cmds:
                 proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
                 if proc.returncode != 0:
+                    shutil.rmtree(work, ignore_errors=True)  # no half-built folder left in the cache
                     raise RuntimeError(f"building the C solver failed ({' '.join(cmd)}):\n{proc.stderr}")
             try:
                 os.replace(work, out)  # atomic: concurrent builders of the same hash are harmless
@@ -398,12 +400,7 @@ class GeneratedAllocator:
         lib = Path(library) if library is not None else out / "libsupercav_alloc.so"
         if not lib.exists():
             build_allocator(out, "libsupercav_alloc.so")
-        digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
-        unique = lib.parent / f".libsupercav_alloc-{digest}.so"
-        if not unique.exists():
-            tmp = unique.with_suffix(f".{os.getpid()}.tmp")
-            shutil.copy(lib, tmp)
-            os.replace(tmp, unique)
+        unique = content_named_copy(lib)
         self.folder = out
         self.library = unique  # the content-named copy (casadi.external loads it as well)
         self._lib = ctypes.CDLL(str(unique))

@@ -26,9 +26,7 @@ hand-written template), the allocator's library sources, ``ctrl_cases.h``
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import json
-import os
 import shutil
 import time
 from pathlib import Path
@@ -40,7 +38,7 @@ from ..layout import STATE, Composite, Layout
 from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
 from ..simulation.scenario import Scenario
-from ..build import run_make
+from ..build import content_named_copy, run_make
 from .allocator import TEMPLATES, _c_array, write_library_sources
 
 __all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
@@ -97,9 +95,10 @@ def controller_function(cl: ClosedLoop) -> ca.Function:
 def initial_controller_state(cl: ClosedLoop, xc0) -> np.ndarray:
     """z at the first call from the loop's initial state ``xc0`` (``pending`` = 0: the
     initial buffer already holds the record of the initial state)."""
-    Z = controller_layout(cl)
     B = cl.layout.split(np.asarray(xc0, float))
-    return np.concatenate([B["applied"], B["controller"], B["guidance"], np.ravel(B["buffer"]), [0.0]])
+    z = controller_layout(cl).join(applied=B["applied"], controller=B["controller"], guidance=B["guidance"],
+                                   buffer=B["buffer"], pending=np.zeros(PENDING.size))
+    return np.asarray(z, float).ravel()
 
 
 def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
@@ -180,12 +179,7 @@ class GeneratedController:
         lib = out / "libsupercav_controller.so"
         if not lib.exists():
             build_controller(out, "libsupercav_controller.so")
-        digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
-        unique = out / f".libsupercav_controller-{digest}.so"  # a re-loaded path would keep the old code
-        if not unique.exists():
-            tmp = unique.with_suffix(f".{os.getpid()}.tmp")
-            shutil.copy(lib, tmp)
-            os.replace(tmp, unique)
+        unique = content_named_copy(lib)  # a re-loaded path would keep the old code
         self._lib = ctypes.CDLL(str(unique))
         dbl = ctypes.POINTER(ctypes.c_double)
         f = self._lib.supercav_controller_step
