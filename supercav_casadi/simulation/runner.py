@@ -33,7 +33,7 @@ import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.problem import REACH_TOL
-from ..build import build_function
+from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
 from .closed_loop import LOG, ClosedLoop
@@ -281,13 +281,12 @@ class FastRunner:
         keep = [int(i) for i in cl.keep_rows]
         fn = ca.Function(f"cl_chunk{chunk}", [xc0, U], [Xf[:, chunk - 1], Xf[keep, :], L],
                          ["xc0", "U"], ["xc_end", "X", "log"])
-        self.fn = fn
-        self.compiled = False
+        self.fn = fn  # the VM path; the compiled path calls the library directly (no ca.external load)
+        self.compiled = bool(compiled)
         if compiled:
-            self.fn, self.library = build_function(fn, build_dir, progress=progress,
-                                                   label=f"the closed loop ({chunk} steps a call)",
-                                                   extra_sources=cl.alloc_sources())
-            self.compiled = True
+            self.library = compile_function(fn, build_dir, progress=progress,
+                                            label=f"the closed loop ({chunk} steps a call)",
+                                            extra_sources=cl.alloc_sources())
             self._direct = _DirectChunk(self.library, fn.name(), cl.layout.size, len(keep), LOG.size, chunk)
 
     def _steps(self, xc, times, noise):
