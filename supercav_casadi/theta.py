@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-import casadi as ca
 import numpy as np
 
 from .layout import Layout
@@ -153,6 +152,14 @@ def check_theta(layout: Layout, theta) -> np.ndarray:
     return th
 
 
+def _field_values(p: VehicleParams, name: str, value) -> dict:
+    """The parameter-file fields that free parameter ``name`` sets to ``value`` (a number or a symbol)."""
+    if name == "m0":
+        # Table 1's uniform body: a heavier vehicle of the same shape is denser
+        return {"m0": value, "rho_b": p.rho_b * (value / p.m0)}
+    return {f: value for f in FREE_PARAMETERS[name].fields}
+
+
 def symbolic_params(p: VehicleParams, layout: Layout, theta) -> VehicleParams:
     """A copy of ``p`` whose free fields are entries of ``theta`` (a symbol or numbers).
 
@@ -161,15 +168,7 @@ def symbolic_params(p: VehicleParams, layout: Layout, theta) -> VehicleParams:
     """
     data = {f.name: getattr(p, f.name) for f in fields(p)}
     for i, n in enumerate(layout.names):
-        fp = FREE_PARAMETERS[n]
-        th = theta[i]
-        if n == "m0":
-            # Table 1's uniform body: a heavier vehicle of the same shape is denser
-            data["m0"] = th
-            data["rho_b"] = p.rho_b * (th / p.m0)
-        else:
-            for f in fp.fields:
-                data[f] = th
+        data.update(_field_values(p, n, theta[i]))
     return VehicleParams(**data)
 
 
@@ -186,15 +185,6 @@ def params_with(p: VehicleParams, **values) -> VehicleParams:
         fp = FREE_PARAMETERS[n]
         if fp.where == "scenario":
             raise ValueError(f"{n!r} is a closed-loop (scenario) quantity, not a vehicle parameter")
-        if n == "m0":
-            changes["m0"] = float(v)
-            changes["rho_b"] = p.rho_b * (float(v) / p.m0)
-        else:
-            for f in fp.fields:
-                changes[f] = float(v)
+        changes.update(_field_values(p, n, float(v)))
     return p.replace(**changes)
 
-
-def theta_sym(layout: Layout):
-    """The SX symbol of a layout (size 0 for the empty layout)."""
-    return ca.SX.sym("theta", layout.size)

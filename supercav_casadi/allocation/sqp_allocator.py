@@ -41,7 +41,7 @@ def gauss_newton_hessian(problem: AllocationProblem) -> ca.Function:
     d, P = problem.delta_sym, problem.P_sym
     J_r = ca.jacobian(problem.res, d)
     w = ca.DM(problem.weights.w)
-    ubx = problem.ubx_P if problem.theta.size else ca.DM(problem.ubx)  # run-time limits when free
+    ubx = problem.ubx_P  # the run-time limits when free, the file's otherwise
     H = 2 * ca.mtimes([J_r.T, ca.diag(w), J_r]) + 2 * problem.weights.mu * ca.diag(1 / ubx ** 2)
     lam_f = ca.SX.sym("lam_f")
     lam_g = ca.SX.sym("lam_g")
@@ -101,10 +101,7 @@ def roll_projection(problem: AllocationProblem, steps: int = 2) -> ca.Function:
     when the model has free parameters.
     """
     d, P = problem.delta_sym, problem.P_sym
-    if problem.theta.size:
-        lb, ub = problem.lbx_P, problem.ubx_P
-    else:
-        lb, ub = ca.DM(problem.lbx), ca.DM(problem.ubx)
+    lb, ub = problem.lbx_P, problem.ubx_P
     x = d
     for _ in range(steps):
         g = ca.substitute(problem.g, d, x)
