@@ -34,6 +34,7 @@ from ..layout import DEFLECTIONS
 from ..model import VehicleModel, model_validity
 from ..params import VehicleParams, default_model_path, load_params
 from ..theta import FREE_PARAMETERS, params_with
+from .runfolder import atomic_write_text
 
 __all__ = ["CALIBRATION_PARAMETERS", "calibrate", "paper_calibration", "calibrated_model_path", "from_shown",
            "write_model_file", "write_calibration", "limit_sets_table", "format_limit_sets_table"]
@@ -256,7 +257,7 @@ def write_model_file(out: str | Path, changes: dict, header: str, base: str | Pa
         text = pat.sub(lambda m: f'{m.group(1)}{value!r}{m.group(3)}"{source}"', text, count=1)
     lines = "".join(f"# {h}\n" if h else "#\n" for h in header.splitlines())
     out = Path(out)
-    out.write_text(lines + "#\n" + text)
+    atomic_write_text(out, lines + "#\n" + text)
     load_params(out)
     return out
 

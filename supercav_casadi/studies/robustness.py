@@ -662,10 +662,6 @@ def stored_report(study) -> dict:
     return report(_stored(study, study.manifest["config"].get("runs")), unc, criteria)
 
 
-def _say(progress: Progress, msg: str) -> None:
-    if progress:
-        progress(msg)
-
 
 def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int = 100, seed: int = 0,
                sampler: str = "lhs", known: bool = False, criteria: Criteria | None = None,
@@ -685,7 +681,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     from ..simulation.scenario import check_duration
     from . import runfolder as rf
     from .batch import LibraryBlob
-    from .simstudies import STORE_LAYOUT, run_into_store, study_config
+    from .simstudies import STORE_LAYOUT, _say, run_into_store, study_config
     from .store import StudyStore, keep_series
 
     unc = unc or load_uncertainty()
@@ -747,6 +743,8 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
     with its range, the sensitivity index the drivers are ordered by when some
     but not all runs failed (else by the worst metric's correlation).
     """
+    from .runfolder import jsonable
+
     n = len(rows)
     k = sum(bool(r["passed"]) for r in rows)
     reasons: dict[str, int] = {}
@@ -787,10 +785,7 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
         "ci95_wilson": list(wilson_interval(k, n)),
         "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
         "failure_reasons": reasons,
-        "criteria": {"max_cross_track_m": criteria.max_cross_track_m,
-                     "max_planing_fraction": criteria.max_planing_fraction,
-                     "max_allocation_failures": criteria.max_allocation_failures,
-                     "require_valid": criteria.require_valid},
+        "criteria": jsonable(criteria),
         "worst_metric": WORST_METRIC,
         "metrics": metrics,
         "drivers": drivers,

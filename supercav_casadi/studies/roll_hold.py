@@ -9,7 +9,6 @@ default), and writes the roll-rate figures and a summary.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from ..plotting.roll_hold import plot_roll_hold
 from ..simulation.closed_loop import LOG, ClosedLoop
 from ..simulation.runner import simulate
 from ..simulation.scenario import Scenario, load_scenario
+from .runfolder import write_json
 
 __all__ = ["roll_hold_study", "MANEUVERS", "TARGETS_DEG_S"]
 
@@ -65,5 +65,5 @@ def roll_hold_study(model: VehicleModel, out, duration: float = 3.0, maneuvers=t
                            f"{name.replace('_', ' ')} at {math.degrees(y):.0f} deg/s: roll rate, allocation at the "
                            "sampling instant vs at mid-interval", TARGETS_DEG_S[name])
         summary[name] = row
-    (out / "roll_hold.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_json(out / "roll_hold.json", summary)
     return summary

@@ -294,7 +294,7 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
     if done:
         _say(progress, f"{name}: resuming, {done} of {runs} runs already done")
     t0 = time.perf_counter()
-    count = [runs - len(todo)]
+    count = [done]  # todo is the rest of range(runs)
 
     def on_result(i, result):
         row, series = result
