@@ -15,13 +15,10 @@ import numpy as np
 from . import tracks
 from .render import (DEG, Figure, Panel, Run, Series, check_result, draw_figure, finish_axes, healthy_count,
                      lost_label, lost_note, parse_limits, save_all)
-from .run import DEFLECTION_PANELS, FIN_PANEL
+from .run import DEFLECTION_PANELS, FIN_PANEL, _one
 
 __all__ = ["plot_montecarlo", "FIGURES"]
 
-
-def _one(name, ylabel, scale=1.0, label=None, legend=False):
-    return Panel(ylabel, (Series(name, scale, label),), legend=legend)
 
 
 #: In file order after ``mc_paths`` and ``mc_errors``; ``{lost}`` is the first run's loss note.

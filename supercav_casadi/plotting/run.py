@@ -48,8 +48,9 @@ FIN_PANEL = Panel("fin efficiency [-]", tuple(Series(n, 1.0, lab, {"color": f"C{
                                                for i, (n, lab) in enumerate(FINS)))
 
 
-def _one(name, ylabel):
-    return Panel(ylabel, (Series(name),), legend=False)
+def _one(name, ylabel, scale=1.0, label=None, legend=False):
+    """A panel of one series."""
+    return Panel(ylabel, (Series(name, scale, label),), legend=legend)
 
 
 FIGURES = (
