@@ -187,3 +187,27 @@ def test_ctrl_c_on_a_local_dask_cluster_is_one_line_and_keeps_finished_runs(tmp_
     assert text.strip().splitlines()[-1].startswith("supercav: montecarlo interrupted;")
     n = len(read_study(out).rows)
     assert 2 <= n < 30
+
+
+UNGUARDED = """
+import functools, operator, sys
+from supercav_casadi.studies import batch
+print("script body", file=sys.stderr)
+seen = {}
+batch.run_batch([(i, complex(i, 1)) for i in range(6)], functools.partial(operator.attrgetter, "real"),
+                seen.__setitem__, scheduler="local:2")
+print(sorted(seen.items()))
+print(__file__ == SCRIPT, file=sys.stderr)
+"""
+
+
+def test_a_script_without_a_main_guard_runs_a_local_dask_cluster(tmp_path):
+    """Spawned Dask workers would re-import an unguarded script and start it again ("Nanny failed to
+    start"); the executor keeps the script out of them, runs it once, and gives ``__file__`` back."""
+    script = tmp_path / "study.py"
+    script.write_text(f"SCRIPT = {str(script)!r}\n" + UNGUARDED)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=180, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip() == str([(i, float(i)) for i in range(6)])
+    err = p.stderr.splitlines()
+    assert err.count("script body") == 1 and err[-1] == "True", p.stderr[-2000:]

@@ -21,7 +21,9 @@ Where the tasks run:
   ignore Ctrl-C (the parent stops them) and die with their parent (Linux
   ``PR_SET_PDEATHSIG``): no orphan, no BrokenPipe traceback.
 * ``scheduler="local:N"``: a Dask ``LocalCluster`` of N worker processes, one
-  thread each, made for this call and closed after it.
+  thread each, made for this call and closed after it. A script calling it
+  needs no ``if __name__ == "__main__":`` guard: the spawned workers do not
+  re-import the script (:func:`_main_not_reimported`).
 * ``scheduler="tcp://host:port"`` (any Dask address): an existing cluster.
 
 Dask is optional (``pip install 'supercav_casadi[cluster]'``), imported only
@@ -43,11 +45,13 @@ its hash and compiles its own, which needs a compiler there.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
 import pickle
 import signal
+import sys
 import threading
 from pathlib import Path
 from typing import Callable, Iterable
@@ -181,7 +185,42 @@ def _import_distributed():
     return distributed
 
 
+@contextlib.contextmanager
+def _main_not_reimported():
+    """Keep the caller's ``__main__`` out of the LocalCluster's spawned worker processes.
+
+    Python's "spawn" start method (Dask's default) re-imports the parent's main
+    script in every new process. A script that calls a study with
+    ``scheduler="local:N"`` without an ``if __name__ == "__main__":`` guard
+    would then start the study again inside each worker, and the cluster fails
+    with "Nanny failed to start". Our tasks and workers are functions and
+    classes of this package, so the workers never need the script: while the
+    cluster lives (a Nanny restarting a killed worker spawns again), the main
+    module shows no ``__file__`` and no ``__spec__``, which is what multiprocessing
+    reads to decide to re-import it. Both are restored afterwards.
+    """
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main is not None and k in main.__dict__}
+    try:
+        for k in saved:
+            if k == "__file__":
+                del main.__file__
+            else:
+                main.__spec__ = None
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(main, k, v)
+
+
 def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
+    if spec[0] == "local":
+        with _main_not_reimported():
+            return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
+    return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
+
+
+def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress):
     import logging
 
     distributed = _import_distributed()
