@@ -228,7 +228,7 @@ def cmd_bench(args) -> int:
         from ..studies.bench import bench_batch
 
         res["batch"] = bench_batch(model, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
-                                   workers=args.workers, progress=progress)
+                                   workers=args.workers, progress=progress, dask_repeats=args.batch_repeats)
         if args.robustness_runs > 0:
             from ..studies.bench import bench_robustness
 

@@ -349,6 +349,9 @@ def _opts_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-runs", type=number(0, 100000, integer=True), default=200, metavar="N",
                    help="runs of the Dask speed-up study (1 against 2 LocalCluster workers; 0 skips it, as "
                         "does a missing Dask)")
+    p.add_argument("--batch-repeats", type=number(1, 100, integer=True), default=3, metavar="N",
+                   help="repeats of that study on 1 and on 2 workers (alternating); the speed-up is the ratio "
+                        "of the median wall times")
     _model_arg(p)
 
 

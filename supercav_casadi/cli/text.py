@@ -83,7 +83,9 @@ def bench_text(res: dict, repeats: int) -> str:
             lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_50_s']:.1f} s (median)")
         if "dask_speedup_2_over_1" in b:
             lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
-                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x")
+                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x "
+                         f"(medians of {b.get('dask_repeats', 1)}; pairs "
+                         + ", ".join(f"{v:.2f}" for v in b.get("dask_speedups_2_over_1", [])) + ")")
     rb = res.get("robustness")
     if rb:
         p = rb["per_run_ms"]

@@ -276,7 +276,7 @@ def _machine() -> dict:
 
 
 def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int = 200, workers: int | None = None,
-                repeats: int = 3, build_dir=None, progress=None) -> dict:
+                repeats: int = 3, build_dir=None, progress=None, dask_repeats: int = 3) -> dict:
     """The batch path of the studies (issue 9 item 6), under ``res["batch"]`` of ``supercav bench --json``:
 
     * ``montecarlo_50_s``: wall time of the Section 4.3 Monte Carlo of
@@ -291,8 +291,10 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
       ``series_append_s`` (the store writing a row, and a kept series);
     * ``dask_local_1_s``, ``dask_local_2_s``: the same study of ``dask_runs``
       runs on a Dask LocalCluster of 1 and of 2 workers (cluster start
-      included), their CPU seconds ``dask_local_N_cpu_s``, and
-      ``dask_speedup_2_over_1``; absent when Dask is missing;
+      included), medians of ``dask_repeats`` (1 and 2 alternate; every wall
+      time in ``dask_local_N_runs_s``), their CPU seconds ``dask_local_N_cpu_s``,
+      ``dask_speedup_2_over_1`` (the ratio of the medians) and
+      ``dask_speedups_2_over_1`` (of each pair); absent when Dask is missing;
     * ``machine``: CPUs, processor, and the load average when the bench started
       (the numbers are wall times: other work on the machine slows them).
     """
@@ -365,16 +367,28 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
         dask_runs = 0
         out["dask"] = "not installed"
     if dask_runs > 0:
+        # 1 and 2 workers alternate, so that a change of the machine's load hits both alike
+        walls = {1: [], 2: []}
+        cpus = {1: [], 2: []}
+        for r in range(dask_repeats):
+            for n in (1, 2):
+                d = Path(tmp.name) / f"dask{n}"
+                t0, c0 = time.perf_counter(), _cpu_s()
+                montecarlo(model, scm, d, runs=dask_runs, figures=False, build_dir=build_dir,
+                           scheduler=f"local:{n}")
+                walls[n].append(time.perf_counter() - t0)
+                cpus[n].append(_cpu_s() - c0)
+                shutil.rmtree(d, ignore_errors=True)
+                if progress:
+                    progress(f"batch: {dask_runs} runs on a LocalCluster of {n}: {walls[n][-1]:.1f} s "
+                             f"({r + 1}/{dask_repeats})")
         for n in (1, 2):
-            d = Path(tmp.name) / f"dask{n}"
-            t0, c0 = time.perf_counter(), _cpu_s()
-            montecarlo(model, scm, d, runs=dask_runs, figures=False, build_dir=build_dir, scheduler=f"local:{n}")
-            out[f"dask_local_{n}_s"] = time.perf_counter() - t0
-            out[f"dask_local_{n}_cpu_s"] = _cpu_s() - c0
-            shutil.rmtree(d, ignore_errors=True)
-            if progress:
-                progress(f"batch: {dask_runs} runs on a LocalCluster of {n}: {out[f'dask_local_{n}_s']:.1f} s")
+            out[f"dask_local_{n}_s"] = float(np.median(walls[n]))
+            out[f"dask_local_{n}_runs_s"] = walls[n]
+            out[f"dask_local_{n}_cpu_s"] = float(np.median(cpus[n]))
         out["dask_speedup_2_over_1"] = out["dask_local_1_s"] / out["dask_local_2_s"]
+        out["dask_speedups_2_over_1"] = [a / b for a, b in zip(walls[1], walls[2])]
+        out["dask_repeats"] = dask_repeats
     out["machine_after"] = _machine()["load_average_1_5_15"]
     tmp.cleanup()
     return out
