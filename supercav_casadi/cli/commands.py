@@ -284,9 +284,9 @@ def cmd_sweep(args) -> int:
     _check_duration(model, sc)
     r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
-                         workers=args.workers, scheduler=args.scheduler)
+                         workers=args.workers, scheduler=args.scheduler, keep=args.keep_series)
     emit(args, r["rows"], lambda rows: text.sweep_text(rows, out))
-    return 0
+    return 1 if any("error" in row for row in r["rows"]) else 0
 
 
 def cmd_montecarlo(args) -> int:

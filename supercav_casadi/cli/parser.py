@@ -121,12 +121,12 @@ def _scheduler_arg(p):
                         "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
 
 
-def _keep_series_arg(p):
+def _keep_series_arg(p, default: str = "first,failed", why: str = ""):
     p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
-                   default="first,failed",
+                   default=default,
                    help="which runs keep their full time series (compressed NPZ in series/): the first run, "
                         "the failed ones (stopped, planing or an allocation failure), all or none; every run "
-                        "keeps its row (default: first,failed)")
+                        f"keeps its row (default: {default}{why})")
 
 
 def _sim_common(p, out_default: str | None, what: str, default_text: str | None = None):
@@ -252,7 +252,8 @@ def _opts_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
                    help="parallel worker processes (default: 1, in this process)")
     _scheduler_arg(p)
-    _sim_common(p, "runs/sweep", "the sweep")
+    _keep_series_arg(p, "all", "; the figures are drawn from the kept series")
+    _sim_common(p, "runs/sweep", "the sweep (resumable)")
 
 
 def _opts_montecarlo(p: argparse.ArgumentParser) -> None:

@@ -142,7 +142,11 @@ def report_text(d: dict) -> str:
     if d["study"] == "montecarlo":
         return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
     if d["study"] == "sweep" and "rows" in summ:
-        return head + "\n" + sweep_text(summ["rows"], d["folder"]).split("\n", 1)[-1]
+        lines = [head] + sweep_text(summ["rows"], d["folder"]).split("\n")[1:]
+        if "cases" in summ and not summ["complete"]:
+            lines.append(f"    incomplete: {len(summ['rows'])} of {len(summ['cases'])} cases have a row, "
+                         f"{len(summ['failed_cases'])} failed; run the sweep again to resume")
+        return "\n".join(lines)
     if d["study"] == "envelope" and "rows" in summ:
         return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
                                     f"  {r['status']}" for r in summ["rows"]])

@@ -35,7 +35,8 @@ API
 ---
 ``StudyStore.open(folder, manifest, fresh=False) -> StudyStore``
 ``store.done_ids() -> set``, ``store.append(run_id, row, series=None)``,
-``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
+``store.supersede(run_id, row, series=None)`` (a new attempt of a run that kept no series; the last line of
+an id is what reads back), ``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
 ``store.close()`` (also a context manager); ``read_study(folder) -> Study``
 (manifest, rows, series ids) without writing; ``keep_series(policy, first, failed) -> bool``;
 ``flatten(row) -> dict`` (nested dicts such as a run's ``theta`` as ``theta.m0`` columns).
@@ -232,6 +233,29 @@ class StudyStore:
         self._rows[run_id] = clean
         if series is not None:
             self._series.add(run_id)
+
+    def supersede(self, run_id, row: dict, series: dict | None = None) -> None:
+        """Record a new attempt of a stored run that kept no series (the sweep retrying a failed case).
+
+        A second line for the id is appended (the series first, as in
+        :meth:`append`); reading takes an id's last line, at the place of
+        its first (:func:`read_study` and :meth:`open` alike). KeyError for an
+        id not stored, ValueError for one that kept a series.
+        """
+        run_id = _check_id(run_id)
+        if run_id not in self._rows:
+            raise KeyError(f"run {run_id!r} is not in {self.folder / ROWS}")
+        if run_id in self._series:
+            raise ValueError(f"run {run_id!r} kept a series: it is finished and cannot be superseded")
+        order = list(self._rows)
+        old = self._rows.pop(run_id)
+        try:
+            self.append(run_id, row, series)
+        except BaseException:
+            self._rows[run_id] = old
+            raise
+        finally:  # the place of the first line, as a read gives it
+            self._rows = {i: self._rows[i] for i in order}
 
     def rows(self) -> dict:
         """Rows by run id, in the order written."""
