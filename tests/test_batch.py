@@ -163,7 +163,7 @@ def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model
         got[name] = [{k: v for k, v in row.items() if k != "wall_time_s"} for row in r["rows"]]
         assert [(row["controller"], row["yaw_rate_deg_s"]) for row in r["rows"]] == [
             ("rbfnn", 10), ("rbfnn", 20), ("pid", 20)], name
-        assert (tmp_path / name / "pid_20" / "timeseries.npz").exists()
+        assert sorted(read_study(tmp_path / name).series_ids) == ["pid_20", "rbfnn_10", "rbfnn_20"], name
     assert got["processes"] == got["inline"] and got["local2"] == got["inline"]
     rep = simstudies.study_summary(tmp_path / "local2")  # supercav report of a sweep: its rows
     assert rep["study"] == "sweep" and [r["controller"] for r in rep["summary"]["rows"]] == ["rbfnn", "rbfnn", "pid"]

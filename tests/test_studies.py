@@ -135,20 +135,7 @@ def test_cli_simulate_bad_duration_exits_2(tmp_path, capsys):
     assert "--duration" in capsys.readouterr().err
 
 
-# ----------------------------------------------------------------- sweep, disturbed circle
-def test_sweep_writes_rows_and_folders(tmp_path, model, build_dir):
-    sc = load_scenario(duration=1.0)
-    r = simstudies.sweep(model, sc, tmp_path / "sweep", yaw_rates_deg=(20,), pid_rates_deg=(20,), figures=False,
-                         build_dir=build_dir)
-    assert [(row["controller"], row["yaw_rate_deg_s"]) for row in r["rows"]] == [("rbfnn", 20), ("pid", 20)]
-    assert (tmp_path / "sweep" / "rbfnn_20" / "summary.json").exists()
-    assert (tmp_path / "sweep" / "pid_20" / "timeseries.npz").exists()
-    rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
-    assert len(rows) == 2
-    with (tmp_path / "sweep" / "sweep.csv").open() as fh:
-        assert len(list(csv.DictReader(fh))) == 2
-
-
+# ----------------------------------------------------------------- disturbed circle (the sweep: test_sweep_store.py)
 def test_disturbed_circle_writes_both_controllers(tmp_path, model, build_dir):
     sc = load_scenario(yaw_rate=30 * DEG, duration=1.0)
     r = simstudies.disturbed_circle(model, sc, tmp_path / "dc", figures=False, build_dir=build_dir)
