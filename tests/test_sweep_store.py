@@ -215,3 +215,34 @@ def test_a_folder_of_another_configuration_or_layout_is_refused(reference, model
         _sweep(model, old, build_dir)
     with pytest.raises(ValueError, match="asked twice"):
         simstudies.sweep(model, _sc(), tmp_path / "dup", yaw_rates_deg=(20, 20.0), pid_rates_deg=(), figures=False)
+
+
+def test_a_killed_sweep_command_resumes_from_its_finished_cases(tmp_path, build_dir):
+    """SIGKILL of ``supercav sweep`` while it compiles its second case (15 deg/s: a loop no other test
+    builds, so the kill lands before that case ends); the same command runs only the two missing cases."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "supercav_casadi", "sweep", "--yaw-rates", "10", "15", "--pid-rates", "20",
+           "--duration", "0.5", "--no-figures", "--out", str(out), "--build-dir", str(build_dir)]
+    err = tmp_path / "stderr.txt"
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(err, "w"), start_new_session=True)
+    t0 = time.monotonic()
+    while "sweep rbfnn 15 deg/s: building" not in err.read_text():
+        assert p.poll() is None and time.monotonic() - t0 < 120, err.read_text()
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=60)
+    before = (out / "rows.jsonl").read_bytes()
+    assert _ids(out) == ["rbfnn_10"]
+    r = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "sweep: resuming, 1 of 3 cases already done" in r.stderr
+    assert "sweep rbfnn 10 deg/s: building" not in r.stderr  # the finished case is not run again
+    assert (out / "rows.jsonl").read_bytes().startswith(before) and _ids(out) == ["rbfnn_10", "rbfnn_15", "pid_20"]
+    assert json.loads(r.stdout) == json.loads((out / "sweep.json").read_text()) == [
+        read_study(out).rows[i] for i in ("rbfnn_10", "rbfnn_15", "pid_20")]
