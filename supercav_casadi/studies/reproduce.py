@@ -37,8 +37,10 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     sets (:func:`.calibrate.limit_sets_table`): the assumed deflection limits
     of the vehicle file and the paper-calibrated set
     (``models/yang2023_calibrated.toml``, rudder limit such that the steady
-    limit is the paper's 42 deg/s). ``scheduler`` and ``keep`` go to the Monte
-    Carlo (:func:`.simstudies.montecarlo`).
+    limit is the paper's 42 deg/s). ``workers`` and ``scheduler`` go to the
+    sweep and the Monte Carlo (:func:`.simstudies.sweep`,
+    :func:`.simstudies.montecarlo`), ``keep`` to the Monte Carlo (the sweep
+    keeps every case's series: its figures overlay them).
     """
     say = progress or (lambda msg: None)
     out = Path(out)
@@ -55,7 +57,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     onset = model.planing_onset_sway()
     say("reproduce: Section 4.1 sweep")
     sw = simstudies.sweep(model, base.with_(duration=SWEEP_DURATION_S), out / "sweep", build_dir=build_dir,
-                          progress=progress, fresh=fresh)
+                          progress=progress, fresh=fresh, workers=workers, scheduler=scheduler)
     y_dist = simstudies.default_disturbed_yaw_rate(model)
     say("reproduce: Section 4.2 disturbed circle")
     dc = simstudies.disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
@@ -107,10 +109,12 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     ] + [f"| {a} | {b} | {c} |" for a, b, c in table] + [
         "",
         "Sub-folders: `sweep/` (Section 4.1, Figs. 5-17), `disturbed_circle/` (Section 4.2, Figs. 18-30), "
-        "`montecarlo/` (Section 4.3, Figs. 31-36). Each run folder holds manifest.json, config.json, "
-        "timeseries.npz/.csv, summary.json and figures; the Monte Carlo is a study store (manifest.json, "
-        "rows.jsonl with one row per run, series/ with the kept time series, montecarlo.csv, summary.json "
-        "and figures). See docs/model.md, docs/allocation.md and docs/control.md for how the differences arise.",
+        "`montecarlo/` (Section 4.3, Figs. 31-36). The sweep and the Monte Carlo are study stores "
+        "(manifest.json, rows.jsonl with one row per case or run, series/ with the kept time series as "
+        "compressed NPZ: every sweep case, the first Monte Carlo run and any failed one; sweep.json and "
+        "sweep.csv, montecarlo.csv and summary.json, and the figures; `supercav report DIR` reads one back). "
+        "Each disturbed-circle run folder holds manifest.json, config.json, timeseries.npz/.csv, summary.json "
+        "and figures. See docs/model.md, docs/allocation.md and docs/control.md for how the differences arise.",
         "",
         "## Limit sets: assumed and paper-calibrated",
         "",

@@ -11,10 +11,11 @@ Every study writes a run folder (:mod:`.runfolder`):
 * ``summary.json``;
 * PNG figures (when ``figures`` is True).
 
-The Monte Carlo is a batch study: its folder is a compact study store
-(:mod:`.store`: ``manifest.json``, one row per run in ``rows.jsonl``, the
-series of the runs asked in ``series/``) beside ``montecarlo.csv``,
-``summary.json`` and its figures; its runs go through :mod:`.batch` (local
+The Monte Carlo and the sweep are batch studies: each folder is a compact
+study store (:mod:`.store`: ``manifest.json``, one row per run or case in
+``rows.jsonl``, the series of the runs asked in ``series/``) beside its
+tables (``montecarlo.csv`` and ``summary.json``; ``sweep.json`` and
+``sweep.csv``) and its figures; their runs go through :mod:`.batch` (local
 processes or Dask).
 
 Every file is written under a temporary name and renamed into place (the
