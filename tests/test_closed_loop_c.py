@@ -3,7 +3,7 @@
 * one solver: the deflections of a compiled/VM closed-loop step equal, bit for bit,
   what ``SqpAllocator`` (the same C through ctypes) returns for the step's inputs;
 * the real-time-iteration mode in the loop stays close to the converged loop;
-* the choice of allocator is checked (free model parameters: sqpmethod).
+* the choice of allocator is checked (the C by default, also with free model parameters).
 """
 
 from __future__ import annotations
@@ -42,6 +42,28 @@ def test_loop_step_is_the_python_c_allocator(model):
         xc = xn
 
 
+@pytest.mark.parametrize("mismatch", [False, True])
+def test_loop_with_free_model_parameters_is_the_python_c_allocator(model, mismatch):
+    """Free m0, sigma, C_x0 (and a limit): the loop's C allocation (supercav_alloc_theta_ext,
+    theta from P) equals SqpAllocator at the same theta bit for bit; with mismatch the
+    allocation's theta is the controller's (nominal vehicle), not the plant's."""
+    sc = load_scenario(yaw_rate=math.radians(20.0), duration=0.05)
+    cl = ClosedLoop(model, sc, free=("m0", "sigma", "C_x0", "delta_r_max"), mismatch=mismatch)
+    assert cl.allocator == "c"
+    step, sqp = cl.step_function(), SqpAllocator(cl.model)
+    th = cl.theta_for({"m0": 24.0, "sigma": 0.031, "C_x0": 0.80, "delta_r_max": math.radians(22.0)})
+    xc = cl.initial_state(yaw_rate=sc.yaw_rate, theta=th)
+    want_theta = cl.controller_theta(th) if mismatch else th
+    for k in range(15):
+        t = k * sc.dt
+        P = np.array(cl.pre(xc, t, 0.0)[0]).ravel()
+        np.testing.assert_array_equal(P[23:], want_theta)
+        want = sqp.solve(P[:12], P[12:16], P[16:22], roll_d=P[22], theta=P[23:])
+        xn = np.array(step(xc, [t, 0.0])[0]).ravel()
+        np.testing.assert_array_equal(cl.layout.split(xn)["applied"], want.delta)
+        xc = xn
+
+
 def test_rti_in_the_loop_stays_near_the_converged_allocation(model, build_dir):
     """Measured on 10 s (docs/allocation.md): 2 iterations per step stay within 4e-4 deg of the
     converged deflections on the 20 deg/s circle and the trajectories within 4e-8 m."""
@@ -57,9 +79,8 @@ def test_rti_in_the_loop_stays_near_the_converged_allocation(model, build_dir):
 def test_allocator_choice(model):
     sc = load_scenario(duration=0.01)
     assert ClosedLoop(model, sc, free=("delta_r_max",)).allocator == "c"  # run-time limits: the C takes them
-    assert ClosedLoop(model, sc, free=("m0",)).allocator == "sqpmethod"
-    with pytest.raises(ValueError, match="m0"):
-        ClosedLoop(model, sc, free=("m0",), allocator="c")
+    assert ClosedLoop(model, sc, free=("m0",)).allocator == "c"  # model parameters: the C's run-time theta
+    assert ClosedLoop(model, sc, free=("m0",), allocator="sqpmethod").allocator == "sqpmethod"  # still selectable
     with pytest.raises(ValueError, match="allocator"):
         ClosedLoop(model, sc, allocator="ipopt")
     with pytest.raises(ValueError, match="rti_iter"):

@@ -104,34 +104,46 @@ def test_scale_entries_at_nominal_give_the_nominal_run_bit_for_bit(model, build_
     assert res.summary["theta"] == {"dist_amplitude": 1.0, "noise_q": sc.noise_q}
 
 
+@pytest.mark.parametrize("allocator", ["c", "sqpmethod"])
 @pytest.mark.parametrize("name", ["circle", "los"])
-def test_all_free_at_nominal(model, build_dir, ref_runs, name):
-    """Every free parameter, at its nominal value, against the nominal loop (300 steps).
+def test_all_free_at_nominal(model, build_dir, ref_runs, name, allocator):
+    """Every free parameter, at its nominal value, against the nominal loop (300 steps), with
+    each allocator (the C, default, takes the model entries as its run-time theta; sqpmethod
+    reads them from P).
 
     The vehicle entries enter the expressions as symbols instead of folded constants, so
     round-off differs (1e-17 at the first step). The allocation amplifies it along its null
     direction only: 6 deflections for 4 targets and the roll equality leave one direction
     that produces no force, fixed by the 1e-6 regularisation, hence ~1e-17/1e-6 = 1e-11 rad
-    there (measured: 4e-11 rad on the circle, 8e-11 on the LOS run, all of it along the null
-    vector of the actuator Jacobian). The plant state and the forces do not see it: measured
-    1.5e-13 (circle) and 5e-13 (LOS) on the state, 6e-14 and 3.5e-13 of the allocation's
-    force and moment scales on the achieved forces, 1.2e-13 on the adaptive states."""
+    there (sqpmethod, measured: 4e-11 rad on the circle, 8e-11 on the LOS run, all of it
+    along the null vector of the actuator Jacobian). The plant state and the forces do not
+    see it: measured 1.5e-14 (circle) and 2e-13 (LOS) on the state, 3e-14 and 1e-13 of the
+    allocation's force and moment scales on the achieved forces, 1.3e-14 and 1e-13 on the
+    adaptive states. The C (converged to its KKT tolerance by exact active-set QPs) shows
+    far less of that amplification, measured: 4e-15 rad (circle) and 1.2e-14 (LOS) on the
+    deflections, 4e-15 and 2e-15 on the state, 2.5e-16 and 7e-17 on the forces, 2.2e-16 on
+    the adaptive states; its tolerances below are about 100 times those (a theta entry
+    that reached the C's model wrongly moves the deflections by 1e-3 to 4e-2 rad:
+    tests/test_alloc_theta.py)."""
+    tol = {"c": dict(x=1e-13, delta=1e-12, forces=1e-14, adaptive=1e-14),
+           "sqpmethod": dict(x=1e-12, delta=1e-9, forces=1e-12, adaptive=1e-12)}[allocator]
     sc = REF.scenarios()[name][0]
-    cl = ClosedLoop(model, sc, free=ALL)
-    # free model parameters (m0, sigma, C_x0): the loop allocates with CasADi's sqpmethod
-    # (the C solver takes run-time limits, not model parameters); the nominal reference the same
-    assert cl.allocator == "sqpmethod"
+    cl = ClosedLoop(model, sc, free=ALL, allocator=None if allocator == "c" else allocator)
+    assert cl.allocator == allocator
     res = _run(model, cl, FastRunner(cl, chunk=REF.CHUNK, build_dir=build_dir), sc)
-    cln = ClosedLoop(model, sc, allocator="sqpmethod")
-    ref = simulate(model, sc, closed_loop=cln, runner=FastRunner(cln, chunk=REF.CHUNK, build_dir=build_dir))
+    if allocator == "c":
+        ref = ref_runs(name)  # the regression's nominal loop allocates with the C
+    else:
+        cln = ClosedLoop(model, sc, allocator="sqpmethod")
+        ref = simulate(model, sc, closed_loop=cln, runner=FastRunner(cln, chunk=REF.CHUNK, build_dir=build_dir))
     assert res.stopped == ref.stopped == "" and res.x.shape == ref.x.shape
     scale = np.maximum(np.abs(ref.x).max(axis=0), 1.0)
-    assert np.max(np.abs(res.x - ref.x) / scale) <= 1e-12
-    assert np.max(np.abs(res.delta - ref.delta)) <= 1e-9
     achieved = LOG.span("achieved")  # (F_h, M_h, F_L, M_L) over the allocation's scales (2698 N, 4857 N m)
     scales = AllocationProblem(model).scales
-    assert np.max(np.abs(res.log[:, achieved] - ref.log[:, achieved]) / scales) <= 1e-12
-    assert np.max(np.abs(res.adaptive - ref.adaptive) / np.maximum(np.abs(ref.adaptive).max(axis=0), 1.0)) <= 1e-12
+    assert np.max(np.abs(res.x - ref.x) / scale) <= tol["x"]
+    assert np.max(np.abs(res.delta - ref.delta)) <= tol["delta"]
+    assert np.max(np.abs(res.log[:, achieved] - ref.log[:, achieved]) / scales) <= tol["forces"]
+    assert np.max(np.abs(res.adaptive - ref.adaptive) / np.maximum(np.abs(ref.adaptive).max(axis=0), 1.0)) <= tol["adaptive"]
 
 
 def test_free_parameters_leave_the_delay_buffer_unchanged(model):

@@ -71,8 +71,12 @@ class IpoptAllocator:
             opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
         self.solver = ca.nlpsol("alloc_ipopt", "ipopt", self.problem.nlp, opts)
 
-    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0) -> AllocationResult:
+    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, theta=None) -> AllocationResult:
         """Allocate ``tau_d`` at state ``x`` (roll moment ``roll_d``, 0 = eq. 59).
+
+        ``theta``: the free parameters of a model built with ``free=(...)``
+        (default nominal): the forces at theta, the bounds ``problem.bounds(P)``
+        (the reference the C solver's theta is checked against).
 
         Never raises for bad numbers: NaN/inf inputs, or finite inputs at
         which the model's forces are not finite (u = 0, 1e300), give ``status
@@ -82,27 +86,33 @@ class IpoptAllocator:
         ValueError naming the argument.
         """
         pr = self.problem
-        P, x0, invalid, tau_given, note = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt")
+        P, x0, invalid, tau_given, note = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt", theta)
         if invalid is not None:
             return invalid
+        lbx, ubx = pr.bounds_at(P) if pr.theta.size else (pr.lbx, pr.ubx)
         t0 = time.perf_counter()
-        sol = self.solver(x0=x0, p=P, lbx=pr.lbx, ubx=pr.ubx, lbg=0.0, ubg=0.0)
+        sol = self.solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         dt = time.perf_counter() - t0
         stats = self.solver.stats()
-        delta = np.clip(np.array(sol["x"]).ravel(), pr.lbx, pr.ubx)
+        delta = np.clip(np.array(sol["x"]).ravel(), lbx, ubx)
         return self._finish(delta, P, stats.get("return_status", "?") in _IPOPT_OK, stats.get("return_status", "?"),
                             int(stats.get("iter_count", 0)), dt, float(sol["f"]), "ipopt",
                             float(sol["lam_g"]), np.array(sol["lam_x"]).ravel(), tau_given, note)
 
-    def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver):
+    def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver, theta=None):
         """(P, warm start, None, tau_d as given, note), or (None, None, result, None, "")
         for invalid inputs. P may hold the target pulled in (``precondition``)."""
         pr = self.problem
         x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
         if delta_init is not None:
             delta_init = check_inputs(x, tau_d, delta_init)[2]
-        P = pr.pack(x, tau_d, delta_prev, roll_d)
-        safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), pr.lbx, pr.ubx)
+        if theta is not None and pr.theta.size:
+            from ..theta import check_theta
+
+            theta = check_theta(pr.theta, theta)
+        P = pr.pack(x, tau_d, delta_prev, roll_d, theta)
+        lbx, ubx = pr.bounds_at(P) if pr.theta.size else (pr.lbx, pr.ubx)
+        safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), lbx, ubx)
 
         def invalid(why):
             return None, None, AllocationResult(
@@ -112,7 +122,7 @@ class IpoptAllocator:
         if not np.all(np.isfinite(P)):
             return invalid("state, target or previous deflections contain NaN or inf")
         x0 = np.clip(delta_prev if delta_init is None else np.where(np.isfinite(delta_init), delta_init, 0.0),
-                     pr.lbx, pr.ubx)
+                     lbx, ubx)
         with np.errstate(all="ignore"):
             cond = pr.precondition(P, x0)
         if cond is None:

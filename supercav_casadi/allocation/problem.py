@@ -150,6 +150,11 @@ class AllocationProblem:
         ``(delta, P) -> (tau, residual, roll)``.
     n_p : int
         Size of P (23 without free parameters, 23 + theta size with).
+    theta_model : tuple of int
+        Indices into theta of the free *model* parameters (m0, sigma, C_x0:
+        the entries the forces depend on), in theta's order; empty when none
+        is free. The C solver takes exactly these at run time
+        (:meth:`model_functions`, :meth:`model_theta`).
     """
 
     n_p = STATE.size + TARGETS.size + DEFLECTIONS.size + 1
@@ -165,6 +170,9 @@ class AllocationProblem:
         self.ubx = np.array(p.deflection_limits)
         self.lbx = -self.ubx
         self.theta = model.theta
+        from ..theta import FREE_PARAMETERS
+
+        self.theta_model = tuple(i for i, n in enumerate(self.theta.names) if FREE_PARAMETERS[n].where == "model")
         n_base = type(self).n_p
         self.n_p = n_base + self.theta.size
 
@@ -213,6 +221,12 @@ class AllocationProblem:
         lb, ub = self.bounds(ca.DM(P))
         return np.array(lb).ravel(), np.array(ub).ravel()
 
+    def model_theta(self, theta=None) -> np.ndarray:
+        """The free model parameters (:attr:`theta_model` entries) of a full theta
+        (default nominal): what the C solver takes as its ``theta``."""
+        th = self.model.theta_nominal if theta is None else np.asarray(theta, dtype=float).ravel()
+        return np.array([th[i] for i in self.theta_model], dtype=float)
+
     def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
         """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
 
@@ -221,22 +235,26 @@ class AllocationProblem:
         (30x6)``: the Hessians of tau_0..3 and of the roll moment stacked
         (block i = rows 6i..6i+5), all dense. They depend on the model only (no
         target, weights or scales), so their generated C keeps no state.
-        A model whose free parameters are only deflection limits (or scenario
-        entries) is accepted: the forces do not depend on them, and the C takes
-        the limits at run time (``supercav_alloc_solve_opt``, ``delta_max``);
-        free model parameters (mass, cavity) are refused by name.
-        """
-        from ..theta import FREE_PARAMETERS
 
-        model_free = [n for n in self.theta.names if FREE_PARAMETERS[n].where == "model"]
-        if model_free:
-            raise ValueError("the C allocator takes the deflection limits at run time but no free model "
-                             f"parameters: {model_free} enter the forces (build the model without them free)")
+        Free parameters: the deflection limits (and scenario entries) do not
+        enter the forces; the C takes the limits at run time
+        (``supercav_alloc_solve_opt``, ``delta_max``), and the functions keep
+        the inputs ``(delta, x)``. Free *model* parameters (m0, sigma, C_x0:
+        :attr:`theta_model`) enter them: each function then takes a third
+        input ``theta`` holding just those entries (:meth:`model_theta`), and
+        the C passes it through (``supercav_alloc_solve_theta``).
+        """
         d = self.delta_sym
         x = ca.SX.sym("x", STATE.size)
-        if self.theta.size:
-            # only limits (run-time inputs of the C, `delta_max`) and scenario entries
-            # are free: the forces do not depend on them, so theta is fixed at nominal
+        ins, names = [d, x], ["delta", "x"]
+        if self.theta_model:
+            th_m = ca.SX.sym("theta", len(self.theta_model))
+            # the other entries (limits, scenario) do not enter the forces: fixed at nominal
+            full = [th_m[self.theta_model.index(i)] if i in self.theta_model else ca.SX(v)
+                    for i, v in enumerate(self.model.theta_nominal)]
+            tau, roll = self.model.actuators(x, d, ca.vertcat(*full))
+            ins, names = [*ins, th_m], [*names, "theta"]
+        elif self.theta.size:
             tau, roll = self.model.actuators(x, d, ca.DM(self.model.theta_nominal))
         else:
             tau, roll = self.model.actuators(x, d)
@@ -244,10 +262,9 @@ class AllocationProblem:
         gr = ca.densify(ca.gradient(roll, d))
         hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]
         hs.append(ca.densify(ca.hessian(roll, d)[0]))
-        value = ca.Function("alloc_model_value", [d, x], [tau, roll], ["delta", "x"], ["tau", "roll"])
-        jac = ca.Function("alloc_model_jac", [d, x], [tau, jt, roll, gr], ["delta", "x"],
-                          ["tau", "jac_tau", "roll", "grad_roll"])
-        hess = ca.Function("alloc_model_hess", [d, x], [ca.vertcat(*hs)], ["delta", "x"], ["hess"])
+        value = ca.Function("alloc_model_value", ins, [tau, roll], names, ["tau", "roll"])
+        jac = ca.Function("alloc_model_jac", ins, [tau, jt, roll, gr], names, ["tau", "jac_tau", "roll", "grad_roll"])
+        hess = ca.Function("alloc_model_hess", ins, [ca.vertcat(*hs)], names, ["hess"])
         return value, jac, hess
 
     def precondition(self, P, delta0):

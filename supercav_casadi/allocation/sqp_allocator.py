@@ -150,17 +150,22 @@ class SqpAllocator:
         """Allocate ``tau_d`` at ``x``; never raises for bad numbers (a status),
         ValueError naming the argument for a wrong shape. ``delta_init`` is not
         used (the C warm-starts from ``delta_prev``). ``theta``: the free
-        parameters of a parametric model (free deflection limits become the C's
-        run-time limits, :meth:`AllocationProblem.bounds_at`); default nominal.
+        parameters of a parametric model, default nominal: free deflection
+        limits become the C's run-time limits (:meth:`AllocationProblem.bounds_at`),
+        free model parameters (m0, sigma, C_x0) its run-time ``theta``
+        (:meth:`AllocationProblem.model_theta`).
         ``rti``: the real-time-iteration mode of the C (docs/allocation.md)."""
-        delta_max = None
-        if self.problem.theta.size:
+        delta_max = theta_m = None
+        pr = self.problem
+        if pr.theta.size:
             from ..theta import check_theta
 
-            th = self.problem.model.theta_nominal if theta is None else check_theta(self.problem.theta, theta)
-            delta_max = self.problem.bounds_at(self.problem.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
+            th = pr.model.theta_nominal if theta is None else check_theta(pr.theta, theta)
+            delta_max = pr.bounds_at(pr.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
+            if pr.theta_model:
+                theta_m = pr.model_theta(th)
         elif theta is not None and np.size(theta):
             raise ValueError("this allocator's model has no free parameters (build it with free=(...))")
-        r = self._c.solve(x, tau_d, delta_prev, roll_d=roll_d, delta_max=delta_max, rti=rti)
+        r = self._c.solve(x, tau_d, delta_prev, roll_d=roll_d, delta_max=delta_max, rti=rti, theta=theta_m)
         r.solver = "sqp"
         return r

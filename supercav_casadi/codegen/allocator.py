@@ -87,7 +87,7 @@ def random_cases(model: VehicleModel, n: int, seed: int = 0, max_deflection: flo
         d = rng.uniform(-max_deflection, max_deflection, 6) * ub
         # make the deflections satisfy the roll equality, so the target is reachable under it
         d = np.array(project(d, problem.pack(x, np.zeros(4), d))).ravel()
-        tau, _ = model.actuators(x, d)
+        tau, _ = model.actuators(x, d, *model.theta_args())  # nominal theta of a parametric model
         xs.append(x)
         taus.append(np.array(tau).ravel())
         prevs.append(np.clip(d + rng.normal(0, 0.02, 6), -ub, ub))
@@ -163,13 +163,48 @@ LIBRARY_SOURCES = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c
                    "supercav_alloc_casadi.c")
 
 
+def select_variant(text: str, theta: bool) -> str:
+    """The nominal or the theta variant of a C template.
+
+    A line ending in ``/*@theta*/`` is kept (marker removed) only when the
+    model functions take free model parameters, one ending in ``/*@nominal*/``
+    only when they do not; the lines between ``/*@theta{*/`` and ``/*}@theta*/``
+    (marker lines removed) only with theta. The nominal variant is the text the
+    templates held before theta existed, byte for byte (same library hash, same
+    cached build).
+    """
+    out, block = [], False
+    for line in text.splitlines(keepends=True):
+        s = line.rstrip("\n")
+        if s == "/*@theta{*/":
+            block = True
+            continue
+        if s == "/*}@theta*/":
+            block = False
+            continue
+        if block and not theta:
+            continue
+        for mark, keep in ((" /*@theta*/", theta), (" /*@nominal*/", not theta)):
+            if s.endswith(mark):
+                if not keep:
+                    break
+                line = s[: -len(mark)] + line[len(s):]
+        else:
+            out.append(line)
+    return "".join(out)
+
+
 def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_iter: int = 40,
                           reach_tol: float = REACH_TOL) -> Path:
-    """Write the four library sources (no test cases, no Makefile) into ``out_dir``.
+    """Write the five library sources (no test cases, no Makefile) into ``out_dir``.
 
     ``supercav_alloc_gen.c/.h``: CasADi code of the pure model functions
-    (:meth:`AllocationProblem.model_functions`); ``supercav_alloc.c/.h``: the
-    hand-written bounded solver with the problem's constants substituted.
+    (:meth:`AllocationProblem.model_functions`); ``supercav_alloc.c/.h`` and
+    ``supercav_alloc_casadi.c``: the hand-written bounded solver and its CasADi
+    external entry points, with the problem's constants substituted. A model
+    with free model parameters (m0, sigma, C_x0) gets the theta variant of the
+    templates (:func:`select_variant`): ``supercav_alloc_solve_theta`` and
+    ``supercav_alloc_theta_ext`` take them at run time.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -200,13 +235,15 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
         "@SCALE@": ", ".join(f"{v:.17g}" for v in problem.scales),
         "@WEIGHTS@": ", ".join(f"{v:.17g}" for v in problem.weights.w),
         "@MU@": f"{problem.weights.mu:.17g}",
+        "@NTHETA@": str(len(problem.theta_model)),
+        "@THETA_NOMINAL@": ", ".join(f"{v:.17g}" for v in problem.model_theta()),
+        "@THETA_DOC@": ", ".join(f"{problem.theta.names[i]} [{problem.theta.units[i]}]" for i in problem.theta_model),
     }
-    for name in ("supercav_alloc.h", "supercav_alloc.c"):
-        text = (TEMPLATES / name).read_text()
+    for name in ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_casadi.c"):
+        text = select_variant((TEMPLATES / name).read_text(), bool(problem.theta_model))
         for k, v in subs.items():
             text = text.replace(k, v)
         (out / name).write_text(text)
-    shutil.copy(TEMPLATES / "supercav_alloc_casadi.c", out / "supercav_alloc_casadi.c")
     return out
 
 
@@ -352,6 +389,17 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
     return GeneratedAllocator(out)
 
 
+def _vector(name: str, v, n: int) -> np.ndarray:
+    """``v`` as a contiguous float array of shape (n,); ValueError naming ``name`` otherwise."""
+    try:
+        a = np.ascontiguousarray(np.asarray(v, dtype=float).ravel())
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {np.shape(v)}")
+    return a
+
+
 class _Info(ctypes.Structure):
     _fields_ = [
         ("tau", ctypes.c_double * 4),
@@ -393,6 +441,10 @@ class GeneratedAllocator:
     Each call uses its own workspace and output buffers (the C keeps no state),
     so one instance may be used from several threads; ctypes releases the GIL
     during the call.
+
+    A library built for free model parameters (``n_theta > 0``) takes them as
+    ``theta`` (the :attr:`AllocationProblem.theta_model` entries, order and
+    units of ``theta_names``; default :attr:`theta_nominal`).
     """
 
     def __init__(self, out_dir: str | Path, library: str | Path | None = None):
@@ -419,33 +471,48 @@ class GeneratedAllocator:
         self.ubx = np.array(arr[:])
         self.lbx = -self.ubx
         self.scales = np.array((ctypes.c_double * 4).in_dll(self._lib, "SUPERCAV_ALLOC_SCALE")[:])
+        # the theta entry points exist only in a build with free model parameters
+        self.n_theta = int(self._lib.supercav_alloc_theta_size()) if hasattr(self._lib, "supercav_alloc_theta_size") else 0
+        self.theta_nominal = np.zeros(0)
+        if self.n_theta:
+            self.theta_nominal = np.array((ctypes.c_double * self.n_theta).in_dll(
+                self._lib, "SUPERCAV_ALLOC_THETA_NOMINAL")[:])
+            self._lib.supercav_alloc_solve_theta.restype = ctypes.c_int
+            self._lib.supercav_alloc_solve_theta.argtypes = [dbl, dbl, ctypes.c_double, dbl, dbl,
+                                                             ctypes.POINTER(_Options), dbl, ctypes.POINTER(_Info),
+                                                             ctypes.c_void_p]
 
     def solve_raw(self, x, tau_d, delta_prev, roll_d: float | None = None, delta_max=None, rti: bool = False,
-                  max_iter: int = 0):
+                  max_iter: int = 0, theta=None):
         """Call the C API. Returns (status code, delta, info).
 
         ``supercav_alloc_solve`` (or ``_solve_roll`` when ``roll_d`` is given)
         by default; ``supercav_alloc_solve_opt`` when run-time limits
         ``delta_max`` (6, rad), the real-time mode ``rti`` or an iteration bound
-        ``max_iter`` (0: the default) are asked for. Raises ValueError (naming
-        the argument) for a wrong shape: the C reads exactly 12, 4, 6 (and 6)
-        doubles.
+        ``max_iter`` (0: the default) are asked for; ``supercav_alloc_solve_theta``
+        when ``theta`` (``n_theta`` free model parameters) is given. Raises
+        ValueError (naming the argument) for a wrong shape: the C reads exactly
+        12, 4, 6 (and 6, and ``n_theta``) doubles.
         """
         xa, ta, pa, rd = check_inputs(x, tau_d, delta_prev, 0.0 if roll_d is None else roll_d)
-        if delta_max is not None:
-            try:
-                lim = np.ascontiguousarray(np.asarray(delta_max, dtype=float).ravel())
-            except (TypeError, ValueError):
-                raise ValueError(f"delta_max must be an array of 6 numbers, got {type(delta_max).__name__}") from None
-            if lim.shape != (6,):
-                raise ValueError(f"delta_max must have shape (6,), got {np.shape(delta_max)}")
+        lim = _vector("delta_max", delta_max, 6) if delta_max is not None else None
+        if theta is not None:
+            if not self.n_theta:
+                raise ValueError("theta: this C allocator was built for a model without free model parameters")
+            th = _vector("theta", theta, self.n_theta)
         if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
             raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
         dbl = ctypes.POINTER(ctypes.c_double)
         ws = ctypes.create_string_buffer(self.workspace_bytes + 16)
         delta = (ctypes.c_double * 6)()
         info = _Info()
-        if delta_max is not None or rti or max_iter:
+        if theta is not None:
+            opt = _Options(lim.ctypes.data_as(dbl) if lim is not None else None, int(max_iter), int(bool(rti)))
+            s = self._lib.supercav_alloc_solve_theta(
+                xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), ctypes.c_double(rd), pa.ctypes.data_as(dbl),
+                th.ctypes.data_as(dbl), ctypes.byref(opt), delta, ctypes.byref(info), ctypes.cast(ws, ctypes.c_void_p),
+            )
+        elif delta_max is not None or rti or max_iter:
             opt = _Options(lim.ctypes.data_as(dbl) if delta_max is not None else None, int(max_iter), int(bool(rti)))
             s = self._lib.supercav_alloc_solve_opt(
                 xa.ctypes.data_as(dbl), ta.ctypes.data_as(dbl), ctypes.c_double(rd), pa.ctypes.data_as(dbl),
@@ -464,16 +531,17 @@ class GeneratedAllocator:
         return s, np.array(delta[:]), info
 
     def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, delta_max=None,
-              rti: bool = False, max_iter: int = 0) -> AllocationResult:
+              rti: bool = False, max_iter: int = 0, theta=None) -> AllocationResult:
         """Same interface and result as :class:`IpoptAllocator.solve` (``delta_init`` is
         not used: the C warm-starts from ``delta_prev``). ``delta_max``: run-time
         deflection limits [rad] (default: the model file's); ``rti``: the
         real-time-iteration mode (a fixed small number of SQP iterations from
         ``delta_prev``, no second start; status from the KKT conditions at the
-        returned point); ``max_iter``: the iteration bound (0: default)."""
+        returned point); ``max_iter``: the iteration bound (0: default);
+        ``theta``: the free model parameters of a theta build (default nominal)."""
         t0 = time.perf_counter()
         s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d,
-                                        delta_max=delta_max, rti=rti, max_iter=max_iter)
+                                        delta_max=delta_max, rti=rti, max_iter=max_iter, theta=theta)
         dt = time.perf_counter() - t0
         name = STATUS_NAMES.get(s, f"status {s}")
         status = {"clipped": "unreachable"}.get(name, name)
@@ -483,7 +551,7 @@ class GeneratedAllocator:
             "not_converged": f"KKT conditions not met ({why or 'stopped'}) after {info.iterations} iterations",
             "unreachable": "target not reachable within the bounds: best feasible deflections"
                            + (f" ({why})" if why else ""),
-            "invalid_input": "state, target or previous deflections contain NaN or inf"
+            "invalid_input": "state, target, previous deflections or theta contain NaN or inf"
                              if info.flags & 1 else f"invalid input: {why}",
         }
         return AllocationResult(

@@ -156,10 +156,13 @@ class ClosedLoop:
         (the same as ``SqpAllocator``/``GeneratedAllocator`` and the generated
         C), called through ``casadi.external`` and compiled into the loop;
         ``rti_iter`` = 0 its converged mode, n >= 1 its real-time-iteration
-        mode with n SQP iterations per step. ``"sqpmethod"``: CasADi's
-        sqpmethod graph (:func:`sqp_solve_function`, ``sqp_max_iter``), the
-        solver before issue 10, and the default for a loop with free *model*
-        parameters (mass, cavity), which the C does not take.
+        mode with n SQP iterations per step; free deflection limits are its
+        run-time bounds and free *model* parameters (m0, sigma, C_x0) its
+        run-time ``theta`` (``supercav_alloc_theta_ext``), so one build serves
+        every sample. ``"sqpmethod"``: CasADi's sqpmethod graph
+        (:func:`sqp_solve_function`, ``sqp_max_iter``), the solver before
+        issue 10 (and, before it took theta, the default with free model
+        parameters); it converges on fewer saturated targets (docs/allocation.md).
 
         ``roll_hold``: the state the allocation is solved at. ``"mid"`` (default):
         the measured state predicted to the middle of the control interval (one
@@ -190,14 +193,9 @@ class ClosedLoop:
         self.guidance = make_guidance(sc, p.V)
         self.problem = AllocationProblem(model)
         self.sqp_max_iter = sqp_max_iter
-        model_free = [n for n in self.theta.names if FREE_PARAMETERS[n].where == "model"]
-        if allocator is None:
-            allocator = "sqpmethod" if model_free else "c"
+        allocator = "c" if allocator is None else allocator
         if allocator not in ("c", "sqpmethod"):
             raise ValueError(f"allocator must be 'c' or 'sqpmethod', got {allocator!r}")
-        if allocator == "c" and model_free:
-            raise ValueError(f"allocator 'c' takes the deflection limits at run time but no free model parameters "
-                             f"({model_free}); use allocator='sqpmethod'")
         if not (isinstance(rti_iter, (int, np.integer)) and rti_iter >= 0):
             raise ValueError(f"rti_iter must be an integer >= 0, got {rti_iter!r}")
         if rti_iter and allocator != "c":
@@ -465,12 +463,17 @@ class ClosedLoop:
 
     def allocate_c(self, P):
         """``(delta, status, alloc_diag)`` of the C solver for the allocation parameters P (MX),
-        as the loop's step (and the generated controller) computes them."""
+        as the loop's step (and the generated controller) computes them. With free model
+        parameters the C's theta is their entries of P's theta (``supercav_alloc_theta_ext``)."""
         pr = self.problem
-        ext = ca.external("supercav_alloc_opt_ext", str(self.c_allocator.library))
         x, tau_d, dprev, roll_d = pr.split(P)
         _, ub = pr.bounds(P)
-        d, status, _, stat = ext(x, tau_d, dprev, roll_d, ub, float(self.rti_iter))
+        args = [x, tau_d, dprev, roll_d, ub, float(self.rti_iter)]
+        if pr.theta_model:
+            args.append(ca.vertcat(*(P[AllocationProblem.n_p + i] for i in pr.theta_model)))
+        name = "supercav_alloc_theta_ext" if pr.theta_model else "supercav_alloc_opt_ext"
+        ext = ca.external(name, str(self.c_allocator.library))
+        d, status, _, stat = ext(*args)
         _, resid, _ = pr.residuals(d, P)
         rmax = ca.mmax(ca.fabs(resid) / ca.DM(pr.scales))
         ok = (status == 0) + (status == 2)

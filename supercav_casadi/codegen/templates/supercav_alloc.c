@@ -4,6 +4,10 @@
  * The CasADi-generated file supercav_alloc_gen.c supplies only pure model
  * functions of (delta, x): the actuator forces tau, the roll moment, their
  * Jacobians and Hessians.  Everything else is here: an SQP on
+/*@theta{*/
+ * (In this build the model functions take a third input, theta: the free
+ * model parameters of the call, kept in the workspace like x.)
+/*}@theta*/
  *
  *   min  sum_i w_i ((tau_i - tau_d,i)/s_i)^2 + mu sum_j ((delta_j - prev_j)/m_j)^2
  *   s.t. (roll - roll_d)/M = 0,   -m <= delta <= m,
@@ -29,6 +33,7 @@ const double SUPERCAV_ALLOC_DELTA_MAX[SUPERCAV_ALLOC_NDELTA] = {@DELTA_MAX@};
 const double SUPERCAV_ALLOC_SCALE[SUPERCAV_ALLOC_NTAU] = {@SCALE@};
 static const double W_TAU[SUPERCAV_ALLOC_NTAU] = {@WEIGHTS@};
 static const double MU = @MU@;
+const double SUPERCAV_ALLOC_THETA_NOMINAL[SUPERCAV_ALLOC_NTHETA] = {@THETA_NOMINAL@}; /*@theta*/
 
 #define N SUPERCAV_ALLOC_NDELTA
 #define NT SUPERCAV_ALLOC_NTAU
@@ -76,7 +81,8 @@ unsigned long supercav_alloc_workspace_size(void) { return (unsigned long)sizeof
 
 /* tau, roll at d; returns 0 when finite and within the model's range */
 static int eval_value(supercav_alloc_workspace* ws, const double* d, double* tau, double* roll) {
-  ws->arg[0] = d; ws->arg[1] = ws->x;
+  ws->arg[0] = d; ws->arg[1] = ws->x; /*@nominal*/
+  ws->arg[0] = d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
   ws->res[0] = tau; ws->res[1] = roll;
   if (alloc_model_value(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
   return !(all_finite(tau, NT) && isfinite(*roll));
@@ -85,7 +91,8 @@ static int eval_value(supercav_alloc_workspace* ws, const double* d, double* tau
 /* tau, roll and their Jacobians at ws->d */
 static int eval_first(supercav_alloc_workspace* ws) {
   int i;
-  ws->arg[0] = ws->d; ws->arg[1] = ws->x;
+  ws->arg[0] = ws->d; ws->arg[1] = ws->x; /*@nominal*/
+  ws->arg[0] = ws->d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
   ws->res[0] = ws->tau; ws->res[1] = ws->jtau; ws->res[2] = &ws->roll; ws->res[3] = ws->groll;
   if (alloc_model_jac(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
   if (!all_finite(ws->tau, NT) || !all_finite(ws->jtau, NT * N) || !isfinite(ws->roll) ||
@@ -102,7 +109,8 @@ static int eval_first(supercav_alloc_workspace* ws) {
 
 /* Hessians of tau_0..3 and roll at ws->d (5 dense 6x6 blocks) */
 static int eval_second(supercav_alloc_workspace* ws) {
-  ws->arg[0] = ws->d; ws->arg[1] = ws->x;
+  ws->arg[0] = ws->d; ws->arg[1] = ws->x; /*@nominal*/
+  ws->arg[0] = ws->d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
   ws->res[0] = ws->hess;
   if (alloc_model_hess(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
   return !all_finite(ws->hess, 5 * N * N);
@@ -448,7 +456,9 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
   for (j = 0; j < N; ++j) lam_x[j] = 0.0;
   ws->nu = 0.0;
   for (i = 0; i < N; ++i) ws->d[i] = clip(delta_prev[i], ws->lim[i]);
-  if (!all_finite(x, NX) || !all_finite(tau_d, NT) || !all_finite(delta_prev, N) || !isfinite(roll_d)) {
+  if (!all_finite(x, NX) || !all_finite(tau_d, NT) || !all_finite(delta_prev, N) || !isfinite(roll_d)) { /*@nominal*/
+  if (!all_finite(x, NX) || !all_finite(tau_d, NT) || !all_finite(delta_prev, N) || !isfinite(roll_d) || /*@theta*/
+      !all_finite(ws->theta, SUPERCAV_ALLOC_NTHETA)) { /*@theta*/
     flags |= SUPERCAV_ALLOC_FLAG_NONFINITE_INPUT;
     goto invalid;
   }
@@ -680,10 +690,27 @@ supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX]
                                                double delta[SUPERCAV_ALLOC_NDELTA],
                                                supercav_alloc_info* info,
                                                supercav_alloc_workspace* ws) {
+/*@theta{*/
+  return supercav_alloc_solve_theta(x, tau_d, roll_d, delta_prev, SUPERCAV_ALLOC_THETA_NOMINAL, opt, delta, info, ws);
+}
+
+int supercav_alloc_theta_size(void) { return SUPERCAV_ALLOC_NTHETA; }
+
+supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_NX],
+                                                 const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                                 double roll_d,
+                                                 const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                                 const double theta[SUPERCAV_ALLOC_NTHETA],
+                                                 const supercav_alloc_options* opt,
+                                                 double delta[SUPERCAV_ALLOC_NDELTA],
+                                                 supercav_alloc_info* info,
+                                                 supercav_alloc_workspace* ws) {
+/*}@theta*/
   supercav_alloc_info i1, i2;
   double d2[N], zero[N];
   int j;
   supercav_alloc_status s1, s2;
+  for (j = 0; j < SUPERCAV_ALLOC_NTHETA; ++j) ws->theta[j] = theta[j]; /*@theta*/
   if (set_options(opt, ws)) {
     /* unusable limits: the neutral deflections lie within any bounds */
     for (j = 0; j < N; ++j) delta[j] = 0.0;

@@ -22,6 +22,14 @@
  *         s.t. roll moment of the fins = 0 (eq. 59), |delta_j| <= delta_max,j.
  * supercav_alloc_solve_roll() takes a desired roll moment roll_d [N m] instead of 0
  * (a roll-damping loop); supercav_alloc_solve() is roll_d = 0.
+/*@theta{*/
+ *
+ * Free model parameters: this build's model functions take theta[SUPERCAV_ALLOC_NTHETA]
+ * (@THETA_DOC@), the vehicle the forces are computed for.
+ * supercav_alloc_solve_theta() takes it at run time; every other entry point uses
+ * SUPERCAV_ALLOC_THETA_NOMINAL (the model file's values).  The residual scales
+ * SUPERCAV_ALLOC_SCALE stay those of the nominal vehicle (a normalisation).
+/*}@theta*/
  *
  * Return value (supercav_alloc_status):
  *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met, the roll equality holds to
@@ -61,6 +69,10 @@ extern "C" {
 #define SUPERCAV_ALLOC_SHIFT_TRIES 8 /* QPs per iteration with a growing Hessian shift */
 #define SUPERCAV_ALLOC_KKT_TOL @KKT_TOL@
 #define SUPERCAV_ALLOC_REACH_TOL @REACH_TOL@
+/*@theta{*/
+/* free model parameters, in this order: @THETA_DOC@ */
+#define SUPERCAV_ALLOC_NTHETA @NTHETA@
+/*}@theta*/
 
 /* info.flags bits: why a call ended as it did */
 #define SUPERCAV_ALLOC_FLAG_NONFINITE_INPUT 1   /* NaN or inf in an input */
@@ -86,6 +98,10 @@ typedef enum {
 extern const double SUPERCAV_ALLOC_DELTA_MAX[SUPERCAV_ALLOC_NDELTA];
 /* Residual scales (F, M, F, M) [N, N m, N, N m]; roll-moment scale = M. */
 extern const double SUPERCAV_ALLOC_SCALE[SUPERCAV_ALLOC_NTAU];
+/*@theta{*/
+/* The free model parameters at the model file's values (the default theta). */
+extern const double SUPERCAV_ALLOC_THETA_NOMINAL[SUPERCAV_ALLOC_NTHETA];
+/*}@theta*/
 
 typedef struct {
   double tau[SUPERCAV_ALLOC_NTAU];       /* achieved generalized forces */
@@ -138,6 +154,7 @@ typedef struct {
   int wset[SUPERCAV_ALLOC_NDELTA];
   double lim[SUPERCAV_ALLOC_NDELTA]; /* this call's deflection limits */
   int max_iter;                      /* this call's SQP iteration bound */
+  double theta[SUPERCAV_ALLOC_NTHETA]; /* this call's free model parameters */ /*@theta*/
 } supercav_alloc_workspace;
 
 supercav_alloc_status supercav_alloc_solve(const double x[SUPERCAV_ALLOC_NX],
@@ -166,6 +183,25 @@ supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX]
                                                supercav_alloc_info* info,
                                                supercav_alloc_workspace* ws);
 
+/*@theta{*/
+/* supercav_alloc_solve_opt() for the vehicle theta (SUPERCAV_ALLOC_NTHETA free model
+ * parameters, see above; not NULL).  A NaN or infinite entry gives
+ * SUPERCAV_ALLOC_INVALID_INPUT (flag NONFINITE_INPUT); the values are not
+ * range-checked here (the caller's parameter checks apply). */
+supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_NX],
+                                                 const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                                 double roll_d,
+                                                 const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                                 const double theta[SUPERCAV_ALLOC_NTHETA],
+                                                 const supercav_alloc_options* opt,
+                                                 double delta[SUPERCAV_ALLOC_NDELTA],
+                                                 supercav_alloc_info* info,
+                                                 supercav_alloc_workspace* ws);
+
+/* SUPERCAV_ALLOC_NTHETA, for callers that load the library dynamically */
+int supercav_alloc_theta_size(void);
+
+/*}@theta*/
 const char* supercav_alloc_status_name(supercav_alloc_status s);
 
 /* sizeof(supercav_alloc_workspace), for callers that allocate it opaquely */

@@ -7,6 +7,7 @@
  *
  * status and iterations are returned as doubles (0..3, see supercav_alloc.h).
  * supercav_alloc_opt_ext (below) adds run-time limits and the real-time mode.
+ * supercav_alloc_theta_ext (at the end) adds the free model parameters theta. /*@theta*/
  * The workspace is a local variable (no state between calls, reentrant); the
  * CasADi work vectors are not used.  casadi_int is long long, as in CasADi's
  * Python builds.
@@ -21,13 +22,16 @@ static const ext_int SP_4[3] = {4, 1, 1};
 static const ext_int SP_1[3] = {1, 1, 1};
 
 /* one call with the workspace on the stack; outputs as doubles */
-static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt) {
+static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt) { /*@nominal*/
+static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt, /*@theta*/
+                     const double* theta) { /*@theta*/
   supercav_alloc_workspace ws;
   supercav_alloc_info info;
   double delta[SUPERCAV_ALLOC_NDELTA];
   supercav_alloc_status s;
   int i;
-  s = supercav_alloc_solve_opt(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], opt, delta, &info, &ws);
+  s = supercav_alloc_solve_opt(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], opt, delta, &info, &ws); /*@nominal*/
+  s = supercav_alloc_solve_theta(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], theta, opt, delta, &info, &ws); /*@theta*/
   if (res[0]) {
     for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) res[0][i] = delta[i];
   }
@@ -41,7 +45,8 @@ int supercav_alloc_ext(const double** arg, double** res, ext_int* iw, double* w,
   (void)iw;
   (void)w;
   (void)mem;
-  return ext_solve(arg, res, (const supercav_alloc_options*)0);
+  return ext_solve(arg, res, (const supercav_alloc_options*)0); /*@nominal*/
+  return ext_solve(arg, res, (const supercav_alloc_options*)0, SUPERCAV_ALLOC_THETA_NOMINAL); /*@theta*/
 }
 
 ext_int supercav_alloc_ext_n_in(void) { return 4; }
@@ -110,7 +115,8 @@ int supercav_alloc_opt_ext(const double** arg, double** res, ext_int* iw, double
   opt.delta_max = arg[4];
   opt.rti = n >= 1.0;
   opt.max_iter = (n >= 1.0 && n < (double)SUPERCAV_ALLOC_MAX_ITER) ? (int)n : 0;
-  return ext_solve(arg, res, &opt);
+  return ext_solve(arg, res, &opt); /*@nominal*/
+  return ext_solve(arg, res, &opt, SUPERCAV_ALLOC_THETA_NOMINAL); /*@theta*/
 }
 
 ext_int supercav_alloc_opt_ext_n_in(void) { return 6; }
@@ -143,3 +149,48 @@ int supercav_alloc_opt_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw
   if (sz_w) *sz_w = 0;
   return 0;
 }
+/*@theta{*/
+
+/*
+ *   supercav_alloc_theta_ext(x[12], tau_d[4], delta_prev[6], roll_d, delta_max[6], rti_iter,
+ *                            theta[SUPERCAV_ALLOC_NTHETA])
+ *       -> (delta[6], status, iterations, stationarity)
+ *
+ * supercav_alloc_opt_ext for the vehicle theta (the free model parameters of this
+ * build, supercav_alloc.h): one compiled closed loop serves every sampled vehicle.
+ */
+static const ext_int SP_THETA[3] = {SUPERCAV_ALLOC_NTHETA, 1, 1};
+
+int supercav_alloc_theta_ext(const double** arg, double** res, ext_int* iw, double* w, int mem) {
+  supercav_alloc_options opt;
+  double n = arg[5] ? arg[5][0] : 0.0;
+  (void)iw;
+  (void)w;
+  (void)mem;
+  opt.delta_max = arg[4];
+  opt.rti = n >= 1.0;
+  opt.max_iter = (n >= 1.0 && n < (double)SUPERCAV_ALLOC_MAX_ITER) ? (int)n : 0;
+  return ext_solve(arg, res, &opt, arg[6] ? arg[6] : SUPERCAV_ALLOC_THETA_NOMINAL);
+}
+
+ext_int supercav_alloc_theta_ext_n_in(void) { return 7; }
+ext_int supercav_alloc_theta_ext_n_out(void) { return 4; }
+
+const char* supercav_alloc_theta_ext_name_in(ext_int i) { return i == 6 ? "theta" : supercav_alloc_opt_ext_name_in(i); }
+
+const char* supercav_alloc_theta_ext_name_out(ext_int i) { return supercav_alloc_opt_ext_name_out(i); }
+
+const ext_int* supercav_alloc_theta_ext_sparsity_in(ext_int i) {
+  return i == 6 ? SP_THETA : supercav_alloc_opt_ext_sparsity_in(i);
+}
+
+const ext_int* supercav_alloc_theta_ext_sparsity_out(ext_int i) { return supercav_alloc_opt_ext_sparsity_out(i); }
+
+int supercav_alloc_theta_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ext_int* sz_w) {
+  if (sz_arg) *sz_arg = 7;
+  if (sz_res) *sz_res = 4;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+/*}@theta*/
