@@ -158,9 +158,13 @@ def test_nominal_theta_is_the_nominal_allocator(free_rudder, model):
         assert np.array_equal(ra.delta, rb.delta)
 
 
-def test_free_model_parameter_refused_by_name():
+def test_free_model_parameter_is_a_run_time_input_of_the_c():
+    """Since the C takes free model parameters (tests/test_alloc_theta.py), a free sigma
+    builds the theta variant; an impossible value is refused naming the entry."""
+    a = SqpAllocator(VehicleModel.from_file(None, free=("sigma",)))
+    assert a._c.n_theta == 1 and a._c.theta_nominal.tolist() == [a.problem.model.params.sigma]
     with pytest.raises(ValueError, match="sigma"):
-        SqpAllocator(VehicleModel.from_file(None, free=("sigma",)))
+        a.solve(np.zeros(12), np.zeros(4), np.zeros(6), theta=[1.5])
 
 
 def test_opt_external_is_the_same_solver(cl_gen, cases):

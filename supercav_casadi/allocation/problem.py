@@ -45,7 +45,7 @@ import numpy as np
 from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
-from ..theta import symbolic_params
+from ..theta import FREE_PARAMETERS, symbolic_params
 
 __all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE", "REACH_TOL"]
 
@@ -170,8 +170,6 @@ class AllocationProblem:
         self.ubx = np.array(p.deflection_limits)
         self.lbx = -self.ubx
         self.theta = model.theta
-        from ..theta import FREE_PARAMETERS
-
         self.theta_model = tuple(i for i, n in enumerate(self.theta.names) if FREE_PARAMETERS[n].where == "model")
         n_base = type(self).n_p
         self.n_p = n_base + self.theta.size
