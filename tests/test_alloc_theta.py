@@ -213,6 +213,10 @@ def test_one_build_serves_every_theta(pmodel, tmp_path, monkeypatch, cases):
     assert len(runs) == n_build and len(list(tmp_path.glob("alloc-*"))) == 1
     assert b._c.library == a._c.library
     assert len({o.tobytes() for o in outs}) == 6  # every theta reached the C
+    if shutil.which("nm"):  # theta lives in the caller's workspace: still no writable data in the objects
+        nm = real(["nm", "a.o", "g.o", "e.o"], cwd=a._c.folder, capture_output=True, text=True).stdout
+        kinds = {ln.split()[-2] for ln in nm.splitlines() if len(ln.split()) == 3}
+        assert kinds and kinds <= {"T", "t", "R", "r"}, kinds
 
 
 def test_two_python_threads_with_different_theta(pmodel, allocs, cases):
