@@ -3,11 +3,14 @@ killed study loses no finished run and doubles none."""
 
 from __future__ import annotations
 
+import http.server
 import json
 import os
 import signal
+import socketserver
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -109,14 +112,70 @@ def _failing_worker():
     return one
 
 
-def test_cli_scheduler_without_dask_is_one_line_exit_2_before_any_work(tmp_path, capsys, monkeypatch):
+_BATCH_COMMANDS = {"montecarlo": ["--runs", "2"], "robustness": ["--runs", "2"], "sweep": [], "envelope": []}
+
+
+@pytest.mark.parametrize("command", sorted(_BATCH_COMMANDS))
+def test_cli_scheduler_without_dask_is_one_line_exit_2_before_any_work(tmp_path, capsys, monkeypatch, command):
+    """Refused before the --out folder is made: a refused command leaves nothing behind."""
     monkeypatch.setitem(sys.modules, "distributed", None)
     cache = tmp_path / "cache"
     monkeypatch.setenv("SUPERCAV_CACHE", str(cache))
-    rc = main(["montecarlo", "--runs", "2", "--out", str(tmp_path / "mc"), "--scheduler", "local:2"])
+    out = tmp_path / "study"
+    rc = main([command, *_BATCH_COMMANDS[command], "--out", str(out), "--scheduler", "local:2"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "needs Dask" in err[0]
-    assert not list(cache.rglob("*.so")) and not (tmp_path / "mc" / "rows.jsonl").exists()
+    assert not list(cache.rglob("*.so")) and not out.exists()
+
+
+@pytest.mark.parametrize("command", ["robustness", "montecarlo"])
+def test_cli_local_cluster_larger_than_the_machine_is_refused_before_any_work(tmp_path, capsys, monkeypatch,
+                                                                               command):
+    monkeypatch.setattr(batch, "_cpu_count", lambda: 2)
+    out = tmp_path / "study"
+    rc = main([command, *_BATCH_COMMANDS[command], "--out", str(out), "--scheduler", "local:64"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--scheduler local:64" in err[0] and "2 CPU" in err[0]
+    assert not out.exists()
+    assert batch.parse_scheduler("local:2") == ("local", 2)
+
+
+class _QuietHTTP(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, *args):  # the server's own log lines would mix with the CLI's stderr
+        pass
+
+
+class _Garbage(socketserver.BaseRequestHandler):
+    """What a proxy in the way says: an HTTP error, then the connection closes."""
+
+    def handle(self):
+        self.request.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+
+
+@pytest.mark.parametrize("server", ["http", "garbage"])
+def test_cli_scheduler_address_that_is_not_dask_is_one_line_exit_2_in_bounded_time(tmp_path, capsys, monkeypatch,
+                                                                                    server):
+    """An HTTP server accepts the connection and waits for a request line (Dask's client then hung past its
+    own 20 s timeout); a proxy's "400" was read as a frame length (a 3 EiB allocation traceback)."""
+    handler = _QuietHTTP if server == "http" else _Garbage
+    srv = socketserver.ThreadingTCPServer(("127.0.0.1", 0), handler)
+    srv.daemon_threads = True
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    monkeypatch.setattr(batch, "CONNECT_TIMEOUT_S", 2.0)
+    address = f"tcp://127.0.0.1:{srv.server_address[1]}"
+    out = tmp_path / "study"
+    try:
+        t0 = time.monotonic()
+        rc = main(["robustness", "--runs", "3", "--maneuver", "circle", "--duration", "0.5", "--out", str(out),
+                   "--scheduler", address])
+        elapsed = time.monotonic() - t0
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and f"--scheduler {address}: not a Dask scheduler" in err[0]
+    assert elapsed < 30.0  # our 2 s deadline plus slack, not a hang (Dask's own timeout did not hold)
+    assert not out.exists()
 
 
 def _start_and_signal(cmd, stderr, marker, sig):

@@ -126,8 +126,8 @@ def cmd_envelope(args) -> int:
     from ..studies.envelope import envelope, write_envelope_csv
     from ..studies.simstudies import model_config
 
+    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
     out = _check_out(args.out)
-    _check_scheduler(args)
     model = _model(args)
     p = model.params
     man = rf.manifest("envelope", {"model": model_config(model)})
@@ -276,8 +276,8 @@ def cmd_simulate(args) -> int:
 def cmd_sweep(args) -> int:
     from ..studies import simstudies
 
+    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
     out = _check_out(args.out)
-    _check_scheduler(args)
     _check_build(args)
     model = _model(args)
     sc = _scenario(args, duration=args.duration)
@@ -292,8 +292,8 @@ def cmd_sweep(args) -> int:
 def cmd_montecarlo(args) -> int:
     from ..studies import presets, simstudies
 
+    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
     out = _check_out(args.out)
-    _check_scheduler(args)
     _check_build(args)
     if args.path != "fast":
         raise ValueError("--path: the Monte Carlo runs on the fast path only")
@@ -313,9 +313,9 @@ def cmd_robustness(args) -> int:
 
     from ..studies import robustness as rb
 
+    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
     out = _check_out(args.out)
     _check_build(args)
-    _check_scheduler(args)
     if args.maneuver == "path" and args.yaw_rate is not None:
         raise ValueError("--yaw-rate applies to --maneuver circle or disturbed-circle, not to path")
     model = _model(args)
@@ -339,8 +339,8 @@ def cmd_robustness(args) -> int:
 def cmd_reproduce(args) -> int:
     from ..studies.reproduce import reproduce
 
+    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
     out = _check_out(args.out)
-    _check_scheduler(args)
     _check_build(args)
     report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
                        build_dir=args.build_dir, progress=progress, fresh=args.fresh, scheduler=args.scheduler,

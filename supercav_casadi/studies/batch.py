@@ -21,10 +21,13 @@ Where the tasks run:
   ignore Ctrl-C (the parent stops them) and die with their parent (Linux
   ``PR_SET_PDEATHSIG``): no orphan, no BrokenPipe traceback.
 * ``scheduler="local:N"``: a Dask ``LocalCluster`` of N worker processes, one
-  thread each, made for this call and closed after it. A script calling it
+  thread each, made for this call and closed after it; N above the CPUs this
+  process may use is refused (ValueError naming --scheduler and the count). A script calling it
   needs no ``if __name__ == "__main__":`` guard: the spawned workers do not
   re-import the script (:func:`_main_not_reimported`).
-* ``scheduler="tcp://host:port"`` (any Dask address): an existing cluster.
+* ``scheduler="tcp://host:port"`` (any Dask address): an existing cluster,
+  first proved to answer as a Dask scheduler within :data:`CONNECT_TIMEOUT_S`
+  (:func:`probe_scheduler`), else a one-line ValueError.
 
 Dask is optional (``pip install 'supercav_casadi[cluster]'``), imported only
 when ``scheduler`` is given; without it a one-line ValueError says how to
@@ -45,6 +48,7 @@ its hash and compiles its own, which needs a compiler there.
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import ctypes
 import hashlib
@@ -56,7 +60,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterable
 
-__all__ = ["run_batch", "LibraryBlob", "parse_scheduler", "check_scheduler", "TaskFailed"]
+__all__ = ["run_batch", "LibraryBlob", "parse_scheduler", "check_scheduler", "probe_scheduler", "TaskFailed"]
 
 _LOCAL = threading.local()  # worker functions built in this process, by token (per thread)
 
@@ -74,18 +78,77 @@ def parse_scheduler(text: str | None):
         return None
     if text.startswith("local:"):
         n = text.split(":", 1)[1]
-        if not n.isdigit() or not 1 <= int(n) <= 1024:
-            raise ValueError(f"--scheduler {text}: local:N needs a whole number of workers 1..1024")
+        if not n.isdigit() or int(n) < 1:
+            raise ValueError(f"--scheduler {text}: local:N needs a whole number of workers, at least 1")
+        cpus = _cpu_count()
+        if int(n) > cpus:
+            raise ValueError(f"--scheduler {text}: this machine has {cpus} CPU(s); local:N takes at most {cpus} "
+                             "workers (more processes than CPUs only compete for them; give the address of a "
+                             "cluster for more)")
         return ("local", int(n))
     if "://" not in text and ":" not in text:
         raise ValueError(f"--scheduler {text}: give local:N or the address of a Dask scheduler (tcp://host:port)")
     return ("address", text)
 
 
+def _cpu_count() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+CONNECT_TIMEOUT_S = 20.0  # our own deadline to reach a scheduler address and hear it answer as Dask
+
+
+def probe_scheduler(address: str, timeout: float | None = None) -> None:
+    """Prove that ``address`` is a Dask scheduler that answers, within ``timeout`` seconds; else one-line ValueError.
+
+    Dask's own connect timeout covers only the TCP connection: a server that
+    accepts it and then says nothing (an HTTP server) hangs the client, and
+    one that answers something else (a proxy's "400 Bad Request") is read as
+    a frame length and ends in a huge allocation. So the scheduler's
+    ``identity`` is asked in a helper thread under our own deadline, and any
+    exception of that exchange is the same refusal.
+    """
+    distributed = _import_distributed()
+    timeout = CONNECT_TIMEOUT_S if timeout is None else float(timeout)
+    answer = {}
+
+    def ask():
+        async def identity():
+            async with distributed.core.rpc(address, timeout=timeout) as r:
+                return await r.identity()
+
+        try:
+            answer["identity"] = asyncio.run(asyncio.wait_for(identity(), timeout))
+        except BaseException as exc:  # noqa: BLE001 - any failure of the exchange is "not a scheduler"
+            answer["error"] = exc
+
+    t = threading.Thread(target=ask, name="supercav-probe-scheduler", daemon=True)
+    t.start()
+    t.join(timeout + 2.0)
+    what = f"--scheduler {address}: not a Dask scheduler that answers"
+    if t.is_alive() or isinstance(answer.get("error"), (TimeoutError, asyncio.TimeoutError)):
+        raise ValueError(f"{what} (no Dask reply within {timeout:g} s)")
+    if "error" in answer:
+        exc = answer["error"]
+        first = (str(exc).splitlines() or [""])[0][:200]
+        raise ValueError(f"{what} ({type(exc).__name__}: {first})" if first else f"{what} ({type(exc).__name__})")
+    ident = answer.get("identity")
+    if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
+        raise ValueError(f"{what} (it answered as {ident.get('type') if isinstance(ident, dict) else ident!r})")
+
+
 def check_scheduler(text: str | None) -> None:
-    """Refuse a malformed --scheduler, or one given without Dask installed, in one line (before any work)."""
-    if parse_scheduler(text) is not None:
+    """Refuse a malformed --scheduler, one given without Dask installed, or an address that is not a Dask
+    scheduler answering within :data:`CONNECT_TIMEOUT_S`, in one line (before any work)."""
+    spec = parse_scheduler(text)
+    if spec is not None:
         _import_distributed()
+        if spec[0] == "address":
+            probe_scheduler(spec[1])
 
 
 def _token(make_worker) -> str:
@@ -242,10 +305,13 @@ def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progres
                 signal.signal(signal.SIGINT, previous)
         client = distributed.Client(cluster)
     else:
+        probe_scheduler(spec[1])
         try:
-            client = distributed.Client(spec[1], timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ValueError(f"--scheduler {spec[1]}: cannot reach the Dask scheduler ({exc})") from None
+            client = distributed.Client(spec[1], timeout=f"{CONNECT_TIMEOUT_S:g}s")
+        except Exception as exc:  # noqa: BLE001 - the probe passed; a failure now is still one line
+            first = (str(exc).splitlines() or [""])[0][:200]
+            raise ValueError(f"--scheduler {spec[1]}: cannot connect to the Dask scheduler "
+                             f"({type(exc).__name__}: {first})") from None
     futures = []
     try:
         token = _token(make_worker)
