@@ -17,9 +17,12 @@ import pytest
 
 from supercav_casadi.allocation.trim import max_yaw_rate
 from supercav_casadi.cli import main
-from supercav_casadi.model import VehicleModel
+from supercav_casadi.model import VehicleModel, model_validity
 from supercav_casadi.params import default_model_path, load_params
+from supercav_casadi.theta import params_with
 from supercav_casadi.studies.calibrate import (
+    CALIBRATION_PARAMETERS,
+    _range,
     calibrate,
     calibrated_model_path,
     format_limit_sets_table,
@@ -57,6 +60,35 @@ def test_unreachable_target_is_refused_with_the_range(model):
         calibrate(model.params, "delta_r_max", float("nan"))
     with pytest.raises(ValueError, match="low < high"):
         calibrate(model.params, "delta_r_max", 30.0, lo=0.5, hi=0.4)
+
+
+@pytest.mark.parametrize("name", sorted(CALIBRATION_PARAMETERS))
+def test_every_default_range_lies_where_the_model_holds(model, name):
+    """The default search range never ends in "the model refuses" (C_x0 = 0.5 gave a cavity shorter than the
+    body): both ends pass model_validity and a calibration either finds a value or says the target is outside."""
+    lo, hi = _range(model.params, name, None, None)
+    for v in (lo, hi):
+        model_validity(params_with(model.params, **{name: v}))  # raises if the model refuses
+    try:
+        c = calibrate(model.params, name, 34.5)
+    except ValueError as exc:
+        assert "not reachable" in str(exc) and name in str(exc)
+    else:
+        assert lo <= c["value"] <= hi and c["achieved_deg_s"] == pytest.approx(34.5, abs=1e-6)
+    with pytest.raises(ValueError, match=f"not reachable by varying {name} in"):
+        calibrate(model.params, name, 200.0)  # far above any steady turn
+
+
+def test_cli_calibrate_default_c_x0_and_a_reversed_range_in_degrees(capsys):
+    """`calibrate --param C_x0 --target-yaw-rate 34.5` works with its default range; a reversed range is
+    reported in the units it was given in (deg for limits), not radians."""
+    assert main(["calibrate", "--param", "C_x0", "--target-yaw-rate", "34.5", "--json"]) == 0
+    c = json.loads(capsys.readouterr().out)
+    assert c["achieved_deg_s"] == pytest.approx(34.5, abs=1e-6) and 0.5 < c["value"] < 0.83
+    assert main(["calibrate", "--param", "delta_r_max", "--target-yaw-rate", "34.5", "--low", "30",
+                 "--high", "20"]) == 2
+    err = capsys.readouterr().err
+    assert "[30, 20] deg" in err and "0.52" not in err
 
 
 def test_calibrated_model_file():

@@ -41,7 +41,8 @@ __all__ = ["CALIBRATION_PARAMETERS", "calibrate", "paper_calibration", "calibrat
 
 _DEG = math.pi / 180.0
 
-# parameter -> (low, high) search range in SI, or a factor range of the nominal value ("rel")
+# parameter -> (low, high) search range in SI, or a factor range of the nominal value ("rel");
+# an end where the model does not hold is moved inside (see _range)
 CALIBRATION_PARAMETERS = {
     "delta_r_max": (5 * _DEG, 60 * _DEG),
     "delta_e_max": (5 * _DEG, 60 * _DEG),
@@ -74,17 +75,48 @@ def from_shown(name: str, v: float | None) -> float | None:
     return math.radians(v) if FREE_PARAMETERS[name].unit == "rad" else float(v)
 
 
+def _unit(name: str) -> str:
+    return "deg" if FREE_PARAMETERS[name].unit == "rad" else FREE_PARAMETERS[name].unit
+
+
+def _valid(params: VehicleParams, name: str, v: float) -> bool:
+    try:
+        model_validity(params_with(params, **{name: v}))
+    except ValueError:
+        return False
+    return True
+
+
+def _inside_validity(params: VehicleParams, name: str, end: float, nominal: float) -> float:
+    """``end`` if the model holds there, else the value 1 % of the way from the validity edge to ``nominal``.
+
+    The edge (where the model stops holding between the nominal and ``end``,
+    e.g. the C_x0 at which the cavity becomes shorter than the body) is found
+    by bisection; the default ranges are generous, and a default range must
+    never lead to a refusal by the model.
+    """
+    if _valid(params, name, end):
+        return end
+    good, bad = nominal, end
+    for _ in range(60):
+        mid = 0.5 * (good + bad)
+        good, bad = (mid, bad) if _valid(params, name, mid) else (good, mid)
+    return good + 0.01 * (nominal - good)
+
+
 def _range(params: VehicleParams, name: str, lo, hi) -> tuple[float, float]:
+    """The search range in SI: the user's ends as given, a default end kept inside the model's validity."""
     if name not in CALIBRATION_PARAMETERS:
         raise ValueError(f"cannot calibrate {name!r}; parameters: {sorted(CALIBRATION_PARAMETERS)}")
     r = CALIBRATION_PARAMETERS[name]
+    nominal = float(getattr(params, FREE_PARAMETERS[name].fields[0]))
     if r[0] == "rel":
-        nominal = getattr(params, FREE_PARAMETERS[name].fields[0])
         r = (r[1] * nominal, r[2] * nominal)
-    lo = r[0] if lo is None else float(lo)
-    hi = r[1] if hi is None else float(hi)
+    lo = _inside_validity(params, name, r[0], nominal) if lo is None else float(lo)
+    hi = _inside_validity(params, name, r[1], nominal) if hi is None else float(hi)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-        raise ValueError(f"calibration range of {name} must be finite with low < high, got [{lo}, {hi}]")
+        raise ValueError(f"calibration range of {name} must be finite with low < high, got "
+                         f"[{_shown(name, lo):.6g}, {_shown(name, hi):.6g}] {_unit(name)}")
     return lo, hi
 
 
@@ -103,7 +135,9 @@ def calibrate(params: VehicleParams, name: str, target_deg_s: float, lo: float |
         Target maximum steady yaw rate [deg/s].
     lo, hi : float, optional
         Search range (SI units: rad for limits); default from
-        :data:`CALIBRATION_PARAMETERS`.
+        :data:`CALIBRATION_PARAMETERS`, each default end moved inside where
+        the model holds (1 % in from the edge) when it lies beyond (C_x0 = 0.5
+        gives a cavity shorter than the body).
     tol_deg_s : float
         Stop when |Omega_max - target| is below this [deg/s].
     max_iter : int
@@ -131,7 +165,7 @@ def calibrate(params: VehicleParams, name: str, target_deg_s: float, lo: float |
     if sens.names != (name,):
         raise ValueError(f"the sensitivity object has free parameters {sens.names}, need ({name!r},)")
     target = math.radians(target_deg_s)
-    unit = "deg" if FREE_PARAMETERS[name].unit == "rad" else FREE_PARAMETERS[name].unit
+    unit = _unit(name)
     history = []
 
     def evaluate(v: float):
