@@ -270,3 +270,19 @@ def test_a_script_without_a_main_guard_runs_a_local_dask_cluster(tmp_path):
     assert p.stdout.strip() == str([(i, float(i)) for i in range(6)])
     err = p.stderr.splitlines()
     assert err.count("script body") == 1 and err[-1] == "True", p.stderr[-2000:]
+
+
+def test_bench_batch_names_its_monte_carlo_by_what_it_ran(model, build_dir):
+    """`bench --montecarlo-runs 4` reported "montecarlo_50_s", which read as the 50-run target met: the keys
+    say wall time and CPU of `montecarlo_runs` runs, which stands beside them, and the text says the count."""
+    from supercav_casadi.cli.text import bench_text
+    from supercav_casadi.studies.bench import bench_batch
+
+    b = bench_batch(model, montecarlo_runs=2, dask_runs=0, workers=1, repeats=1, build_dir=build_dir)
+    assert b["montecarlo_runs"] == 2 and b["montecarlo_workers"] == 1
+    assert not [k for k in b if "50" in k]
+    assert b["montecarlo_wall_s"] == b["montecarlo_wall_each_s"][0] > 0 and b["montecarlo_cpu_s"] > 0
+    alloc = {k: {"median_us": 1.0, "p99_us": 1.0} for k in ("ipopt", "generated_c_python", "generated_c_loop")}
+    alloc |= {"cases": 1, "repeats": 1, "ratio_ipopt_over_c_python": 1.0, "ratio_ipopt_over_c_loop": 1.0}
+    text = bench_text({"allocation": alloc, "batch": b}, 1)
+    assert f"Monte Carlo of 2 runs: {b['montecarlo_wall_s']:.1f} s (median)" in text

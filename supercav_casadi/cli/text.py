@@ -79,8 +79,9 @@ def bench_text(res: dict, repeats: int) -> str:
         lines.append(f"  one run {p['simulate_s']:.3f} s (initial trim {p['initial_state_ms']:.1f} ms), worker build "
                      f"{p['worker_build_s']:.2f} s, store row {p['row_append_ms']:.2f} ms, kept series "
                      f"{p['series_append_s']:.2f} s")
-        if "montecarlo_50_s" in b:
-            lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_50_s']:.1f} s (median)")
+        if "montecarlo_wall_s" in b:
+            lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_wall_s']:.1f} s (median), "
+                         f"{b['montecarlo_cpu_s']:.1f} s of CPU")
         if "dask_speedup_2_over_1" in b:
             lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
                          f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x "

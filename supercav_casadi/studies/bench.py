@@ -279,11 +279,12 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
                 repeats: int = 3, build_dir=None, progress=None, dask_repeats: int = 3) -> dict:
     """The batch path of the studies (issue 9 item 6), under ``res["batch"]`` of ``supercav bench --json``:
 
-    * ``montecarlo_50_s``: wall time of the Section 4.3 Monte Carlo of
-      ``montecarlo_runs`` runs (``workers`` local processes, the default store
-      keeping the first series, no figures, the loop compiled beforehand),
-      median of ``repeats``; ``montecarlo_50_runs_s`` all of them;
-      ``montecarlo_50_cpu_s`` its CPU seconds (this process and the workers);
+    * ``montecarlo_wall_s``: wall time of the Section 4.3 Monte Carlo of
+      ``montecarlo_runs`` runs (50 by default: the issue's target is for 50;
+      ``workers`` local processes, the default store keeping the first
+      series, no figures, the loop compiled beforehand), median of
+      ``repeats``; ``montecarlo_wall_each_s`` all of them;
+      ``montecarlo_cpu_s`` its CPU seconds (this process and the workers);
     * ``profile``: where a run's time goes, measured in this process:
       ``worker_build_s`` (closed loop and runner of one worker, library cached),
       ``initial_state_ms`` (the straight-flight trim, its solver built), ``simulate_s`` (one whole
@@ -356,10 +357,10 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
             shutil.rmtree(d, ignore_errors=True)
             if progress:
                 progress(f"batch: Monte Carlo of {montecarlo_runs} runs in {walls[-1]:.1f} s ({r + 1}/{repeats})")
-        out["montecarlo_50_s"] = float(np.median(walls))
-        out["montecarlo_50_runs_s"] = walls
+        out["montecarlo_wall_s"] = float(np.median(walls))  # for montecarlo_runs runs, beside it
+        out["montecarlo_wall_each_s"] = walls
         # CPU seconds of the study (parent and workers): what it costs when the cores are not shared
-        out["montecarlo_50_cpu_s"] = float(np.median(cpus))
+        out["montecarlo_cpu_s"] = float(np.median(cpus))
         out["montecarlo_workers"] = summ["workers"]
     try:
         import distributed  # noqa: F401
