@@ -111,13 +111,31 @@ def test_plot_comparison(runs, tmp_path):
 
 def test_plot_montecarlo(runs, tmp_path):
     first = runs["los"]
-    rows = [{"run": i + 1, "max_cross_track_m": 2.0 + 0.1 * i, "rmse_cross_track_m": 1.0 + 0.05 * i}
+    rows = [{"run": i, "max_cross_track_m": 2.0 + 0.1 * i, "rmse_cross_track_m": 1.0 + 0.05 * i}
             for i in range(5)]
     others = [(first.series("x_E") + 0.5, first.series("z_E")), np.c_[first.series("x_E"), first.series("z_E") - 0.5]]
     paths = sim.plot_montecarlo(first, rows, tmp_path, others=others)
     names = ["mc_paths", "mc_errors", "mc_actuators", "mc_fin_efficiency", "mc_velocities",
              "mc_disturbance", "mc_sliding_surface"]
     _check_pngs(paths, names, tmp_path)
+
+
+def test_montecarlo_figures_name_the_first_run_by_its_stored_id(runs, monkeypatch, tmp_path):
+    """The store numbers runs from 0 and the figures draw run 0's series: the legend said "run 1"."""
+    from supercav_casadi.plotting import montecarlo as mcp
+
+    first = runs["los"]
+    rows = [{"run": i, "max_cross_track_m": 2.0, "rmse_cross_track_m": 1.0} for i in range(3)]
+    fig = mcp._paths(first, rows, [], 0)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert any(lab.startswith("run 0") for lab in labels) and not any("run 1" in lab for lab in labels)
+    plt.close(fig)
+    titles = []
+    real = mcp.draw_figure
+    monkeypatch.setattr(mcp, "draw_figure", lambda spec, *a, context, **k: titles.append(
+        render._fill(spec.title, context)) or real(spec, *a, context=context, **k))
+    sim.plot_montecarlo(first, rows, tmp_path, first_id=7)
+    assert [t for t in titles if "run" in t] and all("run 7 (Fig." in t for t in titles if "run" in t)
 
 
 def test_distance_to_polyline():

@@ -21,11 +21,12 @@ __all__ = ["plot_montecarlo", "FIGURES"]
 
 
 
-#: In file order after ``mc_paths`` and ``mc_errors``; ``{lost}`` is the first run's loss note.
+#: In file order after ``mc_paths`` and ``mc_errors``; ``{lost}`` is the first run's loss note, ``{first_run}``
+#: "run N" with N its id in the study store (0 for the first run).
 FIGURES = (
-    Figure("mc_actuators", "Actuator control efforts, run 1 (Fig. 32){lost}", DEFLECTION_PANELS, figsize=(8, 8)),
-    Figure("mc_fin_efficiency", "Fin efficiency, run 1 (Fig. 33){lost}", (FIN_PANEL,), figsize=(8, 4.5)),
-    Figure("mc_velocities", "Linear and angular velocities, run 1 (Fig. 34){lost}", (
+    Figure("mc_actuators", "Actuator control efforts, {first_run} (Fig. 32){lost}", DEFLECTION_PANELS, figsize=(8, 8)),
+    Figure("mc_fin_efficiency", "Fin efficiency, {first_run} (Fig. 33){lost}", (FIN_PANEL,), figsize=(8, 4.5)),
+    Figure("mc_velocities", "Linear and angular velocities, {first_run} (Fig. 34){lost}", (
         _one("u", "surge u [m/s]"), _one("p", "roll rate p [deg/s]", DEG, "p (true)"),
         _one("v", "heave v [m/s]"),
         Panel("yaw rate q [deg/s]", (
@@ -39,22 +40,27 @@ FIGURES = (
             Series("D_q_hat", 1.0, r"estimate $\hat D_{q1}$"))),
         Panel(r"error [rad/s$^2$]", (Series("D_q_hat", minus="D_q"),), legend=False)),
         figsize=(8, 5.5), height_ratios=(2, 1)),
-    Figure("mc_sliding_surface", "Sliding mode surface, run 1 (Fig. 36){lost}", (
+    Figure("mc_sliding_surface", "Sliding mode surface, {first_run} (Fig. 36){lost}", (
         Panel(r"$S_\psi$ [rad/s]", (Series("S_psi", 1.0, r"$S_\psi$"),), legend=False),
         Panel("cross-track error [m]", (Series("cross_track", 1.0, "LOS cross-track error", {"color": "C2"}),))),
         figsize=(8, 5.5)),
 )
 
 
-def _paths(first, rows, others):
-    """Fig. 31: the desired path, the other runs in grey, the first run."""
+def _run_label(run_id) -> str:
+    """A run as the study store and ``report`` name it: by its stored id (the first run is run 0)."""
+    return f"run {run_id}"
+
+
+def _paths(first, rows, others, first_id=0):
+    """Fig. 31: the desired path, the other runs in grey, the first run (labelled by its stored id)."""
     fig, ax = plt.subplots(figsize=(7.5, 7))
     ext = tracks.Extents()
     tracks.draw_path(ax, ext, first.path_xz, label="desired path", upto=tracks.travel(first, *(others or [])))
     for i, tr in enumerate(others or []):
         X, Z = tracks.xz_pair(tr)
         tracks.draw_other(ax, ext, X, Z, color="0.55", lw=0.7, alpha=0.7, label="other runs" if i == 0 else None)
-    tracks.draw_track(ax, ext, first, label=lost_label(first, "run 1"), color="C0", lw=1.4)
+    tracks.draw_track(ax, ext, first, label=lost_label(first, _run_label(first_id)), color="C0", lw=1.4)
     nrun = len(rows) if rows else 1 + len(others or [])
     drawn = 1 + len(others or [])
     # the store keeps the series of only some runs (--keep-series): say how many are drawn
@@ -85,7 +91,7 @@ def _errors(rows):
             ax.text(0.5, 0.5, "no Monte Carlo rows", ha="center", va="center", transform=ax.transAxes)
             ax.set_axis_off()
         return fig
-    run = np.array([r.get("run", i + 1) for i, r in enumerate(rows)])
+    run = np.array([r.get("run", i) for i, r in enumerate(rows)])  # the stored ids
     mx = np.array([r["max_cross_track_m"] for r in rows], float)
     rm = np.array([r["rmse_cross_track_m"] for r in rows], float)
     allv = np.r_[mx, rm]
@@ -122,7 +128,7 @@ def _mark_segments(first, axs) -> None:
         axs[1].legend(fontsize=8)
 
 
-def plot_montecarlo(first, rows: list[dict], out_dir, others=None, limits_deg=None) -> list[Path]:
+def plot_montecarlo(first, rows: list[dict], out_dir, others=None, limits_deg=None, first_id: int = 0) -> list[Path]:
     """Piecewise path following with noise, Monte Carlo (paper Section 4.3, Figs. 31-36).
 
     Parameters
@@ -138,6 +144,10 @@ def plot_montecarlo(first, rows: list[dict], out_dir, others=None, limits_deg=No
         CG tracks of the other runs, overlaid on the desired path.
     limits_deg : dict or sequence of 6 floats, optional
         Deflection limits [deg] (see :func:`~supercav_casadi.plotting.run.plot_run`).
+    first_id : int
+        The stored id of ``first`` (the study store numbers runs from 0, and the
+        first run's series is run 0's): legends and titles say "run 0", as
+        ``supercav report`` and the rows do.
 
     Returns
     -------
@@ -149,10 +159,10 @@ def plot_montecarlo(first, rows: list[dict], out_dir, others=None, limits_deg=No
     check_result(first, "plot_montecarlo: first")
     lim = parse_limits(limits_deg)
     runs = [Run(None, first, {"color": "C0", "lw": 1.0})]
-    context = {"lost": lost_note(first)}
+    context = {"lost": lost_note(first), "first_run": _run_label(first_id)}
 
     def figures():
-        yield "mc_paths", _paths(first, rows, others)
+        yield "mc_paths", _paths(first, rows, others, first_id)
         yield "mc_errors", _errors(rows)
         for spec in FIGURES:
             drawn = draw_figure(spec, runs, limits=lim, context=context)
