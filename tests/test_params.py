@@ -837,3 +837,23 @@ def test_fuzz_mutated_files(tmp_path):
     # the generator really exercised both outcomes
     assert outcomes["refused"] > 250, outcomes
     assert outcomes["accepted"] > 5, outcomes
+
+
+def test_shipped_uncertainty_is_centred_on_the_vehicle_files_nominal_values():
+    """Every vehicle parameter of models/uncertainty/yang2023.toml is centred (the triangular's mode, the
+    normal's mean, the uniform's midpoint) on models/yang2023.toml's value, to 0.5 %; the C_x0 entry was
+    centred on 0.82 while the model's (the paper's) nominal is 0.83. C_x0's range is +-5 % of it."""
+    from supercav_casadi.studies.robustness import load_uncertainty
+
+    p = load_params()
+    unc = load_uncertainty()
+    checked = []
+    for d in unc.parameters:
+        if not hasattr(p, d.name):
+            continue  # scenario factors (disturbance amplitude, noise), not vehicle parameters
+        centre = {"triangular": d.mode, "normal": d.mean, "uniform": 0.5 * (d.low + d.high)}[d.kind]
+        assert d.to_si(centre) == pytest.approx(getattr(p, d.name), rel=5e-3), d.name
+        checked.append(d.name)
+    assert {"m0", "sigma", "C_x0", "delta_r_max"} <= set(checked)
+    [c] = [d for d in unc.parameters if d.name == "C_x0"]
+    assert (c.low, c.mode, c.high) == pytest.approx((0.95 * p.C_x0, p.C_x0, 1.05 * p.C_x0), rel=1e-12)

@@ -151,7 +151,7 @@ def test_shipped_file_loads_with_every_source_stated():
     ("low = 20.0", "low = -5.0", r"\[parameters.delta_r_max\]: low = -5 deg is outside the physical range"),
     ("high = 0.032", "high = 0.06", r"\[parameters.sigma\] high = 0.06 1: the model does not hold"),
     ("std = 0.001", "std = 0.0", r"\[parameters.sigma\]: std = 0 must be > 0"),
-    ("mode = 0.82", "mode = 0.9", r"\[parameters.C_x0\]: mode = 0.9 must lie in"),
+    ("mode = 0.83", "mode = 0.9", r"\[parameters.C_x0\]: mode = 0.9 must lie in"),
     ("low = 22.0", "low = 24.5", r"\[parameters.m0\]: low = 24.5 must be below high"),
     ('distribution = "uniform"\nlow = 22.0', 'distribution = "lognormal"\nlow = 22.0',
      r"\[parameters.m0\]: distribution must be one of"),
@@ -362,7 +362,7 @@ def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tm
         row = w.one(i, i, S[i])
         assert not row["passed"] and row["allocation_failures"] > 100
         assert any(x.endswith("allocation failures > 0") for x in row["reasons"])
-    nominal = w.one(0, 0, [23.1545, 0.03, 0.82, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
+    nominal = w.one(0, 0, [23.1545, 0.03, 0.83, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
     assert nominal["passed"] and nominal["reasons"] == []
 
 
