@@ -116,8 +116,9 @@ def _build_arg(p):
 
 def _scheduler_arg(p):
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                   help="run the batch on Dask: local:N for a LocalCluster of N worker processes, or the "
-                        "address of a Dask scheduler (tcp://host:port); needs the cluster extra "
+                   help="run the batch on Dask: local:N for a LocalCluster of N worker processes (N at most "
+                        "the machine's CPU count), or the address of a Dask scheduler (tcp://host:port, which "
+                        "must answer within 20 s); needs the cluster extra "
                         "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
 
 

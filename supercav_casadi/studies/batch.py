@@ -134,8 +134,12 @@ def probe_scheduler(address: str, timeout: float | None = None) -> None:
         raise ValueError(f"{what} (no Dask reply within {timeout:g} s)")
     if "error" in answer:
         exc = answer["error"]
-        first = (str(exc).splitlines() or [""])[0][:200]
-        raise ValueError(f"{what} ({type(exc).__name__}: {first})" if first else f"{what} ({type(exc).__name__})")
+        first = (str(exc).splitlines() or [""])[0][:120]
+        detail = f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+        if isinstance(exc, OSError):
+            raise ValueError(f"{what} (cannot connect: {detail})")
+        # e.g. a proxy's "HTTP/1.1 400" read as a Dask frame length: a MemoryError of exabytes
+        raise ValueError(f"{what} (something answered, but not in Dask's protocol: {detail})")
     ident = answer.get("identity")
     if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
         raise ValueError(f"{what} (it answered as {ident.get('type') if isinstance(ident, dict) else ident!r})")
