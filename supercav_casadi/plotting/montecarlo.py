@@ -128,7 +128,8 @@ def _mark_segments(first, axs) -> None:
         axs[1].legend(fontsize=8)
 
 
-def plot_montecarlo(first, rows: list[dict], out_dir, others=None, limits_deg=None, first_id: int = 0) -> list[Path]:
+def plot_montecarlo(first, rows: list[dict], out_dir, others=None, limits_deg=None,
+                    first_id: int = 0) -> list[Path]:
     """Piecewise path following with noise, Monte Carlo (paper Section 4.3, Figs. 31-36).
 
     Parameters
