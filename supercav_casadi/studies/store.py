@@ -7,37 +7,59 @@ configuration. Its folder holds:
   (:func:`.runfolder.manifest`); opening a folder whose manifest differs is
   refused with one line naming what differs (:class:`.runfolder.ManifestMismatch`)
   unless ``fresh=True`` (see :func:`.runfolder.prepare_study_folder`);
-* ``rows.jsonl``: the table, one JSON line per finished run,
-  ``{"id": RUN_ID, "series": true|false, "row": {...}}``, appended and
-  ``fsync``'d as each run finishes. The row is any flat dict of scalars
-  (``int``, ``float`` including NaN and inf, ``bool``, ``str``, ``None``;
-  NumPy scalars are stored as the Python scalar they equal). Floats are
-  written with ``repr``, so they read back bit-identical;
-* ``series/run_<RUN_ID>.npz``: the full time series of the runs asked
-  (:func:`keep_series`), compressed NPZ (``np.savez_compressed``), float64 as
+* ``rows.jsonl``: the table, one JSON line per record, appended and
+  ``fsync``'d as each is made. Two kinds of record:
+
+  - a finished run, ``{"id": RUN_ID, "series": true|false, "row": {...}}``.
+    The row is any flat dict of scalars (``int``, ``float`` including NaN
+    and inf, ``bool``, ``str``, ``None``; NumPy scalars are stored as the
+    Python scalar they equal). Floats are written with ``repr``, so they read
+    back bit-identical;
+  - a series added to a run already stored, ``{"id": RUN_ID, "kind": "series"}``
+    (:meth:`StudyStore.add_series`: the failed runs whose series a study keeps
+    are only known once every row is in, see :class:`SeriesPlan`);
+
+  so whether a run kept its series is the table's too: the run's
+  ``"series"`` flag or a later series record (:attr:`Study.series_ids`);
+* ``series/run_<RUN_ID>.npz``: the full time series of the runs kept
+  (:class:`SeriesPlan`), compressed NPZ (``np.savez_compressed``), float64 as
   simulated: the figures and every metric computed from a kept series are
-  those of the run. A series is written (atomically) before its row, so a
-  row that says ``"series": true`` always has its file.
+  those of the run. A series is written (atomically) before its record, so a
+  record that names a series always has its file.
 
 A killed study loses only the runs in flight: on open, a last line cut short
-by the kill is dropped, and a series file without its row (killed between
+by the kill is dropped, and a series file without its record (killed between
 the two writes) is removed; :meth:`StudyStore.done_ids` then says what not to
-redo. Appending an id twice is refused (:class:`DuplicateRun`), so a resumed
-study can never double a run. Only one process writes a store (the client of
-:func:`.batch.run_batch`); workers return rows and series to it.
+redo, :meth:`StudyStore.series_ids` which series are in. Appending an id twice
+is refused (:class:`DuplicateRun`), as is a second series for one run, so a
+resumed study can never double a run. Only one process writes a store (the
+client of :func:`.batch.run_batch`); workers return rows and series to it.
 
-Size: a row of the Section 4.3 Monte Carlo is about 0.8 kB (10,000 runs:
-about 8 MB); a kept series of its 21 s run (21,001 steps, float64) is about
-9 MB, so the 50-run study with the default ``--keep-series first,failed``
-(one series when no run fails) is about 9 MB.
+Which series are kept: ``--keep-series none|first|failed|first,failed|all``
+(:data:`KEEP_SERIES`) bounded by ``--max-series N`` (:class:`SeriesPlan`,
+default :data:`MAX_SERIES` = 10, 0 = no bound). The kept runs are chosen by
+run id only, never by arrival order, so the same study keeps the same series
+on any number of workers or any scheduler.
+
+Size: a row of the Section 4.3 robustness study is about 0.7 kB (Monte Carlo:
+0.65 kB); a kept series of its 21 s run (21,001 steps, x 12 + delta 6 +
+adaptive 18 + log 34 columns, float64 of noisy numbers: they hardly compress)
+is about 10 MB. About 60 % of the runs of ``models/uncertainty/yang2023.toml``
+fail, so unbounded ``first,failed`` would keep some 6,000 series (60 GB) of a
+10,000-run study; with the default bound of 10 series it is 10,000 x 0.7 kB +
+10 x 10 MB = about 110 MB (target: 200 MB) whatever fraction fails. The 50-run
+Monte Carlo (no run fails) is one series and its rows: about 10 MB (target: 30 MB).
 
 API
 ---
 ``StudyStore.open(folder, manifest, fresh=False) -> StudyStore``
 ``store.done_ids() -> set``, ``store.append(run_id, row, series=None)``,
+``store.add_series(run_id, series, row=None, ignore=())``,
 ``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
-``store.close()`` (also a context manager); ``read_study(folder) -> Study``
-(manifest, rows, series ids) without writing; ``keep_series(policy, first, failed) -> bool``;
+``store.series_ids() -> list``, ``store.close()`` (also a context manager);
+``read_study(folder) -> Study`` (manifest, rows, series ids) without writing;
+``SeriesPlan(keep, max_series)``, ``check_max_series(n)``;
+``keep_series(policy, first, failed) -> bool`` (the unbounded policy of one run);
 ``flatten(row) -> dict`` (nested dicts such as a run's ``theta`` as ``theta.m0`` columns).
 Run ids are ``int`` or ``str`` (``[A-Za-z0-9_.-]``).
 """
@@ -55,16 +77,47 @@ import numpy as np
 from . import runfolder as rf
 
 __all__ = ["StudyStore", "Study", "read_study", "keep_series", "flatten", "KEEP_SERIES", "DuplicateRun", "ROWS",
-           "SERIES"]
+           "SERIES", "SeriesPlan", "check_max_series", "MAX_SERIES", "SeriesMismatch", "same_row",
+           "SERIES_YES", "SERIES_NO", "SERIES_IF_FAILED", "wants_series"]
 
 ROWS = "rows.jsonl"
 SERIES = "series"
 KEEP_SERIES = ("none", "first", "failed", "first,failed", "all")
 _ID = re.compile(r"^[A-Za-z0-9_.-]{1,100}$")
 
+#: The default bound on the kept series of a study (``--max-series``). A kept series of the
+#: Section 4.3 path is about 10 MB and a row about 0.7 kB, so a 10,000-run study with the default
+#: ``first,failed`` keeps 10,000 x 0.7 kB + 10 x 10 MB = about 110 MB, within the 200 MB target
+#: with 90 MB to spare, however many runs fail.
+MAX_SERIES = 10
+
+#: What a worker is asked about a run's series (the last element of a study's task).
+SERIES_YES, SERIES_NO, SERIES_IF_FAILED = "yes", "no", "if-failed"
+
 
 class DuplicateRun(ValueError):
-    """A run id appended twice to one store."""
+    """A run id appended twice to one store (or a second series for one run)."""
+
+
+class SeriesMismatch(RuntimeError):
+    """A run re-run for its series gave another row than the one stored: the loop is not
+    deterministic, which is a bug (the study stops, the store keeps what it had)."""
+
+
+def check_max_series(n) -> int:
+    """``--max-series``: a whole number >= 0 (0: no bound); anything else is refused in one line."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"--max-series {n!r}: a whole number >= 0 (the most series a study keeps; 0: no bound)")
+    return int(n)
+
+
+def wants_series(mode: str, failed: bool) -> bool:
+    """Whether a worker returns a run's series, asked ``mode`` (:data:`SERIES_YES`, ...)."""
+    if mode == SERIES_IF_FAILED:
+        return bool(failed)
+    if mode in (SERIES_YES, SERIES_NO):
+        return mode == SERIES_YES
+    raise ValueError(f"series mode {mode!r}: one of {SERIES_YES!r}, {SERIES_NO!r}, {SERIES_IF_FAILED!r}")
 
 
 def keep_series(policy: str, first: bool, failed: bool) -> bool:
@@ -73,6 +126,72 @@ def keep_series(policy: str, first: bool, failed: bool) -> bool:
         raise ValueError(f"--keep-series {policy!r}: choose one of {', '.join(KEEP_SERIES)}")
     parts = set(policy.split(","))
     return policy == "all" or (first and "first" in parts) or (failed and "failed" in parts)
+
+
+@dataclass(frozen=True)
+class SeriesPlan:
+    """Which runs of a study keep their full time series: ``keep`` (:data:`KEEP_SERIES`) within
+    ``max_series`` series in all (0: no bound).
+
+    The kept runs depend on the run ids and the rows only (never on the order
+    runs finish in, the worker count or the scheduler):
+
+    * ``first``: run 0; ``all``: runs ``0 .. max_series - 1``; these are known
+      before any run and their series come with their rows (:meth:`phase1`);
+    * ``failed``: the failed runs with the smallest run ids, as many as the
+      bound leaves (``first,failed``: run 0 and the ``max_series - 1`` failed
+      runs with the smallest ids other than 0). They are only known once every
+      row is in: the study then re-runs them asking for their series (the loop
+      is deterministic; the re-run's row must equal the stored one,
+      :class:`SeriesMismatch`) and adds them (:meth:`StudyStore.add_series`);
+    * with no bound (``max_series = 0``) ``failed`` keeps every failed run's
+      series as it finishes (no re-run) and ``all`` every run's.
+
+    A resume never removes a kept series: resuming with a larger bound adds series.
+    """
+
+    keep: str = "first,failed"
+    max_series: int = MAX_SERIES
+
+    def __post_init__(self):
+        keep_series(self.keep, False, False)
+        check_max_series(self.max_series)
+
+    @property
+    def _parts(self) -> set:
+        return set(self.keep.split(","))
+
+    def phase1(self, run_id) -> str:
+        """What a run's task asks of its series when it first runs (:data:`SERIES_YES`, ...)."""
+        n = self.max_series
+        if self.keep == "all":
+            return SERIES_YES if n == 0 or (isinstance(run_id, int) and run_id < n) else SERIES_NO
+        if "first" in self._parts and run_id == 0:
+            return SERIES_YES
+        if "failed" in self._parts and n == 0:
+            return SERIES_IF_FAILED
+        return SERIES_NO
+
+    def chosen(self, runs: int, failed_ids) -> list:
+        """The ids of ``range(runs)`` that keep a series once every row is in (sorted);
+        ``failed_ids``: the runs that failed and have a series to keep."""
+        known = [i for i in range(runs) if self.phase1(i) == SERIES_YES]
+        if "failed" not in self._parts:
+            return known
+        have = set(known)
+        failed = sorted(i for i in set(failed_ids) if i not in have and 0 <= i < runs)
+        if self.max_series:
+            failed = failed[:max(0, self.max_series - len(known))]
+        return sorted(have.union(failed))
+
+
+def same_row(a: dict, b: dict, ignore=()) -> list:
+    """The keys whose values differ between two rows as the store holds them (bit for bit:
+    NaN equals NaN, -0.0 is not 0.0), ``ignore`` left out; empty when they are the same."""
+    a = {str(k): _scalar(k, v) for k, v in a.items() if k not in ignore}
+    b = {str(k): _scalar(k, v) for k, v in b.items() if k not in ignore}
+    return sorted(k for k in set(a) | set(b) if k not in a or k not in b or _dumps(a[k]) != _dumps(b[k])
+                  or type(a[k]) is not type(b[k]))
 
 
 def flatten(row: dict, sep: str = ".") -> dict:
@@ -118,13 +237,18 @@ def _dumps(obj) -> str:
 
 
 def _read_lines(path: Path) -> tuple[list[dict], int]:
-    """The whole lines of ``rows.jsonl`` and the byte length they take (a cut last line excluded)."""
+    """The whole records of ``rows.jsonl`` and the byte length they take (a cut last line excluded).
+
+    A line that is not a record, or a series record of a run with no row yet
+    or with a series already, is damaged: it and what follows are redone.
+    """
     try:
         data = path.read_bytes()
     except FileNotFoundError:
         return [], 0
     out, good = [], 0
     pos = 0
+    rows, series = set(), set()
     while pos < len(data):
         end = data.find(b"\n", pos)
         if end < 0:
@@ -133,11 +257,27 @@ def _read_lines(path: Path) -> tuple[list[dict], int]:
             rec = json.loads(data[pos:end])
         except (json.JSONDecodeError, UnicodeDecodeError):
             break  # a damaged line: it and what follows are redone
-        if not isinstance(rec, dict) or "id" not in rec or not isinstance(rec.get("row"), dict):
+        if not isinstance(rec, dict) or "id" not in rec:
+            break
+        rid = rec["id"]
+        if rec.get("kind") == "series":
+            if set(rec) != {"id", "kind"} or rid not in rows or rid in series:
+                break
+            series.add(rid)
+        elif isinstance(rec.get("row"), dict) and "kind" not in rec and rid not in rows:
+            rows.add(rid)
+            if rec.get("series"):
+                series.add(rid)
+        else:
             break
         out.append(rec)
         pos = good = end + 1
     return out, good
+
+
+def _series_of(lines: list[dict]) -> list:
+    """The ids with a kept series, in the order their series were recorded."""
+    return [rec["id"] for rec in lines if rec.get("kind") == "series" or (rec.get("series") and "row" in rec)]
 
 
 @dataclass
@@ -165,9 +305,10 @@ def read_study(folder) -> Study:
     lines, _ = _read_lines(folder / ROWS)
     st = Study(folder, man)
     for rec in lines:
-        st.rows[rec["id"]] = rec["row"]
-        if rec.get("series") and rec["id"] not in st.series_ids:
-            st.series_ids.append(rec["id"])
+        if "row" in rec:
+            st.rows[rec["id"]] = rec["row"]
+    kept = set(_series_of(lines))
+    st.series_ids = [i for i in st.rows if i in kept]  # in the order of their rows, as StudyStore.series_ids
     return st
 
 
@@ -177,8 +318,8 @@ class StudyStore:
     def __init__(self, folder: Path, manifest: dict, lines: list[dict]):
         self.folder = folder
         self.manifest = manifest
-        self._rows = {rec["id"]: rec["row"] for rec in lines}
-        self._series = {rec["id"] for rec in lines if rec.get("series")}
+        self._rows = {rec["id"]: rec["row"] for rec in lines if "row" in rec}
+        self._series = set(_series_of(lines))
         self._fd = os.open(folder / ROWS, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
 
     @classmethod
@@ -197,13 +338,13 @@ class StudyStore:
                 os.fsync(fh.fileno())
         sdir = folder / SERIES
         sdir.mkdir(exist_ok=True)
-        kept = {_series_name(rec["id"]) for rec in lines if rec.get("series")}
-        for f in sdir.iterdir():  # a series whose row never came, or a temporary file of a kill
+        kept = {_series_name(i) for i in _series_of(lines)}
+        for f in sdir.iterdir():  # a series whose record never came, or a temporary file of a kill
             if f.name not in kept:
                 f.unlink()
-        for rec in lines:
-            if rec.get("series") and not rf.npz_ok(sdir / _series_name(rec["id"])):
-                raise ValueError(f"{sdir / _series_name(rec['id'])}: the kept series of run {rec['id']!r} is "
+        for i in _series_of(lines):
+            if not rf.npz_ok(sdir / _series_name(i)):
+                raise ValueError(f"{sdir / _series_name(i)}: the kept series of run {i!r} is "
                                  "missing or damaged; use --fresh to start over")
         return cls(folder, manifest, lines)
 
@@ -223,15 +364,43 @@ class StudyStore:
         clean = {str(k): _scalar(k, v) for k, v in row.items()}
         if series is not None:
             rf.write_npz(self.folder / SERIES / _series_name(run_id), **series)
-        line = _dumps({"id": run_id, "series": series is not None, "row": clean}) + "\n"
-        data = line.encode("utf-8")
+        self._write({"id": run_id, "series": series is not None, "row": clean})
+        self._rows[run_id] = clean
+        if series is not None:
+            self._series.add(run_id)
+
+    def add_series(self, run_id, series: dict, row: dict | None = None, ignore=()) -> None:
+        """Add the series of a run already stored: the file first (atomically), then its
+        ``{"id", "kind": "series"}`` record (fsync'd).
+
+        ``row``: the row of the run that made ``series``; it must equal the stored
+        row (:func:`same_row`, keys in ``ignore`` such as a wall time left out),
+        else :class:`SeriesMismatch` and nothing is written. Raises KeyError for
+        a run not stored, :class:`DuplicateRun` for a run with a series already.
+        """
+        run_id = _check_id(run_id)
+        if run_id not in self._rows:
+            raise KeyError(f"run {run_id!r} is not in {self.folder / ROWS}: append its row first")
+        if run_id in self._series:
+            raise DuplicateRun(f"run {run_id!r} already has its series in {self.folder / SERIES}")
+        if row is not None:
+            diff = same_row(self._rows[run_id], row, ignore)
+            if diff:
+                k = diff[0]
+                raise SeriesMismatch(
+                    f"run {run_id!r} re-run for its series gave another row than the stored one ({len(diff)} "
+                    f"value(s) differ, e.g. {k}: {self._rows[run_id].get(k)!r} stored, {row.get(k)!r} now): the "
+                    "closed loop is meant to be deterministic, this is a bug; the store keeps what it had")
+        rf.write_npz(self.folder / SERIES / _series_name(run_id), **series)
+        self._write({"id": run_id, "kind": "series"})
+        self._series.add(run_id)
+
+    def _write(self, record: dict) -> None:
+        data = (_dumps(record) + "\n").encode("utf-8")
         n = os.write(self._fd, data)
         if n != len(data):  # a full disk: the short line is dropped on the next open
             raise OSError(f"{self.folder / ROWS}: short write ({n} of {len(data)} bytes)")
         os.fsync(self._fd)
-        self._rows[run_id] = clean
-        if series is not None:
-            self._series.add(run_id)
 
     def rows(self) -> dict:
         """Rows by run id, in the order written."""
@@ -244,6 +413,7 @@ class StudyStore:
         return rf.read_npz(self.folder / SERIES / _series_name(run_id))
 
     def series_ids(self) -> list:
+        """The ids with a kept series, in the order of their rows."""
         return [i for i in self._rows if i in self._series]
 
     def close(self) -> None:
