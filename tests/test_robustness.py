@@ -465,3 +465,149 @@ def test_report_recomputes_from_the_rows_not_the_summary(tmp_path):
     assert s["runs"] == 3 and s["passed"] == 2 and s["success_probability"] == 2 / 3
     assert s["failure_reasons"] == {"cross-track": 1} and not s["complete"]
     assert s == s | rb.report(model_rows, unc, unc.criteria)
+
+
+# =================================================================== the bound on the kept series
+def _tight(unc, ct=1.5):
+    """The file's criteria with a cross-track limit that fails runs of 1 s of the path (1.07 to 2.43 m)."""
+    import dataclasses
+
+    return dataclasses.replace(unc.criteria, max_cross_track_m=ct)
+
+
+@needs_cc
+def test_the_failed_runs_kept_are_the_smallest_ids_on_any_number_of_workers(model, tmp_path, build_dir):
+    """8 runs, 4 or more failing, at most 3 series: run 0 and the 2 failed runs with the smallest ids,
+    the same ids and the same arrays on 1 and 2 workers; each kept series is its run's (a metric
+    recomputed from it is the row's); a failed run not kept never sent its series."""
+    unc = rb.load_uncertainty()
+    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    got = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        s = rb.robustness(model, sc, out, unc, runs=8, seed=5, criteria=_tight(unc), workers=w, figures=False,
+                          build_dir=build_dir, max_series=3)
+        got[w] = (s, read_study(out))
+    s, st = got[1]
+    failed = sorted(i for i, r in st.rows.items() if not r["passed"])
+    assert len([i for i in failed if i != 0]) >= 3, f"the bound must bind: failed {failed}"
+    want = [0] + [i for i in failed if i != 0][:2]
+    assert s["kept_series"] == want and s["max_series"] == 3 and s["keep_series"] == "first,failed"
+    assert got[2][0]["kept_series"] == want and sorted(got[2][1].series_ids) == want
+    assert sorted(p.name for p in (tmp_path / "w2" / "series").iterdir()) == [f"run_{i:06d}.npz" for i in want]
+    for i in want:
+        a, b = st.series(i), got[2][1].series(i)
+        assert set(a) == set(b) and all(a[k].dtype == b[k].dtype and a[k].tobytes() == b[k].tobytes() for k in a)
+        ct = ClosedLoop(model, sc).path_for(sc).distance_to(a["x"][:, STATE.index("x_E")],
+                                                             a["x"][:, STATE.index("z_E")])
+        assert float(np.max(ct)) == st.rows[i]["max_cross_track_m"]
+    # the rows are the same wherever they ran: only which series are kept depends on the bound
+    assert _no_wall(list(st.rows[i] for i in range(8))) == _no_wall(list(got[2][1].rows[i] for i in range(8)))
+
+
+@needs_cc
+def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_dir):
+    """The failed runs are re-run for their series; a row that differs from the stored one stops the
+    study naming the run (here the stored row is tampered with), and no series is added."""
+    from supercav_casadi.studies.store import SeriesMismatch
+
+    unc = rb.load_uncertainty()
+    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    out = tmp_path / "s"
+    kw = dict(runs=4, seed=5, criteria=_tight(unc), workers=1, figures=False, build_dir=build_dir)
+    s = rb.robustness(model, sc, out, unc, keep="first", **kw)
+    assert s["kept_series"] == [0] and any(not r["passed"] for i, r in read_study(out).rows.items() if i)
+    st = read_study(out)
+    bad = min(i for i, r in st.rows.items() if not r["passed"] and i != 0)
+    lines = (out / ROWS).read_text().splitlines(keepends=True)
+    k = next(n for n, ln in enumerate(lines) if json.loads(ln)["id"] == bad)
+    rec = json.loads(lines[k])
+    rec["row"]["max_cross_track_m"] += 1e-9
+    lines[k] = json.dumps(rec, separators=(",", ":")) + "\n"
+    (out / ROWS).write_text("".join(lines))
+    with pytest.raises(SeriesMismatch, match=f"run {bad} re-run for its series gave another row .*max_cross_track_m"):
+        rb.robustness(model, sc, out, unc, **kw)  # the default first,failed: re-runs run `bad`
+    assert read_study(out).series_ids == [0] and not (out / "series" / f"run_{bad:06d}.npz").exists()
+
+
+@needs_cc
+def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled(model, tmp_path, build_dir):
+    """12 runs that all fail (a 0.5 m criterion), every series kept (--max-series 12): the study is
+    SIGKILLed once the re-runs have added a series; the same command again re-runs only the series
+    not recorded, and the folder equals an uninterrupted study's."""
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--runs", "12", "--duration", "2",
+           "--seed", "3", "--workers", "1", "--max-cross-track", "0.5", "--max-series", "12", "--out", str(out),
+           "--build-dir", str(build_dir), "--no-figures"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    rows_path = out / ROWS
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 240 and proc.poll() is None:
+        if rows_path.exists() and '"kind":"series"' in rows_path.read_text():
+            break
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    st = read_study(out)
+    assert sorted(st.rows) == list(range(12)) and not any(r["passed"] for r in st.rows.values())
+    assert 2 <= len(st.series_ids) < 12, f"the kill must come during the re-runs: {st.series_ids}"
+    before = {i: st.series(i) for i in st.series_ids}
+    r = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "resuming, 12 of 12 runs already done" in r.stderr
+    assert f"{12 - len(before)} run(s) run again for the series kept" in r.stderr
+    recs = [json.loads(line) for line in rows_path.read_text().splitlines()]
+    rows = [x["id"] for x in recs if "row" in x]
+    added = [x["id"] for x in recs if x.get("kind") == "series"]
+    assert sorted(rows) == list(range(12))  # no run lost or doubled
+    assert sorted(added + [x["id"] for x in recs if x.get("series")]) == list(range(12))  # each series once
+    assert json.loads(r.stdout)["kept_series"] == list(range(12))
+    back = read_study(out)
+    ref = tmp_path / "whole"
+    unc = rb.load_uncertainty()
+    rb.robustness(model, rb.robustness_scenario(model, load_scenario(), "path", duration=2.0), ref, unc, runs=12,
+                  seed=3, criteria=_tight(unc, 0.5), workers=1, figures=False, build_dir=build_dir, max_series=12)
+    whole = read_study(ref)
+    assert _no_wall([back.rows[i] for i in range(12)]) == _no_wall([whole.rows[i] for i in range(12)])
+    for i in range(12):
+        a, b = back.series(i), whole.series(i)
+        assert all(a[k].tobytes() == b[k].tobytes() for k in b), i
+        if i in before:  # kept as they were before the kill
+            assert all(a[k].tobytes() == before[i][k].tobytes() for k in a), i
+
+
+@needs_cc
+def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tmp_path, build_dir):
+    """A short robustness study (6 runs of 1 s of the path, a tight criterion failing some) with the
+    default --keep-series first,failed --max-series 10, measured and scaled to 10,000 runs of the
+    21 s Section 4.3 path (21,001 steps): rows and series per step as measured, the number of series
+    the default plan keeps at the shipped file's failure fraction (about 60 %: 118 of 200 runs failed,
+    seed 0) and at the worst case (every run fails). Target (issue 9): <= 200 MB."""
+    from supercav_casadi.studies import runfolder as rf
+    from supercav_casadi.studies.store import SERIES, SeriesPlan
+
+    unc = rb.load_uncertainty()
+    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    out = tmp_path / "s"
+    runs = 6
+    s = rb.robustness(model, sc, out, unc, runs=runs, seed=5, criteria=_tight(unc), workers=1, figures=False,
+                      build_dir=build_dir)
+    st = read_study(out)
+    failed = [i for i, r in st.rows.items() if not r["passed"]]
+    assert 0 < len(failed) < runs
+    assert s["kept_series"] == SeriesPlan().chosen(runs, failed) == sorted({0, *failed})  # the default plan, applied
+    recs = (out / ROWS).read_bytes().splitlines(keepends=True)
+    row_bytes = sum(len(x) for x in recs if b'"row"' in x) / runs
+    series_rec = max(len(x) for x in recs if b'"kind":"series"' in x)
+    steps = len(st.series(0)["t"])
+    per_step = np.mean([p.stat().st_size for p in (out / SERIES).iterdir()]) / steps
+    fixed = sum((out / f).stat().st_size for f in (rf.MANIFEST, "summary.json"))
+    assert row_bytes < 1500, row_bytes  # about 0.7 kB
+    assert 300 < per_step < 600, per_step  # 70 float64 a step of noisy numbers: hardly compressed
+    for frac in (0.59, 1.0):
+        n_failed = int(frac * 10_000)
+        n_series = len(SeriesPlan().chosen(10_000, range(10_000 - n_failed, 10_000)))
+        big = fixed + 10_000 * row_bytes + n_series * (per_step * 21_001 + series_rec)
+        assert n_series == 10 and big <= 200e6, (frac, n_series, big)
+    for f in out.iterdir():  # the folder holds the store and the summary only (no figures asked)
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "summary.json"}, f.name

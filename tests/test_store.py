@@ -11,8 +11,9 @@ import pytest
 
 from supercav_casadi.studies import runfolder as rf
 from supercav_casadi.studies import simstudies
-from supercav_casadi.studies.store import (ROWS, SERIES, DuplicateRun, StudyStore, flatten, keep_series,
-                                           read_study)
+from supercav_casadi.studies.store import (MAX_SERIES, ROWS, SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES,
+                                           DuplicateRun, SeriesMismatch, SeriesPlan, StudyStore, flatten,
+                                           keep_series, read_study, wants_series)
 
 from test_studies import mc_scenario
 
@@ -157,7 +158,8 @@ def test_keep_series_policies():
 def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     """A short Monte Carlo (1 s runs, every series kept) measured and scaled: per-run row cost and
     per-step series cost. Targets (issue 9): the 50-run Section 4.3 Monte Carlo (21 s runs, the first
-    series kept) <= 30 MB; a 10,000-run study <= 200 MB with the first series kept (and 10 failed)."""
+    series kept) <= 30 MB; a 10,000-run study <= 200 MB with the default policy however many runs
+    fail (first,failed within --max-series 10: 10 series)."""
     out = tmp_path / "mc"
     runs = 3
     s = simstudies.montecarlo(model, mc_scenario(), out, runs=runs, workers=1, figures=False, build_dir=build_dir,
@@ -173,10 +175,115 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     assert row_bytes < 1500, row_bytes  # about 0.8 kB
     assert 100 < per_step < 600, per_step  # 71 float64 a step, compressed: about 430 B
     mc50 = manifest + 50 * row_bytes + 1 * series_43
-    big = manifest + 10_000 * row_bytes + 11 * series_43
+    n_series = len(SeriesPlan().chosen(10_000, range(10_000)))  # every run failed: the bound holds
+    assert n_series == MAX_SERIES == 10
+    big = manifest + 10_000 * row_bytes + n_series * series_43
     assert mc50 <= 30e6, mc50
     assert big <= 200e6, big
     for f in out.iterdir():  # the folder holds the store, the table and the summary only
         assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json"}, f.name
     summ = json.loads((out / "summary.json").read_text())
     assert math.isfinite(summ["mean_max_cross_track_m"])
+
+
+# ------------------------------------------------------------------ the bound on the kept series
+def test_series_plan_keeps_the_smallest_failed_ids_within_the_bound():
+    """Hand cases: runs 0..9, runs 2, 3, 5, 8, 9 failed (and run 0 in the second set)."""
+    failed = [9, 3, 8, 2, 5]  # in any order: the choice is by id
+    p = SeriesPlan("first,failed", 3)
+    assert [p.phase1(i) for i in range(3)] == [SERIES_YES, SERIES_NO, SERIES_NO]
+    assert p.chosen(10, failed) == [0, 2, 3]  # run 0 and the 2 smallest failed ids: 3 in all
+    assert p.chosen(10, [0, *failed]) == [0, 2, 3]  # run 0 failed: counted once
+    assert SeriesPlan("failed", 3).chosen(10, failed) == [2, 3, 5]
+    assert SeriesPlan("first,failed", 10).chosen(10, failed) == [0, 2, 3, 5, 8, 9]  # fewer failed than the bound
+    assert SeriesPlan("first", 3).chosen(10, failed) == [0]
+    assert SeriesPlan("none", 3).chosen(10, failed) == [] and SeriesPlan("none", 3).phase1(0) == SERIES_NO
+    a = SeriesPlan("all", 3)
+    assert [a.phase1(i) for i in (0, 2, 3)] == [SERIES_YES, SERIES_YES, SERIES_NO] and a.chosen(10, failed) == [0, 1, 2]
+    assert p.chosen(4, failed) == [0, 2, 3] and p.chosen(3, failed) == [0, 2]  # ids beyond runs never chosen
+    # a smaller study's choice is within a larger one's (a Monte Carlo extended keeps its series)
+    assert set(p.chosen(4, failed)) <= set(p.chosen(10, failed))
+    # no bound: failed runs keep their series as they finish (no re-run), all keeps every run
+    u = SeriesPlan("first,failed", 0)
+    assert [u.phase1(i) for i in (0, 1)] == [SERIES_YES, SERIES_IF_FAILED] and u.chosen(10, failed) == [0, 2, 3, 5, 8, 9]
+    assert SeriesPlan("all", 0).phase1(10**6) == SERIES_YES
+    assert wants_series(SERIES_IF_FAILED, True) and not wants_series(SERIES_IF_FAILED, False)
+    # the default bound: 10,000 runs, 60 % failing, keep 10
+    assert len(SeriesPlan().chosen(10_000, range(0, 10_000, 5))) == MAX_SERIES == 10
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, "3", True, None])
+def test_a_bad_bound_is_refused_naming_the_flag(bad):
+    with pytest.raises(ValueError, match="--max-series"):
+        SeriesPlan("first,failed", bad)
+    with pytest.raises(ValueError, match="--keep-series"):
+        SeriesPlan("every", 3)
+
+
+@pytest.mark.parametrize("command", ["montecarlo", "robustness", "reproduce"])
+@pytest.mark.parametrize("value, words", [("-1", "--max-series: -1 must be >= 0"),
+                                          ("1.5", "--max-series: '1.5' is not a whole number"),
+                                          ("ten", "--max-series: 'ten' is not a whole number")])
+def test_the_cli_refuses_a_bad_max_series_in_one_line(tmp_path, capsys, command, value, words):
+    from supercav_casadi.cli import main
+
+    out = tmp_path / "o"
+    assert main([command, "--out", str(out), "--max-series", value]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert [ln for ln in err.splitlines() if "error" in ln] == [f"supercav {command}: error: argument {words}"]
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_series_added_later_reads_back_and_is_checked_against_its_row(tmp_path):
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        st.append(0, {"x": 0.5, "nan": float("nan"), "wall_time_s": 0.1}, {"a": np.ones(3)})
+        st.append(1, {"x": 1.5, "nan": float("nan"), "wall_time_s": 0.2})
+        st.append(2, {"x": -0.0, "nan": 1.0, "wall_time_s": 0.3})
+        assert st.series_ids() == [0]
+        with pytest.raises(KeyError, match="append its row first"):
+            st.add_series(3, {"a": np.zeros(3)})
+        with pytest.raises(DuplicateRun, match="already has its series"):
+            st.add_series(0, {"a": np.zeros(3)})
+        # the re-run's row must be the stored one, bit for bit (NaN is NaN; -0.0 is not 0.0), wall time aside
+        with pytest.raises(SeriesMismatch, match="run 2 re-run .* x: -0.0 stored, 0.0 now"):
+            st.add_series(2, {"a": np.zeros(3)}, row={"x": 0.0, "nan": 1.0, "wall_time_s": 9.0}, ignore=("wall_time_s",))
+        assert not (folder / SERIES / "run_000002.npz").exists()  # nothing written for a mismatch
+        st.add_series(1, {"a": np.full(3, 7.0)}, row={"x": 1.5, "nan": float("nan"), "wall_time_s": 5.0},
+                      ignore=("wall_time_s",))
+        assert st.series_ids() == [0, 1] and np.array_equal(st.series(1)["a"], np.full(3, 7.0))
+    back = read_study(folder)
+    assert back.series_ids == [0, 1] and list(back.rows) == [0, 1, 2]
+    assert np.array_equal(back.series(1)["a"], np.full(3, 7.0))
+    assert (folder / ROWS).read_text().splitlines()[-1] == '{"id":1,"kind":"series"}'
+    with StudyStore.open(folder, _man()) as st:  # reopened: the added series is known
+        assert st.series_ids() == [0, 1] and st.done_ids() == {0, 1, 2}
+        with pytest.raises(DuplicateRun):
+            st.add_series(1, {"a": np.zeros(3)})
+
+
+def test_a_kill_while_adding_series_loses_only_the_series_in_flight(tmp_path):
+    """What a SIGKILL during the re-runs can leave: a series file without its record, a series record
+    cut short, a temporary file; and a series record naming no stored run is damage, not a series."""
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        for i in range(3):
+            st.append(i, {"x": float(i)})
+        st.add_series(1, {"a": np.ones(3)})
+    whole = (folder / ROWS).read_bytes()
+    rf.write_npz(folder / SERIES / "run_000002.npz", a=np.zeros(3))  # written, its record never came
+    with open(folder / ROWS, "ab") as fh:
+        fh.write(b'{"id":2,"kind":"ser')
+    (folder / SERIES / ".run_000002.npz.x.tmp").write_bytes(b"PK")
+    assert read_study(folder).series_ids == [1]
+    with StudyStore.open(folder, _man()) as st:
+        assert (folder / ROWS).read_bytes() == whole
+        assert sorted(p.name for p in (folder / SERIES).iterdir()) == ["run_000001.npz"]
+        assert st.series_ids() == [1] and st.done_ids() == {0, 1, 2}
+        st.add_series(2, {"a": np.full(3, 2.0)})
+    assert read_study(folder).series_ids == [1, 2]
+    with open(folder / ROWS, "ab") as fh:  # damage: a series of a run never stored, then a row
+        fh.write(b'{"id":7,"kind":"series"}\n{"id":3,"series":false,"row":{"x":3.0}}\n')
+    with StudyStore.open(folder, _man()) as st:
+        assert st.done_ids() == {0, 1, 2} and st.series_ids() == [1, 2]

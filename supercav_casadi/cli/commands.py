@@ -303,7 +303,8 @@ def cmd_montecarlo(args) -> int:
     _check_duration(model, sc)
     summ = simstudies.montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
                                  figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
-                                 fresh=args.fresh, scheduler=args.scheduler, keep=args.keep_series)
+                                 fresh=args.fresh, scheduler=args.scheduler, keep=args.keep_series,
+                                 max_series=args.max_series)
     emit(args, summ, lambda s: text.montecarlo_text(s, out))
     return 0 if summ["complete"] else 1
 
@@ -331,7 +332,7 @@ def cmd_robustness(args) -> int:
                          known=args.controller_knows_vehicle, criteria=criteria, workers=args.workers,
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
                          fresh=args.fresh, maneuver=args.maneuver, scheduler=args.scheduler,
-                         keep=args.keep_series)
+                         keep=args.keep_series, max_series=args.max_series)
     emit(args, summ, lambda s: text.robustness_text(s, out))
     return 0 if summ["complete"] else 1
 
@@ -344,7 +345,7 @@ def cmd_reproduce(args) -> int:
     _check_build(args)
     report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
                        build_dir=args.build_dir, progress=progress, fresh=args.fresh, scheduler=args.scheduler,
-                       keep=args.keep_series)
+                       keep=args.keep_series, max_series=args.max_series)
     emit(args, report, lambda r: (out / "report.md").read_text())
     return 0
 

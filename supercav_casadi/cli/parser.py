@@ -121,12 +121,22 @@ def _scheduler_arg(p):
                         "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
 
 
+MAX_SERIES = 10  # = studies.store.MAX_SERIES (not imported here: the store imports NumPy)
+
+
 def _keep_series_arg(p):
     p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
                    default="first,failed",
                    help="which runs keep their full time series (compressed NPZ in series/): the first run, "
-                        "the failed ones (stopped, planing or an allocation failure), all or none; every run "
-                        "keeps its row (default: first,failed)")
+                        "the failed ones (stopped, planing, an allocation failure; robustness: did not pass), all "
+                        "or none, within --max-series; every run keeps its row (default: first,failed)")
+    p.add_argument("--max-series", type=number(0, 10**9, integer=True), default=MAX_SERIES, metavar="N",
+                   help="keep at most N series in all, chosen by run id whatever the workers: run 0 for first, "
+                        "then the failed runs with the smallest ids (re-run for their series once every row is "
+                        "in), runs 0..N-1 for all; 0: no bound. A series of the 21 s Section 4.3 path is about "
+                        "10 MB and a row 0.7 kB, so a 10,000-run study keeps 10,000 x 0.7 kB + 10 x 10 MB = about "
+                        "110 MB with the default (unbounded, with 60 %% of its runs failing: 60 GB) "
+                        "(default: %(default)s)")
 
 
 def _sim_common(p, out_default: str | None, what: str, default_text: str | None = None):

@@ -387,8 +387,11 @@ def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None 
     as a user's second study finds it, and where one run's time goes (median over
     ``profile_runs`` samples on one process).
 
-    Keys: ``runs``, ``workers``, ``wall_time_s`` (the study: sampling, runs, rows,
-    report; no figures; the series of run 0 only, ``keep_series``), ``runs_per_s``, ``success_probability``, ``ci95_wilson``;
+    Keys: ``runs``, ``workers``, ``wall_time_s`` (the study as a user runs it: sampling, runs,
+    rows, report, the default series policy, ``keep_series`` and ``max_series``: the series of
+    run 0 and of the failed runs with the smallest ids, re-run for them once every row is in;
+    no figures), ``runs_per_s``, ``success_probability``, ``ci95_wilson``; ``store_bytes`` (the
+    study folder's bytes), ``store_bytes_per_run``, ``kept_series`` (how many);
     ``per_run_ms``: ``initial_state`` (straight-flight trim at theta and buffer fill),
     ``steps`` (the compiled chunks and the validity check), ``rest`` (noise, result,
     summary, pass/fail), ``total``; ``us_per_step`` (steps / number of steps).
@@ -429,16 +432,17 @@ def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None 
         progress(f"robustness bench: one run {med['total']:.0f} ms; now {runs} runs")
     out_dir = Path(tempfile.mkdtemp(prefix="supercav-bench-rbstudy-"))
     t0 = time.perf_counter()
-    # keep="first": the runs and their rows are timed, not the compression of the series of the
-    # failed runs (about 9 MB each for the 21 s path; with 60 % failing, the default first,failed
-    # would write some 5 GB for 1000 runs)
     summ = rb.robustness(model, sc, out_dir, unc, runs=runs, seed=0, workers=workers, figures=False,
-                         build_dir=build_dir, keep="first")
+                         build_dir=build_dir)
     wall = time.perf_counter() - t0
+    store_bytes = sum(f.stat().st_size for f in out_dir.rglob("*") if f.is_file())
     shutil.rmtree(out_dir, ignore_errors=True)
     if tmp is not None:
         tmp.cleanup()
     return {"maneuver": "Section 4.3 path, model mismatch, models/uncertainty/yang2023.toml", "runs": summ["runs"],
             "workers": summ["workers"], "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
             "success_probability": summ["success_probability"], "ci95_wilson": summ["ci95_wilson"],
-            "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n, "keep_series": "first"}
+            "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n,
+            "keep_series": summ["keep_series"], "max_series": summ["max_series"],
+            "kept_series": len(summ["kept_series"]), "store_bytes": store_bytes,
+            "store_bytes_per_run": store_bytes / max(1, summ["runs"])}

@@ -30,15 +30,16 @@ def _figure_links(out: Path) -> list[str]:
 
 
 def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, workers=None, build_dir=None,
-              progress=None, fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed") -> dict:
+              progress=None, fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed",
+              max_series: int = 10) -> dict:
     """Run the studies into ``out`` and write ``report.md`` and ``report.json``.
 
     Beside the studies, the trims and maximum steady yaw rate of two limit
     sets (:func:`.calibrate.limit_sets_table`): the assumed deflection limits
     of the vehicle file and the paper-calibrated set
     (``models/yang2023_calibrated.toml``, rudder limit such that the steady
-    limit is the paper's 42 deg/s). ``scheduler`` and ``keep`` go to the Monte
-    Carlo (:func:`.simstudies.montecarlo`).
+    limit is the paper's 42 deg/s). ``scheduler``, ``keep`` and ``max_series``
+    go to the Monte Carlo (:func:`.simstudies.montecarlo`).
     """
     say = progress or (lambda msg: None)
     out = Path(out)
@@ -62,7 +63,8 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
                                      build_dir=build_dir, progress=progress, fresh=fresh)
     say("reproduce: Section 4.3 Monte Carlo")
     mc = simstudies.montecarlo(model, scm, out / "montecarlo", runs=runs, workers=workers, build_dir=build_dir,
-                               progress=progress, fresh=fresh, scheduler=scheduler, keep=keep)
+                               progress=progress, fresh=fresh, scheduler=scheduler, keep=keep,
+                               max_series=max_series)
     say("reproduce: trims of the assumed and the paper-calibrated limit sets")
     limits = limit_sets_table({"assumed": model.params.source or default_model_path(),
                                "paper-calibrated": calibrated_model_path()})

@@ -23,7 +23,8 @@ its distributions, runs, seed, sampler, maneuver, criteria, mismatch),
 ``rows.jsonl`` (one flat row per finished run, :func:`store_row`, appended and
 fsynced as each run finishes: a killed study loses only the runs in flight; a
 resume drops a torn last line and never doubles a run), ``series/`` (the full
-time series of the runs ``keep`` asks for, default the first and the failed),
+time series of the runs ``keep`` asks for within ``max_series``, default the first
+and the 9 failed runs with the smallest ids: :class:`.store.SeriesPlan`),
 ``summary.json`` (:func:`report`; ``supercav report DIR`` recomputes it from the
 rows, :func:`stored_report`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
 The runs go through :func:`.batch.run_batch` (:class:`RobustnessMaker`): local
@@ -48,6 +49,7 @@ import numpy as np
 
 from ..params import PHYSICAL_RANGES, data_file
 from ..theta import FREE_PARAMETERS
+from .store import MAX_SERIES
 
 __all__ = [
     "Distribution", "Criteria", "Uncertainty", "load_uncertainty", "default_uncertainty_path",
@@ -550,9 +552,12 @@ class RobustnessMaker:
     The vehicle travels as its parameters and effect switches (rebuilt on the
     worker), the compiled loop as a :class:`.batch.LibraryBlob` on Dask; a
     forked local worker inherits the parent's :class:`RobustnessWorker`
-    (``prebuilt``, never pickled). A task is ``(run, seed, sample)``; the
-    result ``(stored row, series or None)`` (:func:`store_row`, the series
-    kept per ``keep``: run 0 is the first, failed: did not pass).
+    (``prebuilt``, never pickled). A task is ``(run, seed, sample)`` or
+    ``(run, seed, sample, series)``, ``series`` what the study asks of the
+    run's series (:data:`.store.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``:
+    failed = did not pass; without it the unbounded policy ``keep``, run 0 the
+    first); the result ``(stored row, series or None)`` (:func:`store_row`): a
+    series the client will not keep is never sent.
     """
 
     def __init__(self, model, scenario, unc, criteria, known, build_dir=None, library=None,
@@ -567,7 +572,7 @@ class RobustnessMaker:
     def __call__(self):
         from ..model import VehicleModel
         from .runfolder import run_arrays
-        from .store import keep_series
+        from .store import keep_series, wants_series
 
         w = self.prebuilt
         if w is None:
@@ -578,9 +583,12 @@ class RobustnessMaker:
             w = RobustnessWorker(model, self.scenario, self.unc, self.criteria, self.known, build_dir)
 
         def one(task):
-            i, seed, values = task
+            i, seed, values, *mode = task
             row, res = w.one_with_result(i, seed, values)
-            keep = res is not None and keep_series(self.keep, first=(i == 0), failed=not row["passed"])
+            if mode:
+                keep = res is not None and wants_series(mode[0], not row["passed"])
+            else:
+                keep = res is not None and keep_series(self.keep, first=(i == 0), failed=not row["passed"])
             return store_row(row), (run_arrays(res) if keep else None)
         return one
 
@@ -667,13 +675,18 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
                sampler: str = "lhs", known: bool = False, criteria: Criteria | None = None,
                workers: int | None = None, figures: bool = True, build_dir=None, progress: Progress = None,
                fresh: bool = False, maneuver: str = "path", scheduler: str | None = None,
-               keep: str = "first,failed") -> dict:
+               keep: str = "first,failed", max_series: int = MAX_SERIES) -> dict:
     """Run a robustness study into ``out`` and return its :func:`report` (also ``summary.json``).
 
     ``scenario``: the maneuver's (:func:`robustness_scenario`); ``criteria``
     default the file's. The folder is a :class:`.store.StudyStore` (a row per
-    run, :func:`store_row`; the series ``keep`` asks for, :func:`.store.keep_series`);
-    the runs go through :func:`.batch.run_batch` (``workers`` local processes,
+    run, :func:`store_row`; the series ``keep`` asks for, at most ``max_series``
+    (default :data:`.store.MAX_SERIES` = 10; 0: no bound) chosen by run id:
+    :class:`.store.SeriesPlan`, failed = did not pass, the failed runs with the
+    smallest ids, re-run for their series once every row is in). Size: about
+    0.7 kB a row and 10 MB a kept series of the 21 s path: 10,000 runs with the
+    default 10 series are about 110 MB (60 % of them fail: unbounded, 60 GB).
+    The runs go through :func:`.batch.run_batch` (``workers`` local processes,
     or Dask with ``scheduler``). Resumable: finished runs are not redone; a
     folder made with other settings is refused (the manifest names what
     differs) unless ``fresh``. Ctrl-C raises :class:`.simstudies.StudyInterrupted`.
@@ -682,12 +695,12 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     from . import runfolder as rf
     from .batch import LibraryBlob
     from .simstudies import STORE_LAYOUT, _say, run_into_store, study_config
-    from .store import StudyStore, keep_series
+    from .store import SERIES_YES, SeriesPlan, StudyStore
 
     unc = unc or load_uncertainty()
     criteria = criteria or unc.criteria
     check_duration(scenario, model.params)
-    keep_series(keep, False, False)  # a bad policy is refused before any work
+    plan = SeriesPlan(keep, max_series)  # a bad policy or bound is refused before any work
     samples = sample(unc, runs, seed, sampler)
     cfg = study_config(model, scenario.with_(seed=seed), maneuver=maneuver, runs=runs, sampler=sampler,
                        controller_knows_vehicle=bool(known), criteria=rf.jsonable(criteria),
@@ -700,7 +713,10 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
     out = store.folder
     try:
-        todo = [(i, (i, seed + i, [float(v) for v in samples[i]])) for i in range(runs) if i not in store.done_ids()]
+        def task(i, mode):
+            return (i, seed + i, [float(v) for v in samples[i]], mode)
+
+        todo = [(i, task(i, plan.phase1(i))) for i in range(runs) if i not in store.done_ids()]
         workers = max(1, workers or (os.cpu_count() or 1))
 
         def line(n, i, row, elapsed):
@@ -715,7 +731,9 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
                                    library=LibraryBlob(parent.runner.library) if scheduler else None,
                                    prebuilt=None if scheduler else parent)
 
-        wall = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress)
+        wall = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress,
+                              plan=plan, failed=lambda r: not r["passed"] and not r["error"],
+                              series_task=lambda i: task(i, SERIES_YES))
         ordered = _stored(store, runs)
         kept = sorted(i for i in store.series_ids() if isinstance(i, int) and i < runs)
     finally:
@@ -723,7 +741,8 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     summ = report(ordered, unc, criteria)
     summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
                 maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
-                workers=workers, scheduler=scheduler, kept_series=kept, wall_time_s=wall)
+                workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
+                wall_time_s=wall)
     rf.write_json(out / "summary.json", summ)
     if figures and ordered:
         from ..plotting.robustness import plot_robustness

@@ -45,7 +45,8 @@ from .batch import LibraryBlob, run_batch
 from .paper import PAPER
 from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturbance
 from .runfolder import figures_into, run_arrays, write_run
-from .store import StudyStore, keep_series, read_study
+from .store import (MAX_SERIES, SERIES_YES, SeriesMismatch, SeriesPlan, StudyStore, keep_series,
+                    read_study, wants_series)
 
 __all__ = [
     "write_run",
@@ -279,22 +280,39 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
 
 # ---------------------------------------------------------------- batch studies into a store
 def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_worker: Callable, line: Callable,
-                   workers: int, scheduler: str | None = None, progress: Progress = None) -> float:
+                   workers: int, scheduler: str | None = None, progress: Progress = None,
+                   plan: SeriesPlan | None = None, failed: Callable | None = None,
+                   series_task: Callable | None = None, ignore=("wall_time_s",)) -> float:
     """Run a batch study's missing runs through :func:`.batch.run_batch` into its store; the wall time [s].
 
     ``todo``: ``(run id, task)`` pairs of the runs not in ``store`` (ids in
     ``range(runs)``); ``make_worker()``: the study's picklable ``make_worker``,
-    called only when there is work (it may compile); a task's result is
+    called (once) only when there is work (it may compile); a task's result is
     ``(row, series or None)``, appended by this process as it arrives;
     ``line(count, run id, row, elapsed s)``: the progress line of a finished
     run (None: no line). Ctrl-C raises :class:`StudyInterrupted` after the
     workers are stopped, naming what was kept.
+
+    With a ``plan`` (:class:`.store.SeriesPlan`), once every row is in, the runs
+    the plan keeps (``failed(row)``: a failed run with a series to keep) that
+    have no series yet are run again through the same executor, their task
+    ``series_task(run id)`` asking for the series, and their series added
+    (:meth:`.store.StudyStore.add_series`; the re-run's row must equal the stored
+    one but for the keys in ``ignore``, else :class:`.store.SeriesMismatch`).
+    A resume (also after a kill during these re-runs) redoes only the series
+    not recorded.
     """
     done = len(store.done_ids() & set(range(runs)))
     if done:
         _say(progress, f"{name}: resuming, {done} of {runs} runs already done")
     t0 = time.perf_counter()
     count = [done]  # todo is the rest of range(runs)
+    made = []
+
+    def worker():
+        if not made:
+            made.append(make_worker())
+        return made[0]
 
     def on_result(i, result):
         row, series = result
@@ -304,16 +322,43 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
         if msg:
             _say(progress, msg)
 
-    if todo:
-        mw = make_worker()
-        where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
-        _say(progress, f"{name}: {len(todo)} runs on {where}")
+    def batch(tasks, on):
         try:
-            run_batch(todo, mw, on_result, workers=workers, scheduler=scheduler, progress=progress)
+            run_batch(tasks, worker(), on, workers=workers, scheduler=scheduler, progress=progress)
         except KeyboardInterrupt:
             raise StudyInterrupted(f"{name} interrupted; {count[0]} finished runs kept in {store.folder}; "
                                    "run the same command again to resume") from None
+
+    if todo:
+        worker()  # it may compile: before the line that says the runs start
+        where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
+        _say(progress, f"{name}: {len(todo)} runs on {where}")
+        batch(todo, on_result)
+    rows = store.rows()
+    if plan is not None and all(i in rows for i in range(runs)):
+        fails = [i for i in range(runs) if failed(rows[i])]
+        have = set(store.series_ids())
+        again = [i for i in plan.chosen(runs, fails) if i not in have]
+        if again:
+            worker()
+            _say(progress, f"{name}: {len(again)} run(s) run again for the series kept ({plan.keep}, at most "
+                           f"{plan.max_series or 'any number of'} series, the smallest run ids)")
+
+            def on_series(key, result):
+                i = ids[key]
+                row, series = result
+                if series is None:
+                    raise SeriesMismatch(f"run {i!r} re-run for its series returned none (its row: "
+                                         f"{_one_line(row)}); this is a bug")
+                store.add_series(i, series, row=row, ignore=ignore)
+            # task ids of their own (not the run ids): a Dask key is never the key of a run's first task
+            ids = {f"series-{i}": i for i in again}
+            batch([(k, series_task(i)) for k, i in ids.items()], on_series)
     return time.perf_counter() - t0
+
+
+def _one_line(row: dict) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in list(row.items())[:6])
 
 
 # ---------------------------------------------------------------- Monte Carlo
@@ -327,7 +372,11 @@ class MonteCarloWorker:
 
     The vehicle travels as its parameters and effect switches (rebuilt on the
     worker, 10 ms), the compiled loop as a :class:`.batch.LibraryBlob` when
-    the worker is not this machine's fork (Dask).
+    the worker is not this machine's fork (Dask). A task is ``(run, seed)`` or
+    ``(run, seed, series)``, ``series`` what the study asks of the run's series
+    (:data:`.store.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``; without it
+    the unbounded policy ``keep``, :func:`.store.keep_series`); the result is
+    ``(row, series or None)``: a series the client will not keep is never sent.
     """
 
     def __init__(self, model, scenario, chunk, build_dir=None, library=None, keep="first,failed", prebuilt=None):
@@ -353,11 +402,14 @@ class MonteCarloWorker:
             runner = FastRunner(cl, chunk=self.chunk, compiled=True, build_dir=build_dir)
 
         def one(task):
-            i, seed = task
+            i, seed, *mode = task
             # the closed loop does not depend on the seed (noise is an input): reuse it
             res = simulate(model, cl.scenario.with_(seed=seed), path="fast", closed_loop=cl, runner=runner)
             row = {"run": i, "seed": seed} | res.summary
-            keep = keep_series(self.keep, first=(i == 0), failed=montecarlo_failed(row))
+            if mode:
+                keep = wants_series(mode[0], montecarlo_failed(row))
+            else:
+                keep = keep_series(self.keep, first=(i == 0), failed=montecarlo_failed(row))
             return row, (run_arrays(res) if keep else None)
         return one
 
@@ -369,22 +421,27 @@ MONTECARLO_CSV_KEYS = ["run", "seed", "max_cross_track_m", "rmse_cross_track_m",
 
 def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, workers: int | None = None,
                seed: int = 0, figures: bool = True, build_dir=None, progress: Progress = None,
-               fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed") -> dict:
+               fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed",
+               max_series: int = MAX_SERIES) -> dict:
     """``supercav montecarlo`` (Section 4.3): LOS path following with D_q1 and
     noise on the yaw-rate measurement, ``runs`` seeds (run i: seed + i).
 
     The study is a :class:`.store.StudyStore`: one row per run in
     ``rows.jsonl`` (the run's summary with ``run`` and ``seed``), the series of
-    the runs ``keep`` asks for (:func:`.store.keep_series`: run 0 is the
-    first; failed: :func:`montecarlo_failed`) in ``series/``, and
-    ``montecarlo.csv``, ``summary.json`` and the figures (from the kept
-    series). Runs go through :func:`.batch.run_batch` (``workers`` local
+    the runs ``keep`` asks for, at most ``max_series`` (0: no bound) chosen by
+    run id (:class:`.store.SeriesPlan`: run 0 is the first; failed:
+    :func:`montecarlo_failed`, the failed runs with the smallest ids, re-run
+    for their series once every row is in) in ``series/``, and
+    ``montecarlo.csv``, ``summary.json`` (``kept_series``: the ids) and the
+    figures (from the kept series). Size: about 0.65 kB a row and 10 MB a
+    kept series of the 21 s path, so 10,000 runs with the default 10 series
+    are about 110 MB. Runs go through :func:`.batch.run_batch` (``workers`` local
     processes, or Dask with ``scheduler``). Resumable: finished runs are not
     redone; a folder made with other settings is refused. Ctrl-C raises
     :class:`StudyInterrupted` after the workers are stopped; finished runs stay.
     """
     check_duration(scenario, model.params)
-    keep_series(keep, False, False)  # a bad policy is refused before any work
+    plan = SeriesPlan(keep, max_series)  # a bad policy or bound is refused before any work
     scenario = scenario.with_(seed=seed)  # the base seed is part of the study; run i uses seed + i
     man = _manifest("montecarlo", model, scenario, layout=STORE_LAYOUT)
     chunk = min(1000, scenario.n_steps)
@@ -396,7 +453,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
         cl = ClosedLoop(model, scenario)
         fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=build_dir, progress=progress)
         done = store.done_ids()
-        todo = [(i, (i, seed + i)) for i in range(runs) if i not in done]
+        todo = [(i, (i, seed + i, plan.phase1(i))) for i in range(runs) if i not in done]
         n_workers = max(1, workers or (os.cpu_count() or 1))
 
         def line(n, i, row, elapsed):
@@ -408,10 +465,11 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
                                     library=LibraryBlob(fr.library) if scheduler else None,
                                     prebuilt=None if scheduler else (model, cl, fr))
 
-        wall = run_into_store(store, "montecarlo", runs, todo, make_worker, line, n_workers, scheduler, progress)
+        wall = run_into_store(store, "montecarlo", runs, todo, make_worker, line, n_workers, scheduler, progress,
+                              plan=plan, failed=montecarlo_failed, series_task=lambda i: (i, seed + i, SERIES_YES))
         rows = store.rows()
         ordered = [rows[i] for i in range(runs) if i in rows]
-        kept = [i for i in store.series_ids() if isinstance(i, int) and i < runs]
+        kept = sorted(i for i in store.series_ids() if isinstance(i, int) and 0 <= i < runs)
         rf.write_csv(out / "montecarlo.csv", MONTECARLO_CSV_KEYS, ordered)
         summary = {"runs_requested": runs, "interrupted": False, "workers": n_workers, "scheduler": scheduler}
         summary |= montecarlo_stats(ordered, runs)
@@ -474,7 +532,7 @@ def study_summary(folder) -> dict:
     if study == "montecarlo":
         runs = int(summ.get("runs_requested", len(st.rows)))
         ordered = [st.rows[i] for i in range(runs) if i in st.rows]
-        summ = summ | montecarlo_stats(ordered, runs) | {"kept_series": [i for i in st.series_ids if i in range(runs)]}
+        summ = summ | montecarlo_stats(ordered, runs) | {"kept_series": sorted(i for i in st.series_ids if i in range(runs))}
     elif study == "robustness":
         from .robustness import stored_report
 
