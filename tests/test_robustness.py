@@ -581,8 +581,8 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     """A short robustness study (6 runs of 1 s of the path, a tight criterion failing some) with the
     default --keep-series first,failed --max-series 10, measured and scaled to 10,000 runs of the
     21 s Section 4.3 path (21,001 steps): rows and series per step as measured, the number of series
-    the default plan keeps at the shipped file's failure fraction (about 60 %: 118 of 200 runs failed,
-    seed 0) and at the worst case (every run fails). Target (issue 9): <= 200 MB."""
+    the default plan keeps at the shipped file's failure fraction (125 of 200 runs of the 21 s path
+    failed, seed 0) and at the worst case (every run fails). Target (issue 9): <= 200 MB."""
     from supercav_casadi.studies import runfolder as rf
     from supercav_casadi.studies.store import SERIES, SeriesPlan
 
@@ -604,7 +604,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     fixed = sum((out / f).stat().st_size for f in (rf.MANIFEST, "summary.json"))
     assert row_bytes < 1500, row_bytes  # about 0.7 kB
     assert 300 < per_step < 600, per_step  # 70 float64 a step of noisy numbers: hardly compressed
-    for frac in (0.59, 1.0):
+    for frac in (0.625, 1.0):
         n_failed = int(frac * 10_000)
         n_series = len(SeriesPlan().chosen(10_000, range(10_000 - n_failed, 10_000)))
         big = fixed + 10_000 * row_bytes + n_series * (per_step * 21_001 + series_rec)

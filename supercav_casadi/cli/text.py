@@ -91,6 +91,10 @@ def bench_text(res: dict, repeats: int) -> str:
                      f"{rb['wall_time_s']:.1f} s ({rb['runs_per_s']:.2f} runs/s)")
         lines.append(f"  one run: {p['total']:.0f} ms = initial state {p['initial_state']:.1f} + steps {p['steps']:.0f} "
                      f"({rb['us_per_step']:.1f} us/step) + rest {p['rest']:.1f}")
+        if "store_bytes" in rb:
+            lines.append(f"  study folder {rb['store_bytes'] / 1e6:.1f} MB ({rb['store_bytes_per_run'] / 1e3:.1f} kB a run; "
+                         f"--keep-series {rb['keep_series']} --max-series {rb['max_series']}: "
+                         f"{rb['kept_series']} series kept)")
     return "\n".join(lines)
 
 
@@ -179,5 +183,9 @@ def robustness_text(summ: dict, out) -> str:
                                            f"({' '.join(f'{r:.2f}' for r in rates)})")
         lines.append(f"    {d['parameter']:>15s}: Spearman with {summ['worst_metric']} {rho['spearman_worst']}, "
                      f"with failure {rho['spearman_failure']}{binned}")
+    if "kept_series" in summ:
+        k = summ["kept_series"]
+        lines.append(f"  kept series: {len(k)} (--keep-series {summ.get('keep_series')} --max-series "
+                     f"{summ.get('max_series')}){': runs ' + ' '.join(map(str, k)) if k else ''}")
     lines.append(f"  wall time {summ['wall_time_s']:.1f} s on {summ['workers']} worker(s); wrote {out}")
     return "\n".join(lines)
