@@ -611,3 +611,17 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
         assert n_series == 10 and big <= 200e6, (frac, n_series, big)
     for f in out.iterdir():  # the folder holds the store and the summary only (no figures asked)
         assert f.name in {rf.MANIFEST, ROWS, SERIES, "summary.json"}, f.name
+
+
+@needs_cc
+def test_bench_robustness_runs_the_default_series_policy_and_reports_the_folder_size(model, build_dir):
+    """``supercav bench``'s robustness study is the user's default (first,failed within 10 series), not a
+    lighter special case, and says how large its folder was (2 runs of the 21 s path: one or two series
+    of about 10 MB and two rows)."""
+    from supercav_casadi.studies.bench import bench_robustness
+
+    b = bench_robustness(model, runs=2, workers=1, profile_runs=1, build_dir=build_dir)
+    assert (b["keep_series"], b["max_series"]) == ("first,failed", 10)
+    assert 1 <= b["kept_series"] <= 2 and b["runs"] == 2
+    assert b["kept_series"] * 1e6 < b["store_bytes"] < b["kept_series"] * 15e6 + 1e5
+    assert b["store_bytes_per_run"] == b["store_bytes"] / 2
