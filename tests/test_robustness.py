@@ -625,3 +625,21 @@ def test_bench_robustness_runs_the_default_series_policy_and_reports_the_folder_
     assert 1 <= b["kept_series"] <= 2 and b["runs"] == 2
     assert b["kept_series"] * 1e6 < b["store_bytes"] < b["kept_series"] * 15e6 + 1e5
     assert b["store_bytes_per_run"] == b["store_bytes"] / 2
+
+
+def test_the_table_of_a_study_where_every_run_failed(tmp_path):
+    """Every run failed: no failure-rate spread to rank by (None in the report); the table says
+    'undefined' instead of failing on it, and names the series kept."""
+    from supercav_casadi.cli import text
+
+    unc = rb.load_uncertainty()
+    rows = [{"run": i, "seed": i, "params": dict(zip(unc.names, [float(i)] * len(unc.names))), "passed": False,
+             "reasons": ["cross-track 9.000 m > 3 m"], "stopped": "", "error": "", "max_cross_track_m": 9.0 + i}
+            for i in range(6)]
+    summ = rb.report(rows, unc, unc.criteria)
+    assert all(d["failure_rate_range"] is None and d["failure_rate_by_quintile"] == [1.0] * 5 for d in summ["drivers"])
+    summ |= {"maneuver": "path", "controller_knows_vehicle": False, "wall_time_s": 1.0, "workers": 1,
+             "kept_series": [0, 1, 2], "keep_series": "first,failed", "max_series": 3}
+    t = text.robustness_text(summ, tmp_path)
+    assert "0/6 runs pass" in t and "quintiles undefined (1.00 1.00 1.00 1.00 1.00)" in t
+    assert "kept series: 3 (--keep-series first,failed --max-series 3): runs 0 1 2" in t

@@ -179,7 +179,9 @@ def robustness_text(summ: dict, out) -> str:
     for d in summ["drivers"]:
         rho = {k: "undefined" if d[k] is None else f"{d[k]:+.3f}" for k in ("spearman_worst", "spearman_failure")}
         rates = d.get("failure_rate_by_quintile")
-        binned = "" if rates is None else (f"; failure-rate range over its quintiles {d['failure_rate_range']:.2f} "
+        spread = d.get("failure_rate_range")  # None when every run or no run failed: no spread to rank by
+        binned = "" if rates is None else (f"; failure-rate range over its quintiles "
+                                           f"{'undefined' if spread is None else f'{spread:.2f}'} "
                                            f"({' '.join(f'{r:.2f}' for r in rates)})")
         lines.append(f"    {d['parameter']:>15s}: Spearman with {summ['worst_metric']} {rho['spearman_worst']}, "
                      f"with failure {rho['spearman_failure']}{binned}")
