@@ -287,3 +287,20 @@ def test_a_kill_while_adding_series_loses_only_the_series_in_flight(tmp_path):
         fh.write(b'{"id":7,"kind":"series"}\n{"id":3,"series":false,"row":{"x":3.0}}\n')
     with StudyStore.open(folder, _man()) as st:
         assert st.done_ids() == {0, 1, 2} and st.series_ids() == [1, 2]
+
+
+def test_a_superseded_run_can_then_get_its_series_and_no_row_after_it(tmp_path):
+    """The two later records together: a new attempt of a run (supersede), then its series added;
+    a run line of that id after its series is damage (a run with a series is finished)."""
+    folder = tmp_path / "s"
+    with StudyStore.open(folder, _man()) as st:
+        st.append(0, {"x": 0.0})
+        st.append(1, {"x": 1.0})
+        st.supersede(0, {"x": 0.5})
+        st.add_series(0, {"a": np.ones(2)}, row={"x": 0.5})
+    back = read_study(folder)
+    assert back.rows == {0: {"x": 0.5}, 1: {"x": 1.0}} and list(back.rows) == [0, 1] and back.series_ids == [0]
+    with open(folder / ROWS, "ab") as fh:
+        fh.write(b'{"id":0,"series":false,"row":{"x":9.0}}\n')
+    with StudyStore.open(folder, _man()) as st:
+        assert st.rows() == {0: {"x": 0.5}, 1: {"x": 1.0}} and st.series_ids() == [0]

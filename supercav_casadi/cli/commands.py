@@ -228,7 +228,7 @@ def cmd_bench(args) -> int:
         from ..studies.bench import bench_batch
 
         res["batch"] = bench_batch(model, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
-                                   workers=args.workers, progress=progress)
+                                   workers=args.workers, progress=progress, dask_repeats=args.batch_repeats)
         if args.robustness_runs > 0:
             from ..studies.bench import bench_robustness
 
@@ -284,9 +284,9 @@ def cmd_sweep(args) -> int:
     _check_duration(model, sc)
     r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
-                         workers=args.workers, scheduler=args.scheduler)
+                         workers=args.workers, scheduler=args.scheduler, keep=args.keep_series)
     emit(args, r["rows"], lambda rows: text.sweep_text(rows, out))
-    return 0
+    return 1 if any("error" in row for row in r["rows"]) else 0
 
 
 def cmd_montecarlo(args) -> int:

@@ -124,12 +124,17 @@ def _scheduler_arg(p):
 MAX_SERIES = 10  # = studies.store.MAX_SERIES (not imported here: the store imports NumPy)
 
 
-def _keep_series_arg(p):
+def _keep_series_arg(p, default: str = "first,failed", why: str = ""):
     p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
-                   default="first,failed",
+                   default=default,
                    help="which runs keep their full time series (compressed NPZ in series/): the first run, "
                         "the failed ones (stopped, planing, an allocation failure; robustness: did not pass), all "
-                        "or none, within --max-series; every run keeps its row (default: first,failed)")
+                        f"or none; every run keeps its row (default: {default}{why})")
+
+
+def _series_args(p):
+    """``--keep-series`` and ``--max-series`` of the Monte Carlo and robustness studies."""
+    _keep_series_arg(p)
     p.add_argument("--max-series", type=number(0, 10**9, integer=True), default=MAX_SERIES, metavar="N",
                    help="keep at most N series in all, chosen by run id whatever the workers: run 0 for first, "
                         "then the failed runs with the smallest ids (re-run for their series once every row is "
@@ -262,7 +267,8 @@ def _opts_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
                    help="parallel worker processes (default: 1, in this process)")
     _scheduler_arg(p)
-    _sim_common(p, "runs/sweep", "the sweep")
+    _keep_series_arg(p, "all", "; the figures are drawn from the kept series")
+    _sim_common(p, "runs/sweep", "the sweep (resumable)")
 
 
 def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
@@ -280,7 +286,7 @@ def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: path length / V)")
     _scheduler_arg(p)
-    _keep_series_arg(p)
+    _series_args(p)
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
 
@@ -317,7 +323,7 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     _fresh_arg(p)
     _scheduler_arg(p)
-    _keep_series_arg(p)
+    _series_args(p)
 
 
 def _opts_reproduce(p: argparse.ArgumentParser) -> None:
@@ -331,7 +337,7 @@ def _opts_reproduce(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
     _scheduler_arg(p)
-    _keep_series_arg(p)
+    _series_args(p)
     _build_arg(p)
     _fresh_arg(p)
 
@@ -359,6 +365,9 @@ def _opts_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch-runs", type=number(0, 100000, integer=True), default=200, metavar="N",
                    help="runs of the Dask speed-up study (1 against 2 LocalCluster workers; 0 skips it, as "
                         "does a missing Dask)")
+    p.add_argument("--batch-repeats", type=number(1, 100, integer=True), default=3, metavar="N",
+                   help="repeats of that study on 1 and on 2 workers (alternating); the speed-up is the ratio "
+                        "of the median wall times")
     _model_arg(p)
 
 

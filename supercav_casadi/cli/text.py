@@ -83,7 +83,9 @@ def bench_text(res: dict, repeats: int) -> str:
             lines.append(f"  Monte Carlo of {b['montecarlo_runs']} runs: {b['montecarlo_50_s']:.1f} s (median)")
         if "dask_speedup_2_over_1" in b:
             lines.append(f"  {b['dask_runs']} runs, Dask LocalCluster: 1 worker {b['dask_local_1_s']:.1f} s, "
-                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x")
+                         f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x "
+                         f"(medians of {b.get('dask_repeats', 1)}; pairs "
+                         + ", ".join(f"{v:.2f}" for v in b.get("dask_speedups_2_over_1", [])) + ")")
     rb = res.get("robustness")
     if rb:
         p = rb["per_run_ms"]
@@ -146,7 +148,11 @@ def report_text(d: dict) -> str:
     if d["study"] == "montecarlo":
         return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
     if d["study"] == "sweep" and "rows" in summ:
-        return head + "\n" + sweep_text(summ["rows"], d["folder"]).split("\n", 1)[-1]
+        lines = [head] + sweep_text(summ["rows"], d["folder"]).split("\n")[1:]
+        if "cases" in summ and not summ["complete"]:
+            lines.append(f"    incomplete: {len(summ['rows'])} of {len(summ['cases'])} cases have a row, "
+                         f"{len(summ['failed_cases'])} failed; run the sweep again to resume")
+        return "\n".join(lines)
     if d["study"] == "envelope" and "rows" in summ:
         return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
                                     f"  {r['status']}" for r in summ["rows"]])

@@ -8,13 +8,15 @@ configuration. Its folder holds:
   refused with one line naming what differs (:class:`.runfolder.ManifestMismatch`)
   unless ``fresh=True`` (see :func:`.runfolder.prepare_study_folder`);
 * ``rows.jsonl``: the table, one JSON line per record, appended and
-  ``fsync``'d as each is made. Two kinds of record:
+  ``fsync``'d as each is made. The records:
 
   - a finished run, ``{"id": RUN_ID, "series": true|false, "row": {...}}``.
     The row is any flat dict of scalars (``int``, ``float`` including NaN
     and inf, ``bool``, ``str``, ``None``; NumPy scalars are stored as the
     Python scalar they equal). Floats are written with ``repr``, so they read
     back bit-identical;
+  - a new attempt of a run that kept no series (:meth:`StudyStore.supersede`):
+    a second run line of the id, the last one read back (at the place of the first);
   - a series added to a run already stored, ``{"id": RUN_ID, "kind": "series"}``
     (:meth:`StudyStore.add_series`: the failed runs whose series a study keeps
     are only known once every row is in, see :class:`SeriesPlan`);
@@ -55,7 +57,8 @@ API
 ``StudyStore.open(folder, manifest, fresh=False) -> StudyStore``
 ``store.done_ids() -> set``, ``store.append(run_id, row, series=None)``,
 ``store.add_series(run_id, series, row=None, ignore=())``,
-``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
+``store.supersede(run_id, row, series=None)`` (a new attempt of a run that kept no series; the last line of
+an id is what reads back), ``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
 ``store.series_ids() -> list``, ``store.close()`` (also a context manager);
 ``read_study(folder) -> Study`` (manifest, rows, series ids) without writing;
 ``SeriesPlan(keep, max_series)``, ``check_max_series(n)``;
@@ -239,8 +242,9 @@ def _dumps(obj) -> str:
 def _read_lines(path: Path) -> tuple[list[dict], int]:
     """The whole records of ``rows.jsonl`` and the byte length they take (a cut last line excluded).
 
-    A line that is not a record, or a series record of a run with no row yet
-    or with a series already, is damaged: it and what follows are redone.
+    A line that is not a record, a series record of a run with no row yet or
+    with a series already, or a row of a run that has a series, is damaged:
+    it and what follows are redone.
     """
     try:
         data = path.read_bytes()
@@ -264,8 +268,8 @@ def _read_lines(path: Path) -> tuple[list[dict], int]:
             if set(rec) != {"id", "kind"} or rid not in rows or rid in series:
                 break
             series.add(rid)
-        elif isinstance(rec.get("row"), dict) and "kind" not in rec and rid not in rows:
-            rows.add(rid)
+        elif isinstance(rec.get("row"), dict) and "kind" not in rec and rid not in series:
+            rows.add(rid)  # a second row of an id without a series: a new attempt (StudyStore.supersede)
             if rec.get("series"):
                 series.add(rid)
         else:
@@ -401,6 +405,29 @@ class StudyStore:
         if n != len(data):  # a full disk: the short line is dropped on the next open
             raise OSError(f"{self.folder / ROWS}: short write ({n} of {len(data)} bytes)")
         os.fsync(self._fd)
+
+    def supersede(self, run_id, row: dict, series: dict | None = None) -> None:
+        """Record a new attempt of a stored run that kept no series (the sweep retrying a failed case).
+
+        A second line for the id is appended (the series first, as in
+        :meth:`append`); reading takes an id's last line, at the place of
+        its first (:func:`read_study` and :meth:`open` alike). KeyError for an
+        id not stored, ValueError for one that kept a series.
+        """
+        run_id = _check_id(run_id)
+        if run_id not in self._rows:
+            raise KeyError(f"run {run_id!r} is not in {self.folder / ROWS}")
+        if run_id in self._series:
+            raise ValueError(f"run {run_id!r} kept a series: it is finished and cannot be superseded")
+        order = list(self._rows)
+        old = self._rows.pop(run_id)
+        try:
+            self.append(run_id, row, series)
+        except BaseException:
+            self._rows[run_id] = old
+            raise
+        finally:  # the place of the first line, as a read gives it
+            self._rows = {i: self._rows[i] for i in order}
 
     def rows(self) -> dict:
         """Rows by run id, in the order written."""
