@@ -122,12 +122,27 @@ def _scheduler_arg(p):
                         "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
 
 
+MAX_SERIES = 10  # = studies.store.MAX_SERIES (not imported here: the store imports NumPy)
+
+
 def _keep_series_arg(p, default: str = "first,failed", why: str = ""):
     p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
                    default=default,
                    help="which runs keep their full time series (compressed NPZ in series/): the first run, "
-                        "the failed ones (stopped, planing or an allocation failure), all or none; every run "
-                        f"keeps its row (default: {default}{why})")
+                        "the failed ones (stopped, planing, an allocation failure; robustness: did not pass), all "
+                        f"or none; every run keeps its row (default: {default}{why})")
+
+
+def _series_args(p):
+    """``--keep-series`` and ``--max-series`` of the Monte Carlo and robustness studies."""
+    _keep_series_arg(p)
+    p.add_argument("--max-series", type=number(0, 10**9, integer=True), default=MAX_SERIES, metavar="N",
+                   help="keep at most N series in all, chosen by run id whatever the workers: run 0 for first, "
+                        "then the failed runs with the smallest ids (re-run for their series once every row is "
+                        "in), runs 0..N-1 for all; 0: no bound. A series of the 21 s Section 4.3 path is about "
+                        "10 MB and a row 0.7 kB, so a 10,000-run study keeps 10,000 x 0.7 kB + 10 x 10 MB = about "
+                        "110 MB with the default (unbounded, with 60 %% of its runs failing: 60 GB) "
+                        "(default: %(default)s)")
 
 
 def _sim_common(p, out_default: str | None, what: str, default_text: str | None = None):
@@ -272,7 +287,7 @@ def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: path length / V)")
     _scheduler_arg(p)
-    _keep_series_arg(p)
+    _series_args(p)
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
 
@@ -309,7 +324,7 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     _fresh_arg(p)
     _scheduler_arg(p)
-    _keep_series_arg(p)
+    _series_args(p)
 
 
 def _opts_reproduce(p: argparse.ArgumentParser) -> None:
@@ -323,7 +338,7 @@ def _opts_reproduce(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
     _scheduler_arg(p)
-    _keep_series_arg(p)
+    _series_args(p)
     _build_arg(p)
     _fresh_arg(p)
 

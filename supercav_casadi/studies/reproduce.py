@@ -30,7 +30,8 @@ def _figure_links(out: Path) -> list[str]:
 
 
 def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, workers=None, build_dir=None,
-              progress=None, fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed") -> dict:
+              progress=None, fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed",
+              max_series: int = 10) -> dict:
     """Run the studies into ``out`` and write ``report.md`` and ``report.json``.
 
     Beside the studies, the trims and maximum steady yaw rate of two limit
@@ -39,8 +40,8 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     (``models/yang2023_calibrated.toml``, rudder limit such that the steady
     limit is the paper's 42 deg/s). ``workers`` and ``scheduler`` go to the
     sweep and the Monte Carlo (:func:`.simstudies.sweep`,
-    :func:`.simstudies.montecarlo`), ``keep`` to the Monte Carlo (the sweep
-    keeps every case's series: its figures overlay them).
+    :func:`.simstudies.montecarlo`), ``keep`` and ``max_series`` to the Monte
+    Carlo (the sweep keeps every case's series: its figures overlay them).
     """
     say = progress or (lambda msg: None)
     out = Path(out)
@@ -64,7 +65,8 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
                                      build_dir=build_dir, progress=progress, fresh=fresh)
     say("reproduce: Section 4.3 Monte Carlo")
     mc = simstudies.montecarlo(model, scm, out / "montecarlo", runs=runs, workers=workers, build_dir=build_dir,
-                               progress=progress, fresh=fresh, scheduler=scheduler, keep=keep)
+                               progress=progress, fresh=fresh, scheduler=scheduler, keep=keep,
+                               max_series=max_series)
     say("reproduce: trims of the assumed and the paper-calibrated limit sets")
     limits = limit_sets_table({"assumed": model.params.source or default_model_path(),
                                "paper-calibrated": calibrated_model_path()})
