@@ -125,17 +125,28 @@ def _scheduler_arg(p):
 MAX_SERIES = 10  # = studies.store.MAX_SERIES (not imported here: the store imports NumPy)
 
 
-def _keep_series_arg(p, default: str = "first,failed", why: str = ""):
+#: What the ``failed`` policy of --keep-series counts as failed, per command (the code's test:
+#: simstudies.montecarlo_failed, simstudies.sweep_failed, a robustness row's ``passed``).
+FAILED_MEANS = {
+    "montecarlo": "stopped (left the model's validity), planing or an allocation failure",
+    "sweep": "an error, stopped, planing or an allocation failure",
+    "robustness": "did not pass the criteria, whatever the reason (cross-track above the limit alone counts)",
+    "reproduce": "the Monte Carlo's: stopped, planing or an allocation failure",
+}
+
+
+def _keep_series_arg(p, default: str = "first,failed", why: str = "", command: str = "montecarlo"):
     p.add_argument("--keep-series", choices=("none", "first", "failed", "first,failed", "all"),
-                   default=default,
-                   help="which runs keep their full time series (compressed NPZ in series/): the first run, "
-                        "the failed ones (stopped, planing, an allocation failure; robustness: did not pass), all "
-                        f"or none; every run keeps its row (default: {default}{why})")
+                   default=default, metavar="POLICY",
+                   help="which runs keep their full time series (compressed NPZ in series/), one of: none; "
+                        "first (run 0); failed (the runs that failed: " + FAILED_MEANS[command] + "); "
+                        "first,failed (both); all. Every run keeps its row "
+                        f"(default: {default}{why})")
 
 
-def _series_args(p):
+def _series_args(p, command: str):
     """``--keep-series`` and ``--max-series`` of the Monte Carlo and robustness studies."""
-    _keep_series_arg(p)
+    _keep_series_arg(p, command=command)
     p.add_argument("--max-series", type=number(0, 10**9, integer=True), default=MAX_SERIES, metavar="N",
                    help="keep at most N series in all, chosen by run id whatever the workers: run 0 for first, "
                         "then the failed runs with the smallest ids (re-run for their series once every row is "
@@ -268,7 +279,7 @@ def _opts_sweep(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
                    help="parallel worker processes (default: 1, in this process)")
     _scheduler_arg(p)
-    _keep_series_arg(p, "all", "; the figures are drawn from the kept series")
+    _keep_series_arg(p, "all", "; the figures are drawn from the kept series", command="sweep")
     _sim_common(p, "runs/sweep", "the sweep (resumable)")
 
 
@@ -287,7 +298,7 @@ def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: path length / V)")
     _scheduler_arg(p)
-    _series_args(p)
+    _series_args(p, "montecarlo")
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
 
 
@@ -324,7 +335,7 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     _fresh_arg(p)
     _scheduler_arg(p)
-    _series_args(p)
+    _series_args(p, "robustness")
 
 
 def _opts_reproduce(p: argparse.ArgumentParser) -> None:
@@ -338,7 +349,7 @@ def _opts_reproduce(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
                    help="parallel worker processes (default: the number of CPUs)")
     _scheduler_arg(p)
-    _series_args(p)
+    _series_args(p, "reproduce")
     _build_arg(p)
     _fresh_arg(p)
 
