@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text", "report_text", "robustness_text"]
+           "sweep_text", "montecarlo_text", "report_text", "robustness_text", "robustness_table"]
 
 
 def params_text(d: dict) -> str:
@@ -157,44 +157,83 @@ def report_text(d: dict) -> str:
     if d["study"] == "envelope" and "rows" in summ:
         return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
                                     f"  {r['status']}" for r in summ["rows"]])
+    if d["study"] == "robustness":
+        return "\n".join([head] + robustness_table(summ))
     from ..studies.store import flatten
 
     return summary_text(flatten(summ), head)
 
 
-def robustness_text(summ: dict, out) -> str:
-    """The report of a robustness study: success probability, failure reasons, drivers."""
-    c = summ["criteria"]
-    lo, hi = summ["ci95_wilson"]
-    cl, ch = summ["ci95_clopper_pearson"]
-    lines = [
-        f"robustness ({summ['maneuver']}, {'controller knows the vehicle' if summ['controller_knows_vehicle'] else 'model mismatch: controller at the nominal vehicle'}): "
-        f"{summ['passed']}/{summ['runs']} runs pass",
-        f"  success probability {summ['success_probability']:.3f}, 95 % CI Wilson [{lo:.3f}, {hi:.3f}], "
-        f"Clopper-Pearson [{cl:.3f}, {ch:.3f}]",
-        f"  criteria: max cross-track <= {c['max_cross_track_m']:g} m, planing fraction <= "
-        f"{c['max_planing_fraction']:g}, allocation failures <= {c['max_allocation_failures']}, "
-        f"{'never stopped' if c['require_valid'] else 'stops allowed'}",
-    ]
-    if summ["failure_reasons"]:
-        lines.append("  failures by reason: " + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
-    ct = summ["metrics"].get("max_cross_track_m") or {}
-    if ct:
-        lines.append(f"  max cross-track: median {ct['median']:.3f} m, 5-95 % [{ct['p05']:.3f}, {ct['p95']:.3f}] m, "
-                     f"max {ct['max']:.3f} m")
-    lines.append(f"  drivers (ranked by {summ['drivers_ranked_by']}):")
-    for d in summ["drivers"]:
+def _num(v, fmt: str) -> str:
+    """A number of a summary, or 'n/a' where the summary holds none (JSON null, absent)."""
+    return "n/a" if v is None else format(v, fmt)
+
+
+_METRIC_ROWS = (("max_cross_track_m", "max cross-track [m]"), ("rmse_cross_track_m", "RMS cross-track [m]"),
+                ("max_abs_roll_rate_deg_s", "max |roll rate| [deg/s]"), ("max_abs_sway_m_s", "max |sway| [m/s]"),
+                ("planing_time_fraction", "planing fraction"), ("max_planing_force_N", "max planing force [N]"),
+                ("allocation_failures", "allocation failures"), ("max_allocation_residual", "max alloc. residual"),
+                ("final_yaw_rate_deg_s", "final yaw rate [deg/s]"))
+
+
+def robustness_table(summ: dict) -> list[str]:
+    """The key numbers of a robustness study (its :func:`~supercav_casadi.studies.robustness.report`),
+    one table for ``supercav robustness`` and ``supercav report DIR``: success probability with both
+    95 % intervals, criteria, failures by reason, the metrics' distributions over the finished runs,
+    the drivers, the kept series. Every entry may be missing or null (a study with no run, a folder
+    without its summary.json)."""
+    c = summ.get("criteria") or {}
+    lo, hi = summ.get("ci95_wilson") or (None, None)
+    cl, ch = summ.get("ci95_clopper_pearson") or (None, None)
+    known = summ.get("controller_knows_vehicle")
+    who = ("controller knows the vehicle" if known else
+           "model mismatch: controller at the nominal vehicle" if known is not None else "")
+    what = ", ".join(x for x in (summ.get("maneuver"), who) if x)
+    lines = [f"robustness{f' ({what})' if what else ''}: {summ.get('passed', 0)}/{summ.get('runs', 0)} runs pass",
+             f"  success probability {_num(summ.get('success_probability'), '.3f')}, 95 % CI Wilson "
+             f"[{_num(lo, '.3f')}, {_num(hi, '.3f')}], Clopper-Pearson [{_num(cl, '.3f')}, {_num(ch, '.3f')}]"]
+    if c:
+        lines.append(f"  criteria: max cross-track <= {c['max_cross_track_m']:g} m, planing fraction <= "
+                     f"{c['max_planing_fraction']:g}, allocation failures <= {c['max_allocation_failures']}, "
+                     f"{'never stopped' if c['require_valid'] else 'stops allowed'}")
+    if summ.get("failure_reasons"):
+        lines.append("  failures by reason (a run may have several): "
+                     + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
+    metrics = summ.get("metrics") or {}
+    if any(metrics.values()):
+        n_ok, n_out = summ.get("metrics_runs"), summ.get("metrics_excluded")
+        over = (f" over the {n_ok} finished runs ({n_out} stopped or refused runs excluded: their values "
+                f"stop at the stop)" if n_ok is not None else "")
+        lines.append(f"  metrics{over}:")
+        lines.append(f"    {'':<24s} {'median':>10s} {'5 %':>10s} {'95 %':>10s} {'min':>10s} {'max':>10s}")
+        for k, label in _METRIC_ROWS:
+            m = metrics.get(k)
+            if m:
+                lines.append(f"    {label:<24s} " + " ".join(f"{m[q]:10.4g}" for q in ("median", "p05", "p95", "min", "max")))
+    drivers = summ.get("drivers") or []
+    if drivers:
+        lines.append(f"  drivers (ranked by {summ.get('drivers_ranked_by')}; Spearman with "
+                     f"{summ.get('worst_metric')}: stopped runs ranked worst):")
+    for d in drivers:
         rho = {k: "undefined" if d[k] is None else f"{d[k]:+.3f}" for k in ("spearman_worst", "spearman_failure")}
         rates = d.get("failure_rate_by_quintile")
         spread = d.get("failure_rate_range")  # None when every run or no run failed: no spread to rank by
         binned = "" if rates is None else (f"; failure-rate range over its quintiles "
                                            f"{'undefined' if spread is None else f'{spread:.2f}'} "
                                            f"({' '.join(f'{r:.2f}' for r in rates)})")
-        lines.append(f"    {d['parameter']:>15s}: Spearman with {summ['worst_metric']} {rho['spearman_worst']}, "
-                     f"with failure {rho['spearman_failure']}{binned}")
+        lines.append(f"    {d['parameter']:>15s}: Spearman with {summ.get('worst_metric')} "
+                     f"{rho['spearman_worst']}, with failure {rho['spearman_failure']}{binned}")
+    for name, why in (summ.get("no_effect") or {}).items():
+        lines.append(f"    {name:>15s}: no effect in this maneuver ({why}): sampled, not ranked")
     if "kept_series" in summ:
         k = summ["kept_series"]
         lines.append(f"  kept series: {len(k)} (--keep-series {summ.get('keep_series')} --max-series "
                      f"{summ.get('max_series')}){': runs ' + ' '.join(map(str, k)) if k else ''}")
-    lines.append(f"  wall time {summ['wall_time_s']:.1f} s on {summ['workers']} worker(s); wrote {out}")
-    return "\n".join(lines)
+    return lines
+
+
+def robustness_text(summ: dict, out) -> str:
+    """The report of a robustness study (:func:`robustness_table`), its wall time and folder."""
+    wall = summ.get("wall_time_s")
+    return "\n".join(robustness_table(summ) + [
+        f"  wall time {_num(wall, '.1f')} s on {summ.get('workers', 'n/a')} worker(s); wrote {out}"])

@@ -1,9 +1,11 @@
 """Figures of a robustness study (:mod:`supercav_casadi.studies.robustness`): :func:`plot_robustness`.
 
-* ``robustness_metrics.png``: histograms of the per-run metrics, the criterion's
-  limit drawn where there is one;
+* ``robustness_metrics.png``: histograms of the per-run metrics over the runs
+  that finished (a stopped run's values stop at its stop: excluded, counted in
+  the title, as in the report's metrics), the criterion's limit drawn where there is one;
 * ``robustness_scatter.png``: each sampled parameter against the worst metric
-  (max cross-track), failed runs marked, the Spearman correlation in the title;
+  (max cross-track), failed runs marked, stopped runs drawn at the top (the
+  Spearman correlation in the title ranks them worst, +inf);
 * ``robustness_failure_map.png``: the two most influential parameters, pass and fail.
 """
 
@@ -28,7 +30,12 @@ _HIST = (("max_cross_track_m", "max cross-track [m]", "max_cross_track_m"),
 
 
 def _values(rows, key):
-    return np.array([r.get(key, math.nan) for r in rows], float)
+    return np.array([math.nan if r.get(key) is None else r[key] for r in rows], float)
+
+
+def _stopped(rows):
+    """The runs that did not finish: stopped early (left the model's validity) or refused."""
+    return np.array([bool(r.get("stopped") or r.get("error")) for r in rows], bool)
 
 
 def _param_label(name, summ):
@@ -39,49 +46,63 @@ def _param_label(name, summ):
 def _metrics(rows, summ):
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.5))
     failed = np.array([not r["passed"] for r in rows])
+    stopped = _stopped(rows)
     crit = summ["criteria"]
     for ax, (key, label, ckey) in zip(axes.ravel(), _HIST):
         v = _values(rows, key)
-        ok = np.isfinite(v)
+        ok = np.isfinite(v) & ~stopped  # a stopped run's value is truncated at the stop
         bins = 30 if len(np.unique(v[ok])) > 1 else 3
         ax.hist([v[ok & ~failed], v[ok & failed]], bins=bins, stacked=True, color=["tab:blue", "tab:red"],
-                label=["passed", "failed"])
+                label=["passed", "failed (finished)"])
+        if key == "max_cross_track_m" and np.any(stopped):
+            ax.plot([], [], " ", label=f"{int(np.sum(stopped))} stopped: not shown")
         if ckey is not None:
             ax.axvline(crit[ckey], color="k", ls="--", lw=1, label="criterion")
         finish_axes(ax, label, "runs", legend=(key == "max_cross_track_m"))
     p, (lo, hi) = summ["success_probability"], summ["ci95_wilson"]
     fig.suptitle(f"Robustness: {summ['passed']}/{summ['runs']} runs pass, P = {p:.3f} "
-                 f"(95 % Wilson [{lo:.3f}, {hi:.3f}])", fontsize=11)
+                 f"(95 % Wilson [{lo:.3f}, {hi:.3f}])\nhistograms over the {int(np.sum(~stopped))} finished runs; "
+                 f"{int(np.sum(stopped))} stopped or refused runs excluded (their values stop at the stop)", fontsize=11)
     return fig
 
 
 def _scatter(rows, summ):
     names = [d["parameter"] for d in summ["drivers"]]
     n = len(names)
+    if n == 0:  # every sampled parameter is without effect in this maneuver
+        fig, ax = plt.subplots(figsize=(6.5, 3))
+        ax.text(0.5, 0.5, "no parameter with an effect in this maneuver", ha="center", transform=ax.transAxes)
+        ax.axis("off")
+        return fig
     ncols = min(3, n)
     nrows = math.ceil(n / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.4 * nrows), squeeze=False)
     worst = _values(rows, summ["worst_metric"])
     failed = np.array([not r["passed"] for r in rows])
-    stopped = np.array([bool(r.get("stopped") or r.get("error")) for r in rows])
+    stopped = _stopped(rows)
     top = np.nanmax(np.where(stopped, np.nan, worst)) if np.any(~stopped) else 1.0
     shown = np.where(stopped | ~np.isfinite(worst), top * 1.05, worst)
     by = {d["parameter"]: d for d in summ["drivers"]}
     for ax, name in zip(axes.ravel(), names):
         x = np.array([r["params"][name] for r in rows], float)
         ax.plot(x[~failed], shown[~failed], "o", ms=3, color="tab:blue", alpha=0.6, label="passed")
-        ax.plot(x[failed], shown[failed], "x", ms=4, color="tab:red", label="failed")
+        ax.plot(x[failed & ~stopped], shown[failed & ~stopped], "x", ms=4, color="tab:red", label="failed")
+        if np.any(stopped):
+            ax.plot(x[stopped], shown[stopped], "^", ms=4, color="k", label="stopped (ranked worst)")
         ax.axhline(summ["criteria"]["max_cross_track_m"], color="k", ls="--", lw=1)
         d = by[name]
         rho_f = d["spearman_failure"]
         extra = f", vs failure {rho_f:+.2f}" if rho_f is not None else ""
         rho_w = "n/a" if d["spearman_worst"] is None else f"{d['spearman_worst']:+.2f}"
         finish_axes(ax, _param_label(name, summ), "max cross-track [m]",
-                    f"Spearman {rho_w}{extra}", legend=(name == names[0]))
+                    f"Spearman (stopped = worst) {rho_w}{extra}", legend=(name == names[0]))
         ax.xaxis.set_major_locator(MaxNLocator(5))
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    fig.suptitle("Each parameter against the worst metric (stopped runs drawn at the top)", fontsize=11)
+    inert = ", ".join(summ.get("no_effect") or {})
+    fig.suptitle("Each parameter against the worst metric; stopped runs drawn at the top and ranked worst "
+                 "(+inf) in Spearman" + (f"\nnot shown, no effect in this maneuver: {inert}" if inert else ""),
+                 fontsize=11)
     return fig
 
 

@@ -57,7 +57,7 @@ __all__ = [
     "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates",
     "evaluate", "robustness_run", "RobustnessWorker", "RobustnessMaker", "robustness", "read_robustness", "report",
     "stored_report", "store_row", "unstore_row",
-    "robustness_scenario", "METRICS", "WORST_METRIC", "MANEUVERS",
+    "robustness_scenario", "METRICS", "WORST_METRIC", "WORST_RANKING", "MANEUVERS", "check_fuel", "no_effect",
 ]
 
 Progress = Callable[[str], None] | None
@@ -94,6 +94,9 @@ METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s",
            "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
            "final_yaw_rate_deg_s")
 WORST_METRIC = "max_cross_track_m"
+#: How the drivers' ``spearman_worst`` ranks a run that did not finish.
+WORST_RANKING = ("a run stopped early (left the model's validity) or refused ranks worst (+inf): "
+                 "worse than any run that finished")
 DRIVER_BINS = 5  # equal-count bins of the binned failure rates
 
 
@@ -667,7 +670,49 @@ def _from_manifest(manifest: dict) -> tuple[Uncertainty, Criteria]:
 def stored_report(study) -> dict:
     """:func:`report` recomputed from a :class:`.store.Study`'s rows and manifest (``supercav report DIR``)."""
     unc, criteria = _from_manifest(study.manifest)
-    return report(_stored(study, study.manifest["config"].get("runs")), unc, criteria)
+    sc = study.manifest["config"].get("scenario") or {}
+    inert = no_effect(unc.names, disturbance=sc.get("disturbance"))
+    return report(_stored(study, study.manifest["config"].get("runs")), unc, criteria, inert)
+
+
+def check_fuel(scenario, params, unc: Uncertainty, what: str = "duration") -> None:
+    """Refuse a duration that outlasts the fuel of the lightest vehicle the study samples.
+
+    :func:`~supercav_casadi.simulation.scenario.check_duration` checks the
+    nominal mass; a sampled m0 below it empties earlier (m0 + mdot t = 0 at
+    t = m0/|mdot|), and such a run would stop and be counted a validity
+    failure. Every distribution's support is [low, high], so the lightest
+    vehicle is m0 = low.
+    """
+    if "m0" not in unc.names or not params.mdot < 0.0:
+        return
+    low = next(d for d in unc.parameters if d.name == "m0").low
+    t_empty = low / -params.mdot
+    if scenario.duration >= t_empty:
+        raise ValueError(f"{what} {scenario.duration:g} s outlasts the fuel of the lightest sampled vehicle: "
+                         f"m0 = {low:g} kg (the uncertainty's low bound) empties at t = m0/|mdot| = "
+                         f"{t_empty:.1f} s (the nominal {params.m0:g} kg at {params.m0 / -params.mdot:.1f} s)")
+
+
+#: Why a free parameter has no effect in a maneuver (:func:`no_effect`).
+NO_EFFECT_DISTURBANCE = "the maneuver has no disturbance for the factor to scale"
+
+
+def no_effect(names, scenario=None, disturbance: str | None = None) -> dict[str, str]:
+    """``{name: why}`` of the sampled parameters that cannot change a run of this maneuver.
+
+    ``dist_amplitude`` scales the scenario's disturbance: with none (the
+    ``circle`` maneuver) it multiplies zero. Such a parameter is still sampled
+    (the samples stay those of the file, reproducible) but is left out of the
+    drivers: its correlation with anything is noise. ``noise_q`` always acts,
+    since the sample sets the noise level whatever the scenario's.
+    """
+    if disturbance is None and scenario is not None:
+        disturbance = scenario.disturbance
+    out = {}
+    if "dist_amplitude" in names and disturbance == "none":
+        out["dist_amplitude"] = NO_EFFECT_DISTURBANCE
+    return out
 
 
 
@@ -700,6 +745,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     unc = unc or load_uncertainty()
     criteria = criteria or unc.criteria
     check_duration(scenario, model.params)
+    check_fuel(scenario, model.params, unc)  # the lightest sampled vehicle empties first
     plan = SeriesPlan(keep, max_series)  # a bad policy or bound is refused before any work
     samples = sample(unc, runs, seed, sampler)
     cfg = study_config(model, scenario.with_(seed=seed), maneuver=maneuver, runs=runs, sampler=sampler,
@@ -710,6 +756,9 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     man = rf.manifest("robustness", cfg)
     man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
                     "path": str(scenario.path_file) if scenario.path_file else None}
+    inert = no_effect(unc.names, scenario)
+    for name, why in inert.items():
+        _say(progress, f"robustness: {name} has no effect in this maneuver ({why}): sampled, not ranked as a driver")
     store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
     out = store.folder
     try:
@@ -738,7 +787,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
         kept = sorted(i for i in store.series_ids() if isinstance(i, int) and i < runs)
     finally:
         store.close()
-    summ = report(ordered, unc, criteria)
+    summ = report(ordered, unc, criteria, inert)
     summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
                 maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
                 workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
@@ -752,15 +801,21 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     return summ
 
 
-def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
+def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[str, str] | None = None) -> dict:
     """Success probability with 95 % intervals, the metrics' distributions and the drivers of failure.
 
+    Metrics: the distribution of each per-run metric over the runs that
+    finished (``metrics_runs``); a run stopped early (or refused) has values
+    truncated at its stop, so it is left out and counted (``metrics_excluded``).
+
     Drivers: for each parameter the Spearman rank correlation with the worst
-    metric (:data:`WORST_METRIC`; a run stopped early or in error ranks worst)
-    and with the failure indicator (1 = failed), and the failure rate in each
-    fifth of the runs sorted by the parameter (:func:`binned_failure_rates`)
-    with its range, the sensitivity index the drivers are ordered by when some
-    but not all runs failed (else by the worst metric's correlation).
+    metric (:data:`WORST_METRIC`; a run stopped early or in error ranks worst,
+    +inf, :data:`WORST_RANKING`) and with the failure indicator (1 = failed),
+    and the failure rate in each fifth of the runs sorted by the parameter
+    (:func:`binned_failure_rates`) with its range, the sensitivity index the
+    drivers are ordered by when some but not all runs failed (else by the worst
+    metric's correlation). ``inert``: the parameters with no effect in the
+    maneuver (:func:`no_effect`), left out of the drivers (``no_effect``).
     """
     from .runfolder import jsonable
 
@@ -774,9 +829,11 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
             if "allocation failures" in why:
                 key = "allocation"
             reasons[key] = reasons.get(key, 0) + 1
+    inert = dict(inert or {})
+    finished = [r for r in rows if not (r.get("stopped") or r.get("error"))]
     metrics = {}
     for m in METRICS:
-        v = np.array([r.get(m, math.nan) for r in rows], float)
+        v = np.array([math.nan if r.get(m) is None else r[m] for r in finished], float)
         v = v[np.isfinite(v)]
         metrics[m] = ({"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()),
                        "p05": float(np.percentile(v, 5)), "median": float(np.median(v)),
@@ -786,6 +843,8 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
     failed = np.array([0.0 if r["passed"] else 1.0 for r in rows])
     drivers = []
     for name in unc.names:
+        if name in inert:
+            continue
         x = np.array([r["params"][name] for r in rows], float)
         rw = spearman(x, worst) if n > 1 else math.nan
         rf_ = spearman(x, failed) if n > 1 and 0 < k < n else math.nan
@@ -806,9 +865,13 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria) -> dict:
         "failure_reasons": reasons,
         "criteria": jsonable(criteria),
         "worst_metric": WORST_METRIC,
+        "worst_metric_ranking": WORST_RANKING,
         "metrics": metrics,
+        "metrics_runs": len(finished),
+        "metrics_excluded": n - len(finished),
         "drivers": drivers,
         "drivers_ranked_by": key,
+        "no_effect": inert,
         "parameters": {d.name: {"distribution": d.kind, "low": d.low, "high": d.high, "unit": d.unit,
                                 "source": d.source} for d in unc.parameters},
     }
