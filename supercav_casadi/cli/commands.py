@@ -124,7 +124,7 @@ def cmd_envelope(args) -> int:
     from ..plotting.envelope import plot_envelope
     from ..studies import runfolder as rf
     from ..studies.envelope import envelope, write_envelope_csv
-    from ..studies.simstudies import model_config
+    from ..studies.simstudies import model_config, study_wall_time
 
     _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
     out = _check_out(args.out)
@@ -138,9 +138,11 @@ def cmd_envelope(args) -> int:
     progress(f"envelope: figures into {out}")
     pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,
                                               "sigma": p.sigma})
-    summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows}
+    walls = study_wall_time(out)
+    walls.pop("wall_time_calls", None)
+    summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows, **walls}
     rf.write_json(out / "envelope.json", summary)
-    emit(args, summary, lambda s: f"wrote {s['csv']} and {', '.join(s['figures'])}")
+    emit(args, summary, lambda s: f"wrote {s['csv']} and {', '.join(s['figures'])}; " + text.wall_text(s, "points"))
     return 0
 
 
@@ -285,7 +287,7 @@ def cmd_sweep(args) -> int:
     r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
                          workers=args.workers, scheduler=args.scheduler, keep=args.keep_series)
-    emit(args, r["rows"], lambda rows: text.sweep_text(rows, out))
+    emit(args, r["rows"], lambda rows: text.sweep_text(rows, out) + "\n    " + text.wall_text(r, "cases"))
     return 1 if any("error" in row for row in r["rows"]) else 0
 
 

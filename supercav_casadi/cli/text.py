@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
-           "sweep_text", "montecarlo_text", "report_text", "robustness_text"]
+           "sweep_text", "montecarlo_text", "report_text", "robustness_text", "wall_text"]
 
 
 def params_text(d: dict) -> str:
@@ -134,11 +134,25 @@ def sweep_text(rows: list[dict], out) -> str:
     return "\n".join(lines)
 
 
-def montecarlo_text(summ: dict, out) -> str:
+def montecarlo_text(summ: dict, out, call: str = "this call") -> str:
     return (f"wrote {out}: {summ['runs']} runs, mean max cross-track {summ['mean_max_cross_track_m']:.4f} m "
             f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
             f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
-            f"{summ['wall_time_s']:.1f} s")
+            + wall_text(summ, call=call))
+
+
+def wall_text(d: dict, what: str = "runs", call: str = "this call") -> str:
+    """A batch study's wall time: the total over every call and, when the study took more than one call,
+    what this (or, in a report, the last) call did (``wall_time_s``, ``wall_time_this_call_s``,
+    ``runs_this_call``)."""
+    if not isinstance(d.get("wall_time_s"), (int, float)):
+        return "wall time not recorded"
+    w, n, now = d["wall_time_s"], d.get("runs_this_call"), d.get("wall_time_this_call_s")
+    if n is None or now is None or (n > 0 and abs(now - w) <= 1e-9 * max(1.0, w)):
+        return f"wall time {w:.1f} s"
+    if n == 0:
+        return f"wall time {w:.1f} s in all ({call}: nothing left to run)"
+    return f"wall time {w:.1f} s in all ({call}: {n} {what} in {now:.1f} s)"
 
 
 def report_text(d: dict) -> str:
@@ -146,17 +160,26 @@ def report_text(d: dict) -> str:
     summ = d["summary"]
     head = (f"{d['folder']}: {d['study']} study (manifest {str(d['manifest_hash'])[:12]}), {d['rows']} rows, "
             f"{d['series']} kept series")
+    if d["study"] == "reproduce":
+        lines = [f"{d['folder']}: supercav reproduce (full report: {d['report_md']})"]
+        for r in summ["table"]:
+            lines.append(f"    {r['quantity']}: {r['ours']} (paper: {r['paper']})")
+        lines.append("    its studies: supercav report on its sweep/, disturbed_circle/ and montecarlo/ sub-folders")
+        return "\n".join(lines)
     if d["study"] == "montecarlo":
-        return head + "\n" + montecarlo_text(summ, d["folder"]).replace("wrote ", "    ", 1)
+        return head + "\n" + montecarlo_text(summ, d["folder"], "the last call").replace("wrote ", "    ", 1)
     if d["study"] == "sweep" and "rows" in summ:
         lines = [head] + sweep_text(summ["rows"], d["folder"]).split("\n")[1:]
         if "cases" in summ and not summ["complete"]:
             lines.append(f"    incomplete: {len(summ['rows'])} of {len(summ['cases'])} cases have a row, "
                          f"{len(summ['failed_cases'])} failed; run the sweep again to resume")
+        if "wall_time_s" in summ:
+            lines.append("    " + wall_text(summ, "cases", "the last call"))
         return "\n".join(lines)
     if d["study"] == "envelope" and "rows" in summ:
         return "\n".join([head] + [f"    {r['axis']:<14s} {r['value']:8.4g}: {r['max_yaw_rate_deg_s']:7.2f} deg/s"
-                                    f"  {r['status']}" for r in summ["rows"]])
+                                    f"  {r['status']}" for r in summ["rows"]]
+                          + (["    " + wall_text(summ, "points", "the last call")] if "wall_time_s" in summ else []))
     from ..studies.store import flatten
 
     return summary_text(flatten(summ), head)

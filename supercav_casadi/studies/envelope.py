@@ -25,7 +25,7 @@ from .batch import run_batch
 from .runfolder import write_csv
 from .store import StudyStore
 
-__all__ = ["ENVELOPE_AXES", "envelope", "write_envelope_csv"]
+__all__ = ["ENVELOPE_AXES", "envelope", "envelope_order", "write_envelope_csv"]
 
 ENVELOPE_CSV_KEYS = ["axis", "value", "max_yaw_rate_deg_s", "turn_radius_m", "binding", "status"]
 ENVELOPE_AXES = {
@@ -87,13 +87,36 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store
             st.append(run_id, row)
         if progress:
             progress(len(rows), total, row)
+    before = len(rows)
+    clock = None
+    if st is not None:
+        from .simstudies import WallClock
+
+        clock = WallClock(st.folder)  # the envelope's wall time over every call
     try:
         run_batch([t for t in tasks if t[0] not in rows], partial(_make_point, base), on_result, workers=workers,
                   scheduler=scheduler)
     finally:
         if st is not None:
             st.close()
+            clock.record(len(rows) - before)  # also on Ctrl-C
     return [rows[run_id] for run_id, _ in tasks]
+
+
+def envelope_order(run_ids, axes: dict | None = None) -> list:
+    """Envelope run ids (``<axis>-<index>``) in the envelope's order: axis by axis as in
+    ``axes`` (default :data:`ENVELOPE_AXES`; other axes after, by name), each by index.
+
+    The store's rows are in the order the points arrived (on several workers
+    not the axis order); a study read back lists them in this order.
+    """
+    names = list(axes or ENVELOPE_AXES)
+
+    def key(run_id):
+        axis, _, k = str(run_id).rpartition("-")
+        known = axis in names
+        return (0 if known else 1, names.index(axis) if known else 0, axis, int(k) if k.isdigit() else -1, str(run_id))
+    return sorted(run_ids, key=key)
 
 
 def _make_point(base: VehicleParams):

@@ -731,7 +731,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
                                    library=LibraryBlob(parent.runner.library) if scheduler else None,
                                    prebuilt=None if scheduler else parent)
 
-        wall = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress,
+        walls = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress,
                               plan=plan, failed=lambda r: not r["passed"] and not r["error"],
                               series_task=lambda i: task(i, SERIES_YES))
         ordered = _stored(store, runs)
@@ -742,7 +742,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
                 maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
                 workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
-                wall_time_s=wall)
+                **walls)  # wall_time_s (every call), wall_time_this_call_s, runs_this_call: simstudies.WallClock
     rf.write_json(out / "summary.json", summ)
     if figures and ordered:
         from ..plotting.robustness import plot_robustness

@@ -70,11 +70,15 @@ __all__ = [
     "model_config",
     "StudyInterrupted",
     "run_into_store",
+    "WallClock",
+    "study_wall_time",
+    "WALL_TIME",
     "PAPER",
 ]
 
 Progress = Callable[[str], None] | None
 STORE_LAYOUT = "store-1"  # in a batch study's manifest: a folder of the per-run-file layout is refused
+WALL_TIME = "wall_time.json"  # in a batch study's folder: its wall time over every call (WallClock)
 
 
 class StudyInterrupted(KeyboardInterrupt):
@@ -330,6 +334,8 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
         sw = SweepWorker(model, scenario, path, build_dir, keep=keep)
         count = [total - len(todo)]
         t0 = time.perf_counter()
+        clock = WallClock(out)
+        ran = [0]  # the cases recorded by this call
 
         def record(k, row, series):
             cid = cases[k][2]
@@ -340,6 +346,7 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
                              "error_repeated": before and old["error"] == row["error"]}
             (store.supersede if old is not None else store.append)(cid, row, series)
             count[0] += 1
+            ran[0] += 1
             _say(progress, _sweep_line(count[0], total, row, time.perf_counter() - t0))
 
         def on_error(k, message):
@@ -375,6 +382,8 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
             _sweep_tables(out, cases, store.rows())
             raise StudyInterrupted(f"sweep interrupted; {count[0]} finished cases kept in {out}; "
                                    "run the same command again to resume") from None
+        finally:  # also on Ctrl-C: the time of the cases kept counts
+            walls = clock.record(ran[0])
         rows = _sweep_tables(out, cases, store.rows())
     finally:
         store.close()
@@ -386,7 +395,7 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
         figures_into(out, lambda d: plot_sweep(got["results"], d, pid_results=got["pid"] or None))
     elif figures:
         _say(progress, f"sweep: no figures (no kept series of the {scenario.controller} cases)")
-    return {"results": got["results"], "pid": got["pid"], "rows": rows}
+    return {"results": got["results"], "pid": got["pid"], "rows": rows, **walls}
 
 
 def read_sweep(folder, series: bool = True) -> dict:
@@ -425,8 +434,12 @@ def read_sweep(folder, series: bool = True) -> dict:
 def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_worker: Callable, line: Callable,
                    workers: int, scheduler: str | None = None, progress: Progress = None,
                    plan: SeriesPlan | None = None, failed: Callable | None = None,
-                   series_task: Callable | None = None, ignore=("wall_time_s",)) -> float:
-    """Run a batch study's missing runs through :func:`.batch.run_batch` into its store; the wall time [s].
+                   series_task: Callable | None = None, ignore=("wall_time_s",)) -> dict:
+    """Run a batch study's missing runs through :func:`.batch.run_batch` into its store; its wall times.
+
+    Returns the keys of :class:`WallClock` (``wall_time_s``: the study's
+    total over every call, ``wall_time_this_call_s``, ``runs_this_call``),
+    recorded in the folder also when the call is interrupted.
 
     ``todo``: ``(run id, task)`` pairs of the runs not in ``store`` (ids in
     ``range(runs)``); ``make_worker()``: the study's picklable ``make_worker``,
@@ -449,6 +462,7 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
     if done:
         _say(progress, f"{name}: resuming, {done} of {runs} runs already done")
     t0 = time.perf_counter()
+    clock = WallClock(store.folder)
     count = [done]  # todo is the rest of range(runs)
     made = []
 
@@ -472,16 +486,27 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
             raise StudyInterrupted(f"{name} interrupted; {count[0]} finished runs kept in {store.folder}; "
                                    "run the same command again to resume") from None
 
-    if todo:
-        worker()  # it may compile: before the line that says the runs start
-        where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
-        _say(progress, f"{name}: {len(todo)} runs on {where}")
-        batch(todo, on_result)
+    again = []
+    try:
+        if todo:
+            worker()  # it may compile: before the line that says the runs start
+            where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
+            _say(progress, f"{name}: {len(todo)} runs on {where}")
+            batch(todo, on_result)
+        _series_again(store, runs, plan, failed, series_task, ignore, name, progress, worker, batch, again)
+    finally:  # also on Ctrl-C: the time of the runs kept counts
+        wall = clock.record(count[0] - done, worked=count[0] > done or bool(again))
+    return wall
+
+
+def _series_again(store, runs, plan, failed, series_task, ignore, name, progress, worker, batch, again) -> None:
+    """The second phase of :func:`run_into_store`: re-run the runs ``plan`` keeps for their series
+    (their ids appended to ``again``)."""
     rows = store.rows()
     if plan is not None and all(i in rows for i in range(runs)):
         fails = [i for i in range(runs) if failed(rows[i])]
         have = set(store.series_ids())
-        again = [i for i in plan.chosen(runs, fails) if i not in have]
+        again += [i for i in plan.chosen(runs, fails) if i not in have]
         if again:
             worker()
             _say(progress, f"{name}: {len(again)} run(s) run again for the series kept ({plan.keep}, at most "
@@ -497,11 +522,75 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
             # task ids of their own (not the run ids): a Dask key is never the key of a run's first task
             ids = {f"series-{i}": i for i in again}
             batch([(k, series_task(i)) for k, i in ids.items()], on_series)
-    return time.perf_counter() - t0
 
 
 def _one_line(row: dict) -> str:
     return ", ".join(f"{k}={v!r}" for k, v in list(row.items())[:6])
+
+
+# ---------------------------------------------------------------- wall time over calls
+def _wall_record(folder) -> dict:
+    """The raw :data:`WALL_TIME` record: ``wall_time_s``, ``calls`` (the calls that ran something),
+    ``last_call`` (``{"wall_time_s", "runs"}`` of the latest call); {} when none."""
+    d = rf.read_json(Path(folder) / WALL_TIME)
+    return d if isinstance(d, dict) and isinstance(d.get("wall_time_s"), (int, float)) else {}
+
+
+def study_wall_time(folder) -> dict:
+    """The wall-time keys of a batch study as its folder records them (:class:`WallClock`,
+    the last call's as ``..._this_call``); {} for a folder without the record."""
+    d = _wall_record(folder)
+    if not d:
+        return {}
+    last = d.get("last_call") or {}
+    return {"wall_time_s": float(d["wall_time_s"]), "wall_time_this_call_s": float(last.get("wall_time_s", 0.0)),
+            "runs_this_call": int(last.get("runs", 0)), "wall_time_calls": int(d.get("calls", 0))}
+
+
+class WallClock:
+    """The wall time of one call of a batch study into ``folder``: start it before the first run,
+    :meth:`record` once the call's runs are done (or interrupted).
+
+    Definition (every batch study: Monte Carlo, robustness, sweep, envelope):
+
+    * ``wall_time_s``: the elapsed (wall-clock) time spent running the study's
+      runs, summed over every call that ran something into the folder (a call
+      stopped by Ctrl-C included), so re-running a finished study leaves it as
+      it was and extending a study adds the time of the new runs. A call killed
+      outright (SIGKILL) cannot record its time: its finished runs are kept but
+      not its time. A folder written before this record existed starts from its
+      ``summary.json``'s ``wall_time_s``, else from the sum of its rows' own
+      ``wall_time_s``;
+    * ``wall_time_this_call_s``: the same for this call alone (0 when it had
+      nothing to do);
+    * ``runs_this_call``: the runs (cases, points) this call ran and recorded.
+
+    The total is kept in the folder's :data:`WALL_TIME` (written atomically).
+    """
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.prior = _wall_record(self.folder) or self._legacy()
+        self.t0 = time.perf_counter()
+
+    def _legacy(self) -> dict:
+        prev = rf.read_json(self.folder / "summary.json")
+        if isinstance(prev, dict) and isinstance(prev.get("wall_time_s"), (int, float)):
+            return {"wall_time_s": float(prev["wall_time_s"]), "calls": 1}
+        rows = read_study(self.folder).rows if (self.folder / rf.MANIFEST).is_file() else {}
+        own = [r.get("wall_time_s") for r in rows.values() if isinstance(r, dict)]
+        return {"wall_time_s": float(sum(v for v in own if isinstance(v, (int, float)))), "calls": 1 if rows else 0}
+
+    def record(self, runs: int, worked: bool | None = None) -> dict:
+        """Record the call (``runs`` recorded; ``worked``: whether it ran anything, default
+        ``runs > 0``: a call that only re-ran runs for their series passes True); the summary keys."""
+        worked = runs > 0 if worked is None else worked
+        seconds = time.perf_counter() - self.t0 if worked else 0.0
+        total = float(self.prior["wall_time_s"]) + seconds
+        calls = int(self.prior.get("calls", 0)) + (1 if worked else 0)
+        rf.write_json(self.folder / WALL_TIME, {"wall_time_s": total, "calls": calls,
+                                                "last_call": {"wall_time_s": seconds, "runs": int(runs)}})
+        return {"wall_time_s": total, "wall_time_this_call_s": seconds, "runs_this_call": int(runs)}
 
 
 # ---------------------------------------------------------------- Monte Carlo
@@ -608,7 +697,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
                                     library=LibraryBlob(fr.library) if scheduler else None,
                                     prebuilt=None if scheduler else (model, cl, fr))
 
-        wall = run_into_store(store, "montecarlo", runs, todo, make_worker, line, n_workers, scheduler, progress,
+        walls = run_into_store(store, "montecarlo", runs, todo, make_worker, line, n_workers, scheduler, progress,
                               plan=plan, failed=montecarlo_failed, series_task=lambda i: (i, seed + i, SERIES_YES))
         rows = store.rows()
         ordered = [rows[i] for i in range(runs) if i in rows]
@@ -618,7 +707,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
         summary |= montecarlo_stats(ordered, runs)
         summary |= {
             "path_length_m": cl.path.length,
-            "wall_time_s": wall,
+            **walls,  # wall_time_s (over every call), wall_time_this_call_s, runs_this_call
             "kept_series": kept,
             "paper": {"mean_max_cross_track_m": PAPER["montecarlo_mean_max_cross_track_m"],
                       "mean_rmse_cross_track_m": PAPER["montecarlo_mean_rmse_cross_track_m"]},
@@ -661,11 +750,26 @@ def study_summary(folder) -> dict:
 
     For a batch study the numbers are recomputed from the store's rows
     (:func:`.store.read_study`), so they are what the table holds; the
-    other entries (wall time, workers, paths) come from its ``summary.json``.
+    other entries (workers, paths) come from its ``summary.json``, its wall
+    times from its :data:`WALL_TIME` record (:func:`study_wall_time`). An
+    envelope's points are listed in axis order (:func:`.envelope.envelope_order`).
+    A ``supercav reproduce`` folder (no manifest, a ``report.json``) gives
+    ``study = "reproduce"`` and its report. A folder that does not exist or
+    holds neither is refused in one line (ValueError).
     """
     folder = Path(folder)
+    if not folder.exists():
+        raise ValueError(f"{folder}: does not exist")
+    if not folder.is_dir():
+        raise ValueError(f"{folder}: is a file, not a study folder")
     if not (folder / rf.MANIFEST).is_file():
-        raise ValueError(f"{folder}: not a study folder (no {rf.MANIFEST})")
+        rep = rf.read_json(folder / "report.json")
+        if isinstance(rep, dict) and isinstance(rep.get("table"), list):  # a `supercav reproduce` folder
+            return {"study": "reproduce", "folder": str(folder), "manifest_hash": None, "rows": 0, "series": 0,
+                    "report_md": str(folder / "report.md"), "summary": rep}
+        if (folder.parent / rf.MANIFEST).is_file() and (folder / "summary.json").is_file():
+            raise ValueError(f"{folder}: one run of the study in {folder.parent}; run supercav report {folder.parent}")
+        raise ValueError(f"{folder}: not a study folder (no {rf.MANIFEST}, no report.json of supercav reproduce)")
     st = read_study(folder)
     summ = rf.read_json(folder / "summary.json")
     if not isinstance(summ, dict):
@@ -686,9 +790,16 @@ def study_summary(folder) -> dict:
         summ = summ | {k: v for k, v in read_sweep(folder, series=False).items() if k not in ("results", "pid")}
     elif not summ and study == "sweep" and isinstance(rf.read_json(folder / "sweep.json"), list):
         summ = {"rows": rf.read_json(folder / "sweep.json")}  # a sweep folder of the older per-case layout
+    elif study == "envelope" and st.rows:
+        from .envelope import envelope_order
+
+        # the store holds the points in the order they arrived; listed in the axes' order
+        summ = summ | {"rows": [st.rows[i] for i in envelope_order(st.rows)]}
     elif not summ and st.rows:
         summ = {"rows": list(st.rows.values())}
     elif not summ:
         raise ValueError(f"{folder}: the {study} study holds no result yet (no summary.json, no rows)")
+    # the wall times of the study's record are current (a summary.json may predate an interrupted call)
+    summ = summ | study_wall_time(folder)
     return {"study": study, "folder": str(folder), "manifest_hash": st.manifest.get("hash"),
             "rows": len(st.rows), "series": len(st.series_ids), "summary": summ}
