@@ -152,7 +152,7 @@ def wall_text(d: dict, what: str = "runs", call: str = "this call") -> str:
         return f"wall time {w:.1f} s"
     if n == 0:
         return f"wall time {w:.1f} s in all ({call}: nothing left to run)"
-    return f"wall time {w:.1f} s in all ({call}: {n} {what} in {now:.1f} s)"
+    return f"wall time {w:.1f} s in all ({call}: {n} {what[:-1] if n == 1 else what} in {now:.1f} s)"
 
 
 def report_text(d: dict) -> str:
