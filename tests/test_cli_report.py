@@ -23,7 +23,7 @@ import pytest
 from supercav_casadi.cli import main
 from supercav_casadi.studies import presets, simstudies
 from supercav_casadi.studies import runfolder as rf
-from supercav_casadi.studies.envelope import ENVELOPE_AXES, envelope, envelope_order
+from supercav_casadi.studies import envelope as env
 from supercav_casadi.studies.store import StudyStore
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -48,7 +48,7 @@ def batch_args(kind, out, build_dir, runs=2):
     }[kind]
 
 
-RUNS = {"montecarlo": 2, "robustness": 2, "sweep": 3, "envelope": sum(len(v) for v in ENVELOPE_AXES.values())}
+RUNS = {"montecarlo": 2, "robustness": 2, "sweep": 3, "envelope": sum(len(v) for v in env.ENVELOPE_AXES.values())}
 
 
 def _stored(kind, out) -> dict:
@@ -161,11 +161,11 @@ def test_envelope_points_are_reported_in_axis_order_whatever_their_arrival(tmp_p
         for rid, a, v in reversed(tasks):  # the worst arrival order
             st.append(rid, {"axis": a, "value": v, "max_yaw_rate_deg_s": 20.0 + v, "turn_radius_m": 1.0,
                             "binding": "", "status": "Solve_Succeeded"})
-    assert envelope_order([t[0] for t in reversed(tasks)], axes) == [t[0] for t in tasks]
+    assert env.envelope_order([t[0] for t in reversed(tasks)], axes) == [t[0] for t in tasks]
     rep = simstudies.study_summary(tmp_path)
     assert [(r["axis"], r["value"]) for r in rep["summary"]["rows"]] == [(a, v) for _, a, v in tasks]
     # resumed with every point stored: envelope() returns them in the axes' order too (its JSON and CSV)
-    rows = envelope(model.params, axes, store=(tmp_path, man, False))
+    rows = env.envelope(model.params, axes, store=(tmp_path, man, False))
     assert [(r["axis"], r["value"]) for r in rows] == [(a, v) for _, a, v in tasks]
     assert main(["report", str(tmp_path)]) == 0
     lines = [ln.split()[:2] for ln in capsys.readouterr().out.splitlines()[1:] if ln.startswith("    ") and ":" in ln
