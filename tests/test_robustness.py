@@ -34,6 +34,7 @@ from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.runner import FastRunner, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import robustness as rb
+from supercav_casadi.studies.simstudies import WALL_TIME
 from supercav_casadi.studies.store import ROWS, read_study
 
 DEG = math.pi / 180.0
@@ -282,6 +283,10 @@ def small(model, build_dir, tmp_path_factory):
     return {"unc": unc, "sc": sc, "out": out, "summ": summ}
 
 
+# the wall times of a summary (simstudies.WallClock): this call's differ between a study and its resume
+WALL_KEYS = ("wall_time_s", "wall_time_this_call_s", "runs_this_call")
+
+
 def _no_wall(rows):
     return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
 
@@ -303,8 +308,9 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
         "robustness_failure_map.png", "robustness_metrics.png", "robustness_scatter.png"]
     # the same command again does no run (resumed, all done) and gives the same summary
     s2 = rb.robustness(model, sc, small["out"], unc, runs=6, seed=3, workers=2, build_dir=build_dir, figures=False)
-    assert {k: v for k, v in s2.items() if k != "wall_time_s"} == \
-        {k: v for k, v in small["summ"].items() if k != "wall_time_s"}
+    assert {k: v for k, v in s2.items() if k not in WALL_KEYS} == \
+        {k: v for k, v in small["summ"].items() if k not in WALL_KEYS}
+    assert s2["wall_time_s"] == small["summ"]["wall_time_s"] and s2["runs_this_call"] == 0
     assert len((small["out"] / ROWS).read_text().splitlines()) == 6
     assert sorted(read_study(small["out"]).rows) == list(range(6))
     # another seed: another study, refused in the same folder with the difference named
@@ -347,8 +353,8 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
     assert _no_wall(rows) == _no_wall(whole)
     summ = json.loads(r.stdout)
     assert summ["runs"] == 30 and summ["complete"]
-    assert {k: v for k, v in summ.items() if k not in ("wall_time_s", "uncertainty")} == \
-        {k: v for k, v in ref.items() if k not in ("wall_time_s", "uncertainty")}
+    assert {k: v for k, v in summ.items() if k not in WALL_KEYS + ("uncertainty",)} == \
+        {k: v for k, v in ref.items() if k not in WALL_KEYS + ("uncertainty",)}
 
 
 @needs_cc
@@ -601,7 +607,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     series_rec = max(len(x) for x in recs if b'"kind":"series"' in x)
     steps = len(st.series(0)["t"])
     per_step = np.mean([p.stat().st_size for p in (out / SERIES).iterdir()]) / steps
-    fixed = sum((out / f).stat().st_size for f in (rf.MANIFEST, "summary.json"))
+    fixed = sum((out / f).stat().st_size for f in (rf.MANIFEST, "summary.json", WALL_TIME))
     assert row_bytes < 1500, row_bytes  # about 0.7 kB
     assert 300 < per_step < 600, per_step  # 70 float64 a step of noisy numbers: hardly compressed
     for frac in (0.625, 1.0):
@@ -610,7 +616,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
         big = fixed + 10_000 * row_bytes + n_series * (per_step * 21_001 + series_rec)
         assert n_series == 10 and big <= 200e6, (frac, n_series, big)
     for f in out.iterdir():  # the folder holds the store and the summary only (no figures asked)
-        assert f.name in {rf.MANIFEST, ROWS, SERIES, "summary.json"}, f.name
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "summary.json", WALL_TIME}, f.name
 
 
 @needs_cc
