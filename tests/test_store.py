@@ -181,7 +181,7 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     assert mc50 <= 30e6, mc50
     assert big <= 200e6, big
     for f in out.iterdir():  # the folder holds the store, the table and the summary only
-        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json"}, f.name
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json", simstudies.WALL_TIME}, f.name
     summ = json.loads((out / "summary.json").read_text())
     assert math.isfinite(summ["mean_max_cross_track_m"])
 
