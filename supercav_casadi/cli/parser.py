@@ -345,7 +345,8 @@ def _opts_reproduce(p: argparse.ArgumentParser) -> None:
 
 def _opts_report(p: argparse.ArgumentParser) -> None:
     """Options of ``supercav report``."""
-    p.add_argument("folder", metavar="DIR", help="the study folder (holding manifest.json)")
+    p.add_argument("folder", metavar="DIR", help="the study folder (holding manifest.json), or a supercav "
+                   "reproduce folder (holding report.json)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout instead of a table")
 
 

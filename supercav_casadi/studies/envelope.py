@@ -7,7 +7,9 @@ A point whose parameters the model refuses (e.g. a cavity shorter than the
 body) is kept with ``max_yaw_rate_deg_s = nan`` and the reason: a sweep never
 stops on one bad case. ``supercav envelope`` keeps its points in a study
 store (:mod:`.store`), so an interrupted envelope resumes, and takes
-``--workers`` and ``--scheduler`` (:mod:`.batch`).
+``--workers`` and ``--scheduler`` (:mod:`.batch`); its points are stored in
+the order they arrive and read back in axis order (:func:`envelope_order`),
+its wall time is the total over every call (:class:`.simstudies.WallClock`).
 """
 
 from __future__ import annotations
