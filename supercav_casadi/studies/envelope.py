@@ -7,7 +7,9 @@ A point whose parameters the model refuses (e.g. a cavity shorter than the
 body) is kept with ``max_yaw_rate_deg_s = nan`` and the reason: a sweep never
 stops on one bad case. ``supercav envelope`` keeps its points in a study
 store (:mod:`.store`), so an interrupted envelope resumes, and takes
-``--workers`` and ``--scheduler`` (:mod:`.batch`).
+``--workers`` and ``--scheduler`` (:mod:`.batch`); its points are stored in
+the order they arrive and read back in axis order (:func:`envelope_order`),
+its wall time is the total over every call (:class:`.simstudies.WallClock`).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from .batch import run_batch
 from .runfolder import write_csv
 from .store import StudyStore
 
-__all__ = ["ENVELOPE_AXES", "envelope", "write_envelope_csv"]
+__all__ = ["ENVELOPE_AXES", "envelope", "envelope_order", "write_envelope_csv"]
 
 ENVELOPE_CSV_KEYS = ["axis", "value", "max_yaw_rate_deg_s", "turn_radius_m", "binding", "status"]
 ENVELOPE_AXES = {
@@ -87,13 +89,36 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store
             st.append(run_id, row)
         if progress:
             progress(len(rows), total, row)
+    before = len(rows)
+    clock = None
+    if st is not None:
+        from .simstudies import WallClock
+
+        clock = WallClock(st.folder)  # the envelope's wall time over every call
     try:
         run_batch([t for t in tasks if t[0] not in rows], partial(_make_point, base), on_result, workers=workers,
                   scheduler=scheduler)
     finally:
         if st is not None:
             st.close()
+            clock.record(len(rows) - before)  # also on Ctrl-C
     return [rows[run_id] for run_id, _ in tasks]
+
+
+def envelope_order(run_ids, axes: dict | None = None) -> list:
+    """Envelope run ids (``<axis>-<index>``) in the envelope's order: axis by axis as in
+    ``axes`` (default :data:`ENVELOPE_AXES`; other axes after, by name), each by index.
+
+    The store's rows are in the order the points arrived (on several workers
+    not the axis order); a study read back lists them in this order.
+    """
+    names = list(axes or ENVELOPE_AXES)
+
+    def key(run_id):
+        axis, _, k = str(run_id).rpartition("-")
+        known = axis in names
+        return (0 if known else 1, names.index(axis) if known else 0, axis, int(k) if k.isdigit() else -1, str(run_id))
+    return sorted(run_ids, key=key)
 
 
 def _make_point(base: VehicleParams):
