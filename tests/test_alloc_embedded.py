@@ -268,6 +268,14 @@ def test_wrong_shapes_name_the_argument(allocators, model, name):
     assert alloc.solve(x0.reshape(-1, 1), t0, p0).status == "converged"
 
 
+def test_a_wrong_delta_init_is_named_as_itself(allocators, model):
+    """Ipopt's warm start is checked on its own: a bad delta_init is not blamed on delta_prev."""
+    (x0, t0, p0, _), = reachable_cases(model, 1, seed=5)
+    with pytest.raises(ValueError, match=r"^delta_init must have shape \(6,\)"):
+        allocators["ipopt"].solve(x0, t0, p0, delta_init=p0[:5])
+    assert allocators["ipopt"].solve(x0, t0, p0, delta_init=p0).status == "converged"
+
+
 # --- saturation: converged, best fit, bounded ---------------------------------------------
 def unreachable_sweep(model, scales, n=360, seed=1):
     """Half random-sign targets on all four axes, half one axis beyond reach (the

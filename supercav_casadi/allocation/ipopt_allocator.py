@@ -8,7 +8,8 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
+from ..layout import DEFLECTIONS
+from .problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs, check_vector
 from .result import AllocationResult
 
 __all__ = ["IpoptAllocator"]
@@ -105,7 +106,7 @@ class IpoptAllocator:
         pr = self.problem
         x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
         if delta_init is not None:
-            delta_init = check_inputs(x, tau_d, delta_init)[2]
+            delta_init = check_vector("delta_init", delta_init, DEFLECTIONS.size)
         if theta is not None and pr.theta.size:
             from ..theta import check_theta
 

@@ -62,6 +62,20 @@ TARGET_CLIP = 1e6
 MODEL_RANGE = 1e100
 
 
+def check_vector(name: str, v, n: int) -> np.ndarray:
+    """``v`` as a contiguous float array of shape (n,) (a row or column vector of
+    that length, e.g. a CasADi DM, is accepted); ValueError naming ``name`` otherwise."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
+    if a.ndim == 2 and a.size == n and 1 in a.shape:
+        a = a.ravel()
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
+    return np.ascontiguousarray(a)
+
+
 def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
     """``(x, tau_d, delta_prev, roll_d)`` as float arrays of shapes (12,), (4,),
     (6,) and a float; ValueError naming the argument otherwise.
@@ -69,17 +83,8 @@ def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
     A row or column vector of the right length (e.g. a CasADi DM) is accepted.
     Values are not checked here (NaN/inf give a status, not an error).
     """
-    out = []
-    for name, v, n in (("x", x, STATE.size), ("tau_d", tau_d, TARGETS.size), ("delta_prev", delta_prev, DEFLECTIONS.size)):
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
-        if a.ndim == 2 and a.size == n and 1 in a.shape:
-            a = a.ravel()
-        if a.shape != (n,):
-            raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
-        out.append(np.ascontiguousarray(a))
+    out = [check_vector(name, v, n) for name, v, n in
+           (("x", x, STATE.size), ("tau_d", tau_d, TARGETS.size), ("delta_prev", delta_prev, DEFLECTIONS.size))]
     try:
         r = float(np.asarray(roll_d, dtype=float).reshape(()))
     except (TypeError, ValueError):
