@@ -141,15 +141,35 @@ def check_theta(layout: Layout, theta) -> np.ndarray:
     for n, v in zip(layout.names, th):
         if not math.isfinite(v):
             raise ValueError(f"theta[{n}] = {v} must be finite")
-        if FREE_PARAMETERS[n].where == "bounds" and not 0.0 < v < math.pi / 2:
-            raise ValueError(f"theta[{n}] = {v} rad must lie in (0, pi/2)")
-        if n in ("m0", "C_x0", "dist_amplitude") and not v > 0.0:
+        rng = _THETA_RANGES.get(n)
+        if rng is not None:  # the parameter file's physical range, so theta admits what a file admits
+            lo, hi, unit = rng
+            shown = math.degrees(v) if unit == "deg" else v
+            if not lo <= shown <= hi:
+                raise ValueError(f"theta[{n}] = {shown:g} {unit} is outside the physical range [{lo:g}, {hi:g}] "
+                                 f"{unit} (params.PHYSICAL_RANGES)")
+        if n == "dist_amplitude" and not v > 0.0:
             raise ValueError(f"theta[{n}] = {v} must be > 0")
-        if n == "sigma" and not 0.0 < v < 1.0:
-            raise ValueError(f"theta[{n}] = {v} must lie in (0, 1)")
         if n == "noise_q" and v < 0.0:
             raise ValueError(f"theta[{n}] = {v} must be >= 0")
     return th
+
+
+def _theta_ranges() -> dict:
+    """Free parameter -> (low, high, unit) of :data:`~supercav_casadi.params.PHYSICAL_RANGES` (deg for limits)."""
+    from .params import PHYSICAL_RANGES
+
+    out = {}
+    for name, fp in FREE_PARAMETERS.items():
+        field = "delta_r_max" if name == "delta_f_max" else (fp.fields[0] if fp.fields else None)
+        keys = [k for k in PHYSICAL_RANGES if k.split(".", 1)[1] == field] if field else []
+        if keys:
+            lo, hi = PHYSICAL_RANGES[keys[0]]
+            out[name] = (lo, hi, "deg" if fp.where == "bounds" else fp.unit)
+    return out
+
+
+_THETA_RANGES = _theta_ranges()
 
 
 def _field_values(p: VehicleParams, name: str, value) -> dict:

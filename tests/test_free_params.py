@@ -96,6 +96,14 @@ def test_check_theta_refuses_bad_values():
         check_theta(lay, [0.03, 2.0, 23.0])
     with pytest.raises(ValueError, match="m0"):
         check_theta(lay, [0.03, 0.4, -1.0])
+    # theta admits what a parameter file admits (params.PHYSICAL_RANGES), no more
+    with pytest.raises(ValueError, match=r"theta\[sigma\] = 0.8 1 is outside the physical range \[0.0001, 0.5\]"):
+        check_theta(lay, [0.8, 0.4, 23.0])
+    with pytest.raises(ValueError, match=r"theta\[delta_r_max\] = 0.0572958 deg is outside"):
+        check_theta(lay, [0.03, 1e-3, 23.0])
+    with pytest.raises(ValueError, match="m0.*outside the physical range"):
+        check_theta(lay, [0.03, 0.4, 1e-3])
+    check_theta(lay, [0.5, math.radians(89.9), 1e5])  # the ends of the ranges are admitted
     m = VehicleModel.from_file(free=("sigma",))
     with pytest.raises(ValueError, match="has 1"):
         m.theta_args([0.03, 0.1])
