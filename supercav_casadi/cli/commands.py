@@ -58,6 +58,16 @@ def _check_scheduler(args) -> None:
     check_scheduler(args.scheduler)
 
 
+def _study_out(args, build: bool = True) -> Path:
+    """A batch study's checks before any work, in this order: --scheduler (a refused command
+    leaves no folder behind), --out, then the compiled-code cache; the output folder."""
+    _check_scheduler(args)
+    out = _check_out(args.out)
+    if build:
+        _check_build(args)
+    return out
+
+
 def _model(args):
     from ..params import load_params
 
@@ -126,8 +136,7 @@ def cmd_envelope(args) -> int:
     from ..studies.envelope import envelope, write_envelope_csv
     from ..studies.simstudies import model_config, study_wall_time
 
-    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
-    out = _check_out(args.out)
+    out = _study_out(args, build=False)  # its NLPs use no compiled-code cache
     model = _model(args)
     p = model.params
     man = rf.manifest("envelope", {"model": model_config(model)})
@@ -278,9 +287,7 @@ def cmd_simulate(args) -> int:
 def cmd_sweep(args) -> int:
     from ..studies import simstudies
 
-    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
-    out = _check_out(args.out)
-    _check_build(args)
+    out = _study_out(args)
     model = _model(args)
     sc = _scenario(args, duration=args.duration)
     _check_duration(model, sc)
@@ -294,9 +301,7 @@ def cmd_sweep(args) -> int:
 def cmd_montecarlo(args) -> int:
     from ..studies import presets, simstudies
 
-    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
-    out = _check_out(args.out)
-    _check_build(args)
+    out = _study_out(args)
     if args.path != "fast":
         raise ValueError("--path: the Monte Carlo runs on the fast path only")
     model = _model(args)
@@ -316,9 +321,7 @@ def cmd_robustness(args) -> int:
 
     from ..studies import robustness as rb
 
-    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
-    out = _check_out(args.out)
-    _check_build(args)
+    out = _study_out(args)
     if args.maneuver == "path" and args.yaw_rate is not None:
         raise ValueError("--yaw-rate applies to --maneuver circle or disturbed-circle, not to path")
     model = _model(args)
@@ -342,9 +345,7 @@ def cmd_robustness(args) -> int:
 def cmd_reproduce(args) -> int:
     from ..studies.reproduce import reproduce
 
-    _check_scheduler(args)  # before the folder: a refused command leaves nothing behind
-    out = _check_out(args.out)
-    _check_build(args)
+    out = _study_out(args)
     report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
                        build_dir=args.build_dir, progress=progress, fresh=args.fresh, scheduler=args.scheduler,
                        keep=args.keep_series, max_series=args.max_series)
