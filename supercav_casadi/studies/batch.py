@@ -281,10 +281,8 @@ def _main_not_reimported():
 
 
 def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
-    if spec[0] == "local":
-        with _main_not_reimported():
-            return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
-    return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
+    with _main_not_reimported() if spec[0] == "local" else contextlib.nullcontext():
+        return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
 
 
 def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress):
