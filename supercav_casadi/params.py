@@ -112,6 +112,13 @@ class VehicleParams:
     mass_rate_terms : str
         ``"paper"`` keeps the mdot*(u, v, w) terms of eq. (1); ``"textbook"``
         drops them.
+    axis_shift : str
+        Reading of eq. (7), the cavity-axis shift (docs/model.md):
+        ``"independence"`` places each section where the cavitator laid it
+        (trail along the cavitator velocity, arc, drift, lift with the disk
+        incidence, opposite to the disk's lift); ``"literal"`` uses eq. (7) as
+        printed (its three terms from the body axis, the lift as
+        ``+c3 sin(2 beta_c)`` with the flow angle of eq. 11).
     source : str
         The file these parameters came from.
     """
@@ -142,6 +149,7 @@ class VehicleParams:
     delta_r_max: float
     delta_e_max: float
     mass_rate_terms: str = "paper"
+    axis_shift: str = "independence"
     source: str = ""
 
     # --- derived geometry (pure functions of the fields) ---
@@ -253,6 +261,7 @@ _SPEC: dict[tuple[str, str], tuple[str, str]] = {
     ("limits", "delta_theta_max"): ("deg", "angle"),
     ("limits", "delta_r_max"): ("deg", "angle"),
     ("limits", "delta_e_max"): ("deg", "angle"),
+    ("cavity", "axis_shift"): ("", "choice:independence|literal"),
     ("options", "mass_rate_terms"): ("", "choice:paper|textbook"),
 }
 _FIELD_KEY = {key: f"{sec}.{key}" for sec, key in _SPEC}

@@ -180,9 +180,10 @@ def test_default_file_loads_with_table1_values():
     assert p.eta == 0.85
     assert p.nu_k == 1e-6
     assert p.mass_rate_terms == "paper"
+    assert p.axis_shift == "independence"
     for f in dataclasses.fields(p):
         v = getattr(p, f.name)
-        if f.name not in ("mass_rate_terms", "source"):
+        if f.name not in ("mass_rate_terms", "axis_shift", "source"):
             assert type(v) is float, f"{f.name} is {type(v).__name__}, not float"
 
 
@@ -284,9 +285,9 @@ def test_missing_key(tmp_path, data, dotted):
 
 
 def test_every_spec_key_is_in_the_default_file():
-    # guards the parametrization above: the default file has all 26 entries
-    assert len(ALL_KEYS) == 26
-    assert len({f.name for f in dataclasses.fields(VehicleParams)} - {"source"}) == 26
+    # guards the parametrization above: the default file has all 27 entries (cavity.axis_shift the 27th)
+    assert len(ALL_KEYS) == 27
+    assert len({f.name for f in dataclasses.fields(VehicleParams)} - {"source"}) == 27
 
 
 @pytest.mark.parametrize("section", list(DEFAULT_DATA))
@@ -450,6 +451,17 @@ def test_limit_outside_0_90_deg(tmp_path, data, dotted, deg):
 def test_mass_rate_terms_choice(tmp_path, data, value):
     set_value(data, "options.mass_rate_terms", value)
     assert_refused(write_model(tmp_path / "m.toml", data), "options.mass_rate_terms")
+
+
+@pytest.mark.parametrize("value", ["printed", "Literal", "", "literal ", 1.0])
+def test_axis_shift_choice(tmp_path, data, value):
+    set_value(data, "cavity.axis_shift", value)
+    assert_refused(write_model(tmp_path / "m.toml", data), "cavity.axis_shift")
+
+
+def test_axis_shift_literal_accepted(tmp_path, data):
+    set_value(data, "cavity.axis_shift", "literal")
+    assert load_params(write_model(tmp_path / "m.toml", data)).axis_shift == "literal"
 
 
 @pytest.mark.parametrize(
@@ -759,6 +771,8 @@ def _check_accepted(p: VehicleParams, where: str):
             assert v == where
         elif f.name == "mass_rate_terms":
             assert v in ("paper", "textbook")
+        elif f.name == "axis_shift":
+            assert v in ("independence", "literal")
         else:
             assert type(v) is float and math.isfinite(v), (f.name, v)
     for name in ("m0", "L_b", "R_b", "rho_b", "R_n", "S_n", "C_x0", "S_f", "L_f", "c", "s", "rho", "nu_k", "g", "V"):

@@ -33,6 +33,11 @@ sign that puts the shift opposite to the cavitator lift (see docs/model.md,
 Deviations). The arc term is exact for the steady motion; with the delay buffer
 the arc is carried by the recorded positions themselves and only
 drift + lift are recorded.
+
+That is the ``"independence"`` reading of eq. (7) (``VehicleParams.axis_shift``,
+the default). Under ``"literal"`` the fin offsets are eq. (7) as printed,
+measured from the body axis, and the recorded shift is its terms 2 and 3 as
+printed; the terms of both readings are in :mod:`.axis_shift`.
 """
 
 from __future__ import annotations
@@ -40,12 +45,12 @@ from __future__ import annotations
 import casadi as ca
 
 from ..params import VehicleParams
+from .axis_shift import arc_shift, drift_shift, lift_shift_incidence, literal_shift
 from .cavitator import cavitator_velocity, disk_normal
-from .cavity import drift_coefficient, lift_shift_coefficient
 
 __all__ = [
     "section_shift",
-    "arc_shift",
+    "arc_shift",  # re-exported from .axis_shift
     "cavity_record",
     "steady_record",
     "fin_offsets",
@@ -54,18 +59,14 @@ __all__ = [
 
 
 def section_shift(e, omega_b, n, x, speed, p: VehicleParams):
-    """Hydrodynamic shift (drift + lift) of a section at distance x [m], body frame."""
-    drift = drift_coefficient(p) * x * x / speed * ca.cross(e, omega_b)
-    ne = ca.dot(n, e)
-    lift = 2.0 * lift_shift_coefficient(x, p) * ne * (n - ne * e)
-    return drift + lift
+    """Hydrodynamic shift (drift + lift) of a section at distance x [m], body frame.
 
-
-def arc_shift(e, omega_b, x, speed):
-    """Offset of the cavitator's steady arc from its tangent at distance x [m], body frame."""
-    oxe = ca.cross(omega_b, e)
-    a2 = ca.dot(oxe, oxe) * x * x / (speed * speed)
-    return x * x / speed / (1.0 + ca.sqrt(ca.fmax(1.0 - a2, 1e-4))) * oxe
+    Under ``p.axis_shift = "literal"`` the printed terms 2 and 3 of eq. (7)
+    (:func:`~supercav_casadi.physics.axis_shift.literal_shift` without the arc).
+    """
+    if p.axis_shift == "literal":
+        return literal_shift(e, omega_b, x, p, with_arc=False)
+    return drift_shift(e, omega_b, x, speed, p) + lift_shift_incidence(e, n, x, p)
 
 
 def _cavitator_flow(v_b, omega_b, delta_psi, delta_theta, p):
@@ -140,15 +141,33 @@ def fin_offsets(v_b, omega_b, delta_psi, delta_theta, p: VehicleParams):
 
     Body axis minus cavity axis, along Y_b and Z_b (the sign of eq. 15:
     Delta_z > 0 immerses the starboard elevator). Quasi-steady: the cavitator
-    trail over the 1.35 m to the fins is the steady arc of the current motion.
+    trail over the 1.35 m to the fins is the steady arc of the current motion
+    (``"independence"``), or eq. (7) as printed at x = 1.35 m from the body
+    axis (``"literal"``, :func:`_fin_centre_literal`).
     """
+    if p.axis_shift == "literal":
+        centre = _fin_centre_literal(v_b, omega_b, p)
+    else:
+        centre = _fin_centre_independence(v_b, omega_b, delta_psi, delta_theta, p)
+    return -centre[1], -centre[2]
+
+
+def _fin_centre_independence(v_b, omega_b, delta_psi, delta_theta, p: VehicleParams):
+    """Section centre in the fin plane, independence reading (body frame, from the CG) [m]."""
     e, speed, n = _cavitator_flow(v_b, omega_b, delta_psi, delta_theta, p)
     # distance along the trail to the plane of the fins
     xi = (p.x_c - p.x_f) / e[0]
-    centre = (
+    return (
         ca.DM([p.x_c, 0.0, 0.0])
         - xi * e
         + arc_shift(e, omega_b, xi, speed)
         + section_shift(e, omega_b, n, xi, speed, p)
     )
-    return -centre[1], -centre[2]
+
+
+def _fin_centre_literal(v_b, omega_b, p: VehicleParams):
+    """Section centre in the fin plane, eq. (7) as printed (body frame, from the CG) [m]."""
+    e = cavitator_velocity(v_b, omega_b, p)
+    e = e / ca.norm_2(e)
+    x = p.x_c - p.x_f
+    return ca.DM([p.x_f, 0.0, 0.0]) + literal_shift(e, omega_b, x, p)
