@@ -33,7 +33,7 @@ from ..layout import STATE, Layout
 from .gains import PIDGains, RBFGains, SMCGains
 
 __all__ = ["switch", "LongitudinalSMC", "LateralSMC", "RBFNetwork", "RBFNNController", "SMCController",
-           "PIDController", "make_controller"]
+           "PIDController", "CONTROLLERS", "make_controller"]
 
 
 def switch(s, gains: SMCGains):
@@ -231,11 +231,22 @@ class PIDController(_Base):
         return ca.vertcat(F_h, M_h, F_L, M_L), ca.vertcat(e_q, e_q_dot), diag
 
 
-def make_controller(kind: str, smc: SMCGains, rbf: RBFGains, pid: PIDGains):
+CONTROLLERS = ("rbfnn", "rbfnn_robust", "smc", "pid")
+"""Controller kinds: the paper's RBFNN-SMC, the RBFNN-SMC with the estimator of
+:mod:`.robust_rbf`, plain SMC and the PID baseline."""
+
+
+def make_controller(kind: str, smc: SMCGains, rbf: RBFGains, pid: PIDGains, robust=None):
+    """The controller of a kind (:data:`CONTROLLERS`); ``robust``: the
+    :class:`~.robust_rbf.RobustRBFGains` of ``rbfnn_robust`` (default: its defaults)."""
+    if kind == "rbfnn_robust":
+        from .robust_rbf import RobustRBFController, RobustRBFGains  # imports this module's laws
+
+        return RobustRBFController(smc, rbf, robust or RobustRBFGains())
     if kind == "rbfnn":
         return RBFNNController(smc, rbf)
     if kind == "smc":
         return SMCController(smc)
     if kind == "pid":
         return PIDController(pid, smc)
-    raise ValueError(f"controller must be 'rbfnn', 'smc' or 'pid', got {kind!r}")
+    raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")

@@ -189,7 +189,7 @@ class ClosedLoop:
         self.theta_nominal = nominal_theta(model.params, self.theta, {"noise_q": scenario.noise_q})
         self._trim = None
         p, sc = model.params, scenario
-        self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid)
+        self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid, sc.rbf_robust)
         self.guidance = make_guidance(sc, p.V)
         self.problem = AllocationProblem(model)
         self.sqp_max_iter = sqp_max_iter

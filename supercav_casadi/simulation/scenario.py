@@ -24,6 +24,8 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from ..control.gains import PIDGains, RBFGains, SMCGains, gains_from_table
+from ..control.laws import CONTROLLERS
+from ..control.robust_rbf import RobustRBFGains
 from ..params import data_file
 from .disturbances import DISTURBANCES
 
@@ -47,8 +49,10 @@ class Scenario:
 
     Attributes
     ----------
-    controller : "rbfnn", "smc" or "pid"
+    controller : "rbfnn" (the paper's network), "rbfnn_robust" (the estimator
+        of :mod:`~supercav_casadi.control.robust_rbf`), "smc" or "pid"
     smc, rbf, pid : gains
+    rbf_robust : gains of the "rbfnn_robust" estimator (table ``[rbf_robust]``)
     dt : control step [s]
     substeps : RK4 steps per control step
     duration : simulated time [s]
@@ -74,6 +78,7 @@ class Scenario:
     smc: SMCGains = field(default_factory=SMCGains)
     rbf: RBFGains = field(default_factory=RBFGains)
     pid: PIDGains = field(default_factory=PIDGains)
+    rbf_robust: RobustRBFGains = field(default_factory=RobustRBFGains)
     dt: float = 0.001
     substeps: int = 1
     duration: float = 10.0
@@ -93,8 +98,8 @@ class Scenario:
     source: str = ""
 
     def __post_init__(self):
-        if self.controller not in ("rbfnn", "smc", "pid"):
-            raise ValueError(f"controller must be rbfnn, smc or pid, got {self.controller!r}")
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}, got {self.controller!r}")
         if self.guidance not in ("yaw_rate", "los"):
             raise ValueError(f"guidance must be yaw_rate or los, got {self.guidance!r}")
         if self.disturbance_units not in ("acceleration", "force"):
@@ -138,7 +143,7 @@ LoopShape = make_dataclass(
                           "not in RUNTIME); equal shapes mean one compiled loop serves both scenarios."})
 
 
-_SECTIONS = {"smc", "rbf", "pid", "simulation", "guidance", "roll"}
+_SECTIONS = {"smc", "rbf", "rbf_robust", "pid", "simulation", "guidance", "roll"}
 _ROLL_KEYS = {"feedback", "k_p", "k_phi"}
 _SIM_KEYS = {"dt", "substeps", "noise_q_deg_s", "disturbance_units"}
 _GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta"}
@@ -165,6 +170,7 @@ def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
         smc=gains_from_table(SMCGains, data.get("smc"), f"{path}: smc"),
         rbf=gains_from_table(RBFGains, data.get("rbf"), f"{path}: rbf"),
         pid=gains_from_table(PIDGains, data.get("pid"), f"{path}: pid"),
+        rbf_robust=gains_from_table(RobustRBFGains, data.get("rbf_robust"), f"{path}: rbf_robust"),
         source=str(path),
     )
     def num(tbl, key, name, cast=float):

@@ -1,0 +1,197 @@
+"""An RBFNN disturbance estimator that cannot collapse (controller kind ``rbfnn_robust``).
+
+The paper's network (:class:`~.laws.RBFNNController`, eqs. 44-46) feeds the
+raw ``[e_q, e_q-dot]`` [rad/s, rad/s^2] to seven Gaussians of width 0.1 placed
+on the diagonal of [-1, 1]^2. On the Section 4.3 path the filtered e_q-dot
+moves by more than the width within a few steps, every basis output falls to
+~0, and ``D-hat = W^T zeta`` with it, although the weights still hold the
+disturbance (docs/control.md, "Estimator collapse"). This estimator keeps the
+structure of eqs. (44)-(46) (a Gaussian network adapted by the sliding
+surface, the same sliding-mode laws around it) and changes four things, each
+of which removes one route to a collapse:
+
+1. *Inputs scaled to their operating ranges and clipped*: ``x_i = sat(e_i /
+   s_i)`` with ``s_i`` the range an input spans in flight, so the input stays
+   inside the hull of the centres whatever the noise does.
+2. *Centres on a grid* covering [-1, 1] in each input (tensor product, the
+   width a spacing wide): every input has a field nearby, off the diagonal too.
+3. *Normalised basis* ``zeta-bar_j = zeta_j / sum_k zeta_k``: D-hat is a convex
+   combination of the weights, so moving the input cannot take it to 0; it
+   moves only between the weights of neighbouring fields.
+4. *Consensus leakage and projection* of the weights,
+
+   ``W-dot_j = zeta-bar_j S / (gamma cos theta) - sigma (W_j - D-hat)``,
+
+   each held at ``|W_j| <= W_max`` (the component pushing outward is dropped).
+   At a fixed input ``sum_j zeta-bar_j (W_j - D-hat) = 0``, so the leakage
+   does not change D-hat (no bias, unlike sigma-modification towards 0); it
+   pulls the weights of the fields not visited towards the estimate, so their
+   spread (the most a jump of the input can change D-hat by) stays small, and
+   the projection bounds every weight.
+
+Units: D-hat_q [rad/s^2], D-hat_w [m/s^2] (as the paper's network: the
+accelerations the laws (51), (52) subtract, multiplied by J_yy and m).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..layout import STATE, Layout
+from .gains import RBFGains, SMCGains
+
+__all__ = ["RobustRBFGains", "NormalizedRBF", "RobustRBFController", "project"]
+
+
+@dataclass(frozen=True)
+class RobustRBFGains:
+    """Gains of the ``rbfnn_robust`` estimator (scenario table ``[rbf_robust]``; ours, not the paper's).
+
+    Attributes
+    ----------
+    e_q_scale : e_q [rad/s] mapped to 1 (0.1 rad/s = 5.7 deg/s: the largest
+        yaw-rate errors on the Section 4.3 path are ~2-5 deg/s)
+    e_q_dot_scale : e_q-dot [rad/s^2] mapped to 1 (1 rad/s^2: the filtered
+        derivative spans ~+-0.5 rad/s^2 on the path, its noise ~0.04)
+    e_w_scale : e_w = w [m/s] mapped to 1 (0.5 m/s; the sway on the path
+        stays within ~0.1 m/s)
+    centers : centre positions in each scaled input; the grid is their tensor
+        product (25 fields for D_q, 5 for D_w by default)
+    width : Gaussian width b in scaled units (0.5, one spacing: neighbouring
+        fields overlap at exp(-1/2) = 0.61)
+    gamma_q, gamma_w : weight-law constants of eq. (46) [the paper's 0.04
+        divided by 10: the normalised basis spreads S over ~10 fields]
+    leak : consensus leakage sigma [1/s]: the weights relax to D-hat with
+        time constant 1/sigma
+    weight_bound_q : projection bound W_max of the D_q weights [rad/s^2]
+        (20: 4x the largest D_q1 of Section 4.3 and 3x Section 4.2's)
+    weight_bound_w : projection bound of the D_w weights [m/s^2] (20)
+    derivative_filter_s : time constant [s] of the filter that gives e_q-dot
+        (as the paper's network: 0.1 s)
+    """
+
+    e_q_scale: float = 0.1
+    e_q_dot_scale: float = 1.0
+    e_w_scale: float = 0.5
+    centers: tuple = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    width: float = 0.5
+    gamma_q: float = 0.004
+    gamma_w: float = 0.004
+    leak: float = 2.0
+    weight_bound_q: float = 20.0
+    weight_bound_w: float = 20.0
+    derivative_filter_s: float = 0.1
+
+
+class NormalizedRBF:
+    """Normalised Gaussian network on a grid of centres: ``D-hat = W^T zeta-bar(x)``.
+
+    ``zeta-bar_j = exp(-|x - c_j|^2 / 2b^2) / sum_k exp(-|x - c_k|^2 / 2b^2)``
+    for an input ``x`` already scaled and clipped to the hull of the centres
+    (so the sum is at least 1 at a centre and never below exp(-h^2/4b^2)^dim,
+    h the largest spacing: no division by a small number).
+    """
+
+    def __init__(self, centers, width: float, dim: int):
+        self.grid = np.array(list(itertools.product(np.asarray(centers, float), repeat=dim)))
+        self.b = float(width)
+        self.dim = dim
+        self.n = len(self.grid)
+        self.lo, self.hi = float(np.min(centers)), float(np.max(centers))
+
+    def scaled(self, raw, scales):
+        """The input clipped to the hull of the centres after dividing by its scales."""
+        return [ca.fmin(ca.fmax(r / s, self.lo), self.hi) for r, s in zip(raw, scales)]
+
+    def zeta(self, xin):
+        """Normalised hidden-layer outputs (n x 1), summing to 1."""
+        g = []
+        for c in self.grid:
+            d2 = 0
+            for i in range(self.dim):
+                d2 = d2 + (xin[i] - c[i]) ** 2
+            g.append(ca.exp(-d2 / (2.0 * self.b**2)))
+        g = ca.vertcat(*g)
+        return g / ca.sum1(g)
+
+
+def project(W, Wdot, bound: float):
+    """Weight projection: drop the outward part of W-dot for a weight at ``|W| >= bound``."""
+    out = ca.logic_and(ca.fabs(W) >= bound, W * Wdot > 0)
+    return ca.if_else(out, 0.0, Wdot)
+
+
+class RobustRBFController:
+    """RBFNN adaptive sliding mode with the estimator of this module.
+
+    The sliding-mode laws (51), (52), (36), (40), the switching-gain laws (49)
+    and the mass-rate estimate (53) are the paper's (as in
+    :class:`~.laws.RBFNNController`); only the networks D-hat_q (input
+    ``[e_q, e_q-dot]``) and D-hat_w (input ``[e_w]``) differ. Adaptive state:
+    W_q (grid of the two inputs), W_w, eps_psi-hat, eps_w-hat, tau-hat, and the
+    filter state that differentiates e_q.
+    """
+
+    kind = "rbfnn_robust"
+
+    def __init__(self, smc: SMCGains, rbf: RBFGains, gains: RobustRBFGains):
+        from .laws import LateralSMC, LongitudinalSMC  # same floor; laws dispatches here
+
+        self.smc, self.rbf, self.g = smc, rbf, gains
+        self.lat, self.lon = LateralSMC(smc), LongitudinalSMC(smc)
+        self.net_q = NormalizedRBF(gains.centers, gains.width, 2)
+        self.net_w = NormalizedRBF(gains.centers, gains.width, 1)
+        self.nq, self.nw = self.net_q.n, self.net_w.n
+        names = (tuple(f"W_q{j}" for j in range(self.nq)) + tuple(f"W_w{j}" for j in range(self.nw))
+                 + ("eps_psi_hat", "eps_w_hat", "tau_hat", "e_q_filt"))
+        units = ("rad/s^2",) * self.nq + ("m/s^2",) * self.nw + ("rad/s^2", "m/s^2", "kg/s", "rad/s")
+        self.state_layout = Layout("z", names, units, ("adaptive state",) * len(names))
+
+    def initial_state(self) -> np.ndarray:
+        z = np.zeros(self.state_layout.size)
+        z[self.state_layout.index("eps_psi_hat")] = self.smc.eps_psi
+        z[self.state_layout.index("eps_w_hat")] = self.smc.eps_w
+        return z
+
+    def basis(self, e_q, e_q_dot, e_w):
+        """``(zeta-bar_q, zeta-bar_w)`` of the raw errors (works on numbers and symbols)."""
+        g = self.g
+        xq = self.net_q.scaled([e_q, e_q_dot], [g.e_q_scale, g.e_q_dot_scale])
+        xw = self.net_w.scaled([e_w], [g.e_w_scale])
+        return self.net_q.zeta(xq), self.net_w.zeta(xw)
+
+    def weight_rates(self, W, zeta, surface, gamma, bound):
+        """W-dot of one network: eq. (46) on the normalised basis, consensus leakage, projection."""
+        D = ca.dot(W, zeta)
+        raw = surface * zeta / gamma - self.g.leak * (W - D)
+        return project(W, raw, bound), D
+
+    def law(self, ctx, z):
+        L, g, rb = self.state_layout, self.g, self.rbf
+        nq, nw = self.nq, self.nw
+        W_q, W_w = z[0:nq], z[nq:nq + nw]
+        eps_psi, eps_w = z[L.index("eps_psi_hat")], z[L.index("eps_w_hat")]
+        tau_hat, e_q_f = z[L.index("tau_hat")], z[L.index("e_q_filt")]
+        S = STATE.unpack(ctx["x"])
+        cth = ca.cos(S["theta"])
+        e_q = S["q"] - ctx["psi_d_dot"] * cth
+        e_q_dot = (e_q - e_q_f) / g.derivative_filter_s
+        zq, zw = self.basis(e_q, e_q_dot, S["w"])
+        D_q, D_w = ca.dot(W_q, zq), ca.dot(W_w, zw)
+        F_h, M_h, S_psi, e_w, _ = self.lat.law(ctx, eps_psi, eps_w, tau_hat, D_q, D_w)
+        F_L, M_L, S_theta = self.lon.law(ctx)
+        Wq_dot, _ = self.weight_rates(W_q, zq, S_psi / cth, g.gamma_q, g.weight_bound_q)
+        Ww_dot, _ = self.weight_rates(W_w, zw, e_w, g.gamma_w, g.weight_bound_w)
+        zdot = ca.vertcat(
+            Wq_dot, Ww_dot,
+            ca.fabs(S_psi) / rb.lambda_q,
+            ca.fabs(e_w) / rb.lambda_w,
+            -S["w"] * e_w / (rb.rho * ctx["m"]),
+            e_q_dot,
+        )
+        diag = {"S_psi": S_psi, "S_theta": S_theta, "e_w": e_w, "e_q": e_q, "D_q_hat": D_q, "D_w_hat": D_w}
+        return ca.vertcat(F_h, M_h, F_L, M_L), zdot, diag
