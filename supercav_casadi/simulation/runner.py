@@ -37,6 +37,7 @@ from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
 from .closed_loop import LOG, ClosedLoop
+from .estimator_health import health_summary
 from .scenario import Scenario
 
 __all__ = ["SimResult", "Diagnostics", "diagnose", "allocation_failed", "loss_of_control_index", "simulate",
@@ -429,7 +430,8 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
         "sim_time_s": float(res.t[-1]) if len(res.t) else 0.0,
         "wall_time_s": float(wall),
         "stopped": res.stopped,
-    }
+    } | health_summary(res.t[: len(L)], q[: len(L)], {k: lg(k) for k in ("D_q_hat", "D_q", "D_w_hat", "D_w", "segment",
+                       "psi_d_dot")}, sc.guidance, cl.path_for(sc), cl.model.params.V, sc.yaw_rate)
 
 
 def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=None, build_dir=None,

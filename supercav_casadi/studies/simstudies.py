@@ -39,12 +39,13 @@ from ..allocation.trim import max_yaw_rate
 from ..layout import STATE
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
+from ..simulation.estimator_health import health_totals
 from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob, TaskFailed, _call, run_batch
 from .paper import PAPER
-from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturbance
+from .presets import PATH_CONTROLLER, SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturbance
 from .runfolder import figures_into, run_arrays, write_run
 from .store import (MAX_SERIES, SERIES_YES, SeriesMismatch, SeriesPlan, StudyStore, keep_series,
                     read_study, wants_series)
@@ -173,11 +174,13 @@ def default_disturbed_yaw_rate(model: VehicleModel) -> float:
 def disturbed_circle(model: VehicleModel, scenario: Scenario, out, path: str = "fast", figures: bool = True,
                      build_dir=None, progress: Progress = None, fresh: bool = False) -> dict:
     """``supercav simulate disturbed-circle`` (Section 4.2): RBFNN-SMC against
-    plain SMC with D_q = D_w = 6 sin(0.3 t)."""
+    plain SMC with D_q = D_w = 6 sin(0.3 t), and beside them the RBFNN-SMC with
+    the estimator that does not collapse (:data:`.presets.PATH_CONTROLLER`)."""
     check_duration(scenario, model.params)
-    out = _start(out, "disturbed-circle", model, scenario, fresh, controller="rbfnn and smc", path_kind=path)
+    out = _start(out, "disturbed-circle", model, scenario, fresh, controller=f"rbfnn, smc and {PATH_CONTROLLER}",
+                 path_kind=path)
     results = {}
-    for ctrl in ("rbfnn", "smc"):
+    for ctrl in ("rbfnn", "smc", PATH_CONTROLLER):
         sc = scenario.with_(controller=ctrl, disturbance=disturbed_disturbance(scenario.disturbance))
         res = _run(model, sc, path, build_dir, progress, f"disturbed circle, {ctrl}")
         _say(progress, f"disturbed circle, {ctrl}: writing {out / ctrl}" + (" and its figures" if figures else ""))
@@ -648,7 +651,7 @@ class MonteCarloWorker:
 
 MONTECARLO_CSV_KEYS = ["run", "seed", "max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s",
                        "planing_time_fraction", "allocation_failures", "max_allocation_residual", "sim_time_s",
-                       "wall_time_s", "stopped"]
+                       "wall_time_s", "stopped", "estimator_collapses", "max_yaw_rate_overshoot_deg_s"]
 
 
 def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, workers: int | None = None,
@@ -742,7 +745,7 @@ def montecarlo_stats(ordered: list[dict], runs: int) -> dict:
         "std_max_cross_track_m": float(np.std(mx)) if len(mx) else float("nan"),
         "mean_rmse_cross_track_m": float(np.mean(rm)) if len(rm) else float("nan"),
         "std_rmse_cross_track_m": float(np.std(rm)) if len(rm) else float("nan"),
-    }
+    } | health_totals(ordered)
 
 
 def study_summary(folder) -> dict:
