@@ -26,6 +26,7 @@ from supercav_casadi.codegen.controller import (GeneratedController, build_contr
 from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.runner import simulate
 from supercav_casadi.simulation.scenario import load_scenario
+from supercav_casadi.studies.presets import PATH_CONTROLLER
 
 CC = shutil.which("gcc") or shutil.which("cc")
 pytestmark = pytest.mark.skipif(CC is None, reason="the generated controller needs gcc or cc on PATH")
@@ -46,7 +47,7 @@ def ctrl_dir(tmp_path_factory):
 
 
 def test_generated_controller_drives_the_plant_like_the_fast_path(model, ctrl_dir, build_dir):
-    sc = load_scenario(yaw_rate=math.radians(YAW_DEG), duration=STEPS * 0.001)
+    sc = load_scenario(yaw_rate=math.radians(YAW_DEG), duration=STEPS * 0.001, controller=PATH_CONTROLLER)
     cl = ClosedLoop(model, sc)
     ref = simulate(model, sc, closed_loop=cl, build_dir=build_dir)
     gc = GeneratedController(ctrl_dir)

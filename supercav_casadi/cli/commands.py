@@ -220,8 +220,8 @@ def _codegen_controller(args, model, out) -> int:
 
     if args.target != "host":
         raise ValueError("--controller writes the host build; --target cortex-m7 is the allocator's")
-    sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate))
-    progress(f"codegen: generating the C controller and a {args.steps}-step replay run into {out}")
+    sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
+    progress(f"codegen: generating the {args.kind} C controller and a {args.steps}-step replay run into {out}")
     out = generate_controller(model, sc, out, steps=args.steps)
     return _codegen_done(args, out, build_controller, "controller")
 
@@ -306,7 +306,8 @@ def cmd_montecarlo(args) -> int:
         raise ValueError("--path: the Monte Carlo runs on the fast path only")
     model = _model(args)
     sc = presets.montecarlo_scenario(_scenario(args), model.params.V, path_file=args.path_file,
-                                     noise_deg_s=args.noise_deg_s, duration=args.duration)
+                                     noise_deg_s=args.noise_deg_s, duration=args.duration,
+                                     controller=args.controller)
     _check_duration(model, sc)
     summ = simstudies.montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
                                  figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
@@ -331,7 +332,8 @@ def cmd_robustness(args) -> int:
         criteria = dataclasses.replace(criteria, max_cross_track_m=args.max_cross_track)
     if args.maneuver == "disturbed-circle" and args.yaw_rate is None:
         progress("robustness: the maximum steady yaw rate (trim NLP)")
-    sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, args.yaw_rate, args.duration)
+    sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, args.yaw_rate, args.duration,
+                                controller=args.controller)
     _check_duration(model, sc)
     summ = rb.robustness(model, sc, out, unc, runs=args.runs, seed=args.seed, sampler=args.sampler,
                          known=args.controller_knows_vehicle, criteria=criteria, workers=args.workers,

@@ -84,6 +84,12 @@ class _Disturbances:
         return len(self._names())
 
 
+def _path_controller_arg(p):
+    p.add_argument("--controller", choices=presets.CONTROLLERS, default=presets.PATH_CONTROLLER,
+                   help="controller: rbfnn_robust (the RBFNN-SMC whose estimator does not collapse) or rbfnn "
+                        "(the paper's network), smc, pid")
+
+
 DURATION = number(0.0, None, "s", lo_open=True)
 WORKERS = number(1, 1024, integer=True)
 
@@ -243,6 +249,8 @@ def _opts_codegen(p: argparse.ArgumentParser) -> None:
                         "function instead of the allocator alone (host build)")
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="--controller: gains and settings (default: the package's scenarios/paper.toml)")
+    p.add_argument("--kind", choices=presets.CONTROLLERS, default=presets.PATH_CONTROLLER,
+                   help="--controller: which control law (rbfnn: the paper's network)")
     p.add_argument("--yaw-rate", type=yaw_rate, metavar="DEG", default=20.0,
                    help="--controller: commanded yaw rate of the recorded replay run [deg/s]")
     p.add_argument("--steps", type=number(1, 100000, integer=True), default=2000, metavar="N",
@@ -260,7 +268,7 @@ def _opts_simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=DURATION, metavar="S", default=None,
                    help=f"simulated time [s] (default: {presets.CIRCLE_DURATION_S:g} for circle, "
                         f"{presets.DISTURBED_DURATION_S:g} for disturbed-circle)")
-    p.add_argument("--controller", choices=("rbfnn", "smc", "pid"), default="rbfnn",
+    p.add_argument("--controller", choices=presets.CONTROLLERS, default=presets.PAPER_CONTROLLER,
                    help="controller of the circle")
     p.add_argument("--disturbance", choices=_Disturbances(), default="none", metavar="NAME",
                    help="disturbance, one of %(choices)s (default: none; disturbed-circle reads none as paper)")
@@ -297,6 +305,7 @@ def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
                    metavar="DEG", help="std of the white noise on the yaw-rate measurement [deg/s]")
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: path length / V)")
+    _path_controller_arg(p)
     _scheduler_arg(p)
     _series_args(p, "montecarlo")
     _sim_common(p, "runs/montecarlo", "the study (resumable)")
@@ -320,6 +329,7 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
                         "steady yaw rate less 1 deg/s for disturbed-circle; not for path)")
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
                    help="simulated time of each run [s] (default: the maneuver's: path length / V, 20 s, 30 s)")
+    _path_controller_arg(p)
     p.add_argument("--controller-knows-vehicle", action="store_true",
                    help="the controller and allocation use the sampled vehicle (default: model mismatch, "
                         "they use the nominal vehicle and the sampled deflection limits)")

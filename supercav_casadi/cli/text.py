@@ -118,6 +118,9 @@ def disturbed_text(summ: dict, out, yaw_rate_deg: float, disturbance: str) -> st
     for k in ("rbfnn", "smc"):
         lines.append(f"    {k:<6s} largest deviation {summ[k]['max_cross_track_m']:.4f} m "
                      f"(paper {PAPER[f'disturbed_max_deviation_{k}_m']} m)")
+    for k in (k for k in summ if k not in ("rbfnn", "smc", "paper")):
+        lines.append(f"    {k} largest deviation {summ[k]['max_cross_track_m']:.4f} m, estimator collapses "
+                     f"{summ[k].get('estimator_collapses')}")
     return "\n".join(lines)
 
 

@@ -12,6 +12,9 @@ if TYPE_CHECKING:  # the CLI's parser reads the constants without importing the 
     from ..simulation.scenario import Scenario
 
 __all__ = [
+    "CONTROLLERS",
+    "PAPER_CONTROLLER",
+    "PATH_CONTROLLER",
     "CIRCLE_DURATION_S",
     "SWEEP_DURATION_S",
     "SWEEP_YAW_RATES_DEG",
@@ -25,6 +28,14 @@ __all__ = [
     "montecarlo_scenario",
 ]
 
+CONTROLLERS = ("rbfnn", "rbfnn_robust", "smc", "pid")
+"""The controller kinds the CLI offers (those of :data:`supercav_casadi.control.laws.CONTROLLERS`,
+written here so that the parser does not import CasADi)."""
+PAPER_CONTROLLER = "rbfnn"
+"""The paper's RBFNN-SMC: the Section 4.1 sweep, the circles and the reproduction of Section 4."""
+PATH_CONTROLLER = "rbfnn_robust"
+"""The default of the path studies (Monte Carlo, robustness): the RBFNN-SMC with the estimator
+that does not collapse (:mod:`supercav_casadi.control.robust_rbf`, docs/control.md)."""
 CIRCLE_DURATION_S = 20.0
 SWEEP_DURATION_S = 20.0  # Section 4.1
 SWEEP_YAW_RATES_DEG = (10, 20, 30, 35, 40)  # up to and beyond the limit
@@ -51,12 +62,14 @@ def disturbed_scenario(base: Scenario, yaw_rate: float, duration: float | None =
 
 
 def montecarlo_scenario(base: Scenario, speed: float, path_file: str | None = None,
-                        noise_deg_s: float = MONTECARLO_NOISE_DEG_S, duration: float | None = None) -> Scenario:
-    """Section 4.3: LOS path following with D_q1 and yaw-rate noise; default duration path length / V."""
+                        noise_deg_s: float = MONTECARLO_NOISE_DEG_S, duration: float | None = None,
+                        controller: str = PATH_CONTROLLER) -> Scenario:
+    """Section 4.3: LOS path following with D_q1 and yaw-rate noise; default duration path length / V,
+    default controller :data:`PATH_CONTROLLER` (the paper's: ``controller="rbfnn"``)."""
     from ..guidance.path import load_path
 
     path_file = str(path_file or default_path_file())
     if duration is None:
         duration = load_path(path_file).length / speed
     return base.with_(guidance="los", path_file=path_file, duration=duration, disturbance="dq1",
-                      noise_q=math.radians(noise_deg_s))
+                      noise_q=math.radians(noise_deg_s), controller=controller)

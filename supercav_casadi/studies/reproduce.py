@@ -15,14 +15,15 @@ from . import runfolder as rf
 from . import simstudies
 from .calibrate import calibrated_model_path, format_limit_sets_table, limit_sets_table
 from .paper import PAPER
-from .presets import MONTECARLO_RUNS, SWEEP_DURATION_S, disturbed_scenario, montecarlo_scenario
+from .presets import (MONTECARLO_RUNS, PAPER_CONTROLLER, PATH_CONTROLLER, SWEEP_DURATION_S, disturbed_scenario,
+                      montecarlo_scenario)
 
 __all__ = ["reproduce"]
 
 
 def _figure_links(out: Path) -> list[str]:
     lines = []
-    for sub in ("sweep", "disturbed_circle", "montecarlo"):
+    for sub in ("sweep", "disturbed_circle", "montecarlo", f"montecarlo_{PATH_CONTROLLER}"):
         pngs = sorted(p.relative_to(out).as_posix() for p in (out / sub).rglob("*.png"))
         if pngs:
             lines += ["", f"### Figures: `{sub}/`", ""] + [f"- [{p}]({p})" for p in pngs]
@@ -50,7 +51,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     model = VehicleModel.from_file(model_file)
     base = load_scenario(scenario_file)
     scd = disturbed_scenario(base, 0.0)  # its duration is checked before any work; yaw rate set below
-    scm = montecarlo_scenario(base, model.params.V)
+    scm = montecarlo_scenario(base, model.params.V)  # run below with each controller
     for sc in (base.with_(duration=SWEEP_DURATION_S), scd, scm):
         simstudies.check_duration(sc, model.params)
     say("reproduce: maximum steady yaw rate (trim NLP and bisection)")
@@ -63,10 +64,13 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     say("reproduce: Section 4.2 disturbed circle")
     dc = simstudies.disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
                                      build_dir=build_dir, progress=progress, fresh=fresh)
-    say("reproduce: Section 4.3 Monte Carlo")
-    mc = simstudies.montecarlo(model, scm, out / "montecarlo", runs=runs, workers=workers, build_dir=build_dir,
-                               progress=progress, fresh=fresh, scheduler=scheduler, keep=keep,
-                               max_series=max_series)
+    mcs = {}
+    for ctrl, sub in ((PAPER_CONTROLLER, "montecarlo"), (PATH_CONTROLLER, f"montecarlo_{PATH_CONTROLLER}")):
+        say(f"reproduce: Section 4.3 Monte Carlo, {ctrl}")
+        mcs[ctrl] = simstudies.montecarlo(model, scm.with_(controller=ctrl), out / sub, runs=runs, workers=workers,
+                                          build_dir=build_dir, progress=progress, fresh=fresh, scheduler=scheduler,
+                                          keep=keep, max_series=max_series)
+    mc, mcr = mcs[PAPER_CONTROLLER], mcs[PATH_CONTROLLER]
     say("reproduce: trims of the assumed and the paper-calibrated limit sets")
     limits = limit_sets_table({"assumed": model.params.source or default_model_path(),
                                "paper-calibrated": calibrated_model_path()})
@@ -97,6 +101,14 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
          f"{PAPER['montecarlo_mean_max_cross_track_m']} m", f"{mc['mean_max_cross_track_m']:.4f} m"),
         ("Monte Carlo, mean RMSE cross-track", f"{PAPER['montecarlo_mean_rmse_cross_track_m']} m",
          f"{mc['mean_rmse_cross_track_m']:.4f} m"),
+        ("Monte Carlo, estimator collapses (sum over the runs; largest in one run)", "—",
+         f"{mc['estimator_collapses']} ({mc['max_estimator_collapses']})"),
+        (f"Monte Carlo with {PATH_CONTROLLER} (our estimator, {mcr['runs']} runs): mean max / mean RMSE "
+         "cross-track, estimator collapses", "—",
+         f"{mcr['mean_max_cross_track_m']:.4f} m / {mcr['mean_rmse_cross_track_m']:.4f} m, "
+         f"{mcr['estimator_collapses']}"),
+        (f"Disturbed circle ({math.degrees(y_dist):g} deg/s), largest deviation, {PATH_CONTROLLER}", "—",
+         f"{dc['summary'][PATH_CONTROLLER]['max_cross_track_m']:.4f} m"),
         ("Roll rate, largest over the disturbed circle (RBFNN)", "zero",
          f"{dc['summary']['rbfnn']['max_abs_roll_rate_deg_s']:.4f} deg/s"),
     ]
@@ -111,7 +123,9 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     ] + [f"| {a} | {b} | {c} |" for a, b, c in table] + [
         "",
         "Sub-folders: `sweep/` (Section 4.1, Figs. 5-17), `disturbed_circle/` (Section 4.2, Figs. 18-30), "
-        "`montecarlo/` (Section 4.3, Figs. 31-36). The sweep and the Monte Carlo are study stores "
+        "`montecarlo/` (Section 4.3, Figs. 31-36, the paper's network), "
+        f"`montecarlo_{PATH_CONTROLLER}/` (the same study with our estimator, docs/control.md). "
+        "The sweep and the Monte Carlo are study stores "
         "(manifest.json, rows.jsonl with one row per case or run, series/ with the kept time series as "
         "compressed NPZ: every sweep case, the first Monte Carlo run and any failed one; sweep.json and "
         "sweep.csv, montecarlo.csv and summary.json, and the figures; `supercav report DIR` reads one back). "
@@ -130,6 +144,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     rf.atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
     report = {"table": [{"quantity": a, "paper": b, "ours": c} for a, b, c in table],
               "max_yaw_rate": mx.as_dict(model.params.V), "planing_onset_sway_m_s": onset,
-              "disturbed_circle": dc["summary"], "montecarlo": mc, "sweep": sw["rows"], "limit_sets": limits}
+              "disturbed_circle": dc["summary"], "montecarlo": mc,
+              f"montecarlo_{PATH_CONTROLLER}": mcr, "sweep": sw["rows"], "limit_sets": limits}
     rf.write_json(out / "report.json", report)
     return rf.jsonable(report)

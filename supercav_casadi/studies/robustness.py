@@ -618,12 +618,14 @@ def unstore_row(flat: dict) -> dict:
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
-                        duration: float | None = None):
+                        duration: float | None = None, controller: str | None = None):
     """The scenario of a maneuver: ``path`` (Section 4.3: LOS, D_q1, 0.25 deg/s noise),
     ``circle`` (a steady turn, default 30 deg/s, no disturbance) or ``disturbed-circle``
-    (Section 4.2's disturbance, default yaw rate :func:`~.simstudies.default_disturbed_yaw_rate`)."""
+    (Section 4.2's disturbance, default yaw rate :func:`~.simstudies.default_disturbed_yaw_rate`);
+    the controller (default :data:`~.presets.PATH_CONTROLLER`) flies every maneuver."""
     from . import presets
 
+    base = base.with_(controller=controller or presets.PATH_CONTROLLER)
     if maneuver == "path":
         if yaw_rate_deg is not None:
             raise ValueError("--yaw-rate applies to the circle maneuvers, not to 'path'")
