@@ -108,7 +108,7 @@ def run_title(res) -> str:
     s = getattr(res, "summary", None) or {}
     parts = []
     if s.get("controller"):
-        parts.append({"rbfnn": "RBFNN-SMC", "smc": "SMC", "pid": "PID"}.get(s["controller"], s["controller"]))
+        parts.append({"rbfnn": "RBFNN-SMC", "rbfnn_robust": "RBFNN-SMC, robust estimator", "smc": "SMC", "pid": "PID"}.get(s["controller"], s["controller"]))
     if s.get("guidance") == "los":
         parts.append("LOS path")
     elif s.get("yaw_rate_command_deg_s") is not None:
