@@ -136,11 +136,12 @@ def test_cli_simulate_bad_duration_exits_2(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------- disturbed circle (the sweep: test_sweep_store.py)
-def test_disturbed_circle_writes_both_controllers(tmp_path, model, build_dir):
+def test_disturbed_circle_writes_every_controller(tmp_path, model, build_dir):
+    """The paper's two (rbfnn, smc) and, beside them, rbfnn_robust."""
     sc = load_scenario(yaw_rate=30 * DEG, duration=1.0)
     r = simstudies.disturbed_circle(model, sc, tmp_path / "dc", figures=False, build_dir=build_dir)
-    assert set(r["results"]) == {"rbfnn", "smc"}
-    for ctrl in ("rbfnn", "smc"):
+    assert set(r["results"]) == {"rbfnn", "smc", "rbfnn_robust"}
+    for ctrl in ("rbfnn", "smc", "rbfnn_robust"):
         assert r["results"][ctrl].summary["disturbance"] == "paper"
         assert (tmp_path / "dc" / ctrl / "summary.json").exists()
     summ = json.loads((tmp_path / "dc" / "summary.json").read_text())

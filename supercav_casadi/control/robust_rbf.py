@@ -8,7 +8,7 @@ moves by more than the width within a few steps, every basis output falls to
 disturbance (docs/control.md, "Estimator collapse"). This estimator keeps the
 structure of eqs. (44)-(46) (a Gaussian network adapted by the sliding
 surface, the same sliding-mode laws around it) and changes four things, each
-of which removes one route to a collapse:
+of the first four removes one route to a collapse, the fifth a windup:
 
 1. *Inputs scaled to their operating ranges and clipped*: ``x_i = sat(e_i /
    s_i)`` with ``s_i`` the range an input spans in flight, so the input stays
@@ -23,6 +23,13 @@ of which removes one route to a collapse:
    ``W-dot_j = zeta-bar_j S / (gamma cos theta) - sigma (W_j - D-hat)``,
 
    each held at ``|W_j| <= W_max`` (the component pushing outward is dropped).
+5. *Adaptation only inside the operating range*: the first term is multiplied
+   by ``g = exp(-|x_raw - sat(x_raw)|^2 / 2b^2)``, 1 while the scaled input is
+   inside the centres' hull and ~0 far outside it. A saturated spin-up (e_q
+   of tens of deg/s, sway of metres per second) is no disturbance to learn;
+   the paper's network does not learn there either (no field reaches it), but
+   loses its estimate, while this one keeps it (D-hat is still the convex
+   combination of the weights) and resumes when the input is back.
    At a fixed input ``sum_j zeta-bar_j (W_j - D-hat) = 0``, so the leakage
    does not change D-hat (no bias, unlike sigma-modification towards 0); it
    pulls the weights of the fields not visited towards the estimate, so their
@@ -57,33 +64,37 @@ class RobustRBFGains:
         yaw-rate errors on the Section 4.3 path are ~2-5 deg/s)
     e_q_dot_scale : e_q-dot [rad/s^2] mapped to 1 (1 rad/s^2: the filtered
         derivative spans ~+-0.5 rad/s^2 on the path, its noise ~0.04)
-    e_w_scale : e_w = w [m/s] mapped to 1 (0.5 m/s; the sway on the path
-        stays within ~0.1 m/s)
+    e_w_scale : e_w = w [m/s] mapped to 1 (0.05 m/s; the sway stays within
+        0.012 m/s on the path and 0.002 m/s in the disturbed circle after its
+        spin-up, whose 2 m/s of saturated sway the gate keeps out of the weights)
     centers : centre positions in each scaled input; the grid is their tensor
         product (25 fields for D_q, 5 for D_w by default)
     width : Gaussian width b in scaled units (0.5, one spacing: neighbouring
         fields overlap at exp(-1/2) = 0.61)
-    gamma_q, gamma_w : weight-law constants of eq. (46) [the paper's 0.04
-        divided by 10: the normalised basis spreads S over ~10 fields]
+    gamma_q, gamma_w : weight-law constants of eq. (46) (0.004: the paper's 0.04
+        divided by 10, as the normalised basis spreads the surface over ~10
+        fields; the estimate's error dynamics are then about critically damped)
     leak : consensus leakage sigma [1/s]: the weights relax to D-hat with
         time constant 1/sigma
     weight_bound_q : projection bound W_max of the D_q weights [rad/s^2]
-        (20: 4x the largest D_q1 of Section 4.3 and 3x Section 4.2's)
-    weight_bound_w : projection bound of the D_w weights [m/s^2] (20)
+        (20: the largest D_q of the studies is 3.5 rad/s^2, 14.2 in the
+        acceleration reading of the disturbance units)
+    weight_bound_w : projection bound of the D_w weights [m/s^2] (10: the
+        largest D_w is 0.26 m/s^2, 6 in the acceleration reading)
     derivative_filter_s : time constant [s] of the filter that gives e_q-dot
         (as the paper's network: 0.1 s)
     """
 
     e_q_scale: float = 0.1
     e_q_dot_scale: float = 1.0
-    e_w_scale: float = 0.5
+    e_w_scale: float = 0.05
     centers: tuple = (-1.0, -0.5, 0.0, 0.5, 1.0)
     width: float = 0.5
     gamma_q: float = 0.004
     gamma_w: float = 0.004
     leak: float = 2.0
     weight_bound_q: float = 20.0
-    weight_bound_w: float = 20.0
+    weight_bound_w: float = 10.0
     derivative_filter_s: float = 0.1
 
 
@@ -106,6 +117,15 @@ class NormalizedRBF:
     def scaled(self, raw, scales):
         """The input clipped to the hull of the centres after dividing by its scales."""
         return [ca.fmin(ca.fmax(r / s, self.lo), self.hi) for r, s in zip(raw, scales)]
+
+    def gate(self, raw, scales):
+        """``exp(-|x - sat(x)|^2 / 2b^2)`` of the scaled input x: 1 inside the centres' hull,
+        -> 0 outside it (the adaptation gate of the module docstring, item 5)."""
+        d2 = 0
+        for r, s in zip(raw, scales):
+            x = r / s
+            d2 = d2 + (x - ca.fmin(ca.fmax(x, self.lo), self.hi)) ** 2
+        return ca.exp(-d2 / (2.0 * self.b**2))
 
     def zeta(self, xin):
         """Normalised hidden-layer outputs (n x 1), summing to 1."""
@@ -164,10 +184,17 @@ class RobustRBFController:
         xw = self.net_w.scaled([e_w], [g.e_w_scale])
         return self.net_q.zeta(xq), self.net_w.zeta(xw)
 
-    def weight_rates(self, W, zeta, surface, gamma, bound):
-        """W-dot of one network: eq. (46) on the normalised basis, consensus leakage, projection."""
+    def gates(self, e_q, e_q_dot, e_w):
+        """The adaptation gates ``(g_q, g_w)`` of the raw errors (1 inside the operating range)."""
+        g = self.g
+        return (self.net_q.gate([e_q, e_q_dot], [g.e_q_scale, g.e_q_dot_scale]),
+                self.net_w.gate([e_w], [g.e_w_scale]))
+
+    def weight_rates(self, W, zeta, surface, gamma, bound, gate=1.0):
+        """W-dot of one network: eq. (46) on the normalised basis (times the gate), consensus
+        leakage, projection."""
         D = ca.dot(W, zeta)
-        raw = surface * zeta / gamma - self.g.leak * (W - D)
+        raw = gate * surface * zeta / gamma - self.g.leak * (W - D)
         return project(W, raw, bound), D
 
     def law(self, ctx, z):
@@ -184,8 +211,9 @@ class RobustRBFController:
         D_q, D_w = ca.dot(W_q, zq), ca.dot(W_w, zw)
         F_h, M_h, S_psi, e_w, _ = self.lat.law(ctx, eps_psi, eps_w, tau_hat, D_q, D_w)
         F_L, M_L, S_theta = self.lon.law(ctx)
-        Wq_dot, _ = self.weight_rates(W_q, zq, S_psi / cth, g.gamma_q, g.weight_bound_q)
-        Ww_dot, _ = self.weight_rates(W_w, zw, e_w, g.gamma_w, g.weight_bound_w)
+        gq, gw = self.gates(e_q, e_q_dot, S["w"])
+        Wq_dot, _ = self.weight_rates(W_q, zq, S_psi / cth, g.gamma_q, g.weight_bound_q, gq)
+        Ww_dot, _ = self.weight_rates(W_w, zw, e_w, g.gamma_w, g.weight_bound_w, gw)
         zdot = ca.vertcat(
             Wq_dot, Ww_dot,
             ca.fabs(S_psi) / rb.lambda_q,
