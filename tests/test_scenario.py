@@ -156,6 +156,7 @@ def test_a_partial_file_keeps_the_other_defaults(tmp_path):
         ("[simulation]\nnoise_q_deg_s = -1.0\n", "noise_q"),
         ("[guidance]\nlookahead_m = 0.0\n", "lookahead"),
         ("[guidance]\nfilter_omega = -3.0\n", "filter_omega"),
+        ("[guidance]\npreview_m = -5.0\n", "preview"),
         ("[roll]\nfeedback = 'yes'\n", "feedback"),
         ("[roll]\nk_phi = 0.0\n", "roll_kphi"),
     ],

@@ -22,6 +22,7 @@ import numpy as np
 
 from ..layout import STATE, Layout
 from .path import PlanarPath
+from .preview import CurvaturePreview
 
 __all__ = ["YawRateGuidance", "LOSGuidance", "wrap_angle"]
 
@@ -65,6 +66,15 @@ class LOSGuidance:
     psi_d. The filter advances by semi-implicit Euler at the control step; the
     active segment advances when the vehicle's projection passes its end.
 
+    With a curvature preview (``preview`` = L > 0 m, :mod:`.preview`) the
+    path's heading, curvature and curvature rate are those of its curvature
+    averaged over [S - L, S + L] at the projection's arc length S, all three
+    fed to the filter consistently:
+    ``psi_LOS = chi_p + atan(e / lookahead)``, feed-forwards ``kappa_p V`` and
+    ``(d kappa_p / dS) V^2``, so that the filter passes the previewed heading
+    through unchanged and only smooths the line-of-sight correction. The
+    cross-track error e stays the distance to the path itself.
+
     Parameters
     ----------
     path : PlanarPath
@@ -72,6 +82,7 @@ class LOSGuidance:
     lookahead : float [m]
     omega, zeta : float, filter natural frequency [rad/s] and damping
     dt : float, control step [s]
+    preview : float, the preview distance L [m]; 0: none (the curvature steps at each join)
     """
 
     kind = "los"
@@ -79,9 +90,11 @@ class LOSGuidance:
         "guidance", ("psi_r", "psi_r_dot", "active_segment"), ("rad", "rad/s", "1"),
         ("heading reference (filter output)", "its rate", "index of the active path segment"))
 
-    def __init__(self, path: PlanarPath, speed: float, lookahead: float, omega: float, zeta: float, dt: float):
+    def __init__(self, path: PlanarPath, speed: float, lookahead: float, omega: float, zeta: float, dt: float,
+                 preview: float = 0.0):
         self.path, self.V = path, speed
         self.lookahead, self.omega, self.zeta, self.dt = lookahead, omega, zeta, dt
+        self.preview = CurvaturePreview(path, preview) if preview > 0.0 else None
 
     def initial_state(self, x0, yaw_rate: float = 0.0) -> np.ndarray:
         """The filter at rest on the initial heading, on the first segment."""
@@ -92,26 +105,36 @@ class LOSGuidance:
         return self.path
 
     def _select(self, X, Z, seg):
-        """Cross-track error, path heading and curvature feed-forward of the active segment, and 1 if it ends."""
+        """Cross-track error, path heading and curvature feed-forward of the active segment, 1 if it
+        ends, and the arc length of the projection from the path start."""
         segs = self.path.segments
-        e_sel = chi_sel = ff_sel = adv = 0.0
+        e_sel = chi_sel = ff_sel = adv = S_sel = 0.0
+        start = 0.0
         for k, sg in enumerate(segs):
             s_k, e_k, chi_k = sg.project(X, Z)
             on = ca.fabs(seg - k) < 0.5
             e_sel = e_sel + on * e_k
             chi_sel = chi_sel + on * chi_k
             ff_sel = ff_sel + on * sg.curvature * self.V
+            S_sel = S_sel + on * (start + s_k)
+            start += sg.length
             if k < len(segs) - 1:
                 adv = adv + on * (s_k >= sg.length)
-        return e_sel, chi_sel, ff_sel, adv
+        return e_sel, chi_sel, ff_sel, adv, S_sel
 
     def law(self, x, s, t):
         S, G = STATE.unpack(x), self.state_layout.unpack(s)
         psi_r, psi_r_dot, seg = G["psi_r"], G["psi_r_dot"], G["active_segment"]
-        e_sel, chi_sel, ff_sel, adv = self._select(S["x_E"], S["z_E"], seg)
-        psi_los = chi_sel + ca.atan(e_sel / self.lookahead)
+        e_sel, chi_sel, ff_sel, adv, S_sel = self._select(S["x_E"], S["z_E"], seg)
         w, zt = self.omega, self.zeta
-        acc = w * w * wrap_angle(psi_los - psi_r) + 2 * zt * w * (ff_sel - psi_r_dot)
+        if self.preview is None:
+            psi_los = chi_sel + ca.atan(e_sel / self.lookahead)
+            acc = w * w * wrap_angle(psi_los - psi_r) + 2 * zt * w * (ff_sel - psi_r_dot)
+        else:
+            dchi, dkappa, dkappa_ds = self.preview.terms(S_sel, seg)
+            psi_los = chi_sel + dchi + ca.atan(e_sel / self.lookahead)
+            acc = (w * w * wrap_angle(psi_los - psi_r) + 2 * zt * w * (ff_sel + dkappa * self.V - psi_r_dot)
+                   + dkappa_ds * self.V * self.V)
         out = {"psi_d": psi_r, "psi_d_dot": psi_r_dot, "psi_d_ddot": acc, "cross_track": e_sel, "segment": seg}
         r_dot_next = psi_r_dot + self.dt * acc
         return out, ca.vertcat(psi_r + self.dt * r_dot_next, r_dot_next, seg + adv)

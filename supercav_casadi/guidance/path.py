@@ -21,7 +21,8 @@ A path is loaded from a TOML file (``models/paths/*.toml``)::
 Two distance metrics, for two kinds of path at hand:
 
 * :meth:`PlanarPath.distance_to` -- exact, to the lines and arcs themselves
-  (the summaries' cross-track errors).
+  (the summaries' cross-track errors, with the last segment continued beyond
+  the path's end: ``extend_end=True``).
 * :func:`distance_to_polyline` -- to the straight chords between samples,
   e.g. ``SimResult.path_xz`` (the path sampled every metre, all that a saved
   run keeps; the figures' deviation). On an arc of radius R sampled every ds
@@ -178,17 +179,27 @@ class PlanarPath:
                 pts.append((X, Z))
         return np.array(pts)
 
-    def distance_to(self, X: np.ndarray, Z: np.ndarray) -> np.ndarray:
-        """Unsigned distance of points to the path (exact, segment by segment)."""
+    def distance_to(self, X: np.ndarray, Z: np.ndarray, extend_end: bool = False) -> np.ndarray:
+        """Unsigned distance of points to the path (exact, segment by segment).
+
+        ``extend_end``: the last segment continues beyond the path's end (a line
+        as a half-line, an arc round its circle over half the angle it leaves
+        open), as the LOS guidance follows it: a vehicle that has flown past
+        the end of the path is then measured by its cross-track error, not by
+        how far it has flown beyond the end (the summaries' cross-track
+        error). Default: the path stops at its end.
+        """
         X = np.ravel(np.asarray(X, float))
         Z = np.ravel(np.asarray(Z, float))
         best = np.full(X.shape, np.inf)
-        for sg in self.segments:
+        last = len(self.segments) - 1
+        for i, sg in enumerate(self.segments):
             X1, Z1, _ = sg.end()
+            beyond = extend_end and i == last
             if sg.curvature == 0.0:
                 c, sn = math.cos(sg.chi0), math.sin(sg.chi0)
                 dX, dZ = X - sg.X0, Z - sg.Z0
-                s = np.clip(dX * c - dZ * sn, 0.0, sg.length)
+                s = np.clip(dX * c - dZ * sn, 0.0, np.inf if beyond else sg.length)
                 d = np.hypot(dX - s * c, dZ + s * sn)
             else:
                 k = sg.curvature
@@ -202,7 +213,7 @@ class PlanarPath:
                     inside = np.ones(X.shape, bool)
                 else:
                     rel = np.mod(sign * (ang - sg.chi0), 2 * math.pi)
-                    inside = rel <= sweep
+                    inside = rel <= (sweep + 0.5 * (2 * math.pi - sweep) if beyond else sweep)
                 d_arc = np.abs(np.hypot(dX, dZ) - R)
                 d_end = np.minimum(np.hypot(X - sg.X0, Z - sg.Z0), np.hypot(X - X1, Z - Z1))
                 d = np.where(inside, d_arc, d_end)

@@ -116,7 +116,7 @@ def make_guidance(scenario: Scenario, speed: float):
         if not scenario.path_file:
             raise ValueError("guidance 'los' needs a path file")
         return LOSGuidance(load_path(scenario.path_file), speed, scenario.lookahead, scenario.filter_omega,
-                           scenario.filter_zeta, scenario.dt)
+                           scenario.filter_zeta, scenario.dt, scenario.preview)
     return YawRateGuidance()
 
 

@@ -401,7 +401,7 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
     sc = scenario or cl.scenario
     x = res.x
     X, Z = x[:, STATE.index("x_E")], x[:, STATE.index("z_E")]
-    ct = cl.path_for(sc).distance_to(X, Z)
+    ct = cl.path_for(sc).distance_to(X, Z, extend_end=True)  # flown past the end: still its cross-track
     L = res.log
     lg = lambda k: L[:, LOG.index(k)] if len(L) else np.zeros(0)  # noqa: E731
     resid = lg("alloc_residual")

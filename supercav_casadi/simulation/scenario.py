@@ -57,6 +57,9 @@ class Scenario:
     path_file : path TOML (guidance "los"); None for the circle of the yaw rate
     lookahead : LOS lookahead [m]
     filter_omega, filter_zeta : heading reference filter
+    preview : curvature preview distance L [m] of the LOS guidance: the path's
+        curvature averaged over [S - L, S + L] about the projection's arc length S
+        (:mod:`supercav_casadi.guidance.preview`); 0: none (the curvature steps at each join)
     disturbance : "none", "paper" (D_q = D_w = 6 sin 0.3t, Section 4.2) or
         "dq1" (D_q = 3 + 5 sin 0.2t + 10 cos 0.2t, Section 4.3)
     disturbance_units : "force" (default: the printed numbers read as N and N m,
@@ -83,6 +86,7 @@ class Scenario:
     lookahead: float = 60.0
     filter_omega: float = 3.0
     filter_zeta: float = 1.0
+    preview: float = 10.0
     disturbance: str = "none"
     disturbance_units: str = "force"
     noise_q: float = 0.0
@@ -105,6 +109,9 @@ class Scenario:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"scenario {k} must be a positive number, got {v!r}")
+        pv = self.preview
+        if isinstance(pv, bool) or not (isinstance(pv, (int, float)) and math.isfinite(pv) and pv >= 0):
+            raise ValueError(f"scenario preview must be a number >= 0 [m], got {self.preview!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(f"scenario substeps must be an integer >= 1, got {self.substeps!r}")
         if not (math.isfinite(self.noise_q) and self.noise_q >= 0):
@@ -141,7 +148,7 @@ LoopShape = make_dataclass(
 _SECTIONS = {"smc", "rbf", "pid", "simulation", "guidance", "roll"}
 _ROLL_KEYS = {"feedback", "k_p", "k_phi"}
 _SIM_KEYS = {"dt", "substeps", "noise_q_deg_s", "disturbance_units"}
-_GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta"}
+_GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta", "preview_m"}
 
 
 def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
@@ -183,7 +190,8 @@ def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
         kw["disturbance_units"] = str(sim["disturbance_units"])
     if "noise_q_deg_s" in sim:
         kw["noise_q"] = math.radians(num(sim, "noise_q_deg_s", "simulation"))
-    for key, field_ in (("lookahead_m", "lookahead"), ("filter_omega", "filter_omega"), ("filter_zeta", "filter_zeta")):
+    for key, field_ in (("lookahead_m", "lookahead"), ("filter_omega", "filter_omega"), ("filter_zeta", "filter_zeta"),
+                        ("preview_m", "preview")):
         if key in guide:
             kw[field_] = num(guide, key, "guidance")
     if "feedback" in roll:
