@@ -123,7 +123,7 @@ def test_a_partial_file_keeps_the_other_defaults(tmp_path):
     assert sc.disturbance_units == "acceleration"
     assert sc.substeps == 2
     assert sc.lookahead == 30.0 and sc.filter_omega == 3.0
-    assert sc.roll_feedback is False and sc.roll_kp == 10.0 and sc.roll_kphi == 400.0
+    assert sc.roll_feedback is False and sc.roll_kp == 10.0 and sc.roll_kphi == 40000.0
     assert sc.dt == 0.001
     assert sc.source == str(f)
 

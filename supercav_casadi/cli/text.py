@@ -138,6 +138,7 @@ def montecarlo_text(summ: dict, out, call: str = "this call") -> str:
     return (f"wrote {out}: {summ['runs']} runs, mean max cross-track {summ['mean_max_cross_track_m']:.4f} m "
             f"(paper {PAPER['montecarlo_mean_max_cross_track_m']}), mean RMSE "
             f"{summ['mean_rmse_cross_track_m']:.4f} m (paper {PAPER['montecarlo_mean_rmse_cross_track_m']}), "
+            f"largest peak roll rate {summ.get('max_roll_rate_deg_s', float('nan')):.3f} deg/s, "
             + wall_text(summ, call=call))
 
 

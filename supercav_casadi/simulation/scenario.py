@@ -70,7 +70,7 @@ class Scenario:
     roll_feedback : pass a roll-damping moment ``-J_xx (roll_kp p + roll_kphi phi)``
         to the allocation's roll equality instead of 0 (our addition; False is
         the paper's eq. 59 as printed)
-    roll_kp, roll_kphi : its gains [1/s], [1/s^2] (critically damped at 20 rad/s)
+    roll_kp, roll_kphi : its gains [1/s], [1/s^2] (critically damped at 200 rad/s)
     """
 
     controller: str = "rbfnn"
@@ -92,8 +92,8 @@ class Scenario:
     noise_q: float = 0.0
     seed: int = 0
     roll_feedback: bool = True
-    roll_kp: float = 40.0
-    roll_kphi: float = 400.0
+    roll_kp: float = 400.0
+    roll_kphi: float = 40000.0
     source: str = ""
 
     def __post_init__(self):

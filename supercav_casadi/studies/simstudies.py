@@ -742,6 +742,8 @@ def montecarlo_stats(ordered: list[dict], runs: int) -> dict:
         "std_max_cross_track_m": float(np.std(mx)) if len(mx) else float("nan"),
         "mean_rmse_cross_track_m": float(np.mean(rm)) if len(rm) else float("nan"),
         "std_rmse_cross_track_m": float(np.std(rm)) if len(rm) else float("nan"),
+        # the roll restriction over the hold holds on the path only if it holds in every run
+        "max_roll_rate_deg_s": max((r["max_abs_roll_rate_deg_s"] for r in ordered), default=float("nan")),
     }
 
 

@@ -17,6 +17,12 @@ before: the roll rate p (up to 0.012 rad/s in the circle, 0.072 rad/s in the PID
 roll moment now vanishes on average over the hold), the other states by <= 7e-3 in their
 units, the deflections by <= 1.4e-3 rad.
 
+Regenerated with this script when the roll-damping target's gains of the default
+scenario rose from k_p = 40 1/s, k_phi = 400 1/s^2 to 400 and 40000 (the gyro noise's roll
+kicks on the Section 4.3 path, docs/control.md): the roll states and, through them, the
+deflections and the rest change; the curvature preview added with it leaves these
+300 steps (22.5 m of the first straight, farther than 10 m from any join) unchanged.
+
 Only public API is used (``ClosedLoop``, ``FastRunner``, ``simulate``), so the same script
 runs on the code before and after. Runs (default vehicle ``models/yang2023.toml``, default
 scenario ``models/scenarios/paper.toml``, RBFNN controller):
