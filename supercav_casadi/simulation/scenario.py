@@ -61,6 +61,9 @@ class Scenario:
     path_file : path TOML (guidance "los"); None for the circle of the yaw rate
     lookahead : LOS lookahead [m]
     filter_omega, filter_zeta : heading reference filter
+    preview : curvature preview distance L [m] of the LOS guidance: the path's
+        curvature averaged over [S - L, S + L] about the projection's arc length S
+        (:mod:`supercav_casadi.guidance.preview`); 0: none (the curvature steps at each join)
     disturbance : "none", "paper" (D_q = D_w = 6 sin 0.3t, Section 4.2) or
         "dq1" (D_q = 3 + 5 sin 0.2t + 10 cos 0.2t, Section 4.3)
     disturbance_units : "force" (default: the printed numbers read as N and N m,
@@ -71,7 +74,7 @@ class Scenario:
     roll_feedback : pass a roll-damping moment ``-J_xx (roll_kp p + roll_kphi phi)``
         to the allocation's roll equality instead of 0 (our addition; False is
         the paper's eq. 59 as printed)
-    roll_kp, roll_kphi : its gains [1/s], [1/s^2] (critically damped at 20 rad/s)
+    roll_kp, roll_kphi : its gains [1/s], [1/s^2] (critically damped at 200 rad/s)
     """
 
     controller: str = "rbfnn"
@@ -88,13 +91,14 @@ class Scenario:
     lookahead: float = 60.0
     filter_omega: float = 3.0
     filter_zeta: float = 1.0
+    preview: float = 10.0
     disturbance: str = "none"
     disturbance_units: str = "force"
     noise_q: float = 0.0
     seed: int = 0
     roll_feedback: bool = True
-    roll_kp: float = 40.0
-    roll_kphi: float = 400.0
+    roll_kp: float = 400.0
+    roll_kphi: float = 40000.0
     source: str = ""
 
     def __post_init__(self):
@@ -110,6 +114,9 @@ class Scenario:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"scenario {k} must be a positive number, got {v!r}")
+        pv = self.preview
+        if isinstance(pv, bool) or not (isinstance(pv, (int, float)) and math.isfinite(pv) and pv >= 0):
+            raise ValueError(f"scenario preview must be a number >= 0 [m], got {self.preview!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(f"scenario substeps must be an integer >= 1, got {self.substeps!r}")
         if not (math.isfinite(self.noise_q) and self.noise_q >= 0):
@@ -146,7 +153,7 @@ LoopShape = make_dataclass(
 _SECTIONS = {"smc", "rbf", "rbf_robust", "pid", "simulation", "guidance", "roll"}
 _ROLL_KEYS = {"feedback", "k_p", "k_phi"}
 _SIM_KEYS = {"dt", "substeps", "noise_q_deg_s", "disturbance_units"}
-_GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta"}
+_GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta", "preview_m"}
 
 
 def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
@@ -189,7 +196,8 @@ def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
         kw["disturbance_units"] = str(sim["disturbance_units"])
     if "noise_q_deg_s" in sim:
         kw["noise_q"] = math.radians(num(sim, "noise_q_deg_s", "simulation"))
-    for key, field_ in (("lookahead_m", "lookahead"), ("filter_omega", "filter_omega"), ("filter_zeta", "filter_zeta")):
+    for key, field_ in (("lookahead_m", "lookahead"), ("filter_omega", "filter_omega"), ("filter_zeta", "filter_zeta"),
+                        ("preview_m", "preview")):
         if key in guide:
             kw[field_] = num(guide, key, "guidance")
     if "feedback" in roll:
