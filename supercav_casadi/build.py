@@ -10,6 +10,12 @@ hash of its generated C source, so a changed model never reuses an old one,
 and it is written under a temporary name and renamed into place, so two
 processes building the same library at once both succeed and load the same
 file. Nothing is written to the working directory.
+
+Nothing is loaded unchecked (:mod:`supercav_casadi.verify`): the cache folders
+are private (created 0700; one of another user or writable by others is
+refused), every library gets a build record beside it (its SHA-256, the hash of
+its sources, compiler and flags), and a library whose bytes or sources do not
+match its record is rebuilt, or refused in one line when no compiler is there.
 """
 
 from __future__ import annotations
@@ -25,8 +31,12 @@ from typing import Callable
 
 import casadi as ca
 
-__all__ = ["cache_dir", "find_c_compiler", "check_writable", "compile_function", "load_function", "content_named_copy",
-           "build_function", "run_make"]
+from . import verify
+
+__all__ = ["cache_dir", "cache_folder", "find_c_compiler", "check_writable", "compile_function", "load_function",
+           "content_named_copy", "build_function", "run_make", "CACHE_WHAT"]
+
+CACHE_WHAT = "the compiled-code cache (set SUPERCAV_CACHE to move it)"
 
 
 def cache_dir() -> Path:
@@ -67,8 +77,14 @@ def check_writable(folder: str | Path, what: str) -> Path:
     return folder
 
 
-def _default_folder(kind: str) -> Path:
-    return cache_dir() / kind
+def cache_folder(kind: str | None = None) -> Path:
+    """The cache folder (and its subfolder ``kind``), created 0700 and checked private
+    (:func:`supercav_casadi.verify.secure_folder`; ValueError in one line naming it)."""
+    root = verify.secure_folder(cache_dir(), CACHE_WHAT)
+    return verify.secure_folder(root / kind, CACHE_WHAT) if kind else root
+
+
+CC_FLAGS = ("-O2", "-fPIC", "-shared")
 
 
 def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
@@ -83,61 +99,77 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
     Raises RuntimeError without a compiler or when compiling fails, ValueError
     when the folder cannot be written.
     """
-    folder = Path(build_dir) if build_dir is not None else _default_folder("closed_loop")
-    what = "--build-dir" if build_dir is not None else "the compiled-code cache (set SUPERCAV_CACHE to move it)"
-    check_writable(folder, what)
+    folder = (verify.secure_folder(build_dir, "--build-dir") if build_dir is not None
+              else cache_folder("closed_loop"))
     name = fn.name()
     with tempfile.TemporaryDirectory(prefix=f".{name}-", dir=folder) as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         cg.add(fn)
-        cg.generate(tmp + "/")
-        src = Path(tmp) / f"{name}.c"
-        h = hashlib.sha1(src.read_bytes())
-        extra = [str(f) for f in extra_sources]
+        try:
+            cg.generate(tmp + "/")
+            src = Path(tmp) / f"{name}.c"
+            h = hashlib.sha1(src.read_bytes())
+        except (OSError, RuntimeError):
+            verify.raise_if_disk_full(folder)
+            raise
+        extra = [os.path.abspath(f) for f in extra_sources]
         for f in extra:
             h.update(Path(f).read_bytes())
         digest = h.hexdigest()[:16]
         lib = folder / f"{name}-{digest}.so"
-        if lib.exists():  # found by its content hash (compiled here, or installed by a batch worker)
-            return lib
+        if os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)):
+            # found by its content hash (compiled here, or installed by a batch worker): used
+            # only if its bytes are the ones recorded when it was built, else rebuilt
+            try:
+                verify.verify(lib, source=digest)
+                return lib
+            except verify.Untrusted as exc:
+                bad = exc
+        else:
+            bad = None
         cc = find_c_compiler()
         if cc is None:
+            if bad is not None:
+                raise bad
             raise RuntimeError("compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'")
         if progress:
+            if bad is not None:
+                progress(f"{bad.path}: {bad.reason}: rebuilding it")
             progress(f"compiling {label or name} with {Path(cc).name} -O2 (once per model and settings, "
                      f"cached in {folder}) ...")
-        part = Path(tmp) / f"{name}-{digest}.so"
+        part = f"{name}-{digest}.so"
         inc = sorted({f"-I{Path(f).parent}" for f in extra})
-        proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", *inc, str(src), *extra, "-o", str(part), "-lm"],
-                              capture_output=True, text=True)
+        # run in the temporary folder on the file's own name, other paths absolute: no
+        # argument can start with '-', and the same code gives the same bytes in any folder
+        cmd = [cc, *CC_FLAGS, *inc, src.name, *extra, "-o", part, "-lm"]
+        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if proc.returncode != 0:
+            verify.raise_if_disk_full(folder, proc.stderr)
             raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
+        data = (Path(tmp) / part).read_bytes()
         # rename into place: atomic, so a concurrent build of the same code either
-        # finds the finished library or replaces it by an identical one
-        os.replace(part, lib)
+        # finds the finished library or replaces it by an identical one; the record
+        # comes after, so a library never has a record it does not match
+        os.replace(Path(tmp) / part, lib)
+        verify.write_record(lib, digest, cc, [*CC_FLAGS, *inc, "-lm"], data=data)
     return lib
 
 
-def content_named_copy(lib: str | Path) -> Path:
-    """A copy of the shared library ``lib`` beside it, named by a hash of its bytes
-    (``.<stem>-<sha1[:12]>.so``), made atomically once; load that path, not ``lib``.
+def content_named_copy(lib: str | Path, source: str | None = None) -> Path:
+    """The verified library ``lib`` copied beside it under a name made of its SHA-256
+    (``.<stem>-<sha256[:16]>.so``); load that path, not ``lib``.
 
     A library re-loaded under the same path keeps the old code (the dynamic loader
     returns the handle it already has), so a rebuilt ``lib`` must be loaded under a
-    new name.
+    new name. ``lib`` must match its build record (``source``: the hash of its
+    sources), and the copy is checked byte for byte: :class:`~supercav_casadi.verify.Untrusted` otherwise.
     """
-    lib = Path(lib)
-    digest = hashlib.sha1(lib.read_bytes()).hexdigest()[:12]
-    unique = lib.parent / f".{lib.stem}-{digest}.so"
-    if not unique.exists():
-        tmp = unique.with_suffix(f".{os.getpid()}.tmp")
-        shutil.copy(lib, tmp)
-        os.replace(tmp, unique)
-    return unique
+    return verify.private_copy(lib, verify.verify(lib, source=source))
 
 
 def load_function(name: str, lib: str | Path) -> ca.Function:
-    """Load the compiled function ``name`` from a shared library."""
+    """Load the compiled function ``name`` from a shared library, once its bytes match its build record."""
+    verify.verify(lib)
     return ca.external(name, str(lib))
 
 
@@ -149,12 +181,43 @@ def build_function(fn: ca.Function, build_dir: str | Path | None = None,
 
 
 def run_make(out_dir: str | Path, target: str = "all") -> Path:
-    """Run ``make`` in a generated folder (RuntimeError with the compiler output)."""
-    out = Path(out_dir)
+    """Run ``make`` in a generated folder (RuntimeError with the compiler output).
+
+    The shared libraries (``lib*.so``) are removed first, so the ones ``make``
+    leaves were linked now from the folder's objects, and each gets a build
+    record (the hash of the folder's sources, :func:`supercav_casadi.verify.sources_hash`).
+    """
+    out = Path(os.path.abspath(out_dir))
     cc = find_c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler (gcc or cc) on PATH")
-    proc = subprocess.run(["make", "-s", f"CC={cc}", target], cwd=out, capture_output=True, text=True)
+    for lib in out.glob("lib*.so"):
+        lib.unlink()
+        verify.record_path(lib).unlink(missing_ok=True)
+    proc = subprocess.run(["make", "-s", f"CC={cc}", "--", target], cwd=out, capture_output=True, text=True)
     if proc.returncode != 0:
+        verify.raise_if_disk_full(out, proc.stdout + proc.stderr)
         raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
+    source = verify.sources_hash(out)
+    for lib in sorted(out.glob("lib*.so")):
+        verify.write_record(lib, source, cc, ["make", target])
     return out
+
+
+def load_made(out_dir: str | Path, lib_name: str, make_target: str | None = None,
+              progress: Callable[[str], None] | None = None) -> Path:
+    """The content-named, verified copy of ``out_dir/lib_name``, a library built by
+    :func:`run_make` from the folder's current sources: (re)built with ``make`` when
+    missing, unrecorded, built from other sources or changed; refused
+    (:class:`~supercav_casadi.verify.Untrusted`, one line) when that is impossible."""
+    out = Path(out_dir)
+    lib = out / lib_name
+    try:
+        return content_named_copy(lib, source=verify.sources_hash(out))
+    except verify.Untrusted as exc:
+        if not (out / "Makefile").is_file() or find_c_compiler() is None:
+            raise
+        if progress and os.path.lexists(lib):
+            progress(f"{exc.path}: {exc.reason}: rebuilding it")
+    run_make(out, make_target or lib_name)
+    return content_named_copy(lib, source=verify.sources_hash(out))

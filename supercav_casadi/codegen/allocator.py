@@ -34,7 +34,8 @@ from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection
-from ..build import cache_dir, check_writable, content_named_copy, find_c_compiler, run_make
+from .. import verify
+from ..build import CACHE_WHAT, cache_folder, content_named_copy, find_c_compiler, load_made, run_make
 from ..layout import STATE
 from ..model import VehicleModel
 
@@ -339,54 +340,91 @@ def build_allocator(out_dir: str | Path, target: str = "all") -> Path:
     return run_make(out, target)
 
 
-def _default_build_dir() -> Path:
-    return cache_dir() / "allocator"
-
-
 def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol: float = REACH_TOL,
                        build_dir=None) -> "GeneratedAllocator":
     """The C solver for ``problem``, built once into ``build_dir/alloc-<hash>``.
 
-    The folder name is the hash of the four library sources, so the same model
-    and options reuse one build and a changed one never loads stale code.
-    Default folder: ``allocator/`` in the per-user compiled-code cache
-    (:func:`supercav_casadi.build.cache_dir`; ``$SUPERCAV_CACHE`` overrides).
+    The folder name is the hash of the five library sources, so the same model
+    and options reuse one build and a changed one never loads stale code; a
+    folder found under that name is used only if its sources still hash to its
+    name and its library matches its build record (:mod:`supercav_casadi.verify`),
+    else the library is rebuilt. Default folder: ``allocator/`` in the per-user
+    compiled-code cache (:func:`supercav_casadi.build.cache_dir`; ``$SUPERCAV_CACHE`` overrides).
     """
-    root = Path(build_dir) if build_dir is not None else _default_build_dir()
-    check_writable(root, "the compiled-code cache (set SUPERCAV_CACHE to move it)" if build_dir is None
-                   else "the allocator build folder")
+    root = (verify.secure_folder(build_dir, "the allocator build folder") if build_dir is not None
+            else cache_folder("allocator"))
     with tempfile.TemporaryDirectory(dir=root, prefix=".src-") as tmp:
         write_library_sources(problem, tmp, max_iter, reach_tol)
         h = hashlib.sha1()
         for name in LIBRARY_SOURCES:
             h.update((Path(tmp) / name).read_bytes())
-        out = root / f"alloc-{h.hexdigest()[:16]}"
+        digest = h.hexdigest()[:16]
+        out = root / f"alloc-{digest}"
         lib = out / "libsupercav_alloc.so"
-        if not lib.exists():
-            # a compiler is needed only when the build is not cached (a batch worker may have none)
-            cc = find_c_compiler()
-            if cc is None:
-                raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
-            work = Path(tempfile.mkdtemp(dir=root, prefix=".build-"))
+        try:
+            _check_built(out, digest)
+            return GeneratedAllocator(out, source=digest)
+        except verify.Untrusted as exc:
+            bad = exc if os.path.lexists(out) else None
+        # a compiler is needed only when the build is not cached (a batch worker may have none)
+        cc = find_c_compiler()
+        if cc is None:
+            if bad is not None:
+                raise bad
+            raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
+        work = Path(tempfile.mkdtemp(dir=root, prefix=".build-"))
+        try:
             for name in LIBRARY_SOURCES:
                 shutil.copy(Path(tmp) / name, work / name)
-            cmds = [[cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
-                     "supercav_alloc.c", "-o", "a.o"],
-                    [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-c",
-                     "supercav_alloc_gen.c", "-o", "g.o"],
-                    [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
-                     "supercav_alloc_casadi.c", "-o", "e.o"],
-                    [cc, "-shared", "a.o", "g.o", "e.o", "-o", "libsupercav_alloc.so", "-lm"]]
-            for cmd in cmds:
-                proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    shutil.rmtree(work, ignore_errors=True)  # no half-built folder left in the cache
-                    raise RuntimeError(f"building the C solver failed ({' '.join(cmd)}):\n{proc.stderr}")
+            _compile_library(cc, work)
+            data = (work / lib.name).read_bytes()
             try:
                 os.replace(work, out)  # atomic: concurrent builders of the same hash are harmless
             except OSError:
-                shutil.rmtree(work, ignore_errors=True)
-    return GeneratedAllocator(out)
+                if not out.is_dir():
+                    raise
+                # a damaged folder, or one a concurrent builder just made, keeps its name: its
+                # sources are put back and the library replaced (atomically: a concurrent
+                # loader sees the old or the new file, and checks it against the record)
+                for name in LIBRARY_SOURCES:
+                    verify.atomic_bytes(out / name, (work / name).read_bytes())
+                os.replace(work / lib.name, lib)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)  # no half-built folder left in the cache
+        verify.write_record(lib, digest, cc, list(_ALLOC_FLAGS), data=data)
+    return GeneratedAllocator(out, source=digest)
+
+
+_ALLOC_FLAGS = ("-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror")
+
+
+def _compile_library(cc: str, work: Path) -> None:
+    """Compile the five library sources in ``work`` into ``libsupercav_alloc.so`` (file names relative to it)."""
+    cmds = [[cc, *_ALLOC_FLAGS, "-Wpedantic", "-c", "supercav_alloc.c", "-o", "a.o"],
+            [cc, *_ALLOC_FLAGS, "-Wno-unused-parameter", "-c", "supercav_alloc_gen.c", "-o", "g.o"],
+            [cc, *_ALLOC_FLAGS, "-Wpedantic", "-c", "supercav_alloc_casadi.c", "-o", "e.o"],
+            [cc, "-shared", "a.o", "g.o", "e.o", "-o", "libsupercav_alloc.so", "-lm"]]
+    for cmd in cmds:
+        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
+        if proc.returncode != 0:
+            verify.raise_if_disk_full(work, proc.stderr)
+            raise RuntimeError(f"building the C solver failed ({' '.join(cmd)}):\n{proc.stderr}")
+
+
+def _check_built(out: Path, digest: str) -> None:
+    """A cached solver folder whose sources no longer hash to its name: :class:`~supercav_casadi.verify.Untrusted`
+    (the closed loop compiles these sources into its own library)."""
+    if not out.is_dir():
+        raise verify.Untrusted(out, "missing")
+    verify.check_private(out, CACHE_WHAT)
+    h = hashlib.sha1()
+    try:
+        for name in LIBRARY_SOURCES:
+            h.update((out / name).read_bytes())
+    except OSError:
+        raise verify.Untrusted(out, "a source file is missing") from None
+    if h.hexdigest()[:16] != digest:
+        raise verify.Untrusted(out, "its sources do not hash to its name")
 
 
 def _vector(name: str, v, n: int) -> np.ndarray:
@@ -447,12 +485,13 @@ class GeneratedAllocator:
     units of ``theta_names``; default :attr:`theta_nominal`).
     """
 
-    def __init__(self, out_dir: str | Path, library: str | Path | None = None):
+    def __init__(self, out_dir: str | Path, library: str | Path | None = None, source: str | None = None):
         out = Path(out_dir)
-        lib = Path(library) if library is not None else out / "libsupercav_alloc.so"
-        if not lib.exists():
-            build_allocator(out, "libsupercav_alloc.so")
-        unique = content_named_copy(lib)
+        if library is not None or source is not None:  # a library with a record: loaded only if it matches
+            lib = Path(library) if library is not None else out / "libsupercav_alloc.so"
+            unique = content_named_copy(lib, source=source)
+        else:  # a generated folder: (re)built with make unless its library matches the folder's sources
+            unique = load_made(out, "libsupercav_alloc.so")
         self.folder = out
         self.library = unique  # the content-named copy (casadi.external loads it as well)
         self._lib = ctypes.CDLL(str(unique))

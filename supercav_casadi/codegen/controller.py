@@ -38,7 +38,7 @@ from ..layout import STATE, Composite, Layout
 from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
 from ..simulation.scenario import Scenario
-from ..build import content_named_copy, run_make
+from ..build import load_made, run_make
 from .allocator import TEMPLATES, _c_array, write_library_sources
 
 __all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
@@ -176,10 +176,9 @@ class GeneratedController:
 
     def __init__(self, out_dir):
         out = Path(out_dir)
-        lib = out / "libsupercav_controller.so"
-        if not lib.exists():
-            build_controller(out, "libsupercav_controller.so")
-        unique = content_named_copy(lib)  # a re-loaded path would keep the old code
+        # (re)built with make unless the library matches its build record and the folder's
+        # sources; loaded under a name of its bytes (a re-loaded path would keep the old code)
+        unique = load_made(out, "libsupercav_controller.so")
         self._lib = ctypes.CDLL(str(unique))
         dbl = ctypes.POINTER(ctypes.c_double)
         f = self._lib.supercav_controller_step

@@ -38,8 +38,9 @@ again) and results stream back with ``as_completed``. Ctrl-C stops the
 tasks and the cluster made for the call, and re-raises KeyboardInterrupt.
 
 Compiled code on workers: :class:`LibraryBlob` carries a compiled library
-(bytes, named by the content hash of its generated C) with the worker's
-arguments; :meth:`LibraryBlob.install` writes it into the worker's own cache
+(bytes, named by the content hash of its generated C, and its build record)
+with the worker's arguments; :meth:`LibraryBlob.install` checks the bytes
+against the record and writes both into the worker's own private cache
 (``$SUPERCAV_CACHE``, default ``~/.cache/supercav``) once, so a worker needs
 the package but neither the checkout nor a C compiler. A worker whose
 package generates other C (another version) does not find the library under
@@ -52,6 +53,7 @@ import asyncio
 import contextlib
 import ctypes
 import hashlib
+import json
 import os
 import pickle
 import signal
@@ -354,22 +356,38 @@ def run_batch(tasks: Iterable, make_worker: Callable, on_result: Callable, worke
 
 
 class LibraryBlob:
-    """A compiled library as bytes, to install in a worker's cache (see the module docstring)."""
+    """A compiled library as bytes with its build record, to install in a worker's cache (see the module docstring).
+
+    Made on the client from a library that matches its record; the worker
+    checks the bytes against the record again before writing them.
+    """
 
     def __init__(self, path: str | Path):
+        from .. import verify
+
         path = Path(path)
         self.name = path.name
-        self.data = path.read_bytes()
-        self.sha256 = hashlib.sha256(self.data).hexdigest()
+        self.record = verify.read_record(path)
+        self.data = verify.verify(path, record=self.record)
+        self.sha256 = self.record["sha256"]
 
     def install(self, folder: str | Path | None = None) -> Path:
-        """Write the library into ``folder`` (default the worker's closed-loop cache) unless it is there."""
-        from ..build import cache_dir
-        from .runfolder import atomic_write_bytes
+        """Write the library and its record into ``folder`` (default the worker's closed-loop
+        cache, made private) unless a library matching the record is there already."""
+        from .. import verify
+        from ..build import cache_folder
 
-        folder = Path(folder) if folder is not None else cache_dir() / "closed_loop"
-        folder.mkdir(parents=True, exist_ok=True)
+        folder = verify.secure_folder(folder, "the worker's compiled-code folder") if folder is not None \
+            else cache_folder("closed_loop")
         lib = folder / self.name
-        if not (lib.exists() and hashlib.sha256(lib.read_bytes()).hexdigest() == self.sha256):
-            atomic_write_bytes(lib, self.data)
+        try:
+            verify.verify(lib, record=self.record)
+            if verify.read_record(lib).get("sha256") == self.sha256:
+                return lib
+        except verify.Untrusted:
+            pass
+        if hashlib.sha256(self.data).hexdigest() != self.sha256 or len(self.data) != self.record["bytes"]:
+            raise verify.Untrusted(lib, "the library sent to this worker does not match its build record")
+        verify.atomic_bytes(lib, self.data)  # the library first, its record after
+        verify.atomic_bytes(verify.record_path(lib), (json.dumps(self.record, indent=1) + "\n").encode())
         return lib
