@@ -7,12 +7,15 @@ file, key or option; Ctrl-C exits with status 130 and one line.
 
 from __future__ import annotations
 
+import errno
 import sys
 
 from .commands import COMMANDS
 from .parser import build_parser
 
 __all__ = ["main", "build_parser"]
+
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,6 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(exc, ValueError):
             print(f"supercav: error: {exc}", file=sys.stderr)
             return 2
+        if isinstance(exc, OSError) and exc.errno in _DISK_FULL:  # a full disk, wherever it is met
+            where = f" ({exc.filename})" if exc.filename else ""
+            print(f"supercav: failed: no space left on the device{where}; no unfinished file was left "
+                  f"under its final name", file=sys.stderr)
+            return 3
         if isinstance(exc, RuntimeError):  # a compiler or solver failure, reported without a traceback
             print(f"supercav: failed: {exc}", file=sys.stderr)
             return 3

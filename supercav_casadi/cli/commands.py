@@ -39,14 +39,16 @@ def _check_out(folder, flag: str = "--out") -> Path:
 
 
 def _check_build(args) -> None:
-    from ..build import cache_dir, check_writable
+    """The folder of compiled code: made 0700, refused when another user owns it or others may write it."""
+    from ..build import cache_folder
+    from ..verify import secure_folder
 
     if getattr(args, "path", "fast") != "fast":
         return
     if args.build_dir is not None:
-        check_writable(args.build_dir, "--build-dir")
+        secure_folder(args.build_dir, "--build-dir")
     else:
-        check_writable(cache_dir(), "the compiled-code cache (set SUPERCAV_CACHE to move it)")
+        cache_folder()
 
 
 def _check_scheduler(args) -> None:
