@@ -43,7 +43,9 @@ def test_build_caches_by_content_and_loads(tmp_path):
     x = np.array([0.1, -0.4, 2.0])
     np.testing.assert_allclose(np.array(f1(x)).ravel(), 2.0 * np.sin(x) + x**2, rtol=1e-14)
     np.testing.assert_allclose(np.array(f3(x)).ravel(), 3.0 * np.sin(x) + x**2, rtol=1e-14)
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted({lib1.name, lib3.name})  # no leftovers
+    # each library and its build record, no leftovers
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        n for lib in (lib1, lib3) for n in (lib.name, build.verify.record_path(lib).name))
 
 
 def test_unwritable_folder_is_one_line_value_error(tmp_path):
@@ -86,5 +88,6 @@ def test_two_processes_building_the_same_library_at_once(tmp_path):
         assert p.returncode == 0, err
     (lib_a, val_a), (lib_b, val_b) = (o[0].split() for o in outs)
     assert lib_a == lib_b and val_a == val_b
-    libs = list((tmp_path / "cache" / "closed_loop").iterdir())
-    assert [p.name for p in libs] == [Path(lib_a).name]  # one library, no temporary left behind
+    names = sorted(p.name for p in (tmp_path / "cache" / "closed_loop").iterdir())
+    assert names == [Path(lib_a).name, Path(lib_a).name + ".json"]  # one library, its record, no temporary
+    build.verify.verify(lib_a)  # whichever process renamed last, library and record agree

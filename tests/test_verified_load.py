@@ -1,0 +1,454 @@
+"""Nothing compiled is loaded unchecked (supercav_casadi.verify): build records, private folders,
+compiler arguments, a full disk.
+
+The foreign code is a valid shared library whose constructor writes a marker file
+(``$SUPERCAV_TEST_MARKER``): if it is ever loaded, the marker appears. The CLI tests
+run ``supercav simulate`` as a subprocess on a copy of one cache built once for the
+module, with no C compiler on PATH (so a refused library cannot be rebuilt and must
+be refused in one line) unless a rebuild is what is tested.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from supercav_casadi import build, verify
+
+pytestmark = pytest.mark.skipif(build.find_c_compiler() is None, reason="needs a C compiler")
+
+EVIL_C = r"""
+#include <stdio.h>
+#include <stdlib.h>
+__attribute__((constructor)) static void foreign(void) {
+    const char *p = getenv("SUPERCAV_TEST_MARKER");
+    FILE *f = p ? fopen(p, "w") : NULL;
+    if (f) { fputs("foreign code ran\n", f); fclose(f); }
+}
+int sc_test_fn(void) { return 0; }
+"""
+SIM = ["simulate", "circle", "--yaw-rate", "20", "--duration", "0.5", "--no-figures"]
+
+
+@pytest.fixture(scope="module")
+def evil(tmp_path_factory):
+    """A valid shared library with a constructor that writes the marker file."""
+    d = tmp_path_factory.mktemp("evil")
+    (d / "evil.c").write_text(EVIL_C)
+    subprocess.run([build.find_c_compiler(), "-shared", "-fPIC", "evil.c", "-o", "evil.so"], cwd=d, check=True)
+    return (d / "evil.so").read_bytes()
+
+
+@pytest.fixture
+def marker(tmp_path, monkeypatch):
+    m = tmp_path / "MARKER"
+    monkeypatch.setenv("SUPERCAV_TEST_MARKER", str(m))
+    return m
+
+
+def _fn(k: float) -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    return ca.Function("sc_test_fn", [x], [k * ca.sin(x) + x**2], ["x"], ["y"])
+
+
+def _value(f, k):
+    x = np.array([0.1, -0.4, 2.0])
+    np.testing.assert_allclose(np.array(f(x)).ravel(), k * np.sin(x) + x**2, rtol=1e-14)
+
+
+def _sha(p: Path) -> str:
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def _put(path: Path, data: bytes) -> None:
+    """Replace a file by a new one (as ``cp`` onto a path, but never rewriting a library that
+    this test process has mapped: that would crash the process, not test the loader)."""
+    tmp = path.with_name(path.name + ".new")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+# --- build records: the closed-loop cache (build.compile_function) -----------------
+def test_library_and_record_written(tmp_path):
+    f, lib = build.build_function(_fn(2.0), tmp_path)
+    rec = json.loads(verify.record_path(lib).read_text())
+    assert rec["library"] == lib.name and rec["sha256"] == _sha(lib) and rec["bytes"] == lib.stat().st_size
+    assert lib.name == f"sc_test_fn-{rec['source']}.so"  # the name is the hash of the sources
+    assert rec["compiler"] == build.find_c_compiler() and "-O2" in rec["flags"]
+
+
+@pytest.mark.parametrize("damage", ["foreign", "truncated", "empty", "no_record", "record_of_other"])
+def test_damaged_library_is_rebuilt_never_loaded(tmp_path, evil, marker, damage):
+    """A replaced (foreign code), truncated or empty library, one without a record (the old
+    cache layout) or with another library's record is rebuilt; the foreign code never runs."""
+    lib = build.compile_function(_fn(2.0), tmp_path)  # built, not loaded: the rebuilt one is loaded fresh
+    other = build.compile_function(_fn(3.0), tmp_path)
+    good = lib.read_bytes()
+    if damage == "foreign":
+        _put(lib, evil)
+    elif damage == "truncated":
+        _put(lib, good[: len(good) // 2])
+    elif damage == "empty":
+        _put(lib, b"")
+    elif damage == "no_record":
+        verify.record_path(lib).unlink()
+    else:  # another vehicle's library and its record under this name
+        shutil.copy(other, lib)
+        shutil.copy(verify.record_path(other), verify.record_path(lib))
+    msgs = []
+    f, lib2 = build.build_function(_fn(2.0), tmp_path, progress=msgs.append)
+    assert lib2 == lib
+    _value(f, 2.0)  # its own numbers, not the other function's
+    assert not marker.exists()
+    assert any(str(lib) in m and "rebuilding" in m for m in msgs), msgs
+    verify.verify(lib, source=json.loads(verify.record_path(lib).read_text())["source"])
+
+
+@pytest.mark.parametrize("damage", ["foreign", "truncated", "no_record"])
+def test_damaged_library_without_compiler_is_refused(tmp_path, evil, marker, monkeypatch, damage):
+    lib = build.compile_function(_fn(2.0), tmp_path)
+    if damage == "foreign":
+        _put(lib, evil)
+    elif damage == "truncated":
+        _put(lib, lib.read_bytes()[:1000])
+    else:
+        verify.record_path(lib).unlink()
+    monkeypatch.setattr(build, "find_c_compiler", lambda: None)
+    with pytest.raises(verify.Untrusted, match="not loaded") as exc:
+        build.build_function(_fn(2.0), tmp_path)
+    assert str(lib) in str(exc.value) and "\n" not in str(exc.value)
+    with pytest.raises(verify.Untrusted):
+        build.load_function("sc_test_fn", lib)  # the loader checks too
+    assert not marker.exists()
+
+
+def test_name_must_match_the_record(tmp_path, evil, marker):
+    """A library copied under another content name with its own record: the record names
+    another library (or other sources), so it is not loaded."""
+    a = build.compile_function(_fn(2.0), tmp_path / "a")
+    b = build.compile_function(_fn(3.0), tmp_path / "b")
+    shutil.copy(b, tmp_path / "a" / a.name)
+    rec = json.loads(verify.record_path(b).read_text())
+    rec["library"] = a.name  # a record edited to the new name still carries b's source hash
+    verify.record_path(a).write_text(json.dumps(rec))
+    with pytest.raises(verify.Untrusted, match="other sources"):
+        verify.verify(a, source=a.name.split("-")[1][:-3])
+
+
+def test_planted_private_copy_is_replaced_not_loaded(tmp_path, evil, marker):
+    """The content-named copy that is loaded (``.<stem>-<sha256>.so``) planted in advance with
+    foreign code: overwritten by the verified bytes before loading."""
+    import ctypes
+
+    lib = build.compile_function(_fn(2.0), tmp_path)
+    planted = lib.parent / f".{lib.stem}-{_sha(lib)[:16]}.so"
+    planted.write_bytes(evil)
+    unique = build.content_named_copy(lib)
+    assert unique == planted and unique.read_bytes() == lib.read_bytes()
+    ctypes.CDLL(str(unique))
+    assert not marker.exists()
+
+
+def test_c_allocator_cache_is_verified(model, tmp_path, evil, marker, monkeypatch):
+    """compiled_allocator: a foreign libsupercav_alloc.so and a planted content-named copy are
+    never loaded; the library is rebuilt in place; edited sources are rebuilt too; with no
+    compiler a damaged one is refused in one line."""
+    from supercav_casadi.allocation.problem import AllocationProblem
+    from supercav_casadi.codegen import allocator as al
+    from supercav_casadi.codegen.allocator import random_cases
+
+    problem = AllocationProblem(model)
+    first = al.compiled_allocator(problem, build_dir=tmp_path / "a")
+    xs, taus, prevs = random_cases(model, 1, seed=3)
+    ref = first.solve_raw(xs[0], taus[0], prevs[0])[1]
+    shutil.copytree(tmp_path / "a", tmp_path / "b")  # paths this process has never loaded
+    folder = tmp_path / "b" / first.folder.name
+    lib = folder / "libsupercav_alloc.so"
+    good = lib.read_bytes()
+    _put(folder / f".libsupercav_alloc-{hashlib.sha256(good).hexdigest()[:16]}.so", evil)
+    _put(lib, evil)
+    again = al.compiled_allocator(problem, build_dir=tmp_path / "b")
+    assert not marker.exists()
+    assert lib.read_bytes() == good  # rebuilt bit for bit (relative names, no paths in the code)
+    assert np.array_equal(again.solve_raw(xs[0], taus[0], prevs[0])[1], ref)
+    _put(folder / "supercav_alloc.c", (folder / "supercav_alloc.c").read_bytes() + b"/* edited */\n")
+    al.compiled_allocator(problem, build_dir=tmp_path / "b")  # sources no longer hash to the name: rebuilt
+    assert (folder / "supercav_alloc.c").read_bytes() == (first.folder / "supercav_alloc.c").read_bytes()
+    _put(lib, good[:4096])
+    monkeypatch.setattr(al, "find_c_compiler", lambda: None)
+    with pytest.raises(verify.Untrusted, match="libsupercav_alloc.so.*not loaded"):
+        al.compiled_allocator(problem, build_dir=tmp_path / "b")
+    assert not marker.exists()
+
+
+def test_generated_folder_is_rebuilt_when_its_library_is_foreign(model, tmp_path, evil, marker):
+    """A codegen folder (built with make): a replaced library is rebuilt from the folder's sources."""
+    from supercav_casadi.codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator
+
+    out = tmp_path / "cg"
+    generate_allocator(model, out, n_cases=2)
+    build_allocator(out, "libsupercav_alloc.so")
+    lib = out / "libsupercav_alloc.so"
+    assert verify.read_record(lib)["source"] == verify.sources_hash(out)
+    _put(lib, evil)
+    g = GeneratedAllocator(out)
+    assert not marker.exists() and lib.read_bytes() != evil and g.n_theta == 0
+    assert verify.read_record(lib)["sha256"] == _sha(lib)
+
+
+# --- batch workers ---------------------------------------------------------------------
+def test_library_blob_installs_library_and_record(tmp_path, monkeypatch, evil, marker):
+    from supercav_casadi.studies.batch import LibraryBlob
+
+    lib = build.compile_function(_fn(2.0), tmp_path / "client")
+    blob = LibraryBlob(lib)
+    worker = tmp_path / "worker"
+    installed = blob.install(worker)
+    assert installed.read_bytes() == lib.read_bytes() and verify.record_path(installed).is_file()
+    monkeypatch.setattr(build, "find_c_compiler", lambda: None)  # a worker without a compiler
+    f, again = build.build_function(_fn(2.0), worker)
+    assert again == installed
+    _value(f, 2.0)
+    _put(installed, evil)  # damaged in the worker's cache: re-installed from the blob
+    assert blob.install(worker).read_bytes() == lib.read_bytes()
+    blob.data = evil  # damaged in transit: refused, nothing written
+    installed.unlink()
+    with pytest.raises(verify.Untrusted, match="does not match"):
+        blob.install(worker)
+    assert not installed.exists() and not marker.exists()
+    _put(lib, evil)  # the client never sends a library that does not match its record
+    with pytest.raises(verify.Untrusted):
+        LibraryBlob(lib)
+
+
+# --- folders ---------------------------------------------------------------------------
+def test_cache_folders_are_0700_under_umask_000(tmp_path, monkeypatch):
+    monkeypatch.setenv("SUPERCAV_CACHE", str(tmp_path / "a" / "b" / "cache"))
+    old = os.umask(0)
+    try:
+        folder = build.cache_folder("closed_loop")
+        _, lib = build.build_function(_fn(2.0), tmp_path / "bd" / "x")
+    finally:
+        os.umask(old)
+    for d in (tmp_path / "a", tmp_path / "a" / "b", folder.parent, folder, tmp_path / "bd", lib.parent):
+        assert stat.S_IMODE(d.stat().st_mode) == 0o700, d
+
+
+@pytest.mark.parametrize("mode", [0o777, 0o770, 0o702, 0o1777])
+def test_cache_writable_by_others_is_refused(tmp_path, mode):
+    d = tmp_path / "shared"
+    d.mkdir()
+    d.chmod(mode)
+    with pytest.raises(ValueError, match="writable by group or others") as exc:
+        build.compile_function(_fn(2.0), d)
+    assert str(d) in str(exc.value) and "\n" not in str(exc.value)
+    assert list(d.iterdir()) == []
+
+
+def test_cache_of_another_user_is_refused(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("chown to another uid needs root")
+    d = tmp_path / "theirs"
+    d.mkdir(mode=0o700)
+    os.chown(d, 65534, 65534)  # nobody
+    with pytest.raises(ValueError, match="owned by uid 65534, not by you"):
+        build.compile_function(_fn(2.0), d)
+
+
+def test_folder_under_a_writable_parent_is_refused(tmp_path):
+    parent = tmp_path / "open"
+    parent.mkdir()
+    parent.chmod(0o777)  # no sticky bit: anyone could swap the folder below
+    with pytest.raises(ValueError, match="the folder above it"):
+        verify.secure_folder(parent / "cache", "--build-dir")
+    parent.chmod(0o1777)  # sticky (like /tmp): a folder of one's own below it is fine
+    assert verify.secure_folder(parent / "cache", "--build-dir") == parent / "cache"
+
+
+def test_build_dir_starting_with_a_dash_is_a_folder(tmp_path, monkeypatch):
+    """No path reaches the compiler as an option: ``-x`` is a folder called ``-x``."""
+    monkeypatch.chdir(tmp_path)
+    f, lib = build.build_function(_fn(2.0), "-x")
+    assert lib.parent == tmp_path / "-x" and lib.is_file()
+    _value(f, 2.0)
+    assert verify.secure_folder("-o", "--build-dir") == tmp_path / "-o"
+    with pytest.raises(ValueError, match="empty path"):
+        verify.secure_folder("", "--build-dir")
+
+
+# --- a full disk -----------------------------------------------------------------------
+def _tmpfs(d: Path, size: str) -> Path:
+    d.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0700", "tmpfs", str(d)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    return d
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path):
+    """A 160 kB tmpfs."""
+    yield _tmpfs(tmp_path / "tmpfs", "160k")
+    subprocess.run(["umount", str(tmp_path / "tmpfs")], check=False)
+
+
+@pytest.fixture
+def run_tmpfs(tmp_path):
+    """An 800 kB tmpfs: room for a 0.5 s run's numbers (about 0.56 MB), not for its figures (about 1 MB)."""
+    yield _tmpfs(tmp_path / "tmpfs", "800k")
+    subprocess.run(["umount", str(tmp_path / "tmpfs")], check=False)
+
+
+def _fill(folder: Path, leave: int = 0) -> None:
+    """Fill the file system of ``folder`` up to ``leave`` bytes."""
+    with open(folder / "ballast", "wb") as fh:
+        try:
+            while True:
+                s = os.statvfs(folder)
+                room = s.f_bavail * s.f_frsize - leave
+                if room <= 0:
+                    break
+                fh.write(b"\0" * min(room, 1 << 16))
+                fh.flush()
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC
+
+
+@pytest.mark.parametrize("leave", [0, 12_000])
+def test_full_disk_while_compiling_is_enospc_and_leaves_nothing(small_tmpfs, leave):
+    """No room for the C (``leave`` 0) or for the library (12 kB: the C fits, the library
+    does not): OSError(ENOSPC), never a compiler error; no library, no record, no temporary."""
+    cache = small_tmpfs / "cache"
+    cache.mkdir(mode=0o700)
+    _fill(small_tmpfs, leave)
+    with pytest.raises(OSError) as exc:
+        build.compile_function(_fn(2.0), cache)
+    assert exc.value.errno == errno.ENOSPC
+    assert list(cache.iterdir()) == []
+
+
+def test_enospc_anywhere_is_one_line_exit_3(monkeypatch, capsys, tmp_path):
+    """The CLI's one line for a full disk, from a write anywhere (here: the build folder check)."""
+    from supercav_casadi.cli import main
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "x"))
+
+    monkeypatch.setattr(verify, "secure_folder", full)
+    assert main(SIM + ["--build-dir", str(tmp_path / "bd"), "--out", str(tmp_path / "run")]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no space left on the device" in err and str(tmp_path / "x") in err
+
+
+# --- the CLI end to end ----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def built_cache(tmp_path_factory):
+    """One compiled-code cache with the closed loop of ``SIM`` (compiled once for the module)."""
+    d = tmp_path_factory.mktemp("built")
+    cache = d / "cache"
+    r = _cli(SIM + ["--out", str(d / "run")], cache)
+    assert r.returncode == 0, r.stderr
+    return cache
+
+
+def _cli(args, cache, compiler=True, extra_env=None):
+    env = dict(os.environ, SUPERCAV_CACHE=str(cache), **(extra_env or {}))
+    if not compiler:
+        env["PATH"] = "/nonexistent"  # no gcc, no cc: a refused library cannot be rebuilt
+    return subprocess.run([sys.executable, "-m", "supercav_casadi", *args], env=env, capture_output=True,
+                          text=True, timeout=900)
+
+
+@pytest.fixture
+def cache(built_cache, tmp_path):
+    c = tmp_path / "cache"
+    shutil.copytree(built_cache, c, symlinks=True)
+    return c
+
+
+def _one_line(r, code, *words):
+    assert r.returncode == code, (r.returncode, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("supercav:")]
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+
+
+@pytest.mark.parametrize("damage", ["foreign", "truncated", "empty"])
+def test_cli_refuses_a_damaged_closed_loop_library(cache, tmp_path, evil, damage):
+    """Without a compiler to rebuild it: one line naming the file, exit 3, no Bus error,
+    the foreign constructor never runs."""
+    (lib,) = (cache / "closed_loop").glob("cl_chunk*.so")
+    data = lib.read_bytes()
+    lib.write_bytes({"foreign": evil, "truncated": data[: len(data) // 3], "empty": b""}[damage])
+    m = tmp_path / "MARKER"
+    r = _cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False,
+             extra_env={"SUPERCAV_TEST_MARKER": str(m)})
+    _one_line(r, 3, str(lib), "not loaded")
+    assert not m.exists()
+
+
+def test_cli_never_runs_a_foreign_allocator_or_planted_copy(cache, tmp_path, evil):
+    (folder,) = (cache / "allocator").glob("alloc-*")
+    lib = folder / "libsupercav_alloc.so"
+    planted = folder / f".libsupercav_alloc-{_sha(lib)[:16]}.so"
+    planted.write_bytes(evil)
+    m = tmp_path / "MARKER"
+    env = {"SUPERCAV_TEST_MARKER": str(m)}
+    r = _cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False, extra_env=env)
+    assert r.returncode == 0, r.stderr  # the planted copy is overwritten by the verified bytes
+    assert planted.read_bytes() == lib.read_bytes() and not m.exists()
+    lib.write_bytes(evil)
+    r = _cli(SIM + ["--out", str(tmp_path / "run2")], cache, compiler=False, extra_env=env)
+    _one_line(r, 3, str(lib), "not loaded")
+    assert not m.exists()
+
+
+@pytest.mark.parametrize("how", ["world-writable", "group-writable", "other-user", "subfolder-writable"])
+def test_cli_refuses_an_unsafe_cache(cache, tmp_path, how):
+    target = cache
+    if how == "world-writable":
+        cache.chmod(0o777)
+    elif how == "group-writable":
+        cache.chmod(0o770)
+    elif how == "subfolder-writable":
+        target = cache / "closed_loop"
+        target.chmod(0o777)
+    else:
+        if os.geteuid() != 0:
+            pytest.skip("chown to another uid needs root")
+        os.chown(cache, 65534, 65534)
+    r = _cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False)
+    _one_line(r, 2, str(target))
+
+
+def test_cli_build_dir_starting_with_a_dash(cache, tmp_path):
+    """``--build-dir=-x`` is the folder ``-x`` (checked like any other: here refused,
+    because it is writable by others, which proves the path was not taken as an option)."""
+    (tmp_path / "-x").mkdir()
+    (tmp_path / "-x").chmod(0o777)
+    r = subprocess.run([sys.executable, "-m", "supercav_casadi", *SIM, "--build-dir=-x", "--out", "run"],
+                       cwd=tmp_path, env=dict(os.environ, SUPERCAV_CACHE=str(cache)), capture_output=True,
+                       text=True, timeout=600)
+    _one_line(r, 2, "--build-dir", str(tmp_path / "-x"), "writable by group or others")
+
+
+def test_cli_full_disk_while_writing_figures(cache, run_tmpfs):
+    """The run folder on a disk that fills while the figures are drawn: one line, exit 3;
+    the numbers written before are kept, no PNG under its final name, no temporary folder left."""
+    out = run_tmpfs / "run"
+    r = _cli(SIM[:-1] + ["--out", str(out)], cache, compiler=False)
+    _one_line(r, 3, "no space left on the device")
+    assert (out / "summary.json").is_file() and json.loads((out / "summary.json").read_text())
+    assert not list(out.glob("*.png")) and not list(out.glob(".figures-*"))
