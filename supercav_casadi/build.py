@@ -140,7 +140,7 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         part = f"{name}-{digest}.so"
         inc = sorted({f"-I{Path(f).parent}" for f in extra})
         # run in the temporary folder on the file's own name, other paths absolute: no
-        # argument can start with '-', and the same code gives the same bytes in any folder
+        # argument can start with '-', and no random temporary path ends up in the library
         cmd = [cc, *CC_FLAGS, *inc, src.name, *extra, "-o", part, "-lm"]
         proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -149,7 +149,7 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         data = (Path(tmp) / part).read_bytes()
         # rename into place: atomic, so a concurrent build of the same code either
         # finds the finished library or replaces it by an identical one; the record
-        # comes after, so a library never has a record it does not match
+        # comes after: a reader in between sees a mismatch and rebuilds, never loads
         os.replace(Path(tmp) / part, lib)
         verify.write_record(lib, digest, cc, [*CC_FLAGS, *inc, "-lm"], data=data)
     return lib

@@ -58,11 +58,25 @@ def _euid() -> int | None:
     return os.geteuid() if hasattr(os, "geteuid") else None
 
 
+def _private_group(gid: int, uid: int) -> bool:
+    """Whether ``gid`` is the user-private group of ``uid`` (its name the user's, its primary
+    group, no other member): a home folder group-writable under umask 002 is still private."""
+    try:
+        import grp
+        import pwd
+
+        gr, pw = grp.getgrgid(gid), pwd.getpwuid(uid)
+    except (ImportError, KeyError):
+        return False
+    return gr.gr_name == pw.pw_name and pw.pw_gid == gid and set(gr.gr_mem) <= {pw.pw_name}
+
+
 def check_private(folder: str | Path, what: str) -> Path:
     """``folder`` (an existing directory) is owned by this user and writable by nobody else; else ValueError.
 
-    Its parents may be writable by others only with the sticky bit (``/tmp``):
-    otherwise another user could rename the folder and put their own in its place.
+    Its parents may be writable by others only with the sticky bit (``/tmp``), and by
+    their group only with it or when the group is the owner's private group (umask 002
+    systems): otherwise another user could rename the folder and put their own in its place.
     """
     folder = Path(folder)
     st = os.stat(folder)
@@ -78,7 +92,8 @@ def check_private(folder: str | Path, what: str) -> Path:
                          f"a folder of your own")
     for parent in Path(os.path.realpath(folder)).parents:
         pst = os.stat(parent)
-        if pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX:
+        loose = pst.st_mode & (0o020 if not _private_group(pst.st_gid, pst.st_uid) else 0) | pst.st_mode & 0o002
+        if loose and not pst.st_mode & stat.S_ISVTX:
             raise ValueError(f"{what} {folder}: the folder above it, {parent}, is writable by group or others "
                              f"(mode {stat.S_IMODE(pst.st_mode):04o}, no sticky bit), so the folder itself "
                              f"could be swapped: use a folder of your own")
