@@ -183,23 +183,27 @@ def build_function(fn: ca.Function, build_dir: str | Path | None = None,
 def run_make(out_dir: str | Path, target: str = "all") -> Path:
     """Run ``make`` in a generated folder (RuntimeError with the compiler output).
 
-    The shared libraries (``lib*.so``) are removed first, so the ones ``make``
-    leaves were linked now from the folder's objects, and each gets a build
-    record (the hash of the folder's sources, :func:`supercav_casadi.verify.sources_hash`).
+    The shared libraries the target makes (``all``: every ``lib*.so``; a
+    ``lib*.so`` target: that one) are removed first, so the ones ``make`` leaves
+    were linked now from the folder's objects, and each gets a build record (the
+    hash of the folder's sources, :func:`supercav_casadi.verify.sources_hash`).
     """
     out = Path(os.path.abspath(out_dir))
     cc = find_c_compiler()
     if cc is None:
         raise RuntimeError("no C compiler (gcc or cc) on PATH")
-    for lib in out.glob("lib*.so"):
-        lib.unlink()
+    libs = (sorted(out.glob("lib*.so")) if target == "all"
+            else [out / target] if target.startswith("lib") and target.endswith(".so") else [])
+    for lib in libs:
+        lib.unlink(missing_ok=True)
         verify.record_path(lib).unlink(missing_ok=True)
     proc = subprocess.run(["make", "-s", f"CC={cc}", "--", target], cwd=out, capture_output=True, text=True)
     if proc.returncode != 0:
         verify.raise_if_disk_full(out, proc.stdout + proc.stderr)
         raise RuntimeError(f"make {target} failed in {out}:\n{proc.stdout}\n{proc.stderr}")
     source = verify.sources_hash(out)
-    for lib in sorted(out.glob("lib*.so")):
+    made = sorted(out.glob("lib*.so")) if target == "all" else [lib for lib in libs if lib.is_file()]
+    for lib in made:
         verify.write_record(lib, source, cc, ["make", target])
     return out
 

@@ -274,6 +274,13 @@ def test_folder_under_a_writable_parent_is_refused(tmp_path):
         verify.secure_folder(parent / "cache", "--build-dir")
     parent.chmod(0o1777)  # sticky (like /tmp): a folder of one's own below it is fine
     assert verify.secure_folder(parent / "cache", "--build-dir") == parent / "cache"
+    parent.chmod(0o775)  # group-writable: fine only when the group is the owner's private group
+    st = parent.stat()
+    if verify._private_group(st.st_gid, st.st_uid):
+        assert verify.secure_folder(parent / "cache2", "--build-dir") == parent / "cache2"
+    else:
+        with pytest.raises(ValueError, match="the folder above it"):
+            verify.secure_folder(parent / "cache2", "--build-dir")
 
 
 def test_build_dir_starting_with_a_dash_is_a_folder(tmp_path, monkeypatch):
