@@ -130,7 +130,7 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         cc = find_c_compiler()
         if cc is None:
             if bad is not None:
-                raise bad
+                raise verify.Untrusted(bad.path, f"{bad.reason}; no C compiler (gcc or cc) on PATH to rebuild it")
             raise RuntimeError("compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'")
         if progress:
             if bad is not None:

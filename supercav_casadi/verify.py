@@ -176,7 +176,8 @@ def _compiler_version(cc: str) -> str:
     return _VERSIONS[cc]
 
 
-def write_record(lib: str | Path, source: str, compiler: str | None = None, flags=(), data: bytes | None = None) -> dict:
+def write_record(lib: str | Path, source: str, compiler: str | None = None, flags=(),
+                 data: bytes | None = None) -> dict:
     """Write the build record of the finished library ``lib`` (call it after ``lib`` has its final name).
 
     ``source``: the hash of the sources ``lib`` was built from; ``data``: its

@@ -370,7 +370,7 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
         cc = find_c_compiler()
         if cc is None:
             if bad is not None:
-                raise bad
+                raise verify.Untrusted(bad.path, f"{bad.reason}; no C compiler (gcc or cc) on PATH to rebuild it")
             raise RuntimeError("SqpAllocator needs a C compiler (gcc or cc) on PATH to build its C solver")
         work = Path(tempfile.mkdtemp(dir=root, prefix=".build-"))
         try:
