@@ -169,12 +169,15 @@ def _made(n=1000, fail=(), nan=(), blowup=None, stopped=""):
 
 
 def test_diagnostics_of_a_made_result():
-    """Failures: not converged, residual above REACH_TOL or NaN. The loss is dated at the first failure
-    after which most steps up to the blow-up fail (steps 400-599 here), not at an isolated one (100)."""
+    """Failures: not converged or a NaN residual; a residual above REACH_TOL with the KKT conditions met is
+    a saturated best fit. The loss is dated at the first unmet step after which most steps up to the
+    blow-up are unmet (steps 400-599 here), not at an isolated one (100)."""
     res = _made(fail=[100, *range(400, 600)], nan=[700], blowup=600)
     d = res.diagnostics
-    assert d.n_failed == 202 and d.failed[100] and d.failed[700] and not d.failed[99]
-    assert d.loss_index == 400
+    # a converged step above REACH_TOL is a saturated best fit, not a failure; a NaN residual is one
+    assert d.n_failed == 1 and d.failed[700] and not d.failed[100] and not d.failed[99]
+    assert int(d.saturated.sum()) == 201 and d.saturated[100] and not d.saturated[700]
+    assert d.loss_index == 400  # dated on the unmet steps (saturated or failed)
     # a residual just below REACH_TOL is met; alloc_ok = 0 is a failure whatever the residual
     log = res.log.copy()
     log[100, LOG.index("alloc_residual")] = 0.9 * runner.REACH_TOL

@@ -134,7 +134,11 @@ def test_shipped_file_loads_with_every_source_stated():
     u = rb.load_uncertainty()
     assert u.names == STUDY
     assert all(d.source for d in u.parameters)
-    assert u.criteria == rb.Criteria(3.0, 0.0, 0, True)
+    c = u.criteria
+    assert (c.max_cross_track_m, c.max_planing_fraction, c.max_allocation_failures, c.require_valid,
+            c.max_saturation_episode_s, c.max_unmet_steps) == (3.0, 0.0, 0, True, 0.25, None)
+    assert set(c.sources) == {"max_cross_track_m", "max_planing_fraction", "max_allocation_failures",
+                              "max_saturation_episode_s", "require_valid"} and all(c.sources.values())
     assert u.theta([23.0, 0.03, 0.82, 25.0, 1.0, 0.25]) == pytest.approx(
         {"m0": 23.0, "sigma": 0.03, "C_x0": 0.82, "delta_r_max": 25 * DEG, "dist_amplitude": 1.0,
          "noise_q": 0.25 * DEG})
@@ -156,9 +160,12 @@ def test_shipped_file_loads_with_every_source_stated():
     ("low = 22.0", "low = 24.5", r"\[parameters.m0\]: low = 24.5 must be below high"),
     ('distribution = "uniform"\nlow = 22.0', 'distribution = "lognormal"\nlow = 22.0',
      r"\[parameters.m0\]: distribution must be one of"),
-    ("max_planing_fraction = 0.0 ", "", r"missing key\(s\) \['max_planing_fraction'\] in \[criteria\]"),
-    ("require_valid = true", "require_valid = true\nmin_speed = 1", r"unknown key\(s\) \['min_speed'\] in \[criteria\]"),
-    ("max_allocation_failures = 0", "max_allocation_failures = 0.5", "max_allocation_failures must be an integer"),
+    ("[criteria.max_planing_fraction]\nvalue = 0.0", "[criteria.max_planing_fractions]\nvalue = 0.0",
+     r"unknown criterion/criteria \['max_planing_fractions'\] in \[criteria\]"),
+    ("[criteria.require_valid]\nvalue = true", "[criteria.require_valid]\nvalue = 1",
+     r"\[criteria.require_valid\]: require_valid must be true or false"),
+    ("[criteria.max_allocation_failures]\nvalue = 0", "[criteria.max_allocation_failures]\nvalue = 0.5",
+     "max_allocation_failures must be an integer"),
     ("[parameters.dist_amplitude]", '[parameters.delta_f_max]\ndistribution = "uniform"\nlow = 20.0\nhigh = 30.0\n'
      'unit = "deg"\nsource = "x"\n\n[parameters.dist_amplitude]', "both set delta_r_max"),
 ])
@@ -252,22 +259,20 @@ def test_binned_failure_rates_see_what_a_rank_correlation_misses():
     assert rep["drivers_ranked_by"] == "failure_rate_range"
     assert rep["drivers"][0]["parameter"] == "sigma" and rep["drivers"][0]["failure_rate_range"] == 1.0
     assert [d["failure_rate_range"] for d in rep["drivers"][1:]] == [0.5] * 5
-    assert rep["passed"] == 6 and rep["failure_reasons"] == {"cross-track": 4}
+    assert rep["passed"] == 6 and rep["failure_reasons"] == {"cross_track": 4}
 
 
 def test_evaluate_names_every_reason():
-    c = rb.Criteria(3.0, 0.0, 0, True)
-    ok, why = rb.evaluate({"max_cross_track_m": 2.0, "planing_time_fraction": 0.0, "allocation_failures": 0,
-                           "stopped": ""}, c)
-    assert ok and why == []
-    ok, why = rb.evaluate({"max_cross_track_m": 3.5, "planing_time_fraction": 0.02, "allocation_failures": 4,
-                           "stopped": "stopped at t = 1 s: x"}, c)
-    assert not ok and len(why) == 4
-    assert why[0].startswith("validity") and "cross-track 3.500 m > 3 m" in why[1]
-    assert "planing" in why[2] and why[3] == "4 allocation failures > 0"
-    ok, why = rb.evaluate({"max_cross_track_m": float("nan"), "planing_time_fraction": 0.0,
-                           "allocation_failures": 0, "stopped": ""}, c)
-    assert not ok  # NaN never passes
+    c = rb.Criteria(3.0, 0.0, 0, True, max_saturation_episode_s=0.25)
+    row = {"max_cross_track_m": 2.0, "planing_time_fraction": 0.0, "allocation_failures": 0, "saturated_steps": 0,
+           "longest_saturation_s": 0.0, "stopped": ""}
+    assert rb.evaluate(row, c) == (True, [])
+    ok, why = rb.evaluate(row | {"max_cross_track_m": 3.5, "planing_time_fraction": 0.02, "allocation_failures": 4,
+                                 "saturated_steps": 400, "longest_saturation_s": 0.4,
+                                 "stopped": "stopped at t = 1 s: x"}, c)
+    assert not ok and why == ["stopped", "cross_track", "planing", "allocation_failed", "saturation_episode"]
+    ok, why = rb.evaluate(row | {"max_cross_track_m": float("nan")}, c)
+    assert not ok and why == ["cross_track"]  # NaN never passes
 
 
 # =================================================================== a small study
@@ -366,8 +371,9 @@ def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tm
     S = rb.sample(unc, 2, seed=0)
     for i in range(2):
         row = w.one(i, i, S[i])
-        assert not row["passed"] and row["allocation_failures"] > 100
-        assert any(x.endswith("allocation failures > 0") for x in row["reasons"])
+        # the rudders saturate (a best fit, not a failure) for longer than the file's episode limit
+        assert not row["passed"] and row["saturated_steps"] + row["allocation_failures"] > 100
+        assert "saturation_episode" in row["reasons"] or "allocation_failed" in row["reasons"]
     nominal = w.one(0, 0, [23.1545, 0.03, 0.83, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
     assert nominal["passed"] and nominal["reasons"] == []
 
@@ -469,7 +475,7 @@ def test_report_recomputes_from_the_rows_not_the_summary(tmp_path):
     assert rb.read_robustness(tmp_path / "s")["rows"] == model_rows  # reasons and params back as written
     s = study_summary(tmp_path / "s")["summary"]
     assert s["runs"] == 3 and s["passed"] == 2 and s["success_probability"] == 2 / 3
-    assert s["failure_reasons"] == {"cross-track": 1} and not s["complete"]
+    assert s["failure_reasons"] == {"cross_track": 1} and not s["complete"]
     assert s == s | rb.report(model_rows, unc, unc.criteria)
 
 
@@ -679,13 +685,14 @@ def test_the_table_of_a_degenerate_study(tmp_path, case):
     from supercav_casadi.cli import text
 
     unc = rb.load_uncertainty()
-    rows = {"all passed": lambda: _rows(unc, 6), "no run": lambda: [], "one run": lambda: _rows(unc, 1),
-            "one failed run": lambda: _rows(unc, 1, passed=False), "zero spread": lambda: _rows(unc, 6, spread=False),
+    rows = {"all passed": lambda: _rows(unc, 6, ct=1.0), "no run": lambda: [], "one run": lambda: _rows(unc, 1),
+            "one failed run": lambda: _rows(unc, 1, passed=False, ct=9.0),
+            "zero spread": lambda: _rows(unc, 6, spread=False, ct=1.0),
             "NaN metrics": lambda: _rows(unc, 6, ct=math.nan),
             "all stopped": lambda: _rows(unc, 4, stopped=range(4))}[case]()
     summ = rb.report(rows, unc, unc.criteria) | _EXTRA
     t = text.robustness_text(summ, tmp_path)
-    n, k = len(rows), sum(r["passed"] for r in rows)
+    n, k = len(rows), sum(rb.evaluate(r, unc.criteria)[0] for r in rows)  # recomputed from the rows
     assert f"{k}/{n} runs pass" in t and "Clopper-Pearson" in t
     if case == "no run":
         assert "success probability n/a" in t
@@ -722,7 +729,8 @@ def test_report_text_of_a_robustness_study_is_the_robustness_table(tmp_path):
     s = d["summary"]
     lo, hi = s["ci95_clopper_pearson"]
     assert "95 % CI Wilson [" in t and f"Clopper-Pearson [{lo:.3f}, {hi:.3f}]" in t
-    assert "criteria: max cross-track <= 3 m" in t and "failures by reason" in t and "cross-track 3" in t
+    assert "criteria: max cross-track <= 3 m" in t and "failures by reason" in t and "cross_track 4, stopped 1" in t
+    assert "under the strict criteria" in t
     assert "drivers (ranked by" in t and sum(": Spearman with max_cross_track_m" in x for x in t.splitlines()) == 6
     assert "metrics over the 7 finished runs (1 stopped" in t and "max cross-track [m]" in t
     assert "Table 1 gives" not in t and len(t.splitlines()) < 30

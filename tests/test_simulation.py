@@ -537,7 +537,7 @@ def test_beyond_the_steady_maximum_allocation_fails_but_the_run_goes_on(run):
     """40 deg/s is beyond the steady maximum (35.1 deg/s): allocations fail, the run does not end
     because of it (it completes, or only the validity check stops it)."""
     res = run(controller="rbfnn", yaw_rate=40 * DEG, duration=3.0)
-    assert res.summary["allocation_failures"] > 0
+    assert res.summary["allocation_failures"] + res.summary["saturated_steps"] > 0  # targets not met
     if res.stopped:
         assert any(r in res.stopped for r in VALIDITY_REASONS), res.stopped
         assert res.summary["sim_time_s"] < 3.0
@@ -546,14 +546,14 @@ def test_beyond_the_steady_maximum_allocation_fails_but_the_run_goes_on(run):
         assert res.summary["allocation_steps"] == 3000
     assert_clean_prefix(res)
     # the failures are steps the run went on from, not a premature end
-    assert res.summary["allocation_failures"] < res.summary["allocation_steps"]
+    assert res.summary["allocation_failures"] + res.summary["saturated_steps"] < res.summary["allocation_steps"]
 
 
 @needs_cc
 @pytest.mark.parametrize("ctrl, yaw_deg", [("smc", 90.0), ("pid", 60.0)])
 def test_far_outside_the_envelope_stops_or_fails_never_raises(run, ctrl, yaw_deg):
     res = run(controller=ctrl, yaw_rate=yaw_deg * DEG, duration=2.0)
-    assert res.stopped or res.summary["allocation_failures"] > 0
+    assert res.stopped or res.summary["allocation_failures"] + res.summary["saturated_steps"] > 0
     if res.stopped:
         assert any(r in res.stopped for r in VALIDITY_REASONS), res.stopped
         assert stop_time(res) == pytest.approx(res.t[-1] + 0.001, abs=1e-9)

@@ -328,7 +328,8 @@ def cmd_robustness(args) -> int:
     unc = rb.load_uncertainty(args.uncertainty, params=model.params)
     criteria = unc.criteria
     if args.max_cross_track is not None:
-        criteria = dataclasses.replace(criteria, max_cross_track_m=args.max_cross_track)
+        criteria = dataclasses.replace(criteria, max_cross_track_m=args.max_cross_track,
+                                       sources=criteria.sources | {"max_cross_track_m": "--max-cross-track"})
     if args.maneuver == "disturbed-circle" and args.yaw_rate is None:
         progress("robustness: the maximum steady yaw rate (trim NLP)")
     sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, args.yaw_rate, args.duration)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ..simulation.events import events_text
+from ..studies.criteria import criteria_text, verdict_lines
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "summary_text", "disturbed_text",
@@ -117,7 +119,7 @@ def disturbed_text(summ: dict, out, yaw_rate_deg: float, disturbance: str) -> st
     lines = [f"wrote {out}: yaw rate {yaw_rate_deg:g} deg/s, disturbance {disturbance}"]
     for k in ("rbfnn", "smc"):
         lines.append(f"    {k:<6s} largest deviation {summ[k]['max_cross_track_m']:.4f} m "
-                     f"(paper {PAPER[f'disturbed_max_deviation_{k}_m']} m)")
+                     f"(paper {PAPER[f'disturbed_max_deviation_{k}_m']} m); {events_text(summ[k])}")
     return "\n".join(lines)
 
 
@@ -129,8 +131,7 @@ def sweep_text(rows: list[dict], out) -> str:
             continue
         lines.append(f"    {row['controller']:<6s} {row['yaw_rate_deg_s']:>5g} deg/s: final "
                      f"{row['final_yaw_rate_deg_s']:8.3f} deg/s, planing {100 * row['planing_time_fraction']:5.1f} % "
-                     f"of the time, allocation failures {row['allocation_failures']}"
-                     f"{'  STOPPED' if row['stopped'] else ''}")
+                     f"of the time; {events_text(row)}")
     return "\n".join(lines)
 
 
@@ -196,7 +197,9 @@ def _num(v, fmt: str) -> str:
 _METRIC_ROWS = (("max_cross_track_m", "max cross-track [m]"), ("rmse_cross_track_m", "RMS cross-track [m]"),
                 ("max_abs_roll_rate_deg_s", "max |roll rate| [deg/s]"), ("max_abs_sway_m_s", "max |sway| [m/s]"),
                 ("planing_time_fraction", "planing fraction"), ("max_planing_force_N", "max planing force [N]"),
-                ("allocation_failures", "allocation failures"), ("max_allocation_residual", "max alloc. residual"),
+                ("allocation_failures", "failed allocations"), ("saturated_steps", "saturated steps"),
+                ("saturation_episodes", "saturation episodes"), ("longest_saturation_s", "longest saturation [s]"),
+                ("saturation_time_s", "saturated time [s]"), ("max_allocation_residual", "max alloc. residual"),
                 ("final_yaw_rate_deg_s", "final yaw rate [deg/s]"))
 
 
@@ -217,12 +220,12 @@ def robustness_table(summ: dict) -> list[str]:
              f"  success probability {_num(summ.get('success_probability'), '.3f')}, 95 % CI Wilson "
              f"[{_num(lo, '.3f')}, {_num(hi, '.3f')}], Clopper-Pearson [{_num(cl, '.3f')}, {_num(ch, '.3f')}]"]
     if c:
-        lines.append(f"  criteria: max cross-track <= {c['max_cross_track_m']:g} m, planing fraction <= "
-                     f"{c['max_planing_fraction']:g}, allocation failures <= {c['max_allocation_failures']}, "
-                     f"{'never stopped' if c['require_valid'] else 'stops allowed'}")
+        lines.append(f"  criteria: {criteria_text(c)}")
     if summ.get("failure_reasons"):
         lines.append("  failures by reason (a run may have several): "
                      + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
+    if summ.get("strict"):
+        lines += verdict_lines("under the strict criteria (any unmet step fails)", summ["strict"])
     metrics = summ.get("metrics") or {}
     if any(metrics.values()):
         n_ok, n_out = summ.get("metrics_runs"), summ.get("metrics_excluded")

@@ -37,6 +37,7 @@ import numpy as np
 from ..guidance.path import distance_to_polyline, first_loop
 from ..layout import DEFLECTIONS, STATE
 from ..simulation.closed_loop import LOG
+from ..simulation.events import loss_time
 from ..simulation.runner import SimResult
 
 __all__ = ["Series", "Panel", "Figure", "Run", "Drawn", "DERIVED", "draw_figure", "draw_panel", "save_all",
@@ -62,9 +63,17 @@ def _allocation_failed(res) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(res.t)[: len(fail)], fail.astype(float)
 
 
+def _allocation_saturated(res) -> tuple[np.ndarray, np.ndarray]:
+    sat = res.diagnostics.saturated
+    if sat is None:
+        sat = np.zeros(len(res.diagnostics.failed), bool)
+    return np.asarray(res.t)[: len(sat)], sat.astype(float)
+
+
 #: Series computed from a result rather than stored in it: name -> res -> (t, y).
 DERIVED: dict[str, Callable] = {
     "allocation_failed": _allocation_failed,  # 1 where the allocation failed (SimResult.diagnostics)
+    "allocation_saturated": _allocation_saturated,  # 1 at a saturated best fit (SimResult.diagnostics)
     "path_deviation": _path_deviation,  # distance to the reference path [m]
 }
 
@@ -326,20 +335,19 @@ def draw_line(ax, t, y, res=None, ranges: Ranges | None = None, tail_s=LOST_TAIL
 
 def lost_label(res, label: str) -> str:
     """``label``, with "(lost at t = ... s)" if the run lost control."""
-    k = res.diagnostics.loss_index
-    if k is None:
-        return label
-    return f"{label} (lost at t = {res.t[min(k, len(res.t) - 1)]:.2f} s)"
+    tl = loss_time(res.t, res.diagnostics.loss_index)
+    return label if tl is None else f"{label} (lost at t = {tl:.2f} s)"
 
 
 def lost_note(res) -> str:
     """A title's second line "(lost at t = ... s)", or "" for a run in control."""
-    k = res.diagnostics.loss_index
-    return "" if k is None else f"\n(lost at t = {res.t[min(k, len(res.t) - 1)]:.2f} s)"
+    tl = loss_time(res.t, res.diagnostics.loss_index)
+    return "" if tl is None else f"\n(lost at t = {tl:.2f} s)"
 
 
-def finish_axes(ax, xlabel=None, ylabel=None, title=None, legend=True, fontsize=8, loc="best"):
-    """Labels, title, grid and (if anything is labelled) the legend of one axes."""
+def finish_axes(ax, xlabel=None, ylabel=None, title=None, legend=True, fontsize=8, loc="best", outside=False):
+    """Labels, title, grid and (if anything is labelled) the legend of one axes; ``outside``: the
+    legend right of the axes, where it covers no data."""
     if xlabel:
         ax.set_xlabel(xlabel)
     if ylabel:
@@ -349,7 +357,9 @@ def finish_axes(ax, xlabel=None, ylabel=None, title=None, legend=True, fontsize=
     ax.grid(True, alpha=0.3)
     if legend:
         h, _ = ax.get_legend_handles_labels()
-        if h:
+        if h and outside:
+            ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
+        elif h:
             ax.legend(fontsize=fontsize, loc=loc)
 
 

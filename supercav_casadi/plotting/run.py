@@ -16,7 +16,7 @@ from . import tracks
 from .render import (DEG, Figure, Panel, Run, Series, check_result, draw_figure, healthy_count, lost_label,
                      parse_limits, save_all, series_data)
 
-__all__ = ["plot_run", "FIGURES", "DEFLECTION_PANELS", "FIN_PANEL", "TARGETS", "run_title"]
+__all__ = ["plot_run", "FIGURES", "DEFLECTION_PANELS", "FIN_PANEL", "TARGETS", "run_title", "controller_name", "CONTROLLER_NAMES"]
 
 #: The deflections by group: (name, legend label).
 GROUPS = {
@@ -85,12 +85,15 @@ FIGURES = (
         Panel(f"{lab} [{unit}]", (Series(n + "_d", 1.0 / sc, "desired", {"color": "k", "lw": 2.6, "alpha": 0.3}),
                                   Series(n, 1.0 / sc, "achieved", {"lw": 1.1, "ls": "--"})))
         for n, lab, sc, unit in TARGETS), ncols=2, figsize=(11, 6.5), title_loc="suptitle"),
-    Figure("allocation", "{head}: allocation ({failed} of {steps} steps failed)", (
+    Figure("allocation", "{head}: allocation ({failed} of {steps} steps failed, {saturated} saturated)", (
         Panel("residual [-]", (Series("alloc_residual", 1.0, "max scaled residual", floor=1e-16),), yscale="log",
               hlines=((REACH_TOL, {"color": "C3", "ls": "--", "lw": 0.9, "label": f"target met below {REACH_TOL:g}"}),)),
         Panel("roll moment [N m]", (Series("roll_moment", 1.0, "actuator roll moment"),)),
-        Panel("failure (1/0)", (Series("allocation_failed", 1.0, "failed step",
-                                       {"color": "C3", "drawstyle": "steps-post"}, whole=True),), ylim=(-0.1, 1.1)))),
+        Panel("failure, saturation (1/0)", (
+            Series("allocation_saturated", 1.0, "saturated best fit", {"color": "C1", "drawstyle": "steps-post",
+                                                                      "lw": 2.0, "alpha": 0.6}, whole=True),
+            Series("allocation_failed", 1.0, "failed step", {"color": "C3", "drawstyle": "steps-post"}, whole=True)),
+            ylim=(-0.1, 1.1)))),
     Figure("controller", "{head}: controller", (
         Panel("[rad/s]", (Series("S_psi", 1.0, r"$S_\psi$"), Series("e_q", 1.0, r"$e_q$", {"color": "C1", "lw": 0.9}))),
         Panel("sway error [m/s]", (Series("e_w", 1.0, r"$e_w$"),)),
@@ -103,12 +106,22 @@ FIGURES = (
 )
 
 
+#: The name a figure gives each controller of a scenario (``controller``); any other is shown as it is.
+CONTROLLER_NAMES = {"rbfnn": "RBFNN-SMC", "smc": "SMC", "pid": "PID"}
+
+
+def controller_name(res) -> str:
+    """The name of the controller a run was made with (its summary's ``controller``), or "run"."""
+    c = (getattr(res, "summary", None) or {}).get("controller")
+    return CONTROLLER_NAMES.get(c, c) if c else "run"
+
+
 def run_title(res) -> str:
     """A run's name from its summary (controller, command or path, disturbance, noise)."""
     s = getattr(res, "summary", None) or {}
     parts = []
     if s.get("controller"):
-        parts.append({"rbfnn": "RBFNN-SMC", "smc": "SMC", "pid": "PID"}.get(s["controller"], s["controller"]))
+        parts.append(controller_name(res))
     if s.get("guidance") == "los":
         parts.append("LOS path")
     elif s.get("yaw_rate_command_deg_s") is not None:
@@ -177,7 +190,9 @@ def plot_run(res, out_dir, prefix: str = "", limits_deg=None, title: str | None 
     xmax = None  # a lost run: the time axes end lost_tail_s after the loss
     if k is not None and lost_tail_s is not None:
         xmax = min(float(t[-1]), float(t[min(k, len(t) - 1)]) + lost_tail_s)
-    context = {"head": head, "failed": res.diagnostics.n_failed, "steps": len(res.diagnostics.failed)}
+    sat = res.diagnostics.saturated
+    context = {"head": head, "failed": res.diagnostics.n_failed, "steps": len(res.diagnostics.failed),
+               "saturated": "n/a" if sat is None else int(np.sum(sat))}
     runs = [Run(None, res, {"color": "C0"})]
 
     def figures():

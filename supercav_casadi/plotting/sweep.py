@@ -15,7 +15,7 @@ import numpy as np
 from . import tracks
 from .render import (DEG, Figure, Panel, Run, Series, check_result, draw_figure, draw_line, finish_axes, lost_label,
                      parse_limits, save_all)
-from .run import FINS, GROUPS
+from .run import FINS, GROUPS, controller_name
 
 __all__ = ["plot_sweep", "FIGURES", "PID_VELOCITIES", "overlay", "deflection_overlay", "colors"]
 
@@ -94,17 +94,21 @@ def _trajectories(R, col):
 
 
 def _pid_trajectories(R, P, col, ref):
-    fig, ax = plt.subplots(figsize=(7, 6.5))
+    fig, ax = plt.subplots(figsize=(9.5, 6.5))
     ext = tracks.Extents()
     for lab, res in P.items():
         tracks.draw_path(ax, ext, res.path_xz, label=None, color="0.6",
                          upto=tracks.travel(res, *([R[lab]] if lab in R else [])))
     ax.plot([], [], "--", color="0.6", label="reference circles")
     for lab, res in P.items():
+        # the solid tracks beneath and half transparent, the PID dashes on top: every line stays visible
         if lab in R:
-            tracks.draw_track(ax, ext, R[lab], label=lost_label(R[lab], f"{ref} {lab}"), color=col[lab], lw=2.4)
-        tracks.draw_track(ax, ext, res, label=lost_label(res, f"PID {lab}"), color=col[lab], lw=1.1, ls="--")
-    tracks.finish_tracks(ax, ext, f"Trajectories at different yaw rates: {ref} (solid) vs PID (dashed) (Fig. 15)")
+            tracks.draw_track(ax, ext, R[lab], label=lost_label(R[lab], f"{ref} {lab}"), color=col[lab], lw=2.4,
+                              zorder=2.0, alpha=0.55)
+        tracks.draw_track(ax, ext, res, label=lost_label(res, f"PID {lab}"), color=col[lab], lw=1.3, ls="--",
+                          zorder=3.0)
+    tracks.finish_tracks(ax, ext, f"Trajectories at different yaw rates: {ref} (solid) vs PID (dashed) (Fig. 15)",
+                         outside=True)
     ax.title.set_fontsize(9)
     return fig
 
@@ -147,7 +151,7 @@ def _pid_planing(R, P, col, ref):
 
 
 def plot_sweep(results: dict, out_dir, pid_results: dict | None = None, limits_deg=None,
-               pid_reference_label: str = "SMC") -> list[Path]:
+               pid_reference_label: str | None = None) -> list[Path]:
     """Overlays across commanded yaw rates (paper Figs. 5-14, and 15-17 with PID).
 
     Parameters
@@ -162,8 +166,10 @@ def plot_sweep(results: dict, out_dir, pid_results: dict | None = None, limits_d
         ``results`` share its colour.
     limits_deg : dict or sequence of 6 floats, optional
         Deflection limits [deg] (see :func:`~supercav_casadi.plotting.run.plot_run`).
-    pid_reference_label : str
-        Name of the controller of ``results`` in the PID comparison legends.
+    pid_reference_label : str, optional
+        Name of the controller of ``results`` in the PID comparison legends
+        (default: the controller that was run, from the runs' summaries,
+        :func:`~.run.controller_name`).
 
     Returns
     -------
@@ -185,7 +191,7 @@ def plot_sweep(results: dict, out_dir, pid_results: dict | None = None, limits_d
     lim = parse_limits(limits_deg)
     R, P = results, pid_results or {}
     col = colors(list(R) + [k for k in P if k not in R])
-    ref = pid_reference_label
+    ref = pid_reference_label or "/".join(dict.fromkeys(controller_name(r) for r in R.values()))
     runs = [Run(lab, res, {"color": col[lab], "lw": 1.2}) for lab, res in R.items()]
 
     def figures():

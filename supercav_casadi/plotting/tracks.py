@@ -107,17 +107,19 @@ def draw_other(ax, ext: Extents, X, Z, **kw) -> list:
     return artists
 
 
-def draw_track(ax, ext: Extents, res, label=None, color=None, lw=1.4, ls="-", tail_s=LOST_TAIL_S) -> list:
+def draw_track(ax, ext: Extents, res, label=None, color=None, lw=1.4, ls="-", tail_s=LOST_TAIL_S,
+               zorder=2.0, alpha=1.0) -> list:
     """Draw one CG track (Z_E right, X_E up); return the artists.
 
     After a loss of control the track is drawn thin and faded for ``tail_s``
-    seconds (None: to the end), the loss marked x.
+    seconds (None: to the end), the loss marked x. ``zorder``, ``alpha``:
+    what lies on top where tracks overlap (a dashed track above a solid one).
     """
     X, Z = res.series("x_E"), res.series("z_E")
     n = len(X)
     nh = healthy_count(res, n)
     zd, xd = decimate_xy(Z[:nh], X[:nh])
-    artists = ax.plot(zd, xd, ls, color=color, lw=lw, label=label)
+    artists = ax.plot(zd, xd, ls, color=color, lw=lw, label=label, zorder=zorder, alpha=alpha)
     if 0 < nh < n:
         n = tail_end(np.asarray(res.t), nh, n, tail_s)
         zd, xd = decimate_xy(Z[nh - 1:n], X[nh - 1:n])
@@ -125,12 +127,13 @@ def draw_track(ax, ext: Extents, res, label=None, color=None, lw=1.4, ls="-", ta
     ext.add(Z[:nh], X[:nh], Z[:n], X[:n])
     k = res.diagnostics.loss_index
     if k is not None and k < len(X) and np.isfinite(X[k]) and np.isfinite(Z[k]):
-        artists += ax.plot([Z[k]], [X[k]], "x", color=color, ms=8, mew=2)
+        artists += ax.plot([Z[k]], [X[k]], "x", color=color, ms=8, mew=2, zorder=zorder + 0.5)
     return artists
 
 
-def finish_tracks(ax, ext: Extents, title) -> None:
-    """Equal aspect, labels; limits from the healthy tracks and the path if tracks blew up."""
+def finish_tracks(ax, ext: Extents, title, outside: bool = False) -> None:
+    """Equal aspect, labels; limits from the healthy tracks and the path if tracks blew up;
+    ``outside``: the legend right of the axes."""
     adjustable = "datalim"
     h, a = ext.healthy, ext.all
     if all(math.isfinite(v) for v in h):
@@ -143,4 +146,4 @@ def finish_tracks(ax, ext: Extents, title) -> None:
             ax.set_ylim(h[2] - pad, h[3] + pad)
             adjustable = "box"  # keep these limits; the box takes the aspect
     ax.set_aspect("equal", adjustable=adjustable)
-    finish_axes(ax, XLABEL, YLABEL, title)
+    finish_axes(ax, XLABEL, YLABEL, title, outside=outside)

@@ -37,60 +37,12 @@ from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
 from .closed_loop import LOG, ClosedLoop
+from .events import (LOSS_OF_CONTROL_RATE_RAD_S, allocation_failed, allocation_saturated, allocation_unmet,
+                     loss_of_control_index, run_events)
 from .scenario import Scenario
 
-__all__ = ["SimResult", "Diagnostics", "diagnose", "allocation_failed", "loss_of_control_index", "simulate",
-           "summarize", "FastRunner", "REACH_TOL"]
-
-
-def allocation_failed(log: np.ndarray) -> np.ndarray:
-    """Per-step allocation failure flags (N,) from a LOG array (N, len(LOG)).
-
-    A step fails when the solver did not converge or its target was not met
-    (scaled residual above ``REACH_TOL``, or NaN), e.g. rudders at their limit.
-    """
-    log = np.asarray(log, float)
-    if not len(log):
-        return np.zeros(0, bool)
-    ok = log[:, LOG.index("alloc_ok")]
-    r = log[:, LOG.index("alloc_residual")]
-    return (ok < 0.5) | ~(r <= REACH_TOL)
-
-
-def loss_of_control_index(x: np.ndarray, failed: np.ndarray, stopped: str = "") -> int | None:
-    """Index (into the states ``x``) where the vehicle is lost, or None.
-
-    A run is lost when its state later blows up (non-finite, or a body rate
-    beyond ``LOSS_OF_CONTROL_RATE_RAD_S``) or it was stopped early; the loss
-    is dated at the first allocation failure after which most steps up to the
-    blow-up fail (otherwise at the blow-up itself).
-
-    Parameters
-    ----------
-    x : (N+1, 12) plant states
-    failed : (N,) bool, :func:`allocation_failed` of the run's log
-    stopped : str, why the run ended early ("" if it did not)
-    """
-    x = np.asarray(x, float)
-    if len(x) == 0:
-        return None
-    rates = x[:, STATE.slice("p", "r")]
-    bad = ~np.all(np.isfinite(x), axis=1) | np.any(
-        np.abs(np.nan_to_num(rates, nan=np.inf)) > LOSS_OF_CONTROL_RATE_RAD_S, axis=1)
-    if bad.any():
-        kb = int(np.argmax(bad))
-    elif stopped:
-        kb = len(x) - 1
-    else:
-        return None
-    fail = np.asarray(failed, bool)[: max(kb, 0)]
-    if len(fail) and fail.any():
-        cnt = np.cumsum(fail[::-1])[::-1]  # failures in [k, kb)
-        frac = cnt / (len(fail) - np.arange(len(fail)))
-        cand = np.nonzero(fail & (frac > 0.5))[0]
-        if len(cand):
-            return int(cand[0])
-    return kb
+__all__ = ["SimResult", "Diagnostics", "diagnose", "allocation_failed", "allocation_saturated", "allocation_unmet",
+           "loss_of_control_index", "simulate", "summarize", "FastRunner", "REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S"]
 
 
 @dataclass(frozen=True)
@@ -99,13 +51,16 @@ class Diagnostics:
 
     Attributes
     ----------
-    failed : (N,) bool, per-step allocation failures (:func:`allocation_failed`)
+    failed : (N,) bool, per-step failed allocations (:func:`.events.allocation_failed`:
+        not converged or non-finite; a saturated best fit is not one)
     loss_index : int or None, index into ``t`` where control was lost
-        (:func:`loss_of_control_index`)
+        (:func:`.events.loss_of_control_index`)
+    saturated : (N,) bool or None, per-step saturated best fits (:func:`.events.allocation_saturated`)
     """
 
     failed: np.ndarray
     loss_index: int | None
+    saturated: np.ndarray | None = None
 
     @property
     def n_failed(self) -> int:
@@ -115,8 +70,9 @@ class Diagnostics:
 
 def diagnose(x: np.ndarray, log: np.ndarray, stopped: str = "") -> Diagnostics:
     """The :class:`Diagnostics` of a run's states, log and stop reason."""
-    failed = allocation_failed(log)
-    return Diagnostics(failed=failed, loss_index=loss_of_control_index(x, failed, stopped))
+    failed, saturated = allocation_failed(log), allocation_saturated(log)
+    return Diagnostics(failed=failed, loss_index=loss_of_control_index(x, failed | saturated, stopped),
+                       saturated=saturated)
 
 
 @dataclass
@@ -176,14 +132,7 @@ def _noise(scenario: Scenario, n: int, standard: bool = False) -> np.ndarray:
 # that gets there is stopped and says so rather than integrating nonsense.
 VALIDITY = {"max_abs_rate_rad_s": 10.0, "max_abs_vw_m_s": 15.0, "max_abs_theta_rad": 1.2, "max_h_p_over_R_b": 1.0}
 
-# Loss of control (figures, SimResult.diagnostics): a body rate beyond this
-# (172 deg/s, 4x the largest turn rate) means the vehicle is lost, although
-# VALIDITY lets the model run up to 10 rad/s. It stays apart from VALIDITY
-# because it dates the loss: with 10 rad/s the sweep's PID runs at 30 and
-# 35 deg/s (stopped by VALIDITY's immersion and sway limits) would be dated at
-# their stop (steps 314, 278) instead of where their allocation began to fail
-# for good (steps 224, 195).
-LOSS_OF_CONTROL_RATE_RAD_S = 3.0
+# Loss of control: events.LOSS_OF_CONTROL_RATE_RAD_S (imported above, one definition).
 
 
 def _first_invalid(cl, X: np.ndarray, L: np.ndarray, h_p_last: float = 0.0):
@@ -422,8 +371,7 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
         "max_abs_pitch_deg": float(np.degrees(np.max(np.abs(x[:, STATE.index("theta")])))) if len(x) else float("nan"),
         "max_abs_sway_m_s": float(np.max(np.abs(x[:, STATE.index("w")]))) if len(x) else float("nan"),
         "planing_time_fraction": float(np.mean(lg("h_p") > 0.0)) if len(L) else float("nan"),
-        "max_planing_force_N": float(np.max(lg("planing_force"))) if len(L) else float("nan"),
-        "allocation_failures": res.diagnostics.n_failed,
+        **run_events(res.t, x, L, res.stopped, res.diagnostics.loss_index),  # events.EVENT_KEYS
         "allocation_steps": int(len(L)),
         "max_allocation_residual": float(np.max(finite_resid)) if len(finite_resid) else float("nan"),
         "sim_time_s": float(res.t[-1]) if len(res.t) else 0.0,

@@ -10,6 +10,7 @@ from pathlib import Path
 from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
 from ..params import default_model_path
+from ..simulation.events import events_over_runs_text, events_text
 from ..simulation.scenario import load_scenario
 from . import runfolder as rf
 from . import simstudies
@@ -17,7 +18,27 @@ from .calibrate import calibrated_model_path, format_limit_sets_table, limit_set
 from .paper import PAPER
 from .presets import MONTECARLO_RUNS, SWEEP_DURATION_S, disturbed_scenario, montecarlo_scenario
 
-__all__ = ["reproduce"]
+__all__ = ["reproduce", "events_table"]
+
+_NAMES = {"rbfnn": "RBFNN-SMC", "smc": "SMC", "pid": "PID"}
+
+
+def events_table(sweep_rows: list[dict], disturbed: dict, mc: dict) -> list[tuple[str, str, str]]:
+    """The events (:mod:`..simulation.events`: planing, saturation episodes, failed allocations,
+    loss of control, estimator collapses where counted) of every run of every study, as rows of the
+    report's table: each sweep case, each disturbed-circle controller, the Monte Carlo's totals."""
+    rows = []
+    for r in sweep_rows:
+        if "error" in r:
+            continue
+        rows.append((f"Events, sweep {_NAMES.get(r['controller'], r['controller'])} {r['yaw_rate_deg_s']:g} deg/s",
+                     "", events_text(r)))
+    for k, s in disturbed.items():
+        if isinstance(s, dict) and "max_cross_track_m" in s:
+            rows.append((f"Events, disturbed circle {_NAMES.get(k, k)}", "", events_text(s)))
+    if mc.get("events"):
+        rows.append((f"Events, Monte Carlo ({mc['runs']} runs)", "", events_over_runs_text(mc["events"])))
+    return rows
 
 
 def _figure_links(out: Path) -> list[str]:
@@ -77,8 +98,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     clean = [y for y in held if rows_smc[y]["allocation_failures"] == 0]
 
     def pid_text(y, r):
-        t = f"{y:g} deg/s: planing {100 * r['planing_time_fraction']:.1f} % of the time"
-        return t + (f" (lost: {r['stopped'].split(': ', 1)[-1]} at {r['sim_time_s']:.2f} s)" if r["stopped"] else "")
+        return f"{y:g} deg/s: planing {100 * r['planing_time_fraction']:.1f} % of the time; {events_text(r)}"
     table = [
         ("Planing onset, sway velocity in straight flight", "1.64 m/s (cited, ref. [43])", f"{onset:.4f} m/s"),
         ("Max steady yaw rate (trim within bounds, no planing)", PAPER["max_yaw_rate_deg_s"] + " deg/s",
@@ -99,7 +119,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
          f"{mc['mean_rmse_cross_track_m']:.4f} m"),
         ("Roll rate, largest over the disturbed circle (RBFNN)", "zero",
          f"{dc['summary']['rbfnn']['max_abs_roll_rate_deg_s']:.4f} deg/s"),
-    ]
+    ] + events_table(sw["rows"], dc["summary"], mc)
     lines = [
         "# supercav_casadi: our numbers beside the paper's",
         "",

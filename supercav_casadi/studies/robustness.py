@@ -30,8 +30,8 @@ rows, :func:`stored_report`) and the figures (:mod:`supercav_casadi.plotting.rob
 The runs go through :func:`.batch.run_batch` (:class:`RobustnessMaker`): local
 processes, a Dask LocalCluster (``local:N``) or a Dask cluster.
 
-The statistics are written here without scipy: :func:`wilson_interval`,
-:func:`clopper_pearson_interval`, :func:`spearman`.
+The criteria, their reasons and the verdict under the study's and the strict
+criteria are in :mod:`.criteria`; the statistics (without scipy) in :mod:`.stats`.
 """
 
 from __future__ import annotations
@@ -49,6 +49,9 @@ import numpy as np
 
 from ..params import PHYSICAL_RANGES, data_file
 from ..theta import FREE_PARAMETERS
+from .criteria import STRICT, Criteria, evaluate, load_criteria, report_markdown, verdict
+from .stats import (Z95, binned_failure_rates, clopper_pearson_interval, rankdata,  # noqa: F401 (re-exported)
+                    spearman, wilson_interval)
 from .store import MAX_SERIES
 
 __all__ = [
@@ -86,13 +89,16 @@ RANGES: dict[str, tuple[float, float]] = {
 
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("mean", "std", "low", "high"),
               "triangular": ("low", "mode", "high")}
-_CRITERIA_KEYS = ("max_cross_track_m", "max_planing_fraction", "max_allocation_failures", "require_valid")
 MANEUVERS = ("path", "circle", "disturbed-circle")
 
 #: The per-run metrics of a row (from the run's summary), and the one the drivers are ranked on.
 METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "max_abs_sway_m_s",
            "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
-           "final_yaw_rate_deg_s")
+           "final_yaw_rate_deg_s", "saturated_steps", "saturation_episodes", "longest_saturation_s",
+           "saturation_time_s")
+#: Counts among the metrics, stored as integers; a summary key copied into the row when present.
+_COUNTS = ("allocation_failures", "saturated_steps", "saturation_episodes")
+_OPTIONAL_METRICS = ("estimator_collapses",)
 WORST_METRIC = "max_cross_track_m"
 #: How the drivers' ``spearman_worst`` ranks a run that did not finish.
 WORST_RANKING = ("a run stopped early (left the model's validity) or refused ranks worst (+inf): "
@@ -144,24 +150,6 @@ class Distribution:
 
     def to_si(self, v: float) -> float:
         return float(v) * FILE_UNITS[self.name][1]
-
-
-@dataclass(frozen=True)
-class Criteria:
-    """Pass/fail of a run: every criterion must hold.
-
-    Attributes
-    ----------
-    max_cross_track_m : float, largest allowed distance to the reference path [m]
-    max_planing_fraction : float, largest allowed fraction of steps with the transom planing
-    max_allocation_failures : int, largest allowed number of failed allocation steps
-    require_valid : bool, the run must never leave the model's validity (never stopped)
-    """
-
-    max_cross_track_m: float = 3.0
-    max_planing_fraction: float = 0.0
-    max_allocation_failures: int = 0
-    require_valid: bool = True
 
 
 @dataclass(frozen=True)
@@ -236,28 +224,6 @@ def _distribution(path, name: str, entry) -> Distribution:
                                                                       if k in ("mean", "std", "mode")})
 
 
-def _criteria(path, c) -> Criteria:
-    if not isinstance(c, dict):
-        raise ValueError(f"{path}: [criteria] must be a table")
-    unknown, missing = set(c) - set(_CRITERIA_KEYS), set(_CRITERIA_KEYS) - set(c)
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} in [criteria]; expected {list(_CRITERIA_KEYS)}")
-    if missing:
-        raise ValueError(f"{path}: missing key(s) {sorted(missing)} in [criteria]")
-    ct = _num(f"{path}: [criteria]", "max_cross_track_m", c["max_cross_track_m"])
-    pf = _num(f"{path}: [criteria]", "max_planing_fraction", c["max_planing_fraction"])
-    af = c["max_allocation_failures"]
-    if not ct > 0:
-        raise ValueError(f"{path}: [criteria] max_cross_track_m = {ct:g} must be > 0")
-    if not 0 <= pf <= 1:
-        raise ValueError(f"{path}: [criteria] max_planing_fraction = {pf:g} must lie in [0, 1]")
-    if isinstance(af, bool) or not isinstance(af, int) or af < 0:
-        raise ValueError(f"{path}: [criteria] max_allocation_failures must be an integer >= 0, got {af!r}")
-    if not isinstance(c["require_valid"], bool):
-        raise ValueError(f"{path}: [criteria] require_valid must be true or false")
-    return Criteria(ct, pf, af, c["require_valid"])
-
-
 def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty:
     """Read an uncertainty file (default :func:`default_uncertainty_path`); the
     corners are checked on ``params`` (default the nominal vehicle file).
@@ -307,7 +273,7 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
             except ValueError as exc:
                 raise ValueError(f"{path}: [parameters.{d.name}] {k} = {v:g} {d.unit}: the model does not "
                                  f"hold there ({exc})") from None
-    return Uncertainty(str(data["name"]), str(data["description"]), dists, _criteria(path, data["criteria"]),
+    return Uncertainty(str(data["name"]), str(data["description"]), dists, load_criteria(path, data["criteria"]),
                        source=str(path), digest=hashlib.sha256(raw).hexdigest())
 
 
@@ -371,121 +337,7 @@ def norm_ppf(p) -> np.ndarray:
     return np.where(p <= 0, -np.inf, np.where(p >= 1, np.inf, x))
 
 
-# ====================================================================== statistics
-Z95 = 1.959963984540054  # the 97.5 % quantile of the standard normal
-
-
-def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n (95 % for the default z)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = k / n
-    den = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z / den * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-def _binom_cdf(k: int, n: int, p: float) -> float:
-    """P(X <= k) for X ~ Binomial(n, p), summed in logs."""
-    if k < 0:
-        return 0.0
-    if k >= n:
-        return 1.0
-    if p <= 0.0:
-        return 1.0
-    if p >= 1.0:
-        return 0.0
-    i = np.arange(k + 1)
-    logc = math.lgamma(n + 1) - np.array([math.lgamma(j + 1) + math.lgamma(n - j + 1) for j in i])
-    terms = logc + i * math.log(p) + (n - i) * math.log1p(-p)
-    mx = terms.max()
-    return float(min(1.0, math.exp(mx) * np.sum(np.exp(terms - mx))))
-
-
-def _bisect(f, lo=0.0, hi=1.0, iters=200) -> float:
-    """Root of a decreasing f on [lo, hi] (f(lo) > 0 > f(hi))."""
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        if f(mid) > 0:
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-15:
-            break
-    return 0.5 * (lo + hi)
-
-
-def clopper_pearson_interval(k: int, n: int, alpha: float = 0.05) -> tuple[float, float]:
-    """Exact (Clopper-Pearson) interval: lower L with P(X >= k | L) = alpha/2, upper U
-    with P(X <= k | U) = alpha/2 (L = 0 for k = 0, U = 1 for k = n)."""
-    if n <= 0:
-        return (0.0, 1.0)
-    lo = 0.0 if k == 0 else _bisect(lambda p: alpha / 2 - (1.0 - _binom_cdf(k - 1, n, p)))
-    hi = 1.0 if k == n else _bisect(lambda p: _binom_cdf(k, n, p) - alpha / 2)
-    return (lo, hi)
-
-
-def rankdata(x) -> np.ndarray:
-    """Ranks 1..n, ties given their average rank (NaN ranks as +inf: the worst)."""
-    x = np.nan_to_num(np.asarray(x, float), nan=np.inf)
-    order = np.argsort(x, kind="mergesort")
-    xs = x[order]
-    ranks = np.empty(len(x))
-    i = 0
-    while i < len(x):
-        j = i
-        while j + 1 < len(x) and xs[j + 1] == xs[i]:
-            j += 1
-        ranks[order[i:j + 1]] = 0.5 * (i + j) + 1.0
-        i = j + 1
-    return ranks
-
-
-def spearman(x, y) -> float:
-    """Spearman rank correlation: the Pearson correlation of the ranks (ties averaged).
-    NaN when either has no spread."""
-    rx, ry = rankdata(x), rankdata(y)
-    if len(rx) < 2:
-        return float("nan")
-    dx, dy = rx - rx.mean(), ry - ry.mean()
-    den = math.sqrt(float(np.sum(dx * dx) * np.sum(dy * dy)))
-    return float(np.sum(dx * dy) / den) if den > 0 else float("nan")
-
-
-def binned_failure_rates(x, failed, bins: int = 5) -> np.ndarray:
-    """Failure rate in each of ``bins`` equal-count bins of x (sorted by x; ties in run order).
-
-    Its range (max - min) is the sensitivity index of :func:`report`: unlike a rank
-    correlation it sees a parameter that fails runs at both ends of its range.
-    """
-    x, f = np.asarray(x, float), np.asarray(failed, float)
-    n = len(x)
-    if n < bins:
-        return np.full(bins, np.nan)
-    order = np.argsort(x, kind="mergesort")
-    which = np.arange(n) * bins // n
-    return np.array([f[order[which == b]].mean() for b in range(bins)])
-
-
 # ====================================================================== one run
-def evaluate(summary: dict, criteria: Criteria) -> tuple[bool, list[str]]:
-    """Pass/fail of a run's summary and the reasons it failed (empty when it passed)."""
-    why = []
-    if criteria.require_valid and summary.get("stopped"):
-        why.append("validity: " + str(summary["stopped"]))
-    ct = summary.get("max_cross_track_m", math.nan)
-    if not ct <= criteria.max_cross_track_m:
-        why.append(f"cross-track {ct:.3f} m > {criteria.max_cross_track_m:g} m")
-    pf = summary.get("planing_time_fraction", math.nan)
-    if not pf <= criteria.max_planing_fraction:
-        why.append(f"planing in {100 * pf:.2f} % of the steps > {100 * criteria.max_planing_fraction:g} %")
-    af = summary.get("allocation_failures", 0)
-    if af > criteria.max_allocation_failures:
-        why.append(f"{af} allocation failures > {criteria.max_allocation_failures}")
-    return (not why, why)
-
-
 def _robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
                     seed: int, values, known: bool = False):
     """:func:`robustness_run` and the run's :class:`SimResult` (None when the run raised)."""
@@ -503,15 +355,16 @@ def _robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, crit
     except (ValueError, RuntimeError) as exc:  # one bad sample never ends the study
         row.update({m: None for m in METRICS})  # JSON null: no number
         row.update(stopped="", error=str(exc).splitlines()[0][:300], passed=False,
-                   reasons=[f"error: {str(exc).splitlines()[0][:200]}"], wall_time_s=time.perf_counter() - t0)
+                   reasons=["error"], wall_time_s=time.perf_counter() - t0)
         return row, None
     s = res.summary
     row.update({m: (float(s[m]) if s.get(m) is not None else math.nan) for m in METRICS})
-    row["allocation_failures"] = int(s["allocation_failures"])
+    row.update({m: int(s[m]) for m in _COUNTS})
+    row.update({m: s[m] for m in _OPTIONAL_METRICS if s.get(m) is not None})
     row["sim_time_s"] = float(s["sim_time_s"])
     row["stopped"] = s["stopped"]
     row["error"] = ""
-    ok, why = evaluate(s, criteria)
+    ok, why = evaluate(row, criteria)  # the row carries what any criteria need (criteria.ROW_KEYS)
     row.update(passed=ok, reasons=why, wall_time_s=time.perf_counter() - t0)
     return row, res
 
@@ -663,7 +516,10 @@ def _from_manifest(manifest: dict) -> tuple[Uncertainty, Criteria]:
     num = ("low", "high", "mean", "std", "mode")  # NaN is stored as the string "nan" (runfolder.jsonable)
     dists = tuple(Distribution(**{k: float(v) if k in num else v for k, v in d.items()})
                   for d in cfg["uncertainty"]["distributions"])
-    criteria = Criteria(**cfg["criteria"])
+    c = dict(cfg["criteria"])  # a manifest of before the sources and episodes has the four first keys only
+    if isinstance(c.get("max_saturation_episode_s"), str):
+        c["max_saturation_episode_s"] = float(c["max_saturation_episode_s"])  # "inf" as runfolder.jsonable wrote it
+    criteria = Criteria(**c)
     return Uncertainty("", "", dists, criteria), criteria
 
 
@@ -793,6 +649,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
                 workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
                 **walls)  # wall_time_s (every call), wall_time_this_call_s, runs_this_call: simstudies.WallClock
     rf.write_json(out / "summary.json", summ)
+    rf.atomic_write_text(out / "report.md", report_markdown(summ))
     if figures and ordered:
         from ..plotting.robustness import plot_robustness
 
@@ -820,15 +677,8 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[s
     from .runfolder import jsonable
 
     n = len(rows)
-    k = sum(bool(r["passed"]) for r in rows)
-    reasons: dict[str, int] = {}
-    for r in rows:
-        for why in r["reasons"]:
-            key = why.split(":")[0] if ":" in why else why.split(" ")[0]
-            key = {"cross-track": "cross-track", "planing": "planing"}.get(key, key)
-            if "allocation failures" in why:
-                key = "allocation"
-            reasons[key] = reasons.get(key, 0) + 1
+    study, strict = verdict(rows, criteria), verdict(rows, STRICT)  # recomputed from the rows, both sets
+    k = study["passed"]
     inert = dict(inert or {})
     finished = [r for r in rows if not (r.get("stopped") or r.get("error"))]
     metrics = {}
@@ -840,7 +690,8 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[s
                        "p95": float(np.percentile(v, 95)), "max": float(v.max())} if len(v) else {})
     worst = np.array([math.inf if (r.get("stopped") or r.get("error")) else r.get(WORST_METRIC, math.nan)
                       for r in rows], float)
-    failed = np.array([0.0 if r["passed"] else 1.0 for r in rows])
+    failed = np.array([0.0 if ok else 1.0 for ok in study.pop("passed_by_run")])
+    strict.pop("passed_by_run")
     drivers = []
     for name in unc.names:
         if name in inert:
@@ -858,12 +709,8 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[s
     key = "failure_rate_range" if 0 < k < n and n >= DRIVER_BINS else "spearman_worst"
     drivers.sort(key=lambda d: -abs(d[key]) if d[key] is not None else 0.0)
     return {
-        "runs": n, "passed": k, "failed": n - k,
-        "success_probability": k / n if n else None,
-        "ci95_wilson": list(wilson_interval(k, n)),
-        "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
-        "failure_reasons": reasons,
-        "criteria": jsonable(criteria),
+        **study,  # runs, passed, failed, success_probability, ci95_*, failure_reasons (codes), criteria
+        "strict": strict,  # the same under criteria.STRICT: any unmet step fails
         "worst_metric": WORST_METRIC,
         "worst_metric_ranking": WORST_RANKING,
         "metrics": metrics,

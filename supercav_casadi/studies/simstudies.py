@@ -39,6 +39,7 @@ from ..allocation.trim import max_yaw_rate
 from ..layout import STATE
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
+from ..simulation.events import events_over_runs
 from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
@@ -742,6 +743,7 @@ def montecarlo_stats(ordered: list[dict], runs: int) -> dict:
         "std_max_cross_track_m": float(np.std(mx)) if len(mx) else float("nan"),
         "mean_rmse_cross_track_m": float(np.mean(rm)) if len(rm) else float("nan"),
         "std_rmse_cross_track_m": float(np.std(rm)) if len(rm) else float("nan"),
+        "events": events_over_runs(ordered),  # simulation.events: planing, saturation, failures, losses
     }
 
 

@@ -1,0 +1,257 @@
+"""Pass/fail criteria of a robustness run, each with its operational reason, and the
+study's verdict under two sets of criteria.
+
+A run passes when every criterion holds. The criteria are read from an
+uncertainty file's ``[criteria]`` (:func:`load_criteria`), one table per
+criterion with its ``value`` and its ``source``: what would go wrong for the
+vehicle past the limit. Unknown keys, a missing criterion and a criterion
+without a source are refused, the key named.
+
+The events the criteria look at are defined once, in
+:mod:`supercav_casadi.simulation.events` (a failed allocation, a saturated best
+fit, a saturation episode, planing), and carried by every row of a study
+(:data:`ROW_KEYS`), so that :func:`verdict` recomputes the pass/fail of every
+run under any criteria from the stored rows.
+
+:data:`STRICT` are the criteria the study used before a saturated best fit
+and a failed allocation were told apart: any step whose target is not met
+(saturated or failed) fails the run. Reports show the study under both.
+
+Failure reasons are codes (:data:`REASONS`), not sentences.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "CRITERIA_KEYS", "load_criteria",
+           "evaluate", "verdict", "criteria_text", "verdict_lines", "report_markdown"]
+
+#: The failure reasons of a run, code: meaning.
+REASONS = {
+    "error": "the run raised (a refused sample)",
+    "stopped": "the run left the model's validity and was stopped",
+    "cross_track": "cross-track error above max_cross_track_m",
+    "planing": "planing fraction above max_planing_fraction",
+    "allocation_failed": "failed allocations (not converged, non-finite) above max_allocation_failures",
+    "saturation_episode": "a saturation episode longer than max_saturation_episode_s",
+    "target_unmet": "steps whose target was not met (saturated or failed) above max_unmet_steps",
+}
+
+#: What a row must carry for :func:`evaluate` under any criteria (:mod:`..simulation.events`).
+ROW_KEYS = ("max_cross_track_m", "planing_time_fraction", "allocation_failures", "saturated_steps",
+            "longest_saturation_s", "stopped", "error")
+
+
+@dataclass(frozen=True)
+class Criteria:
+    """Pass/fail of a run: every criterion must hold.
+
+    Attributes
+    ----------
+    max_cross_track_m : float, largest allowed distance to the reference path [m]
+    max_planing_fraction : float, largest allowed fraction of steps with the transom planing
+    max_allocation_failures : int, largest allowed number of failed allocation steps (no answer:
+        not converged, or non-finite; :func:`~..simulation.events.allocation_failed`)
+    require_valid : bool, the run must never leave the model's validity (never stopped)
+    max_saturation_episode_s : float, longest allowed saturation episode [s]
+        (:func:`~..simulation.events.episodes` of the unmet steps); inf: no limit
+    max_unmet_steps : int or None, largest allowed number of steps whose target was not met
+        (saturated best fits and failures); None: no limit
+    sources : dict, ``{criterion: operational reason}`` as the file states it
+    """
+
+    max_cross_track_m: float = 3.0
+    max_planing_fraction: float = 0.0
+    max_allocation_failures: int = 0
+    require_valid: bool = True
+    max_saturation_episode_s: float = math.inf
+    max_unmet_steps: int | None = None
+    sources: dict = field(default_factory=dict)
+
+
+STRICT_SOURCE = ("the criteria before a saturated best fit and a failed allocation were told apart: "
+                 "one step (1 ms) whose target is not met, saturated or failed, fails the run")
+#: The strict criteria (before saturation and failure were told apart), for comparison.
+STRICT = Criteria(max_cross_track_m=3.0, max_planing_fraction=0.0, max_allocation_failures=0, require_valid=True,
+                  max_saturation_episode_s=math.inf, max_unmet_steps=0,
+                  sources={k: STRICT_SOURCE for k in ("max_cross_track_m", "max_planing_fraction",
+                                                      "max_allocation_failures", "require_valid",
+                                                      "max_unmet_steps")})
+
+_REQUIRED = ("max_cross_track_m", "max_planing_fraction", "max_allocation_failures", "max_saturation_episode_s",
+             "require_valid")
+_OPTIONAL = ("max_unmet_steps",)
+CRITERIA_KEYS = _REQUIRED + _OPTIONAL
+
+
+def _value(where: str, key: str, v):
+    """One criterion's value checked, or ValueError naming the key."""
+    def finite():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"{where} {key} must be a finite number, got {v!r}")
+        return float(v)
+
+    if key in ("max_allocation_failures", "max_unmet_steps"):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"{where} {key} must be an integer >= 0, got {v!r}")
+        return v
+    if key == "require_valid":
+        if not isinstance(v, bool):
+            raise ValueError(f"{where} {key} must be true or false")
+        return v
+    x = finite()
+    if key == "max_cross_track_m" and not x > 0:
+        raise ValueError(f"{where} {key} = {x:g} must be > 0")
+    if key == "max_planing_fraction" and not 0 <= x <= 1:
+        raise ValueError(f"{where} {key} = {x:g} must lie in [0, 1]")
+    if key == "max_saturation_episode_s" and not x >= 0:
+        raise ValueError(f"{where} {key} = {x:g} must be >= 0")
+    return x
+
+
+def load_criteria(path, c) -> Criteria:
+    """The ``[criteria]`` table of an uncertainty file ``path``: one sub-table per criterion,
+    ``{value, source}``. Refused, the key named: an unknown criterion or entry key, a missing
+    criterion (all of :data:`CRITERIA_KEYS` but ``max_unmet_steps``), a missing or empty source,
+    a value of the wrong type or range."""
+    if not isinstance(c, dict):
+        raise ValueError(f"{path}: [criteria] must be a table")
+    unknown, missing = set(c) - set(CRITERIA_KEYS), set(_REQUIRED) - set(c)
+    if unknown:
+        raise ValueError(f"{path}: unknown criterion/criteria {sorted(unknown)} in [criteria]; "
+                         f"allowed {list(CRITERIA_KEYS)}")
+    if missing:
+        raise ValueError(f"{path}: missing criterion/criteria {sorted(missing)} in [criteria]")
+    vals, sources = {}, {}
+    for key in CRITERIA_KEYS:
+        if key not in c:
+            continue
+        where = f"{path}: [criteria.{key}]"
+        entry = c[key]
+        if not isinstance(entry, dict):
+            raise ValueError(f"{where} must be a table {{value = ..., source = \"why: what goes wrong for the "
+                             f"vehicle past it\"}}, got {entry!r}")
+        bad = set(entry) - {"value", "source"}
+        if bad:
+            raise ValueError(f"{where}: unknown key(s) {sorted(bad)}; expected ['source', 'value']")
+        if "value" not in entry:
+            raise ValueError(f"{where}: missing key 'value'")
+        src = entry.get("source")
+        if not isinstance(src, str) or not src.strip():
+            raise ValueError(f"{where}: source must state the criterion's operational reason "
+                             f"(what goes wrong for the vehicle past the limit)")
+        vals[key] = _value(f"{where}:", key, entry["value"])
+        sources[key] = src
+    return Criteria(**vals, sources=sources)
+
+
+def _over(row, key, limit) -> bool:
+    """The row's ``key`` is above ``limit`` (NaN is: a number that is not one fails). A row without
+    the key (made by hand, or by an older study) cannot fail on it."""
+    v = row.get(key)
+    return v is not None and not float(v) <= limit
+
+
+def evaluate(row: dict, criteria: Criteria) -> tuple[bool, list[str]]:
+    """Pass/fail of a run (its summary or its study row, :data:`ROW_KEYS`) and the codes of the
+    reasons it failed (:data:`REASONS`; empty when it passed).
+
+    A row without ``saturated_steps`` is from a study made before saturation and failure were
+    told apart: its ``allocation_failures`` counted every unmet step, and it is read so. A row
+    without a metric cannot fail on it (``_over``).
+    """
+    if row.get("error"):
+        return False, ["error"]
+    why = []
+    if criteria.require_valid and row.get("stopped"):
+        why.append("stopped")
+    if _over(row, "max_cross_track_m", criteria.max_cross_track_m):
+        why.append("cross_track")
+    if _over(row, "planing_time_fraction", criteria.max_planing_fraction):
+        why.append("planing")
+    legacy = "saturated_steps" not in row
+    failed = int(row.get("allocation_failures") or 0)
+    unmet = failed if legacy else failed + int(row.get("saturated_steps") or 0)
+    if not legacy and failed > criteria.max_allocation_failures:
+        why.append("allocation_failed")
+    if not legacy and _over(row, "longest_saturation_s", criteria.max_saturation_episode_s):
+        why.append("saturation_episode")
+    if legacy and criteria.max_unmet_steps is None and failed > criteria.max_allocation_failures:
+        why.append("target_unmet")  # the old count: every unmet step was a "failure"
+    if criteria.max_unmet_steps is not None and unmet > criteria.max_unmet_steps:
+        why.append("target_unmet")
+    return (not why, why)
+
+
+def verdict(rows: list[dict], criteria: Criteria) -> dict:
+    """The study under ``criteria``, recomputed from its rows: runs, passed, success probability with
+    its 95 % Wilson and Clopper-Pearson intervals, failures by reason (a run may have several), and
+    the pass flag of each row in order (``passed_by_run``)."""
+    from .runfolder import jsonable
+    from .stats import clopper_pearson_interval, wilson_interval
+
+    flags, reasons = [], {}
+    for r in rows:
+        ok, why = evaluate(r, criteria)
+        flags.append(ok)
+        for code in why:
+            reasons[code] = reasons.get(code, 0) + 1
+    n, k = len(rows), sum(flags)
+    return {"runs": n, "passed": k, "failed": n - k, "success_probability": k / n if n else None,
+            "ci95_wilson": list(wilson_interval(k, n)), "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
+            "failure_reasons": dict(sorted(reasons.items())), "criteria": jsonable(criteria),
+            "passed_by_run": flags}
+
+
+def criteria_text(c: dict) -> str:
+    """One line of the criteria of a summary (a :class:`Criteria` as JSON)."""
+    parts = [f"max cross-track <= {c['max_cross_track_m']:g} m", f"planing fraction <= {c['max_planing_fraction']:g}",
+             f"failed allocations <= {c['max_allocation_failures']}"]
+    ep = c.get("max_saturation_episode_s")
+    if ep is not None and not (isinstance(ep, str) or math.isinf(ep)):
+        parts.append(f"saturation episodes <= {ep:g} s")
+    if c.get("max_unmet_steps") is not None:
+        parts.append(f"steps with the target not met <= {c['max_unmet_steps']}")
+    parts.append("never stopped" if c.get("require_valid") else "stops allowed")
+    return ", ".join(parts)
+
+
+def _f(v, fmt):
+    return "n/a" if v is None else format(v, fmt)
+
+
+def verdict_lines(name: str, v: dict) -> list[str]:
+    """The lines of a study under one set of criteria (:func:`verdict`), for every report."""
+    lo, hi = v.get("ci95_wilson") or (None, None)
+    lines = [f"  {name}: {v.get('passed', 0)}/{v.get('runs', 0)} pass, success probability "
+             f"{_f(v.get('success_probability'), '.3f')}, 95 % Wilson [{_f(lo, '.3f')}, {_f(hi, '.3f')}]"]
+    if v.get("criteria"):
+        lines.append(f"    criteria: {criteria_text(v['criteria'])}")
+    if v.get("failure_reasons"):
+        lines.append("    failures by reason (a run may have several): "
+                     + ", ".join(f"{k} {n}" for k, n in v["failure_reasons"].items()))
+    return lines
+
+
+def report_markdown(summ: dict) -> str:
+    """``report.md`` of a robustness study: the verdict under the study's criteria (with each
+    criterion's reason) and under :data:`STRICT`, failures by reason code (:data:`REASONS`)."""
+    lines = [f"# Robustness study ({summ.get('maneuver', 'n/a')}, {summ.get('runs', 0)} runs)", "",
+             "| criteria | pass | success probability | 95 % Wilson | failures by reason |",
+             "| --- | --- | --- | --- | --- |"]
+    for name, v in (("study (the uncertainty file's)", summ), ("strict (any unmet step fails)", summ.get("strict"))):
+        if not v:
+            continue
+        lo, hi = v.get("ci95_wilson") or (None, None)
+        why = ", ".join(f"`{k}` {n}" for k, n in (v.get("failure_reasons") or {}).items()) or "none"
+        lines.append(f"| {name} | {v.get('passed', 0)}/{v.get('runs', 0)} | {_f(v.get('success_probability'), '.3f')} "
+                     f"| [{_f(lo, '.3f')}, {_f(hi, '.3f')}] | {why} |")
+    c = summ.get("criteria") or {}
+    if c:
+        lines += ["", "## The study's criteria", "", "| criterion | value | reason |", "| --- | --- | --- |"]
+        src = c.get("sources") or {}
+        lines += [f"| `{k}` | {c[k]} | {src.get(k, '')} |" for k in CRITERIA_KEYS if k in c and c[k] is not None]
+    lines += ["", "## Reason codes", ""] + [f"- `{k}`: {v}" for k, v in REASONS.items()]
+    return "\n".join(lines) + "\n"
