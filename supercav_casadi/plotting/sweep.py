@@ -104,7 +104,7 @@ def _pid_trajectories(R, P, col, ref):
         # the solid tracks beneath and half transparent, the PID dashes on top: every line stays visible
         if lab in R:
             tracks.draw_track(ax, ext, R[lab], label=lost_label(R[lab], f"{ref} {lab}"), color=col[lab], lw=2.4,
-                              zorder=2.0, alpha=0.55)
+                              zorder=2.0, alpha=0.4)
         tracks.draw_track(ax, ext, res, label=lost_label(res, f"PID {lab}"), color=col[lab], lw=1.3, ls="--",
                           zorder=3.0)
     tracks.finish_tracks(ax, ext, f"Trajectories at different yaw rates: {ref} (solid) vs PID (dashed) (Fig. 15)",

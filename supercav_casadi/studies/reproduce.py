@@ -95,10 +95,17 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     rows_pid = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") == "pid" and "error" not in r}
     held = [y for y, r in rows_smc.items() if r["planing_time_fraction"] == 0 and not r["stopped"]
             and abs(r["final_yaw_rate_deg_s"] - y) < 0.5]
-    clean = [y for y in held if rows_smc[y]["allocation_failures"] == 0]
+    clean = [y for y in held if rows_smc[y]["allocation_failures"] == 0 and not rows_smc[y].get("saturated_steps")]
 
     def pid_text(y, r):
-        return f"{y:g} deg/s: planing {100 * r['planing_time_fraction']:.1f} % of the time; {events_text(r)}"
+        # the loss time is events.loss_of_control_index's (the figures' too); the stop is when the
+        # validity check ended the run, later
+        t = f"{y:g} deg/s: planing {100 * r['planing_time_fraction']:.1f} % of the time"
+        if r.get("loss_of_control_s") is not None:
+            t += f", lost at {r['loss_of_control_s']:.3f} s"
+        if r["stopped"]:
+            t += f" (stopped at {r['sim_time_s']:.3f} s: {r['stopped'].split(': ', 1)[-1]})"
+        return t
     table = [
         ("Planing onset, sway velocity in straight flight", "1.64 m/s (cited, ref. [43])", f"{onset:.4f} m/s"),
         ("Max steady yaw rate (trim within bounds, no planing)", PAPER["max_yaw_rate_deg_s"] + " deg/s",
