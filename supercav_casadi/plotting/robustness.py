@@ -26,7 +26,7 @@ _HIST = (("max_cross_track_m", "max cross-track [m]", "max_cross_track_m"),
          ("max_abs_roll_rate_deg_s", "max |roll rate| [deg/s]", None),
          ("max_abs_sway_m_s", "max |sway w| [m/s]", None),
          ("planing_time_fraction", "planing fraction of steps", "max_planing_fraction"),
-         ("allocation_failures", "allocation failures [steps]", "max_allocation_failures"))
+         ("longest_saturation_s", "longest saturation episode [s]", "max_saturation_episode_s"))
 
 
 def _values(rows, key):
@@ -56,12 +56,14 @@ def _metrics(rows, summ):
                 label=["passed", "failed (finished)"])
         if key == "max_cross_track_m" and np.any(stopped):
             ax.plot([], [], " ", label=f"{int(np.sum(stopped))} stopped: not shown")
-        if ckey is not None:
+        if ckey is not None and isinstance(crit.get(ckey), (int, float)) and math.isfinite(crit[ckey]):
             ax.axvline(crit[ckey], color="k", ls="--", lw=1, label="criterion")
         finish_axes(ax, label, "runs", legend=(key == "max_cross_track_m"))
     p, (lo, hi) = summ["success_probability"], summ["ci95_wilson"]
+    strict = summ.get("strict")
+    also = (f"; strict criteria {strict['passed']}/{strict['runs']}" if strict else "")
     fig.suptitle(f"Robustness: {summ['passed']}/{summ['runs']} runs pass, P = {p:.3f} "
-                 f"(95 % Wilson [{lo:.3f}, {hi:.3f}])\nhistograms over the {int(np.sum(~stopped))} finished runs; "
+                 f"(95 % Wilson [{lo:.3f}, {hi:.3f}]){also}\nhistograms over the {int(np.sum(~stopped))} finished runs; "
                  f"{int(np.sum(stopped))} stopped or refused runs excluded (their values stop at the stop)", fontsize=11)
     return fig
 
