@@ -15,7 +15,7 @@ import numpy as np
 from . import tracks
 from .render import (DEG, Figure, Panel, Ranges, Run, Series, check_result, draw_figure, draw_line, finish_axes,
                      healthy_count, lost_label, parse_limits, save_all, series_data)
-from .run import TARGETS
+from .run import TARGETS, controller_name
 from .sweep import CENTRELINE, FIN_EFFICIENCY, RATES, VELOCITIES, deflection_overlay, overlay
 
 __all__ = ["plot_comparison", "FIGURES", "targets_figure"]
@@ -117,7 +117,7 @@ _SPECIAL = {
 }
 
 
-def plot_comparison(res_a, res_b, out_dir, labels=("RBFNN-SMC", "SMC"), limits_deg=None) -> list[Path]:
+def plot_comparison(res_a, res_b, out_dir, labels=None, limits_deg=None) -> list[Path]:
     """Two controllers on the same maneuver (paper Section 4.2, Figs. 18-30).
 
     Parameters
@@ -127,8 +127,9 @@ def plot_comparison(res_a, res_b, out_dir, labels=("RBFNN-SMC", "SMC"), limits_d
         estimates; estimates of ``res_b`` are drawn too if not all zero).
     out_dir : str or Path
         Output folder (created if missing).
-    labels : (str, str)
-        Legend names of ``res_a`` and ``res_b``.
+    labels : (str, str), optional
+        Legend names of ``res_a`` and ``res_b`` (default: the controllers that were run, from
+        their summaries, :func:`~.run.controller_name`).
     limits_deg : dict or sequence of 6 floats, optional
         Deflection limits [deg] (see :func:`~supercav_casadi.plotting.run.plot_run`).
 
@@ -143,7 +144,7 @@ def plot_comparison(res_a, res_b, out_dir, labels=("RBFNN-SMC", "SMC"), limits_d
         ``cmp_trajectory`` (30: tracks and deviation from the reference path
         with the maxima marked).
     """
-    la, lb = labels
+    la, lb = labels if labels is not None else (controller_name(res_a), controller_name(res_b))
     if la == lb:
         raise ValueError("plot_comparison: the two labels must differ")
     check_result(res_a, f"plot_comparison: {la}")

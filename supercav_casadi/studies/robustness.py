@@ -26,7 +26,8 @@ resume drops a torn last line and never doubles a run), ``series/`` (the full
 time series of the runs ``keep`` asks for within ``max_series``, default the first
 and the 9 failed runs with the smallest ids: :class:`.store.SeriesPlan`),
 ``summary.json`` (:func:`report`; ``supercav report DIR`` recomputes it from the
-rows, :func:`stored_report`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
+rows, :func:`stored_report`), ``report.md`` (the verdict under the file's and the strict
+criteria, :func:`.criteria.report_markdown`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
 The runs go through :func:`.batch.run_batch` (:class:`RobustnessMaker`): local
 processes, a Dask LocalCluster (``local:N``) or a Dask cluster.
 
@@ -661,6 +662,11 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
 def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[str, str] | None = None) -> dict:
     """Success probability with 95 % intervals, the metrics' distributions and the drivers of failure.
 
+    The verdict is recomputed from the rows (:func:`.criteria.verdict`) under ``criteria`` (the
+    top-level ``passed``, ``success_probability``, ``ci95_*``, ``failure_reasons`` as codes) and
+    under :data:`.criteria.STRICT` (``strict``: the same keys), so a study reads the same whichever
+    criteria its rows were judged by when they ran.
+
     Metrics: the distribution of each per-run metric over the runs that
     finished (``metrics_runs``); a run stopped early (or refused) has values
     truncated at its stop, so it is left out and counted (``metrics_excluded``).
@@ -674,8 +680,6 @@ def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[s
     metric's correlation). ``inert``: the parameters with no effect in the
     maneuver (:func:`no_effect`), left out of the drivers (``no_effect``).
     """
-    from .runfolder import jsonable
-
     n = len(rows)
     study, strict = verdict(rows, criteria), verdict(rows, STRICT)  # recomputed from the rows, both sets
     k = study["passed"]
