@@ -34,6 +34,7 @@ from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.runner import FastRunner, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import robustness as rb
+from supercav_casadi.studies.criteria import STRICT
 from supercav_casadi.studies.simstudies import WALL_TIME
 from supercav_casadi.studies.store import ROWS, read_study
 
@@ -371,9 +372,10 @@ def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tm
     S = rb.sample(unc, 2, seed=0)
     for i in range(2):
         row = w.one(i, i, S[i])
-        # the rudders saturate (a best fit, not a failure) for longer than the file's episode limit
+        # the rudders saturate (best fits, not failures) until the vehicle is lost: it fails on that
+        # under the file's criteria, and on the unmet steps as well under the strict ones
         assert not row["passed"] and row["saturated_steps"] + row["allocation_failures"] > 100
-        assert "saturation_episode" in row["reasons"] or "allocation_failed" in row["reasons"]
+        assert "target_unmet" in rb.evaluate(row, STRICT)[1]
     nominal = w.one(0, 0, [23.1545, 0.03, 0.83, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
     assert nominal["passed"] and nominal["reasons"] == []
 
@@ -613,7 +615,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     series_rec = max(len(x) for x in recs if b'"kind":"series"' in x)
     steps = len(st.series(0)["t"])
     per_step = np.mean([p.stat().st_size for p in (out / SERIES).iterdir()]) / steps
-    fixed = sum((out / f).stat().st_size for f in (rf.MANIFEST, "summary.json", WALL_TIME))
+    fixed = sum((out / f).stat().st_size for f in (rf.MANIFEST, "summary.json", "report.md", WALL_TIME))
     assert row_bytes < 1500, row_bytes  # about 0.7 kB
     assert 300 < per_step < 600, per_step  # 70 float64 a step of noisy numbers: hardly compressed
     for frac in (0.625, 1.0):
@@ -621,8 +623,8 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
         n_series = len(SeriesPlan().chosen(10_000, range(10_000 - n_failed, 10_000)))
         big = fixed + 10_000 * row_bytes + n_series * (per_step * 21_001 + series_rec)
         assert n_series == 10 and big <= 200e6, (frac, n_series, big)
-    for f in out.iterdir():  # the folder holds the store and the summary only (no figures asked)
-        assert f.name in {rf.MANIFEST, ROWS, SERIES, "summary.json", WALL_TIME}, f.name
+    for f in out.iterdir():  # the folder holds the store, the summary and its report only (no figures asked)
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "summary.json", "report.md", WALL_TIME}, f.name
 
 
 @needs_cc

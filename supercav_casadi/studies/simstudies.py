@@ -596,8 +596,10 @@ class WallClock:
 
 # ---------------------------------------------------------------- Monte Carlo
 def montecarlo_failed(row: dict) -> bool:
-    """A Monte Carlo run that failed: it stopped (lost validity), planed or had an allocation failure."""
-    return bool(row.get("stopped")) or bool(row.get("allocation_failures")) or bool(row.get("planing_time_fraction"))
+    """A Monte Carlo run that failed: it stopped (lost validity), planed, or had a step whose allocation
+    target was not met (a failed allocation or a saturated best fit, simulation.events)."""
+    return (bool(row.get("stopped")) or bool(row.get("allocation_failures")) or bool(row.get("saturated_steps"))
+            or bool(row.get("planing_time_fraction")))
 
 
 class MonteCarloWorker:
