@@ -40,6 +40,7 @@ from ..layout import STATE
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
 from ..simulation.estimator_health import health_totals
+from ..simulation.events import events_over_runs
 from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
@@ -598,8 +599,10 @@ class WallClock:
 
 # ---------------------------------------------------------------- Monte Carlo
 def montecarlo_failed(row: dict) -> bool:
-    """A Monte Carlo run that failed: it stopped (lost validity), planed or had an allocation failure."""
-    return bool(row.get("stopped")) or bool(row.get("allocation_failures")) or bool(row.get("planing_time_fraction"))
+    """A Monte Carlo run that failed: it stopped (lost validity), planed, or had a step whose allocation
+    target was not met (a failed allocation or a saturated best fit, simulation.events)."""
+    return (bool(row.get("stopped")) or bool(row.get("allocation_failures")) or bool(row.get("saturated_steps"))
+            or bool(row.get("planing_time_fraction")))
 
 
 class MonteCarloWorker:
@@ -747,6 +750,7 @@ def montecarlo_stats(ordered: list[dict], runs: int) -> dict:
         "std_rmse_cross_track_m": float(np.std(rm)) if len(rm) else float("nan"),
         # the roll restriction over the hold holds on the path only if it holds in every run
         "max_roll_rate_deg_s": max((r["max_abs_roll_rate_deg_s"] for r in ordered), default=float("nan")),
+        "events": events_over_runs(ordered),  # simulation.events: planing, saturation, failures, losses
     } | health_totals(ordered)
 
 
