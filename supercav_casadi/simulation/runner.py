@@ -36,6 +36,7 @@ from ..allocation.problem import REACH_TOL
 from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
+from . import fpenv
 from .closed_loop import LOG, ClosedLoop
 from .scenario import Scenario
 
@@ -236,7 +237,7 @@ class _DirectChunk:
         self._arg = (dp * max(n_arg, 2))()
         self._res = (dp * max(n_res, 3))()
         self._iw = (ll * max(n_iw, 1))()
-        self._w = np.empty(max(n_w, 1))
+        self._w = np.zeros(max(n_w, 1))
         self._shapes = (n, (n_keep, chunk), (n_log, chunk))
         self._dp = dp
         self._f.restype = ctypes.c_int
@@ -254,6 +255,7 @@ class _DirectChunk:
             self._arg[i] = a.ctypes.data_as(self._dp)
         for i, a in enumerate((xe, X, L)):
             self._res[i] = a.ctypes.data_as(self._dp)
+        self._w.fill(0.0)  # no call sees what an earlier run left (the generated code writes before it reads)
         if self._f(self._arg, self._res, self._iw, self._w.ctypes.data, self._mem) != 0:
             raise RuntimeError("the compiled closed-loop chunk returned an error")
         return xe, X, L
@@ -312,6 +314,7 @@ class FastRunner:
 
     def run(self, xc0, times, noise, progress=None):
         """Advance from xc0 over len(times) steps. Returns (X (N, n), LOG (N, nlog), stopped)."""
+        fpenv.reset()  # the default rounding and denormal modes, whatever ran before (docs/control.md)
         n = len(times)
         Xs, Ls = [], []
         xc = ca.DM(xc0)
@@ -445,6 +448,7 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     ``theta_ctrl``: the controller's vehicle on a loop built with
     ``mismatch=True`` (default :meth:`ClosedLoop.controller_theta`).
     """
+    fpenv.reset()  # before the trim: the whole run in the default floating-point modes
     cl = closed_loop or ClosedLoop(model, scenario, free=free)
     if closed_loop is not None:
         closed_loop.check_fits(scenario)
