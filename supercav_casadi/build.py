@@ -108,7 +108,10 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
                      f"cached in {folder}) ...")
         part = Path(tmp) / f"{name}-{digest}.so"
         inc = sorted({f"-I{Path(f).parent}" for f in extra})
-        proc = subprocess.run([cc, "-O2", "-fPIC", "-shared", *inc, str(src), *extra, "-o", str(part), "-lm"],
+        # -ffp-contract=off: no fused multiply-add where the target has one (aarch64), so the
+        # library computes what the C says, one rounding per operation, as on x86-64
+        proc = subprocess.run([cc, "-O2", "-ffp-contract=off", "-fPIC", "-shared", *inc, str(src), *extra, "-o",
+                               str(part), "-lm"],
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")

@@ -370,11 +370,12 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
             work = Path(tempfile.mkdtemp(dir=root, prefix=".build-"))
             for name in LIBRARY_SOURCES:
                 shutil.copy(Path(tmp) / name, work / name)
-            cmds = [[cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
+            opt = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC")  # no fused multiply-add (build.py)
+            cmds = [[cc, *opt, "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
                      "supercav_alloc.c", "-o", "a.o"],
-                    [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-c",
+                    [cc, *opt, "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter", "-c",
                      "supercav_alloc_gen.c", "-o", "g.o"],
-                    [cc, "-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
+                    [cc, *opt, "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-c",
                      "supercav_alloc_casadi.c", "-o", "e.o"],
                     [cc, "-shared", "a.o", "g.o", "e.o", "-o", "libsupercav_alloc.so", "-lm"]]
             for cmd in cmds:

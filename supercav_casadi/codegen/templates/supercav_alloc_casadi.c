@@ -8,11 +8,15 @@
  * status and iterations are returned as doubles (0..3, see supercav_alloc.h).
  * supercav_alloc_opt_ext (below) adds run-time limits and the real-time mode.
  * supercav_alloc_theta_ext (at the end) adds the free model parameters theta. /*@theta*/
- * The workspace is a local variable (no state between calls, reentrant); the
- * CasADi work vectors are not used.  casadi_int is long long, as in CasADi's
+ * The workspace is a local variable, zeroed at each call (no state between
+ * calls, reentrant; the solver writes every entry before it reads it, and the
+ * zeros keep a call from ever seeing what the stack held before); the CasADi
+ * work vectors are not used.  casadi_int is long long, as in CasADi's
  * Python builds.
  */
 #include "supercav_alloc.h"
+
+#include <string.h>
 
 typedef long long ext_int;
 
@@ -30,6 +34,8 @@ static int ext_solve(const double** arg, double** res, const supercav_alloc_opti
   double delta[SUPERCAV_ALLOC_NDELTA];
   supercav_alloc_status s;
   int i;
+  memset(&ws, 0, sizeof ws);
+  memset(&info, 0, sizeof info);
   s = supercav_alloc_solve_opt(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], opt, delta, &info, &ws); /*@nominal*/
   s = supercav_alloc_solve_theta(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], theta, opt, delta, &info, &ws); /*@theta*/
   if (res[0]) {
