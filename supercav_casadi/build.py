@@ -84,7 +84,7 @@ def cache_folder(kind: str | None = None) -> Path:
     return verify.secure_folder(root / kind, CACHE_WHAT) if kind else root
 
 
-CC_FLAGS = ("-O2", "-fPIC", "-shared")
+CC_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")  # -ffp-contract=off: no fused multiply-add where the target has one (aarch64): one rounding per operation, as on x86-64
 
 
 def compile_function(fn: ca.Function, build_dir: str | Path | None = None,

@@ -395,7 +395,7 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
     return GeneratedAllocator(out, source=digest)
 
 
-_ALLOC_FLAGS = ("-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror")
+_ALLOC_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-Wall", "-Wextra", "-Werror")  # no fused multiply-add (build.py)
 
 
 def _compile_library(cc: str, work: Path) -> None:
