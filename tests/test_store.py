@@ -111,7 +111,7 @@ def test_a_kill_loses_only_the_runs_in_flight(tmp_path):
     assert np.array_equal(back.series(2)["a"], np.full(3, 2.0))
 
 
-def test_a_damaged_line_and_everything_after_it_are_redone(tmp_path):
+def test_a_damaged_line_costs_only_its_own_run(tmp_path):
     folder = tmp_path / "s"
     with StudyStore.open(folder, _man()) as st:
         for i in range(3):
@@ -119,16 +119,19 @@ def test_a_damaged_line_and_everything_after_it_are_redone(tmp_path):
     lines = (folder / ROWS).read_text().splitlines(keepends=True)
     (folder / ROWS).write_text(lines[0] + "{ damaged\n" + lines[2])
     with StudyStore.open(folder, _man()) as st:
-        assert st.done_ids() == {0}
+        assert st.done_ids() == {0, 2}  # the line after the damaged one is kept
 
 
-def test_a_missing_kept_series_is_refused_in_one_line(tmp_path):
+def test_a_damaged_kept_series_is_redone_not_refused(tmp_path):
     folder = tmp_path / "s"
     with StudyStore.open(folder, _man()) as st:
         st.append(0, {"x": 0.5}, {"a": np.ones(3)})
     (folder / SERIES / "run_000000.npz").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(ValueError, match="kept series of run 0 is missing or damaged"):
-        StudyStore.open(folder, _man())
+    said = []
+    with StudyStore.open(folder, _man(), progress=said.append) as st:
+        assert st.done_ids() == set() and st.series_ids() == []
+    assert len(said) == 1 and "series/run_000000.npz does not match the digest" in said[0], said
+    assert "run 0 is redone" in said[0] and not (folder / SERIES / "run_000000.npz").exists()
 
 
 def test_another_studys_folder_is_refused_and_fresh_starts_over(tmp_path):
@@ -256,7 +259,9 @@ def test_a_series_added_later_reads_back_and_is_checked_against_its_row(tmp_path
     back = read_study(folder)
     assert back.series_ids == [0, 1] and list(back.rows) == [0, 1, 2]
     assert np.array_equal(back.series(1)["a"], np.full(3, 7.0))
-    assert (folder / ROWS).read_text().splitlines()[-1] == '{"id":1,"kind":"series"}'
+    last = json.loads((folder / ROWS).read_text().splitlines()[-1])
+    assert {k: last[k] for k in ("id", "attempt", "kind")} == {"id": 1, "attempt": 0, "kind": "series"}
+    assert last["series"] == rf.file_digest(folder / SERIES / "run_000001.npz")
     with StudyStore.open(folder, _man()) as st:  # reopened: the added series is known
         assert st.series_ids() == [0, 1] and st.done_ids() == {0, 1, 2}
         with pytest.raises(DuplicateRun):

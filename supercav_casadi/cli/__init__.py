@@ -7,6 +7,7 @@ file, key or option; Ctrl-C exits with status 130 and one line.
 
 from __future__ import annotations
 
+import errno
 import sys
 
 from .commands import COMMANDS
@@ -55,10 +56,17 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(exc, RuntimeError):  # a compiler or solver failure, reported without a traceback
             print(f"supercav: failed: {exc}", file=sys.stderr)
             return 3
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):  # what was written is kept
+            print(f"supercav: failed: the disk is full ({exc.filename or exc.strerror}); free some space and run "
+                  "the same command again (a study resumes)", file=sys.stderr)
+            return 3
         raise
     except KeyboardInterrupt as exc:
         return _interrupted(args, exc)
     finally:
+        from ..studies.lock import release_all
+
+        release_all()  # the study folders this command locked (commands._study_out)
         if in_main:
             signal.signal(signal.SIGINT, previous)
 

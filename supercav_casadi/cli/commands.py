@@ -60,9 +60,15 @@ def _check_scheduler(args) -> None:
 
 def _study_out(args, build: bool = True) -> Path:
     """A batch study's checks before any work, in this order: --scheduler (a refused command
-    leaves no folder behind), --out, then the compiled-code cache; the output folder."""
+    leaves no folder behind), --out and its lock (held to the end of the command, figures included:
+    another process on it is refused, :mod:`..studies.lock`), then the compiled-code cache; the folder."""
+    from ..studies.lock import acquire
+
     _check_scheduler(args)
     out = _check_out(args.out)
+    note = acquire(out)  # released by main() on the way out
+    if note:
+        progress(note)
     if build:
         _check_build(args)
     return out

@@ -13,11 +13,16 @@
   store, so a lost worker loses no finished run.
 * ``on_error(task_id, message)``: a task that raised; default: raise
   RuntimeError (after the tasks in flight are stopped).
+* A worker that dies with tasks in flight (a local process killed, or every
+  Dask worker gone so that the scheduler cancels the tasks) raises
+  :class:`WorkersLost` (a RuntimeError, one line: the CLI exits 3) after the
+  other tasks are stopped; what ``on_result`` received is kept, so the study resumes.
 
 Where the tasks run:
 
 * ``scheduler=None``: as before Dask, ``workers`` local processes (default the
-  number of CPUs; ``workers=1`` runs in this process). The workers are forked,
+  number of CPUs; ``workers=1`` runs in this process), a
+  ``concurrent.futures.ProcessPoolExecutor``. The workers are forked,
   ignore Ctrl-C (the parent stops them) and die with their parent (Linux
   ``PR_SET_PDEATHSIG``): no orphan, no BrokenPipe traceback.
 * ``scheduler="local:N"``: a Dask ``LocalCluster`` of N worker processes, one
@@ -60,7 +65,8 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterable
 
-__all__ = ["run_batch", "LibraryBlob", "parse_scheduler", "check_scheduler", "probe_scheduler", "TaskFailed"]
+__all__ = ["run_batch", "LibraryBlob", "parse_scheduler", "check_scheduler", "probe_scheduler", "TaskFailed",
+           "WorkersLost"]
 
 _LOCAL = threading.local()  # worker functions built in this process, by token (per thread)
 
@@ -217,6 +223,17 @@ def _raise_error(task_id, message):
     raise RuntimeError(f"task {task_id!r} failed: {message}")
 
 
+class WorkersLost(RuntimeError):
+    """The workers died with tasks in flight (killed, out of memory, every Dask worker gone): the
+    results already received are kept; the study is resumable (the CLI exits 3)."""
+
+
+def _lost(where: str, exc: BaseException) -> WorkersLost:
+    first = (str(exc).splitlines() or [""])[0][:160]
+    return WorkersLost(f"{where} ({type(exc).__name__}{': ' + first if first else ''}); the finished runs are "
+                       "kept: run the same command again to resume")
+
+
 def _run_local(tasks, make_worker, on_result, on_error, workers):
     if workers == 1:
         fn = make_worker()
@@ -224,18 +241,34 @@ def _run_local(tasks, make_worker, on_result, on_error, workers):
             _deliver(task_id, _call(fn, task), on_result, on_error)
         return
     import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
+    # a process pool that says when a worker dies (multiprocessing.Pool would wait forever for its task);
+    # forked: the workers inherit make_worker (a closed loop already built) instead of unpickling it
     ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
-    pool = ctx.Pool(workers, initializer=_pool_init, initargs=(os.getpid(), make_worker))
+    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(os.getpid(), make_worker))
     try:
-        for task_id, res in pool.imap_unordered(_pool_run, tasks):
-            _deliver(task_id, res, on_result, on_error)
-        pool.close()
+        pending = {pool.submit(_pool_run, item) for item in tasks}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                try:
+                    task_id, res = f.result()
+                except BrokenProcessPool as exc:
+                    raise _lost(f"a local worker process died with {len(pending) + 1} task(s) unfinished "
+                                "(killed, or out of memory?)", exc) from None
+                _deliver(task_id, res, on_result, on_error)
+        pool.shutdown(wait=True)
     except BaseException:
-        pool.terminate()
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        for p in procs:  # stop the tasks in flight now (Ctrl-C, a full disk, a lost worker)
+            try:
+                p.kill()
+            except (OSError, AttributeError):
+                pass
+        pool.shutdown(wait=True, cancel_futures=True)
         raise
-    finally:
-        pool.join()
 
 
 # ------------------------------------------------------------------ Dask
@@ -325,7 +358,10 @@ def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progres
             index[f.key] = task_id
             futures.append(f)
         for f in distributed.as_completed(futures):
-            res = f.result()
+            try:
+                res = f.result()  # a task never raises (_call): an exception here is the cluster's
+            except Exception as exc:  # noqa: BLE001 - e.g. FutureCancelledError once every worker is killed
+                raise _lost(f"the Dask cluster lost task {index[f.key]!r} (its workers died or left)", exc) from None
             _deliver(index[f.key], res, on_result, on_error)
             f.release()
     except BaseException:

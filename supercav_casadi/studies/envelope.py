@@ -79,7 +79,7 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store
     """
     axes = axes or ENVELOPE_AXES
     tasks = [(f"{axis}-{k}", (axis, float(v))) for axis, values in axes.items() for k, v in enumerate(values)]
-    st = StudyStore.open(*store) if store is not None else None
+    st = StudyStore.open(*store, valid_id={t[0] for t in tasks}.__contains__) if store is not None else None
     rows = dict(st.rows()) if st is not None else {}
     total = len(tasks)
 

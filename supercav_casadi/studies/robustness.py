@@ -759,7 +759,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     inert = no_effect(unc.names, scenario)
     for name, why in inert.items():
         _say(progress, f"robustness: {name} has no effect in this maneuver ({why}): sampled, not ranked as a driver")
-    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
+    store = StudyStore.open(out, man, fresh=fresh, valid_id=range(runs).__contains__, progress=progress)
     out = store.folder
     try:
         def task(i, mode):

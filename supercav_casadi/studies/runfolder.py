@@ -56,6 +56,7 @@ __all__ = [
     "ManifestMismatch",
     "differences",
     "prepare_study_folder",
+    "check_manifest",
     "MANIFEST",
 ]
 
@@ -90,13 +91,16 @@ def jsonable(o):
     return o
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to a temporary file beside ``path`` and rename it into place."""
+def atomic_write_bytes(path: str | Path, data: bytes, fsync: bool = False) -> Path:
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place (``fsync``: on disk first)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
         os.chmod(tmp, _MODE)
         os.replace(tmp, path)
     except BaseException:
@@ -204,13 +208,42 @@ def differences(old: dict, new: dict) -> list[str]:
     return out
 
 
+def check_manifest(folder: str | Path, man: dict | None = None) -> dict:
+    """The manifest of the study in ``folder``, checked: a JSON object whose ``config`` hashes to its
+    ``hash``. Else :class:`ManifestMismatch` in one line: damaged, or edited (naming the fields that
+    differ from ``man``, the manifest of the study at hand, when given)."""
+    mpath = Path(folder) / MANIFEST
+    if not mpath.is_file():
+        raise ManifestMismatch(f"{folder}: no readable {MANIFEST} (not a study folder)")
+    old = read_json(mpath)
+    if not (isinstance(old, dict) and isinstance(old.get("config"), dict) and isinstance(old.get("hash"), str)):
+        raise ManifestMismatch(f"{mpath}: damaged (not the JSON manifest of a study: a config and its hash); "
+                               "use --fresh to start over or another --out")
+    if _hash(old["config"]) != old["hash"]:
+        if man is not None and man["hash"] == old["hash"]:
+            diff = differences(old["config"], man["config"])
+            what = f"{'; '.join(diff)}, where 'here' is the configuration its hash stands for"
+        else:
+            what = "its hash is of none of the configurations it could be compared with"
+        raise ManifestMismatch(f"{mpath}: edited: its configuration no longer matches its own hash ({what}); "
+                               "restore it, or use --fresh to start over")
+    return old
+
+
+def _own(child: Path) -> bool:
+    """The study lock (:mod:`.lock`): not part of a study's contents."""
+    return child.name == "study.lock"
+
+
 def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Path:
     """Make ``out`` ready for a study with manifest ``man``.
 
     A new or empty folder gets the manifest. A folder with the same manifest
     is resumed (or re-run). A folder with a different manifest is refused
     with one line naming what differs, unless ``fresh``: then its previous
-    study (everything in it) is removed first. A folder that is not empty
+    study (everything in it) is removed first. So is a manifest that is
+    damaged or was edited (its configuration no longer hashes to its hash,
+    :func:`check_manifest`). A folder that is not empty
     and holds no manifest (files of an older version, or not a study) is
     refused, ``fresh`` or not: nothing that this package did not write is removed.
     """
@@ -218,16 +251,16 @@ def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Pat
     out.mkdir(parents=True, exist_ok=True)
     mpath = out / MANIFEST
     if not mpath.exists():
-        if any(out.iterdir()):
+        if any(not _own(c) for c in out.iterdir()):
             raise ManifestMismatch(f"{out} is not empty and holds no {MANIFEST} (not a study of this "
                                    f"version); choose another --out or empty it")
         old = None
     else:
-        old = read_json(mpath)
-        if not isinstance(old, dict):
-            old = {"hash": "damaged", "config": {}}
-    if fresh and old is not None:
+        old = None if fresh else check_manifest(out, man)
+    if fresh and mpath.exists():
         for child in out.iterdir():
+            if _own(child):
+                continue
             if child.is_dir() and not child.is_symlink():
                 shutil.rmtree(child)
             else:

@@ -321,8 +321,8 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
     cases = sweep_cases(scenario.controller, yaw_rates_deg, pid_rates_deg)
     man = _manifest("sweep", model, scenario.with_(disturbance="none"), yaw_rates_deg=list(yaw_rates_deg),
                     pid_rates_deg=list(pid_rates_deg), path_kind=path, layout=STORE_LAYOUT)
-    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
-    out = store.folder
+    store = StudyStore.open(out, man, fresh=fresh, valid_id={c[2] for c in cases}.__contains__, progress=progress)
+    out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
     try:
         stored = store.rows()
         todo = [k for k, (_, _, cid) in enumerate(cases) if cid not in stored or sweep_retried(stored[cid])]
@@ -594,6 +594,11 @@ class WallClock:
 
 
 # ---------------------------------------------------------------- Monte Carlo
+def _run_index(run_id) -> bool:
+    """A run id of a Monte Carlo (the runs are 0, 1, ...; a later call may ask for more)."""
+    return isinstance(run_id, int) and run_id >= 0
+
+
 def montecarlo_failed(row: dict) -> bool:
     """A Monte Carlo run that failed: it stopped (lost validity), planed or had an allocation failure."""
     return bool(row.get("stopped")) or bool(row.get("allocation_failures")) or bool(row.get("planing_time_fraction"))
@@ -677,8 +682,8 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     scenario = scenario.with_(seed=seed)  # the base seed is part of the study; run i uses seed + i
     man = _manifest("montecarlo", model, scenario, layout=STORE_LAYOUT)
     chunk = min(1000, scenario.n_steps)
-    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
-    out = store.folder
+    store = StudyStore.open(out, man, fresh=fresh, valid_id=_run_index, progress=progress)
+    out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
     try:
         # compile once here so that the workers only load the library
         _say(progress, "montecarlo: building the closed loop")
