@@ -360,9 +360,19 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from ..studies.lock import holder
     from ..studies.simstudies import study_summary
 
-    d = study_summary(args.folder)
+    try:  # read-only, without the lock: only whole, checksummed lines are read
+        d = study_summary(args.folder)
+    except (KeyError, TypeError, IndexError, AttributeError) as exc:  # a row of the right form, not of its study
+        raise ValueError(f"{args.folder}: its rows are not those of its study ({type(exc).__name__}: "
+                         f"{str(exc)[:120]})") from None
+    who = holder(args.folder)
+    d["being_written_by"] = who
+    for msg in ([f"{args.folder}: being written by pid {who['pid']} on {who.get('host')}: the runs finished so far"]
+                if who else []) + d.get("problems", []):
+        progress(msg)
     emit(args, d, text.report_text)
     return 0
 

@@ -27,6 +27,7 @@ progress through a ``progress(message)`` callback.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import time
@@ -588,8 +589,12 @@ class WallClock:
         seconds = time.perf_counter() - self.t0 if worked else 0.0
         total = float(self.prior["wall_time_s"]) + seconds
         calls = int(self.prior.get("calls", 0)) + (1 if worked else 0)
-        rf.write_json(self.folder / WALL_TIME, {"wall_time_s": total, "calls": calls,
-                                                "last_call": {"wall_time_s": seconds, "runs": int(runs)}})
+        try:
+            rf.write_json(self.folder / WALL_TIME, {"wall_time_s": total, "calls": calls,
+                                                    "last_call": {"wall_time_s": seconds, "runs": int(runs)}})
+        except OSError as exc:  # a full disk: the time is lost, not the error that stopped the call
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
         return {"wall_time_s": total, "wall_time_this_call_s": seconds, "runs_this_call": int(runs)}
 
 
@@ -807,4 +812,5 @@ def study_summary(folder) -> dict:
     # the wall times of the study's record are current (a summary.json may predate an interrupted call)
     summ = summ | study_wall_time(folder)
     return {"study": study, "folder": str(folder), "manifest_hash": st.manifest.get("hash"),
-            "rows": len(st.rows), "series": len(st.series_ids), "summary": summ}
+            "rows": len(st.rows), "series": len(st.series_ids), "summary": summ, "verified": st.verified,
+            "problems": st.problems}
