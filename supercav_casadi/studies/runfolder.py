@@ -223,8 +223,11 @@ def check_manifest(folder: str | Path, man: dict | None = None) -> dict:
         if man is not None and man["hash"] == old["hash"]:
             diff = differences(old["config"], man["config"])
             what = f"{'; '.join(diff)}, where 'here' is the configuration its hash stands for"
+        elif man is not None:
+            diff = differences(old["config"], man["config"])
+            what = f"nor is it this study's: {'; '.join(diff) or 'only its hash differs'}"
         else:
-            what = "its hash is of none of the configurations it could be compared with"
+            what = "its hash is of another configuration"
         raise ManifestMismatch(f"{mpath}: edited: its configuration no longer matches its own hash ({what}); "
                                "restore it, or use --fresh to start over")
     return old
