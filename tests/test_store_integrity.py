@@ -423,3 +423,21 @@ def test_a_full_disk_during_a_montecarlo_is_one_line_exit_3_and_it_resumes(tmp_p
     assert main(args) == 0
     assert "resuming, 2 of 4 runs already done" in capsys.readouterr().err
     assert sorted(read_study(out).rows) == [0, 1, 2, 3]
+
+
+def test_report_of_a_folder_being_written_reads_only_its_whole_lines(tmp_path, capsys):
+    folder = tmp_path / "s"
+    lines = _study(folder)
+    _rewrite(folder, lines[:3] + [lines[3][:30]])  # the writer is in the middle of run 3's line
+    p = _hold(folder)
+    try:
+        assert main(["report", "--json", str(folder)]) == 0
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    out, err = capsys.readouterr()
+    d = json.loads(out)
+    assert d["rows"] == 3 and d["problems"] == [] and d["being_written_by"]["pid"] == p.pid
+    assert err.strip().splitlines() == [f"{folder}: being written by pid {p.pid} on {d['being_written_by']['host']}: "
+                                        "the runs finished so far"]
+    assert (folder / ROWS).read_bytes() == b"".join(lines[:3] + [lines[3][:30]])  # a reader writes nothing

@@ -370,6 +370,8 @@ def cmd_report(args) -> int:
                          f"{str(exc)[:120]})") from None
     who = holder(args.folder)
     d["being_written_by"] = who
+    if who:  # the line being written is not damage
+        d["problems"] = [p for p in d.get("problems", []) if "(the last): cut short" not in p]
     for msg in ([f"{args.folder}: being written by pid {who['pid']} on {who.get('host')}: the runs finished so far"]
                 if who else []) + d.get("problems", []):
         progress(msg)

@@ -71,7 +71,10 @@ def acquire(folder) -> str | None:
     process holds it.
     """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{folder}: cannot make the study folder ({exc.strerror or exc})") from None
     key = os.path.realpath(folder)
     if key in _HELD:
         _HELD[key][1] += 1
