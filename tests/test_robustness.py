@@ -515,6 +515,7 @@ def test_the_failed_runs_kept_are_the_smallest_ids_on_any_number_of_workers(mode
 def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_dir):
     """The failed runs are re-run for their series; a row that differs from the stored one stops the
     study naming the run (here the stored row is tampered with), and no series is added."""
+    from supercav_casadi.studies.records import line
     from supercav_casadi.studies.store import SeriesMismatch
 
     unc = rb.load_uncertainty()
@@ -528,8 +529,9 @@ def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_d
     lines = (out / ROWS).read_text().splitlines(keepends=True)
     k = next(n for n, ln in enumerate(lines) if json.loads(ln)["id"] == bad)
     rec = json.loads(lines[k])
+    del rec["sha256"]
     rec["row"]["max_cross_track_m"] += 1e-9
-    lines[k] = json.dumps(rec, separators=(",", ":")) + "\n"
+    lines[k] = line(rec).decode()  # with its checksum made anew: else the line is set aside and the run redone
     (out / ROWS).write_text("".join(lines))
     with pytest.raises(SeriesMismatch, match=f"run {bad} re-run for its series gave another row .*max_cross_track_m"):
         rb.robustness(model, sc, out, unc, **kw)  # the default first,failed: re-runs run `bad`
