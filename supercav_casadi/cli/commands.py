@@ -148,7 +148,7 @@ def cmd_envelope(args) -> int:
     man = rf.manifest("envelope", {"model": model_config(model)})
     rows = envelope(p, progress=lambda i, n, r: progress(
         f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"),
-        store=(out, man, args.fresh), workers=args.workers, scheduler=args.scheduler)
+        store=(out, man, args.fresh, progress), workers=args.workers, scheduler=args.scheduler)
     csv_path = write_envelope_csv(rows, out / "envelope.csv")
     progress(f"envelope: figures into {out}")
     pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,

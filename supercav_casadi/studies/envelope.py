@@ -73,13 +73,17 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store
 
     The points run through :func:`.batch.run_batch` (``workers`` local
     processes, default this one, or Dask with ``scheduler``). With ``store =
-    (folder, manifest, fresh)`` each point is a row of a
-    :class:`.store.StudyStore` (run id ``<axis>-<index>``) as soon as it is
-    solved, and a resumed envelope solves only the missing points.
+    (folder, manifest, fresh)`` (or ``(..., say)``: ``say(line)`` hears of the
+    records set aside) each point is a row of a :class:`.store.StudyStore`
+    (run id ``<axis>-<index>``) as soon as it is solved, and a resumed
+    envelope solves only the missing points.
     """
     axes = axes or ENVELOPE_AXES
     tasks = [(f"{axis}-{k}", (axis, float(v))) for axis, values in axes.items() for k, v in enumerate(values)]
-    st = StudyStore.open(*store, valid_id={t[0] for t in tasks}.__contains__) if store is not None else None
+    st = None
+    if store is not None:  # (folder, manifest, fresh[, say]): say(line) hears of the records set aside
+        st = StudyStore.open(*store[:3], valid_id={t[0] for t in tasks}.__contains__,
+                             progress=store[3] if len(store) > 3 else None)
     rows = dict(st.rows()) if st is not None else {}
     total = len(tasks)
 
