@@ -568,7 +568,7 @@ def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled
     rows = [x["id"] for x in recs if "row" in x]
     added = [x["id"] for x in recs if x.get("kind") == "series"]
     assert sorted(rows) == list(range(12))  # no run lost or doubled
-    assert sorted(added + [x["id"] for x in recs if x.get("series")]) == list(range(12))  # each series once
+    assert sorted(added + [x["id"] for x in recs if "row" in x and x["series"]]) == list(range(12))  # each once
     assert json.loads(r.stdout)["kept_series"] == list(range(12))
     back = read_study(out)
     ref = tmp_path / "whole"
