@@ -729,7 +729,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     (default :data:`.store.MAX_SERIES` = 10; 0: no bound) chosen by run id:
     :class:`.store.SeriesPlan`, failed = did not pass, the failed runs with the
     smallest ids, re-run for their series once every row is in). Size: about
-    0.7 kB a row and 10 MB a kept series of the 21 s path: 10,000 runs with the
+    0.8 kB a row and 10 MB a kept series of the 21 s path: 10,000 runs with the
     default 10 series are about 110 MB (60 % of them fail: unbounded, 60 GB).
     The runs go through :func:`.batch.run_batch` (``workers`` local processes,
     or Dask with ``scheduler``). Resumable: finished runs are not redone; a

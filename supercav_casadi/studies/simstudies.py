@@ -675,7 +675,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     :func:`montecarlo_failed`, the failed runs with the smallest ids, re-run
     for their series once every row is in) in ``series/``, and
     ``montecarlo.csv``, ``summary.json`` (``kept_series``: the ids) and the
-    figures (from the kept series). Size: about 0.65 kB a row and 10 MB a
+    figures (from the kept series). Size: about 0.74 kB a row and 10 MB a
     kept series of the 21 s path, so 10,000 runs with the default 10 series
     are about 110 MB. Runs go through :func:`.batch.run_batch` (``workers`` local
     processes, or Dask with ``scheduler``). Resumable: finished runs are not

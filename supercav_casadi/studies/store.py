@@ -55,12 +55,12 @@ default :data:`MAX_SERIES` = 10, 0 = no bound). The kept runs are chosen by
 run id only, never by arrival order, so the same study keeps the same series
 on any number of workers or any scheduler.
 
-Size: a row of the Section 4.3 robustness study is about 0.7 kB (Monte Carlo:
-0.65 kB); a kept series of its 21 s run (21,001 steps, x 12 + delta 6 +
+Size: a row of the Section 4.3 robustness study is about 0.8 kB (Monte Carlo:
+0.74 kB, of which 87 B are its attempt, series digest and checksum); a kept series of its 21 s run (21,001 steps, x 12 + delta 6 +
 adaptive 18 + log 34 columns, float64 of noisy numbers: they hardly compress)
 is about 10 MB. About 60 % of the runs of ``models/uncertainty/yang2023.toml``
 fail, so unbounded ``first,failed`` would keep some 6,000 series (60 GB) of a
-10,000-run study; with the default bound of 10 series it is 10,000 x 0.7 kB +
+10,000-run study; with the default bound of 10 series it is 10,000 x 0.8 kB +
 10 x 10 MB = about 110 MB (target: 200 MB) whatever fraction fails. The 50-run
 Monte Carlo (no run fails) is one series and its rows: about 10 MB (target: 30 MB).
 
@@ -100,8 +100,8 @@ __all__ = ["StudyStore", "Study", "read_study", "keep_series", "flatten", "KEEP_
 KEEP_SERIES = ("none", "first", "failed", "first,failed", "all")
 
 #: The default bound on the kept series of a study (``--max-series``). A kept series of the
-#: Section 4.3 path is about 10 MB and a row about 0.7 kB, so a 10,000-run study with the default
-#: ``first,failed`` keeps 10,000 x 0.7 kB + 10 x 10 MB = about 110 MB, within the 200 MB target
+#: Section 4.3 path is about 10 MB and a row about 0.8 kB, so a 10,000-run study with the default
+#: ``first,failed`` keeps 10,000 x 0.8 kB + 10 x 10 MB = about 110 MB, within the 200 MB target
 #: with 90 MB to spare, however many runs fail.
 MAX_SERIES = 10
 
