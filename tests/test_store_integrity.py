@@ -441,3 +441,43 @@ def test_report_of_a_folder_being_written_reads_only_its_whole_lines(tmp_path, c
     assert err.strip().splitlines() == [f"{folder}: being written by pid {p.pid} on {d['being_written_by']['host']}: "
                                         "the runs finished so far"]
     assert (folder / ROWS).read_bytes() == b"".join(lines[:3] + [lines[3][:30]])  # a reader writes nothing
+
+
+class _Slow:  # a picklable make_worker: each task takes 0.3 s
+    def __call__(self):
+        def work(task):
+            time.sleep(0.3)
+            return {"x": float(task)}, None
+        return work
+
+
+def test_every_dask_worker_killed_is_one_line_and_the_study_resumes(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    import logging
+
+    folder = tmp_path / "s"
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                       silence_logs=logging.CRITICAL)
+    try:
+        st = StudyStore.open(folder, _man())
+
+        def on_result(i, r):
+            st.append(i, *r)
+            if len(st.done_ids()) == 1:  # both workers, and their nannies, at once
+                with distributed.Client(cluster) as c:
+                    pids = list(c.run(os.getpid).values())
+                pids += [w.process.pid for w in cluster.workers.values()]
+                for pid in pids:
+                    os.kill(pid, signal.SIGKILL)
+        with pytest.raises(batch.WorkersLost, match=r"the Dask cluster lost task .* \(\w+.*\); "
+                                                    r"the finished runs are kept: run the same command again"):
+            batch.run_batch([(i, i) for i in range(12)], _Slow(), on_result, scheduler=cluster.scheduler_address,
+                            retries=1)
+        st.close()
+    finally:
+        cluster.close()
+    with StudyStore.open(folder, _man()) as st:  # resumed on the local executor: the rest, each once
+        assert 1 <= len(st.done_ids()) < 12 and st.problems == []
+        batch.run_batch([(i, i) for i in range(12) if i not in st.done_ids()], _Slow(),
+                        lambda i, r: st.append(i, *r), workers=1)
+    assert read_study(folder).rows == {i: {"x": float(i)} for i in range(12)}

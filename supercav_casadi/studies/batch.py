@@ -313,6 +313,20 @@ def _main_not_reimported():
             setattr(main, k, v)
 
 
+def _lost_types(distributed) -> tuple:
+    """What a future raises when the cluster, not the task, failed (cancelled, its workers killed)."""
+    import asyncio
+    import concurrent.futures
+
+    kinds = [concurrent.futures.CancelledError, asyncio.CancelledError, OSError]
+    for mod, name in (("distributed.client", "FutureCancelledError"), ("distributed.scheduler", "KilledWorker"),
+                      ("distributed.comm.core", "CommClosedError")):
+        kind = getattr(sys.modules.get(mod), name, None)
+        if isinstance(kind, type):
+            kinds.append(kind)
+    return tuple(kinds)
+
+
 def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
     with _main_not_reimported() if spec[0] == "local" else contextlib.nullcontext():
         return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
@@ -359,9 +373,14 @@ def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progres
             futures.append(f)
         for f in distributed.as_completed(futures):
             try:
-                res = f.result()  # a task never raises (_call): an exception here is the cluster's
+                res = f.result()  # a task's own errors come back as TaskFailed (_call): this is the cluster's
             except Exception as exc:  # noqa: BLE001 - e.g. FutureCancelledError once every worker is killed
-                raise _lost(f"the Dask cluster lost task {index[f.key]!r} (its workers died or left)", exc) from None
+                if isinstance(exc, _lost_types(distributed)):
+                    raise _lost(f"the Dask cluster lost task {index[f.key]!r} (its workers died or left)",
+                                exc) from None
+                first = (str(exc).splitlines() or [""])[0][:160]
+                raise RuntimeError(f"task {index[f.key]!r} could not start on its Dask worker "
+                                   f"({type(exc).__name__}: {first})") from None
             _deliver(index[f.key], res, on_result, on_error)
             f.release()
     except BaseException:
