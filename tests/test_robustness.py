@@ -523,6 +523,7 @@ def test_the_failed_runs_kept_are_the_smallest_ids_on_any_number_of_workers(mode
 def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_dir):
     """The failed runs are re-run for their series; a row that differs from the stored one stops the
     study naming the run (here the stored row is tampered with), and no series is added."""
+    from supercav_casadi.studies.records import line
     from supercav_casadi.studies.store import SeriesMismatch
 
     unc = rb.load_uncertainty()
@@ -536,8 +537,9 @@ def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_d
     lines = (out / ROWS).read_text().splitlines(keepends=True)
     k = next(n for n, ln in enumerate(lines) if json.loads(ln)["id"] == bad)
     rec = json.loads(lines[k])
+    del rec["sha256"]
     rec["row"]["max_cross_track_m"] += 1e-9
-    lines[k] = json.dumps(rec, separators=(",", ":")) + "\n"
+    lines[k] = line(rec).decode()  # with its checksum made anew: else the line is set aside and the run redone
     (out / ROWS).write_text("".join(lines))
     with pytest.raises(SeriesMismatch, match=f"run {bad} re-run for its series gave another row .*max_cross_track_m"):
         rb.robustness(model, sc, out, unc, **kw)  # the default first,failed: re-runs run `bad`
@@ -574,7 +576,7 @@ def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled
     rows = [x["id"] for x in recs if "row" in x]
     added = [x["id"] for x in recs if x.get("kind") == "series"]
     assert sorted(rows) == list(range(12))  # no run lost or doubled
-    assert sorted(added + [x["id"] for x in recs if x.get("series")]) == list(range(12))  # each series once
+    assert sorted(added + [x["id"] for x in recs if "row" in x and x["series"]]) == list(range(12))  # each once
     assert json.loads(r.stdout)["kept_series"] == list(range(12))
     back = read_study(out)
     ref = tmp_path / "whole"

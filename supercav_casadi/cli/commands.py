@@ -62,9 +62,15 @@ def _check_scheduler(args) -> None:
 
 def _study_out(args, build: bool = True) -> Path:
     """A batch study's checks before any work, in this order: --scheduler (a refused command
-    leaves no folder behind), --out, then the compiled-code cache; the output folder."""
+    leaves no folder behind), --out and its lock (held to the end of the command, figures included:
+    another process on it is refused, :mod:`..studies.lock`), then the compiled-code cache; the folder."""
+    from ..studies.lock import acquire
+
     _check_scheduler(args)
     out = _check_out(args.out)
+    note = acquire(out)  # released by main() on the way out
+    if note:
+        progress(note)
     if build:
         _check_build(args)
     return out
@@ -144,7 +150,7 @@ def cmd_envelope(args) -> int:
     man = rf.manifest("envelope", {"model": model_config(model)})
     rows = envelope(p, progress=lambda i, n, r: progress(
         f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"),
-        store=(out, man, args.fresh), workers=args.workers, scheduler=args.scheduler)
+        store=(out, man, args.fresh, progress), workers=args.workers, scheduler=args.scheduler)
     csv_path = write_envelope_csv(rows, out / "envelope.csv")
     progress(f"envelope: figures into {out}")
     pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,
@@ -359,9 +365,21 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from ..studies.lock import holder
     from ..studies.simstudies import study_summary
 
-    d = study_summary(args.folder)
+    try:  # read-only, without the lock: only whole, checksummed lines are read
+        d = study_summary(args.folder)
+    except (KeyError, TypeError, IndexError, AttributeError) as exc:  # a row of the right form, not of its study
+        raise ValueError(f"{args.folder}: its rows are not those of its study ({type(exc).__name__}: "
+                         f"{str(exc)[:120]})") from None
+    who = holder(args.folder)
+    d["being_written_by"] = who
+    if who:  # the line being written is not damage
+        d["problems"] = [p for p in d.get("problems", []) if "(the last): cut short" not in p]
+    for msg in ([f"{args.folder}: being written by pid {who['pid']} on {who.get('host')}: the runs finished so far"]
+                if who else []) + d.get("problems", []):
+        progress(msg)
     emit(args, d, text.report_text)
     return 0
 

@@ -27,6 +27,7 @@ progress through a ``progress(message)`` callback.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import time
@@ -325,8 +326,8 @@ def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_
     cases = sweep_cases(scenario.controller, yaw_rates_deg, pid_rates_deg)
     man = _manifest("sweep", model, scenario.with_(disturbance="none"), yaw_rates_deg=list(yaw_rates_deg),
                     pid_rates_deg=list(pid_rates_deg), path_kind=path, layout=STORE_LAYOUT)
-    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
-    out = store.folder
+    store = StudyStore.open(out, man, fresh=fresh, valid_id={c[2] for c in cases}.__contains__, progress=progress)
+    out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
     try:
         stored = store.rows()
         todo = [k for k, (_, _, cid) in enumerate(cases) if cid not in stored or sweep_retried(stored[cid])]
@@ -592,12 +593,21 @@ class WallClock:
         seconds = time.perf_counter() - self.t0 if worked else 0.0
         total = float(self.prior["wall_time_s"]) + seconds
         calls = int(self.prior.get("calls", 0)) + (1 if worked else 0)
-        rf.write_json(self.folder / WALL_TIME, {"wall_time_s": total, "calls": calls,
-                                                "last_call": {"wall_time_s": seconds, "runs": int(runs)}})
+        try:
+            rf.write_json(self.folder / WALL_TIME, {"wall_time_s": total, "calls": calls,
+                                                    "last_call": {"wall_time_s": seconds, "runs": int(runs)}})
+        except OSError as exc:  # a full disk: the time is lost, not the error that stopped the call
+            if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+                raise
         return {"wall_time_s": total, "wall_time_this_call_s": seconds, "runs_this_call": int(runs)}
 
 
 # ---------------------------------------------------------------- Monte Carlo
+def _run_index(run_id) -> bool:
+    """A run id of a Monte Carlo (the runs are 0, 1, ...; a later call may ask for more)."""
+    return isinstance(run_id, int) and run_id >= 0
+
+
 def montecarlo_failed(row: dict) -> bool:
     """A Monte Carlo run that failed: it stopped (lost validity), planed, or had a step whose allocation
     target was not met (a failed allocation or a saturated best fit, simulation.events)."""
@@ -671,7 +681,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     :func:`montecarlo_failed`, the failed runs with the smallest ids, re-run
     for their series once every row is in) in ``series/``, and
     ``montecarlo.csv``, ``summary.json`` (``kept_series``: the ids) and the
-    figures (from the kept series). Size: about 0.65 kB a row and 10 MB a
+    figures (from the kept series). Size: about 0.74 kB a row and 10 MB a
     kept series of the 21 s path, so 10,000 runs with the default 10 series
     are about 110 MB. Runs go through :func:`.batch.run_batch` (``workers`` local
     processes, or Dask with ``scheduler``). Resumable: finished runs are not
@@ -683,8 +693,8 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     scenario = scenario.with_(seed=seed)  # the base seed is part of the study; run i uses seed + i
     man = _manifest("montecarlo", model, scenario, layout=STORE_LAYOUT)
     chunk = min(1000, scenario.n_steps)
-    store = StudyStore.open(out, man, fresh=fresh)  # a folder of another study is refused before any work
-    out = store.folder
+    store = StudyStore.open(out, man, fresh=fresh, valid_id=_run_index, progress=progress)
+    out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
     try:
         # compile once here so that the workers only load the library
         _say(progress, "montecarlo: building the closed loop")
@@ -811,4 +821,5 @@ def study_summary(folder) -> dict:
     # the wall times of the study's record are current (a summary.json may predate an interrupted call)
     summ = summ | study_wall_time(folder)
     return {"study": study, "folder": str(folder), "manifest_hash": st.manifest.get("hash"),
-            "rows": len(st.rows), "series": len(st.series_ids), "summary": summ}
+            "rows": len(st.rows), "series": len(st.series_ids), "summary": summ, "verified": st.verified,
+            "problems": st.problems}
