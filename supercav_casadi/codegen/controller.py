@@ -39,13 +39,17 @@ from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
 from ..simulation.scenario import Scenario
 from ..build import content_named_copy, run_make
+from ..checks import real_scalar, real_vector
 from .allocator import TEMPLATES, _c_array, write_library_sources
 
 __all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
-           "CTRL_STATUS_NAMES"]
+           "CTRL_STATUS_NAMES", "REJECTED"]
 
 PENDING = Layout("pending", ("pending",), ("1",), ("1: push the record of this call's measured state first",))
-CTRL_STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input", -1: "evaluation_failed"}
+# 3, 4 and -1: the sample was rejected, the state passed through and the last deflections held
+CTRL_STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input", 4: "nonfinite_input",
+                     -1: "evaluation_failed"}
+REJECTED = (3, 4, -1)
 CTRL_TEMPLATES = ("supercav_controller.h", "supercav_controller.c")
 CTRL_COPIES = ("test_controller.c", "test_ctrl_threads.c")
 
@@ -134,7 +138,7 @@ def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps:
     X, T, D, z0 = _record_run(model, cl, sc, build_dir)
     Z = controller_layout(cl)
     subs = {"@NZ@": str(Z.size), "@NX@": str(STATE.size), "@SZ_ARG@": str(fn.sz_arg()), "@SZ_RES@": str(fn.sz_res()),
-            "@SZ_IW@": str(fn.sz_iw()), "@SZ_W@": str(fn.sz_w()),
+            "@SZ_IW@": str(fn.sz_iw()), "@SZ_W@": str(fn.sz_w()), "@APPLIED@": str(Z.offset("applied")),
             "@SCENARIO@": f"{sc.controller}, {sc.guidance} guidance, dt = {sc.dt} s",
             "@Z0@": ", ".join(f"{v:.17g}" for v in z0)}
     for name in CTRL_TEMPLATES:
@@ -172,9 +176,16 @@ class GeneratedController:
 
     ``step(x_meas, t, command, z) -> (delta, z_next, status)``; each call has its own
     workspace (the C keeps no state), so an instance may be shared between threads.
+    A sample with NaN or inf in ``x_meas``, ``t``, ``command`` or ``z`` reaches the C,
+    which rejects it with status 4 (``nonfinite_input``): ``z_next`` is ``z`` bit for
+    bit and ``delta`` the last applied deflections (:data:`REJECTED` statuses).
+    Anything that is not real numbers of the right shape is a ValueError naming
+    the argument (:mod:`supercav_casadi.checks`).
     """
 
     def __init__(self, out_dir):
+        if not isinstance(out_dir, (str, Path)) or not str(out_dir):
+            raise ValueError(f"out_dir must be a folder path, got {out_dir!r}")
         out = Path(out_dir)
         lib = out / "libsupercav_controller.so"
         if not lib.exists():
@@ -191,17 +202,15 @@ class GeneratedController:
         self.z0 = np.array((ctypes.c_double * self.nz).in_dll(self._lib, "SUPERCAV_CTRL_Z0")[:])
 
     def step(self, x_meas, t: float, command: float, z):
-        x = np.ascontiguousarray(np.asarray(x_meas, float).ravel())
-        zi = np.ascontiguousarray(np.asarray(z, float).ravel())
-        if x.shape != (STATE.size,):
-            raise ValueError(f"x_meas must have shape ({STATE.size},), got {np.shape(x_meas)}")
-        if zi.shape != (self.nz,):
-            raise ValueError(f"z must have shape ({self.nz},), got {np.shape(z)}")
+        x = real_vector("x_meas", x_meas, STATE.size, finite=False)
+        tt = real_scalar("t", t, finite=False)
+        cmd = real_scalar("command", command, finite=False)
+        zi = real_vector("z", z, self.nz, finite=False)
         dbl = ctypes.POINTER(ctypes.c_double)
         d = np.empty(6)
         zo = np.empty(self.nz)
         ws = ctypes.create_string_buffer(self.ws_bytes + 16)
-        s = self._lib.supercav_controller_step(x.ctypes.data_as(dbl), float(t), float(command), zi.ctypes.data_as(dbl),
+        s = self._lib.supercav_controller_step(x.ctypes.data_as(dbl), tt, cmd, zi.ctypes.data_as(dbl),
                                                d.ctypes.data_as(dbl), zo.ctypes.data_as(dbl),
                                                ctypes.cast(ws, ctypes.c_void_p))
         return d, zo, int(s)

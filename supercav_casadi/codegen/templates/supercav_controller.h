@@ -17,7 +17,15 @@
  *   delta[6]     deflections delta_psi delta_theta delta_r1 delta_r2 delta_e3 delta_e4 [rad]
  *   z_out[NZ]    the updated state (may not alias z_in)
  * Returns the allocator's status (0 converged, 1 not converged, 2 clipped: best
- * feasible fit, 3 invalid input), or -1 if the generated code reported an error.
+ * feasible fit) for a sample that was used, or, for a sample that was rejected:
+ *   3  invalid input: finite, but outside the model's range (the allocator refused
+ *      it, or the laws gave non-finite numbers from it, e.g. u = 0)
+ *   4  non-finite input: NaN or inf in x_meas, t, command or z_in (checked before
+ *      anything is written)
+ *  -1  the generated code reported an error
+ * A rejected sample leaves the state as it was: z_out = z_in bit for bit, and delta
+ * is the last applied deflections (z_in's "applied" block, clipped to the limits), so
+ * the next valid sample continues exactly as if the rejected one had not come.
  */
 #ifndef SUPERCAV_CONTROLLER_H
 #define SUPERCAV_CONTROLLER_H
@@ -29,6 +37,10 @@ extern "C" {
 #define SUPERCAV_CTRL_NX @NX@
 #define SUPERCAV_CTRL_NZ @NZ@
 #define SUPERCAV_CTRL_NDELTA 6
+/* offset of the applied deflections (the held output of a rejected sample) in z */
+#define SUPERCAV_CTRL_APPLIED @APPLIED@
+#define SUPERCAV_CTRL_INVALID_INPUT 3
+#define SUPERCAV_CTRL_NONFINITE_INPUT 4
 
 extern const int SUPERCAV_CTRL_NZ_VALUE;
 extern const double SUPERCAV_CTRL_Z0[SUPERCAV_CTRL_NZ];

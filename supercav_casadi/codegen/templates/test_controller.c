@@ -39,7 +39,7 @@ int main(int argc, char** argv) {
       int s = supercav_controller_step(ctrl_x[k], ctrl_t[k], ctrl_command, z[cur], delta, z[1 - cur], &ws);
       times[r * CTRL_NSTEPS + k] = now_us() - t0;
       cur = 1 - cur;
-      if (s < 0 || s == 3) ++bad_status;
+      if (s < 0 || s >= 3) ++bad_status; /* a rejected sample */
       for (i = 0; i < SUPERCAV_CTRL_NDELTA; ++i) {
         double e = fabs(delta[i] - ctrl_delta[k][i]);
         if (!(e <= max_diff)) max_diff = e;
