@@ -45,6 +45,7 @@ import numpy as np
 
 from .layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Layout
 from .params import VehicleParams, load_params
+from .checks import real_scalar
 from .theta import EMPTY_THETA, check_theta, nominal_theta, symbolic_params, theta_layout
 from .physics import cavity as cav
 from .physics.cavitator import cavitator_force
@@ -244,7 +245,7 @@ class VehicleModel:
         """theta with some entries changed from nominal, by name."""
         th = self.theta_nominal.copy()
         for k, v in values.items():
-            th[self.theta.index(k)] = float(v)
+            th[self.theta.index(k)] = real_scalar(f"theta[{k}]", v, finite=False)  # checked as theta is
         return th
 
     def transom_clearance_straight_sway(self, w: float, theta=None) -> float:

@@ -38,6 +38,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .checks import real_array, real_scalar
 from .layout import Layout
 from .params import VehicleParams
 
@@ -133,9 +134,26 @@ def nominal_theta(p: VehicleParams, layout: Layout, scenario_defaults: dict | No
     return out
 
 
-def check_theta(layout: Layout, theta) -> np.ndarray:
-    """theta as a float vector of the layout's size; refuse NaN/inf, wrong size, impossible values."""
-    th = np.asarray(theta, dtype=float).ravel()
+def check_theta(layout: Layout, theta, nominal=None) -> np.ndarray:
+    """theta as a float vector of the layout's size; refuse NaN/inf, wrong size, impossible values.
+
+    ``theta`` is a vector in the layout's order, or a mapping ``{name: value}``:
+    those entries changed from ``nominal`` (every entry named when no nominal is
+    given). Values that are not real numbers (None, bool, complex, strings,
+    10**400) are refused naming the entry (:mod:`supercav_casadi.checks`).
+    """
+    if isinstance(theta, dict):
+        unknown = [k for k in theta if k not in layout.names]
+        if unknown:
+            raise ValueError(f"theta: {unknown} not free parameters; free: {list(layout.names)}")
+        if nominal is None and set(theta) != set(layout.names):
+            raise ValueError(f"theta: a mapping must name every free parameter {list(layout.names)}, "
+                             f"missing {[n for n in layout.names if n not in theta]}")
+        th = np.array(nominal, dtype=float).ravel() if nominal is not None else np.zeros(layout.size)
+        for k, v in theta.items():
+            th[layout.index(k)] = real_scalar(f"theta[{k}]", v, finite=False)
+        theta = th
+    th = real_array("theta", theta, finite=False).ravel()
     if th.size != layout.size:
         raise ValueError(f"theta has {th.size} entries, the layout {layout.names} has {layout.size}")
     for n, v in zip(layout.names, th):

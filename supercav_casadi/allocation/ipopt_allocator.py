@@ -9,7 +9,7 @@ import numpy as np
 
 from ..model import VehicleModel
 from ..layout import DEFLECTIONS
-from .problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs, check_vector
+from .problem import REACH_TOL, ROLL_TOL, AllocationProblem, AllocationWeights, check_inputs, check_vector
 from .result import AllocationResult
 
 __all__ = ["IpoptAllocator"]
@@ -101,7 +101,7 @@ class IpoptAllocator:
                             float(sol["lam_g"]), np.array(sol["lam_x"]).ravel(), tau_given, note)
 
     def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver, theta=None):
-        """(P, warm start, None, tau_d as given, note), or (None, None, result, None, "")
+        """(P, warm start, None, (tau_d, roll_d) as given, note), or (None, None, result, None, "")
         for invalid inputs. P may hold the target pulled in (``precondition``)."""
         pr = self.problem
         x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
@@ -110,7 +110,7 @@ class IpoptAllocator:
         if theta is not None and pr.theta.size:
             from ..theta import check_theta
 
-            theta = check_theta(pr.theta, theta)
+            theta = check_theta(pr.theta, theta, nominal=pr.model.theta_nominal)
         P = pr.pack(x, tau_d, delta_prev, roll_d, theta)
         lbx, ubx = pr.bounds_at(P) if pr.theta.size else (pr.lbx, pr.ubx)
         safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), lbx, ubx)
@@ -129,16 +129,21 @@ class IpoptAllocator:
         if cond is None:
             return invalid("invalid input: model forces not finite or out of range at these inputs")
         P, note = cond
-        return P, x0, None, tau_d, note
+        return P, x0, None, (tau_d, roll_d), note
 
     def _finish(self, delta, P, solver_ok, solver_status, iters, dt, obj, name, lam_g, lam_x, tau_given,
                 note) -> AllocationResult:
         pr = self.problem
+        tau_given, roll_given = tau_given
         tau, _, roll = (np.array(v).ravel() for v in pr.residuals(delta, P))
         resid = tau - tau_given  # against the target as given (P may hold it pulled in)
         scaled = np.abs(resid) / pr.scales
+        roll_err = abs(float(roll[0]) - roll_given) / pr.moment_scale
         if not solver_ok:
             status, ok, reason = "not_converged", False, f"solver stopped: {solver_status}"
+        elif not roll_err <= ROLL_TOL:  # never a good status with the roll equality broken
+            status, ok, reason = "not_converged", False, (f"roll equality not met: |M_x - roll_d| = "
+                                                          f"{roll_err:.2e} of the moment scale > {ROLL_TOL:g}")
         elif np.max(scaled) > self.reach_tol:
             worst = int(np.argmax(scaled))
             names = ("F_h", "M_h", "F_L", "M_L")

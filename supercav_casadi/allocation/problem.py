@@ -42,16 +42,21 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..checks import real_scalar, real_vector
 from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 from ..theta import FREE_PARAMETERS, symbolic_params
 
-__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE", "REACH_TOL"]
+__all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE", "REACH_TOL",
+           "ROLL_TOL"]
 
 # Scaled allocation residual (max |tau - tau_d| / scale) counted as "target met",
 # by the allocators, the generated C and the run summaries alike.
 REACH_TOL = 1e-4
+# |M_x - M_x,d| / M_scale of every result whose status is good (converged or
+# unreachable/clipped), by every allocator: 1e-8 of the moment scale (5e-5 N m).
+ROLL_TOL = 1e-8
 
 # Shared with the C solver (codegen/templates/supercav_alloc.c): a target more
 # than TARGET_CLIP scales from what the actuators produce at the warm start is
@@ -64,32 +69,24 @@ MODEL_RANGE = 1e100
 
 def check_vector(name: str, v, n: int) -> np.ndarray:
     """``v`` as a contiguous float array of shape (n,) (a row or column vector of
-    that length, e.g. a CasADi DM, is accepted); ValueError naming ``name`` otherwise."""
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
-    if a.ndim == 2 and a.size == n and 1 in a.shape:
-        a = a.ravel()
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got shape {a.shape}")
-    return np.ascontiguousarray(a)
+    that length, e.g. a CasADi DM, is accepted); NaN and inf pass (the solvers give
+    them a status). ValueError naming ``name`` otherwise (:func:`~supercav_casadi.checks.real_vector`)."""
+    return real_vector(name, v, n, finite=False)
 
 
 def check_inputs(x, tau_d, delta_prev, roll_d=0.0):
     """``(x, tau_d, delta_prev, roll_d)`` as float arrays of shapes (12,), (4,),
-    (6,) and a float; ValueError naming the argument otherwise.
+    (6,) and a float; ValueError naming the argument otherwise (None, bool,
+    complex, strings, 10**400, a wrong shape: :mod:`supercav_casadi.checks`).
 
     A row or column vector of the right length (e.g. a CasADi DM) is accepted.
-    Values are not checked here (NaN/inf give a status, not an error).
+    NaN/inf values are not refused here: they give a status, not an error.
+    ``roll_d = None`` is refused like any other non-number, by every allocator.
     """
     out = [check_vector(name, v, n) for name, v, n in
            (("x", x, STATE.size), ("tau_d", tau_d, TARGETS.size), ("delta_prev", delta_prev, DEFLECTIONS.size))]
-    try:
-        r = float(np.asarray(roll_d, dtype=float).reshape(()))
-    except (TypeError, ValueError):
-        raise ValueError(f"roll_d must be one number, got {roll_d!r}") from None
-    return out[0], out[1], out[2], r
+    return out[0], out[1], out[2], real_scalar("roll_d", roll_d, finite=False)
+
 
 TARGETS = Layout(
     "tau",

@@ -160,12 +160,13 @@ class SqpAllocator:
         if pr.theta.size:
             from ..theta import check_theta
 
-            th = pr.model.theta_nominal if theta is None else check_theta(pr.theta, theta)
+            th = pr.model.theta_nominal if theta is None else check_theta(pr.theta, theta, pr.model.theta_nominal)
             delta_max = pr.bounds_at(pr.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
             if pr.theta_model:
                 theta_m = pr.model_theta(th)
         elif theta is not None and np.size(theta):
             raise ValueError("this allocator's model has no free parameters (build it with free=(...))")
-        r = self._c.solve(x, tau_d, delta_prev, roll_d=roll_d, delta_max=delta_max, rti=rti, theta=theta_m)
+        r = self._c.solve(x, tau_d, delta_prev, delta_init, roll_d=roll_d, delta_max=delta_max, rti=rti,
+                          theta=theta_m)
         r.solver = "sqp"
         return r

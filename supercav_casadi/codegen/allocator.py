@@ -31,9 +31,11 @@ import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..allocation.problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
+from ..allocation.problem import (REACH_TOL, ROLL_TOL, AllocationProblem, AllocationWeights, check_inputs,
+                                  check_vector)
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection
+from ..checks import count, flag, real_scalar, real_vector
 from ..build import cache_dir, check_writable, content_named_copy, find_c_compiler, run_make
 from ..layout import STATE
 from ..model import VehicleModel
@@ -227,6 +229,7 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
         "@LS_MAX@": str(LS_MAX),
         "@KKT_TOL@": repr(KKT_TOL),
         "@REACH_TOL@": repr(reach_tol),
+        "@ROLL_TOL@": repr(ROLL_TOL),
         "@SZ_ARG@": str(sizes[0]),
         "@SZ_RES@": str(sizes[1]),
         "@SZ_IW@": str(sizes[2]),
@@ -389,17 +392,6 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
     return GeneratedAllocator(out)
 
 
-def _vector(name: str, v, n: int) -> np.ndarray:
-    """``v`` as a contiguous float array of shape (n,); ValueError naming ``name`` otherwise."""
-    try:
-        a = np.ascontiguousarray(np.asarray(v, dtype=float).ravel())
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {np.shape(v)}")
-    return a
-
-
 class _Info(ctypes.Structure):
     _fields_ = [
         ("tau", ctypes.c_double * 4),
@@ -424,7 +416,7 @@ class _Options(ctypes.Structure):
 FLAGS = {1: "non-finite input", 2: "model forces not finite or out of range at these inputs",
          4: "target beyond 1e6 scales pulled in along its direction", 8: "SQP iteration limit",
          16: "line search found no decrease", 32: "QP Hessian not positive definite",
-         64: "roll equality cannot be met within the deflection limits",
+         64: f"roll equality not met within {ROLL_TOL:g} of the moment scale",
          128: "run-time deflection limits not finite or not > 0"}
 
 
@@ -491,17 +483,21 @@ class GeneratedAllocator:
         ``delta_max`` (6, rad), the real-time mode ``rti`` or an iteration bound
         ``max_iter`` (0: the default) are asked for; ``supercav_alloc_solve_theta``
         when ``theta`` (``n_theta`` free model parameters) is given. Raises
-        ValueError (naming the argument) for a wrong shape: the C reads exactly
-        12, 4, 6 (and 6, and ``n_theta``) doubles.
+        ValueError (naming the argument) for a wrong shape (the C reads exactly
+        12, 4, 6, and 6 and ``n_theta``, doubles) or anything that is not real
+        numbers (:mod:`supercav_casadi.checks`); ``rti`` must be a bool and
+        ``max_iter`` an int >= 0. ``roll_d = None`` (here only) selects the entry
+        point without roll_d, ``supercav_alloc_solve`` (roll_d = 0 by definition).
         """
         xa, ta, pa, rd = check_inputs(x, tau_d, delta_prev, 0.0 if roll_d is None else roll_d)
-        lim = _vector("delta_max", delta_max, 6) if delta_max is not None else None
+        # NaN/inf limits or theta reach the C, which reports them as a status
+        lim = real_vector("delta_max", delta_max, 6, finite=False) if delta_max is not None else None
         if theta is not None:
             if not self.n_theta:
                 raise ValueError("theta: this C allocator was built for a model without free model parameters")
-            th = _vector("theta", theta, self.n_theta)
-        if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
-            raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+            th = real_vector("theta", theta, self.n_theta, finite=False)
+        rti = flag("rti", rti)
+        max_iter = count("max_iter", max_iter)
         dbl = ctypes.POINTER(ctypes.c_double)
         ws = ctypes.create_string_buffer(self.workspace_bytes + 16)
         delta = (ctypes.c_double * 6)()
@@ -540,6 +536,9 @@ class GeneratedAllocator:
         returned point); ``max_iter``: the iteration bound (0: default);
         ``theta``: the free model parameters of a theta build (default nominal)."""
         t0 = time.perf_counter()
+        roll_d = real_scalar("roll_d", roll_d, finite=False)  # None refused, as by every allocator
+        if delta_init is not None:  # not used, but a bad one is still an error
+            check_vector("delta_init", delta_init, 6)
         s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d,
                                         delta_max=delta_max, rti=rti, max_iter=max_iter, theta=theta)
         dt = time.perf_counter() - t0

@@ -62,6 +62,7 @@ from ..layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Composite, Layout
 from ..model import VehicleModel, model_validity
 from ..physics.frames import rotation_body_to_earth
 from ..physics.rigid_body import gravity_force, inertia, mass_at
+from ..checks import real_scalar
 from ..theta import FREE_PARAMETERS, check_theta, nominal_theta, params_with, symbolic_params
 from .delay_buffer import DelayBuffer
 from .disturbances import disturbance_expr
@@ -280,7 +281,7 @@ class ClosedLoop:
             for k, v in (theta or {}).items():
                 if k not in self.theta.names:
                     raise ValueError(f"{k!r} is not a free parameter of this loop; free: {list(self.theta.names)}")
-                th[self.theta.index(k)] = float(v)
+                th[self.theta.index(k)] = real_scalar(f"theta[{k}]", v, finite=False)
             theta = th
         th = check_theta(self.theta, theta)
         vehicle = {n: float(v) for n, v in zip(self.theta.names, th) if FREE_PARAMETERS[n].where != "scenario"}

@@ -616,9 +616,14 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
       flags &= ~SUPERCAV_ALLOC_FLAG_ITER_LIMIT;
     }
   }
+  /* the roll equality against the roll_d given (not a pulled-in one), in units of the
+   * moment scale alone: the KKT tolerances above grow with the slopes, which absurd
+   * states make huge, so a good status needs this absolute test as well */
+  if (!(fabs(ws->roll - roll_d) / SUPERCAV_ALLOC_SCALE[1] <= SUPERCAV_ALLOC_ROLL_TOL))
+    flags |= SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE;
   if (!converged) {
     status = SUPERCAV_ALLOC_NOT_CONVERGED;
-  } else if (fabs(ws->g) > SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jmax)) {
+  } else if (fabs(ws->g) > SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jmax) || (flags & SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE)) {
     status = SUPERCAV_ALLOC_NOT_CONVERGED; /* the roll equality cannot be met within the bounds */
     flags |= SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE;
   } else {

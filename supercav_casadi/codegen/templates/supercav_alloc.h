@@ -32,16 +32,19 @@
 /*}@theta*/
  *
  * Return value (supercav_alloc_status):
- *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met, the roll equality holds to
- *                                 round-off and the target is reached
+ *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met, the roll equality holds within
+ *                                 SUPERCAV_ALLOC_ROLL_TOL of the moment scale and the
+ *                                 target is reached
  *   SUPERCAV_ALLOC_NOT_CONVERGED  the KKT tolerance was not met within the bounds on
  *                                 the work (info.flags says why), or the roll equality
- *                                 cannot be met within the deflection limits; delta is
+ *                                 is not met within SUPERCAV_ALLOC_ROLL_TOL (flag
+ *                                 ROLL_INFEASIBLE: e.g. absurd states whose roll moment
+ *                                 the fins cannot cancel, or a roll_d beyond them); delta is
  *                                 the last iterate, its roll moment projected to zero
  *                                 where the free deflections allow
  *   SUPERCAV_ALLOC_CLIPPED        converged, but the target is not reachable within
- *                                 the bounds: delta is the best feasible fit, roll
- *                                 equality to round-off
+ *                                 the bounds: delta is the best feasible fit, the roll
+ *                                 equality within SUPERCAV_ALLOC_ROLL_TOL
  *   SUPERCAV_ALLOC_INVALID_INPUT  an input is NaN or infinite, or the model's forces
  *                                 are not finite (or beyond 1e100 of the scales) at
  *                                 these finite inputs (e.g. u = 0, u = 1e300): delta
@@ -69,6 +72,8 @@ extern "C" {
 #define SUPERCAV_ALLOC_SHIFT_TRIES 8 /* QPs per iteration with a growing Hessian shift */
 #define SUPERCAV_ALLOC_KKT_TOL @KKT_TOL@
 #define SUPERCAV_ALLOC_REACH_TOL @REACH_TOL@
+/* |roll - roll_d| / SUPERCAV_ALLOC_SCALE[1] of every CONVERGED or CLIPPED result is at most this */
+#define SUPERCAV_ALLOC_ROLL_TOL @ROLL_TOL@
 /*@theta{*/
 /* free model parameters, in this order: @THETA_DOC@ */
 #define SUPERCAV_ALLOC_NTHETA @NTHETA@
@@ -81,7 +86,7 @@ extern "C" {
 #define SUPERCAV_ALLOC_FLAG_ITER_LIMIT 8        /* SQP iteration limit */
 #define SUPERCAV_ALLOC_FLAG_LINE_SEARCH 16      /* no merit decrease along the QP step */
 #define SUPERCAV_ALLOC_FLAG_QP_FAILED 32        /* QP Hessian not positive definite */
-#define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within the bounds */
+#define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within ROLL_TOL */
 #define SUPERCAV_ALLOC_FLAG_BAD_LIMITS 128      /* run-time deflection limits not finite or not > 0 */
 
 /* SQP iterations per call of the real-time-iteration mode (options.rti = 1) */
