@@ -270,3 +270,22 @@ def test_generated_theta_folder_passes_its_c_tests(pmodel, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1]) == {"calls_per_thread": 10000, "differ_reachable": 0,
                                                              "differ_unreachable": 0}
+
+
+def test_theta_as_a_mapping(pmodel, allocs, cases):
+    """theta={name: value} changes those entries from nominal, in every allocator; an entry
+    that is not a real number, or a name that is not a free parameter, is refused by name."""
+    x, t, d = cases[0][:3]
+    for name in ("theta", "ipopt"):
+        a = allocs[name]
+        r_map = a.solve(x, t, d, theta={"sigma": 0.031, "m0": 24.0})
+        r_vec = a.solve(x, t, d, theta=pmodel.theta_of(sigma=0.031, m0=24.0))
+        assert r_map.status == r_vec.status and np.array_equal(r_map.delta, r_vec.delta)
+        for bad, match in (({"sigma": None}, r"theta\[sigma\]"), ({"sigma": 0.03 + 0j}, r"theta\[sigma\]"),
+                           ({"sigma": True}, r"theta\[sigma\]"), ({"sigma": 10**400}, r"theta\[sigma\]"),
+                           ({"sigma": "0.03"}, r"theta\[sigma\]"), ({"sigma": float("nan")}, "sigma"),
+                           ({"bogus": 1.0}, "bogus"), ([0.03 + 0j] * 6, "theta"), ([None] * 6, "theta")):
+            with pytest.raises(ValueError, match=match):
+                a.solve(x, t, d, theta=bad)
+    with pytest.raises(ValueError, match=r"theta\[sigma\]"):
+        pmodel.theta_of(sigma=1j)
