@@ -6,13 +6,19 @@
   moment scale, and every deflection is within its bound; the search reaches inputs
   whose roll moment the fins cannot cancel (the ones that end ROLL_INFEASIBLE);
 * the case found by hand (sway 1e6 m/s: a roll moment of ~4e10 N m) in every allocator;
+* the C search program (``search_alloc``, the one ``supercav bench`` runs with 10^5 inputs), a
+  short run: no input costs more work than the coded bounds (SQP iterations, QP active-set
+  changes, model evaluations), and the search reaches the work limit (so the bound binds);
 * every Python entry point refuses what is not real numbers of the right shape with a
   ValueError naming the argument; ``roll_d=None`` is refused by every allocator alike.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -20,7 +26,7 @@ import pytest
 from supercav_casadi.allocation.ipopt_allocator import IpoptAllocator
 from supercav_casadi.allocation.problem import ROLL_TOL
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator
-from supercav_casadi.codegen.allocator import random_cases
+from supercav_casadi.codegen.allocator import EVAL_BUDGET, QP_BUDGET, generate_allocator, random_cases
 from supercav_casadi.layout import STATE
 
 SEARCH = 2000
@@ -129,3 +135,21 @@ def test_mode_options_are_type_checked(allocs, base_cases, name):
         for bad in ([1j] * 6, "abc", [True] * 6, np.ones(5)):
             with pytest.raises(ValueError, match="^delta_max"):
                 alloc.solve(xs[0], taus[0], prevs[0], delta_max=bad)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
+def test_c_search_stays_within_the_coded_work_bounds(model, tmp_path):
+    out = generate_allocator(model, tmp_path / "alloc", n_cases=10, cl_stride=None)
+    r = subprocess.run(["make", "-s", "search_alloc"], cwd=out, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = subprocess.run(["./search_alloc", "2000", "5", "1"], cwd=out, capture_output=True, text=True, timeout=600)
+    rep = json.loads(r.stdout.strip().splitlines()[-1])
+    assert r.returncode == 0, rep
+    assert rep["inputs"] == 2000 and rep["bad_status"] == 0 and rep["out_of_bounds"] == 0
+    assert rep["good_roll_beyond_tol"] == 0 and rep["worst_good_roll_over_scale"] <= ROLL_TOL
+    assert rep["over_work_bound"] == 0
+    assert rep["bound_qp_iterations"] == 2 * QP_BUDGET and rep["bound_evaluations"] == 2 * (EVAL_BUDGET + 8)
+    assert rep["max_iterations"] <= rep["bound_iterations"] and rep["max_qp_iterations"] <= rep["bound_qp_iterations"]
+    # the search finds inputs far beyond any reachable or saturated one (<= 105 evaluations
+    # per call, measured): the evaluation budget is what stops them
+    assert rep["max_evaluations"] >= 2 * EVAL_BUDGET

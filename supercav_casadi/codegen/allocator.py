@@ -52,7 +52,7 @@ __all__ = [
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input"}
 # test programs and target stubs copied verbatim; Makefiles per target
-TEMPLATE_FILES = ("test_alloc.c", "test_threads.c", "m7_main.c")
+TEMPLATE_FILES = ("test_alloc.c", "test_threads.c", "search_alloc.c", "m7_main.c")
 TARGETS = {"host": "Makefile.host", "cortex-m7": "Makefile.cortex-m7"}
 
 
@@ -158,6 +158,12 @@ def _c_array(name: str, a: np.ndarray) -> str:
 
 
 QP_MAX_ITER = 40  # active-set changes per QP (6 bounds: a few suffice; the bound is for the worst case)
+# active-set iterations of all the QPs of one SQP start: the bound on a call's work (2 starts).
+# Reachable and saturated targets (2x-1000x) use at most 94 per call (measured,
+# docs/allocation.md); only absurd inputs reach it, and end not_converged (flag 256).
+QP_BUDGET = 500
+# model evaluations (values, Jacobians, Hessians; line searches included) of one start
+EVAL_BUDGET = 400
 LS_MAX = 30  # line-search halvings per SQP iteration
 RTI_ITER = 2  # SQP iterations per call in the real-time-iteration mode (measured: docs/allocation.md)
 EXT_SOURCES = ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_casadi.c")  # what a graph links
@@ -226,6 +232,8 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
         "@MAX_ITER@": str(max_iter),
         "@RTI_ITER@": str(RTI_ITER),
         "@QP_MAX_ITER@": str(QP_MAX_ITER),
+        "@QP_BUDGET@": str(QP_BUDGET),
+        "@EVAL_BUDGET@": str(EVAL_BUDGET),
         "@LS_MAX@": str(LS_MAX),
         "@KKT_TOL@": repr(KKT_TOL),
         "@REACH_TOL@": repr(reach_tol),
@@ -319,7 +327,8 @@ def generate_allocator(
     body.append("#endif")
     (out / "alloc_cases.h").write_text("\n".join(body) + "\n")
     (out / "manifest.json").write_text(json.dumps({
-        "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER, "ls_max": LS_MAX,
+        "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER,
+        "qp_budget": QP_BUDGET, "eval_budget": EVAL_BUDGET, "ls_max": LS_MAX,
         "kkt_tol": KKT_TOL, "reach_tol": reach_tol, "target": target,
         "n_cases": n_cases, "seed": seed, "closed_loop_cases": n_cl, "closed_loop_stride": cl_stride,
         "rti_iter": RTI_ITER, "weights": {"w": list(problem.weights.w), "mu": problem.weights.mu},
@@ -406,6 +415,7 @@ class _Info(ctypes.Structure):
         ("exact_hessian_steps", ctypes.c_int),
         ("flags", ctypes.c_int),
         ("starts", ctypes.c_int),
+        ("evaluations", ctypes.c_int),
     ]
 
 
@@ -417,7 +427,8 @@ FLAGS = {1: "non-finite input", 2: "model forces not finite or out of range at t
          4: "target beyond 1e6 scales pulled in along its direction", 8: "SQP iteration limit",
          16: "line search found no decrease", 32: "QP Hessian not positive definite",
          64: f"roll equality not met within {ROLL_TOL:g} of the moment scale",
-         128: "run-time deflection limits not finite or not > 0"}
+         128: "run-time deflection limits not finite or not > 0",
+         256: f"a start's work budget spent ({QP_BUDGET} QP iterations or {EVAL_BUDGET} model evaluations)"}
 
 
 def flag_text(flags: int) -> str:

@@ -44,8 +44,14 @@ def _stats(times_s) -> dict:
 
 
 def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, seed: int = 0,
-                     out_dir: str | Path | None = None, compiled_ipopt: bool = True, progress=None) -> dict:
-    """Time the three allocation paths on the same ``n_cases`` random reachable cases."""
+                     out_dir: str | Path | None = None, compiled_ipopt: bool = True, progress=None,
+                     search: int = 100_000) -> dict:
+    """Time the three allocation paths on the same ``n_cases`` random reachable cases.
+
+    ``search``: inputs of the seeded adversarial random search for the C's worst case
+    (``search_alloc``, absurd finite inputs, fastest of 3 calls each; 0: none), reported
+    as ``generated_c_adversarial``: the worst time and work found against the coded bounds.
+    """
     tmp = None
     if out_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="supercav-bench-")
@@ -100,6 +106,12 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
             progress(f"casadi sqp (VM): repeat {r + 1}/{repeats}")
     proc = subprocess.run([str(out / "test_alloc"), str(max(repeats, 5))], capture_output=True, text=True)
     c_loop = json.loads(proc.stdout.strip().splitlines()[-1])
+    adversarial = None
+    if search:
+        if progress:
+            progress(f"adversarial search: {search} absurd inputs (search_alloc)")
+        sp = subprocess.run([str(out / "search_alloc"), str(search), str(seed), "3"], capture_output=True, text=True)
+        adversarial = json.loads(sp.stdout.strip().splitlines()[-1]) | {"check_exit_code": sp.returncode}
     ip, gp = _stats(t_ip), _stats(t_gp)
     gp["failures"], ip["failures"] = f_gp, f_ip
     result = {
@@ -118,6 +130,8 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
         "generated_c_loop_absurd": c_loop["absurd"] | {"max_iterations": c_loop["absurd_max_iterations"]},
         # closed-loop cases (CL_SCENARIOS): converged mode and real-time iteration side by side
         "generated_c_loop_closed_loop": c_loop.get("closed_loop"),
+        # the worst case under a seeded adversarial search, against the coded work bounds
+        "generated_c_adversarial": adversarial,
         "ratio_ipopt_over_c_python": ip["median_us"] / gp["median_us"],
         "ratio_ipopt_over_c_loop": ip["median_us"] / c_loop["median_us"],
         "codegen_and_build_s": t_gen,

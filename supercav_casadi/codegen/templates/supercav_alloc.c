@@ -81,6 +81,7 @@ unsigned long supercav_alloc_workspace_size(void) { return (unsigned long)sizeof
 
 /* tau, roll at d; returns 0 when finite and within the model's range */
 static int eval_value(supercav_alloc_workspace* ws, const double* d, double* tau, double* roll) {
+  ++ws->evals;
   ws->arg[0] = d; ws->arg[1] = ws->x; /*@nominal*/
   ws->arg[0] = d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
   ws->res[0] = tau; ws->res[1] = roll;
@@ -91,6 +92,7 @@ static int eval_value(supercav_alloc_workspace* ws, const double* d, double* tau
 /* tau, roll and their Jacobians at ws->d */
 static int eval_first(supercav_alloc_workspace* ws) {
   int i;
+  ++ws->evals;
   ws->arg[0] = ws->d; ws->arg[1] = ws->x; /*@nominal*/
   ws->arg[0] = ws->d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
   ws->res[0] = ws->tau; ws->res[1] = ws->jtau; ws->res[2] = &ws->roll; ws->res[3] = ws->groll;
@@ -109,6 +111,7 @@ static int eval_first(supercav_alloc_workspace* ws) {
 
 /* Hessians of tau_0..3 and roll at ws->d (5 dense 6x6 blocks) */
 static int eval_second(supercav_alloc_workspace* ws) {
+  ++ws->evals;
   ws->arg[0] = ws->d; ws->arg[1] = ws->x; /*@nominal*/
   ws->arg[0] = ws->d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
   ws->res[0] = ws->hess;
@@ -286,6 +289,7 @@ static int solve_qp(supercav_alloc_workspace* ws, const double* H, const double*
 start:
   ws->nu = 0.0;
   for (it = 0; it < SUPERCAV_ALLOC_QP_MAX_ITER; ++it) {
+    if (*qp_iter >= SUPERCAV_ALLOC_QP_BUDGET) return 2; /* this start's active-set budget is spent */
     ++*qp_iter;
     for (i = 0; i < N; ++i) {
       gq[i] = q[i];
@@ -455,6 +459,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
 
   for (j = 0; j < N; ++j) lam_x[j] = 0.0;
   ws->nu = 0.0;
+  ws->evals = 0;
   for (i = 0; i < N; ++i) ws->d[i] = clip(delta_prev[i], ws->lim[i]);
   if (!all_finite(x, NX) || !all_finite(tau_d, NT) || !all_finite(delta_prev, N) || !isfinite(roll_d)) { /*@nominal*/
   if (!all_finite(x, NX) || !all_finite(tau_d, NT) || !all_finite(delta_prev, N) || !isfinite(roll_d) || /*@theta*/
@@ -547,6 +552,10 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
       qp = solve_qp(ws, ws->H, ws->grad, ws->a, b, lo, hi, &qp_iter);
     }
     if (qp == 1) { flags |= SUPERCAV_ALLOC_FLAG_QP_FAILED; break; }
+    if (qp_iter >= SUPERCAV_ALLOC_QP_BUDGET || ws->evals >= SUPERCAV_ALLOC_EVAL_BUDGET) {
+      flags |= SUPERCAV_ALLOC_FLAG_WORK_LIMIT;
+      break;
+    }
     /* convergence at the current point, with the QP's multiplier */
     stat = stationarity(ws, ws->nu, lam_x);
     if (stat <= tol_s && fabs(ws->g) <= tol_g) { converged = 1; break; }
@@ -569,6 +578,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     }
     alpha = 1.0;
     for (ls = 0; ls < SUPERCAV_ALLOC_LS_MAX; ++ls) {
+      if (ws->evals >= SUPERCAV_ALLOC_EVAL_BUDGET) { ls = SUPERCAV_ALLOC_LS_MAX + 1; break; }
       for (j = 0; j < N; ++j) ws->dt[j] = clip(ws->d[j] + alpha * ws->p[j], ws->lim[j]);
       if (eval_value(ws, ws->dt, rt, &g_t) == 0) {
         f_t = objective(ws, ws->dt, rt, r);
@@ -579,6 +589,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
       }
       alpha *= 0.5;
     }
+    if (ls > SUPERCAV_ALLOC_LS_MAX) { flags |= SUPERCAV_ALLOC_FLAG_WORK_LIMIT; break; }
     if (ls == SUPERCAV_ALLOC_LS_MAX) { flags |= SUPERCAV_ALLOC_FLAG_LINE_SEARCH; break; }
     lm = alpha < 1.0 ? dmax(10.0 * lm, 1e-8 * (1.0 + ws->f)) : 0.1 * lm;
     for (j = 0; j < N; ++j) ws->d[j] = ws->dt[j];
@@ -644,6 +655,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     info->exact_hessian_steps = exact_steps;
     info->flags = flags;
     info->starts = 1;
+    info->evaluations = ws->evals;
   }
   return status;
 
@@ -658,6 +670,7 @@ invalid:
     info->exact_hessian_steps = exact_steps;
     info->flags = flags;
     info->starts = 1;
+    info->evaluations = ws->evals;
   }
   return SUPERCAV_ALLOC_INVALID_INPUT;
 }
@@ -726,6 +739,7 @@ supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_N
       info->iterations = info->qp_iterations = info->exact_hessian_steps = 0;
       info->flags = SUPERCAV_ALLOC_FLAG_BAD_LIMITS;
       info->starts = 0;
+      info->evaluations = 0;
     }
     return SUPERCAV_ALLOC_INVALID_INPUT;
   }
@@ -742,6 +756,7 @@ supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_N
       i2.iterations += i1.iterations;
       i2.qp_iterations += i1.qp_iterations;
       i2.exact_hessian_steps += i1.exact_hessian_steps;
+      i2.evaluations += i1.evaluations;
       i2.starts = 2;
       s1 = s2;
       i1 = i2;
@@ -749,6 +764,7 @@ supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_N
       i1.iterations += i2.iterations;
       i1.qp_iterations += i2.qp_iterations;
       i1.exact_hessian_steps += i2.exact_hessian_steps;
+      i1.evaluations += i2.evaluations;
       i1.starts = 2;
     }
   }

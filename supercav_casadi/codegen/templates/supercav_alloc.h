@@ -4,8 +4,10 @@
  *
  * Self-contained C99: no CasADi runtime, no malloc, no static or global
  * mutable state (reentrant: one workspace per concurrent caller), a fixed
- * bound on the work of one call (@MAX_ITER@ SQP iterations, each one QP of at
- * most @QP_MAX_ITER@ active-set changes and a line search of at most @LS_MAX@ halvings).
+ * bound on the work of one call (at most 2 starts of @MAX_ITER@ SQP iterations, each
+ * QP of at most @QP_MAX_ITER@ active-set changes, a line search of at most @LS_MAX@
+ * halvings, and per start at most @QP_BUDGET@ active-set changes in all and
+ * @EVAL_BUDGET@ model evaluations, + 5 for the final projection).
  *
  * Inputs (SI units, radians):
  *   x[12]          vehicle state  x_E y_E z_E phi psi theta u v w p q r
@@ -67,6 +69,10 @@ extern "C" {
 #define SUPERCAV_ALLOC_NDELTA 6
 #define SUPERCAV_ALLOC_MAX_ITER @MAX_ITER@
 #define SUPERCAV_ALLOC_QP_MAX_ITER @QP_MAX_ITER@
+/* active-set iterations of all QPs of one start (the bound on a call's work: 2 starts) */
+#define SUPERCAV_ALLOC_QP_BUDGET @QP_BUDGET@
+/* model evaluations of one start (line searches included) before it stops, WORK_LIMIT */
+#define SUPERCAV_ALLOC_EVAL_BUDGET @EVAL_BUDGET@
 #define SUPERCAV_ALLOC_LS_MAX @LS_MAX@
 #define SUPERCAV_ALLOC_PROJ_STEPS 3
 #define SUPERCAV_ALLOC_SHIFT_TRIES 8 /* QPs per iteration with a growing Hessian shift */
@@ -88,6 +94,7 @@ extern "C" {
 #define SUPERCAV_ALLOC_FLAG_QP_FAILED 32        /* QP Hessian not positive definite */
 #define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within ROLL_TOL */
 #define SUPERCAV_ALLOC_FLAG_BAD_LIMITS 128      /* run-time deflection limits not finite or not > 0 */
+#define SUPERCAV_ALLOC_FLAG_WORK_LIMIT 256      /* QP_BUDGET or EVAL_BUDGET of a start spent */
 
 /* SQP iterations per call of the real-time-iteration mode (options.rti = 1) */
 #define SUPERCAV_ALLOC_RTI_ITER @RTI_ITER@
@@ -121,6 +128,7 @@ typedef struct {
   int exact_hessian_steps;               /* QPs solved with the exact Hessian */
   int flags;                             /* SUPERCAV_ALLOC_FLAG_* bits */
   int starts;                            /* SQP solves (2: saturated, second start) */
+  int evaluations;                       /* model evaluations (values, Jacobians, Hessians), all starts */
 } supercav_alloc_info;
 
 /* Options of supercav_alloc_solve_opt(); a NULL pointer means all defaults
@@ -159,6 +167,7 @@ typedef struct {
   int wset[SUPERCAV_ALLOC_NDELTA];
   double lim[SUPERCAV_ALLOC_NDELTA]; /* this call's deflection limits */
   int max_iter;                      /* this call's SQP iteration bound */
+  int evals;                         /* model evaluations of this start */
   double theta[SUPERCAV_ALLOC_NTHETA]; /* this call's free model parameters */ /*@theta*/
 } supercav_alloc_workspace;
 
