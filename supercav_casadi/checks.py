@@ -40,7 +40,7 @@ def _kind(v) -> str | None:
         return None
     if isinstance(v, (numbers.Real, np.floating)):
         return None
-    return f"a {type(v).__name__}"
+    return f"a {type(v).__name__}" if type(v).__name__[0] not in "aeiou" else f"an {type(v).__name__}"
 
 
 def _as_array(name: str, v) -> np.ndarray:
@@ -119,7 +119,8 @@ def real_vector(name: str, v, n: int, finite: bool = True, labels=None) -> np.nd
 def real_scalar(name: str, v, finite: bool = True) -> float:
     """``v`` as a float (a one-element array is accepted); ValueError naming ``name`` otherwise."""
     why = _kind(v) if not isinstance(v, (np.ndarray, list, tuple)) else None
-    if why is not None:
+    if why is not None and not why.startswith("a ") or why in ("a bool", "a string"):
+        # other objects (a CasADi DM, a 0-d array-like) are looked at as arrays below
         raise ValueError(f"{name} must be a real number, got {why} ({_short(v)})")
     a = _as_array(name, v)
     if a.size != 1:
