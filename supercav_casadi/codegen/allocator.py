@@ -31,11 +31,13 @@ import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..allocation.problem import REACH_TOL, AllocationProblem, AllocationWeights, check_inputs
+from ..allocation.problem import (REACH_TOL, ROLL_TOL, AllocationProblem, AllocationWeights, check_inputs,
+                                  check_vector)
 from ..allocation.result import AllocationResult
 from ..allocation.sqp_allocator import KKT_TOL, roll_projection
 from .. import verify
 from ..build import CACHE_WHAT, cache_folder, content_named_copy, find_c_compiler, load_made, run_make
+from ..checks import count, flag, real_scalar, real_vector
 from ..layout import STATE
 from ..model import VehicleModel
 
@@ -51,7 +53,7 @@ __all__ = [
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "invalid_input"}
 # test programs and target stubs copied verbatim; Makefiles per target
-TEMPLATE_FILES = ("test_alloc.c", "test_threads.c", "m7_main.c")
+TEMPLATE_FILES = ("test_alloc.c", "test_threads.c", "search_alloc.c", "m7_main.c")
 TARGETS = {"host": "Makefile.host", "cortex-m7": "Makefile.cortex-m7"}
 
 
@@ -157,6 +159,12 @@ def _c_array(name: str, a: np.ndarray) -> str:
 
 
 QP_MAX_ITER = 40  # active-set changes per QP (6 bounds: a few suffice; the bound is for the worst case)
+# active-set iterations of all the QPs of one SQP start: the bound on a call's work (2 starts).
+# Reachable and saturated targets (2x-1000x) use at most 94 per call (measured,
+# docs/allocation.md); only absurd inputs reach it, and end not_converged (flag 256).
+QP_BUDGET = 500
+# model evaluations (values, Jacobians, Hessians; line searches included) of one start
+EVAL_BUDGET = 400
 LS_MAX = 30  # line-search halvings per SQP iteration
 RTI_ITER = 2  # SQP iterations per call in the real-time-iteration mode (measured: docs/allocation.md)
 EXT_SOURCES = ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_casadi.c")  # what a graph links
@@ -225,9 +233,12 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
         "@MAX_ITER@": str(max_iter),
         "@RTI_ITER@": str(RTI_ITER),
         "@QP_MAX_ITER@": str(QP_MAX_ITER),
+        "@QP_BUDGET@": str(QP_BUDGET),
+        "@EVAL_BUDGET@": str(EVAL_BUDGET),
         "@LS_MAX@": str(LS_MAX),
         "@KKT_TOL@": repr(KKT_TOL),
         "@REACH_TOL@": repr(reach_tol),
+        "@ROLL_TOL@": repr(ROLL_TOL),
         "@SZ_ARG@": str(sizes[0]),
         "@SZ_RES@": str(sizes[1]),
         "@SZ_IW@": str(sizes[2]),
@@ -317,7 +328,8 @@ def generate_allocator(
     body.append("#endif")
     (out / "alloc_cases.h").write_text("\n".join(body) + "\n")
     (out / "manifest.json").write_text(json.dumps({
-        "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER, "ls_max": LS_MAX,
+        "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER,
+        "qp_budget": QP_BUDGET, "eval_budget": EVAL_BUDGET, "ls_max": LS_MAX,
         "kkt_tol": KKT_TOL, "reach_tol": reach_tol, "target": target,
         "n_cases": n_cases, "seed": seed, "closed_loop_cases": n_cl, "closed_loop_stride": cl_stride,
         "rti_iter": RTI_ITER, "weights": {"w": list(problem.weights.w), "mu": problem.weights.mu},
@@ -427,17 +439,6 @@ def _check_built(out: Path, digest: str) -> None:
         raise verify.Untrusted(out, "its sources do not hash to its name")
 
 
-def _vector(name: str, v, n: int) -> np.ndarray:
-    """``v`` as a contiguous float array of shape (n,); ValueError naming ``name`` otherwise."""
-    try:
-        a = np.ascontiguousarray(np.asarray(v, dtype=float).ravel())
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
-    if a.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {np.shape(v)}")
-    return a
-
-
 class _Info(ctypes.Structure):
     _fields_ = [
         ("tau", ctypes.c_double * 4),
@@ -452,6 +453,7 @@ class _Info(ctypes.Structure):
         ("exact_hessian_steps", ctypes.c_int),
         ("flags", ctypes.c_int),
         ("starts", ctypes.c_int),
+        ("evaluations", ctypes.c_int),
     ]
 
 
@@ -462,8 +464,9 @@ class _Options(ctypes.Structure):
 FLAGS = {1: "non-finite input", 2: "model forces not finite or out of range at these inputs",
          4: "target beyond 1e6 scales pulled in along its direction", 8: "SQP iteration limit",
          16: "line search found no decrease", 32: "QP Hessian not positive definite",
-         64: "roll equality cannot be met within the deflection limits",
-         128: "run-time deflection limits not finite or not > 0"}
+         64: f"roll equality not met within {ROLL_TOL:g} of the moment scale",
+         128: "run-time deflection limits not finite or not > 0",
+         256: f"a start's work budget spent ({QP_BUDGET} QP iterations or {EVAL_BUDGET} model evaluations)"}
 
 
 def flag_text(flags: int) -> str:
@@ -530,17 +533,21 @@ class GeneratedAllocator:
         ``delta_max`` (6, rad), the real-time mode ``rti`` or an iteration bound
         ``max_iter`` (0: the default) are asked for; ``supercav_alloc_solve_theta``
         when ``theta`` (``n_theta`` free model parameters) is given. Raises
-        ValueError (naming the argument) for a wrong shape: the C reads exactly
-        12, 4, 6 (and 6, and ``n_theta``) doubles.
+        ValueError (naming the argument) for a wrong shape (the C reads exactly
+        12, 4, 6, and 6 and ``n_theta``, doubles) or anything that is not real
+        numbers (:mod:`supercav_casadi.checks`); ``rti`` must be a bool and
+        ``max_iter`` an int >= 0. ``roll_d = None`` (here only) selects the entry
+        point without roll_d, ``supercav_alloc_solve`` (roll_d = 0 by definition).
         """
         xa, ta, pa, rd = check_inputs(x, tau_d, delta_prev, 0.0 if roll_d is None else roll_d)
-        lim = _vector("delta_max", delta_max, 6) if delta_max is not None else None
+        # NaN/inf limits or theta reach the C, which reports them as a status
+        lim = real_vector("delta_max", delta_max, 6, finite=False) if delta_max is not None else None
         if theta is not None:
             if not self.n_theta:
                 raise ValueError("theta: this C allocator was built for a model without free model parameters")
-            th = _vector("theta", theta, self.n_theta)
-        if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
-            raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+            th = real_vector("theta", theta, self.n_theta, finite=False)
+        rti = flag("rti", rti)
+        max_iter = count("max_iter", max_iter)
         dbl = ctypes.POINTER(ctypes.c_double)
         ws = ctypes.create_string_buffer(self.workspace_bytes + 16)
         delta = (ctypes.c_double * 6)()
@@ -579,6 +586,9 @@ class GeneratedAllocator:
         returned point); ``max_iter``: the iteration bound (0: default);
         ``theta``: the free model parameters of a theta build (default nominal)."""
         t0 = time.perf_counter()
+        roll_d = real_scalar("roll_d", roll_d, finite=False)  # None refused, as by every allocator
+        if delta_init is not None:  # not used, but a bad one is still an error
+            check_vector("delta_init", delta_init, 6)
         s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d,
                                         delta_max=delta_max, rti=rti, max_iter=max_iter, theta=theta)
         dt = time.perf_counter() - t0

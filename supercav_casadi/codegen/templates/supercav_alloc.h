@@ -4,8 +4,10 @@
  *
  * Self-contained C99: no CasADi runtime, no malloc, no static or global
  * mutable state (reentrant: one workspace per concurrent caller), a fixed
- * bound on the work of one call (@MAX_ITER@ SQP iterations, each one QP of at
- * most @QP_MAX_ITER@ active-set changes and a line search of at most @LS_MAX@ halvings).
+ * bound on the work of one call (at most 2 starts of @MAX_ITER@ SQP iterations, each
+ * QP of at most @QP_MAX_ITER@ active-set changes, a line search of at most @LS_MAX@
+ * halvings, and per start at most @QP_BUDGET@ active-set changes in all and
+ * @EVAL_BUDGET@ model evaluations, + 5 for the final projection).
  *
  * Inputs (SI units, radians):
  *   x[12]          vehicle state  x_E y_E z_E phi psi theta u v w p q r
@@ -32,16 +34,19 @@
 /*}@theta*/
  *
  * Return value (supercav_alloc_status):
- *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met, the roll equality holds to
- *                                 round-off and the target is reached
+ *   SUPERCAV_ALLOC_CONVERGED      KKT conditions met, the roll equality holds within
+ *                                 SUPERCAV_ALLOC_ROLL_TOL of the moment scale and the
+ *                                 target is reached
  *   SUPERCAV_ALLOC_NOT_CONVERGED  the KKT tolerance was not met within the bounds on
  *                                 the work (info.flags says why), or the roll equality
- *                                 cannot be met within the deflection limits; delta is
+ *                                 is not met within SUPERCAV_ALLOC_ROLL_TOL (flag
+ *                                 ROLL_INFEASIBLE: e.g. absurd states whose roll moment
+ *                                 the fins cannot cancel, or a roll_d beyond them); delta is
  *                                 the last iterate, its roll moment projected to zero
  *                                 where the free deflections allow
  *   SUPERCAV_ALLOC_CLIPPED        converged, but the target is not reachable within
- *                                 the bounds: delta is the best feasible fit, roll
- *                                 equality to round-off
+ *                                 the bounds: delta is the best feasible fit, the roll
+ *                                 equality within SUPERCAV_ALLOC_ROLL_TOL
  *   SUPERCAV_ALLOC_INVALID_INPUT  an input is NaN or infinite, or the model's forces
  *                                 are not finite (or beyond 1e100 of the scales) at
  *                                 these finite inputs (e.g. u = 0, u = 1e300): delta
@@ -64,11 +69,17 @@ extern "C" {
 #define SUPERCAV_ALLOC_NDELTA 6
 #define SUPERCAV_ALLOC_MAX_ITER @MAX_ITER@
 #define SUPERCAV_ALLOC_QP_MAX_ITER @QP_MAX_ITER@
+/* active-set iterations of all QPs of one start (the bound on a call's work: 2 starts) */
+#define SUPERCAV_ALLOC_QP_BUDGET @QP_BUDGET@
+/* model evaluations of one start (line searches included) before it stops, WORK_LIMIT */
+#define SUPERCAV_ALLOC_EVAL_BUDGET @EVAL_BUDGET@
 #define SUPERCAV_ALLOC_LS_MAX @LS_MAX@
 #define SUPERCAV_ALLOC_PROJ_STEPS 3
 #define SUPERCAV_ALLOC_SHIFT_TRIES 8 /* QPs per iteration with a growing Hessian shift */
 #define SUPERCAV_ALLOC_KKT_TOL @KKT_TOL@
 #define SUPERCAV_ALLOC_REACH_TOL @REACH_TOL@
+/* |roll - roll_d| / SUPERCAV_ALLOC_SCALE[1] of every CONVERGED or CLIPPED result is at most this */
+#define SUPERCAV_ALLOC_ROLL_TOL @ROLL_TOL@
 /*@theta{*/
 /* free model parameters, in this order: @THETA_DOC@ */
 #define SUPERCAV_ALLOC_NTHETA @NTHETA@
@@ -81,8 +92,9 @@ extern "C" {
 #define SUPERCAV_ALLOC_FLAG_ITER_LIMIT 8        /* SQP iteration limit */
 #define SUPERCAV_ALLOC_FLAG_LINE_SEARCH 16      /* no merit decrease along the QP step */
 #define SUPERCAV_ALLOC_FLAG_QP_FAILED 32        /* QP Hessian not positive definite */
-#define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within the bounds */
+#define SUPERCAV_ALLOC_FLAG_ROLL_INFEASIBLE 64  /* roll equality not met within ROLL_TOL */
 #define SUPERCAV_ALLOC_FLAG_BAD_LIMITS 128      /* run-time deflection limits not finite or not > 0 */
+#define SUPERCAV_ALLOC_FLAG_WORK_LIMIT 256      /* QP_BUDGET or EVAL_BUDGET of a start spent */
 
 /* SQP iterations per call of the real-time-iteration mode (options.rti = 1) */
 #define SUPERCAV_ALLOC_RTI_ITER @RTI_ITER@
@@ -116,6 +128,7 @@ typedef struct {
   int exact_hessian_steps;               /* QPs solved with the exact Hessian */
   int flags;                             /* SUPERCAV_ALLOC_FLAG_* bits */
   int starts;                            /* SQP solves (2: saturated, second start) */
+  int evaluations;                       /* model evaluations (values, Jacobians, Hessians), all starts */
 } supercav_alloc_info;
 
 /* Options of supercav_alloc_solve_opt(); a NULL pointer means all defaults
@@ -154,6 +167,7 @@ typedef struct {
   int wset[SUPERCAV_ALLOC_NDELTA];
   double lim[SUPERCAV_ALLOC_NDELTA]; /* this call's deflection limits */
   int max_iter;                      /* this call's SQP iteration bound */
+  int evals;                         /* model evaluations of this start */
   double theta[SUPERCAV_ALLOC_NTHETA]; /* this call's free model parameters */ /*@theta*/
 } supercav_alloc_workspace;
 
