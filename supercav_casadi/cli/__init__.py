@@ -58,14 +58,10 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(exc, OSError) and exc.errno in _DISK_FULL:  # a full disk, wherever it is met
             where = f" ({exc.filename})" if exc.filename else ""
             print(f"supercav: failed: no space left on the device{where}; no unfinished file was left "
-                  f"under its final name", file=sys.stderr)
+                  f"under its final name; free some space and run the same command again (a study resumes)", file=sys.stderr)
             return 3
         if isinstance(exc, RuntimeError):  # a compiler or solver failure, reported without a traceback
             print(f"supercav: failed: {exc}", file=sys.stderr)
-            return 3
-        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):  # what was written is kept
-            print(f"supercav: failed: the disk is full ({exc.filename or exc.strerror}); free some space and run "
-                  "the same command again (a study resumes)", file=sys.stderr)
             return 3
         raise
     except KeyboardInterrupt as exc:
