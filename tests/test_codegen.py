@@ -33,7 +33,8 @@ from supercav_casadi.layout import DEFLECTIONS, STATE  # noqa: E402
 
 N_CASES = 500
 GENERATED = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc_gen.h",
-             "supercav_alloc_casadi.c", "test_alloc.c", "test_threads.c", "m7_main.c", "alloc_cases.h", "Makefile",
+             "supercav_alloc_casadi.c", "test_alloc.c", "test_threads.c", "search_alloc.c", "m7_main.c", "alloc_cases.h",
+             "Makefile",
              "Makefile.host")
 STRICT = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
 # the generated file: strict too, except the one warning CasADi's generator is known to leave
@@ -100,7 +101,7 @@ def test_no_malloc_no_casadi_headers(gen_dir):
         text = (gen_dir / name).read_text()
         assert not re.search(r"\b(malloc|calloc|realloc)\s*\(", text), name
     for name in ("supercav_alloc.c", "supercav_alloc_gen.c", "supercav_alloc.h", "supercav_alloc_gen.h", "test_alloc.c",
-                 "test_threads.c"):
+                 "test_threads.c", "search_alloc.c"):
         for inc in re.findall(r"#\s*include\s*[<\"]([^>\"]+)[>\"]", (gen_dir / name).read_text()):
             assert "casadi" not in inc.lower(), (name, inc)
             assert inc in {"math.h", "stdio.h", "stdlib.h", "string.h", "stdarg.h", "time.h", "float.h", "pthread.h",
