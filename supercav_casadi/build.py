@@ -115,6 +115,7 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
         extra = [os.path.abspath(f) for f in extra_sources]
         for f in extra:
             h.update(Path(f).read_bytes())
+        h.update(repr(CC_FLAGS).encode())  # the flags too: another build of the same C is another library
         digest = h.hexdigest()[:16]
         lib = folder / f"{name}-{digest}.so"
         if os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)):

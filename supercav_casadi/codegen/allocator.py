@@ -367,7 +367,7 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
             else cache_folder("allocator"))
     with tempfile.TemporaryDirectory(dir=root, prefix=".src-") as tmp:
         write_library_sources(problem, tmp, max_iter, reach_tol)
-        h = hashlib.sha1()
+        h = hashlib.sha1(repr(_ALLOC_FLAGS).encode())  # the flags too: another build of the same C is another library
         for name in LIBRARY_SOURCES:
             h.update((Path(tmp) / name).read_bytes())
         digest = h.hexdigest()[:16]
@@ -429,7 +429,7 @@ def _check_built(out: Path, digest: str) -> None:
     if not out.is_dir():
         raise verify.Untrusted(out, "missing")
     verify.check_private(out, CACHE_WHAT)
-    h = hashlib.sha1()
+    h = hashlib.sha1(repr(_ALLOC_FLAGS).encode())
     try:
         for name in LIBRARY_SOURCES:
             h.update((out / name).read_bytes())
