@@ -293,3 +293,14 @@ def test_cli_controller_choices_are_the_controllers():
 
     assert set(presets.CONTROLLERS) == set(CONTROLLERS)
     assert presets.PATH_CONTROLLER in CONTROLLERS and presets.PAPER_CONTROLLER == "rbfnn"
+
+
+def test_the_study_scenarios_fly_the_controller_asked_for(model):
+    from supercav_casadi.studies import robustness as rb
+
+    base = load_scenario()
+    assert presets.montecarlo_scenario(base, model.params.V).controller == "rbfnn_robust"
+    assert presets.montecarlo_scenario(base, model.params.V, controller="rbfnn").controller == "rbfnn"
+    for maneuver, y in (("path", None), ("circle", 20.0), ("disturbed-circle", 30.0)):
+        assert rb.robustness_scenario(model, base, maneuver, y, 1.0).controller == "rbfnn_robust"
+        assert rb.robustness_scenario(model, base, maneuver, y, 1.0, controller="rbfnn").controller == "rbfnn"

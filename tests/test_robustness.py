@@ -37,6 +37,10 @@ from supercav_casadi.studies import robustness as rb
 from supercav_casadi.studies.simstudies import WALL_TIME
 from supercav_casadi.studies.store import ROWS, read_study
 
+# the store and criteria tests were measured on the paper's network (its runs of 1 s of the path
+# fail a 1.5 m limit; rbfnn_robust, the path default, passes them all)
+PAPER = "rbfnn"
+
 DEG = math.pi / 180.0
 STUDY = ("m0", "sigma", "C_x0", "delta_r_max", "dist_amplitude", "noise_q")
 needs_cc = pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
@@ -277,7 +281,7 @@ def small(model, build_dir, tmp_path_factory):
     from supercav_casadi.simulation.scenario import load_scenario as ls
 
     unc = rb.load_uncertainty()
-    sc = rb.robustness_scenario(model, ls(), "path", duration=2.0)
+    sc = rb.robustness_scenario(model, ls(), "path", controller=PAPER, duration=2.0)
     out = tmp_path_factory.mktemp("rob") / "study"
     summ = rb.robustness(model, sc, out, unc, runs=6, seed=3, workers=2, build_dir=build_dir)
     return {"unc": unc, "sc": sc, "out": out, "summ": summ}
@@ -442,7 +446,7 @@ def test_same_rows_on_local_processes_and_a_dask_cluster_of_2_and_report_reads_t
     # the kept series is the run's: the max cross-track computed from it is the row's
     d = read_study(tmp_path / "local2").series(failed[-1])
     assert d["t"][-1] == pytest.approx(1.0)
-    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     ct = ClosedLoop(model, sc).path_for(sc).distance_to(d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")])
     assert float(np.max(ct)) == ref_rows[failed[-1]]["max_cross_track_m"]
 
@@ -487,7 +491,7 @@ def test_the_failed_runs_kept_are_the_smallest_ids_on_any_number_of_workers(mode
     the same ids and the same arrays on 1 and 2 workers; each kept series is its run's (a metric
     recomputed from it is the row's); a failed run not kept never sent its series."""
     unc = rb.load_uncertainty()
-    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     got = {}
     for w in (1, 2):
         out = tmp_path / f"w{w}"
@@ -518,7 +522,7 @@ def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_d
     from supercav_casadi.studies.store import SeriesMismatch
 
     unc = rb.load_uncertainty()
-    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     out = tmp_path / "s"
     kw = dict(runs=4, seed=5, criteria=_tight(unc), workers=1, figures=False, build_dir=build_dir)
     s = rb.robustness(model, sc, out, unc, keep="first", **kw)
@@ -571,7 +575,7 @@ def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled
     back = read_study(out)
     ref = tmp_path / "whole"
     unc = rb.load_uncertainty()
-    rb.robustness(model, rb.robustness_scenario(model, load_scenario(), "path", duration=2.0), ref, unc, runs=12,
+    rb.robustness(model, rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=2.0), ref, unc, runs=12,
                   seed=3, criteria=_tight(unc, 0.5), workers=1, figures=False, build_dir=build_dir, max_series=12)
     whole = read_study(ref)
     assert _no_wall([back.rows[i] for i in range(12)]) == _no_wall([whole.rows[i] for i in range(12)])
@@ -593,7 +597,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     from supercav_casadi.studies.store import SERIES, SeriesPlan
 
     unc = rb.load_uncertainty()
-    sc = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     out = tmp_path / "s"
     runs = 6
     s = rb.robustness(model, sc, out, unc, runs=runs, seed=5, criteria=_tight(unc), workers=1, figures=False,
@@ -764,7 +768,7 @@ def test_a_parameter_without_effect_in_the_maneuver_is_not_a_driver(model, tmp_p
 
     unc = rb.load_uncertainty()
     circle = rb.robustness_scenario(model, load_scenario(), "circle", duration=1.0)
-    path = rb.robustness_scenario(model, load_scenario(), "path", duration=1.0)
+    path = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     assert rb.no_effect(unc.names, circle) == {"dist_amplitude": rb.NO_EFFECT_DISTURBANCE}
     assert rb.no_effect(unc.names, path) == {}
     rows = _rows(unc, 6, passed=lambda i: i % 2 == 0)

@@ -629,7 +629,7 @@ def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float
     if maneuver == "path":
         if yaw_rate_deg is not None:
             raise ValueError("--yaw-rate applies to the circle maneuvers, not to 'path'")
-        return presets.montecarlo_scenario(base, model.params.V, duration=duration)
+        return presets.montecarlo_scenario(base, model.params.V, duration=duration, controller=base.controller)
     if maneuver == "circle":
         return base.with_(yaw_rate=math.radians(30.0 if yaw_rate_deg is None else yaw_rate_deg),
                           duration=duration or presets.CIRCLE_DURATION_S)
