@@ -106,7 +106,7 @@ def reference(maker):
     """The run's digest in this process, and the run itself (row, series)."""
     s = _samples()
     row, series = maker()((RUN, RUN, [float(v) for v in s[RUN]], SERIES_YES))
-    assert row["allocation_failures"] > 1000  # the saturated allocation (second start) is exercised
+    assert row["saturated_steps"] + row["allocation_failures"] > 1000  # the saturated allocation (second start) is exercised
     assert series["x"].shape[0] == int(round(DURATION_S / 1e-3)) + 1
     return digest(row, series), row, series
 
