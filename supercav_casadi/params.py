@@ -408,9 +408,12 @@ def load_params(path: str | Path | None = None) -> VehicleParams:
         file and key named.
     """
     path = Path(path) if path is not None else default_model_path()
+    from .inputs import read_input
+
+    raw = read_input(path, "model file")
     try:
-        text = path.read_bytes().decode("utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: cannot read model file ({exc})") from None
     try:
         data = tomllib.loads(text)

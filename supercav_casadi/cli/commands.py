@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from . import text
+from . import checks, text
 
 __all__ = ["COMMANDS", "emit", "progress"]
 
@@ -274,6 +274,7 @@ def cmd_simulate(args) -> int:
         sc = _scenario(args, controller=args.controller, yaw_rate=math.radians(args.yaw_rate),
                        duration=args.duration or presets.CIRCLE_DURATION_S, disturbance=args.disturbance)
         _check_duration(model, sc)
+        checks.warn_above_steady_max(model, args.yaw_rate)
         res = simstudies.circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
                                 progress=progress, fresh=args.fresh)
         emit(args, res.summary, lambda s: text.summary_text(s, f"wrote {out}", res.stopped))

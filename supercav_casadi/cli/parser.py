@@ -23,6 +23,20 @@ EPILOG = ("Every command that reads a vehicle takes --model FILE (default: the p
 YAW_RATE_MAX_DEG = math.degrees(10.0)  # the scenario's range, 10 rad/s
 
 
+class _Parser(argparse.ArgumentParser):
+    """A bad value of an option is refused in one line; the usage is shown only for a wrong flag or a
+    missing argument. The message is cut and kept on one line (a value may be 10 MB or hold newlines)."""
+
+    def error(self, message):
+        from .checks import one_line
+
+        if (message.startswith("argument ") and not message.startswith("argument COMMAND")
+                and ": expected " not in message):  # a bad value, not a wrong or missing flag
+            self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
+        self.print_usage(__import__("sys").stderr)
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
+
+
 class _Formatter(argparse.HelpFormatter):
     """Shows each option's default unless the help text already states it."""
 
@@ -90,7 +104,7 @@ def _path_controller_arg(p):
                         "(the paper's network), smc, pid")
 
 
-DURATION = number(0.0, None, "s", lo_open=True)
+DURATION = number(0.0, 1e9, "s", lo_open=True)  # 1e9 s (31 years): far past any fuel; a step count that fits
 WORKERS = number(1, 1024, integer=True)
 
 
@@ -415,7 +429,7 @@ COMMANDS = (
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     """The parser and its sub-parsers by command name."""
-    parser = argparse.ArgumentParser(prog="supercav", description=DESCRIPTION, epilog=EPILOG,
+    parser = _Parser(prog="supercav", description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=_Formatter, allow_abbrev=False)
     parser.add_argument("--version", action="version", version=f"supercav_casadi {__version__}",
                         help="print the package version and exit")
@@ -426,5 +440,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
         p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter,
                            allow_abbrev=False)  # a misspelt flag is refused, never taken for another
         options(p)
+        if any(a.dest == "workers" for a in p._actions):
+            p.add_argument("--oversubscribe", action="store_true",
+                           help="allow --workers above the machine's CPU count (refused without it)")
         subs[name] = p
     return parser, subs

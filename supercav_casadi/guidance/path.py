@@ -142,6 +142,10 @@ class PlanarPath:
             extra = set(sp) - allowed.get(kind, set(sp))
             if extra:
                 raise ValueError(f"{name}: segment {i} ({kind}): unknown key(s) {sorted(extra)}")
+            for key in ("length", "radius", "angle_deg"):
+                v = sp.get(key, 0.0)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                    raise ValueError(f"{name}: segment {i}: {key!r} = {v!r} must be a finite number")
             if kind == "line":
                 L = float(sp["length"])
                 if not L > 0:
@@ -162,11 +166,12 @@ class PlanarPath:
     @classmethod
     def circle(cls, yaw_rate: float, speed: float, turns: float = 3.0) -> "PlanarPath":
         """Arc from the origin, heading 0, radius V/|Omega| (the circle studies)."""
-        if yaw_rate == 0.0:
+        R = speed / abs(yaw_rate) if yaw_rate != 0.0 else math.inf
+        if not R < MAX_LENGTH_M:  # a radius past the longest path (a denormal yaw rate): straight at sampling
             return cls([Segment("line", 0.0, 0.0, 0.0, speed * 1000.0, 0.0)], "straight")
-        R = speed / abs(yaw_rate)
         k = math.copysign(1.0 / R, yaw_rate)
-        return cls([Segment("arc", 0.0, 0.0, 0.0, 2 * math.pi * R * turns, k)], "circle")
+        # no run flies farther than MAX_LENGTH_M (the fuel ends first): a longer arc only costs samples
+        return cls([Segment("arc", 0.0, 0.0, 0.0, min(2 * math.pi * R * turns, MAX_LENGTH_M), k)], "circle")
 
     def sample(self, ds: float = 1.0) -> np.ndarray:
         """Points (N, 2) along the path every ds metres (for figures)."""
@@ -221,23 +226,50 @@ class PlanarPath:
         return best
 
 
+#: Most segments a path file may have (each is a branch of the compiled guidance).
+MAX_SEGMENTS = 200
+#: Largest |start| coordinate [m] and total length [m] of a path file.
+MAX_COORD_M = 1e7
+MAX_LENGTH_M = 1e6
+
+
 def load_path(path: str | FsPath) -> PlanarPath:
     """Load a path TOML file (see module docstring); ValueError on bad input."""
+    from ..inputs import read_input, show
+
+    raw = read_input(path, "path file")
     path = FsPath(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read path file ({exc})") from None
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
+        raise ValueError(f"path file {show(path)}: not valid TOML ({str(exc)[:120]})") from None
     unknown = set(data) - {"start", "heading_deg", "segment", "description"}
     if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}")
+        raise ValueError(f"{show(path)}: unknown key(s) {show(sorted(unknown))}")
+    specs = data.get("segment")
+    if not isinstance(specs, list):
+        raise ValueError(f"{show(path)}: 'segment' must be an array of tables ([[segment]])")
+    if len(specs) > MAX_SEGMENTS:
+        raise ValueError(f"{show(path)}: {len(specs)} segments, more than {MAX_SEGMENTS}: the guidance compiles "
+                         "one branch per segment into the closed loop, whose compile time grows with their number")
+    start = data.get("start", [0.0, 0.0])
+    if (not isinstance(start, list) or len(start) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in start)):
+        raise ValueError(f"{show(path)}: 'start' must be two numbers [X, Z] in m, got {show(start, 60)}")
+    heading = data.get("heading_deg", 0.0)
+    if not isinstance(heading, (int, float)) or isinstance(heading, bool):
+        raise ValueError(f"{show(path)}: 'heading_deg' must be a number, got {show(heading, 60)}")
+    for key, v in (("start", start[0]), ("start", start[1]), ("heading_deg", heading)):
+        if not math.isfinite(float(v)) or abs(float(v)) > MAX_COORD_M:
+            raise ValueError(f"{show(path)}: {key!r} = {v!r} must be finite and within +-{MAX_COORD_M:g}")
     try:
-        return PlanarPath.from_spec(
-            data.get("start", [0.0, 0.0]), math.radians(float(data.get("heading_deg", 0.0))),
-            data["segment"], name=path.stem,
-        )
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: malformed segment ({exc})") from None
+        p = PlanarPath.from_spec(start, math.radians(float(heading)), specs, name=path.stem)
+    except (KeyError, TypeError, OverflowError) as exc:
+        raise ValueError(f"{show(path)}: malformed segment ({type(exc).__name__}: {str(exc)[:80]})") from None
+    if not p.length <= MAX_LENGTH_M:
+        raise ValueError(f"{show(path)}: length {p.length:g} m, more than {MAX_LENGTH_M:g} m (the path is sampled "
+                         "every metre)")
+    return p
 
 
 def distance_to_polyline(X, Z, path_xz, chunk: int = 512) -> np.ndarray:

@@ -123,6 +123,9 @@ class Scenario:
             raise ValueError(f"scenario noise_q must be >= 0, got {self.noise_q!r}")
         if not (math.isfinite(self.yaw_rate) and abs(self.yaw_rate) <= 10.0):
             raise ValueError(f"scenario yaw_rate must be finite and at most 10 rad/s (573 deg/s), got {self.yaw_rate!r}")
+        if not self.duration / self.dt <= 1e15:  # a step count that fits an integer (and no run lasts longer)
+            raise ValueError(f"scenario duration {self.duration:g} s is {self.duration / self.dt:.3g} control steps "
+                             f"of dt = {self.dt:g} s, more than 1e15")
         if round(self.duration / self.dt) < 1:
             raise ValueError(f"scenario duration {self.duration} s is shorter than one control step dt = {self.dt} s")
 
@@ -159,9 +162,12 @@ _GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta", "preview_m"}
 def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
     """Load a scenario file; ValueError names the file and key on bad input."""
     path = Path(path) if path is not None else default_scenario_path()
+    from ..inputs import read_input
+
+    raw = read_input(path, "scenario file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
         raise ValueError(f"{path}: cannot read scenario ({exc})") from None
     unknown = set(data) - _SECTIONS
     if unknown:

@@ -243,10 +243,9 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
     from ..theta import params_with, theta_layout
 
     path = Path(path) if path is not None else default_uncertainty_path()
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"cannot read the uncertainty file {path}: {exc.strerror or exc}") from None
+    from ..inputs import read_input
+
+    raw = read_input(path, "uncertainty file")
     try:
         data = tomllib.loads(raw.decode())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

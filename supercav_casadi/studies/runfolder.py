@@ -195,7 +195,33 @@ def _describe(a, b, key: str, limit: int = 3) -> list[str]:
             if a.get(k) != b.get(k):
                 out.extend(_describe(a.get(k), b.get(k), f"{key}.{k}", limit))
         return out
-    return [f"{key} {json.dumps(a)} there, {json.dumps(b)} here"]
+    return [f"{key} {_shown(a, key)} there, {_shown(b, key)} here"]
+
+
+#: Manifest fields kept in SI radians, shown in the units of the command line: (suffix, factor, unit).
+_SHOWN_UNITS = (("yaw_rate", math.degrees(1.0), "deg/s"), ("noise_q", math.degrees(1.0), "deg/s"),
+                ("_max", math.degrees(1.0), "deg"), ("heading", math.degrees(1.0), "deg"))
+
+
+def _shown(v, key: str) -> str:
+    """A manifest value as the user wrote it: radians in deg or deg/s, numbers to 6 significant digits."""
+    leaf = key.rsplit(".", 1)[-1]
+    for suffix, factor, unit in _SHOWN_UNITS:
+        if leaf.endswith(suffix) and (suffix != "_max" or leaf.startswith("delta_")) and (
+                isinstance(v, (int, float)) and not isinstance(v, bool)
+                or isinstance(v, list) and all(isinstance(x, (int, float)) for x in v)):
+            conv = [x * factor for x in v] if isinstance(v, list) else v * factor
+            return _rounded(conv) + f" {unit}"
+    return _rounded(v)
+
+
+def _rounded(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, list) and v and all(isinstance(x, float) for x in v):
+        return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+    s = json.dumps(v)
+    return s if len(s) <= 120 else s[:105] + f"... ({len(s)} chars)"
 
 
 def differences(old: dict, new: dict) -> list[str]:
