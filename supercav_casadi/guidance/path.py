@@ -242,7 +242,7 @@ def load_path(path: str | FsPath) -> PlanarPath:
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise ValueError(f"path file {show(path)}: not valid TOML ({str(exc)[:120]})") from None
+        raise ValueError(f"path file {show(path)}: cannot read it, not valid TOML ({str(exc)[:120]})") from None
     unknown = set(data) - {"start", "heading_deg", "segment", "description"}
     if unknown:
         raise ValueError(f"{show(path)}: unknown key(s) {show(sorted(unknown))}")
