@@ -389,7 +389,7 @@ def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tm
     (["--max-cross-track", "0"], "--max-cross-track: 0 m must be > 0"),
     (["--duration", "nan"], "--duration"),
     (["--workers", "0"], "--workers: 0 must be >= 1"),
-    (["--uncertainty", "/nonexistent/u.toml"], "cannot read the uncertainty file /nonexistent/u.toml"),
+    (["--uncertainty", "/nonexistent/u.toml"], "--uncertainty '/nonexistent/u.toml': cannot read it"),
 ])
 def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, args, words):
     from supercav_casadi.cli import main
