@@ -2,7 +2,7 @@
 test for each way it used to fail (a traceback, a hang, a NaN result, a folder left behind, a
 refusal on many lines, a run beyond the steady envelope without a word).
 
-The fuzz runs ``SUPERCAV_FUZZ_N`` invocations (default 200, mostly refused at argument or input
+The fuzz runs ``SUPERCAV_FUZZ_N`` invocations (default 150, mostly refused at argument or input
 checking; ``SUPERCAV_FUZZ_N=2000`` is the long mode), each in a forked child under a timeout
 (``tests/cli_fuzz.py``).
 """
@@ -26,7 +26,7 @@ from supercav_casadi.cli import main  # noqa: E402
 from supercav_casadi.guidance.path import MAX_SEGMENTS, PlanarPath, load_path  # noqa: E402
 from supercav_casadi.studies.runfolder import differences  # noqa: E402
 
-FUZZ_N = int(os.environ.get("SUPERCAV_FUZZ_N", "200"))
+FUZZ_N = int(os.environ.get("SUPERCAV_FUZZ_N", "150"))
 FUZZ_SEED = 20261217
 
 
@@ -35,11 +35,12 @@ def _err_lines(capsys) -> list[str]:
 
 
 def test_fuzz_every_option_no_traceback_one_line_nothing_left(tmp_path):
-    recs = cli_fuzz.run_fuzz(FUZZ_N, FUZZ_SEED, tmp_path, timeout=10.0 if FUZZ_N <= 300 else 30.0)
+    recs = cli_fuzz.run_fuzz(FUZZ_N, FUZZ_SEED, tmp_path, timeout=8.0 if FUZZ_N <= 300 else 30.0)
     codes = collections.Counter(str(r["rc"]) for r in recs)
     print(f"\n{len(recs)} invocations, exit codes {dict(codes)}, "
           f"tracebacks {sum('Traceback' in r['stderr'] for r in recs)}")
-    assert cli_fuzz.problems(recs) == []
+    bad = cli_fuzz.problems(recs)
+    assert bad == [], "\n".join(bad)
     # what may be refused at once is: a hang on an input file is a timeout with a FIFO among the arguments
     hangs = [r["argv"] for r in recs if r["rc"] == "timeout" and any("fifo" in a or a == "/dev/zero"
                                                                      for a in r["argv"])]

@@ -81,9 +81,6 @@ def precheck(args) -> None:
         if v is not None:
             _check_name(v, flag)
             read_input(v, f"{flag}")  # opened and checked, not yet parsed: that is the loaders'
-    if args.command == "simulate" and args.out is None and args.yaw_rate is not None:
-        args.out = (f"runs/circle_{args.yaw_rate:g}_{args.controller}" if args.maneuver == "circle"
-                    else "runs/disturbed_circle")
     if getattr(args, "out", None) is not None:
         check_folder(args.out, "--out")
     if getattr(args, "build_dir", None) is not None:
@@ -103,6 +100,11 @@ def precheck(args) -> None:
 
 def created_by_us(args) -> Path | None:
     """The outermost part of ``--out`` that does not exist yet (what this command would create), or None."""
+    if args.command == "simulate" and args.out is None:  # the default folder, named here once
+        if args.maneuver == "disturbed-circle":
+            args.out = "runs/disturbed_circle"
+        elif args.yaw_rate is not None:
+            args.out = f"runs/circle_{args.yaw_rate:g}_{args.controller}"
     out = getattr(args, "out", None)
     if not out:
         return None
