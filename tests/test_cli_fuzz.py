@@ -35,7 +35,8 @@ def _err_lines(capsys) -> list[str]:
 
 
 def test_fuzz_every_option_no_traceback_one_line_nothing_left(tmp_path):
-    recs = cli_fuzz.run_fuzz(FUZZ_N, FUZZ_SEED, tmp_path, timeout=8.0 if FUZZ_N <= 300 else 30.0)
+    timeout = float(os.environ.get("SUPERCAV_FUZZ_TIMEOUT", "8" if FUZZ_N <= 300 else "30"))
+    recs = cli_fuzz.run_fuzz(FUZZ_N, FUZZ_SEED, tmp_path, timeout=timeout)
     codes = collections.Counter(str(r["rc"]) for r in recs)
     print(f"\n{len(recs)} invocations, exit codes {dict(codes)}, "
           f"tracebacks {sum('Traceback' in r['stderr'] for r in recs)}")
@@ -128,6 +129,8 @@ def test_refusals_are_one_line_cut_and_quoted(tmp_path, capsys):
     assert main(["trim", "--yaw-rate", "9" * 10_000_000]) == 2  # a 10 MB value
     err = _err_lines(capsys)
     assert len(err) == 1 and len(err[0]) < 600 and "usage" not in err[0]
+    assert main(["montecarlo", "--runs", "9" * 400]) == 2  # a whole number too large for a double
+    assert "--runs" in _err_lines(capsys)[0]
     assert main(["trim", "--yaw-rate", "abc"]) == 2  # a bad value: one line, no usage block
     assert _err_lines(capsys) == ["supercav trim: error: argument --yaw-rate: 'abc' is not a number"]
     assert main(["params", "--no-such-flag"]) == 2  # a wrong flag: the usage, then the error

@@ -59,7 +59,11 @@ def number(lo: float | None = None, hi: float | None = None, unit: str = "", int
             v = int(text) if integer else float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not a {'whole ' if integer else ''}number") from None
-        if not math.isfinite(v):
+        try:
+            finite = math.isfinite(v)
+        except OverflowError:  # a whole number of hundreds of digits
+            finite = False
+        if not finite:
             raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
         if lo is not None and (v <= lo if lo_open else v < lo):
             raise argparse.ArgumentTypeError(f"{text}{u} must be {'>' if lo_open else '>='} {lo:g}{u}")
