@@ -80,11 +80,11 @@ def test_new_estimator_does_not_collapse(path_run, seed, noise):
 
 @needs_cc
 def test_new_estimator_removes_the_yaw_rate_spike_of_the_first_arc(path_run):
-    """Paper's network: q overshoots the first arc's entry by ~12 deg/s when D_q-hat
-    collapses; the new estimator only follows the guidance's own entry transient."""
+    """Paper's network: q overshoots the first arc's entry by ~9 deg/s (~12 without the
+    curvature preview) when D_q-hat collapses; the new estimator only follows the guidance's own entry transient."""
     old, new = path_run("rbfnn").summary, path_run("rbfnn_robust").summary
     assert new["yaw_rate_overshoot_arc1_deg_s"] < old["yaw_rate_overshoot_arc1_deg_s"] - 2.0
-    assert old["yaw_rate_overshoot_arc1_deg_s"] > 10.0    # measured 11.9 deg/s at 5.1 s
+    assert old["yaw_rate_overshoot_arc1_deg_s"] > 8.0     # measured 9.0 deg/s at 5.1 s (preview 10 m; 11.9 without)
     assert new["yaw_rate_overshoot_arc2_deg_s"] is None   # not reached in 5.5 s
 
 

@@ -199,9 +199,9 @@ def test_smaller_rudder_limit_saturates_where_the_nominal_holds_the_turn(circle)
         assert np.max(np.abs(q - 20.0)) < 0.05
         assert not res.diagnostics.failed[last].any()
     assert nominal.summary["allocation_failures"] == 0
-    # 12 deg cannot hold 20 deg/s: the allocation fails in most steps of the last second,
-    # the rudders sit at their run-time bound and never pass it
-    assert r12.diagnostics.failed[last].mean() > 0.5
+    # 12 deg cannot hold 20 deg/s: the allocation saturates (its best fit misses the target) in
+    # most steps of the last second, the rudders sit at their run-time bound and never pass it
+    assert r12.diagnostics.saturated[last].mean() > 0.5
     rud = np.abs(r12.delta[:, RUDDERS])
     assert rud.max() <= 12 * DEG + 1e-12
     assert np.mean(np.any(rud[last] > 12 * DEG - 1e-6, axis=1)) > 0.5
