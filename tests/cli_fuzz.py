@@ -154,6 +154,13 @@ def _child(argv: list[str], work: Path, out: Path, err: Path, cache: Path) -> No
         os.dup2(fi, 0)
         os.dup2(fo, 1)
         os.dup2(fe, 2)
+        import sys
+
+        # pytest's capture replaces sys.stdout/sys.stderr by objects of its own, not fds 1 and 2:
+        # the child writes to the files through new streams on the redirected descriptors
+        sys.stdin = open(0, "r", closefd=False)
+        sys.stdout = open(1, "w", closefd=False)
+        sys.stderr = open(2, "w", buffering=1, closefd=False)
         from supercav_casadi.cli import main
 
         rc = main(argv)
