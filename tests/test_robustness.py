@@ -331,7 +331,7 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
 @needs_cc
 def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build_dir, small):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--runs", "30", "--duration", "2",
+    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--controller", PAPER, "--runs", "30", "--duration", "2",
            "--seed", "3", "--workers", "1", "--out", str(out), "--build-dir", str(build_dir), "--no-figures"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     rows_path = out / ROWS
@@ -556,7 +556,7 @@ def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled
     SIGKILLed once the re-runs have added a series; the same command again re-runs only the series
     not recorded, and the folder equals an uninterrupted study's."""
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--runs", "12", "--duration", "2",
+    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--controller", PAPER, "--runs", "12", "--duration", "2",
            "--seed", "3", "--workers", "1", "--max-cross-track", "0.5", "--max-series", "12", "--out", str(out),
            "--build-dir", str(build_dir), "--no-figures"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
