@@ -144,14 +144,19 @@ def record_path(lib: str | Path) -> Path:
     return lib.with_name(lib.name + RECORD_SUFFIX)
 
 
-def atomic_bytes(path: Path, data: bytes) -> None:
-    """``data`` into ``path``: a temporary file beside it, fsync'd, renamed (no partial file under the name)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+def atomic_bytes(path: Path, data: bytes, fsync: bool = True, mode: int | None = None, suffix: str = ".part") -> None:
+    """``data`` into ``path``: a temporary file beside it (``fsync``: on disk first), renamed, so no
+    partial file is ever under the name. ``mode``: its permission bits (default mkstemp's 0600)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        if mode is not None:
+            os.chmod(tmp, mode)
         os.replace(tmp, path)
     except BaseException:
         try:

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import __version__
+from .. import __version__, verify
 
 if TYPE_CHECKING:
     from ..model import VehicleModel
@@ -92,23 +92,10 @@ def jsonable(o):
 
 
 def atomic_write_bytes(path: str | Path, data: bytes, fsync: bool = False) -> Path:
-    """Write ``data`` to a temporary file beside ``path`` and rename it into place (``fsync``: on disk first)."""
+    """Write ``data`` to a temporary file beside ``path`` and rename it into place (``fsync``: on disk first),
+    with the permissions ``open()`` would give (:func:`supercav_casadi.verify.atomic_bytes`)."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            if fsync:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.chmod(tmp, _MODE)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    verify.atomic_bytes(path, data, fsync=fsync, mode=_MODE, suffix=".tmp")
     return path
 
 
