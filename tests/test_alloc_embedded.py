@@ -1,4 +1,4 @@
-"""Embedded-grade checks of the allocator (issue 10): reentrancy, bounded and
+"""Embedded-grade checks of the allocator: reentrancy, bounded and
 converged saturation, bad input in every allocator, C builds under sanitizers,
 no writable data, and the ARM targets (Cortex-M7 build, qemu-arm run).
 

@@ -1,4 +1,4 @@
-"""The C allocator's real-time-iteration mode and run-time deflection limits (issue 10 item 3).
+"""The C allocator's real-time-iteration mode and run-time deflection limits.
 
 * closed-loop cases (recorded from the 20 deg/s circle spin-up and the
   disturbed circle, shipped in the generated ``alloc_cases.h``): the converged

@@ -1,4 +1,4 @@
-"""The C allocator with free model parameters theta (issue 9 item 1 for the allocator).
+"""The C allocator with free model parameters theta.
 
 A model built with free m0, sigma or C_x0 gets the theta variant of the C: the
 generated model functions take those entries as a third input, the hand-written SQP
@@ -181,8 +181,8 @@ def test_changed_theta_meets_the_target_of_that_vehicle_and_agrees_with_ipopt(mo
 @pytest.mark.parametrize("values", [dict(sigma=0.032, C_x0=0.80), dict(m0=22.5, sigma=0.0285, C_x0=0.85)])
 def test_saturated_targets_at_theta_match_ipopt(model, pmodel, allocs, values):
     """60 targets 2x-1000x beyond reach at a changed vehicle: every C answer within 1e-6
-    (relative) of Ipopt's objective on the same theta, status unreachable (issue 10's
-    comparison, at theta)."""
+    (relative) of Ipopt's objective on the same theta, status unreachable (the
+    saturation comparison of test_alloc_embedded, at theta)."""
     c1, ip = allocs["theta"], allocs["ipopt"]
     th = pmodel.theta_of(**values)
     gaps = []

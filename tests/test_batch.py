@@ -1,4 +1,4 @@
-"""The batch executor (issue 9 item 5): local processes and Dask give the same rows; a lost worker or a
+"""The batch executor: local processes and Dask give the same rows; a lost worker or a
 killed study loses no finished run and doubles none."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The command line at its edges (issue 7): help texts, bad options and output places,
+"""The command line at its edges: help texts, bad options and output places,
 study manifests and resume, Ctrl-C, orphaned workers."""
 
 from __future__ import annotations
@@ -359,7 +359,7 @@ def test_orphaned_workers_exit_quietly(tmp_path):
 # ----------------------------------------------------------------- bounded loops, report links
 @pytest.mark.parametrize("speed", ["1500.0", "1.0"])
 def test_params_returns_at_the_ends_of_the_speed_range(tmp_path, speed):
-    """The planing-onset bisection stops on a relative tolerance and a count (issue 7: V = 5e8 hung)."""
+    """The planing-onset bisection stops on a relative tolerance and a count (V = 5e8 m/s once hung it)."""
     m = tmp_path / "m.toml"
     m.write_text(data_file("yang2023.toml").read_text().replace("value = 75.0,", f"value = {speed},"))
     r = _cli(["params", "--json", "--model", str(m)], timeout=120)

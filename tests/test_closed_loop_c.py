@@ -1,4 +1,4 @@
-"""The closed loop allocates with the bounded C solver (issue 10 item 3).
+"""The closed loop allocates with the bounded C solver.
 
 * one solver: the deflections of a compiled/VM closed-loop step equal, bit for bit,
   what ``SqpAllocator`` (the same C through ctypes) returns for the step's inputs;

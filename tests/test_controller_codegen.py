@@ -1,4 +1,4 @@
-"""The whole controller as generated C (issue 10 item 6): ``supercav codegen --controller``.
+"""The whole controller as generated C: ``supercav codegen --controller``.
 
 * the generated controller, called through ctypes, drives the simulated plant and
   reproduces the fast path's trajectory to round-off (measured: bit for bit);

@@ -1,4 +1,4 @@
-"""Fuzz of the vehicle-file loader through the real command line (issue 7).
+"""Fuzz of the vehicle-file loader through the real command line.
 
 1,000 seeded mutations of the default file (values scaled, zeroed, negated,
 made tiny, huge, NaN, of the wrong type; keys removed or added; units
@@ -7,7 +7,7 @@ changed; text truncated or bytes flipped) are each given to a separate
 time, under a timeout. Every one must end with status 0 or 2 (never a crash,
 never a hang), a refusal must be one line on stderr naming the file, and an
 accepted file must lie within the documented physical ranges and give finite
-derived numbers. The values issue 7 found accepted (V = 5e8 m/s, and 1e-300
+derived numbers. The values once found accepted (V = 5e8 m/s, and 1e-300
 for V, rho, g, S_f and the deflection limits) must be refused with the key
 named.
 """

@@ -6,7 +6,7 @@ the vehicle, scenario and path files), and the wheel is installed into a
 fresh venv. Its dependencies (CasADi, NumPy, Matplotlib) are borrowed from
 the running environment through a path entry, so the test needs no network;
 the package itself must come from the new venv, not from the checkout. Then
-the four commands of issue 7 run with no model flags in an empty working
+four commands (params, trim, simulate circle, montecarlo) run with no model flags in an empty working
 directory, which must stay empty.
 """
 

@@ -1,4 +1,4 @@
-"""The closed loop with free parameters theta (issue 9, deliverable 1 at the closed-loop level).
+"""The closed loop with free parameters theta at the closed-loop level.
 
 One compiled loop, built with ``free=(...)``, runs every theta of a study; theta is a
 block of the closed-loop state (constant over a run). What is checked:

@@ -1,4 +1,4 @@
-"""Robustness studies (issue 9, item 2): model mismatch, the uncertainty file, the sampler,
+"""Robustness studies: model mismatch, the uncertainty file, the sampler,
 the statistics, and a small study that is reproducible, resumable and reads back exactly.
 
 Hand values:
@@ -602,7 +602,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     default --keep-series first,failed --max-series 10, measured and scaled to 10,000 runs of the
     21 s Section 4.3 path (21,001 steps): rows and series per step as measured, the number of series
     the default plan keeps at the shipped file's failure fraction (125 of 200 runs of the 21 s path
-    failed, seed 0) and at the worst case (every run fails). Target (issue 9): <= 200 MB."""
+    failed, seed 0) and at the worst case (every run fails). Target: <= 200 MB."""
     from supercav_casadi.studies import runfolder as rf
     from supercav_casadi.studies.store import SERIES, SeriesPlan
 

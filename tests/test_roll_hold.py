@@ -1,4 +1,4 @@
-"""The roll restriction over the zero-order hold (issue 10 item 5).
+"""The roll restriction over the zero-order hold.
 
 The allocation is solved at the state predicted to the middle of the 1 ms
 control interval (``ClosedLoop(roll_hold="mid")``, the default), so that the

@@ -1,4 +1,4 @@
-"""The compact study store (issue 9 item 4): read-back exactness, resume after a kill, refusals, size per run."""
+"""The compact study store: read-back exactness, resume after a kill, refusals, size per run."""
 
 from __future__ import annotations
 
@@ -160,7 +160,7 @@ def test_keep_series_policies():
 
 def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     """A short Monte Carlo (1 s runs, every series kept) measured and scaled: per-run row cost and
-    per-step series cost. Targets (issue 9): the 50-run Section 4.3 Monte Carlo (21 s runs, the first
+    per-step series cost. Targets: the 50-run Section 4.3 Monte Carlo (21 s runs, the first
     series kept) <= 30 MB; a 10,000-run study <= 200 MB with the default policy however many runs
     fail (first,failed within --max-series 10: 10 series)."""
     out = tmp_path / "mc"

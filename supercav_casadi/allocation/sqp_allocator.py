@@ -117,7 +117,7 @@ def roll_projection(problem: AllocationProblem, steps: int = 2) -> ca.Function:
 class SqpAllocator:
     """Allocation by the bounded SQP of the generated C, in-process.
 
-    Since issue 10 this is the hand-written reentrant C solver
+    This is the hand-written reentrant C solver
     (``codegen/templates/supercav_alloc.c``: exact active-set QPs, exact or
     shifted Hessian, l1 line search, fixed iteration bounds), compiled once
     per model and options into a content-hashed build folder and called

@@ -1,4 +1,4 @@
-"""The whole controller as generated C (issue 10 item 6): ``supercav codegen --controller``.
+"""The whole controller as generated C: ``supercav codegen --controller``.
 
 One control step of the closed loop without the plant: measured state, time
 and command in; six deflections, the controller's updated state and a status

@@ -1,4 +1,4 @@
-"""Roll rate over the zero-order hold (issue 10 item 5): :func:`plot_roll_hold`.
+"""Roll rate over the zero-order hold: :func:`plot_roll_hold`.
 
 The same maneuver with the allocation solved at the sampling instant
 (``roll_hold="sample"``) and at the state predicted to the middle of the

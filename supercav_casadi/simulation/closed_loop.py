@@ -161,17 +161,15 @@ class ClosedLoop:
         run-time bounds and free *model* parameters (m0, sigma, C_x0) its
         run-time ``theta`` (``supercav_alloc_theta_ext``), so one build serves
         every sample. ``"sqpmethod"``: CasADi's sqpmethod graph
-        (:func:`sqp_solve_function`, ``sqp_max_iter``), the solver before
-        issue 10 (and, before it took theta, the default with free model
-        parameters); it converges on fewer saturated targets (docs/allocation.md).
+        (:func:`sqp_solve_function`, ``sqp_max_iter``); it converges on fewer saturated targets (docs/allocation.md).
 
         ``roll_hold``: the state the allocation is solved at. ``"mid"`` (default):
         the measured state predicted to the middle of the control interval (one
         Euler half step of the model with the deflections of the last step), so
         that the roll equality (and the force fit) hold on average over the
-        zero-order hold, not only at its start (issue 10 item 5); in a steady
+        zero-order hold, not only at its start; in a steady
         state the prediction is the state itself, so eq. (59) holds unchanged.
-        ``"sample"``: the measured state at the sampling instant (before).
+        ``"sample"``: the measured state at the sampling instant.
 
         ``mismatch`` (a loop with free parameters): the controller and the
         allocation read a second block ``theta_ctrl`` (the vehicle the

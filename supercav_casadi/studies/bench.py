@@ -194,7 +194,7 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     # samples (another vehicle, the same library: its SQP may iterate more or less)
     nominal_theta = clp.theta_for()
     samples = [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
-    # the nominal loop's allocation variants (issue 10): the C solver's real-time mode and
+    # the nominal loop's allocation variants: the C solver's real-time mode and
     # CasADi's sqpmethod graph (the loop before), each timed by wall and by CPU time
     variants = {"rti": ClosedLoop(model, scf, rti_iter=RTI_ITER), "sqpmethod": ClosedLoop(model, scf, allocator="sqpmethod")}
     runners = {k: FastRunner(v, chunk=1000, compiled=True, build_dir=build_dir) for k, v in variants.items()}
@@ -291,7 +291,7 @@ def _machine() -> dict:
 
 def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int = 200, workers: int | None = None,
                 repeats: int = 3, build_dir=None, progress=None, dask_repeats: int = 3) -> dict:
-    """The batch path of the studies (issue 9 item 6), under ``res["batch"]`` of ``supercav bench --json``:
+    """The batch path of the studies, under ``res["batch"]`` of ``supercav bench --json``:
 
     * ``montecarlo_wall_s``: wall time of the Section 4.3 Monte Carlo of
       ``montecarlo_runs`` runs (50 by default: the issue's target is for 50;
@@ -411,7 +411,7 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
 
 def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None = None, profile_runs: int = 5,
                      build_dir=None, progress=None) -> dict:
-    """Wall time of a ``runs``-run robustness study of the Section 4.3 path (issue 9's
+    """Wall time of a ``runs``-run robustness study of the Section 4.3 path (the
     target: 1000 runs in at most 3 minutes on 2 cores), the loop compiled beforehand
     as a user's second study finds it, and where one run's time goes (median over
     ``profile_runs`` samples on one process).

@@ -1,4 +1,4 @@
-"""``supercav robustness``: a Monte Carlo over parameter uncertainty and seeds (issue 9, item 2).
+"""``supercav robustness``: a Monte Carlo over parameter uncertainty and seeds.
 
 What a study is:
 

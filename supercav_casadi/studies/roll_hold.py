@@ -1,8 +1,8 @@
-"""Roll restriction over the zero-order hold (issue 10 item 5): ``roll_hold_study``.
+"""Roll restriction over the zero-order hold: ``roll_hold_study``.
 
 Runs the 20 deg/s circle spin-up and the disturbed circle at the maximum yaw
 rate (Section 4.2's maneuver) twice, the allocation solved at the sampling
-instant (``ClosedLoop(roll_hold="sample")``, the loop before issue 10) and at
+instant (``ClosedLoop(roll_hold="sample")``) and at
 the state predicted to the middle of the control interval (``"mid"``, the
 default), and writes the roll-rate figures and a summary.
 """
@@ -26,7 +26,7 @@ __all__ = ["roll_hold_study", "MANEUVERS", "TARGETS_DEG_S"]
 
 #: name -> (yaw rate [deg/s] or None for the maximum of Section 4.2, disturbance)
 MANEUVERS = {"circle20": (20.0, "none"), "disturbed_circle": (None, "paper")}
-#: issue 10's targets for the peak roll rate [deg/s]
+#: the targets for the peak roll rate [deg/s]
 TARGETS_DEG_S = {"circle20": 0.1, "disturbed_circle": 0.5}
 
 

@@ -9,9 +9,9 @@ shown to change no number. It was produced from the code of ``main`` at commit 1
     git archive main | tar -x -C /tmp/h3_main
     PYTHONPATH=/tmp/h3_main python tests/regression/make_closed_loop_npz.py
 
-Regenerated for issue 10 (items 3 and 5) with this script on the code of branch h7: the
-closed loop's allocation is now the bounded C solver (``casadi.external``, converged mode)
-instead of CasADi's sqpmethod, and it is solved at the state predicted to the middle of the
+Regenerated with this script when the
+closed loop's allocation became the bounded C solver (``casadi.external``, converged mode)
+instead of CasADi's sqpmethod, solved at the state predicted to the middle of the
 control interval (``ClosedLoop(roll_hold="mid")``). The largest changes against the file
 before: the roll rate p (up to 0.012 rad/s in the circle, 0.072 rad/s in the PID run: the
 roll moment now vanishes on average over the hold), the other states by <= 7e-3 in their
