@@ -1,0 +1,85 @@
+"""The worked examples of docs/extending.md, extracted and run, so the guide cannot drift from the code.
+
+A block is a fenced ``python`` block right after a ``<!-- example: NAME -->`` line. Each runs in
+a fresh namespace; the checks below read what it defined. The control-law example carries its
+own hand computation (M_h = J_yy K_p e_q, F_h = -m u psi_d-dot); the figure example's drawn line
+is compared with the run's series.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+GUIDE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
+BLOCK = re.compile(r"<!-- example: ([\w-]+) -->\n```python\n(.*?)```", re.S)
+EXPECTED = {"python-use", "control-law", "figure"}
+
+
+def examples(text: str) -> dict[str, str]:
+    """``{name: code}`` of the marked blocks; a name used twice is an error."""
+    found: dict[str, str] = {}
+    for name, code in BLOCK.findall(text):
+        if name in found:
+            raise ValueError(f"example {name!r} is defined twice")
+        found[name] = code
+    return found
+
+
+def run_example(name: str) -> dict:
+    ns: dict = {"__name__": f"docs_example_{name.replace('-', '_')}"}
+    exec(compile(examples(GUIDE.read_text(encoding="utf-8"))[name], f"{GUIDE.name}:{name}", "exec"), ns)
+    return ns
+
+
+def test_the_guide_has_its_examples():
+    assert set(examples(GUIDE.read_text(encoding="utf-8"))) == EXPECTED
+
+
+def test_the_extraction_finds_marked_blocks_only():
+    text = ("<!-- example: a -->\n```python\nx = 1\n```\n"
+            "```python\nnot = marked\n```\n<!-- example: b -->\n```python\ny = 2\n```\n")
+    assert examples(text) == {"a": "x = 1\n", "b": "y = 2\n"}
+    with pytest.raises(ValueError, match="'a' is defined twice"):
+        examples(text + "<!-- example: a -->\n```python\nz = 3\n```\n")
+
+
+def test_python_use_example_runs_a_turn():
+    ns = run_example("python-use")
+    res = ns["res"]
+    assert res.t[-1] == pytest.approx(0.2)
+    assert np.all(np.isfinite(res.x))
+    assert float(ns["f"]["thrust"]) > 0.0  # thrust holds the speed against the drag
+
+
+def test_control_law_example_matches_the_pid_law_without_i_and_d():
+    """The example's asserts are its hand computation; here it is also the library's PID with
+    K_i = K_d = 0 (same M_h and F_h), and its longitudinal forces are the paper's."""
+    import casadi as ca
+
+    from supercav_casadi.control.gains import PIDGains, SMCGains
+    from supercav_casadi.control.laws import PIDController
+
+    ns = run_example("control-law")
+    ctx = ns["ctx"]
+    pid = PIDController(PIDGains(K_p=10.0, K_i=0.0, K_d=0.0), SMCGains())
+    tau_pid, _, _ = pid.law(ctx, ca.DM.zeros(2))  # K_i = K_d = 0: its integral and filter states do not enter
+    np.testing.assert_allclose(np.array(ns["tau_d"]).ravel(), np.array(tau_pid).ravel(), rtol=1e-12)
+    assert ns["diag"].keys() >= {"S_psi", "S_theta", "e_w", "e_q", "D_q_hat", "D_w_hat"}
+    assert ns["YawRatePController"].state_layout.size == ns["zdot"].numel() == 0
+
+
+def test_figure_example_draws_the_runs_yaw_rate():
+    from supercav_casadi.plotting.render import DEG
+
+    ns = run_example("figure")
+    res, line, png = ns["res"], ns["q_line"], ns["png"]
+    np.testing.assert_allclose(line.get_ydata(), res.series("q") * DEG, rtol=0, atol=0)
+    np.testing.assert_allclose(line.get_xdata(), res.t)
+    assert png.name == "yaw_tracking.png" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.stat().st_size > 5_000
+    plt.close("all")
