@@ -226,7 +226,7 @@ def test_axis_shift_key_refused_with_its_name(tmp_path):
                                                    'axis_shift = { value = "printed"')
     bad = tmp_path / "m.toml"
     bad.write_text(text)
-    with pytest.raises(ValueError, match=r"\[cavity.axis_shift\].*'printed'.*independence.*literal"):
+    with pytest.raises(ValueError, match=r"\[cavity\] axis_shift: must be one of .*independence.*literal.*got 'printed'"):
         load_params(bad)
-    with pytest.raises(ValueError, match="cavity.axis_shift"):
+    with pytest.raises(ValueError, match=r"\[cavity\] axis_shift:"):
         load_params(default_model_path()).replace(axis_shift="Literal")

@@ -145,4 +145,4 @@ def test_issue_7_values_are_refused_naming_the_key(tmp_path, key, value):
     p = tmp_path / "m.toml"
     p.write_text(dumps_toml(data))
     path, rc, out, err = _run(p)
-    assert rc == 2 and f"[{key}]" in err and "physical range" in err and len(err.strip().splitlines()) == 1, err
+    assert rc == 2 and f"[{sec}] {k}:" in err and "physical range" in err and len(err.strip().splitlines()) == 1, err

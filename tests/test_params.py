@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import datetime as dt
+import json
 import math
 import re
 
@@ -103,6 +104,7 @@ def write_model(path, data: dict):
 DEFAULT_TEXT = default_model_path().read_text(encoding="utf-8")
 DEFAULT_DATA = tomllib.loads(DEFAULT_TEXT)
 ALL_KEYS = [f"{sec}.{key}" for sec, entries in DEFAULT_DATA.items() for key in entries]
+ALL_PAIRS = [(sec, key) for sec, entries in DEFAULT_DATA.items() for key in entries]
 ANGLE_KEYS = ["limits.delta_psi_max", "limits.delta_theta_max", "limits.delta_r_max", "limits.delta_e_max"]
 
 
@@ -122,15 +124,33 @@ def set_value(d: dict, dotted: str, value):
     d[sec][key]["value"] = value
 
 
+def label(name: str) -> str:
+    """A table or key as a message shows it: bare if TOML writes it bare, else a TOML basic string."""
+    return name if re.fullmatch(r"[A-Za-z0-9_.-]+", name) else json.dumps(name)
+
+
+def where(dotted: str) -> str:
+    """``"vehicle.L_b"`` as the one message format names it, ``"[vehicle] L_b:"`` (``"[sec]"`` alone)."""
+    sec, _, key = dotted.partition(".")
+    return f"[{label(sec)}] {label(key)}:" if key else f"[{label(sec)}]"
+
+
 def assert_refused(path, key: str | None, *fragments: str) -> str:
-    """load_params(path) raises ValueError naming ``key`` and the file."""
+    """load_params(path) raises ValueError, on one line, naming the file first and then ``key``
+    (``"table.key"``, named ``[table] key:``)."""
     with pytest.raises(ValueError) as ei:
         load_params(path)
     msg = str(ei.value)
+    assert "\n" not in msg, msg
     assert str(path) in msg, f"file path not in message: {msg!r}"
+    if key is not None:  # a refused entry: the one format, file first
+        assert msg.startswith(f"{path}: "), f"file path not first in message: {msg!r}"
     rest = msg.replace(str(path), "")  # the tmp dir name must not satisfy the key check
     if key is not None:
-        assert key in rest, f"key {key!r} not named in message: {msg!r}"
+        named = where(key) if "." in key else f"[{key}]"
+        if key == "version":  # a top-level key: no table
+            named = "version:"
+        assert named in rest, f"key {named!r} not named in message: {msg!r}"
     for frag in fragments:
         assert frag in rest, f"{frag!r} not in message: {msg!r}"
     return msg
@@ -588,7 +608,7 @@ def test_replace_refuses_unknown_field():
     ],
 )
 def test_replace_revalidates_cross_field_checks(changes, key):
-    with pytest.raises(ValueError, match=re.escape(key)):
+    with pytest.raises(ValueError, match=re.escape(where(key))):
         load_params().replace(**changes)
 
 
@@ -700,47 +720,47 @@ def _mutate(rng, d: dict, holder: dict, kinds=range(11)):
 
     if kind == 0:  # delete a key
         del d[sec][key]
-        return f"delete {dotted}", {dotted}
+        return f"delete {dotted}", {(sec, key)}
     if kind == 1:  # add a random key to a section
         new = _rand_key(rng, set(keys))
         d[sec][new] = {"value": float(rng.normal()), "unit": "1", "source": "fuzz"}
-        return f"add {sec}.{new!r}", {f"{sec}.{new}"}
+        return f"add {sec}.{new!r}", {(sec, new)}
     if kind == 2:  # change the unit string
         old = entry.get("unit")
         new = _UNIT_POOL[int(rng.integers(0, len(_UNIT_POOL)))] if rng.random() < 0.7 else _rand_str(rng)
         entry["unit"] = new
-        return f"unit of {dotted}: {old!r} -> {new!r}", ({dotted} if new != old else ANY_KEY)
+        return f"unit of {dotted}: {old!r} -> {new!r}", ({(sec, key)} if new != old else ANY_KEY)
     if kind == 3:  # replace the value by a random number (may be harmless)
         new = _rand_number(rng, entry.get("value"))
         entry["value"] = new
-        return f"value of {dotted} -> {new!r}", ({dotted} if sec == "options" else ANY_KEY)
+        return f"value of {dotted} -> {new!r}", ({(sec, key)} if sec == "options" else ANY_KEY)
     if kind == 4:  # replace the value by garbage of another type, nan or inf
         new = _rand_garbage(rng)
         entry["value"] = new
         if sec == "options" and new in ("paper", "textbook"):
             return f"value of {dotted} -> {new!r}", ANY_KEY
-        return f"value of {dotted} -> {new!r}", {dotted}
+        return f"value of {dotted} -> {new!r}", {(sec, key)}
     if kind == 5:  # add a random section
         new = _rand_key(rng, set(sections))
         d[new] = {"k": {"value": 1.0, "unit": "1"}} if rng.random() < 0.5 else {}
-        return f"add section {new!r}", {new}
+        return f"add section {new!r}", {(new,)}
     if kind == 6:  # drop a section
         del d[sec]
-        return f"drop section {sec}", {f"{sec}.{k}" for k in keys}
+        return f"drop section {sec}", {(sec, k) for k in keys}
     if kind == 7:  # an extra field in an entry, or drop value/unit
         if rng.random() < 0.5:
             field = _rand_key(rng, {"value", "unit", "source"})
             entry[field] = _rand_str(rng)
-            return f"extra field {field!r} in {dotted}", {dotted}
+            return f"extra field {field!r} in {dotted}", {(sec, key)}
         field = ["value", "unit"][int(rng.integers(0, 2))]
         del entry[field]
-        return f"drop field {field} of {dotted}", {dotted}
+        return f"drop field {field} of {dotted}", {(sec, key)}
     if kind == 8:  # bare value / non-table entry
         if isinstance(entry, dict) and "value" in entry and rng.random() < 0.5:
             d[sec][key] = entry["value"]
         else:
             d[sec][key] = _rand_garbage(rng)
-        return f"bare value for {dotted}", {dotted}
+        return f"bare value for {dotted}", {(sec, key)}
     raw = holder.get("raw")
     if raw is None:
         raw = dumps_toml(d).encode("utf-8")
@@ -793,7 +813,8 @@ N_MULTI = 120  # two or three mutations per file
 
 
 def _names(rest: str, keys) -> bool:
-    return any(f"[{k}]" in rest for k in keys)
+    """One of ``keys`` ((table, key) or (table,)) named in the one format, ``[table] key:``."""
+    return any((f"[{label(k[0])}] {label(k[1])}:" if len(k) == 2 else f"[{label(k[0])}]") in rest for k in keys)
 
 
 def test_fuzz_mutated_files(tmp_path):
@@ -831,7 +852,7 @@ def test_fuzz_mutated_files(tmp_path):
             if n_mut == 1:
                 exp = expects[0]
                 if exp == ANY_KEY:
-                    if not _names(rest, ALL_KEYS):
+                    if not _names(rest, ALL_PAIRS):
                         failures.append(f"{label}: no key of the file named in {msg!r}")
                 elif not _names(rest, exp):
                     failures.append(f"{label}: expected one of {sorted(exp)} named in {msg!r}")
