@@ -12,6 +12,7 @@ Every refusal is a :class:`SchemaError` (a ``ValueError``) of one line, in one
 format naming the file, the table and the key::
 
     models/x.toml: [cavity] sigma: must lie in (0, 1), got 1.5
+    models/x.toml: [vehicle] L_b: must lie in the physical range [0.05, 100], got 200 (in m)
     models/p.toml: start: must be 2 numbers, got 3      (a key of the top-level table)
     models/x.toml: [propulsion]: unknown table; expected one of [...]
 
@@ -277,7 +278,7 @@ def check_value(key: Key, v, file: str, table: str):
 
 def _number(key: Key, v, bad) -> float:
     """A finite number within the key's bounds and range, in the file's unit."""
-    unit = "" if key.unit in ("", "1") else f" {key.unit}"
+    unit = "" if key.unit in ("", "1") else f" (in {key.unit})"
     if not _is_number(v):
         raise bad(f"must be a number, got {show(v, 60)}")
     try:
@@ -287,14 +288,14 @@ def _number(key: Key, v, bad) -> float:
     if not math.isfinite(x):
         raise bad(f"must be finite, got {x}")
     if abs(x) > MAX_MAGNITUDE:
-        raise bad(f"is physically impossible, got {x:g}{unit} (|value| > {MAX_MAGNITUDE:g})")
+        raise bad(f"is physically impossible (|value| > {MAX_MAGNITUDE:g}), got {x:g}{unit}")
     if not ((key.gt is None or x > key.gt) and (key.ge is None or x >= key.ge)
             and (key.lt is None or x < key.lt) and (key.le is None or x <= key.le)):
         b = key.bounds_text()
-        raise bad(f"must be {b}{unit}, got {x:g}" if b[0] in "<>" else f"must lie in {b}{unit}, got {x:g}")
+        raise bad(f"must be {b}, got {x:g}{unit}" if b[0] in "<>" else f"must lie in {b}, got {x:g}{unit}")
     if key.range is not None and not key.range[0] <= x <= key.range[1]:
         lo, hi = key.range
-        raise bad(f"{x:g}{unit} is outside the physical range [{lo:g}, {hi:g}]{unit}")
+        raise bad(f"must lie in the physical range [{lo:g}, {hi:g}], got {x:g}{unit}")
     return x
 
 

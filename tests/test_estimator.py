@@ -281,10 +281,10 @@ def test_scenario_table_defaults_and_unknown_key(tmp_path):
     assert load_scenario().rbf_robust == RobustRBFGains()   # paper.toml writes the dataclass defaults
     bad = tmp_path / "s.toml"
     bad.write_text("[rbf_robust]\nleek = 1.0\n")
-    with pytest.raises(ValueError, match=r"rbf_robust: unknown key\(s\) \['leek'\]"):
+    with pytest.raises(ValueError, match=r"\[rbf_robust\] leek: unknown key"):
         load_scenario(bad)
     bad.write_text("[rbf_robust]\nleak = -1.0\n")
-    with pytest.raises(ValueError, match=r"rbf_robust.leak: must be > 0"):
+    with pytest.raises(ValueError, match=r"\[rbf_robust\] leak: must be > 0"):
         load_scenario(bad)
 
 

@@ -158,7 +158,7 @@ def test_a_partial_file_keeps_the_other_defaults(tmp_path):
         ("[guidance]\nfilter_omega = -3.0\n", "filter_omega"),
         ("[guidance]\npreview_m = -5.0\n", "preview"),
         ("[roll]\nfeedback = 'yes'\n", "feedback"),
-        ("[roll]\nk_phi = 0.0\n", "roll_kphi"),
+        ("[roll]\nk_phi = 0.0\n", "k_phi"),
     ],
 )
 def test_bad_file_raises_value_error_naming_the_key(tmp_path, text, key):
@@ -166,8 +166,8 @@ def test_bad_file_raises_value_error_naming_the_key(tmp_path, text, key):
     with pytest.raises(ValueError) as exc:
         load_scenario(f)
     msg = str(exc.value)
-    assert key in msg, msg
-    assert str(f) in msg, msg
+    assert msg.startswith(f"{f}: ["), msg  # the one format: file: [table] key: why
+    assert f"] {key}" in msg or f"[{key}]" in msg, msg
 
 
 @pytest.mark.parametrize("text, key", [("[simulation]\ndt = 'fast'\n", "dt"),

@@ -1,16 +1,18 @@
 """Gains of the controllers, with the paper's values as defaults.
 
 Loaded from the ``[smc]``, ``[rbf]`` and ``[pid]`` tables of a scenario file
-(``models/scenarios/*.toml``); a key that is absent takes the default, an
-unknown key or a non-positive gain is refused with ValueError naming it.
+(``models/scenarios/*.toml``), declared by :func:`gains_table` (:mod:`~supercav_casadi.schema`):
+a key that is absent takes the default, an unknown key or a non-positive gain
+is refused in one line naming the file, the table and the key.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 
-__all__ = ["SMCGains", "RBFGains", "PIDGains", "gains_from_table"]
+from ..schema import Key, Table
+
+__all__ = ["SMCGains", "RBFGains", "PIDGains", "gains_table", "SMC_TABLE", "RBF_TABLE", "PID_TABLE"]
 
 
 @dataclass(frozen=True)
@@ -90,29 +92,37 @@ class PIDGains:
     K_d: float = 0.05
 
 
-def gains_from_table(cls, table: dict | None, where: str):
-    """Build a gains dataclass from a TOML table (defaults for absent keys)."""
-    table = dict(table or {})
-    names = {f.name: f for f in fields(cls)}
-    unknown = set(table) - set(names)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)}; allowed: {sorted(names)}")
-    kw = {}
-    for k, v in table.items():
-        key = f"{where}.{k}"
-        default = names[k].default
-        if isinstance(default, str):
-            if k == "switching" and v not in ("sat", "sgn"):
-                raise ValueError(f"{key}: must be 'sat' or 'sgn', got {v!r}")
-            kw[k] = v
-        elif isinstance(default, tuple):
-            if not isinstance(v, list) or not v or not all(isinstance(c, (int, float)) and math.isfinite(c) for c in v):
-                raise ValueError(f"{key}: must be a non-empty list of numbers")
-            kw[k] = tuple(float(c) for c in v)
+def gains_table(name: str, cls, keys: dict[str, tuple[str, str]], choices: dict | None = None) -> Table:
+    """The scenario-file table ``[name]`` of the gains dataclass ``cls``: one key per field, its
+    default the field's, its unit and meaning from ``keys`` (``{field: (unit, doc)}``, every field
+    once). A number must be > 0, an array a non-empty array of numbers, a string one of
+    ``choices[field]``."""
+    if set(keys) != {f.name for f in fields(cls)}:
+        raise ValueError(f"gains_table {name}: keys {sorted(keys)} are not the fields of {cls.__name__}")
+    out = []
+    for f in fields(cls):
+        unit, doc = keys[f.name]
+        if isinstance(f.default, str):
+            out.append(Key(f.name, "choice", doc, default=f.default, choices=tuple((choices or {})[f.name])))
+        elif isinstance(f.default, tuple):
+            out.append(Key(f.name, "numbers", doc, unit=unit, default=f.default))
         else:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f"{key}: must be a finite number, got {v!r}")
-            if v <= 0:
-                raise ValueError(f"{key}: must be > 0, got {v}")
-            kw[k] = float(v)
-    return cls(**kw)
+            out.append(Key(f.name, "number", doc, unit=unit, default=f.default, gt=0.0))
+    return Table(name, tuple(out), f"gains of {cls.__name__} (absent keys take its defaults)")
+
+
+SMC_TABLE = gains_table("smc", SMCGains, {
+    "C_psi": ("1/s", "yaw sliding-surface slope, eq. (25)"), "k_psi": ("1/s", "yaw reaching-law gain, eq. (28)"),
+    "eps_psi": ("rad/s^2", "yaw switching gain, eq. (28)"), "k_w": ("1/s", "sway gain, eq. (31)"),
+    "eps_w": ("m/s^2", "sway switching gain"), "C_theta": ("1/s", "pitch sliding-surface slope, eq. (33)"),
+    "k_theta": ("1/s", "pitch reaching-law gain"), "eps_theta": ("rad/s^2", "pitch switching gain"),
+    "k_v": ("1/s", "heave gain, eq. (40)"), "switching": ("", "'sat' (Section 4.2) or 'sgn' (eq. 28)"),
+    "boundary_layer": ("", "thickness of sat, in the surface's unit")}, {"switching": ("sat", "sgn")})
+RBF_TABLE = gains_table("rbf", RBFGains, {
+    "gamma_q": ("", "weight-law constant of eq. (46), D_q"), "gamma_w": ("", "weight-law constant of eq. (46), D_w"),
+    "lambda_q": ("", "switching-gain-law constant of eq. (49), D_q"),
+    "lambda_w": ("", "switching-gain-law constant of eq. (49), D_w"),
+    "rho": ("", "gain of the mass-rate estimate, eq. (53)"), "centers": ("", "the centres c_j"),
+    "width": ("", "the width b_j"), "derivative_filter_s": ("s", "time constant of the e_q-dot filter")})
+PID_TABLE = gains_table("pid", PIDGains, {
+    "K_p": ("1/s", "proportional gain"), "K_i": ("1/s^2", "integral gain"), "K_d": ("1", "derivative gain")})

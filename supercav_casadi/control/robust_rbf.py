@@ -49,9 +49,9 @@ import casadi as ca
 import numpy as np
 
 from ..layout import STATE, Layout
-from .gains import RBFGains, SMCGains
+from .gains import RBFGains, SMCGains, gains_table
 
-__all__ = ["RobustRBFGains", "NormalizedRBF", "RobustRBFController", "project"]
+__all__ = ["RobustRBFGains", "ROBUST_TABLE", "NormalizedRBF", "RobustRBFController", "project"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,17 @@ class RobustRBFGains:
     weight_bound_q: float = 20.0
     weight_bound_w: float = 10.0
     derivative_filter_s: float = 0.1
+
+
+ROBUST_TABLE = gains_table("rbf_robust", RobustRBFGains, {
+    "e_q_scale": ("rad/s", "e_q mapped to 1"), "e_q_dot_scale": ("rad/s^2", "e_q-dot mapped to 1"),
+    "e_w_scale": ("m/s", "e_w = w mapped to 1"), "centers": ("", "centres in each scaled input"),
+    "width": ("", "Gaussian width in scaled units"), "gamma_q": ("", "weight-law constant of eq. (46), D_q"),
+    "gamma_w": ("", "weight-law constant of eq. (46), D_w"), "leak": ("1/s", "consensus leakage"),
+    "weight_bound_q": ("rad/s^2", "projection bound of the D_q weights"),
+    "weight_bound_w": ("m/s^2", "projection bound of the D_w weights"),
+    "derivative_filter_s": ("s", "time constant of the e_q-dot filter")})
+"""The scenario table ``[rbf_robust]`` (:func:`~supercav_casadi.control.gains.gains_table`)."""
 
 
 class NormalizedRBF:

@@ -18,18 +18,14 @@ import os
 from dataclasses import dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
-
-from ..control.gains import PIDGains, RBFGains, SMCGains, gains_from_table
+from ..control.gains import PID_TABLE, RBF_TABLE, SMC_TABLE, PIDGains, RBFGains, SMCGains
 from ..control.laws import CONTROLLERS
-from ..control.robust_rbf import RobustRBFGains
+from ..control.robust_rbf import ROBUST_TABLE, RobustRBFGains
 from ..params import data_file
+from ..schema import Key, Schema, Table, check, file_label, read_toml
 from .disturbances import DISTURBANCES
 
-__all__ = ["Scenario", "LoopShape", "RUNTIME", "load_scenario", "DISTURBANCES", "default_scenario_path",
+__all__ = ["Scenario", "LoopShape", "RUNTIME", "SCHEMA", "load_scenario", "DISTURBANCES", "default_scenario_path",
            "check_duration"]
 
 RUNTIME = frozenset({"duration", "yaw_rate", "noise_q", "seed", "source"})
@@ -153,71 +149,63 @@ LoopShape = make_dataclass(
                           "not in RUNTIME); equal shapes mean one compiled loop serves both scenarios."})
 
 
-_SECTIONS = {"smc", "rbf", "rbf_robust", "pid", "simulation", "guidance", "roll"}
-_ROLL_KEYS = {"feedback", "k_p", "k_phi"}
-_SIM_KEYS = {"dt", "substeps", "noise_q_deg_s", "disturbance_units"}
-_GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta", "preview_m"}
+_D = {f.name: f.default for f in fields(Scenario) if not callable(f.default_factory)}
+_DEG = math.pi / 180.0
+
+SCHEMA = Schema("scenario file", (
+    SMC_TABLE, RBF_TABLE, ROBUST_TABLE, PID_TABLE,
+    Table("simulation", (
+        Key("dt", "number", "control step", unit="s", default=_D["dt"], gt=0.0),
+        Key("substeps", "integer", "RK4 steps per control step", unit="1", default=_D["substeps"], ge=1),
+        Key("noise_q_deg_s", "number", "std of white noise on the yaw-rate measurement", unit="deg/s", si=_DEG,
+            default=_D["noise_q"], ge=0.0, field="noise_q"),
+        Key("disturbance_units", "choice", "how the printed disturbances are read (docs/control.md)",
+            default=_D["disturbance_units"], choices=("force", "acceleration")),
+    ), "the time step and the sensor"),
+    Table("guidance", (
+        Key("lookahead_m", "number", "LOS lookahead distance", unit="m", default=_D["lookahead"], gt=0.0,
+            field="lookahead"),
+        Key("filter_omega", "number", "heading reference filter natural frequency", unit="rad/s",
+            default=_D["filter_omega"], gt=0.0),
+        Key("filter_zeta", "number", "heading reference filter damping", unit="1", default=_D["filter_zeta"],
+            gt=0.0),
+        Key("preview_m", "number", "curvature preview distance (0: none)", unit="m", default=_D["preview"],
+            ge=0.0, field="preview"),
+    ), "the LOS guidance"),
+    Table("roll", (
+        Key("feedback", "bool", "roll-damping moment to the allocation's roll equality (false: eq. 59 as printed)",
+            default=_D["roll_feedback"], field="roll_feedback"),
+        Key("k_p", "number", "roll-rate gain", unit="1/s", default=_D["roll_kp"], gt=0.0, field="roll_kp"),
+        Key("k_phi", "number", "roll-angle gain", unit="1/s^2", default=_D["roll_kphi"], gt=0.0, field="roll_kphi"),
+    ), "the roll feedback (our addition)"),
+))
+"""The scenario file: its tables and keys (:mod:`~supercav_casadi.schema`); absent keys take the
+:class:`Scenario` defaults."""
+_GAINS = {"smc": SMCGains, "rbf": RBFGains, "rbf_robust": RobustRBFGains, "pid": PIDGains}
 
 
 def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
-    """Load a scenario file; ValueError names the file and key on bad input."""
+    """Load a scenario file (:data:`SCHEMA`), then apply ``overrides`` (:class:`Scenario` fields).
+
+    Raises
+    ------
+    ValueError
+        In one line naming the file, the table and the key for a bad file
+        (:class:`~supercav_casadi.schema.SchemaError`); naming the field for a bad override.
+    """
     path = Path(path) if path is not None else default_scenario_path()
-    from ..inputs import read_input
-
-    raw = read_input(path, "scenario file")
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise ValueError(f"{path}: cannot read scenario ({exc})") from None
-    unknown = set(data) - _SECTIONS
-    if unknown:
-        raise ValueError(f"{path}: unknown section(s) {sorted(unknown)}; allowed {sorted(_SECTIONS)}")
-    sim, guide = data.get("simulation", {}), data.get("guidance", {})
-    roll = data.get("roll", {})
-    for tbl, allowed, name in ((sim, _SIM_KEYS, "simulation"), (guide, _GUIDE_KEYS, "guidance"),
-                               (roll, _ROLL_KEYS, "roll")):
-        bad = set(tbl) - allowed
-        if bad:
-            raise ValueError(f"{path}: [{name}] unknown key(s) {sorted(bad)}; allowed {sorted(allowed)}")
-    kw = dict(
-        smc=gains_from_table(SMCGains, data.get("smc"), f"{path}: smc"),
-        rbf=gains_from_table(RBFGains, data.get("rbf"), f"{path}: rbf"),
-        pid=gains_from_table(PIDGains, data.get("pid"), f"{path}: pid"),
-        rbf_robust=gains_from_table(RobustRBFGains, data.get("rbf_robust"), f"{path}: rbf_robust"),
-        source=str(path),
-    )
-    def num(tbl, key, name, cast=float):
-        v = tbl[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ValueError(f"{path}: [{name}] {key} must be a number, got {v!r}")
-        if cast is int and float(v) != int(v):
-            raise ValueError(f"{path}: [{name}] {key} must be a whole number, got {v!r}")
-        return cast(v)
-
-    if "dt" in sim:
-        kw["dt"] = num(sim, "dt", "simulation")
-    if "substeps" in sim:
-        kw["substeps"] = num(sim, "substeps", "simulation", int)
-    if "disturbance_units" in sim:
-        kw["disturbance_units"] = str(sim["disturbance_units"])
-    if "noise_q_deg_s" in sim:
-        kw["noise_q"] = math.radians(num(sim, "noise_q_deg_s", "simulation"))
-    for key, field_ in (("lookahead_m", "lookahead"), ("filter_omega", "filter_omega"), ("filter_zeta", "filter_zeta"),
-                        ("preview_m", "preview")):
-        if key in guide:
-            kw[field_] = num(guide, key, "guidance")
-    if "feedback" in roll:
-        if not isinstance(roll["feedback"], bool):
-            raise ValueError(f"{path}: [roll] feedback must be true or false, got {roll['feedback']!r}")
-        kw["roll_feedback"] = roll["feedback"]
-    for key, field_ in (("k_p", "roll_kp"), ("k_phi", "roll_kphi")):
-        if key in roll:
-            kw[field_] = num(roll, key, "roll")
+    data, _ = read_toml(path, "scenario file")
+    file = file_label(path)
+    tables = check(SCHEMA, data, file)
+    kw = {name: cls(**tables[name]) for name, cls in _GAINS.items()}
+    for name in ("simulation", "guidance", "roll"):
+        kw.update(tables[name])
+    kw["source"] = str(path)
     kw.update(overrides)
     try:
         return Scenario(**kw)
     except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        raise ValueError(f"{file}: {exc}") from None
 
 
 # Memory a run keeps per control step [bytes]: the kept closed-loop rows, the
