@@ -56,7 +56,7 @@ MAX_MAGNITUDE = 1e12
 
 _TYPES = ("number", "integer", "bool", "string", "choice", "numbers")
 _ENTRY_FIELDS = ("value", "unit", "source")
-_BARE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+_BARE = re.compile(r"^[A-Za-z0-9_.\-]+( \d+)?$")  # "segment 3": an element of an array of tables
 
 
 class SchemaError(ValueError):
@@ -368,9 +368,10 @@ def check(schema: Schema, data, file: str) -> dict[str, dict]:
     for name in data:
         if name in top_keys or name in heads or name in schema.extra:
             continue
+        has = ", ".join(top_keys + heads + list(schema.extra))
         if isinstance(data[name], dict):
-            raise SchemaError(file, name, "", f"unknown table; a {schema.what} has {', '.join(heads)}")
-        raise SchemaError(file, "", name, f"unknown key; a {schema.what} has {', '.join(top_keys + heads)}")
+            raise SchemaError(file, name, "", f"unknown table; a {schema.what} has {has}")
+        raise SchemaError(file, "", name, f"unknown key; a {schema.what} has {has}")
     for head in heads:
         if head in data and not isinstance(data[head], dict):
             raise SchemaError(file, head, "", f"must be a table, got {show(data[head], 60)}")

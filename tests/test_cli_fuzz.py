@@ -49,8 +49,9 @@ def test_fuzz_every_option_no_traceback_one_line_nothing_left(tmp_path):
     assert codes["2"] > len(recs) // 2  # the fuzz mostly reaches the checks it is meant to test
 
 
-@pytest.mark.parametrize("text, key", [("start = [nan, 0.0]\n", "'start'"), ("start = [0.0, inf]\n", "'start'"),
-                                       ("heading_deg = nan\n", "'heading_deg'")])
+@pytest.mark.parametrize("text, key", [("start = [nan, 0.0]\n", "p.toml: start: must be finite"),
+                                       ("start = [0.0, inf]\n", "p.toml: start: must be finite"),
+                                       ("heading_deg = nan\n", "p.toml: heading_deg: must be finite")])
 def test_non_finite_path_data_refused_naming_the_key(tmp_path, text, key):
     f = tmp_path / "p.toml"
     f.write_text(text + "[[segment]]\ntype = 'line'\nlength = 100.0\n")
@@ -61,7 +62,7 @@ def test_non_finite_path_data_refused_naming_the_key(tmp_path, text, key):
 def test_non_finite_segment_value_refused(tmp_path):
     f = tmp_path / "p.toml"
     f.write_text("[[segment]]\ntype = 'arc'\nradius = nan\nangle_deg = 90.0\n")
-    with pytest.raises(ValueError, match="segment 0: 'radius' = nan"):
+    with pytest.raises(ValueError, match=r"p.toml: \[segment 0\] radius: must be finite, got nan"):
         load_path(f)
 
 

@@ -39,12 +39,10 @@ from pathlib import Path as FsPath
 import casadi as ca
 import numpy as np
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
+from ..inputs import show
+from ..schema import Key, Schema, SchemaError, Table, check, check_table, file_label, read_toml
 
-__all__ = ["Segment", "PlanarPath", "load_path", "distance_to_polyline", "first_loop"]
+__all__ = ["Segment", "PlanarPath", "load_path", "SCHEMA", "SEGMENT_TABLES", "distance_to_polyline", "first_loop"]
 
 
 @dataclass(frozen=True)
@@ -130,35 +128,30 @@ class PlanarPath:
         self.name = name
 
     @classmethod
-    def from_spec(cls, start, heading, specs, name="path") -> "PlanarPath":
+    def from_spec(cls, start, heading, specs, name="path", file: str | None = None) -> "PlanarPath":
+        """The path of segment tables ``specs`` (as in a path file, :data:`SEGMENT_TABLES`) from the
+        pose ``start`` (X, Z) [m], ``heading`` [rad]; a bad segment is refused as in a file, naming
+        ``file`` (default ``name``) and ``segment i`` (counted from 0)."""
+        file = file_label(file if file is not None else name)
         X, Z = float(start[0]), float(start[1])
         chi = float(heading)
         segs = []
-        allowed = {"line": {"type", "length"}, "arc": {"type", "radius", "angle_deg"}}
         for i, sp in enumerate(specs):
+            label = f"segment {i}"
             if not isinstance(sp, dict):
-                raise ValueError(f"{name}: segment {i}: must be a table")
+                raise SchemaError(file, label, "", f"must be a table, got {show(sp, 60)}")
             kind = sp.get("type")
-            extra = set(sp) - allowed.get(kind, set(sp))
-            if extra:
-                raise ValueError(f"{name}: segment {i} ({kind}): unknown key(s) {sorted(extra)}")
-            for key in ("length", "radius", "angle_deg"):
-                v = sp.get(key, 0.0)
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                    raise ValueError(f"{name}: segment {i}: {key!r} = {v!r} must be a finite number")
+            if kind not in SEGMENT_TABLES:
+                raise SchemaError(file, label, "type", f"must be one of {list(SEGMENT_TABLES)}, got {show(kind, 60)}")
+            v = check_table(SEGMENT_TABLES[kind], sp, file, label)
             if kind == "line":
-                L = float(sp["length"])
-                if not L > 0:
-                    raise ValueError(f"{name}: segment {i}: length must be > 0")
-                seg = Segment("line", X, Z, chi, L, 0.0)
-            elif kind == "arc":
-                R = float(sp["radius"])
-                ang = math.radians(float(sp["angle_deg"]))
-                if not R > 0 or ang == 0:
-                    raise ValueError(f"{name}: segment {i}: arc needs radius > 0 and angle_deg != 0")
-                seg = Segment("arc", X, Z, chi, R * abs(ang), math.copysign(1.0 / R, ang))
+                seg = Segment("line", X, Z, chi, v["length"], 0.0)
             else:
-                raise ValueError(f"{name}: segment {i}: type must be 'line' or 'arc', got {kind!r}")
+                if v["angle_deg"] == 0.0:
+                    raise SchemaError(file, label, "angle_deg",
+                                      "must not be 0 (> 0 turns to port, < 0 to starboard), got 0")
+                R, ang = v["radius"], math.radians(v["angle_deg"])
+                seg = Segment("arc", X, Z, chi, R * abs(ang), math.copysign(1.0 / R, ang))
             segs.append(seg)
             X, Z, chi = seg.end()
         return cls(segs, name)
@@ -232,43 +225,51 @@ MAX_SEGMENTS = 200
 MAX_COORD_M = 1e7
 MAX_LENGTH_M = 1e6
 
+#: The tables of a segment, by its ``type``.
+SEGMENT_TABLES = {
+    "line": Table("segment", (
+        Key("type", "choice", "the segment's kind", choices=("line",)),
+        Key("length", "number", "length of the line", unit="m", gt=0.0),
+    ), "a straight line"),
+    "arc": Table("segment", (
+        Key("type", "choice", "the segment's kind", choices=("arc",)),
+        Key("radius", "number", "radius of the arc", unit="m", gt=0.0),
+        Key("angle_deg", "number", "angle turned, > 0 to port, < 0 to starboard, not 0", unit="deg"),
+    ), "an arc of a circle"),
+}
+
+SCHEMA = Schema("path file", (
+    Table("", (
+        Key("description", "string", "what the path is", default=""),
+        Key("start", "numbers", "start point [X, Z]", unit="m", length=2, default=(0.0, 0.0),
+            range=(-MAX_COORD_M, MAX_COORD_M)),
+        Key("heading_deg", "number", "start heading chi", unit="deg", default=0.0,
+            range=(-MAX_COORD_M, MAX_COORD_M)),
+    ), "the start pose"),
+), extra=("segment",))
+"""The path file: its top-level keys, and ``[[segment]]`` (:data:`SEGMENT_TABLES`) checked by
+:meth:`PlanarPath.from_spec`."""
+
 
 def load_path(path: str | FsPath) -> PlanarPath:
-    """Load a path TOML file (see module docstring); ValueError on bad input."""
-    from ..inputs import read_input, show
-
-    raw = read_input(path, "path file")
+    """Load a path TOML file (see module docstring, :data:`SCHEMA`); a one-line ValueError naming the
+    file, the table and the key on bad input."""
+    data, _ = read_toml(path, "path file")
     path = FsPath(path)
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
-        raise ValueError(f"path file {show(path)}: cannot read it, not valid TOML ({str(exc)[:120]})") from None
-    unknown = set(data) - {"start", "heading_deg", "segment", "description"}
-    if unknown:
-        raise ValueError(f"{show(path)}: unknown key(s) {show(sorted(unknown))}")
+    file = file_label(path)
+    top = check(SCHEMA, data, file)[""]
     specs = data.get("segment")
-    if not isinstance(specs, list):
-        raise ValueError(f"{show(path)}: 'segment' must be an array of tables ([[segment]])")
+    if not isinstance(specs, list) or not specs:
+        raise SchemaError(file, "", "segment", "must be a non-empty array of tables ([[segment]]), got "
+                          f"{show(specs, 60)}")
     if len(specs) > MAX_SEGMENTS:
-        raise ValueError(f"{show(path)}: {len(specs)} segments, more than {MAX_SEGMENTS}: the guidance compiles "
-                         "one branch per segment into the closed loop, whose compile time grows with their number")
-    start = data.get("start", [0.0, 0.0])
-    if (not isinstance(start, list) or len(start) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in start)):
-        raise ValueError(f"{show(path)}: 'start' must be two numbers [X, Z] in m, got {show(start, 60)}")
-    heading = data.get("heading_deg", 0.0)
-    if not isinstance(heading, (int, float)) or isinstance(heading, bool):
-        raise ValueError(f"{show(path)}: 'heading_deg' must be a number, got {show(heading, 60)}")
-    for key, v in (("start", start[0]), ("start", start[1]), ("heading_deg", heading)):
-        if not math.isfinite(float(v)) or abs(float(v)) > MAX_COORD_M:
-            raise ValueError(f"{show(path)}: {key!r} = {v!r} must be finite and within +-{MAX_COORD_M:g}")
-    try:
-        p = PlanarPath.from_spec(start, math.radians(float(heading)), specs, name=path.stem)
-    except (KeyError, TypeError, OverflowError) as exc:
-        raise ValueError(f"{show(path)}: malformed segment ({type(exc).__name__}: {str(exc)[:80]})") from None
+        raise SchemaError(file, "", "segment", f"{len(specs)} segments, more than {MAX_SEGMENTS}: the guidance "
+                          "compiles one branch per segment into the closed loop, whose compile time grows with "
+                          "their number")
+    p = PlanarPath.from_spec(top["start"], math.radians(top["heading_deg"]), specs, name=path.stem, file=file)
     if not p.length <= MAX_LENGTH_M:
-        raise ValueError(f"{show(path)}: length {p.length:g} m, more than {MAX_LENGTH_M:g} m (the path is sampled "
-                         "every metre)")
+        raise SchemaError(file, "", "segment", f"the path is {p.length:g} m long, more than {MAX_LENGTH_M:g} m "
+                          "(it is sampled every metre)")
     return p
 
 
