@@ -102,7 +102,7 @@ class Key:
     name : str
         The key in the file.
     type : str
-        ``"number"`` (an int or float, not a bool), ``"integer"`` (a whole number), ``"bool"``,
+        ``"number"`` (an int or float, not a bool), ``"integer"`` (an int, not a float or a bool), ``"bool"``,
         ``"string"``, ``"choice"`` (one of :attr:`choices`) or ``"numbers"`` (an array of numbers).
     doc : str
         What the value means (for the reader of the declaration and of generated docs).
@@ -268,12 +268,12 @@ def check_value(key: Key, v, file: str, table: str):
         if key.length is not None and len(v) != key.length:
             raise bad(f"must be {key.length} numbers, got {len(v)}")
         return tuple(_number(key, x, bad) for x in v)
-    x = _number(key, v, bad)
     if key.type == "integer":
-        if x != int(x):
-            raise bad(f"must be a whole number, got {got}")
-        return int(x)
-    return x * key.si
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise bad(f"must be an integer, got {got}")
+        _number(key, v, bad)
+        return v
+    return _number(key, v, bad) * key.si
 
 
 def _number(key: Key, v, bad) -> float:
