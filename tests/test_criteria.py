@@ -46,16 +46,16 @@ def test_every_shipped_criterion_states_its_operational_reason():
 
 @pytest.mark.parametrize("old, new, match", [
     ("[criteria.max_saturation_episode_s]", "[criteria.max_saturation_s]",
-     r"unknown criterion/criteria \['max_saturation_s'\] in \[criteria\]"),
+     r"u.toml: \[criteria.max_saturation_s\]: unknown criterion"),
     ("[criteria.require_valid]\nvalue = true\n", "[criteria.require_valid]\nvalue = true\nunit = \"1\"\n",
-     r"\[criteria.require_valid\]: unknown key\(s\) \['unit'\]"),
-    ("value = 0.25\nsource = \"while", "value = 0.25\nsourc = \"while", r"\[criteria.max_saturation_episode_s\]"),
+     r"\[criteria.require_valid\] unit: unknown key"),
+    ("value = 0.25\nsource = \"while", "value = 0.25\nsourc = \"while", r"\[criteria.max_saturation_episode_s\] sourc: unknown key"),
     ("[criteria.max_cross_track_m]\nvalue = 3.0\nsource = \"half-width",
      "[criteria.max_cross_track_m]\nvalue = 3.0\nsource = \"  \"\nxx = \"half-width",
-     r"unknown key\(s\) \['xx'\]"),
-    ("value = 0.25\n", "value = -0.25\n", r"max_saturation_episode_s = -0.25 must be >= 0"),
+     r"\[criteria.max_cross_track_m\] xx: unknown key"),
+    ("value = 0.25\n", "value = -0.25\n", r"\[criteria.max_saturation_episode_s\] value: must be >= 0, got -0.25 \(in s\)"),
     ("[criteria.max_cross_track_m]\nvalue = 3.0", "[criteria.max_cross_track_m]\nvalue = \"3\"",
-     r"max_cross_track_m must be a finite number"),
+     r"\[criteria.max_cross_track_m\] value: must be a number, got '3'"),
 ])
 def test_the_loader_refuses_naming_the_criterion(tmp_path, old, new, match):
     assert old in SHIPPED
@@ -67,19 +67,19 @@ def test_a_criterion_without_a_source_is_refused(tmp_path):
     a = SHIPPED.index("[criteria.max_planing_fraction]")
     b = SHIPPED.index("[criteria.max_allocation_failures]")
     bare = SHIPPED[:a] + "[criteria.max_planing_fraction]\nvalue = 0.0\n\n" + SHIPPED[b:]
-    with pytest.raises(ValueError, match=r"\[criteria.max_planing_fraction\]: source must state the criterion's "
+    with pytest.raises(ValueError, match=r"\[criteria.max_planing_fraction\] source: missing key \(the criterion's "
                                          r"operational reason"):
         _load(tmp_path, bare)
     empty = SHIPPED[:a] + "[criteria.max_planing_fraction]\nvalue = 0.0\nsource = \" \"\n\n" + SHIPPED[b:]
-    with pytest.raises(ValueError, match="source must state"):
+    with pytest.raises(ValueError, match=r"\[criteria.max_planing_fraction\] source: must not be empty"):
         _load(tmp_path, empty)
     # the old flat form (a bare number, no reason) is refused too
     flat = SHIPPED[:a] + "[criteria.max_planing_fraction]\n" + SHIPPED[b:]
     flat = flat.replace("[criteria]\n", "[criteria]\nmax_planing_fraction = 0.0\n", 1)
-    with pytest.raises(ValueError, match=r"\[criteria.max_planing_fraction\] must be a table"):
+    with pytest.raises(ValueError, match=r"\[criteria.max_planing_fraction\]: must be a table"):
         _load(tmp_path, flat.replace("[criteria.max_planing_fraction]\n", "", 1))
     gone = SHIPPED[:a] + SHIPPED[b:]
-    with pytest.raises(ValueError, match=r"missing criterion/criteria \['max_planing_fraction'\]"):
+    with pytest.raises(ValueError, match=r"\[criteria.max_planing_fraction\]: missing criterion"):
         _load(tmp_path, gone)
 
 

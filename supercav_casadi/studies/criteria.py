@@ -25,7 +25,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "CRITERIA_KEYS", "load_criteria",
+from ..inputs import show
+from ..schema import Key, SchemaError, Table, check_table, file_label
+
+__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "CRITERIA_KEYS", "CRITERIA_TABLES",
+           "load_criteria",
            "evaluate", "verdict", "criteria_text", "verdict_lines", "report_markdown"]
 
 #: The failure reasons of a run, code: meaning.
@@ -86,64 +90,47 @@ _OPTIONAL = ("max_unmet_steps",)
 CRITERIA_KEYS = _REQUIRED + _OPTIONAL
 
 
-def _value(where: str, key: str, v):
-    """One criterion's value checked, or ValueError naming the key."""
-    def finite():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"{where} {key} must be a finite number, got {v!r}")
-        return float(v)
-
-    if key in ("max_allocation_failures", "max_unmet_steps"):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ValueError(f"{where} {key} must be an integer >= 0, got {v!r}")
-        return v
-    if key == "require_valid":
-        if not isinstance(v, bool):
-            raise ValueError(f"{where} {key} must be true or false")
-        return v
-    x = finite()
-    if key == "max_cross_track_m" and not x > 0:
-        raise ValueError(f"{where} {key} = {x:g} must be > 0")
-    if key == "max_planing_fraction" and not 0 <= x <= 1:
-        raise ValueError(f"{where} {key} = {x:g} must lie in [0, 1]")
-    if key == "max_saturation_episode_s" and not x >= 0:
-        raise ValueError(f"{where} {key} = {x:g} must be >= 0")
-    return x
+_SOURCE = Key("source", "string", "the criterion's operational reason: what goes wrong for the vehicle past "
+              "the limit", nonempty=True)
+#: The table of each criterion in an uncertainty file, ``[criteria.<name>]``: its value and its reason.
+CRITERIA_TABLES = {t.name.split(".", 1)[1]: t for t in (
+    Table("criteria.max_cross_track_m", (Key("value", "number", "largest distance to the path", unit="m",
+                                             gt=0.0), _SOURCE)),
+    Table("criteria.max_planing_fraction", (Key("value", "number", "largest fraction of steps planing", unit="1",
+                                                ge=0.0, le=1.0), _SOURCE)),
+    Table("criteria.max_allocation_failures", (Key("value", "integer", "most failed allocation steps", ge=0),
+                                               _SOURCE)),
+    Table("criteria.require_valid", (Key("value", "bool", "the run must never leave the model's validity"),
+                                     _SOURCE)),
+    Table("criteria.max_saturation_episode_s", (Key("value", "number", "longest saturation episode", unit="s",
+                                                    ge=0.0), _SOURCE)),
+    Table("criteria.max_unmet_steps", (Key("value", "integer", "most steps whose target was not met", ge=0),
+                                       _SOURCE)),
+)}
 
 
 def load_criteria(path, c) -> Criteria:
     """The ``[criteria]`` table of an uncertainty file ``path``: one sub-table per criterion,
-    ``{value, source}``. Refused, the key named: an unknown criterion or entry key, a missing
-    criterion (all of :data:`CRITERIA_KEYS` but ``max_unmet_steps``), a missing or empty source,
-    a value of the wrong type or range."""
+    ``{value, source}`` (:data:`CRITERIA_TABLES`). Refused in one line naming the file, the table and
+    the key (:class:`~supercav_casadi.schema.SchemaError`): an unknown criterion or entry key, a missing
+    criterion (all of :data:`CRITERIA_KEYS` but ``max_unmet_steps``), a missing or empty source, a value
+    of the wrong type or range."""
+    file = file_label(path)
     if not isinstance(c, dict):
-        raise ValueError(f"{path}: [criteria] must be a table")
-    unknown, missing = set(c) - set(CRITERIA_KEYS), set(_REQUIRED) - set(c)
-    if unknown:
-        raise ValueError(f"{path}: unknown criterion/criteria {sorted(unknown)} in [criteria]; "
-                         f"allowed {list(CRITERIA_KEYS)}")
-    if missing:
-        raise ValueError(f"{path}: missing criterion/criteria {sorted(missing)} in [criteria]")
+        raise SchemaError(file, "criteria", "", f"must be a table, got {show(c, 60)}")
+    for key in c:
+        if key not in CRITERIA_TABLES:
+            raise SchemaError(file, f"criteria.{key}", "", f"unknown criterion; [criteria] takes "
+                                                           f"{', '.join(CRITERIA_KEYS)}")
     vals, sources = {}, {}
     for key in CRITERIA_KEYS:
         if key not in c:
+            if key in _REQUIRED:
+                raise SchemaError(file, f"criteria.{key}", "", "missing criterion (every criterion but "
+                                                               f"{', '.join(_OPTIONAL)} must be given)")
             continue
-        where = f"{path}: [criteria.{key}]"
-        entry = c[key]
-        if not isinstance(entry, dict):
-            raise ValueError(f"{where} must be a table {{value = ..., source = \"why: what goes wrong for the "
-                             f"vehicle past it\"}}, got {entry!r}")
-        bad = set(entry) - {"value", "source"}
-        if bad:
-            raise ValueError(f"{where}: unknown key(s) {sorted(bad)}; expected ['source', 'value']")
-        if "value" not in entry:
-            raise ValueError(f"{where}: missing key 'value'")
-        src = entry.get("source")
-        if not isinstance(src, str) or not src.strip():
-            raise ValueError(f"{where}: source must state the criterion's operational reason "
-                             f"(what goes wrong for the vehicle past the limit)")
-        vals[key] = _value(f"{where}:", key, entry["value"])
-        sources[key] = src
+        entry = check_table(CRITERIA_TABLES[key], c[key], file)
+        vals[key], sources[key] = entry["value"], entry["source"]
     return Criteria(**vals, sources=sources)
 
 
