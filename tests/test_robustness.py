@@ -150,29 +150,29 @@ def test_shipped_file_loads_with_every_source_stated():
 
 
 @pytest.mark.parametrize("old, new, match", [
-    ('name = "yang2023"', 'name = "yang2023"\nfoo = 1', r"unknown key\(s\) \['foo'\]"),
-    ('description = ', 'descr = ', r"unknown key\(s\) \['descr'\]"),
-    ("[parameters.C_x0]", "[parameters.C_y0]", r"unknown parameter \[parameters.C_y0\]"),
-    ('unit = "kg"', 'unit = "kg"\nmode = 23.0', r"\[parameters.m0\]: unknown key\(s\) \['mode'\]"),
-    ('unit = "kg"\n', "", r"\[parameters.m0\]: missing key\(s\) \['unit'\]"),
-    ('source = "Table 1 gives 23.1545', 'sauce = "Table 1 gives 23.1545', r"\[parameters.m0\]: unknown key"),
-    ('unit = "deg"', 'unit = "rad"', r"\[parameters.delta_r_max\]: unit must be 'deg'"),
-    ("low = 22.0", "low = 0.001", r"\[parameters.m0\]: low = 0.001 kg is outside the physical range"),
-    ("low = 20.0", "low = -5.0", r"\[parameters.delta_r_max\]: low = -5 deg is outside the physical range"),
-    ("high = 0.032", "high = 0.06", r"\[parameters.sigma\] high = 0.06 1: the model does not hold"),
-    ("std = 0.001", "std = 0.0", r"\[parameters.sigma\]: std = 0 must be > 0"),
-    ("mode = 0.83", "mode = 0.9", r"\[parameters.C_x0\]: mode = 0.9 must lie in"),
-    ("low = 22.0", "low = 24.5", r"\[parameters.m0\]: low = 24.5 must be below high"),
+    ('name = "yang2023"', 'name = "yang2023"\nfoo = 1', r"u.toml: foo: unknown key"),
+    ('description = ', 'descr = ', r"u.toml: descr: unknown key"),
+    ("[parameters.C_x0]", "[parameters.C_y0]", r"\[parameters.C_y0\]: unknown parameter"),
+    ('unit = "kg"', 'unit = "kg"\nmode = 23.0', r"\[parameters.m0\] mode: unknown key"),
+    ('unit = "kg"\n', "", r"\[parameters.m0\] unit: missing key"),
+    ('source = "Table 1 gives 23.1545', 'sauce = "Table 1 gives 23.1545', r"\[parameters.m0\] sauce: unknown key"),
+    ('unit = "deg"', 'unit = "rad"', r"\[parameters.delta_r_max\] unit: 'rad' is not the expected 'deg'"),
+    ("low = 22.0", "low = 0.001", r"\[parameters.m0\] low: must lie in the physical range \[0.01, 100000\], got 0.001 \(in kg\)"),
+    ("low = 20.0", "low = -5.0", r"\[parameters.delta_r_max\] low: must lie in the physical range \[0.1, 89.9\], got -5 \(in deg\)"),
+    ("high = 0.032", "high = 0.06", r"\[parameters.sigma\] high: the model does not hold at 0.06 1"),
+    ("std = 0.001", "std = 0.0", r"\[parameters.sigma\] std: must be > 0, got 0"),
+    ("mode = 0.83", "mode = 0.9", r"\[parameters.C_x0\] mode: must lie in \[low, high\] = \[.*\], got 0.9"),
+    ("low = 22.0", "low = 24.5", r"\[parameters.m0\] low: must be below high = 24.3, got 24.5"),
     ('distribution = "uniform"\nlow = 22.0', 'distribution = "lognormal"\nlow = 22.0',
-     r"\[parameters.m0\]: distribution must be one of"),
+     r"\[parameters.m0\] distribution: must be one of"),
     ("[criteria.max_planing_fraction]\nvalue = 0.0", "[criteria.max_planing_fractions]\nvalue = 0.0",
-     r"unknown criterion/criteria \['max_planing_fractions'\] in \[criteria\]"),
+     r"\[criteria.max_planing_fractions\]: unknown criterion"),
     ("[criteria.require_valid]\nvalue = true", "[criteria.require_valid]\nvalue = 1",
-     r"\[criteria.require_valid\]: require_valid must be true or false"),
+     r"\[criteria.require_valid\] value: must be true or false, got 1"),
     ("[criteria.max_allocation_failures]\nvalue = 0", "[criteria.max_allocation_failures]\nvalue = 0.5",
-     "max_allocation_failures must be an integer"),
+     r"\[criteria.max_allocation_failures\] value: must be an integer, got 0.5"),
     ("[parameters.dist_amplitude]", '[parameters.delta_f_max]\ndistribution = "uniform"\nlow = 20.0\nhigh = 30.0\n'
-     'unit = "deg"\nsource = "x"\n\n[parameters.dist_amplitude]', "both set delta_r_max"),
+     'unit = "deg"\nsource = "x"\n\n[parameters.dist_amplitude]', r"u.toml: \[parameters\]: .*both set delta_r_max"),
 ])
 def test_uncertainty_file_refusals_name_the_key(tmp_path, old, new, match):
     assert old in SHIPPED
@@ -410,7 +410,7 @@ def test_bad_uncertainty_file_is_refused_by_the_cli_naming_the_key(tmp_path, cap
 
     bad = _write(tmp_path, SHIPPED.replace('unit = "kg"', 'unit = "g"'))
     assert main(["robustness", "--uncertainty", str(bad), "--out", str(tmp_path / "o")]) == 2
-    assert "[parameters.m0]: unit must be 'kg'" in capsys.readouterr().err
+    assert "[parameters.m0] unit: 'g' is not the expected 'kg'" in capsys.readouterr().err
 
 
 # =================================================================== the store and the batch executor

@@ -41,14 +41,15 @@ import json
 import math
 import os
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from ..inputs import show
 from ..params import PHYSICAL_RANGES, data_file
+from ..schema import Key, Schema, SchemaError, Table, check, check_table, file_label, read_toml
 from ..theta import FREE_PARAMETERS
 from .criteria import STRICT, Criteria, evaluate, load_criteria, report_markdown, verdict
 from .stats import (Z95, binned_failure_rates, clopper_pearson_interval, rankdata,  # noqa: F401 (re-exported)
@@ -178,58 +179,56 @@ def default_uncertainty_path() -> Path:
     return data_file("uncertainty", "yang2023.toml")
 
 
-def _num(where: str, key: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{where}: {key} must be a finite number, got {v!r}")
-    return float(v)
+#: The uncertainty file's top level; ``[criteria]`` (:func:`.criteria.load_criteria`) and
+#: ``[parameters.<name>]`` (:func:`_distribution`) are checked by the loader.
+SCHEMA = Schema("uncertainty file", (
+    Table("", (Key("name", "string", "the study's name", nonempty=True),
+               Key("description", "string", "what is uncertain"))),
+), extra=("criteria", "parameters"))
+_DIST_DOC = {"low": "lower bound", "high": "upper bound", "mean": "the normal's mean (before truncation)",
+             "std": "the normal's standard deviation", "mode": "the triangular's mode"}
 
 
-def _distribution(path, name: str, entry) -> Distribution:
-    where = f"{path}: [parameters.{name}]"
+def _dist_table(label: str, name: str, kind: str) -> Table:
+    """The table ``[parameters.<name>]`` of a ``kind`` distribution, in the parameter's file unit."""
+    unit = FILE_UNITS[name][0]
+    num = {k: Key(k, "number", _DIST_DOC[k], unit=unit, range=RANGES[name] if k in ("low", "high") else None,
+                  gt=0.0 if k == "std" else None) for k in _DIST_KEYS[kind]}
+    return Table(label, (Key("distribution", "choice", "the distribution", choices=tuple(_DIST_KEYS)),
+                         *num.values(), Key("unit", "string", f"the parameter's unit, {unit!r}"),
+                         Key("source", "string", "where the range comes from", nonempty=True)))
+
+
+def _distribution(file: str, name: str, entry) -> Distribution:
+    label = f"parameters.{name}"
     if name not in FREE_PARAMETERS:
-        raise ValueError(f"{path}: unknown parameter [parameters.{name}]; allowed: {sorted(FREE_PARAMETERS)}")
+        raise SchemaError(file, label, "", "unknown parameter; [parameters] takes "
+                                           f"{', '.join(sorted(FREE_PARAMETERS))}")
     if not isinstance(entry, dict):
-        raise ValueError(f"{where} must be a table")
+        raise SchemaError(file, label, "", f"must be a table, got {show(entry, 60)}")
     kind = entry.get("distribution")
     if kind not in _DIST_KEYS:
-        raise ValueError(f"{where}: distribution must be one of {sorted(_DIST_KEYS)}, got {kind!r}")
-    need = set(_DIST_KEYS[kind]) | {"distribution", "unit", "source"}
-    unknown, missing = set(entry) - need, need - set(entry)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)} for a {kind} distribution; "
-                         f"expected {sorted(need)}")
-    if missing:
-        raise ValueError(f"{where}: missing key(s) {sorted(missing)}")
+        raise SchemaError(file, label, "distribution", f"must be one of {sorted(_DIST_KEYS)}, got {show(kind, 60)}")
     unit = FILE_UNITS[name][0]
-    if entry["unit"] != unit:
-        raise ValueError(f"{where}: unit must be {unit!r}, got {entry['unit']!r}")
-    if not isinstance(entry["source"], str) or not entry["source"].strip():
-        raise ValueError(f"{where}: source must say where the range comes from")
-    vals = {k: _num(where, k, entry[k]) for k in _DIST_KEYS[kind]}
+    if "unit" in entry and entry["unit"] != unit:
+        raise SchemaError(file, label, "unit", f"{show(entry['unit'], 40)} is not the expected {unit!r}")
+    vals = check_table(_dist_table(label, name, kind), entry, file)
     lo, hi = vals["low"], vals["high"]
     if not lo < hi:
-        raise ValueError(f"{where}: low = {lo:g} must be below high = {hi:g}")
-    plo, phi = RANGES[name]
-    for k in ("low", "high"):
-        if not plo <= vals[k] <= phi:
-            raise ValueError(f"{where}: {k} = {vals[k]:g} {unit} is outside the physical range "
-                             f"[{plo:g}, {phi:g}] {unit}")
-    if kind == "triangular" and not lo <= vals["mode"] <= hi:
-        raise ValueError(f"{where}: mode = {vals['mode']:g} must lie in [low, high] = [{lo:g}, {hi:g}]")
-    if kind == "normal":
-        if not vals["std"] > 0:
-            raise ValueError(f"{where}: std = {vals['std']:g} must be > 0")
-        if not lo <= vals["mean"] <= hi:
-            raise ValueError(f"{where}: mean = {vals['mean']:g} must lie in [low, high] = [{lo:g}, {hi:g}]")
-    return Distribution(name, kind, lo, hi, unit, entry["source"], **{k: v for k, v in vals.items()
-                                                                      if k in ("mean", "std", "mode")})
+        raise SchemaError(file, label, "low", f"must be below high = {hi:g}, got {lo:g}")
+    for k in ("mode", "mean"):
+        if k in vals and not lo <= vals[k] <= hi:
+            raise SchemaError(file, label, k, f"must lie in [low, high] = [{lo:g}, {hi:g}], got {vals[k]:g}")
+    return Distribution(name, kind, lo, hi, unit, vals["source"], **{k: v for k, v in vals.items()
+                                                                    if k in ("mean", "std", "mode")})
 
 
 def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty:
     """Read an uncertainty file (default :func:`default_uncertainty_path`); the
     corners are checked on ``params`` (default the nominal vehicle file).
 
-    Refused, the key named: an unknown top-level key, parameter or entry key; a
+    Refused in one line naming the file, the table and the key
+    (:class:`~supercav_casadi.schema.SchemaError`): an unknown top-level key, parameter or entry key; a
     missing one; a wrong unit; a bound outside the parameter's physical range
     (:data:`RANGES`); low >= high, a mode or mean outside the bounds, std <= 0;
     two entries that set the same vehicle parameter (``delta_f_max`` with a
@@ -243,26 +242,19 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
     from ..theta import params_with, theta_layout
 
     path = Path(path) if path is not None else default_uncertainty_path()
-    from ..inputs import read_input
-
-    raw = read_input(path, "uncertainty file")
-    try:
-        data = tomllib.loads(raw.decode())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a TOML file ({exc})") from None
-    top = {"name", "description", "criteria", "parameters"}
-    unknown, missing = set(data) - top, top - set(data)
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; expected {sorted(top)}")
-    if missing:
-        raise ValueError(f"{path}: missing key(s) {sorted(missing)}")
+    data, raw = read_toml(path, "uncertainty file")
+    file = file_label(path)
+    top = check(SCHEMA, data, file)[""]
+    for name in ("criteria", "parameters"):
+        if name not in data:
+            raise SchemaError(file, name, "", "missing table")
     if not isinstance(data["parameters"], dict) or not data["parameters"]:
-        raise ValueError(f"{path}: [parameters] must hold at least one parameter")
-    dists = tuple(_distribution(path, n, e) for n, e in data["parameters"].items())
+        raise SchemaError(file, "parameters", "", "must hold at least one parameter table")
+    dists = tuple(_distribution(file, n, e) for n, e in data["parameters"].items())
     try:
         theta_layout([d.name for d in dists])
     except ValueError as exc:
-        raise ValueError(f"{path}: [parameters]: {exc}") from None
+        raise SchemaError(file, "parameters", "", str(exc)) from None
     nominal = params if params is not None else load_params()
     for d in dists:
         if FREE_PARAMETERS[d.name].where == "scenario":
@@ -271,9 +263,9 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
             try:
                 model_validity(params_with(nominal, **{d.name: d.to_si(v)}))
             except ValueError as exc:
-                raise ValueError(f"{path}: [parameters.{d.name}] {k} = {v:g} {d.unit}: the model does not "
-                                 f"hold there ({exc})") from None
-    return Uncertainty(str(data["name"]), str(data["description"]), dists, load_criteria(path, data["criteria"]),
+                raise SchemaError(file, f"parameters.{d.name}", k, f"the model does not hold at {v:g} {d.unit} "
+                                  f"({exc})") from None
+    return Uncertainty(top["name"], top["description"], dists, load_criteria(path, data["criteria"]),
                        source=str(path), digest=hashlib.sha256(raw).hexdigest())
 
 
