@@ -31,10 +31,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10: the tomli backport (a dependency there)
-    import tomli as tomllib
+import tomllib  # the package needs Python >= 3.11 (pyproject.toml), which has it
 
 from .inputs import read_input, show
 

@@ -13,11 +13,7 @@ import datetime as dt
 import json
 import math
 import re
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
+import tomllib
 
 import numpy as np
 import pytest
