@@ -53,7 +53,7 @@ MAX_MAGNITUDE = 1e12
 
 _TYPES = ("number", "integer", "bool", "string", "choice", "numbers")
 _ENTRY_FIELDS = ("value", "unit", "source")
-_BARE = re.compile(r"^[A-Za-z0-9_.\-]+( \d+)?$")  # "segment 3": an element of an array of tables
+_BARE = re.compile(r"[A-Za-z0-9_.\-]+( \d+)?")  # "segment 3": an element of an array of tables
 
 
 class SchemaError(ValueError):
@@ -87,7 +87,7 @@ def file_label(path) -> str:
 def name_label(name: str) -> str:
     """A table or key name as messages show it: bare if TOML would write it bare (dots allowed, for
     sub-tables), else quoted as a TOML basic string (one line whatever it holds)."""
-    return name if not name or _BARE.match(name) else json.dumps(name)
+    return name if not name or _BARE.fullmatch(name) else json.dumps(name)
 
 
 @dataclass(frozen=True)
