@@ -46,6 +46,7 @@ import numpy as np
 from .layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Layout
 from .params import VehicleParams, load_params
 from .checks import real_scalar
+from .schema import SchemaError, file_label
 from .theta import EMPTY_THETA, check_theta, nominal_theta, symbolic_params, theta_layout
 from .physics import cavity as cav
 from .physics.cavitator import cavitator_force
@@ -128,20 +129,16 @@ def model_validity(p: VehicleParams) -> None:
         cavity wall in straight flight.
     """
     L_c = cav.cavity_length(p)
-    where = p.source or "<params>"
+    where = file_label(p.source or "<params>")
     if p.L_b >= L_c:
-        raise ValueError(
-            f"{where}: [cavity.sigma] gives a cavity of length {L_c:.3f} m, not longer than "
-            f"vehicle.L_b = {p.L_b} m: the vehicle is not supercavitating"
-        )
+        raise SchemaError(where, "cavity", "sigma", f"gives a cavity of length {L_c:.3f} m, not longer than "
+                          f"[vehicle] L_b = {p.L_b} m: the vehicle is not supercavitating")
     if planing_clearance(p) <= 0.0:
-        raise ValueError(
-            f"{where}: [vehicle.R_b] = {p.R_b} m does not fit in the cavity section at the transom "
-            f"(R = {planing_clearance(p) + p.R_b:.4f} m): the transom planes in straight flight"
-        )
+        raise SchemaError(where, "vehicle", "R_b", f"{p.R_b} m does not fit in the cavity section at the transom "
+                          f"(R = {planing_clearance(p) + p.R_b:.4f} m): the transom planes in straight flight")
     R_cf = fin_radius(p)
     if R_cf <= p.R_b:
-        raise ValueError(f"{where}: [vehicle.R_b] = {p.R_b} m does not fit in the cavity at the fins ({R_cf:.4f} m)")
+        raise SchemaError(where, "vehicle", "R_b", f"{p.R_b} m does not fit in the cavity at the fins ({R_cf:.4f} m)")
 
 
 @dataclass
