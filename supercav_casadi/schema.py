@@ -36,7 +36,7 @@ import tomllib  # the package needs Python >= 3.11 (pyproject.toml), which has i
 from .inputs import read_input, show
 
 __all__ = ["REQUIRED", "MAX_MAGNITUDE", "Key", "Table", "Schema", "SchemaError", "read_toml", "check",
-           "check_table", "check_value", "file_label", "name_label"]
+           "check_table", "check_value", "file_label", "name_label", "markdown"]
 
 
 class _Required:
@@ -385,3 +385,30 @@ def check(schema: Schema, data, file: str) -> dict[str, dict]:
         mapping = data.get(head, {}).get(sub) if sub else data.get(head)
         out[t.name] = check_table(t, mapping, file)
     return out
+
+
+def markdown(tables, heading: str) -> str:
+    """The reference of ``tables`` as a Markdown section (``docs/parameter_files.md`` is made of these
+    by ``scripts/parameter_files_doc.py``): per table, every key's type, unit, bounds, physical range,
+    default (in the file's unit) and meaning."""
+    out = [f"## {heading}", ""]
+    for t in tables:
+        title = f"`[{t.name}]`" if t.name else "Top level"
+        entry = " Every value is an inline table `{value, unit, source}` with the unit below." if t.entries else ""
+        out += [f"{title}{': ' + t.doc if t.doc else ''}.{entry}", "",
+                "| key | type | unit | bounds | physical range | default | meaning |",
+                "| --- | --- | --- | --- | --- | --- | --- |"]
+        for k in t.keys:
+            kind = " \\| ".join(f'"{c}"' for c in k.choices) if k.type == "choice" else k.type
+            if k.required:
+                default = "required"
+            elif isinstance(k.default, (int, float)) and not isinstance(k.default, bool) and k.si != 1.0:
+                default = f"{k.default / k.si:g}"
+            elif isinstance(k.default, str):
+                default = f'"{k.default}"'
+            else:
+                default = json.dumps(list(k.default) if isinstance(k.default, tuple) else k.default)
+            rng = f"[{k.range[0]:g}, {k.range[1]:g}]" if k.range else ""
+            out.append(f"| `{k.name}` | {kind} | {k.unit} | {k.bounds_text()} | {rng} | {default} | {k.doc} |")
+        out.append("")
+    return "\n".join(out)

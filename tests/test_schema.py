@@ -271,3 +271,18 @@ def test_a_gains_table_declares_every_field_once():
     t = gains_table("pid", PIDGains, {"K_p": ("1/s", "p"), "K_i": ("1/s^2", "i"), "K_d": ("1", "d")})
     assert [(k.name, k.default, k.unit, k.gt) for k in t.keys] == [("K_p", 10.0, "1/s", 0.0), ("K_i", 20.0, "1/s^2", 0.0),
                                                                   ("K_d", 0.05, "1", 0.0)]
+
+
+def test_the_parameter_files_reference_is_made_from_the_declarations():
+    """docs/parameter_files.md is what scripts/parameter_files_doc.py makes of the declarations
+    (regenerate it with that script after changing a table or a key)."""
+    import importlib.util
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "parameter_files_doc.py"
+    spec = importlib.util.spec_from_file_location("parameter_files_doc", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.OUT.read_text() == mod.render()
+    assert "| `sigma` | number | 1 | (0, 1) | [0.0001, 0.5] | required |" in mod.render()
+    assert "| `noise_q_deg_s` | number | deg/s | >= 0 |  | 0 |" in mod.render()
