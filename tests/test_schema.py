@@ -269,8 +269,8 @@ def test_a_gains_table_declares_every_field_once():
     with pytest.raises(ValueError, match="are not the fields of PIDGains"):
         gains_table("pid", PIDGains, {"K_p": ("1/s", "proportional gain")})
     t = gains_table("pid", PIDGains, {"K_p": ("1/s", "p"), "K_i": ("1/s^2", "i"), "K_d": ("1", "d")})
-    assert [(k.name, k.default, k.unit, k.gt) for k in t.keys] == [("K_p", 10.0, "1/s", 0.0), ("K_i", 20.0, "1/s^2", 0.0),
-                                                                  ("K_d", 0.05, "1", 0.0)]
+    assert [(k.name, k.default, k.unit, k.gt) for k in t.keys] == [
+        ("K_p", 10.0, "1/s", 0.0), ("K_i", 20.0, "1/s^2", 0.0), ("K_d", 0.05, "1", 0.0)]
 
 
 def test_the_parameter_files_reference_is_made_from_the_declarations():
