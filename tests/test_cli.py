@@ -193,8 +193,9 @@ def _assert_one_line_error(err: str, path, key):
     assert len(lines) == 1, err
     assert "Traceback" not in err
     assert str(path) in lines[0]
-    if key is not None:
-        assert key in lines[0].replace(str(path), "")
+    if key is not None:  # "table.key", named in the one format "[table] key:"
+        table, name = key.split(".", 1)
+        assert f"[{table}] {name}:" in lines[0].replace(str(path), "")
 
 
 @pytest.mark.parametrize("key", BAD_KEYS)
