@@ -20,12 +20,8 @@ import math
 import random
 import subprocess
 import sys
+import tomllib
 from concurrent.futures import ThreadPoolExecutor
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 
 import pytest
 
@@ -145,4 +141,4 @@ def test_issue_7_values_are_refused_naming_the_key(tmp_path, key, value):
     p = tmp_path / "m.toml"
     p.write_text(dumps_toml(data))
     path, rc, out, err = _run(p)
-    assert rc == 2 and f"[{key}]" in err and "physical range" in err and len(err.strip().splitlines()) == 1, err
+    assert rc == 2 and f"[{sec}] {k}:" in err and "physical range" in err and len(err.strip().splitlines()) == 1, err
