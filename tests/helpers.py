@@ -1,8 +1,18 @@
 """Test helpers written independently of the package (no package code is used)."""
 
 import math
+import os
 
 import numpy as np
+
+#: ``SUPERCAV_FULL_TESTS=1`` runs the long loops (repeats, fuzz counts, search sizes, study
+#: lengths) at their full size; by default they run a fixed, seeded subset of it.
+FULL_TESTS = os.environ.get("SUPERCAV_FULL_TESTS", "").strip() not in ("", "0")
+
+
+def fast_or_full(default, full):
+    """``full`` under ``SUPERCAV_FULL_TESTS=1``, else ``default`` (the default run's size)."""
+    return full if FULL_TESTS else default
 
 
 def rot_np(phi, psi, theta):

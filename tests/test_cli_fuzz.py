@@ -3,8 +3,9 @@ test for each way it used to fail (a traceback, a hang, a NaN result, a folder l
 refusal on many lines, a run beyond the steady envelope without a word).
 
 The fuzz runs ``SUPERCAV_FUZZ_N`` invocations (default 150, mostly refused at argument or input
-checking; ``SUPERCAV_FUZZ_N=2000`` is the long mode), each in a forked child under a timeout
-(``tests/cli_fuzz.py``).
+checking; 2000, the long mode, under ``SUPERCAV_FULL_TESTS=1`` or ``SUPERCAV_FUZZ_N=2000``), each
+in a forked child under a timeout (``tests/cli_fuzz.py``), from one fixed seed: the first 150 of
+the long mode are the default run.
 """
 
 from __future__ import annotations
@@ -21,12 +22,13 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import cli_fuzz  # noqa: E402
+from helpers import fast_or_full  # noqa: E402
 
 from supercav_casadi.cli import main  # noqa: E402
 from supercav_casadi.guidance.path import MAX_SEGMENTS, PlanarPath, load_path  # noqa: E402
 from supercav_casadi.studies.runfolder import differences  # noqa: E402
 
-FUZZ_N = int(os.environ.get("SUPERCAV_FUZZ_N", "150"))
+FUZZ_N = int(os.environ.get("SUPERCAV_FUZZ_N", fast_or_full(150, 2000)))
 FUZZ_SEED = 20261217
 
 

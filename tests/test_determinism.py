@@ -16,9 +16,12 @@ steps, the second padded), sample 0 of the shipped uncertainty's Latin
 hypercube (seed 0). That run saturates the fins in most of its steps (about
 1270 of 1500 allocation failures), so the allocator's saturated branches and
 its second start run as well; 1.5 s of the Section 4.3 path saturates in none
-of 40 samples. It is repeated 50 times: 25 in five
-fresh interpreters (five times each, after 0 to 2 other runs), 25 in two
-forked batch workers interleaved with 10 other runs. Every repetition must
+of 40 samples. By default it is repeated 10 times: 4 in two fresh
+interpreters (twice each, after 0 to 2 other runs), 6 in two forked batch
+workers interleaved with 2 other runs. ``SUPERCAV_FULL_TESTS=1`` repeats it
+50 times: 25 in five fresh interpreters (five times each), 25 in the two
+forked workers interleaved with 9 other runs. The runs and their order are
+fixed (no random choice), so a failure reproduces. Every repetition must
 give the digest of the reference run made here: SHA-256 of the row (every
 column but the wall time, floats as ``repr``) and of every series array.
 """
@@ -44,13 +47,15 @@ from supercav_casadi.studies import robustness as rb
 from supercav_casadi.studies.batch import run_batch
 from supercav_casadi.studies.store import SERIES_YES
 
+from helpers import fast_or_full
+
 needs_cc = pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
                               reason="the compiled fast path needs a C compiler (gcc or cc) on PATH")
 MANEUVER, DURATION_S = "disturbed-circle", 1.5
 RUN = 0  # sample and noise seed of the repeated run
 OTHERS = (1, 2, 3, 4, 5, 6, 7)  # the other samples, run in between (four stop early: other lengths of work)
-N_FRESH, REPEATS_EACH = 5, 5
-N_FORKED = 25
+N_FRESH, REPEATS_EACH = fast_or_full((2, 2), (5, 5))
+N_FORKED = fast_or_full(6, 25)
 
 
 def digest(row: dict, series: dict) -> str:
