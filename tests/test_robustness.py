@@ -38,6 +38,8 @@ from supercav_casadi.studies.criteria import STRICT
 from supercav_casadi.studies.simstudies import WALL_TIME
 from supercav_casadi.studies.store import ROWS, read_study
 
+from helpers import fast_or_full
+
 # the store and criteria tests were measured on the paper's network (its runs of 1 s of the path
 # fail a 1.5 m limit; rbfnn_robust, the path default, passes them all)
 PAPER = "rbfnn"
@@ -328,10 +330,17 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
         rb.robustness(model, sc, small["out"], unc, runs=6, seed=4, workers=1, build_dir=build_dir)
 
 
+KILLED_RUNS = fast_or_full(12, 30)
+
+
 @needs_cc
 def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build_dir, small):
+    """A study of KILLED_RUNS runs of 2 s of the path (12 by default, 30 under
+    ``SUPERCAV_FULL_TESTS=1``; seed 3), SIGKILLed once 4 rows are written and a row torn: the same
+    command again runs each missing run once, and the whole equals an uninterrupted study's."""
+    n = KILLED_RUNS
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--controller", PAPER, "--runs", "30", "--duration", "2",
+    cmd = [sys.executable, "-m", "supercav_casadi", "robustness", "--controller", PAPER, "--runs", str(n), "--duration", "2",
            "--seed", "3", "--workers", "1", "--out", str(out), "--build-dir", str(build_dir), "--no-figures"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     rows_path = out / ROWS
@@ -344,25 +353,25 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
     proc.wait()
     kept = read_study(out).rows  # the whole rows at the kill
     done = rows_path.read_text().splitlines()
-    assert 4 <= len(kept) < 30 and len(done) == len(kept), "the study must be killed in the middle"
+    assert 4 <= len(kept) < n and len(done) == len(kept), "the study must be killed in the middle"
     with open(rows_path, "a") as f:  # a row torn by the kill
         f.write(done[-1][: len(done[-1]) // 2])
     r = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert f"resuming, {len(kept)} of 30 runs already done" in r.stderr
+    assert f"resuming, {len(kept)} of {n} runs already done" in r.stderr
     ids = [json.loads(line)["id"] for line in rows_path.read_text().splitlines()]
-    assert sorted(ids) == list(range(30))  # none lost, none doubled
+    assert sorted(ids) == list(range(n))  # none lost, none doubled
     # the runs before the kill are kept as they were, and equal those of the uninterrupted study
     by_run = read_study(out).rows
     assert all(by_run[i] == kept[i] for i in kept)
     rows = rb.read_robustness(out)["rows"]
     # and the whole equals the uninterrupted study
-    ref = rb.robustness(model, small["sc"], tmp_path / "whole", small["unc"], runs=30, seed=3, workers=1,
+    ref = rb.robustness(model, small["sc"], tmp_path / "whole", small["unc"], runs=n, seed=3, workers=1,
                         build_dir=build_dir, figures=False)
     whole = rb.read_robustness(tmp_path / "whole")["rows"]
     assert _no_wall(rows) == _no_wall(whole)
     summ = json.loads(r.stdout)
-    assert summ["runs"] == 30 and summ["complete"]
+    assert summ["runs"] == n and summ["complete"]
     assert {k: v for k, v in summ.items() if k not in WALL_KEYS + ("uncertainty",)} == \
         {k: v for k, v in ref.items() if k not in WALL_KEYS + ("uncertainty",)}
 
