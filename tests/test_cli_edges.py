@@ -254,7 +254,8 @@ def test_every_study_writes_a_manifest_and_refuses_a_foreign_one(tmp_path, capsy
 
 # ----------------------------------------------------------------- Ctrl-C and kill -9
 def _start(args, tmp_path, env_extra=None):
-    env = dict(os.environ, SUPERCAV_CACHE=str(tmp_path / "cache"), PYTHONUNBUFFERED="1", **(env_extra or {}))
+    # the session's compiled-code cache (tests/conftest.py): the same closed loops are not compiled again
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
     err = open(tmp_path / "stderr.txt", "w+")
     p = subprocess.Popen(EXE + args, stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True)
     return p, err
