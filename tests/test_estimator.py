@@ -237,6 +237,17 @@ def test_detector_ignores_a_slow_decay_a_true_drop_and_a_small_estimate():
     assert estimator_collapses(T, small, np.full_like(T, 3.0)) == 0
 
 
+def test_detector_ignores_an_estimate_settling_to_a_zero_true_disturbance():
+    """A D-hat_w transient of 1 m/s^2 that falls to 0 within 1 ms while the true D_w is 0
+    (the robustness study's "collapses" before the floor applied to the truth too), and a
+    true D of 0.15 (below the floor 0.2) that D-hat overshot: corrections, not losses."""
+    d_hat = np.where((T >= 0.4) & (T < 1.0), 1.0, 0.0)
+    assert estimator_collapses(T, d_hat, np.zeros_like(T)) == 0
+    assert estimator_collapses(T, d_hat, np.full_like(T, 0.15)) == 0
+    # the same drop while a true D of 0.25 (above the floor, and 20 % of its own max) is there counts
+    assert estimator_collapses(T, d_hat, np.full_like(T, 0.25)) == 1
+
+
 def test_detector_counts_a_flickering_loss_once_and_separate_losses_separately():
     rng = np.random.default_rng(0)
     d_hat = np.full_like(T, 3.0)

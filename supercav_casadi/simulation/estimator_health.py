@@ -6,7 +6,7 @@ controller (docs/control.md, "Estimator collapse"):
 * :func:`estimator_collapses`: the number of times an estimate D-hat (D_q or
   D_w) lost more than half its magnitude within ``window_s`` (20 ms), and
   stayed below that half for the next 20 ms, while the applied disturbance
-  was steady. A disturbance estimate that tracks a slowly
+  was steady and large enough to matter (at least the floor). A disturbance estimate that tracks a slowly
   varying disturbance has no reason to move that fast; the paper's network
   does when its input leaves every receptive field.
 * :func:`yaw_rate_overshoot`: the peak yaw-rate overshoot on each arc of a
@@ -30,9 +30,16 @@ COLLAPSE_WINDOW_S = 0.020
 COLLAPSE_DROP = 0.5
 """A collapse: |D-hat| falls below this fraction of its largest value in the window."""
 COLLAPSE_FLOOR = 0.2
-"""Only an estimate at least this large [rad/s^2 for D_q, m/s^2 for D_w] before the drop
-counts (and at least this fraction of the run's largest true |D|): the wandering
-of an estimate about 0 is not a collapse."""
+"""The floor of a collapse [rad/s^2 for D_q, m/s^2 for D_w]: the estimate before the drop
+*and* the applied disturbance at it must both be at least this large and at least this
+fraction of the run's largest true |D|. The wandering of an estimate about 0 is not a
+collapse, and neither is an estimate returning to a true disturbance below the floor (a
+D-hat_w settling after a transient to the zero D_w of the Section 4.3 path): a collapse
+is the loss of the compensation of a disturbance that is there. Scale: 0.2 rad/s^2 is
+13 % of the Section 4.2 D_q amplitude (6 N m / J_yy, J_yy ~ 4 kg m^2, force reading) and
+6 % of the Section 4.3 D_q1 (about 3.4 rad/s^2); 0.2 m/s^2 is 77 % of the Section 4.2 D_w
+amplitude (6 N / 23.15 kg = 0.26 m/s^2), so of D_w only a loss near its crests counts.
+An estimate of pure model error (the true D zero) cannot collapse by this definition."""
 STEADY_FRACTION = 0.1
 """The applied disturbance is steady when it changed over the window by at most this
 fraction of its magnitude (or of the floor)."""
@@ -52,8 +59,10 @@ def collapse_times(t, d_hat, d_true, window_s: float = COLLAPSE_WINDOW_S, drop: 
       window (a loss, not one sample of noise: the paper's network flickers
       between 0 and its level from one millisecond to the next, which counts
       once, not at every flicker);
-    * that level ``max |d_hat[k-n..k]|`` is at least ``floor`` and at least
-      ``floor * max |d_true|`` (:data:`COLLAPSE_FLOOR`);
+    * that level ``max |d_hat[k-n..k]|`` and the applied ``|d_true[k]|`` are both
+      at least ``floor`` and at least ``floor * max |d_true|``
+      (:data:`COLLAPSE_FLOOR`): a fall towards a true disturbance below the floor is
+      a correction of the estimate, not a loss of compensation;
     * the applied disturbance is steady: ``|d_true[k] - d_true[k-n]| <=
       STEADY_FRACTION * max(|d_true[k-n]|, floor)``.
 
@@ -76,7 +85,8 @@ def collapse_times(t, d_hat, d_true, window_s: float = COLLAPSE_WINDOW_S, drop: 
     level, after = peak[k - n], peak[k]
     big = max(floor, floor * float(np.max(np.abs(np.nan_to_num(d_true)))))
     steady = np.abs(d_true[k] - d_true[k - n]) <= STEADY_FRACTION * np.maximum(np.abs(d_true[k - n]), floor)
-    flag = (after < drop * level) & (level >= big) & steady
+    there = np.abs(d_true[k]) >= big
+    flag = (after < drop * level) & (level >= big) & there & steady
     starts = np.flatnonzero(flag & ~np.concatenate([[False], flag[:-1]]))
     return t[k[starts]]
 
