@@ -164,10 +164,9 @@ def jump_experiment(leak: float) -> tuple:
     smallest and largest weight)."""
     import casadi as ca
 
-    from supercav_casadi.control.gains import RBFGains, SMCGains
-    from supercav_casadi.control.robust_rbf import RobustRBFController
+    from supercav_casadi.control.robust_rbf import RobustRBFEstimator
 
-    c = RobustRBFController(SMCGains(), RBFGains(), dataclasses.replace(RobustRBFGains(), leak=leak))
+    c = RobustRBFEstimator(dataclasses.replace(RobustRBFGains(), leak=leak))
     W, z, S = ca.SX.sym("W", c.nq), ca.SX.sym("z", c.nq), ca.SX.sym("S")
     f = ca.Function("f", [W, z, S], list(c.weight_rates(W, z, S, c.g.gamma_q, c.g.weight_bound_q)))
     z0 = np.array(ca.evalf(c.basis(0.0, 0.0, 0.0)[0])).ravel()

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from supercav_casadi.control.robust_rbf import NormalizedRBF, RobustRBFController, RobustRBFGains, project
+from supercav_casadi.control.robust_rbf import NormalizedRBF, RobustRBFEstimator, RobustRBFGains, project
 from supercav_casadi.control.gains import RBFGains, SMCGains
 from supercav_casadi.guidance.path import PlanarPath
 from supercav_casadi.simulation.closed_loop import ClosedLoop
@@ -139,13 +139,13 @@ def test_estimate_is_a_convex_combination_of_the_weights():
         assert W.min() - 1e-12 <= D <= W.max() + 1e-12
 
 
-def _controller():
-    return RobustRBFController(SMCGains(), RBFGains(), RobustRBFGains())
+def _estimator():
+    return RobustRBFEstimator(RobustRBFGains())
 
 
 def test_leakage_does_not_change_the_estimate_at_a_fixed_input():
     """sum_j zeta-bar_j sigma (W_j - D-hat) = 0: at a fixed input dD-hat/dt = S |zeta-bar|^2 / gamma."""
-    c = _controller()
+    c = _estimator()
     W, z, S = ca.SX.sym("W", c.nq), ca.SX.sym("z", c.nq), ca.SX.sym("S")
     Wdot, D = c.weight_rates(W, z, S, c.g.gamma_q, c.g.weight_bound_q)
     f = ca.Function("f", [W, z, S], [ca.dot(z, Wdot), D])
@@ -161,7 +161,7 @@ def test_leakage_does_not_change_the_estimate_at_a_fixed_input():
 def test_weights_stay_bounded_under_a_constant_input():
     """A surface that never goes to zero (a disturbance the actuators cannot reject) drives
     eq. (46) without bound; the projection holds every weight within one Euler step of W_max."""
-    c = _controller()
+    c = _estimator()
     W, z, S = ca.SX.sym("W", c.nq), ca.SX.sym("z", c.nq), ca.SX.sym("S")
     f = ca.Function("f", [W, z, S], [c.weight_rates(W, z, S, c.g.gamma_q, c.g.weight_bound_q)[0]])
     zq, _ = c.basis(0.02, 0.1, 0.0)
@@ -178,7 +178,7 @@ def test_weights_stay_bounded_under_a_constant_input():
 def test_estimate_converges_to_a_constant_disturbance():
     """Scalar error dynamics of the yaw law, ``S-dot = -k S + D - D-hat`` (k = 10 1/s, cos theta = 1),
     with the network at a fixed operating point: D-hat -> D = 3 rad/s^2."""
-    c = _controller()
+    c = _estimator()
     W, z, S = ca.SX.sym("W", c.nq), ca.SX.sym("z", c.nq), ca.SX.sym("S")
     Wdot, D = c.weight_rates(W, z, S, c.g.gamma_q, c.g.weight_bound_q)
     f = ca.Function("f", [W, z, S], [Wdot, D])
@@ -195,7 +195,7 @@ def test_estimate_converges_to_a_constant_disturbance():
 def test_adaptation_gate_is_one_inside_the_operating_range_and_closes_outside():
     """A saturated spin-up (e_q of tens of deg/s, metres per second of sway) is kept out of
     the weights: the gate is exp(-excess^2 / 2b^2) of the scaled input beyond the centres' hull."""
-    c = _controller()
+    c = _estimator()
     g = c.g
     gq = lambda e, ed: float(ca.evalf(c.gates(e, ed, 0.0)[0]))  # noqa: E731
     assert gq(0.0, 0.0) == 1.0 and gq(g.e_q_scale, -g.e_q_dot_scale) == 1.0
@@ -315,3 +315,26 @@ def test_the_study_scenarios_fly_the_controller_asked_for(model):
     for maneuver, y in (("path", None), ("circle", 20.0), ("disturbed-circle", 30.0)):
         assert rb.robustness_scenario(model, base, maneuver, y, 1.0).controller == "rbfnn_robust"
         assert rb.robustness_scenario(model, base, maneuver, y, 1.0, controller="rbfnn").controller == "rbfnn"
+
+
+# =================================================================== one law, two estimators
+def test_one_rbfnn_law_with_two_estimators_and_no_import_circle():
+    """Both RBFNN kinds are the same controller class around their estimator, and the robust
+    estimator's module imports nothing of the laws (a fresh interpreter: no import circle)."""
+    import subprocess
+    import sys
+
+    from supercav_casadi.control.laws import PaperRBFEstimator, RBFNNController, make_controller
+
+    c = {k: make_controller(k, SMCGains(), RBFGains(), None) for k in ("rbfnn", "rbfnn_robust")}
+    assert all(type(v) is RBFNNController for v in c.values())
+    assert isinstance(c["rbfnn"].est, PaperRBFEstimator) and isinstance(c["rbfnn_robust"].est, RobustRBFEstimator)
+    assert [v.kind for v in c.values()] == ["rbfnn", "rbfnn_robust"]
+    # the paper's layout: 7 + 7 weights, the robust one's 25 + 5, then the same four states
+    assert c["rbfnn"].state_layout.size == 18 and c["rbfnn_robust"].state_layout.size == 34
+    assert c["rbfnn"].state_layout.names[-4:] == c["rbfnn_robust"].state_layout.names[-4:] == (
+        "eps_psi_hat", "eps_w_hat", "tau_hat", "e_q_filt")
+    code = ("import sys, supercav_casadi.control.robust_rbf; "
+            "print('supercav_casadi.control.laws' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -31,9 +31,10 @@ import numpy as np
 
 from ..layout import STATE, Layout
 from .gains import PIDGains, RBFGains, SMCGains
+from .robust_rbf import RobustRBFEstimator, RobustRBFGains
 
-__all__ = ["switch", "LongitudinalSMC", "LateralSMC", "RBFNetwork", "RBFNNController", "SMCController",
-           "PIDController", "CONTROLLERS", "make_controller"]
+__all__ = ["switch", "LongitudinalSMC", "LateralSMC", "RBFNetwork", "PaperRBFEstimator", "RBFNNController",
+           "SMCController", "PIDController", "CONTROLLERS", "make_controller"]
 
 
 def switch(s, gains: SMCGains):
@@ -121,6 +122,36 @@ class RBFNetwork:
         return ca.vertcat(*out)
 
 
+class PaperRBFEstimator:
+    """The paper's D_q and D_w networks, eqs. (44)-(46), for :class:`RBFNNController` (kind ``rbfnn``).
+
+    Seven Gaussians of the scenario's centres and width on the raw inputs
+    ``[e_q, e_q-dot]`` (D-hat_q) and ``[e_w]`` (D-hat_w), unnormalised, adapted
+    by eq. (46). Its part of the adaptive state: W_q, then W_w.
+    """
+
+    kind = "rbfnn"
+
+    def __init__(self, rbf: RBFGains):
+        self.rbf = rbf
+        self.net_q = RBFNetwork(rbf.centers, rbf.width, 2)
+        self.net_w = RBFNetwork(rbf.centers, rbf.width, 1)
+        self.nq = self.nw = len(rbf.centers)
+        self.derivative_filter_s = rbf.derivative_filter_s
+
+    def estimate(self, W_q, W_w, e_q, e_q_dot, w):
+        """``(D-hat_q, D-hat_w, basis)`` at the raw errors; ``basis`` is what :meth:`rates` needs."""
+        zq = self.net_q.zeta([e_q, e_q_dot])
+        zw = self.net_w.zeta([w])
+        return ca.dot(W_q, zq), ca.dot(W_w, zw), (zq, zw)
+
+    def rates(self, W_q, W_w, basis, S_psi, e_w, cth):
+        """``(W_q-dot, W_w-dot)`` of eq. (46)."""
+        zq, zw = basis
+        rb = self.rbf
+        return S_psi * zq / (rb.gamma_q * cth), e_w * zw / rb.gamma_w
+
+
 class _Base:
     kind = "base"
     state_layout = Layout("z", (), (), ())
@@ -130,26 +161,30 @@ class _Base:
 
 
 class RBFNNController(_Base):
-    """RBFNN adaptive sliding mode (the paper's scheme, Sections 3.3 and 4.2).
+    """RBFNN adaptive sliding mode (Sections 3.3 and 4.2) with a disturbance estimator.
 
-    Adaptive state: W_q (the D_q network, input [e_q, e_q-dot]), W_w (the D_w
-    network, input [e_w]), eps_psi-hat, eps_w-hat (49), tau-hat (53), and the
-    filter state that differentiates e_q.
+    The yaw and sway laws (51), (52) with D-hat_q, D-hat_w from the estimator,
+    the switching-gain laws (49), the mass-rate estimate (53) and the
+    longitudinal stabiliser (36), (40). ``estimator``: the paper's networks
+    (:class:`PaperRBFEstimator`, the default; kind ``rbfnn``) or
+    :class:`~.robust_rbf.RobustRBFEstimator` (kind ``rbfnn_robust``); the
+    controller's kind is the estimator's. Adaptive state: the estimator's
+    weights W_q and W_w, eps_psi-hat [rad/s^2], eps_w-hat [m/s^2] (49), tau-hat
+    [kg/s] (53), and the filter state [rad/s] that differentiates e_q (time
+    constant: the estimator's ``derivative_filter_s``).
     """
 
-    kind = "rbfnn"
-
-    def __init__(self, smc: SMCGains, rbf: RBFGains):
+    def __init__(self, smc: SMCGains, rbf: RBFGains, estimator=None):
         self.smc, self.rbf = smc, rbf
+        self.est = estimator if estimator is not None else PaperRBFEstimator(rbf)
+        self.kind = self.est.kind
         self.lat = LateralSMC(smc)
         self.lon = LongitudinalSMC(smc)
-        n = len(rbf.centers)
-        self.net_q = RBFNetwork(rbf.centers, rbf.width, 2)
-        self.net_w = RBFNetwork(rbf.centers, rbf.width, 1)
-        names = tuple(f"W_q{j}" for j in range(n)) + tuple(f"W_w{j}" for j in range(n)) + (
-            "eps_psi_hat", "eps_w_hat", "tau_hat", "e_q_filt")
-        self.state_layout = Layout("z", names, ("1",) * len(names), ("adaptive state",) * len(names))
-        self.n = n
+        nq, nw = self.est.nq, self.est.nw
+        names = (tuple(f"W_q{j}" for j in range(nq)) + tuple(f"W_w{j}" for j in range(nw))
+                 + ("eps_psi_hat", "eps_w_hat", "tau_hat", "e_q_filt"))
+        units = ("rad/s^2",) * nq + ("m/s^2",) * nw + ("rad/s^2", "m/s^2", "kg/s", "rad/s")
+        self.state_layout = Layout("z", names, units, ("adaptive state",) * len(names))
 
     def initial_state(self) -> np.ndarray:
         z = np.zeros(self.state_layout.size)
@@ -158,22 +193,21 @@ class RBFNNController(_Base):
         return z
 
     def law(self, ctx, z):
-        L, n, rb = self.state_layout, self.n, self.rbf
-        W_q, W_w = z[0:n], z[n:2 * n]
+        L, est, rb = self.state_layout, self.est, self.rbf
+        nq, nw = est.nq, est.nw
+        W_q, W_w = z[0:nq], z[nq:nq + nw]
         eps_psi, eps_w = z[L.index("eps_psi_hat")], z[L.index("eps_w_hat")]
         tau_hat, e_q_f = z[L.index("tau_hat")], z[L.index("e_q_filt")]
         S = STATE.unpack(ctx["x"])
-        e_q = S["q"] - ctx["psi_d_dot"] * ca.cos(S["theta"])
-        e_q_dot = (e_q - e_q_f) / rb.derivative_filter_s
-        zq = self.net_q.zeta([e_q, e_q_dot])
-        zw = self.net_w.zeta([S["w"]])
-        D_q = ca.dot(W_q, zq)
-        D_w = ca.dot(W_w, zw)
+        cth = ca.cos(S["theta"])
+        e_q = S["q"] - ctx["psi_d_dot"] * cth
+        e_q_dot = (e_q - e_q_f) / est.derivative_filter_s
+        D_q, D_w, basis = est.estimate(W_q, W_w, e_q, e_q_dot, S["w"])
         F_h, M_h, S_psi, e_w, _ = self.lat.law(ctx, eps_psi, eps_w, tau_hat, D_q, D_w)
         F_L, M_L, S_theta = self.lon.law(ctx)
+        Wq_dot, Ww_dot = est.rates(W_q, W_w, basis, S_psi, e_w, cth)
         zdot = ca.vertcat(
-            S_psi * zq / (rb.gamma_q * ca.cos(S["theta"])),
-            e_w * zw / rb.gamma_w,
+            Wq_dot, Ww_dot,
             ca.fabs(S_psi) / rb.lambda_q,
             ca.fabs(e_w) / rb.lambda_w,
             -S["w"] * e_w / (rb.rho * ctx["m"]),
@@ -232,19 +266,18 @@ class PIDController(_Base):
 
 
 CONTROLLERS = ("rbfnn", "rbfnn_robust", "smc", "pid")
-"""Controller kinds: the paper's RBFNN-SMC, the RBFNN-SMC with the estimator of
+"""Controller kinds: the paper's RBFNN-SMC, the same law with the estimator of
 :mod:`.robust_rbf`, plain SMC and the PID baseline."""
 
 
 def make_controller(kind: str, smc: SMCGains, rbf: RBFGains, pid: PIDGains, robust=None):
     """The controller of a kind (:data:`CONTROLLERS`); ``robust``: the
-    :class:`~.robust_rbf.RobustRBFGains` of ``rbfnn_robust`` (default: its defaults)."""
+    :class:`~.robust_rbf.RobustRBFGains` of ``rbfnn_robust`` (default: its defaults).
+    Both RBFNN kinds are :class:`RBFNNController`, with the paper's estimator or the robust one."""
     if kind == "rbfnn_robust":
-        from .robust_rbf import RobustRBFController, RobustRBFGains  # imports this module's laws
-
-        return RobustRBFController(smc, rbf, robust or RobustRBFGains())
+        return RBFNNController(smc, rbf, RobustRBFEstimator(robust or RobustRBFGains()))
     if kind == "rbfnn":
-        return RBFNNController(smc, rbf)
+        return RBFNNController(smc, rbf, PaperRBFEstimator(rbf))
     if kind == "smc":
         return SMCController(smc)
     if kind == "pid":

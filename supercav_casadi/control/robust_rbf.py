@@ -48,10 +48,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..layout import STATE, Layout
-from .gains import RBFGains, SMCGains
-
-__all__ = ["RobustRBFGains", "NormalizedRBF", "RobustRBFController", "project"]
+__all__ = ["RobustRBFGains", "NormalizedRBF", "RobustRBFEstimator", "project"]
 
 
 @dataclass(frozen=True)
@@ -145,37 +142,24 @@ def project(W, Wdot, bound: float):
     return ca.if_else(out, 0.0, Wdot)
 
 
-class RobustRBFController:
-    """RBFNN adaptive sliding mode with the estimator of this module.
+class RobustRBFEstimator:
+    """The estimator of this module, for :class:`~.laws.RBFNNController` (kind ``rbfnn_robust``).
 
     The sliding-mode laws (51), (52), (36), (40), the switching-gain laws (49)
-    and the mass-rate estimate (53) are the paper's (as in
-    :class:`~.laws.RBFNNController`); only the networks D-hat_q (input
-    ``[e_q, e_q-dot]``) and D-hat_w (input ``[e_w]``) differ. Adaptive state:
-    W_q (grid of the two inputs), W_w, eps_psi-hat, eps_w-hat, tau-hat, and the
-    filter state that differentiates e_q.
+    and the mass-rate estimate (53) around it are the controller's (the
+    paper's); only the networks D-hat_q (input ``[e_q, e_q-dot]``) and D-hat_w
+    (input ``[e_w]``) differ from the paper's. Its part of the adaptive state:
+    W_q (grid of the two inputs), then W_w.
     """
 
     kind = "rbfnn_robust"
 
-    def __init__(self, smc: SMCGains, rbf: RBFGains, gains: RobustRBFGains):
-        from .laws import LateralSMC, LongitudinalSMC  # same floor; laws dispatches here
-
-        self.smc, self.rbf, self.g = smc, rbf, gains
-        self.lat, self.lon = LateralSMC(smc), LongitudinalSMC(smc)
+    def __init__(self, gains: RobustRBFGains):
+        self.g = gains
         self.net_q = NormalizedRBF(gains.centers, gains.width, 2)
         self.net_w = NormalizedRBF(gains.centers, gains.width, 1)
         self.nq, self.nw = self.net_q.n, self.net_w.n
-        names = (tuple(f"W_q{j}" for j in range(self.nq)) + tuple(f"W_w{j}" for j in range(self.nw))
-                 + ("eps_psi_hat", "eps_w_hat", "tau_hat", "e_q_filt"))
-        units = ("rad/s^2",) * self.nq + ("m/s^2",) * self.nw + ("rad/s^2", "m/s^2", "kg/s", "rad/s")
-        self.state_layout = Layout("z", names, units, ("adaptive state",) * len(names))
-
-    def initial_state(self) -> np.ndarray:
-        z = np.zeros(self.state_layout.size)
-        z[self.state_layout.index("eps_psi_hat")] = self.smc.eps_psi
-        z[self.state_layout.index("eps_w_hat")] = self.smc.eps_w
-        return z
+        self.derivative_filter_s = gains.derivative_filter_s
 
     def basis(self, e_q, e_q_dot, e_w):
         """``(zeta-bar_q, zeta-bar_w)`` of the raw errors (works on numbers and symbols)."""
@@ -197,29 +181,16 @@ class RobustRBFController:
         raw = gate * surface * zeta / gamma - self.g.leak * (W - D)
         return project(W, raw, bound), D
 
-    def law(self, ctx, z):
-        L, g, rb = self.state_layout, self.g, self.rbf
-        nq, nw = self.nq, self.nw
-        W_q, W_w = z[0:nq], z[nq:nq + nw]
-        eps_psi, eps_w = z[L.index("eps_psi_hat")], z[L.index("eps_w_hat")]
-        tau_hat, e_q_f = z[L.index("tau_hat")], z[L.index("e_q_filt")]
-        S = STATE.unpack(ctx["x"])
-        cth = ca.cos(S["theta"])
-        e_q = S["q"] - ctx["psi_d_dot"] * cth
-        e_q_dot = (e_q - e_q_f) / g.derivative_filter_s
-        zq, zw = self.basis(e_q, e_q_dot, S["w"])
-        D_q, D_w = ca.dot(W_q, zq), ca.dot(W_w, zw)
-        F_h, M_h, S_psi, e_w, _ = self.lat.law(ctx, eps_psi, eps_w, tau_hat, D_q, D_w)
-        F_L, M_L, S_theta = self.lon.law(ctx)
-        gq, gw = self.gates(e_q, e_q_dot, S["w"])
+    def estimate(self, W_q, W_w, e_q, e_q_dot, w):
+        """``(D-hat_q, D-hat_w, basis)`` at the raw errors; ``basis`` is what :meth:`rates` needs."""
+        zq, zw = self.basis(e_q, e_q_dot, w)
+        return ca.dot(W_q, zq), ca.dot(W_w, zw), (zq, zw, e_q, e_q_dot, w)
+
+    def rates(self, W_q, W_w, basis, S_psi, e_w, cth):
+        """``(W_q-dot, W_w-dot)``: :meth:`weight_rates` of each network with its gate."""
+        g = self.g
+        zq, zw, e_q, e_q_dot, w = basis
+        gq, gw = self.gates(e_q, e_q_dot, w)
         Wq_dot, _ = self.weight_rates(W_q, zq, S_psi / cth, g.gamma_q, g.weight_bound_q, gq)
         Ww_dot, _ = self.weight_rates(W_w, zw, e_w, g.gamma_w, g.weight_bound_w, gw)
-        zdot = ca.vertcat(
-            Wq_dot, Ww_dot,
-            ca.fabs(S_psi) / rb.lambda_q,
-            ca.fabs(e_w) / rb.lambda_w,
-            -S["w"] * e_w / (rb.rho * ctx["m"]),
-            e_q_dot,
-        )
-        diag = {"S_psi": S_psi, "S_theta": S_theta, "e_w": e_w, "e_q": e_q, "D_q_hat": D_q, "D_w_hat": D_w}
-        return ca.vertcat(F_h, M_h, F_L, M_L), zdot, diag
+        return Wq_dot, Ww_dot
