@@ -143,6 +143,21 @@ def _estimator():
     return RobustRBFEstimator(RobustRBFGains())
 
 
+def test_adaptation_gains_make_the_estimate_as_fast_as_its_surface():
+    """gamma of [rbf_robust] from the error dynamics s^2 + k s + g, g = |zeta-bar(0)|^2 / gamma:
+    g = k^2 (k = k_psi, k_w = 10 1/s; damping 1/2) within 0.5 %, for the grid of the scenario file.
+    A change of centres or width must re-derive gamma (RobustRBFGains docstring)."""
+    est, smc = RobustRBFEstimator(load_scenario().rbf_robust), load_scenario().smc
+    zq, zw = (np.array(ca.evalf(b)).ravel() for b in est.basis(0.0, 0.0, 0.0))
+    assert float(zq @ zq) == pytest.approx(0.08255, rel=1e-3) and float(zw @ zw) == pytest.approx(0.2873, rel=1e-3)
+    assert float(zq @ zq) / est.g.gamma_q == pytest.approx(smc.k_psi**2, rel=5e-3)
+    assert float(zw @ zw) / est.g.gamma_w == pytest.approx(smc.k_w**2, rel=5e-3)
+    # the paper's D_q network at the same point: g = 1.2707 / 0.04 = 31.8 (slower, error k omega / g = 9 %)
+    rb = RBFGains()
+    c = np.asarray(rb.centers)
+    assert float(np.sum(np.exp(-2 * c**2 / (2 * rb.width**2)) ** 2)) / rb.gamma_q == pytest.approx(31.77, abs=0.01)
+
+
 def test_leakage_does_not_change_the_estimate_at_a_fixed_input():
     """sum_j zeta-bar_j sigma (W_j - D-hat) = 0: at a fixed input dD-hat/dt = S |zeta-bar|^2 / gamma."""
     c = _estimator()
@@ -167,7 +182,7 @@ def test_weights_stay_bounded_under_a_constant_input():
     zq, _ = c.basis(0.02, 0.1, 0.0)
     zq = np.array(ca.evalf(zq)).ravel()
     Wv, dt = np.zeros(c.nq), 1e-3
-    for _ in range(20000):  # 20 s at S = 0.5 rad/s: unbounded, W would reach ~ 0.5 * 20 / 0.004 = 2500
+    for _ in range(20000):  # 20 s at S = 0.5 rad/s: unbounded, W would reach ~ 0.5 * 20 / gamma_q >> the bound
         Wv = Wv + dt * np.array(f(Wv, zq, 0.5)).ravel()
     step = dt * 0.5 / c.g.gamma_q
     assert np.abs(Wv).max() <= c.g.weight_bound_q + step

@@ -68,9 +68,18 @@ class RobustRBFGains:
         product (25 fields for D_q, 5 for D_w by default)
     width : Gaussian width b in scaled units (0.5, one spacing: neighbouring
         fields overlap at exp(-1/2) = 0.61)
-    gamma_q, gamma_w : weight-law constants of eq. (46) (0.004: the paper's 0.04
-        divided by 10, as the normalised basis spreads the surface over ~10
-        fields; the estimate's error dynamics are then about critically damped)
+    gamma_q, gamma_w : weight-law constants of eq. (46) on the normalised basis.
+        At a fixed input the estimate obeys ``D-hat-dot = |zeta-bar|^2 S / gamma``
+        and the surface ``S-dot = -k S + (D - D-hat)`` (k = k_psi, k_w of
+        ``[smc]``, 10 1/s), so the estimation error has the dynamics
+        ``s^2 + k s + g`` with ``g = |zeta-bar(0)|^2 / gamma`` at the operating
+        point (the input 0). gamma is set so that ``g = k^2`` (the estimate as
+        fast as the surface it learns from, damping 1/2): it tracks a disturbance
+        varying at omega with an error of about ``k omega / g = omega / k`` of its
+        amplitude (3 % for the 0.3 rad/s of Section 4.2, 2 % for the 0.2 rad/s of
+        D_q1). With the default grid ``|zeta-bar_q(0)|^2 = 0.08255`` and
+        ``|zeta-bar_w(0)|^2 = 0.2873``: gamma_q = 0.000825, gamma_w = 0.00287
+        (the paper's network has g = 32 for D_q, an error of 9 %)
     leak : consensus leakage sigma [1/s]: the weights relax to D-hat with
         time constant 1/sigma
     weight_bound_q : projection bound W_max of the D_q weights [rad/s^2]
@@ -87,8 +96,8 @@ class RobustRBFGains:
     e_w_scale: float = 0.05
     centers: tuple = (-1.0, -0.5, 0.0, 0.5, 1.0)
     width: float = 0.5
-    gamma_q: float = 0.004
-    gamma_w: float = 0.004
+    gamma_q: float = 0.000825
+    gamma_w: float = 0.00287
     leak: float = 2.0
     weight_bound_q: float = 20.0
     weight_bound_w: float = 10.0
