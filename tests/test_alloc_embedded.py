@@ -174,11 +174,18 @@ def test_c_program_reports_saturation_and_bad_inputs(gen_dir):
                     reason="arm-linux-gnueabihf-gcc or qemu-arm missing (apt-get install gcc-arm-linux-gnueabihf "
                            "qemu-user): ARM Linux comparison not run")
 def test_qemu_arm_equals_host(gen_dir):
+    """Every shipped case (reachable, four saturated variants, the closed-loop cases in the
+    converged and the real-time mode) on 32-bit ARM Linux under qemu-arm gives the host's
+    statuses, iterations and deflections bit for bit, both sides -ffp-contract=off and the
+    host on glibc's portable sin/cos (``make qemu``; the default FMA build of them differs
+    from armhf's in the last bit for some arguments: tests/test_qemu_bits.py)."""
     r = make(gen_dir, "qemu")
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout.strip().splitlines()[-1])
-    assert rep["compared"] == 5 * 60 and rep["status_differences"] == 0
-    assert rep["max_delta_diff_rad"] <= 1e-12
+    n_cl = json.loads((gen_dir / "manifest.json").read_text())["closed_loop_cases"]
+    assert n_cl > 0 and rep["compared"] == 5 * 60 + 2 * n_cl
+    assert rep["bit_differences"] == 0 and rep["status_differences"] == 0 and rep["iteration_differences"] == 0
+    assert rep["max_delta_diff_rad"] == 0.0
 
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None,

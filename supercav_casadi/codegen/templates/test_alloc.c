@@ -2,8 +2,8 @@
  * solutions and times it in a pure C loop. Prints one JSON line.
  *
  *   ./test_alloc [repeats]         checks + timing (reachable, saturated, absurd inputs)
- *   ./test_alloc --dump            every shipped case's status and deflections (%.17g)
- *   ./test_alloc --compare A B     two dumps agree: same statuses, deflections within 1e-12
+ *   ./test_alloc --dump            every shipped case's status, iterations and deflections (%a)
+ *   ./test_alloc --compare A B     two dumps agree bit for bit (statuses, iterations, deflections)
  */
 #define _POSIX_C_SOURCE 199309L
 #include <float.h>
@@ -45,8 +45,18 @@ static void saturated(int k, double fac, double tau[SUPERCAV_ALLOC_NTAU]) {
 
 static const double SAT_FACTORS[4] = {2.0, 10.0, 100.0, 1000.0};
 
+/* one line of a dump: case, variant, status, iterations, deflections in hex (exact) */
+static void dump_line(int k, int v, supercav_alloc_status s, const supercav_alloc_info* info, const double* delta) {
+  int i;
+  printf("%d %d %d %d", k, v, (int)s, info->iterations);
+  for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) printf(" %a", delta[i]);
+  printf("\n");
+}
+
+/* variants 0-4: the reference case and its saturated variants (2x-1000x);
+ * 5, 6: each closed-loop case in the converged and the real-time-iteration mode */
 static int dump(void) {
-  int k, i, v;
+  int k, v;
   double delta[SUPERCAV_ALLOC_NDELTA], tau[SUPERCAV_ALLOC_NTAU];
   supercav_alloc_info info;
   for (k = 0; k < ALLOC_NCASES; ++k) {
@@ -58,36 +68,54 @@ static int dump(void) {
         saturated(k, SAT_FACTORS[v - 1], tau);
         s = supercav_alloc_solve(alloc_x[k], tau, alloc_prev[k], delta, &info, &ws);
       }
-      printf("%d %d %d %d", k, v, (int)s, info.iterations);
-      for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) printf(" %.17g", delta[i]);
-      printf("\n");
+      dump_line(k, v, s, &info, delta);
     }
   }
+#if ALLOC_NCL > 0
+  {
+    supercav_alloc_options rti = {0, 0, 1};
+    for (k = 0; k < ALLOC_NCL; ++k) {
+      supercav_alloc_status s = supercav_alloc_solve_roll(cl_x[k], cl_tau[k], cl_roll[k], cl_prev[k], delta, &info, &ws);
+      dump_line(k, 5, s, &info, delta);
+      s = supercav_alloc_solve_opt(cl_x[k], cl_tau[k], cl_roll[k], cl_prev[k], &rti, delta, &info, &ws);
+      dump_line(k, 6, s, &info, delta);
+    }
+  }
+#endif
   return 0;
 }
 
+/* Two dumps: bit for bit (memcmp of the parsed doubles: %a reads back exactly, and -0
+ * differs from 0), the largest deflection difference, the first differing line. */
 static int compare(const char* fa, const char* fb) {
   FILE* a = fopen(fa, "r");
   FILE* b = fopen(fb, "r");
-  int n = 0, bad_status = 0, i;
+  int n = 0, bad_status = 0, bad_iter = 0, bits = 0, first = -1, i;
   double max_diff = 0.0;
   if (!a || !b) return 2;
   for (;;) {
-    int ka, va, sa, ia, kb, vb, sb, ib;
+    int ka, va, sa, ia, kb, vb, sb, ib, differ = 0;
     double da[SUPERCAV_ALLOC_NDELTA], db[SUPERCAV_ALLOC_NDELTA];
     if (fscanf(a, "%d %d %d %d", &ka, &va, &sa, &ia) != 4) break;
     if (fscanf(b, "%d %d %d %d", &kb, &vb, &sb, &ib) != 4) { bad_status = -1; break; }
     for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) {
-      if (fscanf(a, "%lf", &da[i]) != 1 || fscanf(b, "%lf", &db[i]) != 1) return 2;
+      if (fscanf(a, "%la", &da[i]) != 1 || fscanf(b, "%la", &db[i]) != 1) return 2;
       if (fabs(da[i] - db[i]) > max_diff) max_diff = fabs(da[i] - db[i]);
     }
-    if (ka != kb || va != vb || sa != sb) ++bad_status;
+    if (ka != kb || va != vb || sa != sb) ++bad_status, differ = 1;
+    if (ia != ib) ++bad_iter, differ = 1;
+    if (memcmp(da, db, sizeof da) != 0) differ = 1;
+    if (differ) {
+      ++bits;
+      if (first < 0) first = n;
+    }
     ++n;
   }
   fclose(a);
   fclose(b);
-  printf("{\"compared\": %d, \"max_delta_diff_rad\": %.3e, \"status_differences\": %d}\n", n, max_diff, bad_status);
-  return (n == ALLOC_NCASES * 5 && bad_status == 0 && max_diff <= 1e-12) ? 0 : 1;
+  printf("{\"compared\": %d, \"bit_differences\": %d, \"first_difference_line\": %d, \"max_delta_diff_rad\": %.3e, "
+         "\"status_differences\": %d, \"iteration_differences\": %d}\n", n, bits, first, max_diff, bad_status, bad_iter);
+  return (n == ALLOC_NCASES * 5 + 2 * ALLOC_NCL && bits == 0) ? 0 : 1;
 }
 
 static void stats(const char* name, double* t, int n, int last) {
@@ -99,6 +127,7 @@ static void stats(const char* name, double* t, int n, int last) {
 int main(int argc, char** argv) {
   int repeats, k, i, r, v, failures = 0, disagree = 0, not_conv = 0, bad_bounds = 0, bad_invalid = 0;
   int it_max = 0, it_sat_max = 0, it_abs_max = 0, sat_clipped = 0, sat_n = 0;
+  int abs_status[4] = {0, 0, 0, 0}; /* the absurd inputs' statuses (docs/allocation.md quotes them) */
   double max_err = 0.0, max_obj_gap = 0.0, max_roll = 0.0;
   double delta[SUPERCAV_ALLOC_NDELTA];
   supercav_alloc_info info;
@@ -194,6 +223,7 @@ int main(int argc, char** argv) {
         if (info.iterations > it_abs_max) it_abs_max = info.iterations;
         if (!within_bounds(delta)) ++bad_bounds;
         if ((int)s < 0 || (int)s > 3) ++bad_invalid;
+        else ++abs_status[(int)s];
       }
     }
   }
@@ -201,9 +231,10 @@ int main(int argc, char** argv) {
   printf("{\"cases\": %d, \"max_delta_err_rad\": %.3e, \"max_objective_gap\": %.3e, \"disagree\": %d, "
          "\"not_converged\": %d, \"out_of_bounds\": %d, \"bad_status\": %d, \"solves_timed\": %d, "
          "\"max_iterations\": %d, \"saturated_cases\": %d, \"saturated_clipped\": %d, "
-         "\"saturated_max_iterations\": %d, \"absurd_max_iterations\": %d, \"max_roll_over_scale\": %.3e, \"median_us\": %.3f, \"p99_us\": %.3f, ",
+         "\"saturated_max_iterations\": %d, \"absurd_max_iterations\": %d, \"absurd_statuses\": {\"converged\": %d, "
+         "\"not_converged\": %d, \"clipped\": %d, \"invalid_input\": %d}, \"max_roll_over_scale\": %.3e, \"median_us\": %.3f, \"p99_us\": %.3f, ",
          ALLOC_NCASES, max_err, max_obj_gap, disagree, not_conv, bad_bounds, bad_invalid, n_times, it_max, sat_n,
-         sat_clipped, it_sat_max, it_abs_max, max_roll, times[n_times / 2], times[(int)(0.99 * (n_times - 1))]);
+         sat_clipped, it_sat_max, it_abs_max, abs_status[0], abs_status[1], abs_status[2], abs_status[3], max_roll, times[n_times / 2], times[(int)(0.99 * (n_times - 1))]);
   stats("reachable", times, n_times, 0);
   stats("saturated", times_sat, n_sat, 0);
   stats("absurd", times_abs, n_abs, 1);
