@@ -51,7 +51,9 @@ CTRL_STATUS_NAMES = {0: "converged", 1: "not_converged", 2: "clipped", 3: "inval
                      -1: "evaluation_failed"}
 REJECTED = (3, 4, -1)
 CTRL_TEMPLATES = ("supercav_controller.h", "supercav_controller.c")
-CTRL_COPIES = ("test_controller.c", "test_ctrl_threads.c")
+CTRL_COPIES = ("test_controller.c", "test_ctrl_threads.c", "m7_ctrl_main.c")
+# the folder's Makefile per target; Makefile.host (the host rules) is written whatever the target
+CTRL_TARGETS = {"host": "Makefile.controller", "cortex-m7": "Makefile.controller-cortex-m7"}
 
 
 def controller_layout(cl: ClosedLoop) -> Composite:
@@ -106,25 +108,39 @@ def initial_controller_state(cl: ClosedLoop, xc0) -> np.ndarray:
 
 
 def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
-    """A fast-path run of the loop: (x (N+1, 12), t (N,), delta applied at each step (N, 6), z0)."""
-    from ..simulation.runner import simulate
+    """A fast-path run of the loop: (measured x (N, 12), t (N,), delta applied at each step (N, 6), z0).
+
+    The measured state is what the loop's controller saw: the plant state with the
+    run's yaw-rate noise sample added to q (the same stream the runner draws). A replay
+    of the true states instead differs from the first step of a noisy run (by the
+    controller's response to the noise: up to 1.2e-2 rad over the 4400 steps of the
+    Section 4.3 path at 0.25 deg/s), although the controller computes the same numbers.
+    """
+    from ..simulation.runner import _noise, simulate
 
     res = simulate(model, scenario, closed_loop=cl, build_dir=build_dir)
     if res.stopped:
         raise RuntimeError(f"the recorded run stopped: {res.stopped}")
     n = len(res.log)
-    return res.x, res.t[:n], res.delta[1:n + 1], initial_controller_state(cl, cl.initial_state(
+    x = np.array(res.x[:n], float)
+    x[:, STATE.index("q")] += _noise(scenario, scenario.n_steps)[:n]
+    return x, res.t[:n], res.delta[1:n + 1], initial_controller_state(cl, cl.initial_state(
         yaw_rate=scenario.yaw_rate))
 
 
 def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps: int = 2000,
-                        build_dir=None) -> Path:
+                        build_dir=None, target: str = "host") -> Path:
     """Write the generated controller and its test programs into ``out_dir`` (see the module docstring).
 
     The replay cases are ``steps`` control steps of the scenario's fast-path run.
+    ``target``: ``"host"`` (gcc: library, replay, threads, sanitizers, qemu-arm) or
+    ``"cortex-m7"`` (arm-none-eabi-gcc, newlib-nano: ``m7_ctrl.elf``, sizes, stack
+    usage and call graph); both folders keep the host rules in ``Makefile.host``.
     """
-    if not (isinstance(steps, int) and steps >= 1):
+    if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 1):
         raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
+    if target not in CTRL_TARGETS:
+        raise ValueError(f"target must be one of {sorted(CTRL_TARGETS)}, got {target!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sc = scenario.with_(duration=steps * scenario.dt)
@@ -148,19 +164,22 @@ def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps:
         (out / name).write_text(text)
     for name in CTRL_COPIES:
         shutil.copy(TEMPLATES / name, out / name)
-    shutil.copy(TEMPLATES / "Makefile.controller", out / "Makefile")
+    shutil.copy(TEMPLATES / CTRL_TARGETS[target], out / "Makefile")
+    shutil.copy(TEMPLATES / CTRL_TARGETS["host"], out / "Makefile.host")
     command = sc.yaw_rate
-    body = ["/* Replay cases: a fast-path closed-loop run (supercav_casadi), measured states,",
-            " * times and the deflections the loop applied; the command is the yaw rate [rad/s]. */",
+    body = ["/* Replay cases: a fast-path closed-loop run (supercav_casadi), measured states (the",
+            " * plant state, the yaw-rate noise added to q), times and the deflections the loop",
+            " * applied; the command is the yaw rate [rad/s]. */",
             "#ifndef CTRL_CASES_H\n#define CTRL_CASES_H", f"#define CTRL_NSTEPS {len(T)}",
             f"static const double ctrl_command = {command:.17g};",
-            _c_array("ctrl_x", X[:len(T)]), _c_array("ctrl_delta", D),
+            _c_array("ctrl_x", X), _c_array("ctrl_delta", D),
             "static const double ctrl_t[%d] = {%s};" % (len(T), ", ".join(f"{v:.17g}" for v in T)), "#endif"]
     (out / "ctrl_cases.h").write_text("\n".join(body) + "\n")
     (out / "manifest.json").write_text(json.dumps({
         "model": str(model.params.source), "scenario": str(sc.source), "controller": sc.controller,
         "guidance": sc.guidance, "yaw_rate_rad_s": sc.yaw_rate, "dt": sc.dt, "nz": Z.size,
         "z_layout": list(Z.names), "steps": len(T), "rti_iter": cl.rti_iter, "roll_hold": cl.roll_hold,
+        "target": target,
         "generated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }, indent=2) + "\n")
     return out
