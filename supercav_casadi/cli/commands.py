@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -202,6 +203,9 @@ def cmd_codegen(args) -> int:
     out = _check_out(args.out)
     if args.build and find_c_compiler() is None:
         raise ValueError("--build needs a C compiler (gcc or cc) on PATH")
+    if args.build and args.target == "cortex-m7" and shutil.which("arm-none-eabi-gcc") is None:
+        raise ValueError("--target cortex-m7 --build needs arm-none-eabi-gcc on PATH "
+                         "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     model = _model(args)
     if args.controller:
         return _codegen_controller(args, model, out)
@@ -226,11 +230,9 @@ def _codegen_controller(args, model, out) -> int:
 
     from ..codegen.controller import build_controller, generate_controller
 
-    if args.target != "host":
-        raise ValueError("--controller writes the host build; --target cortex-m7 is the allocator's")
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
     progress(f"codegen: generating the {args.kind} C controller and a {args.steps}-step replay run into {out}")
-    out = generate_controller(model, sc, out, steps=args.steps)
+    out = generate_controller(model, sc, out, steps=args.steps, target=args.target)
     return _codegen_done(args, out, build_controller, "controller")
 
 

@@ -258,13 +258,14 @@ def _opts_codegen(p: argparse.ArgumentParser) -> None:
                    help="SQP iteration bound of one solve")
     p.add_argument("--target", choices=("host", "cortex-m7"), default="host",
                    help="which Makefile to write: host (gcc: library, tests, sanitizers, qemu-arm) or "
-                        "cortex-m7 (arm-none-eabi-gcc, newlib-nano, sizes and stack depth)")
+                        "cortex-m7 (arm-none-eabi-gcc, newlib-nano, sizes and stack depth; the allocator or, "
+                        "with --controller, the whole controller)")
     p.add_argument("--cases", type=number(1, 100000, integer=True), default=200, metavar="N",
                    help="reference cases for the C test program")
     p.add_argument("--build", action="store_true", help="also run make")
     p.add_argument("--controller", action="store_true",
                    help="write the whole controller (guidance, control laws, adaptation, allocation) as one C "
-                        "function instead of the allocator alone (host build)")
+                        "function instead of the allocator alone")
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="--controller: gains and settings (default: the package's scenarios/paper.toml)")
     p.add_argument("--kind", choices=presets.CONTROLLERS, default=presets.PATH_CONTROLLER,
