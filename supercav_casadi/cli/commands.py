@@ -258,6 +258,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    from ..allocation.trim import default_disturbed_yaw_rate
     from ..studies import presets, simstudies
 
     if args.maneuver == "circle" and args.yaw_rate is None:
@@ -285,7 +286,7 @@ def cmd_simulate(args) -> int:
         y = math.radians(args.yaw_rate)
     else:
         progress("disturbed-circle: the maximum steady yaw rate (trim NLP)")
-        y = simstudies.default_disturbed_yaw_rate(model)
+        y = default_disturbed_yaw_rate(model)
     sc = presets.disturbed_scenario(base, y, args.duration)
     r = simstudies.disturbed_circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
                                     progress=progress, fresh=args.fresh)

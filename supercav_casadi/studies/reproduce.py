@@ -7,7 +7,7 @@ import math
 import time
 from pathlib import Path
 
-from ..allocation.trim import max_yaw_rate
+from ..allocation.trim import default_disturbed_yaw_rate, max_yaw_rate
 from ..model import VehicleModel
 from ..params import default_model_path
 from ..simulation.events import events_over_runs_text, events_text
@@ -81,7 +81,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     say("reproduce: Section 4.1 sweep")
     sw = simstudies.sweep(model, base.with_(duration=SWEEP_DURATION_S), out / "sweep", build_dir=build_dir,
                           progress=progress, fresh=fresh, workers=workers, scheduler=scheduler)
-    y_dist = simstudies.default_disturbed_yaw_rate(model)
+    y_dist = default_disturbed_yaw_rate(model)
     say("reproduce: Section 4.2 disturbed circle")
     dc = simstudies.disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
                                      build_dir=build_dir, progress=progress, fresh=fresh)

@@ -48,6 +48,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..allocation.trim import default_disturbed_yaw_rate
 from ..params import PHYSICAL_RANGES, data_file
 from ..theta import FREE_PARAMETERS
 from .criteria import STRICT, Criteria, evaluate, load_criteria, report_markdown, verdict
@@ -474,7 +475,7 @@ def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float
                         duration: float | None = None, controller: str | None = None):
     """The scenario of a maneuver: ``path`` (Section 4.3: LOS, D_q1, 0.25 deg/s noise),
     ``circle`` (a steady turn, default 30 deg/s, no disturbance) or ``disturbed-circle``
-    (Section 4.2's disturbance, default yaw rate :func:`~.simstudies.default_disturbed_yaw_rate`);
+    (Section 4.2's disturbance, default yaw rate :func:`~supercav_casadi.allocation.trim.default_disturbed_yaw_rate`);
     the controller (default :data:`~.presets.PATH_CONTROLLER`) flies every maneuver."""
     from . import presets
 
@@ -487,8 +488,6 @@ def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float
         return base.with_(yaw_rate=math.radians(30.0 if yaw_rate_deg is None else yaw_rate_deg),
                           duration=duration or presets.CIRCLE_DURATION_S)
     if maneuver == "disturbed-circle":
-        from .simstudies import default_disturbed_yaw_rate
-
         w = default_disturbed_yaw_rate(model) if yaw_rate_deg is None else math.radians(yaw_rate_deg)
         return presets.disturbed_scenario(base, w, duration)
     raise ValueError(f"maneuver must be one of {MANEUVERS}, got {maneuver!r}")

@@ -36,7 +36,6 @@ from typing import Callable
 
 import numpy as np
 
-from ..allocation.trim import max_yaw_rate
 from ..layout import STATE
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
@@ -68,7 +67,6 @@ __all__ = [
     "montecarlo_stats",
     "MonteCarloWorker",
     "study_summary",
-    "default_disturbed_yaw_rate",
     "study_config",
     "model_config",
     "StudyInterrupted",
@@ -163,14 +161,6 @@ def circle(model: VehicleModel, scenario: Scenario, out, path: str = "fast", fig
     _say(progress, f"writing {out}" + (" and its figures" if figures else ""))
     write_run(out, model, scenario, res, figures)
     return res
-
-
-def default_disturbed_yaw_rate(model: VehicleModel) -> float:
-    """The 'maximum yaw rate' of Section 4.2 for this vehicle [rad/s]: the largest
-    whole number of deg/s at least 1 deg/s below the steady-turn maximum (the
-    paper flies at its stable maximum of 40 deg/s, its limit being 42)."""
-    res = max_yaw_rate(model, check=False)
-    return math.radians(math.floor(math.degrees(res.yaw_rate)) - 1.0)
 
 
 def disturbed_circle(model: VehicleModel, scenario: Scenario, out, path: str = "fast", figures: bool = True,
