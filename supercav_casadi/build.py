@@ -1,7 +1,10 @@
 """Generate C, compile it into a content-hash cache, load it: the one build step.
 
-Used by the fast closed loop (:class:`~supercav_casadi.simulation.runner.FastRunner`)
-and by the C allocator (:mod:`supercav_casadi.codegen.allocator`).
+One compile step, :func:`compile_library`, with one set of code flags
+(:data:`CC_FLAGS`), used by the fast closed loop
+(:class:`~supercav_casadi.simulation.runner.FastRunner`, through
+:func:`compile_function`) and by the C solver
+(:func:`~supercav_casadi.allocation.c_solver.compiled_allocator`).
 
 The cache is a per-user folder: ``$SUPERCAV_CACHE`` if set, else
 ``$XDG_CACHE_HOME/supercav`` (``~/.cache/supercav``; ``~/Library/Caches/supercav``
@@ -27,14 +30,15 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping, NamedTuple, Sequence
 
 import casadi as ca
 
 from . import verify
 
-__all__ = ["cache_dir", "cache_folder", "find_c_compiler", "check_writable", "compile_function", "load_function",
-           "content_named_copy", "build_function", "run_make", "CACHE_WHAT"]
+__all__ = ["cache_dir", "cache_folder", "find_c_compiler", "check_writable", "compile_library", "compile_function",
+           "load_function", "content_named_copy", "build_function", "run_make", "Built", "CACHE_WHAT", "CC_FLAGS",
+           "STRICT", "GENERATED"]
 
 CACHE_WHAT = "the compiled-code cache (set SUPERCAV_CACHE to move it)"
 
@@ -84,76 +88,170 @@ def cache_folder(kind: str | None = None) -> Path:
     return verify.secure_folder(root / kind, CACHE_WHAT) if kind else root
 
 
-CC_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")  # -ffp-contract=off: no fused multiply-add where the target has one (aarch64): one rounding per operation, as on x86-64
+# -ffp-contract=off: no fused multiply-add where the target has one (aarch64): one rounding per
+# operation, as on x86-64. The flags that make the code, the same for every unit of every library.
+CC_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC")
+LINK_FLAGS = ("-shared",)
+# the checks of the generated Makefiles (codegen/templates): C99, and every warning an error in
+# hand-written C; CasADi's generator is known to leave unused `iw`, `w`, `mem` arguments
+STRICT = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
+GENERATED = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter")
+
+
+class Built(NamedTuple):
+    """A library of the content-hashed cache and the hash in its name (its build record's ``source``)."""
+
+    library: Path
+    digest: str
+
+
+def _units(sources: Mapping[str, bytes], checks: Mapping[str, Sequence[str]]) -> list[tuple[str, list[str]]]:
+    """The compiled files (every ``.c``, in the order given) and each one's flags after :data:`CC_FLAGS`."""
+    unknown = set(checks) - set(sources)
+    if unknown:
+        raise ValueError(f"checks: {sorted(unknown)} are not among the sources")
+    return [(n, list(checks.get(n, ()))) for n in sources if n.endswith(".c")]
+
+
+def _digest(sources: Mapping[str, bytes], checks: Mapping[str, Sequence[str]]) -> str:
+    """The hash of a library's build: every source (name and bytes) and every unit's flags."""
+    h = hashlib.sha1(repr((CC_FLAGS, LINK_FLAGS, _units(sources, checks))).encode())
+    for name in sorted(sources):
+        h.update(name.encode() + b"\0" + hashlib.sha256(sources[name]).digest())
+    return h.hexdigest()[:16]
+
+
+def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Path | None = None, *,
+                    kind: str = "closed_loop", checks: Mapping[str, Sequence[str]] | None = None,
+                    library: str | None = None, missing: str = "compiling needs a C compiler (gcc or cc) on PATH",
+                    progress: Callable[[str], None] | None = None, label: str | None = None) -> Built:
+    """Compile C ``sources`` into a library of the content-hashed cache (once), return it.
+
+    The one compile step of the package (the closed loop, the C solver). ``sources``:
+    file name -> bytes, headers included; every ``.c`` is compiled with
+    :data:`CC_FLAGS` and its ``checks`` (:data:`STRICT`, :data:`GENERATED`; none
+    by default) and the objects are linked (:data:`LINK_FLAGS`, ``-lm``). The name
+    carries ``<digest>``, the hash of the sources and of every flag
+    (:func:`_digest`): ``<name>-<digest>.so`` in the folder, or, with ``library``
+    (a file name), a folder ``<name>-<digest>/`` holding the sources, the
+    objects and ``library`` (a build a reader can open, whose sources can be
+    compiled into another library). A library found under its name is used only
+    if its bytes match its build record (:mod:`supercav_casadi.verify`) and, for
+    a folder, its sources still hash to its name; else it is rebuilt, or refused
+    in one line without a compiler (``missing``: the message when none is there
+    for a library that is not cached). Built under a temporary name and renamed
+    into place: concurrent builders of the same library both succeed.
+
+    ``build_dir``: the folder (``--build-dir``), default ``kind/`` in the per-user
+    cache (:func:`cache_folder`). Raises RuntimeError when compiling fails,
+    ValueError when the folder cannot be used, OSError(ENOSPC) for a full disk.
+    """
+    checks = dict(checks or {})
+    units = _units(sources, checks)
+    folder = (verify.secure_folder(build_dir, "--build-dir") if build_dir is not None else cache_folder(kind))
+    digest = _digest(sources, checks)
+    out = folder / f"{name}-{digest}"
+    lib = out / library if library else folder / f"{name}-{digest}.so"
+    if os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)) or (library and os.path.lexists(out)):
+        # found by its content hash (compiled here, or installed by a batch worker): used
+        # only if its bytes are the ones recorded when it was built, else rebuilt
+        try:
+            if library:
+                _check_folder(out, sources, checks, digest)
+            verify.verify(lib, source=digest)
+            return Built(lib, digest)
+        except verify.Untrusted as exc:
+            bad = exc
+    else:
+        bad = None
+    cc = find_c_compiler()  # needed only when the library is not cached (a batch worker may have none)
+    if cc is None:
+        if bad is not None:
+            raise verify.Untrusted(bad.path, f"{bad.reason}; no C compiler (gcc or cc) on PATH to rebuild it")
+        raise RuntimeError(missing)
+    if progress:
+        if bad is not None:
+            progress(f"{bad.path}: {bad.reason}: rebuilding it")
+        progress(f"compiling {label or name} with {Path(cc).name} -O2 (once per model and settings, "
+                 f"cached in {folder}) ...")
+    with tempfile.TemporaryDirectory(prefix=".build-", dir=folder) as tmp:
+        work = Path(tmp) / "work"
+        made = work / (library or lib.name)
+        try:
+            work.mkdir()
+            for n, data in sources.items():
+                (work / n).write_bytes(data)
+        except OSError:
+            verify.raise_if_disk_full(folder)
+            raise
+        # in the build folder on the files' own names: no argument can start with '-', and no
+        # random temporary path ends up in the library
+        objects = [str(Path(n).with_suffix(".o")) for n, _ in units]
+        cmds = [[cc, *CC_FLAGS, *flags, "-c", n, "-o", o] for (n, flags), o in zip(units, objects)]
+        cmds.append([cc, *LINK_FLAGS, *objects, "-o", made.name, "-lm"])
+        for cmd in cmds:
+            proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
+            if proc.returncode != 0:
+                verify.raise_if_disk_full(folder, proc.stderr)
+                raise RuntimeError(f"compiling {label or name} failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
+        data = made.read_bytes()
+        # rename into place: atomic, so a concurrent build of the same code either finds the
+        # finished library or replaces it by an identical one; the record comes after: a reader
+        # in between sees a mismatch and rebuilds, never loads
+        if library:
+            _into_place(work, out)
+        else:
+            os.replace(made, lib)
+    verify.write_record(lib, digest, cc, [*CC_FLAGS, *LINK_FLAGS, "-lm"]
+                        + [f"{n}: {' '.join(flags)}" for n, flags in units if flags], data=data)
+    return Built(lib, digest)
+
+
+def _check_folder(out: Path, sources: Mapping[str, bytes], checks, digest: str) -> None:
+    """A cached build folder whose sources no longer hash to its name: :class:`~supercav_casadi.verify.Untrusted`."""
+    if not out.is_dir():
+        raise verify.Untrusted(out, "missing")
+    verify.check_private(out, CACHE_WHAT)
+    try:
+        found = {n: (out / n).read_bytes() for n in sources}
+    except OSError:
+        raise verify.Untrusted(out, "a source file is missing") from None
+    if _digest(found, checks) != digest:
+        raise verify.Untrusted(out, "its sources do not hash to its name")
+
+
+def _into_place(work: Path, out: Path) -> None:
+    """The finished build folder ``work`` renamed to ``out``; a damaged ``out``, or one a
+    concurrent builder just made, keeps its name and gets every file of ``work`` (atomically
+    each: a concurrent loader sees the old or the new file, and checks it against the record)."""
+    try:
+        os.replace(work, out)
+    except OSError:
+        if not out.is_dir():
+            raise
+        for f in sorted(work.iterdir(), key=lambda f: (f.suffix == ".so", f.name)):  # the library last, as made
+            os.replace(f, out / f.name)
 
 
 def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
                      progress: Callable[[str], None] | None = None, label: str | None = None,
-                     extra_sources=()) -> Path:
-    """Generate C for ``fn``, compile it with ``-O2`` (once per content hash), return the library path.
+                     extra_sources: Mapping[str, bytes] | None = None,
+                     checks: Mapping[str, Sequence[str]] | None = None) -> Path:
+    """Generate C for ``fn``, compile it (once per content hash, :func:`compile_library`), return the library path.
 
-    ``extra_sources``: C files compiled into the same library (the C allocator that ``fn``
-    calls as a ``casadi.external``), their folder on the include path; part of the hash.
+    ``extra_sources``: C files (name -> bytes) compiled into the same library, e.g. the
+    C solver that ``fn`` calls as a ``casadi.external``, with their ``checks``.
 
     ``build_dir`` overrides the cache folder (default ``cache_dir()/closed_loop``).
     Raises RuntimeError without a compiler or when compiling fails, ValueError
     when the folder cannot be written.
     """
-    folder = (verify.secure_folder(build_dir, "--build-dir") if build_dir is not None
-              else cache_folder("closed_loop"))
     name = fn.name()
-    with tempfile.TemporaryDirectory(prefix=f".{name}-", dir=folder) as tmp:
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(fn)
-        try:
-            cg.generate(tmp + "/")
-            src = Path(tmp) / f"{name}.c"
-            h = hashlib.sha1(src.read_bytes())
-        except (OSError, RuntimeError):
-            verify.raise_if_disk_full(folder)
-            raise
-        extra = [os.path.abspath(f) for f in extra_sources]
-        for f in extra:
-            h.update(Path(f).read_bytes())
-        h.update(repr(CC_FLAGS).encode())  # the flags too: another build of the same C is another library
-        digest = h.hexdigest()[:16]
-        lib = folder / f"{name}-{digest}.so"
-        if os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)):
-            # found by its content hash (compiled here, or installed by a batch worker): used
-            # only if its bytes are the ones recorded when it was built, else rebuilt
-            try:
-                verify.verify(lib, source=digest)
-                return lib
-            except verify.Untrusted as exc:
-                bad = exc
-        else:
-            bad = None
-        cc = find_c_compiler()
-        if cc is None:
-            if bad is not None:
-                raise verify.Untrusted(bad.path, f"{bad.reason}; no C compiler (gcc or cc) on PATH to rebuild it")
-            raise RuntimeError("compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'")
-        if progress:
-            if bad is not None:
-                progress(f"{bad.path}: {bad.reason}: rebuilding it")
-            progress(f"compiling {label or name} with {Path(cc).name} -O2 (once per model and settings, "
-                     f"cached in {folder}) ...")
-        part = f"{name}-{digest}.so"
-        inc = sorted({f"-I{Path(f).parent}" for f in extra})
-        # run in the temporary folder on the file's own name, other paths absolute: no
-        # argument can start with '-', and no random temporary path ends up in the library
-        cmd = [cc, *CC_FLAGS, *inc, src.name, *extra, "-o", part, "-lm"]
-        proc = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
-        if proc.returncode != 0:
-            verify.raise_if_disk_full(folder, proc.stderr)
-            raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
-        data = (Path(tmp) / part).read_bytes()
-        # rename into place: atomic, so a concurrent build of the same code either
-        # finds the finished library or replaces it by an identical one; the record
-        # comes after: a reader in between sees a mismatch and rebuilds, never loads
-        os.replace(Path(tmp) / part, lib)
-        verify.write_record(lib, digest, cc, [*CC_FLAGS, *inc, "-lm"], data=data)
-    return lib
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    cg.add(fn)
+    sources = {f"{name}.c": cg.dump().encode(), **(extra_sources or {})}
+    return compile_library(name, sources, build_dir, checks=checks, progress=progress, label=label,
+                           missing="compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'").library
 
 
 def content_named_copy(lib: str | Path, source: str | None = None) -> Path:
@@ -175,7 +273,7 @@ def load_function(name: str, lib: str | Path) -> ca.Function:
 
 
 def build_function(fn: ca.Function, build_dir: str | Path | None = None,
-                   progress: Callable[[str], None] | None = None, label: str | None = None, extra_sources=()):
+                   progress: Callable[[str], None] | None = None, label: str | None = None, extra_sources=None):
     """Generate, compile (cached) and load ``fn``. Returns ``(loaded Function, library path)``."""
     lib = compile_function(fn, build_dir, progress=progress, label=label, extra_sources=extra_sources)
     return load_function(fn.name(), lib), lib

@@ -26,7 +26,8 @@ import pytest
 from supercav_casadi.allocation.ipopt_allocator import IpoptAllocator
 from supercav_casadi.allocation.problem import ROLL_TOL
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator
-from supercav_casadi.codegen.allocator import EVAL_BUDGET, QP_BUDGET, generate_allocator, random_cases
+from supercav_casadi.allocation.c_sources import EVAL_BUDGET, QP_BUDGET
+from supercav_casadi.codegen.allocator import generate_allocator, random_cases
 from supercav_casadi.layout import STATE
 
 SEARCH = 2000

@@ -28,7 +28,8 @@ pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (gcc or cc) on
 
 from supercav_casadi.allocation.ipopt_allocator import IpoptAllocator  # noqa: E402
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator  # noqa: E402
-from supercav_casadi.codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator  # noqa: E402
+from supercav_casadi.allocation.c_solver import GeneratedAllocator  # noqa: E402
+from supercav_casadi.codegen.allocator import build_allocator, generate_allocator  # noqa: E402
 from supercav_casadi.layout import STATE  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -26,8 +26,10 @@ import pytest
 
 from supercav_casadi.allocation.problem import AllocationProblem
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator
-from supercav_casadi.codegen.allocator import (RTI_ITER, GeneratedAllocator, build_allocator, closed_loop_cases,
-                                               find_c_compiler, generate_allocator, random_cases)
+from supercav_casadi.allocation.c_solver import GeneratedAllocator
+from supercav_casadi.allocation.c_sources import RTI_ITER
+from supercav_casadi.build import find_c_compiler
+from supercav_casadi.codegen.allocator import build_allocator, closed_loop_cases, generate_allocator, random_cases
 from supercav_casadi.model import VehicleModel
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="needs gcc or cc")

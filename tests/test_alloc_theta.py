@@ -40,8 +40,9 @@ pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (gcc or cc) on
 from supercav_casadi.allocation.ipopt_allocator import IpoptAllocator  # noqa: E402
 from supercav_casadi.allocation.problem import REACH_TOL, AllocationProblem  # noqa: E402
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator  # noqa: E402
-from supercav_casadi.codegen import allocator as alloc_mod  # noqa: E402
-from supercav_casadi.codegen.allocator import TEMPLATES, random_cases, select_variant  # noqa: E402
+from supercav_casadi import build as alloc_mod  # noqa: E402
+from supercav_casadi.allocation.c_sources import TEMPLATES, select_variant  # noqa: E402
+from supercav_casadi.codegen.allocator import random_cases  # noqa: E402
 from supercav_casadi.model import VehicleModel  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -214,7 +215,8 @@ def test_one_build_serves_every_theta(pmodel, tmp_path, monkeypatch, cases):
     assert b._c.library == a._c.library
     assert len({o.tobytes() for o in outs}) == 6  # every theta reached the C
     if shutil.which("nm"):  # theta lives in the caller's workspace: still no writable data in the objects
-        nm = real(["nm", "a.o", "g.o", "e.o"], cwd=a._c.folder, capture_output=True, text=True).stdout
+        nm = real(["nm", "supercav_alloc.o", "supercav_alloc_gen.o", "supercav_alloc_casadi.o"], cwd=a._c.folder,
+                  capture_output=True, text=True).stdout
         kinds = {ln.split()[-2] for ln in nm.splitlines() if len(ln.split()) == 3}
         assert kinds and kinds <= {"T", "t", "R", "r"}, kinds
 

@@ -22,13 +22,8 @@ pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (gcc or cc) on
 
 from supercav_casadi.allocation.ipopt_allocator import IpoptAllocator  # noqa: E402
 from supercav_casadi.cli import main  # noqa: E402
-from supercav_casadi.codegen.allocator import (  # noqa: E402
-    STATUS_NAMES,
-    GeneratedAllocator,
-    build_allocator,
-    generate_allocator,
-    random_cases,
-)
+from supercav_casadi.allocation.c_solver import STATUS_NAMES, GeneratedAllocator  # noqa: E402
+from supercav_casadi.codegen.allocator import build_allocator, generate_allocator, random_cases  # noqa: E402
 from supercav_casadi.layout import DEFLECTIONS, STATE  # noqa: E402
 
 N_CASES = 500
@@ -327,11 +322,12 @@ def test_cached_c_solver_loads_without_a_compiler(model, tmp_path, monkeypatch):
     one; a missing one is refused with a message naming the compiler, and leaves no
     half-built folder behind."""
     from supercav_casadi.allocation.problem import AllocationProblem
-    from supercav_casadi.codegen import allocator as al
+    from supercav_casadi import build
+    from supercav_casadi.allocation import c_solver as al
 
     problem = AllocationProblem(model)
     first = al.compiled_allocator(problem, build_dir=tmp_path)
-    monkeypatch.setattr(al, "find_c_compiler", lambda: None)
+    monkeypatch.setattr(build, "find_c_compiler", lambda: None)
     again = al.compiled_allocator(problem, build_dir=tmp_path)
     xs, taus, prevs = random_cases(model, 1, seed=3)
     assert np.array_equal(first.solve_raw(xs[0], taus[0], prevs[0])[1], again.solve_raw(xs[0], taus[0], prevs[0])[1])

@@ -165,7 +165,7 @@ def test_c_allocator_cache_is_verified(model, tmp_path, evil, marker, monkeypatc
     never loaded; the library is rebuilt in place; edited sources are rebuilt too; with no
     compiler a damaged one is refused in one line."""
     from supercav_casadi.allocation.problem import AllocationProblem
-    from supercav_casadi.codegen import allocator as al
+    from supercav_casadi.allocation import c_solver as al
     from supercav_casadi.codegen.allocator import random_cases
 
     problem = AllocationProblem(model)
@@ -186,7 +186,7 @@ def test_c_allocator_cache_is_verified(model, tmp_path, evil, marker, monkeypatc
     al.compiled_allocator(problem, build_dir=tmp_path / "b")  # sources no longer hash to the name: rebuilt
     assert (folder / "supercav_alloc.c").read_bytes() == (first.folder / "supercav_alloc.c").read_bytes()
     _put(lib, good[:4096])
-    monkeypatch.setattr(al, "find_c_compiler", lambda: None)
+    monkeypatch.setattr(build, "find_c_compiler", lambda: None)
     with pytest.raises(verify.Untrusted, match="libsupercav_alloc.so.*not loaded"):
         al.compiled_allocator(problem, build_dir=tmp_path / "b")
     assert not marker.exists()
@@ -194,7 +194,8 @@ def test_c_allocator_cache_is_verified(model, tmp_path, evil, marker, monkeypatc
 
 def test_generated_folder_is_rebuilt_when_its_library_is_foreign(model, tmp_path, evil, marker):
     """A codegen folder (built with make): a replaced library is rebuilt from the folder's sources."""
-    from supercav_casadi.codegen.allocator import GeneratedAllocator, build_allocator, generate_allocator
+    from supercav_casadi.allocation.c_solver import GeneratedAllocator
+    from supercav_casadi.codegen.allocator import build_allocator, generate_allocator
 
     out = tmp_path / "cg"
     generate_allocator(model, out, n_cases=2)

@@ -49,7 +49,7 @@ from ..physics.cavitator import straight_drag
 from ..theta import FREE_PARAMETERS, symbolic_params
 
 __all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE", "REACH_TOL",
-           "ROLL_TOL"]
+           "ROLL_TOL", "KKT_TOL"]
 
 # Scaled allocation residual (max |tau - tau_d| / scale) counted as "target met",
 # by the allocators, the generated C and the run summaries alike.
@@ -57,8 +57,11 @@ REACH_TOL = 1e-4
 # |M_x - M_x,d| / M_scale of every result whose status is good (converged or
 # unreachable/clipped), by every allocator: 1e-8 of the moment scale (5e-5 N m).
 ROLL_TOL = 1e-8
+# the KKT conditions hold: stationarity and roll violation below this, in scaled units
+# (every SQP allocator and the C solver)
+KKT_TOL = 1e-8
 
-# Shared with the C solver (codegen/templates/supercav_alloc.c): a target more
+# Shared with the C solver (allocation/templates/supercav_alloc.c): a target more
 # than TARGET_CLIP scales from what the actuators produce at the warm start is
 # pulled in along its direction (the best fit changes by ~1/TARGET_CLIP
 # relative, nothing overflows); model forces or slopes beyond MODEL_RANGE

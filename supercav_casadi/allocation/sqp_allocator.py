@@ -14,7 +14,7 @@ Two things live here:
   compiled closed loop serves every deflection limit in theta; for the nominal
   model they are the constants of before (bit-identical output).
 * :class:`SqpAllocator`: the bounded, reentrant C solver of
-  :mod:`supercav_casadi.codegen` (exact active-set QPs, exact Hessian where
+  :mod:`.c_solver` (exact active-set QPs, exact Hessian where
   the residual is large, a second start when saturated), compiled once and
   called through ctypes, so that it and the generated C are one implementation.
 
@@ -28,12 +28,11 @@ import casadi as ca
 import numpy as np
 
 from ..model import VehicleModel
-from .problem import REACH_TOL, AllocationProblem, AllocationWeights
+from .c_solver import compiled_allocator
+from .problem import KKT_TOL, REACH_TOL, AllocationProblem, AllocationWeights
 from .result import AllocationResult
 
-__all__ = ["gauss_newton_hessian", "sqp_solve_function", "SqpAllocator", "KKT_TOL"]
-
-KKT_TOL = 1e-8  # scaled units, stationarity and roll violation
+__all__ = ["gauss_newton_hessian", "sqp_solve_function", "SqpAllocator"]
 
 
 def gauss_newton_hessian(problem: AllocationProblem) -> ca.Function:
@@ -118,7 +117,7 @@ class SqpAllocator:
     """Allocation by the bounded SQP of the generated C, in-process.
 
     Since issue 10 this is the hand-written reentrant C solver
-    (``codegen/templates/supercav_alloc.c``: exact active-set QPs, exact or
+    (``allocation/templates/supercav_alloc.c``: exact active-set QPs, exact or
     shifted Hessian, l1 line search, fixed iteration bounds), compiled once
     per model and options into a content-hashed build folder and called
     through ctypes: one implementation, so this class and the generated C
@@ -138,8 +137,6 @@ class SqpAllocator:
         max_iter: int = 40,
         build_dir=None,
     ):
-        from ..codegen.allocator import compiled_allocator
-
         self.problem = AllocationProblem(model, weights)
         self.reach_tol = reach_tol
         self.max_iter = max_iter

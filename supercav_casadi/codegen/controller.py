@@ -34,13 +34,15 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..allocation.c_sources import write_library_sources
 from ..layout import STATE, Composite, Layout
 from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
+from ..simulation.runner import simulate
 from ..simulation.scenario import Scenario
 from ..build import load_made, run_make
 from ..checks import real_scalar, real_vector
-from .allocator import TEMPLATES, _c_array, write_library_sources
+from .allocator import TEMPLATES, _c_array
 
 __all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
            "CTRL_STATUS_NAMES", "REJECTED"]
@@ -69,12 +71,13 @@ def _check_loop(cl: ClosedLoop) -> None:
         raise ValueError("the generated controller needs the C allocator (allocator='c')")
 
 
-def controller_function(cl: ClosedLoop) -> ca.Function:
+def controller_function(cl: ClosedLoop, build_dir=None) -> ca.Function:
     """``ctrl_step(x_meas, t, command, z) -> (delta, z_next, status)``.
 
     ``command``: the commanded yaw rate [rad/s] of the yaw-rate guidance (the guidance
     state is set to it); ignored by the LOS guidance. ``status``: the allocator's
-    (0 converged, 1 not converged, 2 clipped, 3 invalid input).
+    (0 converged, 1 not converged, 2 clipped, 3 invalid input). ``build_dir``: where the
+    C solver the graph calls is built (:meth:`ClosedLoop.c_solver`).
     """
     _check_loop(cl)
     Z = controller_layout(cl)
@@ -89,7 +92,7 @@ def controller_function(cl: ClosedLoop) -> ca.Function:
     xc = cl.layout.join(plant=x, applied=B["applied"], controller=B["controller"], guidance=guidance,
                         buffer=buf, alloc=ca.MX.zeros(cl.layout.block_size("alloc")))
     P, aux = cl.pre(xc, t, 0.0)
-    d, status, _ = cl.allocate_c(P)
+    d, status, _ = cl.allocate_c(P, build_dir)
     A = cl.aux.split(aux)
     z_next = Z.join(applied=d, controller=A["controller"], guidance=A["guidance"], buffer=buf, pending=1.0)
     return ca.Function("supercav_ctrl_step", [x, t, command, z], [d, z_next, status],
@@ -107,8 +110,6 @@ def initial_controller_state(cl: ClosedLoop, xc0) -> np.ndarray:
 
 def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
     """A fast-path run of the loop: (x (N+1, 12), t (N,), delta applied at each step (N, 6), z0)."""
-    from ..simulation.runner import simulate
-
     res = simulate(model, scenario, closed_loop=cl, build_dir=build_dir)
     if res.stopped:
         raise RuntimeError(f"the recorded run stopped: {res.stopped}")
@@ -130,7 +131,7 @@ def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps:
     sc = scenario.with_(duration=steps * scenario.dt)
     cl = ClosedLoop(model, sc)
     _check_loop(cl)
-    fn = controller_function(cl)
+    fn = controller_function(cl, build_dir)
     write_library_sources(cl.problem, out)
     cg = ca.CodeGenerator("supercav_ctrl_gen.c", {"with_header": True, "casadi_int": "long long int"})
     cg.add(fn)

@@ -52,8 +52,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..allocation.problem import AllocationProblem
-from ..allocation.sqp_allocator import KKT_TOL, sqp_solve_function
+from ..allocation.c_solver import compiled_allocator
+from ..allocation.c_sources import LIBRARY_CHECKS
+from ..allocation.problem import KKT_TOL, AllocationProblem
+from ..allocation.sqp_allocator import sqp_solve_function
 from ..allocation.trim import TurnTrim
 from ..control.laws import make_controller
 from ..guidance.laws import LOSGuidance, YawRateGuidance
@@ -153,7 +155,7 @@ class ClosedLoop:
         rebuilt from its (nominal) parameters with ``free``.
 
         ``allocator``: the fast path's allocation solver. ``"c"`` (the default
-        where possible): the bounded C solver of :mod:`supercav_casadi.codegen`
+        where possible): the bounded C solver of :mod:`supercav_casadi.allocation.c_solver`
         (the same as ``SqpAllocator``/``GeneratedAllocator`` and the generated
         C), called through ``casadi.external`` and compiled into the loop;
         ``rti_iter`` = 0 its converged mode, n >= 1 its real-time-iteration
@@ -205,7 +207,7 @@ class ClosedLoop:
         if roll_hold not in ("mid", "sample"):
             raise ValueError(f"roll_hold must be 'mid' or 'sample', got {roll_hold!r}")
         self.roll_hold = roll_hold
-        self._c_alloc = None
+        self._c_alloc = {}  # the C solver per build folder
         self.n_tau = p.tau / sc.dt
         if self.n_tau < 1.0:
             raise ValueError(f"the control step dt = {sc.dt} s exceeds the cavity delay tau = {p.tau:.6g} s; "
@@ -413,29 +415,28 @@ class ClosedLoop:
                            ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
 
     # ------------------------------------------------------------------ fast path
-    @property
-    def c_allocator(self):
-        """The C solver of this loop's allocation problem (built once, content-hashed
-        folder: :func:`~supercav_casadi.codegen.allocator.compiled_allocator`)."""
-        if self._c_alloc is None:
-            from ..codegen.allocator import compiled_allocator
+    def c_solver(self, build_dir=None):
+        """The C solver of this loop's allocation problem, built once into ``build_dir``
+        (``--build-dir``; default the cache's ``allocator/``:
+        :func:`~supercav_casadi.allocation.c_solver.compiled_allocator`)."""
+        key = None if build_dir is None else str(build_dir)
+        if key not in self._c_alloc:
+            self._c_alloc[key] = compiled_allocator(self.problem, build_dir=build_dir)
+        return self._c_alloc[key]
 
-            self._c_alloc = compiled_allocator(self.problem)
-        return self._c_alloc
-
-    def alloc_sources(self):
-        """The C files the compiled step must be linked with (empty for sqpmethod)."""
+    def alloc_sources(self, build_dir=None):
+        """``(sources, checks)``: the C files the compiled step is linked with (name -> bytes) and
+        their compile checks (:func:`~supercav_casadi.build.compile_library`); empty for sqpmethod."""
         if self.allocator != "c":
-            return ()
-        from ..codegen.allocator import EXT_SOURCES
+            return {}, {}
+        return self.c_solver(build_dir).sources, LIBRARY_CHECKS
 
-        return tuple(self.c_allocator.folder / n for n in EXT_SOURCES)
-
-    def step_function(self) -> ca.Function:
+    def step_function(self, build_dir=None) -> ca.Function:
         """``cl_step(xc, u) -> (xc_next, log)`` with ``u = [t, noise]``: one
-        whole step with the allocator inside (a single ca.Function)."""
+        whole step with the allocator inside (a single ca.Function); ``build_dir``:
+        where the C solver it calls is built (:meth:`c_solver`)."""
         if self.allocator == "c":
-            return self._step_c()
+            return self._step_c(build_dir)
         pr = self.problem
         solve = sqp_solve_function(pr, self.sqp_max_iter)
         kkt = pr.kkt_function()
@@ -451,18 +452,18 @@ class ClosedLoop:
         xc_next, log = self.post(xc, u[0], d, aux, ca.vertcat(stat, rmax, ok))
         return ca.Function("cl_step", [xc, u], [xc_next, log], ["xc", "u"], ["xc_next", "log"])
 
-    def _step_c(self) -> ca.Function:
+    def _step_c(self, build_dir=None) -> ca.Function:
         """The step with the C solver (``supercav_alloc_opt_ext``: run-time limits from
         P, converged or real-time mode). ``alloc_ok``: status converged or clipped
         (KKT conditions met); ``alloc_stationarity``: the C's KKT stationarity."""
         xc = self.layout.sym(ca.MX)
         u = ca.MX.sym("u", 2)
         P, aux = self.pre(xc, u[0], u[1])
-        d, status, adiag = self.allocate_c(P)
+        d, status, adiag = self.allocate_c(P, build_dir)
         xc_next, log = self.post(xc, u[0], d, aux, adiag)
         return ca.Function("cl_step", [xc, u], [xc_next, log], ["xc", "u"], ["xc_next", "log"])
 
-    def allocate_c(self, P):
+    def allocate_c(self, P, build_dir=None):
         """``(delta, status, alloc_diag)`` of the C solver for the allocation parameters P (MX),
         as the loop's step (and the generated controller) computes them. With free model
         parameters the C's theta is their entries of P's theta (``supercav_alloc_theta_ext``)."""
@@ -473,7 +474,7 @@ class ClosedLoop:
         if pr.theta_model:
             args.append(ca.vertcat(*(P[AllocationProblem.n_p + i] for i in pr.theta_model)))
         name = "supercav_alloc_theta_ext" if pr.theta_model else "supercav_alloc_opt_ext"
-        ext = ca.external(name, str(self.c_allocator.library))
+        ext = ca.external(name, str(self.c_solver(build_dir).library))
         d, status, _, stat = ext(*args)
         _, resid, _ = pr.residuals(d, P)
         rmax = ca.mmax(ca.fabs(resid) / ca.DM(pr.scales))

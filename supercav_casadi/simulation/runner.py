@@ -223,7 +223,7 @@ class FastRunner:
     def __init__(self, cl: ClosedLoop, chunk: int = 1000, compiled: bool = True,
                  build_dir: str | Path | None = None, progress=None):
         self.cl, self.chunk = cl, chunk
-        self.step = cl.step_function()
+        self.step = cl.step_function(build_dir)
         acc = self.step.mapaccum(f"cl_acc{chunk}", chunk)
         # return the end state and only the rows worth keeping (not the delay buffer):
         # converting the full state history to numpy would cost more than computing it
@@ -236,9 +236,10 @@ class FastRunner:
         self.fn = fn  # the VM path; the compiled path calls the library directly (no ca.external load)
         self.compiled = bool(compiled)
         if compiled:
+            sources, checks = cl.alloc_sources(build_dir)
             self.library = compile_function(fn, build_dir, progress=progress,
                                             label=f"the closed loop ({chunk} steps a call)",
-                                            extra_sources=cl.alloc_sources())
+                                            extra_sources=sources, checks=checks)
             self._direct = _DirectChunk(self.library, fn.name(), cl.layout.size, len(keep), LOG.size, chunk)
 
     def _steps(self, xc, times, noise):

@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
-from ..codegen.allocator import RTI_ITER, GeneratedAllocator, build_allocator, generate_allocator, random_cases
+from ..allocation.c_solver import GeneratedAllocator
+from ..allocation.c_sources import RTI_ITER
+from ..codegen.allocator import build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
 __all__ = ["bench_allocation", "bench_closed_loop", "bench_batch", "bench_robustness"]

@@ -709,10 +709,8 @@ supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX]
                                                supercav_alloc_info* info,
                                                supercav_alloc_workspace* ws) {
 /*@theta{*/
-  return supercav_alloc_solve_theta(x, tau_d, roll_d, delta_prev, SUPERCAV_ALLOC_THETA_NOMINAL, opt, delta, info, ws);
+  return supercav_alloc_solve_full(x, tau_d, roll_d, delta_prev, (const double*)0, opt, delta, info, ws);
 }
-
-int supercav_alloc_theta_size(void) { return SUPERCAV_ALLOC_NTHETA; }
 
 supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_NX],
                                                  const double tau_d[SUPERCAV_ALLOC_NTAU],
@@ -723,12 +721,28 @@ supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_N
                                                  double delta[SUPERCAV_ALLOC_NDELTA],
                                                  supercav_alloc_info* info,
                                                  supercav_alloc_workspace* ws) {
+  return supercav_alloc_solve_full(x, tau_d, roll_d, delta_prev, theta, opt, delta, info, ws);
+}
+
+int supercav_alloc_theta_size(void) { return SUPERCAV_ALLOC_NTHETA; }
+
+/* The solver: every entry point ends here (theta NULL: the model file's values). */
+supercav_alloc_status supercav_alloc_solve_full(const double x[SUPERCAV_ALLOC_NX],
+                                                const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                                double roll_d,
+                                                const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                                const double* theta,
+                                                const supercav_alloc_options* opt,
+                                                double delta[SUPERCAV_ALLOC_NDELTA],
+                                                supercav_alloc_info* info,
+                                                supercav_alloc_workspace* ws) {
+  const double* th = theta ? theta : SUPERCAV_ALLOC_THETA_NOMINAL;
 /*}@theta*/
   supercav_alloc_info i1, i2;
   double d2[N], zero[N];
   int j;
   supercav_alloc_status s1, s2;
-  for (j = 0; j < SUPERCAV_ALLOC_NTHETA; ++j) ws->theta[j] = theta[j]; /*@theta*/
+  for (j = 0; j < SUPERCAV_ALLOC_NTHETA; ++j) ws->theta[j] = th[j]; /*@theta*/
   if (set_options(opt, ws)) {
     /* unusable limits: the neutral deflections lie within any bounds */
     for (j = 0; j < N; ++j) delta[j] = 0.0;
@@ -771,3 +785,17 @@ supercav_alloc_status supercav_alloc_solve_theta(const double x[SUPERCAV_ALLOC_N
   if (info) *info = i1;
   return s1;
 }
+
+/* Without free model parameters the solver is supercav_alloc_solve_opt: theta is not read. */ /*@nominal*/
+supercav_alloc_status supercav_alloc_solve_full(const double x[SUPERCAV_ALLOC_NX], /*@nominal*/
+                                                const double tau_d[SUPERCAV_ALLOC_NTAU], /*@nominal*/
+                                                double roll_d, /*@nominal*/
+                                                const double delta_prev[SUPERCAV_ALLOC_NDELTA], /*@nominal*/
+                                                const double* theta, /*@nominal*/
+                                                const supercav_alloc_options* opt, /*@nominal*/
+                                                double delta[SUPERCAV_ALLOC_NDELTA], /*@nominal*/
+                                                supercav_alloc_info* info, /*@nominal*/
+                                                supercav_alloc_workspace* ws) { /*@nominal*/
+  (void)theta; /*@nominal*/
+  return supercav_alloc_solve_opt(x, tau_d, roll_d, delta_prev, opt, delta, info, ws); /*@nominal*/
+} /*@nominal*/

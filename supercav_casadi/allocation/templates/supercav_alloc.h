@@ -28,7 +28,8 @@
  *
  * Free model parameters: this build's model functions take theta[SUPERCAV_ALLOC_NTHETA]
  * (@THETA_DOC@), the vehicle the forces are computed for.
- * supercav_alloc_solve_theta() takes it at run time; every other entry point uses
+ * supercav_alloc_solve_theta() and supercav_alloc_solve_full() take it at run time;
+ * every other entry point uses
  * SUPERCAV_ALLOC_THETA_NOMINAL (the model file's values).  The residual scales
  * SUPERCAV_ALLOC_SCALE stay those of the nominal vehicle (a normalisation).
 /*}@theta*/
@@ -186,8 +187,8 @@ supercav_alloc_status supercav_alloc_solve_roll(const double x[SUPERCAV_ALLOC_NX
                                                 supercav_alloc_info* info,
                                                 supercav_alloc_workspace* ws);
 
-/* The general entry point: run-time limits, iteration bound, real-time mode
- * (opt may be NULL: supercav_alloc_solve_roll). */
+/* Run-time limits, iteration bound, real-time mode (opt may be NULL:
+ * supercav_alloc_solve_roll). */
 supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX],
                                                const double tau_d[SUPERCAV_ALLOC_NTAU],
                                                double roll_d,
@@ -196,6 +197,24 @@ supercav_alloc_status supercav_alloc_solve_opt(const double x[SUPERCAV_ALLOC_NX]
                                                double delta[SUPERCAV_ALLOC_NDELTA],
                                                supercav_alloc_info* info,
                                                supercav_alloc_workspace* ws);
+
+/* The one solve entry point, of which every other one is a thin wrapper: the
+ * inputs of supercav_alloc_solve_opt() and the free model parameters theta
+ * of the vehicle the forces are computed for.
+ * theta: NULL for SUPERCAV_ALLOC_THETA_NOMINAL, else SUPERCAV_ALLOC_NTHETA doubles /*@theta*/
+ * (as in supercav_alloc_solve_theta() below). /*@theta*/
+ * theta: this build has no free model parameters and does not read it (pass NULL). /*@nominal*/
+ * A wrapper's answer is that of this function with the same inputs (theta and
+ * opt NULL where the wrapper takes none), bit for bit. */
+supercav_alloc_status supercav_alloc_solve_full(const double x[SUPERCAV_ALLOC_NX],
+                                                const double tau_d[SUPERCAV_ALLOC_NTAU],
+                                                double roll_d,
+                                                const double delta_prev[SUPERCAV_ALLOC_NDELTA],
+                                                const double* theta,
+                                                const supercav_alloc_options* opt,
+                                                double delta[SUPERCAV_ALLOC_NDELTA],
+                                                supercav_alloc_info* info,
+                                                supercav_alloc_workspace* ws);
 
 /*@theta{*/
 /* supercav_alloc_solve_opt() for the vehicle theta (SUPERCAV_ALLOC_NTHETA free model

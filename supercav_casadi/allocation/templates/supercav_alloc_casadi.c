@@ -25,10 +25,9 @@ static const ext_int SP_6[3] = {6, 1, 1};
 static const ext_int SP_4[3] = {4, 1, 1};
 static const ext_int SP_1[3] = {1, 1, 1};
 
-/* one call with the workspace on the stack; outputs as doubles */
-static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt) { /*@nominal*/
-static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt, /*@theta*/
-                     const double* theta) { /*@theta*/
+/* one call of the solver (theta NULL: the model file's values) with the workspace on the
+ * stack; outputs as doubles */
+static int ext_solve(const double** arg, double** res, const supercav_alloc_options* opt, const double* theta) {
   supercav_alloc_workspace ws;
   supercav_alloc_info info;
   double delta[SUPERCAV_ALLOC_NDELTA];
@@ -36,8 +35,7 @@ static int ext_solve(const double** arg, double** res, const supercav_alloc_opti
   int i;
   memset(&ws, 0, sizeof ws);
   memset(&info, 0, sizeof info);
-  s = supercav_alloc_solve_opt(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], opt, delta, &info, &ws); /*@nominal*/
-  s = supercav_alloc_solve_theta(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], theta, opt, delta, &info, &ws); /*@theta*/
+  s = supercav_alloc_solve_full(arg[0], arg[1], arg[3] ? arg[3][0] : 0.0, arg[2], theta, opt, delta, &info, &ws);
   if (res[0]) {
     for (i = 0; i < SUPERCAV_ALLOC_NDELTA; ++i) res[0][i] = delta[i];
   }
@@ -51,8 +49,7 @@ int supercav_alloc_ext(const double** arg, double** res, ext_int* iw, double* w,
   (void)iw;
   (void)w;
   (void)mem;
-  return ext_solve(arg, res, (const supercav_alloc_options*)0); /*@nominal*/
-  return ext_solve(arg, res, (const supercav_alloc_options*)0, SUPERCAV_ALLOC_THETA_NOMINAL); /*@theta*/
+  return ext_solve(arg, res, (const supercav_alloc_options*)0, (const double*)0);
 }
 
 ext_int supercav_alloc_ext_n_in(void) { return 4; }
@@ -108,7 +105,7 @@ int supercav_alloc_ext_work(ext_int* sz_arg, ext_int* sz_res, ext_int* sz_iw, ex
  *   supercav_alloc_opt_ext(x[12], tau_d[4], delta_prev[6], roll_d, delta_max[6], rti_iter)
  *       -> (delta[6], status, iterations, stationarity)
  *
- * The general entry point (supercav_alloc_solve_opt) for CasADi graphs: run-time
+ * The options of supercav_alloc_solve_opt for CasADi graphs: run-time
  * deflection limits, and rti_iter = 0 for the converged mode or n >= 1 for the
  * real-time-iteration mode with n SQP iterations (rounded down).
  */
@@ -121,8 +118,7 @@ int supercav_alloc_opt_ext(const double** arg, double** res, ext_int* iw, double
   opt.delta_max = arg[4];
   opt.rti = n >= 1.0;
   opt.max_iter = (n >= 1.0 && n < (double)SUPERCAV_ALLOC_MAX_ITER) ? (int)n : 0;
-  return ext_solve(arg, res, &opt); /*@nominal*/
-  return ext_solve(arg, res, &opt, SUPERCAV_ALLOC_THETA_NOMINAL); /*@theta*/
+  return ext_solve(arg, res, &opt, (const double*)0);
 }
 
 ext_int supercav_alloc_opt_ext_n_in(void) { return 6; }
@@ -176,7 +172,7 @@ int supercav_alloc_theta_ext(const double** arg, double** res, ext_int* iw, doub
   opt.delta_max = arg[4];
   opt.rti = n >= 1.0;
   opt.max_iter = (n >= 1.0 && n < (double)SUPERCAV_ALLOC_MAX_ITER) ? (int)n : 0;
-  return ext_solve(arg, res, &opt, arg[6] ? arg[6] : SUPERCAV_ALLOC_THETA_NOMINAL);
+  return ext_solve(arg, res, &opt, arg[6]);
 }
 
 ext_int supercav_alloc_theta_ext_n_in(void) { return 7; }
