@@ -202,11 +202,13 @@ def cmd_codegen(args) -> int:
     out = _check_out(args.out)
     if args.build and find_c_compiler() is None:
         raise ValueError("--build needs a C compiler (gcc or cc) on PATH")
+    _check_build(args)
     model = _model(args)
     if args.controller:
         return _codegen_controller(args, model, out)
     progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
-    out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
+    out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target,
+                             build_dir=args.build_dir)
     return _codegen_done(args, out, build_allocator, "allocator")
 
 
@@ -230,7 +232,7 @@ def _codegen_controller(args, model, out) -> int:
         raise ValueError("--controller writes the host build; --target cortex-m7 is the allocator's")
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
     progress(f"codegen: generating the {args.kind} C controller and a {args.steps}-step replay run into {out}")
-    out = generate_controller(model, sc, out, steps=args.steps)
+    out = generate_controller(model, sc, out, steps=args.steps, build_dir=args.build_dir)
     return _codegen_done(args, out, build_controller, "controller")
 
 

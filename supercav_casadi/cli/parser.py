@@ -273,6 +273,7 @@ def _opts_codegen(p: argparse.ArgumentParser) -> None:
                    help="--controller: commanded yaw rate of the recorded replay run [deg/s]")
     p.add_argument("--steps", type=number(1, 100000, integer=True), default=2000, metavar="N",
                    help="--controller: control steps of the recorded replay run")
+    _build_arg(p)
     _model_arg(p)
 
 
