@@ -91,3 +91,40 @@ def test_two_processes_building_the_same_library_at_once(tmp_path):
     names = sorted(p.name for p in (tmp_path / "cache" / "closed_loop").iterdir())
     assert names == [Path(lib_a).name, Path(lib_a).name + ".json"]  # one library, its record, no temporary
     build.verify.verify(lib_a)  # whichever process renamed last, library and record agree
+
+
+# --- the one compile step (build.compile_library) ----------------------------------------
+UNUSED = b"#include \"a.h\"\nint a_twice(int v) { int unused; return 2 * v; }\n"
+
+
+def test_each_file_gets_its_checks_and_every_flag_is_in_the_name(tmp_path):
+    """A file is compiled with build.CC_FLAGS and its own checks (an unused variable is an
+    error under build.STRICT, not without it); the checks are part of the hash."""
+    sources = {"a.h": b"int a_twice(int v);\n", "a.c": UNUSED}
+    loose = build.compile_library("a", sources, tmp_path)
+    assert loose.library == tmp_path / f"a-{loose.digest}.so"
+    rec = build.verify.read_record(loose.library)
+    assert rec["source"] == loose.digest and rec["flags"][:3] == list(build.CC_FLAGS)
+    with pytest.raises(RuntimeError, match="unused"):
+        build.compile_library("a", sources, tmp_path, checks={"a.c": build.STRICT})
+    assert build._digest(sources, {"a.c": build.STRICT}) != loose.digest
+    with pytest.raises(ValueError, match="b.c"):
+        build.compile_library("a", sources, tmp_path, checks={"b.c": build.STRICT})
+
+
+def test_a_build_folder_keeps_its_sources_and_is_rebuilt_when_they_change(tmp_path, monkeypatch):
+    """``library=``: a folder <name>-<digest>/ with the sources, objects and library; a source
+    edited there no longer hashes to the name: rebuilt and put back; cached, it loads without
+    a compiler."""
+    sources = {"a.h": b"int a_twice(int v);\n", "a.c": b"#include \"a.h\"\nint a_twice(int v) { return 2 * v; }\n"}
+    first = build.compile_library("a", sources, tmp_path, library="liba.so", checks={"a.c": build.STRICT})
+    folder = tmp_path / f"a-{first.digest}"
+    assert first.library == folder / "liba.so"
+    assert {p.name for p in folder.iterdir()} >= {"a.h", "a.c", "a.o", "liba.so", "liba.so.json"}
+    (folder / "a.c").write_bytes(sources["a.c"] + b"/* edited */\n")
+    again = build.compile_library("a", sources, tmp_path, library="liba.so", checks={"a.c": build.STRICT})
+    assert again == first and (folder / "a.c").read_bytes() == sources["a.c"]
+    monkeypatch.setattr(build, "find_c_compiler", lambda: None)
+    assert build.compile_library("a", sources, tmp_path, library="liba.so", checks={"a.c": build.STRICT}) == first
+    with pytest.raises(RuntimeError, match="no compiler here"):
+        build.compile_library("b", sources, tmp_path, library="libb.so", missing="no compiler here")
