@@ -152,6 +152,7 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     digest = _digest(sources, checks)
     out = folder / f"{name}-{digest}"
     lib = out / library if library else folder / f"{name}-{digest}.so"
+    bad = None
     if os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)) or (library and os.path.lexists(out)):
         # found by its content hash (compiled here, or installed by a batch worker): used
         # only if its bytes are the ones recorded when it was built, else rebuilt
@@ -162,8 +163,6 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
             return Built(lib, digest)
         except verify.Untrusted as exc:
             bad = exc
-    else:
-        bad = None
     cc = find_c_compiler()  # needed only when the library is not cached (a batch worker may have none)
     if cc is None:
         if bad is not None:
@@ -184,16 +183,7 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
         except OSError:
             verify.raise_if_disk_full(folder)
             raise
-        # in the build folder on the files' own names: no argument can start with '-', and no
-        # random temporary path ends up in the library
-        objects = [str(Path(n).with_suffix(".o")) for n, _ in units]
-        cmds = [[cc, *CC_FLAGS, *flags, "-c", n, "-o", o] for (n, flags), o in zip(units, objects)]
-        cmds.append([cc, *LINK_FLAGS, *objects, "-o", made.name, "-lm"])
-        for cmd in cmds:
-            proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
-            if proc.returncode != 0:
-                verify.raise_if_disk_full(folder, proc.stderr)
-                raise RuntimeError(f"compiling {label or name} failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
+        _compile_units(cc, work, units, made.name, folder, label or name)
         data = made.read_bytes()
         # rename into place: atomic, so a concurrent build of the same code either finds the
         # finished library or replaces it by an identical one; the record comes after: a reader
@@ -205,6 +195,21 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     verify.write_record(lib, digest, cc, [*CC_FLAGS, *LINK_FLAGS, "-lm"]
                         + [f"{n}: {' '.join(flags)}" for n, flags in units if flags], data=data)
     return Built(lib, digest)
+
+
+def _compile_units(cc: str, work: Path, units, library: str, folder: Path, what: str) -> None:
+    """Compile every unit in ``work`` to its object and link them into ``library``; RuntimeError
+    with the compiler's output (OSError(ENOSPC) when the disk of ``folder`` is full)."""
+    # in the build folder on the files' own names: no argument can start with '-', and no
+    # random temporary path ends up in the library
+    objects = [str(Path(n).with_suffix(".o")) for n, _ in units]
+    cmds = [[cc, *CC_FLAGS, *flags, "-c", n, "-o", o] for (n, flags), o in zip(units, objects)]
+    cmds.append([cc, *LINK_FLAGS, *objects, "-o", library, "-lm"])
+    for cmd in cmds:
+        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
+        if proc.returncode != 0:
+            verify.raise_if_disk_full(folder, proc.stderr)
+            raise RuntimeError(f"compiling {what} failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
 
 
 def _check_folder(out: Path, sources: Mapping[str, bytes], checks, digest: str) -> None:
