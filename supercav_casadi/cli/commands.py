@@ -206,11 +206,13 @@ def cmd_codegen(args) -> int:
     if args.build and args.target == "cortex-m7" and shutil.which("arm-none-eabi-gcc") is None:
         raise ValueError("--target cortex-m7 --build needs arm-none-eabi-gcc on PATH "
                          "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+    _check_build(args)
     model = _model(args)
     if args.controller:
         return _codegen_controller(args, model, out)
     progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
-    out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target)
+    out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target,
+                             build_dir=args.build_dir)
     return _codegen_done(args, out, build_allocator, "allocator")
 
 
@@ -232,7 +234,7 @@ def _codegen_controller(args, model, out) -> int:
 
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
     progress(f"codegen: generating the {args.kind} C controller and a {args.steps}-step replay run into {out}")
-    out = generate_controller(model, sc, out, steps=args.steps, target=args.target)
+    out = generate_controller(model, sc, out, steps=args.steps, build_dir=args.build_dir, target=args.target)
     return _codegen_done(args, out, build_controller, "controller")
 
 
@@ -260,6 +262,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    from ..allocation.trim import default_disturbed_yaw_rate
     from ..studies import presets, simstudies
 
     if args.maneuver == "circle" and args.yaw_rate is None:
@@ -287,7 +290,7 @@ def cmd_simulate(args) -> int:
         y = math.radians(args.yaw_rate)
     else:
         progress("disturbed-circle: the maximum steady yaw rate (trim NLP)")
-        y = simstudies.default_disturbed_yaw_rate(model)
+        y = default_disturbed_yaw_rate(model)
     sc = presets.disturbed_scenario(base, y, args.duration)
     r = simstudies.disturbed_circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
                                     progress=progress, fresh=args.fresh)
