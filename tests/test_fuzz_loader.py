@@ -134,7 +134,7 @@ def test_fuzzed_files_through_the_cli(tmp_path):
     ("fins.S_f", 1e-300), ("limits.delta_r_max", 1e-300), ("limits.delta_psi_max", 1e-300),
     ("cavity.sigma", 1e-300), ("vehicle.rho_b", 1e-300),
 ])
-def test_issue_7_values_are_refused_naming_the_key(tmp_path, key, value):
+def test_bad_values_are_refused_naming_the_key(tmp_path, key, value):
     data = copy.deepcopy(DEFAULT)
     sec, k = key.split(".")
     data[sec][k]["value"] = value
