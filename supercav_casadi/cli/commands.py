@@ -97,7 +97,13 @@ def _scenario(args, **kw):
 
     if getattr(args, "disturbance_units", None):
         kw["disturbance_units"] = args.disturbance_units
-    return load_scenario(args.scenario, **kw)
+    if getattr(args, "integrator", None):
+        kw["integrator"] = args.integrator
+    sc = load_scenario(args.scenario, **kw)
+    if sc.integrator != "rk" and getattr(args, "path", "fast") == "fast":
+        raise ValueError(f"--integrator {sc.integrator}: the variable-step reference is not compiled; "
+                         "add --path fast-vm (or --path ipopt)")
+    return sc
 
 
 def _check_duration(model, sc, flag: str = "--duration") -> None:

@@ -66,7 +66,7 @@ from ..checks import real_scalar
 from ..theta import FREE_PARAMETERS, check_theta, nominal_theta, params_with, symbolic_params
 from .delay_buffer import DelayBuffer
 from .disturbances import disturbance_expr
-from .integrator import rk4
+from .plant_step import PlantStep
 from .scenario import RUNTIME, Scenario
 
 __all__ = ["ClosedLoop", "LOG", "ALLOC_DIAG", "disturbance_expr"]
@@ -375,7 +375,7 @@ class ClosedLoop:
         """The plant's x-dot at time t + c of the step (c a build-time constant), the
         cavity memory read at lag tau - c, the disturbances added."""
         sc = self.scenario
-        mem = self.delay.read(B["buffer"], self.n_tau - c / sc.dt)
+        mem = self.delay.read_selected(B["buffer"], self.n_tau - c / sc.dt)
         Dw, Dq = self._disturbance(B, self._params(B), t + c)
         dist = ca.vertcat(*({"D_w": Dw, "D_q": Dq}.get(n, 0.0) for n in DISTURBANCE.names))
         return self.model.dynamics(x, delta, mem, t + c, dist, *self._theta_args(B))
@@ -395,12 +395,27 @@ class ClosedLoop:
             propulsion=ca.vertcat(f0["thrust"], f0["mass"]), disturbance=ca.vertcat(Dw0, Dq0),
             estimate=A["estimate"], surfaces=A["surfaces"], reference=A["reference"])
 
-    def _post(self) -> ca.Function:
+    def _plant_step(self):
+        """The plant's advance over a step (:mod:`.plant_step`) and the layout of its held inputs."""
         sc = self.scenario
-        xc, t = self.layout.sym(), ca.SX.sym("t")
-        delta, aux, adiag = DEFLECTIONS.sym(), self.aux.sym(), ALLOC_DIAG.sym()
+        blocks = dict(delta=DEFLECTIONS, buffer=self.delay.block)
+        if self.theta.size:
+            blocks["theta"] = self.theta
+        held = Composite("held", **blocks, t=Layout("t", ("t",), ("s",), ("start time of the step",)))
+
+        def rate(x, p, c):
+            H = held.split(p)
+            return self._plant_rate(x, H["delta"], H, H["t"], c)
+
+        return PlantStep(rate, STATE.size, held.size, sc.dt, sc.substeps, sc.integrator), held
+
+    def _post(self) -> ca.Function:
+        step, held = self._plant_step()
+        sym = ca.SX if step.compiles else ca.MX  # a variable-step integrator is a call, not SX arithmetic
+        xc, t = self.layout.sym(sym), sym.sym("t")
+        delta, aux, adiag = DEFLECTIONS.sym(sym), self.aux.sym(sym), ALLOC_DIAG.sym(sym)
         B, A = self.layout.split(xc), self.aux.split(aux)
-        x_next = rk4(lambda x, c: self._plant_rate(x, delta, B, t, c), B["plant"], sc.dt, sc.substeps)
+        x_next = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, **self._theta_kw(B)))
         carried = {"theta": B["theta"]} if self.theta.size else {}
         if self.mismatch:
             carried["theta_ctrl"] = B["theta_ctrl"]

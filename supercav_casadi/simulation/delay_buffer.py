@@ -81,6 +81,28 @@ class DelayBuffer:
             m = m + ca.fmax(0.0, 1.0 - ca.fabs(lag - j)) * rec
         return self._renormalise(m)
 
+    def read_selected(self, records, lag):
+        """:meth:`read` with the entry selection written as CasADi expressions.
+
+        A number goes to :meth:`read`. A CasADi scalar ``lag`` in [0, K - 1]
+        (e.g. a function of an integrator's stage time) selects its two
+        neighbouring entries with ``if_else`` and interpolates as :meth:`read`
+        does for a number, so that where CasADi folds the lag to a constant
+        (the fixed-step ``rk`` plugin evaluates the stages at numeric times)
+        the expression is that of ``read(records, float(lag))`` operation for
+        operation; where the lag stays symbolic (a variable-step integrator) it
+        is the same piecewise-linear interpolation in time.
+        """
+        if isinstance(lag, (int, float)):
+            return self.read(records, lag)
+        i0 = ca.floor(lag + 1e-12)
+        f = lag - i0
+        r0 = r1 = 0
+        for j, rec in enumerate(records):
+            r0 = r0 + ca.if_else(i0 == j, rec, 0.0)
+            r1 = r1 + ca.if_else(i0 + 1 == j, rec, 0.0)
+        return ca.if_else(f < 1e-12, r0, self._renormalise((1.0 - f) * r0 + f * r1))
+
     def push(self, records, newest) -> list:
         """The entries one step later: ``newest`` in front, the oldest dropped."""
         return [newest] + list(records[: self.K])

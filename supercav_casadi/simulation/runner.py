@@ -222,6 +222,9 @@ class FastRunner:
 
     def __init__(self, cl: ClosedLoop, chunk: int = 1000, compiled: bool = True,
                  build_dir: str | Path | None = None, progress=None):
+        if compiled and cl.scenario.integrator != "rk":
+            raise ValueError(f"integrator {cl.scenario.integrator!r} (a variable-step reference) is not compiled: "
+                             "use path='fast-vm' or 'ipopt'")
         self.cl, self.chunk = cl, chunk
         self.step = cl.step_function()
         acc = self.step.mapaccum(f"cl_acc{chunk}", chunk)

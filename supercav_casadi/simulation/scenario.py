@@ -28,6 +28,7 @@ from ..control.laws import CONTROLLERS
 from ..control.robust_rbf import RobustRBFGains
 from ..params import data_file
 from .disturbances import DISTURBANCES
+from .plant_step import INTEGRATORS
 
 __all__ = ["Scenario", "LoopShape", "RUNTIME", "load_scenario", "DISTURBANCES", "default_scenario_path",
            "check_duration"]
@@ -54,7 +55,11 @@ class Scenario:
     smc, rbf, pid : gains
     rbf_robust : gains of the "rbfnn_robust" estimator (table ``[rbf_robust]``)
     dt : control step [s]
-    substeps : RK4 steps per control step
+    substeps : RK4 steps per control step (integrator "rk")
+    integrator : the plant's integrator over a control step
+        (:mod:`~supercav_casadi.simulation.plant_step`): "rk" (fixed-step RK4,
+        compiled; default) or "cvodes"/"idas" (variable-step reference, tight
+        tolerances, not compiled)
     duration : simulated time [s]
     guidance : "yaw_rate" (psi_d = Omega t, Sections 4.1-4.2) or "los" (path)
     yaw_rate : commanded yaw rate [rad/s] (guidance "yaw_rate")
@@ -84,6 +89,7 @@ class Scenario:
     rbf_robust: RobustRBFGains = field(default_factory=RobustRBFGains)
     dt: float = 0.001
     substeps: int = 1
+    integrator: str = "rk"
     duration: float = 10.0
     guidance: str = "yaw_rate"
     yaw_rate: float = math.radians(20.0)
@@ -119,6 +125,8 @@ class Scenario:
             raise ValueError(f"scenario preview must be a number >= 0 [m], got {self.preview!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(f"scenario substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"scenario integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
         if not (math.isfinite(self.noise_q) and self.noise_q >= 0):
             raise ValueError(f"scenario noise_q must be >= 0, got {self.noise_q!r}")
         if not (math.isfinite(self.yaw_rate) and abs(self.yaw_rate) <= 10.0):
@@ -155,7 +163,7 @@ LoopShape = make_dataclass(
 
 _SECTIONS = {"smc", "rbf", "rbf_robust", "pid", "simulation", "guidance", "roll"}
 _ROLL_KEYS = {"feedback", "k_p", "k_phi"}
-_SIM_KEYS = {"dt", "substeps", "noise_q_deg_s", "disturbance_units"}
+_SIM_KEYS = {"dt", "substeps", "integrator", "noise_q_deg_s", "disturbance_units"}
 _GUIDE_KEYS = {"lookahead_m", "filter_omega", "filter_zeta", "preview_m"}
 
 
@@ -198,6 +206,8 @@ def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
         kw["dt"] = num(sim, "dt", "simulation")
     if "substeps" in sim:
         kw["substeps"] = num(sim, "substeps", "simulation", int)
+    if "integrator" in sim:
+        kw["integrator"] = str(sim["integrator"])
     if "disturbance_units" in sim:
         kw["disturbance_units"] = str(sim["disturbance_units"])
     if "noise_q_deg_s" in sim:
