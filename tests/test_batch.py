@@ -16,7 +16,7 @@ import time
 import pytest
 
 from supercav_casadi.cli import main
-from supercav_casadi.studies import batch, simstudies
+from supercav_casadi.studies import batch, dask_probe, simstudies
 from supercav_casadi.studies.store import StudyStore, read_study
 
 from test_studies import mc_scenario
@@ -161,7 +161,7 @@ def test_cli_scheduler_address_that_is_not_dask_is_one_line_exit_2_in_bounded_ti
     srv = socketserver.ThreadingTCPServer(("127.0.0.1", 0), handler)
     srv.daemon_threads = True
     threading.Thread(target=srv.serve_forever, daemon=True).start()
-    monkeypatch.setattr(batch, "CONNECT_TIMEOUT_S", 2.0)
+    monkeypatch.setattr(dask_probe, "CONNECT_TIMEOUT_S", 2.0)
     address = f"tcp://127.0.0.1:{srv.server_address[1]}"
     out = tmp_path / "study"
     try:

@@ -22,17 +22,21 @@ Where the tasks run:
 
 * ``scheduler=None``: as before Dask, ``workers`` local processes (default the
   number of CPUs; ``workers=1`` runs in this process), a
-  ``concurrent.futures.ProcessPoolExecutor``. The workers are forked,
-  ignore Ctrl-C (the parent stops them) and die with their parent (Linux
+  ``concurrent.futures.ProcessPoolExecutor``. The workers are forked on
+  Linux and spawned elsewhere (:func:`start_method`; a spawned worker
+  unpickles ``make_worker`` and builds its own loop), ignore Ctrl-C (the parent stops them) and die with their parent (Linux
   ``PR_SET_PDEATHSIG``): no orphan, no BrokenPipe traceback.
 * ``scheduler="local:N"``: a Dask ``LocalCluster`` of N worker processes, one
   thread each, made for this call and closed after it; N above the CPUs this
   process may use is refused (ValueError naming --scheduler and the count). A script calling it
   needs no ``if __name__ == "__main__":`` guard: the spawned workers do not
-  re-import the script (:func:`_main_not_reimported`).
+  re-import the script (:func:`_main_not_reimported`). Its dashboard's address
+  (or, without bokeh, that it has none) goes to ``progress``.
 * ``scheduler="tcp://host:port"`` (any Dask address): an existing cluster,
   first proved to answer as a Dask scheduler within :data:`CONNECT_TIMEOUT_S`
   (:func:`probe_scheduler`), else a one-line ValueError.
+* ``scheduler=client`` (Python API): a ``distributed.Client`` of the caller's,
+  used as it is and left open.
 
 Dask is optional (``pip install 'supercav_casadi[cluster]'``), imported only
 when ``scheduler`` is given; without it a one-line ValueError says how to
@@ -54,7 +58,6 @@ its hash and compiles its own, which needs a compiler there.
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import ctypes
 import hashlib
@@ -67,8 +70,10 @@ import threading
 from pathlib import Path
 from typing import Callable, Iterable
 
-__all__ = ["run_batch", "LibraryBlob", "parse_scheduler", "check_scheduler", "probe_scheduler", "TaskFailed",
-           "WorkersLost"]
+from .dask_probe import CONNECT_TIMEOUT_S, import_distributed, probe_scheduler
+
+__all__ = ["run_batch", "LibraryBlob", "parse_scheduler", "check_scheduler", "TaskFailed", "WorkersLost",
+           "start_method", "scheduler_label"]
 
 _LOCAL = threading.local()  # worker functions built in this process, by token (per thread)
 
@@ -80,10 +85,16 @@ class TaskFailed:
         self.message = message
 
 
-def parse_scheduler(text: str | None):
-    """``None``, ``("local", N)`` or ``("address", text)``; ValueError naming --scheduler."""
+def parse_scheduler(text):
+    """``None``, ``("local", N)``, ``("address", text)`` or, for a ``distributed.Client`` (Python API),
+    ``("client", client)``; ValueError naming --scheduler."""
     if text is None:
         return None
+    if not isinstance(text, str):
+        if callable(getattr(text, "submit", None)) and callable(getattr(text, "scatter", None)):
+            return ("client", text)
+        raise ValueError(f"--scheduler: give local:N, a Dask scheduler's address or a distributed.Client, "
+                         f"got {type(text).__name__}")
     if text.startswith("local:"):
         n = text.split(":", 1)[1]
         if not n.isdigit() or int(n) < 1:
@@ -99,6 +110,16 @@ def parse_scheduler(text: str | None):
     return ("address", text)
 
 
+def scheduler_label(scheduler) -> str | None:
+    """How a study's summary names where it ran: the ``--scheduler`` text, or a Client's scheduler address."""
+    if scheduler is None or isinstance(scheduler, str):
+        return scheduler
+    try:
+        return f"client of {scheduler.scheduler_info()['address']}"
+    except Exception:  # noqa: BLE001 - a label, never a failure of the study
+        return f"client {type(scheduler).__name__}"
+
+
 def _cpu_count() -> int:
     """The CPUs this process may run on (its affinity mask where the OS has one)."""
     try:
@@ -107,58 +128,12 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-CONNECT_TIMEOUT_S = 20.0  # our own deadline to reach a scheduler address and hear it answer as Dask
-
-
-def probe_scheduler(address: str, timeout: float | None = None) -> None:
-    """Prove that ``address`` is a Dask scheduler that answers, within ``timeout`` seconds; else one-line ValueError.
-
-    Dask's own connect timeout covers only the TCP connection: a server that
-    accepts it and then says nothing (an HTTP server) hangs the client, and
-    one that answers something else (a proxy's "400 Bad Request") is read as
-    a frame length and ends in a huge allocation. So the scheduler's
-    ``identity`` is asked in a helper thread under our own deadline, and any
-    exception of that exchange is the same refusal.
-    """
-    distributed = _import_distributed()
-    timeout = CONNECT_TIMEOUT_S if timeout is None else float(timeout)
-    answer = {}
-
-    def ask():
-        async def identity():
-            async with distributed.core.rpc(address, timeout=timeout) as r:
-                return await r.identity()
-
-        try:
-            answer["identity"] = asyncio.run(asyncio.wait_for(identity(), timeout))
-        except BaseException as exc:  # noqa: BLE001 - any failure of the exchange is "not a scheduler"
-            answer["error"] = exc
-
-    t = threading.Thread(target=ask, name="supercav-probe-scheduler", daemon=True)
-    t.start()
-    t.join(timeout + 2.0)
-    what = f"--scheduler {address}: not a Dask scheduler that answers"
-    if t.is_alive() or isinstance(answer.get("error"), (TimeoutError, asyncio.TimeoutError)):
-        raise ValueError(f"{what} (no Dask reply within {timeout:g} s)")
-    if "error" in answer:
-        exc = answer["error"]
-        first = (str(exc).splitlines() or [""])[0][:120]
-        detail = f"{type(exc).__name__}: {first}" if first else type(exc).__name__
-        if isinstance(exc, OSError):
-            raise ValueError(f"{what} (cannot connect: {detail})")
-        # e.g. a proxy's "HTTP/1.1 400" read as a Dask frame length: a MemoryError of exabytes
-        raise ValueError(f"{what} (something answered, but not in Dask's protocol: {detail})")
-    ident = answer.get("identity")
-    if not isinstance(ident, dict) or ident.get("type") != "Scheduler":
-        raise ValueError(f"{what} (it answered as {ident.get('type') if isinstance(ident, dict) else ident!r})")
-
-
 def check_scheduler(text: str | None) -> None:
     """Refuse a malformed --scheduler, one given without Dask installed, or an address that is not a Dask
     scheduler answering within :data:`CONNECT_TIMEOUT_S`, in one line (before any work)."""
     spec = parse_scheduler(text)
     if spec is not None:
-        _import_distributed()
+        import_distributed()
         if spec[0] == "address":
             probe_scheduler(spec[1])
 
@@ -243,13 +218,27 @@ def _run_local(tasks, make_worker, on_result, on_error, workers):
             _deliver(task_id, _call(fn, task), on_result, on_error)
         return
     import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
+
+    # a process pool that says when a worker dies (multiprocessing.Pool would wait forever for its task)
+    method = start_method()
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context(method), initializer=_pool_init,
+                               initargs=(os.getpid(), make_worker))
+    with contextlib.nullcontext() if method == "fork" else _main_not_reimported():
+        _drain_pool(pool, tasks, on_result, on_error)
+
+
+def start_method() -> str:
+    """The local pool's start method: ``fork`` on Linux (the workers inherit ``make_worker``, a closed
+    loop already built, instead of unpickling and rebuilding it); ``spawn`` elsewhere, where CPython
+    deems forking a process with threads unsafe (macOS) or cannot fork (Windows)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
+
+
+def _drain_pool(pool, tasks, on_result, on_error):
+    from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    # a process pool that says when a worker dies (multiprocessing.Pool would wait forever for its task);
-    # forked: the workers inherit make_worker (a closed loop already built) instead of unpickling it
-    ctx = mp.get_context("fork") if hasattr(os, "fork") else mp.get_context()
-    pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(os.getpid(), make_worker))
     try:
         pending = {pool.submit(_pool_run, item) for item in tasks}
         while pending:
@@ -276,15 +265,6 @@ def _run_local(tasks, make_worker, on_result, on_error, workers):
 # ------------------------------------------------------------------ Dask
 def _dask_run(token, make_worker, task):
     return _call(_worker_for(token, make_worker), task)
-
-
-def _import_distributed():
-    try:
-        import distributed
-    except ImportError:
-        raise ValueError("--scheduler needs Dask: pip install 'supercav_casadi[cluster]' "
-                         "(or pip install 'dask[distributed]')") from None
-    return distributed
 
 
 @contextlib.contextmanager
@@ -329,6 +309,15 @@ def _lost_types(distributed) -> tuple:
     return tuple(kinds)
 
 
+def _dashboard(cluster) -> str:
+    """One line on the LocalCluster's dashboard: its address, or why there is none."""
+    import importlib.util
+
+    if importlib.util.find_spec("bokeh") is None:
+        return "Dask dashboard: none (bokeh is not installed; pip install bokeh for one)"
+    return f"Dask dashboard: {cluster.dashboard_link}"
+
+
 def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
     with _main_not_reimported() if spec[0] == "local" else contextlib.nullcontext():
         return _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress)
@@ -337,7 +326,7 @@ def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
 def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress):
     import logging
 
-    distributed = _import_distributed()
+    distributed = import_distributed()
     cluster = None
     if spec[0] == "local":
         if progress:
@@ -350,11 +339,15 @@ def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progres
             previous = None
         try:
             cluster = distributed.LocalCluster(n_workers=spec[1], threads_per_worker=1, processes=True,
-                                               dashboard_address=None, silence_logs=logging.CRITICAL)
+                                               dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
         client = distributed.Client(cluster)
+        if progress:
+            progress(_dashboard(cluster))
+    elif spec[0] == "client":
+        client = spec[1]  # the caller's: used, not closed
     else:
         probe_scheduler(spec[1])
         try:
@@ -389,7 +382,8 @@ def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progres
         client.cancel(futures)
         raise
     finally:
-        client.close()
+        if spec[0] != "client":
+            client.close()
         if cluster is not None:
             cluster.close()
 

@@ -596,7 +596,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     """
     from ..simulation.scenario import check_duration
     from . import runfolder as rf
-    from .batch import LibraryBlob
+    from .batch import LibraryBlob, scheduler_label
     from .simstudies import STORE_LAYOUT, _say, run_into_store, study_config
     from .store import SERIES_YES, SeriesPlan, StudyStore
 
@@ -648,7 +648,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     summ = report(ordered, unc, criteria, inert)
     summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
                 maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
-                workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
+                workers=workers, scheduler=scheduler_label(scheduler), kept_series=kept, keep_series=keep, max_series=max_series,
                 **walls)  # wall_time_s (every call), wall_time_this_call_s, runs_this_call: simstudies.WallClock
     rf.write_json(out / "summary.json", summ)
     rf.atomic_write_text(out / "report.md", report_markdown(summ))

@@ -45,7 +45,7 @@ from ..simulation.events import events_over_runs
 from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
-from .batch import LibraryBlob, TaskFailed, _call, run_batch
+from .batch import LibraryBlob, TaskFailed, _call, run_batch, scheduler_label
 from .paper import PAPER
 from .presets import PATH_CONTROLLER, SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG, disturbed_disturbance
 from .runfolder import figures_into, run_arrays, write_run
@@ -719,7 +719,8 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
         ordered = [rows[i] for i in range(runs) if i in rows]
         kept = sorted(i for i in store.series_ids() if isinstance(i, int) and 0 <= i < runs)
         rf.write_csv(out / "montecarlo.csv", MONTECARLO_CSV_KEYS, ordered)
-        summary = {"runs_requested": runs, "interrupted": False, "workers": n_workers, "scheduler": scheduler}
+        summary = {"runs_requested": runs, "interrupted": False, "workers": n_workers,
+               "scheduler": scheduler_label(scheduler)}
         summary |= montecarlo_stats(ordered, runs)
         summary |= {
             "path_length_m": cl.path.length,
