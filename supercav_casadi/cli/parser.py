@@ -190,7 +190,7 @@ def _sim_common(p, out_default: str | None, what: str, default_text: str | None 
                         "reference; fast-vm: the fast step in CasADi's virtual machine, no compiler")
     p.add_argument("--integrator", choices=("rk", "cvodes", "idas"), default=None,
                    help="the plant's integrator over a control step: rk (fixed-step RK4, compiled) or the "
-                        "variable-step reference cvodes/idas (abstol 1e-12, reltol 1e-10; not compiled: "
+                        "variable-step reference cvodes/idas (abstol 1e-16, reltol 1e-10; not compiled: "
                         "with --path fast-vm or ipopt) (default: the scenario file's, rk)")
     _build_arg(p)
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")

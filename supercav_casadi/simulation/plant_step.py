@@ -20,7 +20,9 @@ Methods (``Scenario.integrator``):
     (tests/test_plant_step.py).
 ``"cvodes"``, ``"idas"``
     SUNDIALS' variable-step BDF (CVODES) or DAE (IDAS) solver over the whole
-    step with tight tolerances (:data:`REFERENCE_TOLERANCES`): the reference
+    step with tight tolerances (:data:`REFERENCE_TOLERANCES`) on the increment
+    ``x - x(t)`` (so that the tolerance of a position is not 1e-10 of the
+    distance flown): the reference
     the fixed-step error is measured against (docs/control.md). Not
     compiled: the loop's ``post`` becomes an MX function and runs in CasADi's
     virtual machine (``path="fast-vm"`` or ``"ipopt"``).
@@ -41,8 +43,12 @@ __all__ = ["INTEGRATORS", "REFERENCE_TOLERANCES", "PlantStep"]
 INTEGRATORS = ("rk", "cvodes", "idas")
 """The plant integrators a scenario may name (``[simulation] integrator``, ``--integrator``)."""
 
-REFERENCE_TOLERANCES = {"abstol": 1e-12, "reltol": 1e-10}
-"""Tolerances of the variable-step reference (absolute in the states' SI units)."""
+REFERENCE_TOLERANCES = {"abstol": 1e-16, "reltol": 1e-10}
+"""Tolerances of the variable-step reference on the increment over a control step
+(absolute in the states' SI units). The absolute one is that small because it is spent
+every control step: at 1e-12 the reference's horizontal position drifted 6e-10 m in 1 s of
+the 20 deg/s circle, as much as the RK4 error it is to measure; at 1e-16 (and at reltol
+1e-10 or 1e-12 alike) the RK4 errors at h = 1, 0.5, 0.25 ms fall 16-fold a halving."""
 
 
 class PlantStep:
@@ -69,14 +75,19 @@ class PlantStep:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {method!r}")
         self.method, self.dt, self.substeps = method, dt, int(substeps)
         x, s = ca.SX.sym("x", nx), ca.SX.sym("s")
-        # the held inputs and, last, the start offset of the fixed step within the control step
-        p = ca.SX.sym("p", n_p + 1)
-        dae = {"x": x, "p": p, "t": s, "ode": rate(x, p[:n_p], p[n_p] + s)}
         if method == "rk":
+            # the held inputs and, last, the start offset of the fixed step within the control step
+            p = ca.SX.sym("p", n_p + 1)
+            dae = {"x": x, "p": p, "t": s, "ode": rate(x, p[:n_p], p[n_p] + s)}
             self.h = dt / self.substeps
             opts = {"number_of_finite_elements": 1, "simplify": True}
             self.fn = ca.integrator("plant_rk", "rk", dae, 0.0, self.h, opts)
         else:
+            # the increment over the step, x = x0 + xi: its relative tolerance is then one of the
+            # increment (a position of 375 m at reltol 1e-10 would allow 4e-8 m an internal step)
+            p = ca.SX.sym("p", n_p + nx)
+            x0 = p[n_p:]
+            dae = {"x": x, "p": p, "t": s, "ode": rate(x0 + x, p[:n_p], s)}
             self.h = dt
             opts = dict(REFERENCE_TOLERANCES, max_num_steps=100000)
             self.fn = ca.integrator(f"plant_{method}", method, dae, 0.0, dt, opts)
@@ -89,7 +100,7 @@ class PlantStep:
     def __call__(self, x0, p):
         """The state one control step later (SX for ``"rk"``, MX otherwise)."""
         if self.method != "rk":
-            return self.fn(x0=x0, p=ca.vertcat(p, 0.0))["xf"]
+            return x0 + self.fn(x0=ca.DM.zeros(x0.shape), p=ca.vertcat(p, x0))["xf"]
         x = x0
         for k in range(self.substeps):
             # the offset k h as the hand-written RK4 computes it (a number the stages fold in)
