@@ -8,7 +8,7 @@ A step at a fixed control interval dt (1 ms by default):
 3. *control law* (:mod:`supercav_casadi.control.laws`): tau_d = (F_h, M_h,
    F_L, M_L) and the adaptive state's update (explicit Euler at the control rate);
 4. *allocation*: the six deflections (Ipopt from Python, or the SQP inside);
-5. *plant* (:mod:`.integrator`): RK4 over dt with the deflections held, the
+5. *plant* (:mod:`.plant_step`): RK4 over dt with the deflections held, the
    disturbances (:mod:`.disturbances`) D_q, D_w added to the q and w
    equations, the cavity memory read from the delay buffer
    (:mod:`.delay_buffer`) at each stage time minus tau;
@@ -372,8 +372,9 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ post: plant, buffer, log
     def _plant_rate(self, x, delta, B, t, c):
-        """The plant's x-dot at time t + c of the step (c a build-time constant), the
-        cavity memory read at lag tau - c, the disturbances added."""
+        """The plant's x-dot at time t + c of the step (c the integrator's offset in the step: a
+        number the ``rk`` plugin folds in, a symbol for a variable-step one), the cavity memory
+        read at lag tau - c, the disturbances added."""
         sc = self.scenario
         mem = self.delay.read_selected(B["buffer"], self.n_tau - c / sc.dt)
         Dw, Dq = self._disturbance(B, self._params(B), t + c)
