@@ -24,6 +24,7 @@ from ..control.robust_rbf import ROBUST_TABLE, RobustRBFGains
 from ..params import data_file
 from ..schema import Key, Schema, Table, check, file_label, read_toml
 from .disturbances import DISTURBANCES
+from .plant_step import INTEGRATORS
 
 __all__ = ["Scenario", "LoopShape", "RUNTIME", "SCHEMA", "load_scenario", "DISTURBANCES", "default_scenario_path",
            "check_duration"]
@@ -50,7 +51,11 @@ class Scenario:
     smc, rbf, pid : gains
     rbf_robust : gains of the "rbfnn_robust" estimator (table ``[rbf_robust]``)
     dt : control step [s]
-    substeps : RK4 steps per control step
+    substeps : RK4 steps per control step (integrator "rk")
+    integrator : the plant's integrator over a control step
+        (:mod:`~supercav_casadi.simulation.plant_step`): "rk" (fixed-step RK4,
+        compiled; default) or "cvodes"/"idas" (variable-step reference, tight
+        tolerances, not compiled)
     duration : simulated time [s]
     guidance : "yaw_rate" (psi_d = Omega t, Sections 4.1-4.2) or "los" (path)
     yaw_rate : commanded yaw rate [rad/s] (guidance "yaw_rate")
@@ -80,6 +85,7 @@ class Scenario:
     rbf_robust: RobustRBFGains = field(default_factory=RobustRBFGains)
     dt: float = 0.001
     substeps: int = 1
+    integrator: str = "rk"
     duration: float = 10.0
     guidance: str = "yaw_rate"
     yaw_rate: float = math.radians(20.0)
@@ -115,6 +121,8 @@ class Scenario:
             raise ValueError(f"scenario preview must be a number >= 0 [m], got {self.preview!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(f"scenario substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"scenario integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
         if not (math.isfinite(self.noise_q) and self.noise_q >= 0):
             raise ValueError(f"scenario noise_q must be >= 0, got {self.noise_q!r}")
         if not (math.isfinite(self.yaw_rate) and abs(self.yaw_rate) <= 10.0):
@@ -157,6 +165,8 @@ SCHEMA = Schema("scenario file", (
     Table("simulation", (
         Key("dt", "number", "control step", unit="s", default=_D["dt"], gt=0.0),
         Key("substeps", "integer", "RK4 steps per control step", unit="1", default=_D["substeps"], ge=1),
+        Key("integrator", "choice", "plant integrator (rk: fixed-step RK4, the compiled fast path; "
+            "cvodes/idas: variable-step reference)", default=_D["integrator"], choices=tuple(INTEGRATORS)),
         Key("noise_q_deg_s", "number", "std of white noise on the yaw-rate measurement", unit="deg/s", si=_DEG,
             default=_D["noise_q"], ge=0.0, field="noise_q"),
         Key("disturbance_units", "choice", "how the printed disturbances are read (docs/control.md)",
