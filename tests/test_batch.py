@@ -16,7 +16,7 @@ import time
 import pytest
 
 from supercav_casadi.cli import main
-from supercav_casadi.studies import batch, simstudies
+from supercav_casadi.studies import batch, engine, montecarlo as mc_study, summary as summary_mod, sweep as sweep_study
 from supercav_casadi.studies.store import StudyStore, read_study
 
 from test_studies import mc_scenario
@@ -34,7 +34,7 @@ def test_the_same_study_on_local_processes_and_dask_clusters_of_1_and_2(tmp_path
     got = {}
     for name, kw in {"inline": dict(workers=1), "processes": dict(workers=2),
                      "local1": dict(scheduler="local:1"), "local2": dict(scheduler="local:2")}.items():
-        s = simstudies.montecarlo(model, sc, tmp_path / name, runs=4, figures=False, build_dir=build_dir, **kw)
+        s = mc_study.montecarlo(model, sc, tmp_path / name, runs=4, figures=False, build_dir=build_dir, **kw)
         assert s["complete"], name
         got[name] = (_rows(tmp_path / name), s["mean_max_cross_track_m"], s["std_rmse_cross_track_m"])
         assert read_study(tmp_path / name).series_ids == [0]
@@ -57,9 +57,9 @@ def test_a_killed_dask_worker_loses_no_run_and_doubles_none(tmp_path, model, bui
         sc = mc_scenario(1.5)
         out = tmp_path / "mc"
         killed = []
-        man = simstudies._manifest("montecarlo-kill-test", model, sc)
+        man = engine._manifest("montecarlo-kill-test", model, sc)
         st = StudyStore.open(out, man)
-        mw = simstudies.MonteCarloWorker(model, sc, 1000, keep="first,failed",
+        mw = mc_study.MonteCarloWorker(model, sc, 1000, keep="first,failed",
                                          library=batch.LibraryBlob(_library(model, sc, build_dir)))
 
         def on_result(i, res):
@@ -76,7 +76,7 @@ def test_a_killed_dask_worker_loses_no_run_and_doubles_none(tmp_path, model, bui
         lines = (out / "rows.jsonl").read_text().splitlines()
         assert sorted(json.loads(ln)["id"] for ln in lines) == list(range(runs))
         ref = tmp_path / "ref"
-        simstudies.montecarlo(model, sc, ref, runs=runs, workers=1, figures=False, build_dir=build_dir)
+        mc_study.montecarlo(model, sc, ref, runs=runs, workers=1, figures=False, build_dir=build_dir)
         assert _rows(out) == _rows(ref)  # the rerun tasks gave the same rows
     finally:
         cluster.close()
@@ -217,14 +217,14 @@ def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model
     sc = load_scenario(duration=0.5)
     got = {}
     for name, kw in {"inline": dict(), "processes": dict(workers=2), "local2": dict(scheduler="local:2")}.items():
-        r = simstudies.sweep(model, sc, tmp_path / name, yaw_rates_deg=(10, 20), pid_rates_deg=(20,), figures=False,
+        r = sweep_study.sweep(model, sc, tmp_path / name, yaw_rates_deg=(10, 20), pid_rates_deg=(20,), figures=False,
                              build_dir=build_dir, **kw)
         got[name] = [{k: v for k, v in row.items() if k != "wall_time_s"} for row in r["rows"]]
         assert [(row["controller"], row["yaw_rate_deg_s"]) for row in r["rows"]] == [
             ("rbfnn", 10), ("rbfnn", 20), ("pid", 20)], name
         assert sorted(read_study(tmp_path / name).series_ids) == ["pid_20", "rbfnn_10", "rbfnn_20"], name
     assert got["processes"] == got["inline"] and got["local2"] == got["inline"]
-    rep = simstudies.study_summary(tmp_path / "local2")  # supercav report of a sweep: its rows
+    rep = summary_mod.study_summary(tmp_path / "local2")  # supercav report of a sweep: its rows
     assert rep["study"] == "sweep" and [r["controller"] for r in rep["summary"]["rows"]] == ["rbfnn", "rbfnn", "pid"]
     axes = {"fin_limit_deg": [15.0, 25.0], "sigma": [0.026, 0.030]}
     ref = envelope(model.params, axes)

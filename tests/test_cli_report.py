@@ -1,7 +1,7 @@
 """``supercav report DIR`` on every kind of study folder, and the wall time of a study run again.
 
 A batch study's ``wall_time_s`` is its total over every call that ran
-something into its folder (``simstudies.WallClock``, kept in
+something into its folder (``engine.WallClock``, kept in
 ``wall_time.json``), beside ``wall_time_this_call_s`` and ``runs_this_call``:
 running a finished study again leaves it as it was; extending a study adds
 the time of the new runs; a call stopped by Ctrl-C counts. No wall-clock
@@ -21,8 +21,7 @@ import shutil
 import pytest
 
 from supercav_casadi.cli import main
-from supercav_casadi.studies import presets, simstudies
-from supercav_casadi.studies import runfolder as rf
+from supercav_casadi.studies import engine, presets, runfolder as rf, summary as summary_mod, sweep as sweep_study
 from supercav_casadi.studies import envelope as env
 from supercav_casadi.studies.store import StudyStore
 
@@ -54,10 +53,10 @@ RUNS = {"montecarlo": 2, "robustness": 2, "sweep": 3, "envelope": sum(len(v) for
 def _stored(kind, out) -> dict:
     """The wall-time keys the study wrote for its users: summary.json, envelope.json, or the sweep's record."""
     f = {"montecarlo": "summary.json", "robustness": "summary.json", "envelope": "envelope.json",
-         "sweep": simstudies.WALL_TIME}[kind]
+         "sweep": engine.WALL_TIME}[kind]
     d = json.loads((out / f).read_text())
     if kind == "sweep":
-        return simstudies.study_wall_time(out)
+        return engine.study_wall_time(out)
     return {k: d[k] for k in ("wall_time_s", "wall_time_this_call_s", "runs_this_call")}
 
 
@@ -78,7 +77,7 @@ def test_running_a_finished_study_again_keeps_its_wall_time(kind, tmp_path, caps
     assert again["wall_time_s"] == first["wall_time_s"], "a re-run must not overwrite the study's wall time"
     assert again["runs_this_call"] == 0 and again["wall_time_this_call_s"] == 0.0
     assert f"wall time {first['wall_time_s']:.1f} s" in text, text
-    rep = simstudies.study_summary(out)["summary"]
+    rep = summary_mod.study_summary(out)["summary"]
     assert rep["wall_time_s"] == first["wall_time_s"] and rep["runs_this_call"] == 0
     assert main(["report", str(out)]) == 0
     text = capsys.readouterr().out
@@ -108,7 +107,7 @@ def test_an_extended_montecarlo_adds_the_time_of_its_new_runs(tmp_path, capsys, 
 def test_a_sweep_stopped_by_ctrl_c_keeps_the_time_of_its_finished_cases(model, tmp_path, build_dir, monkeypatch):
     from supercav_casadi.simulation.scenario import load_scenario
 
-    real = simstudies._run
+    real = sweep_study._run
 
     def stop_at_the_second(model_, sc, *a, **kw):
         if math.degrees(sc.yaw_rate) > 15 and sc.controller != "pid":
@@ -117,24 +116,24 @@ def test_a_sweep_stopped_by_ctrl_c_keeps_the_time_of_its_finished_cases(model, t
 
     out = tmp_path / "sweep"
     kw = dict(yaw_rates_deg=(10, 20), pid_rates_deg=(20,), figures=False, build_dir=build_dir)
-    monkeypatch.setattr(simstudies, "_run", stop_at_the_second)
-    with pytest.raises(simstudies.StudyInterrupted):
-        simstudies.sweep(model, load_scenario(duration=0.5), out, **kw)
-    cut = simstudies.study_wall_time(out)
+    monkeypatch.setattr(sweep_study, "_run", stop_at_the_second)
+    with pytest.raises(engine.StudyInterrupted):
+        sweep_study.sweep(model, load_scenario(duration=0.5), out, **kw)
+    cut = engine.study_wall_time(out)
     assert cut["runs_this_call"] == 1 and cut["wall_time_s"] == cut["wall_time_this_call_s"] > 0
-    monkeypatch.setattr(simstudies, "_run", real)
-    r = simstudies.sweep(model, load_scenario(duration=0.5), out, **kw)
+    monkeypatch.setattr(sweep_study, "_run", real)
+    r = sweep_study.sweep(model, load_scenario(duration=0.5), out, **kw)
     assert r["runs_this_call"] == 2 and r["wall_time_s"] == pytest.approx(
         cut["wall_time_s"] + r["wall_time_this_call_s"], rel=1e-12)
-    assert simstudies.study_wall_time(out)["wall_time_calls"] == 2
+    assert engine.study_wall_time(out)["wall_time_calls"] == 2
 
 
 def test_a_folder_of_an_older_version_starts_from_its_summary(tmp_path):
     """A study folder written before wall_time.json existed: its summary's wall time is the start."""
     (tmp_path / "summary.json").write_text(json.dumps({"wall_time_s": 11.23}))
-    clock = simstudies.WallClock(tmp_path)
+    clock = engine.WallClock(tmp_path)
     assert clock.record(0) == {"wall_time_s": 11.23, "wall_time_this_call_s": 0.0, "runs_this_call": 0}
-    assert json.loads((tmp_path / simstudies.WALL_TIME).read_text())["wall_time_s"] == 11.23
+    assert json.loads((tmp_path / engine.WALL_TIME).read_text())["wall_time_s"] == 11.23
 
 
 # ----------------------------------------------------------------- report: refusals and order
@@ -155,14 +154,14 @@ def test_envelope_points_are_reported_in_axis_order_whatever_their_arrival(tmp_p
     """On several workers the points reach the store in arrival order (17.5 before 15); the report
     and envelope() list them in the axes' order, as the CSV."""
     axes = {"fin_limit_deg": [15.0, 17.5, 20.0], "sigma": [0.026, 0.028]}
-    man = rf.manifest("envelope", {"model": simstudies.model_config(model)})
+    man = rf.manifest("envelope", {"model": engine.model_config(model)})
     tasks = [(f"{a}-{k}", a, v) for a, vs in axes.items() for k, v in enumerate(vs)]
     with StudyStore.open(tmp_path, man) as st:
         for rid, a, v in reversed(tasks):  # the worst arrival order
             st.append(rid, {"axis": a, "value": v, "max_yaw_rate_deg_s": 20.0 + v, "turn_radius_m": 1.0,
                             "binding": "", "status": "Solve_Succeeded"})
     assert env.envelope_order([t[0] for t in reversed(tasks)], axes) == [t[0] for t in tasks]
-    rep = simstudies.study_summary(tmp_path)
+    rep = summary_mod.study_summary(tmp_path)
     assert [(r["axis"], r["value"]) for r in rep["summary"]["rows"]] == [(a, v) for _, a, v in tasks]
     # resumed with every point stored: envelope() returns them in the axes' order too (its JSON and CSV)
     rows = env.envelope(model.params, axes, store=(tmp_path, man, False))
@@ -212,13 +211,13 @@ def _reproduce(tmp_path, build_dir, monkeypatch):
     """``supercav reproduce`` with its studies shortened (0.3 s, one yaw rate each, 2 Monte Carlo runs)."""
     from supercav_casadi.studies import reproduce as rp
 
-    real_sweep = simstudies.sweep
+    real_sweep = sweep_study.sweep
     monkeypatch.setattr(rp, "SWEEP_DURATION_S", 0.5)
     monkeypatch.setattr(rp, "disturbed_scenario",
                         lambda base, y, duration=None: presets.disturbed_scenario(base, y, 1.0))
     monkeypatch.setattr(rp, "montecarlo_scenario", lambda base, v: presets.montecarlo_scenario(base, v, duration=0.3))
-    monkeypatch.setattr(simstudies, "sweep", lambda *a, **kw: real_sweep(*a, yaw_rates_deg=(20,), pid_rates_deg=(20,),
-                                                                         **kw))
+    monkeypatch.setattr(rp, "sweep", lambda *a, **kw: real_sweep(*a, yaw_rates_deg=(20,), pid_rates_deg=(20,),
+                                                                 **kw))
     out = tmp_path / "repro"
     assert main(["reproduce", "--runs", "2", "--workers", "1", "--out", str(out)] + _bd(build_dir)) == 0
     table = json.loads((out / "report.json").read_text())["table"]

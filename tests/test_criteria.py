@@ -25,20 +25,20 @@ import math
 
 import pytest
 
-from supercav_casadi.studies import criteria as cr
+from supercav_casadi.studies import criteria as cr, robustness_report, uncertainty
 from supercav_casadi.studies import robustness as rb
 
-SHIPPED = rb.default_uncertainty_path().read_text()
+SHIPPED = uncertainty.default_uncertainty_path().read_text()
 
 
 def _load(tmp_path, text):
     p = tmp_path / "u.toml"
     p.write_text(text)
-    return rb.load_uncertainty(p)
+    return uncertainty.load_uncertainty(p)
 
 
 def test_every_shipped_criterion_states_its_operational_reason():
-    c = rb.load_uncertainty().criteria
+    c = uncertainty.load_uncertainty().criteria
     assert set(c.sources) == set(cr.CRITERIA_KEYS) - {"max_unmet_steps"}
     assert all(len(s) > 40 for s in c.sources.values())
     assert "corridor" in c.sources["max_cross_track_m"] and "V dq T^2/2" in c.sources["max_saturation_episode_s"]
@@ -103,7 +103,7 @@ STUDY = [
 
 
 def test_evaluate_gives_codes_under_both_criteria():
-    c = rb.load_uncertainty().criteria
+    c = uncertainty.load_uncertainty().criteria
     new = [cr.evaluate(r, c)[1] for r in STUDY]
     strict = [cr.evaluate(r, cr.STRICT)[1] for r in STUDY]
     assert new == [[], [], ["saturation_episode"], ["allocation_failed"], ["cross_track"], ["stopped", "planing"]]
@@ -118,17 +118,17 @@ def test_evaluate_gives_codes_under_both_criteria():
 def test_old_and_new_criteria_on_a_small_stored_study(tmp_path):
     from supercav_casadi.cli import text
     from supercav_casadi.studies import runfolder as rf
-    from supercav_casadi.studies.simstudies import study_summary
+    from supercav_casadi.studies.summary import study_summary
     from supercav_casadi.studies.store import StudyStore
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     man = rf.manifest("robustness", {"runs": len(STUDY), "criteria": rf.jsonable(unc.criteria),
                                      "scenario": {"disturbance": "paper"},
                                      "uncertainty": {"distributions": rf.jsonable(list(unc.parameters))}})
     # the rows' own pass flags are wrong on purpose: the report recomputes from the metrics
     with StudyStore.open(tmp_path / "s", man) as st:
         for r in STUDY:
-            st.append(r["run"], rb.store_row(r | {"passed": False, "reasons": ["anything"]}))
+            st.append(r["run"], robustness_report.store_row(r | {"passed": False, "reasons": ["anything"]}))
     s = study_summary(tmp_path / "s")["summary"]
     assert (s["passed"], s["runs"]) == (2, 6)
     assert s["failure_reasons"] == {"allocation_failed": 1, "cross_track": 1, "planing": 1,

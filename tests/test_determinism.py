@@ -40,7 +40,7 @@ import pytest
 
 from supercav_casadi.simulation import fpenv
 from supercav_casadi.simulation.scenario import load_scenario
-from supercav_casadi.studies import robustness as rb
+from supercav_casadi.studies import robustness as rb, sampling, uncertainty
 from supercav_casadi.studies.batch import run_batch
 from supercav_casadi.studies.store import SERIES_YES
 
@@ -65,7 +65,7 @@ def digest(row: dict, series: dict) -> str:
 
 
 def _samples():
-    return rb.sample(rb.load_uncertainty(), 8, 0, "lhs")
+    return sampling.sample(uncertainty.load_uncertainty(), 8, 0, "lhs")
 
 
 # the fresh interpreter: the same worker built from the cached library, the run repeated after other runs
@@ -80,7 +80,7 @@ FRESH = textwrap.dedent("""
     from supercav_casadi.studies.store import SERIES_YES
     model = VehicleModel.from_file()
     sc = rb.robustness_scenario(model, load_scenario(), td.MANEUVER, duration=td.DURATION_S)
-    make = rb.RobustnessMaker(model, sc, rb.load_uncertainty(), rb.load_uncertainty().criteria, False,
+    make = rb.RobustnessMaker(model, sc, uncertainty.load_uncertainty(), uncertainty.load_uncertainty().criteria, False,
                               build_dir={build!r})
     one, s, out = make(), td._samples(), []
     for k in range({repeats}):
@@ -96,7 +96,7 @@ FRESH = textwrap.dedent("""
 def maker(model, build_dir):
     """The study's make_worker for the short disturbed circle, its worker built (and compiled, once) here."""
     sc = rb.robustness_scenario(model, load_scenario(), MANEUVER, duration=DURATION_S)
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     parent = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
     return rb.RobustnessMaker(model, sc, unc, unc.criteria, False, build_dir=build_dir, prebuilt=parent)
 

@@ -857,7 +857,7 @@ def test_shipped_uncertainty_is_centred_on_the_vehicle_files_nominal_values():
     """Every vehicle parameter of models/uncertainty/yang2023.toml is centred (the triangular's mode, the
     normal's mean, the uniform's midpoint) on models/yang2023.toml's value, to 0.5 %; the C_x0 entry was
     centred on 0.82 while the model's (the paper's) nominal is 0.83. C_x0's range is +-5 % of it."""
-    from supercav_casadi.studies.robustness import load_uncertainty
+    from supercav_casadi.studies.uncertainty import load_uncertainty
 
     p = load_params()
     unc = load_uncertainty()

@@ -33,9 +33,9 @@ from supercav_casadi.layout import STATE
 from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.runner import FastRunner, simulate
 from supercav_casadi.simulation.scenario import load_scenario
-from supercav_casadi.studies import robustness as rb
+from supercav_casadi.studies import criteria, robustness as rb, robustness_report, sampling, stats, uncertainty
 from supercav_casadi.studies.criteria import STRICT
-from supercav_casadi.studies.simstudies import WALL_TIME
+from supercav_casadi.studies.engine import WALL_TIME
 from supercav_casadi.studies.store import ROWS, read_study
 
 # the store and criteria tests were measured on the paper's network (its runs of 1 s of the path
@@ -46,7 +46,7 @@ DEG = math.pi / 180.0
 STUDY = ("m0", "sigma", "C_x0", "delta_r_max", "dist_amplitude", "noise_q")
 needs_cc = pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
                               reason="the compiled fast path needs a C compiler (gcc or cc) on PATH")
-SHIPPED = rb.default_uncertainty_path().read_text()
+SHIPPED = uncertainty.default_uncertainty_path().read_text()
 
 
 def _write(tmp_path, text, name="u.toml"):
@@ -136,7 +136,7 @@ def test_heavier_plant_the_D_w_estimate_absorbs_the_mass_difference(model, mm):
 
 # =================================================================== the uncertainty file
 def test_shipped_file_loads_with_every_source_stated():
-    u = rb.load_uncertainty()
+    u = uncertainty.load_uncertainty()
     assert u.names == STUDY
     assert all(d.source for d in u.parameters)
     c = u.criteria
@@ -177,7 +177,7 @@ def test_shipped_file_loads_with_every_source_stated():
 def test_uncertainty_file_refusals_name_the_key(tmp_path, old, new, match):
     assert old in SHIPPED
     with pytest.raises(ValueError, match=match):
-        rb.load_uncertainty(_write(tmp_path, SHIPPED.replace(old, new, 1)))
+        uncertainty.load_uncertainty(_write(tmp_path, SHIPPED.replace(old, new, 1)))
 
 
 # =================================================================== sampling
@@ -187,39 +187,39 @@ def _stratified(u):
 
 
 def test_lhs_one_sample_per_stratum_in_every_dimension():
-    u = rb.lhs_unit(40, 5, np.random.default_rng(7))
+    u = sampling.lhs_unit(40, 5, np.random.default_rng(7))
     assert u.min() >= 0 and u.max() < 1 and _stratified(u)
     # plain random samples are not stratified (20!/20^20 = 2e-8 chance that they are)
-    assert not _stratified(rb.random_unit(20, 3, np.random.default_rng(7)))
+    assert not _stratified(sampling.random_unit(20, 3, np.random.default_rng(7)))
 
 
 def test_samples_seeded_and_stratified_through_the_distributions():
-    u = rb.load_uncertainty()
-    a, b, c = rb.sample(u, 30, seed=4), rb.sample(u, 30, seed=4), rb.sample(u, 30, seed=5)
+    u = uncertainty.load_uncertainty()
+    a, b, c = sampling.sample(u, 30, seed=4), sampling.sample(u, 30, seed=4), sampling.sample(u, 30, seed=5)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
-    assert not np.array_equal(rb.sample(u, 30, 4, "random"), a)
+    assert not np.array_equal(sampling.sample(u, 30, 4, "random"), a)
     for j, d in enumerate(u.parameters):
         assert np.all((a[:, j] >= d.low) & (a[:, j] <= d.high)), d.name
         if d.kind == "uniform":  # the strata of the uniform ones, in parameter units
             k = np.floor((a[:, j] - d.low) / (d.high - d.low) * 30).astype(int)
             assert sorted(k) == list(range(30)), d.name
     with pytest.raises(ValueError, match="sampler must be"):
-        rb.sample(u, 3, sampler="sobol")
+        sampling.sample(u, 3, sampler="sobol")
 
 
 def test_inverse_cdfs_hand_values():
-    assert rb.norm_ppf(0.975) == pytest.approx(1.959963984540054, abs=1e-13)
-    assert rb.norm_ppf(0.001) == pytest.approx(-3.090232306167813, abs=1e-12)
-    assert rb.norm_ppf(0.5) == pytest.approx(0.0, abs=1e-15)
-    tri = rb.Distribution("C_x0", "triangular", 0.0, 3.0, "1", "x", mode=1.0)  # F = x^2/3 below the mode
+    assert stats.norm_ppf(0.975) == pytest.approx(1.959963984540054, abs=1e-13)
+    assert stats.norm_ppf(0.001) == pytest.approx(-3.090232306167813, abs=1e-12)
+    assert stats.norm_ppf(0.5) == pytest.approx(0.0, abs=1e-15)
+    tri = uncertainty.Distribution("C_x0", "triangular", 0.0, 3.0, "1", "x", mode=1.0)  # F = x^2/3 below the mode
     assert tri.ppf(1 / 3) == pytest.approx(1.0) and tri.ppf(0.25) == pytest.approx(math.sqrt(0.75))
     assert tri.ppf(1 - 1 / 6) == pytest.approx(2.0)  # 1 - (3 - x)^2/6 above it
-    nrm = rb.Distribution("sigma", "normal", 0.028, 0.032, "1", "x", mean=0.030, std=0.001)
+    nrm = uncertainty.Distribution("sigma", "normal", 0.028, 0.032, "1", "x", mean=0.030, std=0.001)
     assert nrm.ppf(0.5) == pytest.approx(0.030, abs=1e-15)
     # truncation at +-2 std: the 75 % point of the truncated normal
-    lo, hi = rb.norm_cdf(-2.0), rb.norm_cdf(2.0)
-    assert nrm.ppf(0.75) == pytest.approx(0.030 + 0.001 * rb.norm_ppf(lo + 0.75 * (hi - lo)), abs=1e-15)
+    lo, hi = stats.norm_cdf(-2.0), stats.norm_cdf(2.0)
+    assert nrm.ppf(0.75) == pytest.approx(0.030 + 0.001 * stats.norm_ppf(lo + 0.75 * (hi - lo)), abs=1e-15)
     # by hand: Phi(-2) = 0.02275, u' = 0.02275 + 0.75 * 0.9545 = 0.7386, Phi^-1(u') = 0.6391 std,
     # inside the untruncated 0.6745 std (truncation pulls the quartiles in)
     assert (nrm.ppf(0.75) - 0.030) / 0.001 == pytest.approx(0.6391, abs=2e-4)
@@ -227,40 +227,40 @@ def test_inverse_cdfs_hand_values():
 
 # =================================================================== statistics
 def test_wilson_and_clopper_pearson_hand_values():
-    assert rb.wilson_interval(8, 10) == pytest.approx((0.4902, 0.9433), abs=1e-4)
-    assert rb.wilson_interval(0, 10) == pytest.approx((0.0, 3.8414588 / 13.8414588), abs=1e-6)
-    assert rb.clopper_pearson_interval(8, 10) == pytest.approx((0.4439, 0.9748), abs=1e-4)
-    assert rb.clopper_pearson_interval(0, 10) == pytest.approx((0.0, 1 - 0.025 ** 0.1), abs=1e-12)
-    assert rb.clopper_pearson_interval(10, 10) == pytest.approx((0.025 ** 0.1, 1.0), abs=1e-12)
-    lo, hi = rb.clopper_pearson_interval(950, 1000)
-    wl, wh = rb.wilson_interval(950, 1000)
+    assert stats.wilson_interval(8, 10) == pytest.approx((0.4902, 0.9433), abs=1e-4)
+    assert stats.wilson_interval(0, 10) == pytest.approx((0.0, 3.8414588 / 13.8414588), abs=1e-6)
+    assert stats.clopper_pearson_interval(8, 10) == pytest.approx((0.4439, 0.9748), abs=1e-4)
+    assert stats.clopper_pearson_interval(0, 10) == pytest.approx((0.0, 1 - 0.025 ** 0.1), abs=1e-12)
+    assert stats.clopper_pearson_interval(10, 10) == pytest.approx((0.025 ** 0.1, 1.0), abs=1e-12)
+    lo, hi = stats.clopper_pearson_interval(950, 1000)
+    wl, wh = stats.wilson_interval(950, 1000)
     assert lo < wl < 0.95 < wh < hi  # the exact interval is the wider
 
 
 def test_spearman_hand_values():
-    assert rb.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(0.8, abs=1e-15)
-    assert rb.spearman([1, 2, 3, 4], [1, 2, 2, 3]) == pytest.approx(3 / math.sqrt(10), abs=1e-15)
-    np.testing.assert_array_equal(rb.rankdata([10, 30, 20, 20]), [1, 4, 2.5, 2.5])
-    assert rb.spearman([1, 2, 3], [3, 2, 1]) == -1.0
-    assert rb.spearman([1, 2, 3], [np.nan, 1, 2]) == pytest.approx(-0.5)  # NaN ranks worst
-    assert math.isnan(rb.spearman([1, 2, 3], [5, 5, 5]))
+    assert stats.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(0.8, abs=1e-15)
+    assert stats.spearman([1, 2, 3, 4], [1, 2, 2, 3]) == pytest.approx(3 / math.sqrt(10), abs=1e-15)
+    np.testing.assert_array_equal(stats.rankdata([10, 30, 20, 20]), [1, 4, 2.5, 2.5])
+    assert stats.spearman([1, 2, 3], [3, 2, 1]) == -1.0
+    assert stats.spearman([1, 2, 3], [np.nan, 1, 2]) == pytest.approx(-0.5)  # NaN ranks worst
+    assert math.isnan(stats.spearman([1, 2, 3], [5, 5, 5]))
 
 
 def test_binned_failure_rates_see_what_a_rank_correlation_misses():
     x = np.arange(10.0)[::-1]  # any order: the bins follow x
     failed = np.array([1, 1, 0, 0, 0, 0, 0, 0, 1, 1])[::-1]  # both ends fail
-    np.testing.assert_array_equal(rb.binned_failure_rates(x, failed, 5), [1, 0, 0, 0, 1])
-    assert rb.spearman(x, failed) == pytest.approx(0.0, abs=1e-15)
-    np.testing.assert_array_equal(rb.binned_failure_rates(np.arange(7.0), [0, 0, 0, 1, 0, 1, 1], 3),
+    np.testing.assert_array_equal(stats.binned_failure_rates(x, failed, 5), [1, 0, 0, 0, 1])
+    assert stats.spearman(x, failed) == pytest.approx(0.0, abs=1e-15)
+    np.testing.assert_array_equal(stats.binned_failure_rates(np.arange(7.0), [0, 0, 0, 1, 0, 1, 1], 3),
                                   [0, 0.5, 1])  # bins of 3, 2, 2 runs (j * 3 // 7)
     # in a report: the U-shaped parameter is ranked first, the monotone one second
-    u = rb.load_uncertainty()
+    u = uncertainty.load_uncertainty()
     # sigma: the failures at both ends (range 1); the others: a permutation i -> 3i mod 10 that
     # spreads them (bins by value: 0.5 0.5 0.5 0.5 0, range 0.5)
     rows = [{"params": {n: float(i if n == "sigma" else i * 3 % 10) for n in u.names},
              "passed": not f, "reasons": [] if not f else ["cross-track 9 m > 3 m"], "stopped": "", "error": "",
              "max_cross_track_m": 9.0 if f else 1.0} for i, f in enumerate([1, 1, 0, 0, 0, 0, 0, 0, 1, 1])]
-    rep = rb.report(rows, u, u.criteria)
+    rep = robustness_report.report(rows, u, u.criteria)
     assert rep["drivers_ranked_by"] == "failure_rate_range"
     assert rep["drivers"][0]["parameter"] == "sigma" and rep["drivers"][0]["failure_rate_range"] == 1.0
     assert [d["failure_rate_range"] for d in rep["drivers"][1:]] == [0.5] * 5
@@ -268,15 +268,15 @@ def test_binned_failure_rates_see_what_a_rank_correlation_misses():
 
 
 def test_evaluate_names_every_reason():
-    c = rb.Criteria(3.0, 0.0, 0, True, max_saturation_episode_s=0.25)
+    c = criteria.Criteria(3.0, 0.0, 0, True, max_saturation_episode_s=0.25)
     row = {"max_cross_track_m": 2.0, "planing_time_fraction": 0.0, "allocation_failures": 0, "saturated_steps": 0,
            "longest_saturation_s": 0.0, "stopped": ""}
-    assert rb.evaluate(row, c) == (True, [])
-    ok, why = rb.evaluate(row | {"max_cross_track_m": 3.5, "planing_time_fraction": 0.02, "allocation_failures": 4,
+    assert criteria.evaluate(row, c) == (True, [])
+    ok, why = criteria.evaluate(row | {"max_cross_track_m": 3.5, "planing_time_fraction": 0.02, "allocation_failures": 4,
                                  "saturated_steps": 400, "longest_saturation_s": 0.4,
                                  "stopped": "stopped at t = 1 s: x"}, c)
     assert not ok and why == ["stopped", "cross_track", "planing", "allocation_failed", "saturation_episode"]
-    ok, why = rb.evaluate(row | {"max_cross_track_m": float("nan")}, c)
+    ok, why = criteria.evaluate(row | {"max_cross_track_m": float("nan")}, c)
     assert not ok and why == ["cross_track"]  # NaN never passes
 
 
@@ -286,14 +286,14 @@ def small(model, build_dir, tmp_path_factory):
     """6 runs of 2 s of the Section 4.3 path, 2 workers."""
     from supercav_casadi.simulation.scenario import load_scenario as ls
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, ls(), "path", controller=PAPER, duration=2.0)
     out = tmp_path_factory.mktemp("rob") / "study"
     summ = rb.robustness(model, sc, out, unc, runs=6, seed=3, workers=2, build_dir=build_dir)
     return {"unc": unc, "sc": sc, "out": out, "summ": summ}
 
 
-# the wall times of a summary (simstudies.WallClock): this call's differ between a study and its resume
+# the wall times of a summary (engine.WallClock): this call's differ between a study and its resume
 WALL_KEYS = ("wall_time_s", "wall_time_this_call_s", "runs_this_call")
 
 
@@ -303,14 +303,14 @@ def _no_wall(rows):
 
 @needs_cc
 def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build_dir, small):
-    back = rb.read_robustness(small["out"])
+    back = robustness_report.read_robustness(small["out"])
     assert back["summary"] == json.loads(json.dumps(small["summ"]))
     rows = back["rows"]
     assert [r["run"] for r in rows] == list(range(6)) and [r["seed"] for r in rows] == list(range(3, 9))
     # every row is the pure per-run function of its sample and seed (one worker, in this process)
     unc, sc = small["unc"], small["sc"]
     w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
-    S = rb.sample(unc, 6, seed=3)
+    S = sampling.sample(unc, 6, seed=3)
     again = [w.one(i, 3 + i, S[i]) for i in range(6)]
     assert _no_wall(rows) == _no_wall(json.loads(json.dumps(again)))
     assert back["summary"]["runs"] == 6 and back["summary"]["complete"]
@@ -355,11 +355,11 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
     # the runs before the kill are kept as they were, and equal those of the uninterrupted study
     by_run = read_study(out).rows
     assert all(by_run[i] == kept[i] for i in kept)
-    rows = rb.read_robustness(out)["rows"]
+    rows = robustness_report.read_robustness(out)["rows"]
     # and the whole equals the uninterrupted study
     ref = rb.robustness(model, small["sc"], tmp_path / "whole", small["unc"], runs=30, seed=3, workers=1,
                         build_dir=build_dir, figures=False)
-    whole = rb.read_robustness(tmp_path / "whole")["rows"]
+    whole = robustness_report.read_robustness(tmp_path / "whole")["rows"]
     assert _no_wall(rows) == _no_wall(whole)
     summ = json.loads(r.stdout)
     assert summ["runs"] == 30 and summ["complete"]
@@ -370,16 +370,16 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
 @needs_cc
 def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tmp_path):
     text = SHIPPED.replace("low = 20.0\nhigh = 30.0", "low = 1.0\nhigh = 2.0")
-    unc = rb.load_uncertainty(_write(tmp_path, text))
+    unc = uncertainty.load_uncertainty(_write(tmp_path, text))
     sc = rb.robustness_scenario(model, load_scenario(), "circle", yaw_rate_deg=20.0, duration=1.0)
     w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
-    S = rb.sample(unc, 2, seed=0)
+    S = sampling.sample(unc, 2, seed=0)
     for i in range(2):
         row = w.one(i, i, S[i])
         # the rudders saturate (best fits, not failures) until the vehicle is lost: it fails on that
         # under the file's criteria, and on the unmet steps as well under the strict ones
         assert not row["passed"] and row["saturated_steps"] + row["allocation_failures"] > 100
-        assert "target_unmet" in rb.evaluate(row, STRICT)[1]
+        assert "target_unmet" in criteria.evaluate(row, STRICT)[1]
     nominal = w.one(0, 0, [23.1545, 0.03, 0.83, 25.0, 1.0, 0.0])  # the same loop at the nominal limit
     assert nominal["passed"] and nominal["reasons"] == []
 
@@ -462,10 +462,10 @@ def test_same_rows_on_local_processes_and_a_dask_cluster_of_2_and_report_reads_t
 def test_report_recomputes_from_the_rows_not_the_summary(tmp_path):
     """A robustness folder whose summary.json is gone (a study killed before its end): report still
     gives the success probability of the rows the store holds."""
-    from supercav_casadi.studies.simstudies import study_summary
+    from supercav_casadi.studies.summary import study_summary
 
     model_rows = []
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     for i, ok in enumerate([True, False, True]):
         model_rows.append({"run": i, "seed": i, "params": dict(zip(unc.names, [float(i)] * len(unc.names))),
                            "passed": ok, "reasons": [] if ok else ["cross-track 9.000 m > 3 m"], "stopped": "",
@@ -477,12 +477,12 @@ def test_report_recomputes_from_the_rows_not_the_summary(tmp_path):
                                      "uncertainty": {"distributions": rf.jsonable(list(unc.parameters))}})
     with StudyStore.open(tmp_path / "s", man) as st:
         for r in model_rows:
-            st.append(r["run"], rb.store_row(r))
-    assert rb.read_robustness(tmp_path / "s")["rows"] == model_rows  # reasons and params back as written
+            st.append(r["run"], robustness_report.store_row(r))
+    assert robustness_report.read_robustness(tmp_path / "s")["rows"] == model_rows  # reasons and params back as written
     s = study_summary(tmp_path / "s")["summary"]
     assert s["runs"] == 3 and s["passed"] == 2 and s["success_probability"] == 2 / 3
     assert s["failure_reasons"] == {"cross_track": 1} and not s["complete"]
-    assert s == s | rb.report(model_rows, unc, unc.criteria)
+    assert s == s | robustness_report.report(model_rows, unc, unc.criteria)
 
 
 # =================================================================== the bound on the kept series
@@ -498,7 +498,7 @@ def test_the_failed_runs_kept_are_the_smallest_ids_on_any_number_of_workers(mode
     """8 runs, 4 or more failing, at most 3 series: run 0 and the 2 failed runs with the smallest ids,
     the same ids and the same arrays on 1 and 2 workers; each kept series is its run's (a metric
     recomputed from it is the row's); a failed run not kept never sent its series."""
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     got = {}
     for w in (1, 2):
@@ -530,7 +530,7 @@ def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_d
     from supercav_casadi.studies.records import line
     from supercav_casadi.studies.store import SeriesMismatch
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     out = tmp_path / "s"
     kw = dict(runs=4, seed=5, criteria=_tight(unc), workers=1, figures=False, build_dir=build_dir)
@@ -584,7 +584,7 @@ def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled
     assert json.loads(r.stdout)["kept_series"] == list(range(12))
     back = read_study(out)
     ref = tmp_path / "whole"
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     rb.robustness(model, rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=2.0), ref, unc, runs=12,
                   seed=3, criteria=_tight(unc, 0.5), workers=1, figures=False, build_dir=build_dir, max_series=12)
     whole = read_study(ref)
@@ -606,7 +606,7 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     from supercav_casadi.studies import runfolder as rf
     from supercav_casadi.studies.store import SERIES, SeriesPlan
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     out = tmp_path / "s"
     runs = 6
@@ -650,17 +650,17 @@ def test_bench_robustness_runs_the_default_series_policy_and_reports_the_folder_
 def test_the_table_of_a_study_where_every_run_failed(tmp_path):
     """Every run failed: no failure-rate spread to rank by (None in the report); the table says
     'undefined' instead of failing on it, and names the series kept."""
-    from supercav_casadi.cli import text
+    from supercav_casadi.studies import texts
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     rows = [{"run": i, "seed": i, "params": dict(zip(unc.names, [float(i)] * len(unc.names))), "passed": False,
              "reasons": ["cross-track 9.000 m > 3 m"], "stopped": "", "error": "", "max_cross_track_m": 9.0 + i}
             for i in range(6)]
-    summ = rb.report(rows, unc, unc.criteria)
+    summ = robustness_report.report(rows, unc, unc.criteria)
     assert all(d["failure_rate_range"] is None and d["failure_rate_by_quintile"] == [1.0] * 5 for d in summ["drivers"])
     summ |= {"maneuver": "path", "controller_knows_vehicle": False, "wall_time_s": 1.0, "workers": 1,
              "kept_series": [0, 1, 2], "keep_series": "first,failed", "max_series": 3}
-    t = text.robustness_text(summ, tmp_path)
+    t = texts.robustness_text(summ, tmp_path)
     assert "0/6 runs pass" in t and "quintiles undefined (1.00 1.00 1.00 1.00 1.00)" in t
     assert "kept series: 3 (--keep-series first,failed --max-series 3): runs 0 1 2" in t
 
@@ -690,24 +690,24 @@ _EXTRA = {"maneuver": "path", "controller_knows_vehicle": False, "wall_time_s": 
 def test_the_table_of_a_degenerate_study(tmp_path, case):
     """Every degenerate study gives a table (no TypeError on a null number): 'n/a' where a number
     is undefined. Before: a study with no row crashed on its null success probability."""
-    from supercav_casadi.cli import text
+    from supercav_casadi.studies import texts
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     rows = {"all passed": lambda: _rows(unc, 6, ct=1.0), "no run": lambda: [], "one run": lambda: _rows(unc, 1),
             "one failed run": lambda: _rows(unc, 1, passed=False, ct=9.0),
             "zero spread": lambda: _rows(unc, 6, spread=False, ct=1.0),
             "NaN metrics": lambda: _rows(unc, 6, ct=math.nan),
             "all stopped": lambda: _rows(unc, 4, stopped=range(4))}[case]()
-    summ = rb.report(rows, unc, unc.criteria) | _EXTRA
-    t = text.robustness_text(summ, tmp_path)
-    n, k = len(rows), sum(rb.evaluate(r, unc.criteria)[0] for r in rows)  # recomputed from the rows
+    summ = robustness_report.report(rows, unc, unc.criteria) | _EXTRA
+    t = texts.robustness_text(summ, tmp_path)
+    n, k = len(rows), sum(criteria.evaluate(r, unc.criteria)[0] for r in rows)  # recomputed from the rows
     assert f"{k}/{n} runs pass" in t and "Clopper-Pearson" in t
     if case == "no run":
         assert "success probability n/a" in t
     if case == "all passed":
         assert "success probability 1.000" in t and "with failure undefined" in t
     # a summary with nothing in it (a folder read without its summary.json) still prints
-    assert "0/0 runs pass" in text.robustness_text({}, tmp_path)
+    assert "0/0 runs pass" in texts.robustness_text({}, tmp_path)
 
 
 def _store(tmp_path, rows, unc, disturbance="paper"):
@@ -719,7 +719,7 @@ def _store(tmp_path, rows, unc, disturbance="paper"):
                                      "uncertainty": {"distributions": rf.jsonable(list(unc.parameters))}})
     with StudyStore.open(tmp_path / "s", man) as st:
         for r in rows:
-            st.append(r["run"], rb.store_row(r))
+            st.append(r["run"], robustness_report.store_row(r))
     return tmp_path / "s"
 
 
@@ -728,9 +728,10 @@ def test_report_text_of_a_robustness_study_is_the_robustness_table(tmp_path):
     both intervals, the criteria, the failure reasons, the metrics, the drivers; not the parameters'
     source strings."""
     from supercav_casadi.cli import text
-    from supercav_casadi.studies.simstudies import study_summary
+    from supercav_casadi.studies import texts
+    from supercav_casadi.studies.summary import study_summary
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     rows = _rows(unc, 8, passed=lambda i: i % 3 != 1, stopped=(5,))
     d = study_summary(_store(tmp_path, rows, unc))
     t = text.report_text(d)
@@ -742,7 +743,7 @@ def test_report_text_of_a_robustness_study_is_the_robustness_table(tmp_path):
     assert "drivers (ranked by" in t and sum(": Spearman with max_cross_track_m" in x for x in t.splitlines()) == 6
     assert "metrics over the 7 finished runs (1 stopped" in t and "max cross-track [m]" in t
     assert "Table 1 gives" not in t and len(t.splitlines()) < 30
-    assert t.splitlines()[1:] == text.robustness_table(s)  # one table for both commands
+    assert t.splitlines()[1:] == texts.robustness_table(s)  # one table for both commands
 
 
 def test_metrics_are_over_the_finished_runs_and_stopped_runs_rank_worst(tmp_path):
@@ -750,16 +751,16 @@ def test_metrics_are_over_the_finished_runs_and_stopped_runs_rank_worst(tmp_path
     distributions and are counted; the drivers' Spearman still ranks it worst, and says so."""
     from supercav_casadi.plotting.robustness import _metrics, _scatter
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     rows = _rows(unc, 6, passed=lambda i: i < 3, stopped=(0,))  # run 0: stopped at 0.5 m
-    s = rb.report(rows, unc, unc.criteria)
+    s = robustness_report.report(rows, unc, unc.criteria)
     ct = s["metrics"]["max_cross_track_m"]
     assert (s["metrics_runs"], s["metrics_excluded"]) == (5, 1)
     assert ct["min"] == 2.0 and ct["median"] == 4.0  # runs 1..5: 2..6 m
     assert s["metrics"]["final_yaw_rate_deg_s"]["min"] == 30.0
     # run 0 (parameter 0, ranked worst) breaks the otherwise perfect rank order: rho < 1, as documented
     x = np.arange(6.0)
-    assert s["drivers"][0]["spearman_worst"] == pytest.approx(rb.spearman(x, [np.inf, 2, 3, 4, 5, 6]))
+    assert s["drivers"][0]["spearman_worst"] == pytest.approx(stats.spearman(x, [np.inf, 2, 3, 4, 5, 6]))
     assert s["drivers"][0]["spearman_worst"] < 0.9
     assert "ranks worst (+inf)" in s["worst_metric_ranking"]
     fig = _metrics(rows, s)
@@ -776,17 +777,17 @@ def test_a_parameter_without_effect_in_the_maneuver_is_not_a_driver(model, tmp_p
     """The circle has no disturbance: dist_amplitude is sampled (the samples are the file's) but
     marked and left out of the drivers, in the study and in ``report``; noise_q always acts."""
     from supercav_casadi.cli import text
-    from supercav_casadi.studies.simstudies import study_summary
+    from supercav_casadi.studies.summary import study_summary
 
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     circle = rb.robustness_scenario(model, load_scenario(), "circle", duration=1.0)
     path = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
-    assert rb.no_effect(unc.names, circle) == {"dist_amplitude": rb.NO_EFFECT_DISTURBANCE}
-    assert rb.no_effect(unc.names, path) == {}
+    assert robustness_report.no_effect(unc.names, circle) == {"dist_amplitude": robustness_report.NO_EFFECT_DISTURBANCE}
+    assert robustness_report.no_effect(unc.names, path) == {}
     rows = _rows(unc, 6, passed=lambda i: i % 2 == 0)
-    s = rb.report(rows, unc, unc.criteria, rb.no_effect(unc.names, circle))
+    s = robustness_report.report(rows, unc, unc.criteria, robustness_report.no_effect(unc.names, circle))
     assert [d["parameter"] for d in s["drivers"]] == [n for n in unc.names if n != "dist_amplitude"]
-    assert s["no_effect"] == {"dist_amplitude": rb.NO_EFFECT_DISTURBANCE}
+    assert s["no_effect"] == {"dist_amplitude": robustness_report.NO_EFFECT_DISTURBANCE}
     d = study_summary(_store(tmp_path, rows, unc, disturbance="none"))
     assert "dist_amplitude" not in [x["parameter"] for x in d["summary"]["drivers"]]
     assert "dist_amplitude: no effect in this maneuver" in text.report_text(d)
@@ -796,16 +797,16 @@ def test_a_parameter_without_effect_in_the_maneuver_is_not_a_driver(model, tmp_p
 
 @needs_cc
 def test_a_circle_study_says_at_start_which_parameter_has_no_effect(model, tmp_path, build_dir):
-    unc = rb.load_uncertainty()
+    unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "circle", yaw_rate_deg=20.0, duration=0.3)
     said = []
     s = rb.robustness(model, sc, tmp_path / "c", unc, runs=2, seed=1, workers=1, build_dir=build_dir,
                       figures=False, progress=said.append, maneuver="circle")
-    assert said[0] == ("robustness: dist_amplitude has no effect in this maneuver (" + rb.NO_EFFECT_DISTURBANCE
+    assert said[0] == ("robustness: dist_amplitude has no effect in this maneuver (" + robustness_report.NO_EFFECT_DISTURBANCE
                        + "): sampled, not ranked as a driver")
     assert "dist_amplitude" not in [d["parameter"] for d in s["drivers"]] and len(s["drivers"]) == 5
-    np.testing.assert_array_equal([r["params"]["dist_amplitude"] for r in rb.read_robustness(tmp_path / "c")["rows"]],
-                                  rb.sample(unc, 2, seed=1)[:, unc.names.index("dist_amplitude")])
+    np.testing.assert_array_equal([r["params"]["dist_amplitude"] for r in robustness_report.read_robustness(tmp_path / "c")["rows"]],
+                                  sampling.sample(unc, 2, seed=1)[:, unc.names.index("dist_amplitude")])
 
 
 def test_a_duration_past_the_lightest_vehicles_fuel_is_refused_before_any_work(model, tmp_path, capsys):
@@ -822,7 +823,7 @@ def test_a_duration_past_the_lightest_vehicles_fuel_is_refused_before_any_work(m
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not (out / ROWS).exists()
     sc = rb.robustness_scenario(model, load_scenario(), "circle", duration=t_light - 0.5)
-    rb.check_fuel(sc, p, rb.load_uncertainty())  # shorter: accepted
+    rb.check_fuel(sc, p, uncertainty.load_uncertainty())  # shorter: accepted
 
 
 def test_keep_series_help_says_what_failed_means_per_command():

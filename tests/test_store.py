@@ -9,8 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from supercav_casadi.studies import runfolder as rf
-from supercav_casadi.studies import simstudies
+from supercav_casadi.studies import engine, montecarlo as mc_study, runfolder as rf
 from supercav_casadi.studies.store import (MAX_SERIES, ROWS, SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES,
                                            DuplicateRun, SeriesMismatch, SeriesPlan, StudyStore, flatten,
                                            keep_series, read_study, wants_series)
@@ -165,7 +164,7 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     fail (first,failed within --max-series 10: 10 series)."""
     out = tmp_path / "mc"
     runs = 3
-    s = simstudies.montecarlo(model, mc_scenario(), out, runs=runs, workers=1, figures=False, build_dir=build_dir,
+    s = mc_study.montecarlo(model, mc_scenario(), out, runs=runs, workers=1, figures=False, build_dir=build_dir,
                               keep="all")
     assert s["kept_series"] == [0, 1, 2]
     row_bytes = (out / ROWS).stat().st_size / runs
@@ -184,7 +183,7 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     assert mc50 <= 30e6, mc50
     assert big <= 200e6, big
     for f in out.iterdir():  # the folder holds the store, the table and the summary only
-        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json", simstudies.WALL_TIME}, f.name
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json", engine.WALL_TIME}, f.name
     summ = json.loads((out / "summary.json").read_text())
     assert math.isfinite(summ["mean_max_cross_track_m"])
 

@@ -3,7 +3,7 @@
 Short turns (0.5 s, the cases rbfnn 10 and 20 deg/s and pid 20 deg/s, as in
 tests/test_batch.py, so the compiled loops come from the session's build
 folder). A failed case is made by replacing the one simulation call of the
-sweep (``simstudies._run`` in this process; forked workers inherit it).
+sweep (``sweep_study._run`` in this process; forked workers inherit it).
 """
 
 from __future__ import annotations
@@ -19,8 +19,7 @@ import pytest
 from supercav_casadi.cli import main
 from supercav_casadi.simulation.runner import simulate
 from supercav_casadi.simulation.scenario import load_scenario
-from supercav_casadi.studies import runfolder as rf
-from supercav_casadi.studies import simstudies
+from supercav_casadi.studies import engine, runfolder as rf, sweep as sweep_study
 from supercav_casadi.studies.store import read_study
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -35,7 +34,7 @@ def _sc():
 
 
 def _sweep(model, out, build_dir, **kw):
-    return simstudies.sweep(model, _sc(), out, yaw_rates_deg=YAW, pid_rates_deg=PID, figures=False,
+    return sweep_study.sweep(model, _sc(), out, yaw_rates_deg=YAW, pid_rates_deg=PID, figures=False,
                             build_dir=build_dir, **kw)
 
 
@@ -43,11 +42,11 @@ def _ids(out):
     return [json.loads(ln)["id"] for ln in (out / "rows.jsonl").read_text().splitlines()]
 
 
-_REAL_RUN = simstudies._run
+_REAL_RUN = sweep_study._run
 
 
 class _Counting:
-    """``simstudies._run`` counting its cases, failing the cases in ``fail`` with RuntimeError."""
+    """``sweep_study._run`` counting its cases, failing the cases in ``fail`` with RuntimeError."""
 
     def __init__(self, fail=(), message="solver diverged"):
         self.calls, self.fail, self.message = [], set(fail), message
@@ -88,7 +87,7 @@ def test_the_sweep_folder_is_a_store_with_one_row_and_series_per_case(reference,
         table = list(csv.DictReader(fh))
     assert [t["controller"] for t in table] == ["rbfnn", "rbfnn", "pid"]
     assert [float(t["final_yaw_rate_deg_s"]) for t in table] == [row["final_yaw_rate_deg_s"] for row in r["rows"]]
-    back = simstudies.read_sweep(out)
+    back = sweep_study.read_sweep(out)
     assert back["rows"] == r["rows"] and back["complete"] and back["kept_series"] == IDS
     assert list(back["results"]) == ["10 deg/s", "20 deg/s"] and list(back["pid"]) == ["20 deg/s"]
     # the kept series is the run, bit for bit
@@ -118,14 +117,14 @@ def test_an_interrupted_sweep_resumes_without_redoing_a_finished_case(reference,
         if msg.startswith("sweep rbfnn 20 deg/s: building"):
             raise KeyboardInterrupt
 
-    with pytest.raises(simstudies.StudyInterrupted, match="1 finished cases kept"):
+    with pytest.raises(engine.StudyInterrupted, match="1 finished cases kept"):
         _sweep(model, out, build_dir, progress=stop_at_the_second_case)
     assert _ids(out) == ["rbfnn_10"]
     assert len(json.loads((out / "sweep.json").read_text())) == 1  # the tables of what was kept
     before = (out / "rows.jsonl").read_bytes()
     kept = (out / "series" / "run_rbfnn_10.npz").stat().st_mtime_ns
     count = _Counting()
-    monkeypatch.setattr(simstudies, "_run", count)
+    monkeypatch.setattr(sweep_study, "_run", count)
     said = []
     r = _sweep(model, out, build_dir, progress=said.append)
     assert count.calls == ["rbfnn_20", "pid_20"]  # only the missing cases ran
@@ -142,7 +141,7 @@ def test_a_failed_case_is_recorded_the_others_complete_and_a_repeated_error_is_n
         reference, model, build_dir, tmp_path, monkeypatch):
     out = tmp_path / "sweep"
     count = _Counting(fail={"rbfnn_20"})
-    monkeypatch.setattr(simstudies, "_run", count)
+    monkeypatch.setattr(sweep_study, "_run", count)
     r = _sweep(model, out, build_dir)
     assert count.calls == IDS
     rows = {row["controller"] + "_" + format(row["yaw_rate_deg_s"], "g"): row for row in r["rows"]}
@@ -150,7 +149,7 @@ def test_a_failed_case_is_recorded_the_others_complete_and_a_repeated_error_is_n
                                 "attempts": 1, "error_repeated": False}
     assert _no_wall([rows["rbfnn_10"], rows["pid_20"]]) == _no_wall([reference[1]["rows"][0], reference[1]["rows"][2]])
     assert sorted(p.name for p in (out / "series").iterdir()) == ["run_pid_20.npz", "run_rbfnn_10.npz"]
-    back = simstudies.read_sweep(out, series=False)
+    back = sweep_study.read_sweep(out, series=False)
     assert back["failed_cases"] == ["rbfnn_20"] and not back["complete"]
     # run again: only the failed case is retried; the same error twice makes it deterministic
     count.calls.clear()
@@ -166,11 +165,11 @@ def test_a_failed_case_is_recorded_the_others_complete_and_a_repeated_error_is_n
 
 def test_a_transient_failure_is_repaired_by_running_again(reference, model, build_dir, tmp_path, monkeypatch):
     out = tmp_path / "sweep"
-    monkeypatch.setattr(simstudies, "_run", _Counting(fail={"pid_20"}, message="No space left on device"))
+    monkeypatch.setattr(sweep_study, "_run", _Counting(fail={"pid_20"}, message="No space left on device"))
     _sweep(model, out, build_dir)
-    assert simstudies.read_sweep(out, series=False)["failed_cases"] == ["pid_20"]
+    assert sweep_study.read_sweep(out, series=False)["failed_cases"] == ["pid_20"]
     count = _Counting()  # the disk has room again
-    monkeypatch.setattr(simstudies, "_run", count)
+    monkeypatch.setattr(sweep_study, "_run", count)
     r = _sweep(model, out, build_dir)
     assert count.calls == ["pid_20"]
     assert _no_wall(r["rows"]) == _no_wall(reference[1]["rows"])
@@ -191,7 +190,7 @@ def test_the_same_rows_with_one_and_two_workers(reference, model, build_dir, tmp
 
 def test_keep_series_policy_and_figures_from_the_store(model, build_dir, tmp_path):
     out = tmp_path / "first"
-    r = simstudies.sweep(model, _sc(), out, yaw_rates_deg=YAW, pid_rates_deg=PID, figures=True,
+    r = sweep_study.sweep(model, _sc(), out, yaw_rates_deg=YAW, pid_rates_deg=PID, figures=True,
                          build_dir=build_dir, keep="first")
     assert read_study(out).series_ids == ["rbfnn_10"]
     assert list(r["results"]) == ["10 deg/s"] and r["pid"] == {}
@@ -203,7 +202,7 @@ def test_keep_series_policy_and_figures_from_the_store(model, build_dir, tmp_pat
 def test_a_folder_of_another_configuration_or_layout_is_refused(reference, model, build_dir, tmp_path):
     out, _ = reference
     with pytest.raises(rf.ManifestMismatch, match="yaw_rates_deg"):
-        simstudies.sweep(model, _sc(), out, yaw_rates_deg=(10, 30), pid_rates_deg=PID, figures=False,
+        sweep_study.sweep(model, _sc(), out, yaw_rates_deg=(10, 30), pid_rates_deg=PID, figures=False,
                          build_dir=build_dir)
     old = tmp_path / "old"  # a sweep folder of the per-case layout (no "layout" in its manifest)
     man = json.loads((out / "manifest.json").read_text())
@@ -214,7 +213,7 @@ def test_a_folder_of_another_configuration_or_layout_is_refused(reference, model
     with pytest.raises(rf.ManifestMismatch, match="layout"):
         _sweep(model, old, build_dir)
     with pytest.raises(ValueError, match="asked twice"):
-        simstudies.sweep(model, _sc(), tmp_path / "dup", yaw_rates_deg=(20, 20.0), pid_rates_deg=(), figures=False)
+        sweep_study.sweep(model, _sc(), tmp_path / "dup", yaw_rates_deg=(20, 20.0), pid_rates_deg=(), figures=False)
 
 
 def test_a_killed_sweep_command_resumes_from_its_finished_cases(tmp_path, build_dir):

@@ -30,7 +30,7 @@ from ..physics.cavitator import straight_drag
 from ..physics.rigid_body import inertia
 from ..theta import check_theta, symbolic_params
 
-__all__ = ["TrimResult", "TurnTrim", "MaxYawRateResult", "max_yaw_rate"]
+__all__ = ["TrimResult", "TurnTrim", "MaxYawRateResult", "max_yaw_rate", "default_disturbed_yaw_rate"]
 
 _ACC = [STATE.index(k) for k in ("v", "w", "p", "q", "r")]
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -310,3 +310,11 @@ def max_yaw_rate(model: VehicleModel, t: float = 0.0, check: bool = True, theta=
     if check:
         res.bisection = tt.bisect_max(theta=theta)
     return res
+
+
+def default_disturbed_yaw_rate(model: VehicleModel) -> float:
+    """The 'maximum yaw rate' of Section 4.2 for this vehicle [rad/s]: the largest
+    whole number of deg/s at least 1 deg/s below the steady-turn maximum (the
+    paper flies at its stable maximum of 40 deg/s, its limit being 42)."""
+    res = max_yaw_rate(model, check=False)
+    return math.radians(math.floor(math.degrees(res.yaw_rate)) - 1.0)

@@ -142,7 +142,8 @@ def cmd_envelope(args) -> int:
     from ..plotting.envelope import plot_envelope
     from ..studies import runfolder as rf
     from ..studies.envelope import envelope, write_envelope_csv
-    from ..studies.simstudies import model_config, study_wall_time
+    from ..studies.engine import model_config, study_wall_time
+    from ..studies.texts import wall_text
 
     out = _study_out(args, build=False)  # its NLPs use no compiled-code cache
     model = _model(args)
@@ -159,7 +160,7 @@ def cmd_envelope(args) -> int:
     walls.pop("wall_time_calls", None)
     summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows, **walls}
     rf.write_json(out / "envelope.json", summary)
-    emit(args, summary, lambda s: f"wrote {s['csv']} and {', '.join(s['figures'])}; " + text.wall_text(s, "points"))
+    emit(args, summary, lambda s: f"wrote {s['csv']} and {', '.join(s['figures'])}; " + wall_text(s, "points"))
     return 0
 
 
@@ -258,7 +259,10 @@ def cmd_bench(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from ..studies import presets, simstudies
+    from ..allocation.trim import default_disturbed_yaw_rate
+    from ..studies import presets
+    from ..studies.circle import circle, disturbed_circle
+    from ..studies.texts import summary_text
 
     if args.maneuver == "circle" and args.yaw_rate is None:
         raise ValueError("simulate circle needs --yaw-rate DEG")
@@ -275,9 +279,9 @@ def cmd_simulate(args) -> int:
                        duration=args.duration or presets.CIRCLE_DURATION_S, disturbance=args.disturbance)
         _check_duration(model, sc)
         checks.warn_above_steady_max(model, args.yaw_rate)
-        res = simstudies.circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
+        res = circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
                                 progress=progress, fresh=args.fresh)
-        emit(args, res.summary, lambda s: text.summary_text(s, f"wrote {out}", res.stopped))
+        emit(args, res.summary, lambda s: summary_text(s, f"wrote {out}", res.stopped))
         return 0 if not res.stopped else 1
     base = _scenario(args, disturbance=args.disturbance)
     _check_duration(model, presets.disturbed_scenario(base, 0.0, args.duration))
@@ -285,30 +289,33 @@ def cmd_simulate(args) -> int:
         y = math.radians(args.yaw_rate)
     else:
         progress("disturbed-circle: the maximum steady yaw rate (trim NLP)")
-        y = simstudies.default_disturbed_yaw_rate(model)
+        y = default_disturbed_yaw_rate(model)
     sc = presets.disturbed_scenario(base, y, args.duration)
-    r = simstudies.disturbed_circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
+    r = disturbed_circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
                                     progress=progress, fresh=args.fresh)
     emit(args, r["summary"], lambda s: text.disturbed_text(s, out, math.degrees(y), sc.disturbance))
     return 0
 
 
 def cmd_sweep(args) -> int:
-    from ..studies import simstudies
+    from ..studies.sweep import sweep
+    from ..studies.texts import sweep_text, wall_text
 
     out = _study_out(args)
     model = _model(args)
     sc = _scenario(args, duration=args.duration)
     _check_duration(model, sc)
-    r = simstudies.sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
+    r = sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
                          workers=args.workers, scheduler=args.scheduler, keep=args.keep_series)
-    emit(args, r["rows"], lambda rows: text.sweep_text(rows, out) + "\n    " + text.wall_text(r, "cases"))
+    emit(args, r["rows"], lambda rows: sweep_text(rows, out) + "\n    " + wall_text(r, "cases"))
     return 1 if any("error" in row for row in r["rows"]) else 0
 
 
 def cmd_montecarlo(args) -> int:
-    from ..studies import presets, simstudies
+    from ..studies import presets
+    from ..studies.montecarlo import montecarlo
+    from ..studies.texts import montecarlo_text
 
     out = _study_out(args)
     if args.path != "fast":
@@ -318,11 +325,11 @@ def cmd_montecarlo(args) -> int:
                                      noise_deg_s=args.noise_deg_s, duration=args.duration,
                                      controller=args.controller)
     _check_duration(model, sc)
-    summ = simstudies.montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
+    summ = montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
                                  figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
                                  fresh=args.fresh, scheduler=args.scheduler, keep=args.keep_series,
                                  max_series=args.max_series)
-    emit(args, summ, lambda s: text.montecarlo_text(s, out))
+    emit(args, summ, lambda s: montecarlo_text(s, out))
     return 0 if summ["complete"] else 1
 
 
@@ -330,12 +337,14 @@ def cmd_robustness(args) -> int:
     import dataclasses
 
     from ..studies import robustness as rb
+    from ..studies.texts import robustness_text
+    from ..studies.uncertainty import load_uncertainty
 
     out = _study_out(args)
     if args.maneuver == "path" and args.yaw_rate is not None:
         raise ValueError("--yaw-rate applies to --maneuver circle or disturbed-circle, not to path")
     model = _model(args)
-    unc = rb.load_uncertainty(args.uncertainty, params=model.params)
+    unc = load_uncertainty(args.uncertainty, params=model.params)
     criteria = unc.criteria
     if args.max_cross_track is not None:
         criteria = dataclasses.replace(criteria, max_cross_track_m=args.max_cross_track,
@@ -350,7 +359,7 @@ def cmd_robustness(args) -> int:
                          figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
                          fresh=args.fresh, maneuver=args.maneuver, scheduler=args.scheduler,
                          keep=args.keep_series, max_series=args.max_series)
-    emit(args, summ, lambda s: text.robustness_text(s, out))
+    emit(args, summ, lambda s: robustness_text(s, out))
     return 0 if summ["complete"] else 1
 
 
@@ -367,7 +376,7 @@ def cmd_reproduce(args) -> int:
 
 def cmd_report(args) -> int:
     from ..studies.lock import holder
-    from ..studies.simstudies import study_summary
+    from ..studies.summary import study_summary
 
     try:  # read-only, without the lock: only whole, checksummed lines are read
         d = study_summary(args.folder)

@@ -150,7 +150,7 @@ MAX_SERIES = 10  # = studies.store.MAX_SERIES (not imported here: the store impo
 
 
 #: What the ``failed`` policy of --keep-series counts as failed, per command (the code's test:
-#: simstudies.montecarlo_failed, simstudies.sweep_failed, a robustness row's ``passed``).
+#: the predicates of studies.registry: montecarlo_failed, sweep_failed, robustness_failed).
 FAILED_MEANS = {
     "montecarlo": "stopped (left the model's validity), planing or an allocation failure",
     "sweep": "an error, stopped, planing or an allocation failure",

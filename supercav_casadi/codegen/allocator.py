@@ -125,7 +125,7 @@ def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=Non
     from ..simulation.closed_loop import LOG, ClosedLoop
     from ..simulation.runner import simulate
     from ..simulation.scenario import load_scenario
-    from ..studies.simstudies import default_disturbed_yaw_rate
+    from ..allocation.trim import default_disturbed_yaw_rate
 
     base = scenario or load_scenario()
     J_xx = inertia(model.params)[0]

@@ -158,7 +158,7 @@ def bench_closed_loop(model: VehicleModel, repeats: int = 5, ipopt_steps: int = 
     from ..simulation.runner import FastRunner, simulate
     from ..simulation.scenario import load_scenario
     from .presets import montecarlo_scenario
-    from .simstudies import montecarlo
+    from .montecarlo import montecarlo
 
     tmp = None
     if build_dir is None:
@@ -320,7 +320,7 @@ def bench_batch(model: VehicleModel, montecarlo_runs: int = 50, dask_runs: int =
     from ..simulation.scenario import load_scenario
     from .presets import montecarlo_scenario
     from .runfolder import manifest, run_arrays
-    from .simstudies import montecarlo
+    from .montecarlo import montecarlo
     from .store import StudyStore
 
     tmp = tempfile.TemporaryDirectory(prefix="supercav-bench-batch-")
@@ -431,15 +431,17 @@ def bench_robustness(model: VehicleModel, runs: int = 1000, workers: int | None 
     from ..simulation.runner import _noise
     from ..simulation.scenario import load_scenario
     from . import robustness as rb
+    from .sampling import sample
+    from .uncertainty import load_uncertainty
 
     tmp = None
     if build_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="supercav-bench-rb-")
         build_dir = tmp.name
-    unc = rb.load_uncertainty(params=model.params)
+    unc = load_uncertainty(params=model.params)
     sc = rb.robustness_scenario(model, load_scenario(), "path")
     w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)  # compiles (cached by hash)
-    S = rb.sample(unc, max(profile_runs, 1), seed=1)
+    S = sample(unc, max(profile_runs, 1), seed=1)
     parts = {"initial_state": [], "steps": [], "total": []}
     n = sc.n_steps
     times = np.arange(n) * sc.dt

@@ -9,7 +9,7 @@ stops on one bad case. ``supercav envelope`` keeps its points in a study
 store (:mod:`.store`), so an interrupted envelope resumes, and takes
 ``--workers`` and ``--scheduler`` (:mod:`.batch`); its points are stored in
 the order they arrive and read back in axis order (:func:`envelope_order`),
-its wall time is the total over every call (:class:`.simstudies.WallClock`).
+its wall time is the total over every call (:class:`.engine.WallClock`).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
 from ..params import VehicleParams
 from .batch import run_batch
+from .engine import WallClock
 from .runfolder import write_csv
 from .store import StudyStore
 
@@ -96,8 +97,6 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store
     before = len(rows)
     clock = None
     if st is not None:
-        from .simstudies import WallClock
-
         clock = WallClock(st.folder)  # the envelope's wall time over every call
     try:
         run_batch([t for t in tasks if t[0] not in rows], partial(_make_point, base), on_result, workers=workers,

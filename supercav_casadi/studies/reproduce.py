@@ -7,17 +7,19 @@ import math
 import time
 from pathlib import Path
 
-from ..allocation.trim import max_yaw_rate
+from ..allocation.trim import default_disturbed_yaw_rate, max_yaw_rate
 from ..model import VehicleModel
 from ..params import default_model_path
 from ..simulation.events import events_over_runs_text, events_text
-from ..simulation.scenario import load_scenario
+from ..simulation.scenario import check_duration, load_scenario
 from . import runfolder as rf
-from . import simstudies
 from .calibrate import calibrated_model_path, format_limit_sets_table, limit_sets_table
+from .circle import disturbed_circle
+from .montecarlo import montecarlo
 from .paper import PAPER
 from .presets import (MONTECARLO_RUNS, PAPER_CONTROLLER, PATH_CONTROLLER, SWEEP_DURATION_S, disturbed_scenario,
                       montecarlo_scenario)
+from .sweep import sweep
 
 __all__ = ["reproduce", "events_table"]
 
@@ -61,8 +63,8 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     of the vehicle file and the paper-calibrated set
     (``models/yang2023_calibrated.toml``, rudder limit such that the steady
     limit is the paper's 42 deg/s). ``workers`` and ``scheduler`` go to the
-    sweep and the Monte Carlo (:func:`.simstudies.sweep`,
-    :func:`.simstudies.montecarlo`), ``keep`` and ``max_series`` to the Monte
+    sweep and the Monte Carlo (:func:`.sweep.sweep`,
+    :func:`.montecarlo.montecarlo`), ``keep`` and ``max_series`` to the Monte
     Carlo (the sweep keeps every case's series: its figures overlay them).
     """
     say = progress or (lambda msg: None)
@@ -74,21 +76,21 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
     scd = disturbed_scenario(base, 0.0)  # its duration is checked before any work; yaw rate set below
     scm = montecarlo_scenario(base, model.params.V)  # run below with each controller
     for sc in (base.with_(duration=SWEEP_DURATION_S), scd, scm):
-        simstudies.check_duration(sc, model.params)
+        check_duration(sc, model.params)
     say("reproduce: maximum steady yaw rate (trim NLP and bisection)")
     mx = max_yaw_rate(model)
     onset = model.planing_onset_sway()
     say("reproduce: Section 4.1 sweep")
-    sw = simstudies.sweep(model, base.with_(duration=SWEEP_DURATION_S), out / "sweep", build_dir=build_dir,
+    sw = sweep(model, base.with_(duration=SWEEP_DURATION_S), out / "sweep", build_dir=build_dir,
                           progress=progress, fresh=fresh, workers=workers, scheduler=scheduler)
-    y_dist = simstudies.default_disturbed_yaw_rate(model)
+    y_dist = default_disturbed_yaw_rate(model)
     say("reproduce: Section 4.2 disturbed circle")
-    dc = simstudies.disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
+    dc = disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
                                      build_dir=build_dir, progress=progress, fresh=fresh)
     mcs = {}
     for ctrl, sub in ((PAPER_CONTROLLER, "montecarlo"), (PATH_CONTROLLER, f"montecarlo_{PATH_CONTROLLER}")):
         say(f"reproduce: Section 4.3 Monte Carlo, {ctrl}")
-        mcs[ctrl] = simstudies.montecarlo(model, scm.with_(controller=ctrl), out / sub, runs=runs, workers=workers,
+        mcs[ctrl] = montecarlo(model, scm.with_(controller=ctrl), out / sub, runs=runs, workers=workers,
                                           build_dir=build_dir, progress=progress, fresh=fresh, scheduler=scheduler,
                                           keep=keep, max_series=max_series)
     mc, mcr = mcs[PAPER_CONTROLLER], mcs[PATH_CONTROLLER]

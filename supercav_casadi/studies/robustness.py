@@ -1,4 +1,4 @@
-"""``supercav robustness``: a Monte Carlo over parameter uncertainty and seeds (issue 9, item 2).
+"""``supercav robustness``: a Monte Carlo over parameter uncertainty and seeds.
 
 What a study is:
 
@@ -37,312 +37,48 @@ criteria are in :mod:`.criteria`; the statistics (without scipy) in :mod:`.stats
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
-import tomllib
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
-import numpy as np
+from ..allocation.trim import default_disturbed_yaw_rate
+from ..model import VehicleModel
+from ..simulation.closed_loop import ClosedLoop
+from ..simulation.runner import FastRunner, simulate
+from ..simulation.scenario import check_duration
+from . import presets
+from . import runfolder as rf
+from .batch import LibraryBlob
+from .criteria import Criteria, evaluate, report_markdown
+from .engine import STORE_LAYOUT, _say, run_into_store, study_config
+from .robustness_report import METRICS, _stored, no_effect, report, store_row
+from .runfolder import run_arrays
+from .sampling import sample
+from .store import MAX_SERIES, SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
+from .uncertainty import Uncertainty, load_uncertainty
 
-from ..params import PHYSICAL_RANGES, data_file
-from ..theta import FREE_PARAMETERS
-from .criteria import STRICT, Criteria, evaluate, load_criteria, report_markdown, verdict
-from .stats import (Z95, binned_failure_rates, clopper_pearson_interval, rankdata,  # noqa: F401 (re-exported)
-                    spearman, wilson_interval)
-from .store import MAX_SERIES
-
-__all__ = [
-    "Distribution", "Criteria", "Uncertainty", "load_uncertainty", "default_uncertainty_path",
-    "lhs_unit", "random_unit", "sample", "norm_cdf", "norm_ppf",
-    "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates",
-    "evaluate", "robustness_run", "RobustnessWorker", "RobustnessMaker", "robustness", "read_robustness", "report",
-    "stored_report", "store_row", "unstore_row",
-    "robustness_scenario", "METRICS", "WORST_METRIC", "WORST_RANKING", "MANEUVERS", "check_fuel", "no_effect",
-]
+__all__ = ["MANEUVERS", "robustness_failed", "robustness_run", "RobustnessWorker", "RobustnessMaker", "robustness",
+           "robustness_scenario", "check_fuel"]
 
 Progress = Callable[[str], None] | None
 
-#: The unit each free parameter has in an uncertainty file, and its factor to SI.
-FILE_UNITS: dict[str, tuple[str, float]] = {
-    "m0": ("kg", 1.0), "sigma": ("1", 1.0), "C_x0": ("1", 1.0),
-    "delta_psi_max": ("deg", math.pi / 180), "delta_theta_max": ("deg", math.pi / 180),
-    "delta_r_max": ("deg", math.pi / 180), "delta_e_max": ("deg", math.pi / 180),
-    "delta_f_max": ("deg", math.pi / 180),
-    "dist_amplitude": ("1", 1.0), "noise_q": ("deg/s", math.pi / 180),
-}
-
-#: Physical range of each entry in the file's unit: the parameter file's
-#: (:data:`~supercav_casadi.params.PHYSICAL_RANGES`) for vehicle entries.
-RANGES: dict[str, tuple[float, float]] = {
-    "m0": PHYSICAL_RANGES["vehicle.m0"], "sigma": PHYSICAL_RANGES["cavity.sigma"],
-    "C_x0": PHYSICAL_RANGES["cavitator.C_x0"],
-    "delta_psi_max": PHYSICAL_RANGES["limits.delta_psi_max"],
-    "delta_theta_max": PHYSICAL_RANGES["limits.delta_theta_max"],
-    "delta_r_max": PHYSICAL_RANGES["limits.delta_r_max"], "delta_e_max": PHYSICAL_RANGES["limits.delta_e_max"],
-    "delta_f_max": PHYSICAL_RANGES["limits.delta_r_max"],
-    "dist_amplitude": (1e-6, 100.0),  # a factor on the scenario's disturbance
-    "noise_q": (0.0, 20.0),  # deg/s rms: a gyro worse than 20 deg/s is no gyro
-}
-
-_DIST_KEYS = {"uniform": ("low", "high"), "normal": ("mean", "std", "low", "high"),
-              "triangular": ("low", "mode", "high")}
 MANEUVERS = ("path", "circle", "disturbed-circle")
-
-#: The per-run metrics of a row (from the run's summary), and the one the drivers are ranked on.
-METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "max_abs_sway_m_s",
-           "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
-           "final_yaw_rate_deg_s", "saturated_steps", "saturation_episodes", "longest_saturation_s",
-           "saturation_time_s")
 #: Counts among the metrics, stored as integers; a summary key copied into the row when present.
 _COUNTS = ("allocation_failures", "saturated_steps", "saturation_episodes")
 _OPTIONAL_METRICS = ("estimator_collapses",)
-WORST_METRIC = "max_cross_track_m"
-#: How the drivers' ``spearman_worst`` ranks a run that did not finish.
-WORST_RANKING = ("a run stopped early (left the model's validity) or refused ranks worst (+inf): "
-                 "worse than any run that finished")
-DRIVER_BINS = 5  # equal-count bins of the binned failure rates
 
 
-# ====================================================================== the uncertainty file
-@dataclass(frozen=True)
-class Distribution:
-    """One uncertain parameter (values in the file's unit, :data:`FILE_UNITS`).
-
-    Attributes
-    ----------
-    name : str, a :data:`~supercav_casadi.theta.FREE_PARAMETERS` name
-    kind : "uniform", "normal" (truncated to [low, high]) or "triangular"
-    low, high : float, the bounds (every sample lies in [low, high])
-    mean, std : float, the normal's (before truncation); NaN otherwise
-    mode : float, the triangular's; NaN otherwise
-    unit : str, the file's unit
-    source : str, where the range comes from
-    """
-
-    name: str
-    kind: str
-    low: float
-    high: float
-    unit: str
-    source: str
-    mean: float = math.nan
-    std: float = math.nan
-    mode: float = math.nan
-
-    def ppf(self, u) -> np.ndarray:
-        """The inverse CDF at u in [0, 1) (file units)."""
-        u = np.asarray(u, float)
-        a, b = self.low, self.high
-        if self.kind == "uniform":
-            return a + u * (b - a)
-        if self.kind == "triangular":
-            c = self.mode
-            fc = (c - a) / (b - a)
-            left = a + np.sqrt(u * (b - a) * (c - a))
-            right = b - np.sqrt((1.0 - u) * (b - a) * (b - c))
-            return np.where(u < fc, left, right)
-        lo, hi = norm_cdf((a - self.mean) / self.std), norm_cdf((b - self.mean) / self.std)
-        x = self.mean + self.std * norm_ppf(lo + u * (hi - lo))
-        return np.clip(x, a, b)  # round-off at the tails
-
-    def to_si(self, v: float) -> float:
-        return float(v) * FILE_UNITS[self.name][1]
-
-
-@dataclass(frozen=True)
-class Uncertainty:
-    """An uncertainty file: its distributions (in file order) and criteria."""
-
-    name: str
-    description: str
-    parameters: tuple[Distribution, ...]
-    criteria: Criteria
-    source: str = ""
-    digest: str = field(default="", compare=False)
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(d.name for d in self.parameters)
-
-    def theta(self, row) -> dict:
-        """``{name: SI value}`` of one sample (file units, in :attr:`names` order)."""
-        return {d.name: d.to_si(v) for d, v in zip(self.parameters, row)}
-
-
-def default_uncertainty_path() -> Path:
-    """``models/uncertainty/yang2023.toml``, shipped with the package."""
-    return data_file("uncertainty", "yang2023.toml")
-
-
-def _num(where: str, key: str, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{where}: {key} must be a finite number, got {v!r}")
-    return float(v)
-
-
-def _distribution(path, name: str, entry) -> Distribution:
-    where = f"{path}: [parameters.{name}]"
-    if name not in FREE_PARAMETERS:
-        raise ValueError(f"{path}: unknown parameter [parameters.{name}]; allowed: {sorted(FREE_PARAMETERS)}")
-    if not isinstance(entry, dict):
-        raise ValueError(f"{where} must be a table")
-    kind = entry.get("distribution")
-    if kind not in _DIST_KEYS:
-        raise ValueError(f"{where}: distribution must be one of {sorted(_DIST_KEYS)}, got {kind!r}")
-    need = set(_DIST_KEYS[kind]) | {"distribution", "unit", "source"}
-    unknown, missing = set(entry) - need, need - set(entry)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {sorted(unknown)} for a {kind} distribution; "
-                         f"expected {sorted(need)}")
-    if missing:
-        raise ValueError(f"{where}: missing key(s) {sorted(missing)}")
-    unit = FILE_UNITS[name][0]
-    if entry["unit"] != unit:
-        raise ValueError(f"{where}: unit must be {unit!r}, got {entry['unit']!r}")
-    if not isinstance(entry["source"], str) or not entry["source"].strip():
-        raise ValueError(f"{where}: source must say where the range comes from")
-    vals = {k: _num(where, k, entry[k]) for k in _DIST_KEYS[kind]}
-    lo, hi = vals["low"], vals["high"]
-    if not lo < hi:
-        raise ValueError(f"{where}: low = {lo:g} must be below high = {hi:g}")
-    plo, phi = RANGES[name]
-    for k in ("low", "high"):
-        if not plo <= vals[k] <= phi:
-            raise ValueError(f"{where}: {k} = {vals[k]:g} {unit} is outside the physical range "
-                             f"[{plo:g}, {phi:g}] {unit}")
-    if kind == "triangular" and not lo <= vals["mode"] <= hi:
-        raise ValueError(f"{where}: mode = {vals['mode']:g} must lie in [low, high] = [{lo:g}, {hi:g}]")
-    if kind == "normal":
-        if not vals["std"] > 0:
-            raise ValueError(f"{where}: std = {vals['std']:g} must be > 0")
-        if not lo <= vals["mean"] <= hi:
-            raise ValueError(f"{where}: mean = {vals['mean']:g} must lie in [low, high] = [{lo:g}, {hi:g}]")
-    return Distribution(name, kind, lo, hi, unit, entry["source"], **{k: v for k, v in vals.items()
-                                                                      if k in ("mean", "std", "mode")})
-
-
-def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty:
-    """Read an uncertainty file (default :func:`default_uncertainty_path`); the
-    corners are checked on ``params`` (default the nominal vehicle file).
-
-    Refused, the key named: an unknown top-level key, parameter or entry key; a
-    missing one; a wrong unit; a bound outside the parameter's physical range
-    (:data:`RANGES`); low >= high, a mode or mean outside the bounds, std <= 0;
-    two entries that set the same vehicle parameter (``delta_f_max`` with a
-    fin limit); a vehicle at a corner of the ranges where the model does not
-    hold (a sigma whose cavity is shorter than the body).
-    """
-    import hashlib
-
-    from ..model import model_validity
-    from ..params import load_params
-    from ..theta import params_with, theta_layout
-
-    path = Path(path) if path is not None else default_uncertainty_path()
-    from ..inputs import read_input
-
-    raw = read_input(path, "uncertainty file")
-    try:
-        data = tomllib.loads(raw.decode())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a TOML file ({exc})") from None
-    top = {"name", "description", "criteria", "parameters"}
-    unknown, missing = set(data) - top, top - set(data)
-    if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; expected {sorted(top)}")
-    if missing:
-        raise ValueError(f"{path}: missing key(s) {sorted(missing)}")
-    if not isinstance(data["parameters"], dict) or not data["parameters"]:
-        raise ValueError(f"{path}: [parameters] must hold at least one parameter")
-    dists = tuple(_distribution(path, n, e) for n, e in data["parameters"].items())
-    try:
-        theta_layout([d.name for d in dists])
-    except ValueError as exc:
-        raise ValueError(f"{path}: [parameters]: {exc}") from None
-    nominal = params if params is not None else load_params()
-    for d in dists:
-        if FREE_PARAMETERS[d.name].where == "scenario":
-            continue
-        for k, v in (("low", d.low), ("high", d.high)):
-            try:
-                model_validity(params_with(nominal, **{d.name: d.to_si(v)}))
-            except ValueError as exc:
-                raise ValueError(f"{path}: [parameters.{d.name}] {k} = {v:g} {d.unit}: the model does not "
-                                 f"hold there ({exc})") from None
-    return Uncertainty(str(data["name"]), str(data["description"]), dists, load_criteria(path, data["criteria"]),
-                       source=str(path), digest=hashlib.sha256(raw).hexdigest())
-
-
-# ====================================================================== sampling
-def lhs_unit(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
-    """Latin hypercube in [0, 1)^d: in every dimension exactly one of the n samples
-    in each stratum [k/n, (k+1)/n), placed uniformly inside it, strata paired at random."""
-    u = np.empty((n, d))
-    for j in range(d):
-        u[:, j] = (rng.permutation(n) + rng.random(n)) / n
-    return u
-
-
-def random_unit(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
-    """Plain random samples in [0, 1)^d."""
-    return rng.random((n, d))
-
-
-def sample(unc: Uncertainty, n: int, seed: int = 0, sampler: str = "lhs") -> np.ndarray:
-    """``n`` samples (n, len(unc.names)) of the file's distributions, file units.
-    The same seed gives the same samples."""
-    if sampler not in ("lhs", "random"):
-        raise ValueError(f"sampler must be 'lhs' or 'random', got {sampler!r}")
-    rng = np.random.default_rng(seed)
-    d = len(unc.parameters)
-    u = lhs_unit(n, d, rng) if sampler == "lhs" else random_unit(n, d, rng)
-    return np.column_stack([dist.ppf(u[:, j]) for j, dist in enumerate(unc.parameters)]) if d else u
-
-
-def norm_cdf(x) -> np.ndarray:
-    """Standard normal CDF."""
-    x = np.asarray(x, float)
-    return 0.5 * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
-
-
-def norm_ppf(p) -> np.ndarray:
-    """Standard normal quantile: Acklam's rational approximation (relative error
-    1.2e-9) refined by two Newton steps on :func:`norm_cdf` (then to round-off)."""
-    p = np.asarray(p, float)
-    a = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02, 1.383577518672690e+02,
-         -3.066479806614716e+01, 2.506628277459239e+00)
-    b = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02, 6.680131188771972e+01,
-         -1.328068155288572e+01)
-    c = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00, -2.549732539343734e+00,
-         4.374664141464968e+00, 2.938163982698783e+00)
-    dd = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00)
-    pc = np.clip(p, 1e-300, 1 - 1e-16)
-    q = np.where(pc < 0.5, pc, 1.0 - pc)
-    tail = q < 0.02425
-    r = np.sqrt(-2.0 * np.log(np.where(tail, q, 0.5)))
-    xt = (((((c[0] * r + c[1]) * r + c[2]) * r + c[3]) * r + c[4]) * r + c[5]) / \
-        ((((dd[0] * r + dd[1]) * r + dd[2]) * r + dd[3]) * r + 1.0)
-    s = q - 0.5
-    t = s * s
-    xc = (((((a[0] * t + a[1]) * t + a[2]) * t + a[3]) * t + a[4]) * t + a[5]) * s / \
-        (((((b[0] * t + b[1]) * t + b[2]) * t + b[3]) * t + b[4]) * t + 1.0)
-    x = np.where(tail, xt, xc)  # x is the quantile of q (<= 0.5): negative
-    x = np.where(pc < 0.5, x, -x)
-    for _ in range(2):
-        x = x - (norm_cdf(x) - pc) * math.sqrt(2 * math.pi) * np.exp(0.5 * x * x)
-    return np.where(p <= 0, -np.inf, np.where(p >= 1, np.inf, x))
+def robustness_failed(row: dict) -> bool:
+    """A run the ``failed`` series policy keeps: it did not pass, and it ran (a refused sample,
+    ``error``, has no series)."""
+    return not row["passed"] and not row["error"]
 
 
 # ====================================================================== one run
 def _robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
                     seed: int, values, known: bool = False):
     """:func:`robustness_run` and the run's :class:`SimResult` (None when the run raised)."""
-    from ..simulation.runner import simulate
-
     cl = closed_loop
     values = [float(v) for v in values]
     sc = scenario.with_(seed=int(seed))
@@ -386,9 +122,6 @@ class RobustnessWorker:
 
     def __init__(self, model, scenario, unc: Uncertainty, criteria: Criteria, known: bool, build_dir=None,
                  chunk: int = 1000, progress=None):
-        from ..simulation.closed_loop import ClosedLoop
-        from ..simulation.runner import FastRunner
-
         self.model, self.scenario, self.unc, self.criteria, self.known = model, scenario, unc, criteria, known
         self.cl = ClosedLoop(model, scenario, free=unc.names, mismatch=True)
         self.runner = FastRunner(self.cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir,
@@ -426,10 +159,6 @@ class RobustnessMaker:
         return self.__dict__ | {"prebuilt": None}
 
     def __call__(self):
-        from ..model import VehicleModel
-        from .runfolder import run_arrays
-        from .store import keep_series, wants_series
-
         w = self.prebuilt
         if w is None:
             build_dir = self.build_dir
@@ -449,35 +178,13 @@ class RobustnessMaker:
         return one
 
 
-# ====================================================================== the study
-def store_row(row: dict) -> dict:
-    """A run's row as the study store holds it: flat (``params.m0``), the reasons one JSON string."""
-    from .store import flatten
-
-    return flatten(row | {"reasons": json.dumps(row["reasons"])})
-
-
-def unstore_row(flat: dict) -> dict:
-    """The row of :func:`robustness_run` back from :func:`store_row`."""
-    row, params = {}, {}
-    for k, v in flat.items():
-        if k.startswith("params."):
-            params[k[len("params."):]] = v
-        else:
-            row[k] = v
-    row["params"] = params
-    row["reasons"] = json.loads(row["reasons"])
-    return row
-
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
                         duration: float | None = None, controller: str | None = None):
     """The scenario of a maneuver: ``path`` (Section 4.3: LOS, D_q1, 0.25 deg/s noise),
     ``circle`` (a steady turn, default 30 deg/s, no disturbance) or ``disturbed-circle``
-    (Section 4.2's disturbance, default yaw rate :func:`~.simstudies.default_disturbed_yaw_rate`);
+    (Section 4.2's disturbance, default yaw rate :func:`~supercav_casadi.allocation.trim.default_disturbed_yaw_rate`);
     the controller (default :data:`~.presets.PATH_CONTROLLER`) flies every maneuver."""
-    from . import presets
-
     base = base.with_(controller=controller or presets.PATH_CONTROLLER)
     if maneuver == "path":
         if yaw_rate_deg is not None:
@@ -487,50 +194,10 @@ def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float
         return base.with_(yaw_rate=math.radians(30.0 if yaw_rate_deg is None else yaw_rate_deg),
                           duration=duration or presets.CIRCLE_DURATION_S)
     if maneuver == "disturbed-circle":
-        from .simstudies import default_disturbed_yaw_rate
-
         w = default_disturbed_yaw_rate(model) if yaw_rate_deg is None else math.radians(yaw_rate_deg)
         return presets.disturbed_scenario(base, w, duration)
     raise ValueError(f"maneuver must be one of {MANEUVERS}, got {maneuver!r}")
 
-
-def _stored(study, runs: int | None = None) -> list[dict]:
-    """The rows of a :class:`.store.Study` (or store) in run order, as :func:`robustness_run` made them."""
-    rows = study.rows if isinstance(study.rows, dict) else study.rows()
-    ids = sorted(i for i in rows if isinstance(i, int) and (runs is None or 0 <= i < runs))
-    return [unstore_row(rows[i]) for i in ids]
-
-
-def read_robustness(out) -> dict:
-    """A study folder read back (:func:`.store.read_study`): ``{"manifest", "rows" (in run order), "summary",
-    "series_ids"}`` exactly as written."""
-    from . import runfolder as rf
-    from .store import read_study
-
-    st = read_study(out)
-    return {"manifest": st.manifest, "rows": _stored(st), "summary": rf.read_json(Path(out) / "summary.json"),
-            "series_ids": list(st.series_ids)}
-
-
-def _from_manifest(manifest: dict) -> tuple[Uncertainty, Criteria]:
-    """The study's distributions and criteria as its manifest records them (for ``supercav report``)."""
-    cfg = manifest["config"]
-    num = ("low", "high", "mean", "std", "mode")  # NaN is stored as the string "nan" (runfolder.jsonable)
-    dists = tuple(Distribution(**{k: float(v) if k in num else v for k, v in d.items()})
-                  for d in cfg["uncertainty"]["distributions"])
-    c = dict(cfg["criteria"])  # a manifest of before the sources and episodes has the four first keys only
-    if isinstance(c.get("max_saturation_episode_s"), str):
-        c["max_saturation_episode_s"] = float(c["max_saturation_episode_s"])  # "inf" as runfolder.jsonable wrote it
-    criteria = Criteria(**c)
-    return Uncertainty("", "", dists, criteria), criteria
-
-
-def stored_report(study) -> dict:
-    """:func:`report` recomputed from a :class:`.store.Study`'s rows and manifest (``supercav report DIR``)."""
-    unc, criteria = _from_manifest(study.manifest)
-    sc = study.manifest["config"].get("scenario") or {}
-    inert = no_effect(unc.names, disturbance=sc.get("disturbance"))
-    return report(_stored(study, study.manifest["config"].get("runs")), unc, criteria, inert)
 
 
 def check_fuel(scenario, params, unc: Uncertainty, what: str = "duration") -> None:
@@ -552,27 +219,6 @@ def check_fuel(scenario, params, unc: Uncertainty, what: str = "duration") -> No
                          f"{t_empty:.1f} s (the nominal {params.m0:g} kg at {params.m0 / -params.mdot:.1f} s)")
 
 
-#: Why a free parameter has no effect in a maneuver (:func:`no_effect`).
-NO_EFFECT_DISTURBANCE = "the maneuver has no disturbance for the factor to scale"
-
-
-def no_effect(names, scenario=None, disturbance: str | None = None) -> dict[str, str]:
-    """``{name: why}`` of the sampled parameters that cannot change a run of this maneuver.
-
-    ``dist_amplitude`` scales the scenario's disturbance: with none (the
-    ``circle`` maneuver) it multiplies zero. Such a parameter is still sampled
-    (the samples stay those of the file, reproducible) but is left out of the
-    drivers: its correlation with anything is noise. ``noise_q`` always acts,
-    since the sample sets the noise level whatever the scenario's.
-    """
-    if disturbance is None and scenario is not None:
-        disturbance = scenario.disturbance
-    out = {}
-    if "dist_amplitude" in names and disturbance == "none":
-        out["dist_amplitude"] = NO_EFFECT_DISTURBANCE
-    return out
-
-
 
 def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int = 100, seed: int = 0,
                sampler: str = "lhs", known: bool = False, criteria: Criteria | None = None,
@@ -592,14 +238,8 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     The runs go through :func:`.batch.run_batch` (``workers`` local processes,
     or Dask with ``scheduler``). Resumable: finished runs are not redone; a
     folder made with other settings is refused (the manifest names what
-    differs) unless ``fresh``. Ctrl-C raises :class:`.simstudies.StudyInterrupted`.
+    differs) unless ``fresh``. Ctrl-C raises :class:`.engine.StudyInterrupted`.
     """
-    from ..simulation.scenario import check_duration
-    from . import runfolder as rf
-    from .batch import LibraryBlob
-    from .simstudies import STORE_LAYOUT, _say, run_into_store, study_config
-    from .store import SERIES_YES, SeriesPlan, StudyStore
-
     unc = unc or load_uncertainty()
     criteria = criteria or unc.criteria
     check_duration(scenario, model.params)
@@ -639,7 +279,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
                                    prebuilt=None if scheduler else parent)
 
         walls = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress,
-                              plan=plan, failed=lambda r: not r["passed"] and not r["error"],
+                              plan=plan, failed=robustness_failed,
                               series_task=lambda i: task(i, SERIES_YES))
         ordered = _stored(store, runs)
         kept = sorted(i for i in store.series_ids() if isinstance(i, int) and i < runs)
@@ -649,7 +289,7 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
                 maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
                 workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
-                **walls)  # wall_time_s (every call), wall_time_this_call_s, runs_this_call: simstudies.WallClock
+                **walls)  # wall_time_s (every call), wall_time_this_call_s, runs_this_call: engine.WallClock
     rf.write_json(out / "summary.json", summ)
     rf.atomic_write_text(out / "report.md", report_markdown(summ))
     if figures and ordered:
@@ -660,70 +300,3 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
     return summ
 
 
-def report(rows: list[dict], unc: Uncertainty, criteria: Criteria, inert: dict[str, str] | None = None) -> dict:
-    """Success probability with 95 % intervals, the metrics' distributions and the drivers of failure.
-
-    The verdict is recomputed from the rows (:func:`.criteria.verdict`) under ``criteria`` (the
-    top-level ``passed``, ``success_probability``, ``ci95_*``, ``failure_reasons`` as codes) and
-    under :data:`.criteria.STRICT` (``strict``: the same keys), so a study reads the same whichever
-    criteria its rows were judged by when they ran.
-
-    Metrics: the distribution of each per-run metric over the runs that
-    finished (``metrics_runs``); a run stopped early (or refused) has values
-    truncated at its stop, so it is left out and counted (``metrics_excluded``).
-
-    Drivers: for each parameter the Spearman rank correlation with the worst
-    metric (:data:`WORST_METRIC`; a run stopped early or in error ranks worst,
-    +inf, :data:`WORST_RANKING`) and with the failure indicator (1 = failed),
-    and the failure rate in each fifth of the runs sorted by the parameter
-    (:func:`binned_failure_rates`) with its range, the sensitivity index the
-    drivers are ordered by when some but not all runs failed (else by the worst
-    metric's correlation). ``inert``: the parameters with no effect in the
-    maneuver (:func:`no_effect`), left out of the drivers (``no_effect``).
-    """
-    n = len(rows)
-    study, strict = verdict(rows, criteria), verdict(rows, STRICT)  # recomputed from the rows, both sets
-    k = study["passed"]
-    inert = dict(inert or {})
-    finished = [r for r in rows if not (r.get("stopped") or r.get("error"))]
-    metrics = {}
-    for m in METRICS:
-        v = np.array([math.nan if r.get(m) is None else r[m] for r in finished], float)
-        v = v[np.isfinite(v)]
-        metrics[m] = ({"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()),
-                       "p05": float(np.percentile(v, 5)), "median": float(np.median(v)),
-                       "p95": float(np.percentile(v, 95)), "max": float(v.max())} if len(v) else {})
-    worst = np.array([math.inf if (r.get("stopped") or r.get("error")) else r.get(WORST_METRIC, math.nan)
-                      for r in rows], float)
-    failed = np.array([0.0 if ok else 1.0 for ok in study.pop("passed_by_run")])
-    strict.pop("passed_by_run")
-    drivers = []
-    for name in unc.names:
-        if name in inert:
-            continue
-        x = np.array([r["params"][name] for r in rows], float)
-        rw = spearman(x, worst) if n > 1 else math.nan
-        rf_ = spearman(x, failed) if n > 1 and 0 < k < n else math.nan
-        rates = binned_failure_rates(x, failed, DRIVER_BINS)
-        spread = float(np.max(rates) - np.min(rates)) if np.all(np.isfinite(rates)) and 0 < k < n else math.nan
-        # None (JSON null) where a number is undefined: no spread, too few runs, no failure at all
-        drivers.append({"parameter": name, "spearman_worst": rw if math.isfinite(rw) else None,
-                        "spearman_failure": rf_ if math.isfinite(rf_) else None,
-                        "failure_rate_by_quintile": [float(r) for r in rates] if np.all(np.isfinite(rates)) else None,
-                        "failure_rate_range": spread if math.isfinite(spread) else None})
-    key = "failure_rate_range" if 0 < k < n and n >= DRIVER_BINS else "spearman_worst"
-    drivers.sort(key=lambda d: -abs(d[key]) if d[key] is not None else 0.0)
-    return {
-        **study,  # runs, passed, failed, success_probability, ci95_*, failure_reasons (codes), criteria
-        "strict": strict,  # the same under criteria.STRICT: any unmet step fails
-        "worst_metric": WORST_METRIC,
-        "worst_metric_ranking": WORST_RANKING,
-        "metrics": metrics,
-        "metrics_runs": len(finished),
-        "metrics_excluded": n - len(finished),
-        "drivers": drivers,
-        "drivers_ranked_by": key,
-        "no_effect": inert,
-        "parameters": {d.name: {"distribution": d.kind, "low": d.low, "high": d.high, "unit": d.unit,
-                                "source": d.source} for d in unc.parameters},
-    }

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..allocation.trim import default_disturbed_yaw_rate
 from ..layout import STATE
 from ..model import VehicleModel
 from ..plotting.roll_hold import plot_roll_hold
@@ -39,8 +40,6 @@ def roll_hold_study(model: VehicleModel, out, duration: float = 3.0, maneuvers=t
     largest roll moment of the actuators over the last 0.5 s [N m] (the paper's
     equality in the steady state); also written to ``out/roll_hold.json``.
     """
-    from .simstudies import default_disturbed_yaw_rate
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base = scenario or load_scenario()

@@ -1,6 +1,7 @@
-"""Statistics of a batch study, written without scipy: binomial intervals of a success
-probability (:func:`wilson_interval`, :func:`clopper_pearson_interval`) and rank
-statistics of the drivers (:func:`rankdata`, :func:`spearman`, :func:`binned_failure_rates`)."""
+"""Statistics of a batch study, written without scipy: the standard normal's CDF and quantile
+(:func:`norm_cdf`, :func:`norm_ppf`, for the truncated normal of an uncertainty file), binomial
+intervals of a success probability (:func:`wilson_interval`, :func:`clopper_pearson_interval`)
+and rank statistics of the drivers (:func:`rankdata`, :func:`spearman`, :func:`binned_failure_rates`)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,43 @@ import math
 
 import numpy as np
 
-__all__ = ["Z95", "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates"]
+__all__ = ["Z95", "norm_cdf", "norm_ppf", "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates"]
 
 Z95 = 1.959963984540054  # the 97.5 % quantile of the standard normal
+
+
+def norm_cdf(x) -> np.ndarray:
+    """Standard normal CDF."""
+    x = np.asarray(x, float)
+    return 0.5 * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
+
+
+def norm_ppf(p) -> np.ndarray:
+    """Standard normal quantile: Acklam's rational approximation (relative error
+    1.2e-9) refined by two Newton steps on :func:`norm_cdf` (then to round-off)."""
+    p = np.asarray(p, float)
+    a = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02, 1.383577518672690e+02,
+         -3.066479806614716e+01, 2.506628277459239e+00)
+    b = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02, 6.680131188771972e+01,
+         -1.328068155288572e+01)
+    c = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00, -2.549732539343734e+00,
+         4.374664141464968e+00, 2.938163982698783e+00)
+    dd = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00)
+    pc = np.clip(p, 1e-300, 1 - 1e-16)
+    q = np.where(pc < 0.5, pc, 1.0 - pc)
+    tail = q < 0.02425
+    r = np.sqrt(-2.0 * np.log(np.where(tail, q, 0.5)))
+    xt = (((((c[0] * r + c[1]) * r + c[2]) * r + c[3]) * r + c[4]) * r + c[5]) / \
+        ((((dd[0] * r + dd[1]) * r + dd[2]) * r + dd[3]) * r + 1.0)
+    s = q - 0.5
+    t = s * s
+    xc = (((((a[0] * t + a[1]) * t + a[2]) * t + a[3]) * t + a[4]) * t + a[5]) * s / \
+        (((((b[0] * t + b[1]) * t + b[2]) * t + b[3]) * t + b[4]) * t + 1.0)
+    x = np.where(tail, xt, xc)  # x is the quantile of q (<= 0.5): negative
+    x = np.where(pc < 0.5, x, -x)
+    for _ in range(2):
+        x = x - (norm_cdf(x) - pc) * math.sqrt(2 * math.pi) * np.exp(0.5 * x * x)
+    return np.where(p <= 0, -np.inf, np.where(p >= 1, np.inf, x))
 
 
 def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
