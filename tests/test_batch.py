@@ -17,6 +17,7 @@ import pytest
 
 from supercav_casadi.cli import main
 from supercav_casadi.studies import batch, engine, montecarlo as mc_study, summary as summary_mod, sweep as sweep_study
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import StudyStore, read_study
 
 from test_studies import mc_scenario
@@ -34,7 +35,8 @@ def test_the_same_study_on_local_processes_and_dask_clusters_of_1_and_2(tmp_path
     got = {}
     for name, kw in {"inline": dict(workers=1), "processes": dict(workers=2),
                      "local1": dict(scheduler="local:1"), "local2": dict(scheduler="local:2")}.items():
-        s = mc_study.montecarlo(model, sc, tmp_path / name, runs=4, figures=False, build_dir=build_dir, **kw)
+        s = mc_study.montecarlo(model, sc, RunOptions(tmp_path / name, build_dir=build_dir, figures=False, **kw),
+                                runs=4)
         assert s["complete"], name
         got[name] = (_rows(tmp_path / name), s["mean_max_cross_track_m"], s["std_rmse_cross_track_m"])
         assert read_study(tmp_path / name).series_ids == [0]
@@ -76,7 +78,7 @@ def test_a_killed_dask_worker_loses_no_run_and_doubles_none(tmp_path, model, bui
         lines = (out / "rows.jsonl").read_text().splitlines()
         assert sorted(json.loads(ln)["id"] for ln in lines) == list(range(runs))
         ref = tmp_path / "ref"
-        mc_study.montecarlo(model, sc, ref, runs=runs, workers=1, figures=False, build_dir=build_dir)
+        mc_study.montecarlo(model, sc, RunOptions(ref, workers=1, build_dir=build_dir, figures=False), runs=runs)
         assert _rows(out) == _rows(ref)  # the rerun tasks gave the same rows
     finally:
         cluster.close()
@@ -217,8 +219,8 @@ def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model
     sc = load_scenario(duration=0.5)
     got = {}
     for name, kw in {"inline": dict(), "processes": dict(workers=2), "local2": dict(scheduler="local:2")}.items():
-        r = sweep_study.sweep(model, sc, tmp_path / name, yaw_rates_deg=(10, 20), pid_rates_deg=(20,), figures=False,
-                             build_dir=build_dir, **kw)
+        r = sweep_study.sweep(model, sc, RunOptions(tmp_path / name, build_dir=build_dir, figures=False, **kw),
+                              yaw_rates_deg=(10, 20), pid_rates_deg=(20,))
         got[name] = [{k: v for k, v in row.items() if k != "wall_time_s"} for row in r["rows"]]
         assert [(row["controller"], row["yaw_rate_deg_s"]) for row in r["rows"]] == [
             ("rbfnn", 10), ("rbfnn", 20), ("pid", 20)], name
@@ -228,8 +230,8 @@ def test_sweep_and_envelope_give_the_same_rows_on_every_executor(tmp_path, model
     assert rep["study"] == "sweep" and [r["controller"] for r in rep["summary"]["rows"]] == ["rbfnn", "rbfnn", "pid"]
     axes = {"fin_limit_deg": [15.0, 25.0], "sigma": [0.026, 0.030]}
     ref = envelope(model.params, axes)
-    assert envelope(model.params, axes, workers=2) == ref
-    assert envelope(model.params, axes, scheduler="local:2") == ref
+    assert envelope(model.params, axes, RunOptions(workers=2)) == ref
+    assert envelope(model.params, axes, RunOptions(scheduler="local:2")) == ref
     assert ref[0]["max_yaw_rate_deg_s"] < ref[1]["max_yaw_rate_deg_s"]  # a larger fin limit turns harder
 
 
@@ -276,9 +278,9 @@ def test_bench_batch_names_its_monte_carlo_by_what_it_ran(model, build_dir):
     """`bench --montecarlo-runs 4` reported "montecarlo_50_s", which read as the 50-run target met: the keys
     say wall time and CPU of `montecarlo_runs` runs, which stands beside them, and the text says the count."""
     from supercav_casadi.cli.text import bench_text
-    from supercav_casadi.studies.bench import bench_batch
+    from supercav_casadi.studies.bench_batch import bench_batch
 
-    b = bench_batch(model, montecarlo_runs=2, dask_runs=0, workers=1, repeats=1, build_dir=build_dir)
+    b = bench_batch(model, RunOptions(workers=1, build_dir=build_dir), montecarlo_runs=2, dask_runs=0, repeats=1)
     assert b["montecarlo_runs"] == 2 and b["montecarlo_workers"] == 1
     assert not [k for k in b if "50" in k]
     assert b["montecarlo_wall_s"] == b["montecarlo_wall_each_s"][0] > 0 and b["montecarlo_cpu_s"] > 0

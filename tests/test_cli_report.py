@@ -21,8 +21,9 @@ import shutil
 import pytest
 
 from supercav_casadi.cli import main
-from supercav_casadi.studies import engine, presets, runfolder as rf, summary as summary_mod, sweep as sweep_study
-from supercav_casadi.studies import envelope as env
+from supercav_casadi.studies import engine, envelope as env, presets, runfolder as rf, summary as summary_mod
+from supercav_casadi.studies import sweep as sweep_study
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import StudyStore
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -115,14 +116,15 @@ def test_a_sweep_stopped_by_ctrl_c_keeps_the_time_of_its_finished_cases(model, t
         return real(model_, sc, *a, **kw)
 
     out = tmp_path / "sweep"
-    kw = dict(yaw_rates_deg=(10, 20), pid_rates_deg=(20,), figures=False, build_dir=build_dir)
+    kw = dict(yaw_rates_deg=(10, 20), pid_rates_deg=(20,))
+    opts = RunOptions(out, figures=False, build_dir=build_dir)
     monkeypatch.setattr(sweep_study, "_run", stop_at_the_second)
     with pytest.raises(engine.StudyInterrupted):
-        sweep_study.sweep(model, load_scenario(duration=0.5), out, **kw)
+        sweep_study.sweep(model, load_scenario(duration=0.5), opts, **kw)
     cut = engine.study_wall_time(out)
     assert cut["runs_this_call"] == 1 and cut["wall_time_s"] == cut["wall_time_this_call_s"] > 0
     monkeypatch.setattr(sweep_study, "_run", real)
-    r = sweep_study.sweep(model, load_scenario(duration=0.5), out, **kw)
+    r = sweep_study.sweep(model, load_scenario(duration=0.5), opts, **kw)
     assert r["runs_this_call"] == 2 and r["wall_time_s"] == pytest.approx(
         cut["wall_time_s"] + r["wall_time_this_call_s"], rel=1e-12)
     assert engine.study_wall_time(out)["wall_time_calls"] == 2
@@ -164,7 +166,7 @@ def test_envelope_points_are_reported_in_axis_order_whatever_their_arrival(tmp_p
     rep = summary_mod.study_summary(tmp_path)
     assert [(r["axis"], r["value"]) for r in rep["summary"]["rows"]] == [(a, v) for _, a, v in tasks]
     # resumed with every point stored: envelope() returns them in the axes' order too (its JSON and CSV)
-    rows = env.envelope(model.params, axes, store=(tmp_path, man, False))
+    rows = env.envelope(model.params, axes, RunOptions(tmp_path), manifest=man)
     assert [(r["axis"], r["value"]) for r in rows] == [(a, v) for _, a, v in tasks]
     assert main(["report", str(tmp_path)]) == 0
     lines = [ln.split()[:2] for ln in capsys.readouterr().out.splitlines()[1:] if ln.startswith("    ") and ":" in ln

@@ -26,7 +26,6 @@ import math
 import pytest
 
 from supercav_casadi.studies import criteria as cr, robustness_report, uncertainty
-from supercav_casadi.studies import robustness as rb
 
 SHIPPED = uncertainty.default_uncertainty_path().read_text()
 

@@ -75,13 +75,12 @@ FRESH = textwrap.dedent("""
     import test_determinism as td
     from supercav_casadi.model import VehicleModel
     from supercav_casadi.simulation.scenario import load_scenario
-    from supercav_casadi.studies import robustness as rb
+    from supercav_casadi.studies import robustness as rb, uncertainty
     from supercav_casadi.studies.runfolder import run_arrays
     from supercav_casadi.studies.store import SERIES_YES
     model = VehicleModel.from_file()
     sc = rb.robustness_scenario(model, load_scenario(), td.MANEUVER, duration=td.DURATION_S)
-    make = rb.RobustnessMaker(model, sc, uncertainty.load_uncertainty(), uncertainty.load_uncertainty().criteria, False,
-                              build_dir={build!r})
+    make = rb.RobustnessMaker(model, sc, uncertainty.load_uncertainty(), False, build_dir={build!r})
     one, s, out = make(), td._samples(), []
     for k in range({repeats}):
         for j in td.OTHERS[({start} + k) % 5:][:({start} + k) % 3]:  # 0 to 2 other runs before each
@@ -97,8 +96,8 @@ def maker(model, build_dir):
     """The study's make_worker for the short disturbed circle, its worker built (and compiled, once) here."""
     sc = rb.robustness_scenario(model, load_scenario(), MANEUVER, duration=DURATION_S)
     unc = uncertainty.load_uncertainty()
-    parent = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
-    return rb.RobustnessMaker(model, sc, unc, unc.criteria, False, build_dir=build_dir, prebuilt=parent)
+    parent = rb.RobustnessWorker(model, sc, unc, False, build_dir)
+    return rb.RobustnessMaker(model, sc, unc, False, build_dir=build_dir, prebuilt=parent)
 
 
 @pytest.fixture(scope="module")

@@ -36,6 +36,7 @@ from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import criteria, robustness as rb, robustness_report, sampling, stats, uncertainty
 from supercav_casadi.studies.criteria import STRICT
 from supercav_casadi.studies.engine import WALL_TIME
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import ROWS, read_study
 
 # the store and criteria tests were measured on the paper's network (its runs of 1 s of the path
@@ -289,7 +290,8 @@ def small(model, build_dir, tmp_path_factory):
     unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, ls(), "path", controller=PAPER, duration=2.0)
     out = tmp_path_factory.mktemp("rob") / "study"
-    summ = rb.robustness(model, sc, out, unc, runs=6, seed=3, workers=2, build_dir=build_dir)
+    summ = rb.robustness(model, sc, RunOptions(out, workers=2, build_dir=build_dir),
+                         rb.RobustnessStudy(unc, runs=6, seed=3))
     return {"unc": unc, "sc": sc, "out": out, "summ": summ}
 
 
@@ -309,7 +311,7 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
     assert [r["run"] for r in rows] == list(range(6)) and [r["seed"] for r in rows] == list(range(3, 9))
     # every row is the pure per-run function of its sample and seed (one worker, in this process)
     unc, sc = small["unc"], small["sc"]
-    w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
+    w = rb.RobustnessWorker(model, sc, unc, False, build_dir)
     S = sampling.sample(unc, 6, seed=3)
     again = [w.one(i, 3 + i, S[i]) for i in range(6)]
     assert _no_wall(rows) == _no_wall(json.loads(json.dumps(again)))
@@ -317,7 +319,8 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
     assert sorted(p.name for p in small["out"].glob("*.png")) == [
         "robustness_failure_map.png", "robustness_metrics.png", "robustness_scatter.png"]
     # the same command again does no run (resumed, all done) and gives the same summary
-    s2 = rb.robustness(model, sc, small["out"], unc, runs=6, seed=3, workers=2, build_dir=build_dir, figures=False)
+    s2 = rb.robustness(model, sc, RunOptions(small["out"], workers=2, build_dir=build_dir, figures=False),
+                       rb.RobustnessStudy(unc, runs=6, seed=3))
     assert {k: v for k, v in s2.items() if k not in WALL_KEYS} == \
         {k: v for k, v in small["summ"].items() if k not in WALL_KEYS}
     assert s2["wall_time_s"] == small["summ"]["wall_time_s"] and s2["runs_this_call"] == 0
@@ -325,7 +328,8 @@ def test_small_study_reads_back_exactly_and_is_reproducible_by_seed(model, build
     assert sorted(read_study(small["out"]).rows) == list(range(6))
     # another seed: another study, refused in the same folder with the difference named
     with pytest.raises(ValueError, match="seed"):
-        rb.robustness(model, sc, small["out"], unc, runs=6, seed=4, workers=1, build_dir=build_dir)
+        rb.robustness(model, sc, RunOptions(small["out"], workers=1, build_dir=build_dir),
+                      rb.RobustnessStudy(unc, runs=6, seed=4))
 
 
 @needs_cc
@@ -357,8 +361,9 @@ def test_killed_study_resumes_with_no_run_lost_or_doubled(model, tmp_path, build
     assert all(by_run[i] == kept[i] for i in kept)
     rows = robustness_report.read_robustness(out)["rows"]
     # and the whole equals the uninterrupted study
-    ref = rb.robustness(model, small["sc"], tmp_path / "whole", small["unc"], runs=30, seed=3, workers=1,
-                        build_dir=build_dir, figures=False)
+    ref = rb.robustness(model, small["sc"],
+                        RunOptions(tmp_path / "whole", workers=1, build_dir=build_dir, figures=False),
+                        rb.RobustnessStudy(small["unc"], runs=30, seed=3))
     whole = robustness_report.read_robustness(tmp_path / "whole")["rows"]
     assert _no_wall(rows) == _no_wall(whole)
     summ = json.loads(r.stdout)
@@ -372,7 +377,7 @@ def test_tiny_rudder_limit_fails_with_the_allocation_reason(model, build_dir, tm
     text = SHIPPED.replace("low = 20.0\nhigh = 30.0", "low = 1.0\nhigh = 2.0")
     unc = uncertainty.load_uncertainty(_write(tmp_path, text))
     sc = rb.robustness_scenario(model, load_scenario(), "circle", yaw_rate_deg=20.0, duration=1.0)
-    w = rb.RobustnessWorker(model, sc, unc, unc.criteria, False, build_dir)
+    w = rb.RobustnessWorker(model, sc, unc, False, build_dir)
     S = sampling.sample(unc, 2, seed=0)
     for i in range(2):
         row = w.one(i, i, S[i])
@@ -503,8 +508,8 @@ def test_the_failed_runs_kept_are_the_smallest_ids_on_any_number_of_workers(mode
     got = {}
     for w in (1, 2):
         out = tmp_path / f"w{w}"
-        s = rb.robustness(model, sc, out, unc, runs=8, seed=5, criteria=_tight(unc), workers=w, figures=False,
-                          build_dir=build_dir, max_series=3)
+        s = rb.robustness(model, sc, RunOptions(out, workers=w, build_dir=build_dir, max_series=3, figures=False),
+                          rb.RobustnessStudy(unc, runs=8, seed=5, criteria=_tight(unc)))
         got[w] = (s, read_study(out))
     s, st = got[1]
     failed = sorted(i for i, r in st.rows.items() if not r["passed"])
@@ -533,8 +538,9 @@ def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_d
     unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     out = tmp_path / "s"
-    kw = dict(runs=4, seed=5, criteria=_tight(unc), workers=1, figures=False, build_dir=build_dir)
-    s = rb.robustness(model, sc, out, unc, keep="first", **kw)
+    study = rb.RobustnessStudy(unc, runs=4, seed=5, criteria=_tight(unc))
+    opts = RunOptions(out, workers=1, figures=False, build_dir=build_dir)
+    s = rb.robustness(model, sc, opts.with_(keep="first"), study)
     assert s["kept_series"] == [0] and any(not r["passed"] for i, r in read_study(out).rows.items() if i)
     st = read_study(out)
     bad = min(i for i, r in st.rows.items() if not r["passed"] and i != 0)
@@ -546,7 +552,7 @@ def test_a_rerun_that_gives_another_row_is_a_loud_error(model, tmp_path, build_d
     lines[k] = line(rec).decode()  # with its checksum made anew: else the line is set aside and the run redone
     (out / ROWS).write_text("".join(lines))
     with pytest.raises(SeriesMismatch, match=f"run {bad} re-run for its series gave another row .*max_cross_track_m"):
-        rb.robustness(model, sc, out, unc, **kw)  # the default first,failed: re-runs run `bad`
+        rb.robustness(model, sc, opts, study)  # the default first,failed: re-runs run `bad`
     assert read_study(out).series_ids == [0] and not (out / "series" / f"run_{bad:06d}.npz").exists()
 
 
@@ -585,8 +591,9 @@ def test_killed_while_rerunning_for_the_series_resumes_with_none_lost_or_doubled
     back = read_study(out)
     ref = tmp_path / "whole"
     unc = uncertainty.load_uncertainty()
-    rb.robustness(model, rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=2.0), ref, unc, runs=12,
-                  seed=3, criteria=_tight(unc, 0.5), workers=1, figures=False, build_dir=build_dir, max_series=12)
+    rb.robustness(model, rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=2.0),
+                  RunOptions(ref, workers=1, build_dir=build_dir, max_series=12, figures=False),
+                  rb.RobustnessStudy(unc, runs=12, seed=3, criteria=_tight(unc, 0.5)))
     whole = read_study(ref)
     assert _no_wall([back.rows[i] for i in range(12)]) == _no_wall([whole.rows[i] for i in range(12)])
     for i in range(12):
@@ -610,8 +617,8 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)
     out = tmp_path / "s"
     runs = 6
-    s = rb.robustness(model, sc, out, unc, runs=runs, seed=5, criteria=_tight(unc), workers=1, figures=False,
-                      build_dir=build_dir)
+    s = rb.robustness(model, sc, RunOptions(out, workers=1, build_dir=build_dir, figures=False),
+                      rb.RobustnessStudy(unc, runs=runs, seed=5, criteria=_tight(unc)))
     st = read_study(out)
     failed = [i for i, r in st.rows.items() if not r["passed"]]
     assert 0 < len(failed) < runs
@@ -638,9 +645,9 @@ def test_bench_robustness_runs_the_default_series_policy_and_reports_the_folder_
     """``supercav bench``'s robustness study is the user's default (first,failed within 10 series), not a
     lighter special case, and says how large its folder was (2 runs of the 21 s path: one or two series
     of about 10 MB and two rows)."""
-    from supercav_casadi.studies.bench import bench_robustness
+    from supercav_casadi.studies.bench_batch import bench_robustness
 
-    b = bench_robustness(model, runs=2, workers=1, profile_runs=1, build_dir=build_dir)
+    b = bench_robustness(model, RunOptions(workers=1, build_dir=build_dir), runs=2, profile_runs=1)
     assert (b["keep_series"], b["max_series"]) == ("first,failed", 10)
     assert 1 <= b["kept_series"] <= 2 and b["runs"] == 2
     assert b["kept_series"] * 1e6 < b["store_bytes"] < b["kept_series"] * 15e6 + 1e5
@@ -800,8 +807,9 @@ def test_a_circle_study_says_at_start_which_parameter_has_no_effect(model, tmp_p
     unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "circle", yaw_rate_deg=20.0, duration=0.3)
     said = []
-    s = rb.robustness(model, sc, tmp_path / "c", unc, runs=2, seed=1, workers=1, build_dir=build_dir,
-                      figures=False, progress=said.append, maneuver="circle")
+    s = rb.robustness(model, sc,
+                      RunOptions(tmp_path / "c", workers=1, build_dir=build_dir, progress=said.append, figures=False),
+                      rb.RobustnessStudy(unc, runs=2, seed=1, maneuver="circle"))
     assert said[0] == ("robustness: dist_amplitude has no effect in this maneuver (" + robustness_report.NO_EFFECT_DISTURBANCE
                        + "): sampled, not ranked as a driver")
     assert "dist_amplitude" not in [d["parameter"] for d in s["drivers"]] and len(s["drivers"]) == 5

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from supercav_casadi.studies import engine, montecarlo as mc_study, runfolder as rf
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import (MAX_SERIES, ROWS, SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES,
                                            DuplicateRun, SeriesMismatch, SeriesPlan, StudyStore, flatten,
                                            keep_series, read_study, wants_series)
@@ -164,8 +165,8 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     fail (first,failed within --max-series 10: 10 series)."""
     out = tmp_path / "mc"
     runs = 3
-    s = mc_study.montecarlo(model, mc_scenario(), out, runs=runs, workers=1, figures=False, build_dir=build_dir,
-                              keep="all")
+    s = mc_study.montecarlo(model, mc_scenario(),
+                            RunOptions(out, workers=1, build_dir=build_dir, keep="all", figures=False), runs=runs)
     assert s["kept_series"] == [0, 1, 2]
     row_bytes = (out / ROWS).stat().st_size / runs
     steps = len(read_study(out).series(0)["t"])

@@ -22,6 +22,7 @@ from supercav_casadi.simulation.closed_loop import LOG
 from supercav_casadi.simulation.runner import simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import circle as circle_study, engine, montecarlo as mc_study, runfolder as rf
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import read_study
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -139,7 +140,7 @@ def test_cli_simulate_bad_duration_exits_2(tmp_path, capsys):
 def test_disturbed_circle_writes_every_controller(tmp_path, model, build_dir):
     """The paper's two (rbfnn, smc) and, beside them, rbfnn_robust."""
     sc = load_scenario(yaw_rate=30 * DEG, duration=1.0)
-    r = circle_study.disturbed_circle(model, sc, tmp_path / "dc", figures=False, build_dir=build_dir)
+    r = circle_study.disturbed_circle(model, sc, RunOptions(tmp_path / "dc", build_dir=build_dir, figures=False))
     assert set(r["results"]) == {"rbfnn", "smc", "rbfnn_robust"}
     for ctrl in ("rbfnn", "smc", "rbfnn_robust"):
         assert r["results"][ctrl].summary["disturbance"] == "paper"
@@ -161,7 +162,7 @@ def _no_wall(row):
 def test_montecarlo_resumes_only_the_missing_run(tmp_path, model, build_dir):
     out = tmp_path / "mc"
     sc = mc_scenario()
-    s1 = mc_study.montecarlo(model, sc, out, runs=3, workers=2, figures=False, build_dir=build_dir)
+    s1 = mc_study.montecarlo(model, sc, RunOptions(out, workers=2, build_dir=build_dir, figures=False), runs=3)
     assert s1["runs"] == 3 and s1["complete"] and not s1["interrupted"]
     first = read_study(out).rows
     assert list(sorted(first)) == [0, 1, 2] and [first[i]["run"] for i in range(3)] == [0, 1, 2]
@@ -177,7 +178,7 @@ def test_montecarlo_resumes_only_the_missing_run(tmp_path, model, build_dir):
     lines = _store_lines(out)
     keep = [ln for ln in lines if json.loads(ln)["id"] != 1]
     (out / "rows.jsonl").write_text("\n".join(keep) + "\n")
-    s2 = mc_study.montecarlo(model, sc, out, runs=3, workers=1, figures=False, build_dir=build_dir)
+    s2 = mc_study.montecarlo(model, sc, RunOptions(out, workers=1, build_dir=build_dir, figures=False), runs=3)
     assert s2["runs"] == 3 and s2["complete"]
     after = _store_lines(out)
     assert after[:2] == keep  # runs 0 and 2 were not redone (their lines are untouched)
@@ -196,10 +197,10 @@ def test_montecarlo_keeps_finished_runs_when_extended(tmp_path, model, build_dir
     """An interrupted study (2 of 4 done) computes only the 2 missing runs."""
     out = tmp_path / "mc"
     sc = mc_scenario()
-    s1 = mc_study.montecarlo(model, sc, out, runs=2, workers=1, figures=False, build_dir=build_dir)
+    s1 = mc_study.montecarlo(model, sc, RunOptions(out, workers=1, build_dir=build_dir, figures=False), runs=2)
     assert s1["runs"] == 2
     before = _store_lines(out)
-    s2 = mc_study.montecarlo(model, sc, out, runs=4, workers=2, figures=False, build_dir=build_dir)
+    s2 = mc_study.montecarlo(model, sc, RunOptions(out, workers=2, build_dir=build_dir, figures=False), runs=4)
     after = _store_lines(out)
     assert s2["runs"] == 4 and s2["runs_requested"] == 4 and s2["complete"]
     assert after[:2] == before and sorted(json.loads(ln)["id"] for ln in after[2:]) == [2, 3]
@@ -207,8 +208,8 @@ def test_montecarlo_keeps_finished_runs_when_extended(tmp_path, model, build_dir
 
 def test_montecarlo_keep_series_and_the_figures_from_the_kept_series(tmp_path, model, build_dir):
     out = tmp_path / "mc"
-    s = mc_study.montecarlo(model, mc_scenario(0.5), out, runs=3, workers=1, figures=True, build_dir=build_dir,
-                              keep="all")
+    s = mc_study.montecarlo(model, mc_scenario(0.5),
+                            RunOptions(out, workers=1, build_dir=build_dir, keep="all", figures=True), runs=3)
     assert s["kept_series"] == [0, 1, 2]
     st = read_study(out)
     for i in range(3):
@@ -222,8 +223,8 @@ def test_montecarlo_keep_series_and_the_figures_from_the_kept_series(tmp_path, m
         ["mc_paths.png", "mc_errors.png", "mc_actuators.png", "mc_fin_efficiency.png", "mc_velocities.png",
          "mc_disturbance.png", "mc_sliding_surface.png"])
     out2 = tmp_path / "none"
-    s = mc_study.montecarlo(model, mc_scenario(0.5), out2, runs=2, workers=1, figures=True, build_dir=build_dir,
-                              keep="none")
+    s = mc_study.montecarlo(model, mc_scenario(0.5),
+                            RunOptions(out2, workers=1, build_dir=build_dir, keep="none", figures=True), runs=2)
     assert s["kept_series"] == [] and not list((out2 / "series").iterdir()) and not list(out2.glob("*.png"))
     assert [_no_wall(r) for r in read_study(out2).rows.values()] == [_no_wall(st.rows[i]) for i in (0, 1)]
 
@@ -238,13 +239,14 @@ def test_montecarlo_refuses_a_folder_of_the_per_run_file_layout(tmp_path, model,
     rf.prepare_study_folder(out, old)
     (out / "runs").mkdir()
     with pytest.raises(rf.ManifestMismatch, match="layout"):
-        mc_study.montecarlo(model, mc_scenario(), out, runs=1, workers=1, figures=False, build_dir=build_dir)
+        mc_study.montecarlo(model, mc_scenario(), RunOptions(out, workers=1, build_dir=build_dir, figures=False),
+                            runs=1)
 
 
 def test_montecarlo_records_each_runs_seed(tmp_path, model, build_dir):
     out = tmp_path / "mc"
-    mc_study.montecarlo(model, mc_scenario(), out, runs=2, workers=1, seed=10, figures=False,
-                          build_dir=build_dir)
+    mc_study.montecarlo(model, mc_scenario(), RunOptions(out, workers=1, build_dir=build_dir, figures=False), runs=2,
+                        seed=10)
     rows = read_study(out).rows
     assert [rows[i]["seed"] for i in range(2)] == [10, 11]
 

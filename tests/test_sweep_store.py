@@ -20,6 +20,7 @@ from supercav_casadi.cli import main
 from supercav_casadi.simulation.runner import simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import engine, runfolder as rf, sweep as sweep_study
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import read_study
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -34,8 +35,8 @@ def _sc():
 
 
 def _sweep(model, out, build_dir, **kw):
-    return sweep_study.sweep(model, _sc(), out, yaw_rates_deg=YAW, pid_rates_deg=PID, figures=False,
-                            build_dir=build_dir, **kw)
+    return sweep_study.sweep(model, _sc(), RunOptions(out, build_dir=build_dir, figures=False, **kw),
+                             yaw_rates_deg=YAW, pid_rates_deg=PID)
 
 
 def _ids(out):
@@ -190,8 +191,8 @@ def test_the_same_rows_with_one_and_two_workers(reference, model, build_dir, tmp
 
 def test_keep_series_policy_and_figures_from_the_store(model, build_dir, tmp_path):
     out = tmp_path / "first"
-    r = sweep_study.sweep(model, _sc(), out, yaw_rates_deg=YAW, pid_rates_deg=PID, figures=True,
-                         build_dir=build_dir, keep="first")
+    r = sweep_study.sweep(model, _sc(), RunOptions(out, build_dir=build_dir, keep="first", figures=True),
+                          yaw_rates_deg=YAW, pid_rates_deg=PID)
     assert read_study(out).series_ids == ["rbfnn_10"]
     assert list(r["results"]) == ["10 deg/s"] and r["pid"] == {}
     assert (out / "sweep_positions.png").stat().st_size > 0 and not (out / "pid_velocities.png").exists()
@@ -202,8 +203,8 @@ def test_keep_series_policy_and_figures_from_the_store(model, build_dir, tmp_pat
 def test_a_folder_of_another_configuration_or_layout_is_refused(reference, model, build_dir, tmp_path):
     out, _ = reference
     with pytest.raises(rf.ManifestMismatch, match="yaw_rates_deg"):
-        sweep_study.sweep(model, _sc(), out, yaw_rates_deg=(10, 30), pid_rates_deg=PID, figures=False,
-                         build_dir=build_dir)
+        sweep_study.sweep(model, _sc(), RunOptions(out, build_dir=build_dir, figures=False), yaw_rates_deg=(10, 30),
+                          pid_rates_deg=PID)
     old = tmp_path / "old"  # a sweep folder of the per-case layout (no "layout" in its manifest)
     man = json.loads((out / "manifest.json").read_text())
     del man["config"]["layout"]
@@ -213,7 +214,8 @@ def test_a_folder_of_another_configuration_or_layout_is_refused(reference, model
     with pytest.raises(rf.ManifestMismatch, match="layout"):
         _sweep(model, old, build_dir)
     with pytest.raises(ValueError, match="asked twice"):
-        sweep_study.sweep(model, _sc(), tmp_path / "dup", yaw_rates_deg=(20, 20.0), pid_rates_deg=(), figures=False)
+        sweep_study.sweep(model, _sc(), RunOptions(tmp_path / "dup", figures=False), yaw_rates_deg=(20, 20.0),
+                          pid_rates_deg=())
 
 
 def test_a_killed_sweep_command_resumes_from_its_finished_cases(tmp_path, build_dir):

@@ -76,6 +76,18 @@ def _study_out(args, build: bool = True) -> Path:
     return out
 
 
+def _run_options(args, out):
+    """The :class:`..studies.options.RunOptions` of a study command: its folder and the flags of how it runs."""
+    from ..studies.options import RunOptions
+    from ..studies.store import MAX_SERIES
+
+    return RunOptions(out=out, fresh=getattr(args, "fresh", False), workers=getattr(args, "workers", 1),
+                      scheduler=getattr(args, "scheduler", None), build_dir=getattr(args, "build_dir", None),
+                      progress=progress, keep=getattr(args, "keep_series", None),
+                      max_series=getattr(args, "max_series", MAX_SERIES),
+                      figures=not getattr(args, "no_figures", False))
+
+
 def _model(args):
     from ..params import load_params
 
@@ -139,27 +151,12 @@ def cmd_max_yaw_rate(args) -> int:
 
 
 def cmd_envelope(args) -> int:
-    from ..plotting.envelope import plot_envelope
-    from ..studies import runfolder as rf
-    from ..studies.envelope import envelope, write_envelope_csv
-    from ..studies.engine import model_config, study_wall_time
+    from ..studies.envelope import envelope_study
     from ..studies.texts import wall_text
 
     out = _study_out(args, build=False)  # its NLPs use no compiled-code cache
     model = _model(args)
-    p = model.params
-    man = rf.manifest("envelope", {"model": model_config(model)})
-    rows = envelope(p, progress=lambda i, n, r: progress(
-        f"[{i}/{n}] {r['axis']}={r['value']:g}: {r['max_yaw_rate_deg_s']:.2f} deg/s"),
-        store=(out, man, args.fresh, progress), workers=args.workers, scheduler=args.scheduler)
-    csv_path = write_envelope_csv(rows, out / "envelope.csv")
-    progress(f"envelope: figures into {out}")
-    pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(p.delta_r_max), "speed_m_s": p.V,
-                                              "sigma": p.sigma})
-    walls = study_wall_time(out)
-    walls.pop("wall_time_calls", None)
-    summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows, **walls}
-    rf.write_json(out / "envelope.json", summary)
+    summary = envelope_study(model.params, _run_options(args, out))
     emit(args, summary, lambda s: f"wrote {s['csv']} and {', '.join(s['figures'])}; " + wall_text(s, "points"))
     return 0
 
@@ -241,19 +238,16 @@ def cmd_bench(args) -> int:
     model = _model(args)
     res = {"allocation": bench_allocation(model, n_cases=args.cases, repeats=args.repeats, progress=progress)}
     if not args.allocation_only:
-        from ..studies.bench import bench_closed_loop
+        from ..studies.bench_batch import bench_batch, bench_robustness
+        from ..studies.bench_loop import bench_closed_loop
+        from ..studies.options import RunOptions
 
-        res["closed_loop"] = bench_closed_loop(model, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs,
-                                               workers=args.workers, progress=progress)
-        from ..studies.bench import bench_batch
-
-        res["batch"] = bench_batch(model, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
-                                   workers=args.workers, progress=progress, dask_repeats=args.batch_repeats)
+        opts = RunOptions(workers=args.workers, progress=progress)
+        res["closed_loop"] = bench_closed_loop(model, opts, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs)
+        res["batch"] = bench_batch(model, opts, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
+                                   dask_repeats=args.batch_repeats)
         if args.robustness_runs > 0:
-            from ..studies.bench import bench_robustness
-
-            res["robustness"] = bench_robustness(model, runs=args.robustness_runs, workers=args.workers,
-                                                 progress=progress)
+            res["robustness"] = bench_robustness(model, opts, runs=args.robustness_runs)
     emit(args, res, lambda r: text.bench_text(r, args.repeats))
     return 0
 
@@ -273,14 +267,13 @@ def cmd_simulate(args) -> int:
     _check_out(out)
     _check_build(args)
     model = _model(args)
-    figures = not args.no_figures
+    opts = _run_options(args, out)
     if args.maneuver == "circle":
         sc = _scenario(args, controller=args.controller, yaw_rate=math.radians(args.yaw_rate),
                        duration=args.duration or presets.CIRCLE_DURATION_S, disturbance=args.disturbance)
         _check_duration(model, sc)
         checks.warn_above_steady_max(model, args.yaw_rate)
-        res = circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
-                                progress=progress, fresh=args.fresh)
+        res = circle(model, sc, opts, path=args.path)
         emit(args, res.summary, lambda s: summary_text(s, f"wrote {out}", res.stopped))
         return 0 if not res.stopped else 1
     base = _scenario(args, disturbance=args.disturbance)
@@ -291,8 +284,7 @@ def cmd_simulate(args) -> int:
         progress("disturbed-circle: the maximum steady yaw rate (trim NLP)")
         y = default_disturbed_yaw_rate(model)
     sc = presets.disturbed_scenario(base, y, args.duration)
-    r = disturbed_circle(model, sc, out, path=args.path, figures=figures, build_dir=args.build_dir,
-                                    progress=progress, fresh=args.fresh)
+    r = disturbed_circle(model, sc, opts, path=args.path)
     emit(args, r["summary"], lambda s: text.disturbed_text(s, out, math.degrees(y), sc.disturbance))
     return 0
 
@@ -305,9 +297,8 @@ def cmd_sweep(args) -> int:
     model = _model(args)
     sc = _scenario(args, duration=args.duration)
     _check_duration(model, sc)
-    r = sweep(model, sc, out, yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates, path=args.path,
-                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress, fresh=args.fresh,
-                         workers=args.workers, scheduler=args.scheduler, keep=args.keep_series)
+    r = sweep(model, sc, _run_options(args, out), yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates,
+              path=args.path)
     emit(args, r["rows"], lambda rows: sweep_text(rows, out) + "\n    " + wall_text(r, "cases"))
     return 1 if any("error" in row for row in r["rows"]) else 0
 
@@ -325,10 +316,7 @@ def cmd_montecarlo(args) -> int:
                                      noise_deg_s=args.noise_deg_s, duration=args.duration,
                                      controller=args.controller)
     _check_duration(model, sc)
-    summ = montecarlo(model, sc, out, runs=args.runs, workers=args.workers, seed=args.seed,
-                                 figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
-                                 fresh=args.fresh, scheduler=args.scheduler, keep=args.keep_series,
-                                 max_series=args.max_series)
+    summ = montecarlo(model, sc, _run_options(args, out), runs=args.runs, seed=args.seed)
     emit(args, summ, lambda s: montecarlo_text(s, out))
     return 0 if summ["complete"] else 1
 
@@ -354,11 +342,9 @@ def cmd_robustness(args) -> int:
     sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, args.yaw_rate, args.duration,
                                 controller=args.controller)
     _check_duration(model, sc)
-    summ = rb.robustness(model, sc, out, unc, runs=args.runs, seed=args.seed, sampler=args.sampler,
-                         known=args.controller_knows_vehicle, criteria=criteria, workers=args.workers,
-                         figures=not args.no_figures, build_dir=args.build_dir, progress=progress,
-                         fresh=args.fresh, maneuver=args.maneuver, scheduler=args.scheduler,
-                         keep=args.keep_series, max_series=args.max_series)
+    study = rb.RobustnessStudy(unc, runs=args.runs, seed=args.seed, sampler=args.sampler,
+                               known=args.controller_knows_vehicle, criteria=criteria, maneuver=args.maneuver)
+    summ = rb.robustness(model, sc, _run_options(args, out), study)
     emit(args, summ, lambda s: robustness_text(s, out))
     return 0 if summ["complete"] else 1
 
@@ -367,9 +353,7 @@ def cmd_reproduce(args) -> int:
     from ..studies.reproduce import reproduce
 
     out = _study_out(args)
-    report = reproduce(args.model, args.scenario, out, runs=args.runs, workers=args.workers,
-                       build_dir=args.build_dir, progress=progress, fresh=args.fresh, scheduler=args.scheduler,
-                       keep=args.keep_series, max_series=args.max_series)
+    report = reproduce(args.model, args.scenario, _run_options(args, out), runs=args.runs)
     emit(args, report, lambda r: (out / "report.md").read_text())
     return 0
 

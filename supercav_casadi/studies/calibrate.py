@@ -166,61 +166,14 @@ def calibrate(params: VehicleParams, name: str, target_deg_s: float, lo: float |
         raise ValueError(f"the sensitivity object has free parameters {sens.names}, need ({name!r},)")
     target = math.radians(target_deg_s)
     unit = _unit(name)
-    history = []
-
-    def evaluate(v: float):
-        """(Omega_max - target, dOmega/dv, result); Omega_max = 0 where no steady turn exists."""
-        try:
-            model_validity(params_with(params, **{name: v}))
-        except ValueError as exc:
-            raise ValueError(f"calibration of {name}: the model refuses {name} = {_shown(name, v):.6g} {unit} "
-                             f"({exc}); narrow the range") from None
-        res = sens.solve([v])
-        if not res.trim.feasible:
-            history.append((_shown(name, v), float("nan")))
-            return -target, 0.0, res
-        d = float(sens.derivatives(res)["d_yaw_rate"][0])
-        history.append((_shown(name, v), math.degrees(res.yaw_rate)))
-        return res.yaw_rate - target, d, res
-
+    obj = _Miss(params, name, sens, target)
     tol = math.radians(tol_deg_s)
     grid = list(np.linspace(lo, hi, 9))
-    vals = [evaluate(v) for v in grid]
-    bracket = None
-    for (a, fa), (b, fb) in zip(zip(grid, vals), zip(grid[1:], vals[1:])):
-        if abs(fa[0]) <= tol:
-            bracket = (a, a)
-            break
-        if fa[0] * fb[0] < 0:
-            bracket = (a, b)
-            break
-    if bracket is None and abs(vals[-1][0]) <= tol:
-        bracket = (grid[-1], grid[-1])
-    if bracket is None:
-        reached = [math.degrees(f[0] + target) for f in vals]
-        raise ValueError(
-            f"target {target_deg_s:g} deg/s is not reachable by varying {name} in "
-            f"[{_shown(name, lo):.6g}, {_shown(name, hi):.6g}] {unit}: the maximum steady yaw rate there "
-            f"ranges from {min(reached):.4g} to {max(reached):.4g} deg/s (at {len(grid)} points of the range)"
-        )
-    a, b = bracket
+    vals = [obj(v) for v in grid]
+    a, b = _bracket(grid, vals, tol, target, name, target_deg_s, (lo, hi))
     fa = next(f for v, f in zip(grid, vals) if v == a)[0]
-    v = a if a == b else 0.5 * (a + b)
-    it = 0
-    while True:
-        f, d, res = evaluate(v)
-        if abs(f) <= tol:
-            break
-        it += 1
-        if it > max_iter:
-            raise ValueError(f"calibration of {name} did not converge in {max_iter} iterations "
-                             f"(last {name} = {_shown(name, v):.8g} {unit}, miss {math.degrees(f):.2e} deg/s)")
-        if f * fa < 0:
-            b = v
-        else:
-            a, fa = v, f
-        step = v - f / d if d != 0.0 else float("nan")
-        v = step if (math.isfinite(step) and min(a, b) < step < max(a, b)) else 0.5 * (a + b)
+    v, f, d, res, it = _newton_bisection(obj, a, b, fa, tol, max_iter)
+    history = obj.history
     k = 180.0 / math.pi if unit == "deg" else 1.0
     return {
         "parameter": name,
@@ -238,6 +191,72 @@ def calibrate(params: VehicleParams, name: str, target_deg_s: float, lo: float |
         "history": history,
         "model_file": str(params.source),
     }
+
+
+class _Miss:
+    """The miss of the maximum steady yaw rate at a value of the parameter, with the history of
+    every evaluation (value shown, max yaw rate in deg/s; NaN where no steady turn exists)."""
+
+    def __init__(self, params: VehicleParams, name: str, sens: MaxYawRateSensitivity, target: float):
+        self.params, self.name, self.sens, self.target = params, name, sens, target
+        self.history = []
+
+    def __call__(self, v: float):
+        """(Omega_max - target, dOmega/dv, result); Omega_max = 0 where no steady turn exists."""
+        name = self.name
+        try:
+            model_validity(params_with(self.params, **{name: v}))
+        except ValueError as exc:
+            raise ValueError(f"calibration of {name}: the model refuses {name} = {_shown(name, v):.6g} "
+                             f"{_unit(name)} ({exc}); narrow the range") from None
+        res = self.sens.solve([v])
+        if not res.trim.feasible:
+            self.history.append((_shown(name, v), float("nan")))
+            return -self.target, 0.0, res
+        d = float(self.sens.derivatives(res)["d_yaw_rate"][0])
+        self.history.append((_shown(name, v), math.degrees(res.yaw_rate)))
+        return res.yaw_rate - self.target, d, res
+
+
+def _bracket(grid, vals, tol: float, target: float, name: str, target_deg_s: float, rng) -> tuple[float, float]:
+    """The first interval of ``grid`` where the miss changes sign (or a point that meets the
+    target); ValueError saying what the range reaches when there is none."""
+    for (a, fa), (b, fb) in zip(zip(grid, vals), zip(grid[1:], vals[1:])):
+        if abs(fa[0]) <= tol:
+            return (a, a)
+        if fa[0] * fb[0] < 0:
+            return (a, b)
+    if abs(vals[-1][0]) <= tol:
+        return (grid[-1], grid[-1])
+    reached = [math.degrees(f[0] + target) for f in vals]
+    lo, hi = rng
+    raise ValueError(
+        f"target {target_deg_s:g} deg/s is not reachable by varying {name} in "
+        f"[{_shown(name, lo):.6g}, {_shown(name, hi):.6g}] {_unit(name)}: the maximum steady yaw rate there "
+        f"ranges from {min(reached):.4g} to {max(reached):.4g} deg/s (at {len(grid)} points of the range)"
+    )
+
+
+def _newton_bisection(obj: _Miss, a: float, b: float, fa: float, tol: float, max_iter: int):
+    """Newton steps on the miss inside the bracket [a, b], a bisection wherever a step would
+    leave it; ``(value, miss, derivative, result, iterations)`` at convergence."""
+    name, unit = obj.name, _unit(obj.name)
+    v = a if a == b else 0.5 * (a + b)
+    it = 0
+    while True:
+        f, d, res = obj(v)
+        if abs(f) <= tol:
+            return v, f, d, res, it
+        it += 1
+        if it > max_iter:
+            raise ValueError(f"calibration of {name} did not converge in {max_iter} iterations "
+                             f"(last {name} = {_shown(name, v):.8g} {unit}, miss {math.degrees(f):.2e} deg/s)")
+        if f * fa < 0:
+            b = v
+        else:
+            a, fa = v, f
+        step = v - f / d if d != 0.0 else float("nan")
+        v = step if (math.isfinite(step) and min(a, b) < step < max(a, b)) else 0.5 * (a + b)
 
 
 def paper_calibration(params: VehicleParams | None = None, name: str = "delta_r_max") -> dict:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import errno
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -25,9 +26,11 @@ from ..simulation.runner import SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import run_batch
+from .options import RunOptions
 from .store import SeriesMismatch, SeriesPlan, StudyStore, read_study
 
-__all__ = ["STORE_LAYOUT", "WALL_TIME", "StudyInterrupted", "model_config", "study_config", "run_into_store",
+__all__ = ["STORE_LAYOUT", "WALL_TIME", "StudyInterrupted", "model_config", "study_config", "SeriesAgain",
+           "run_into_store",
            "WallClock", "study_wall_time"]
 
 
@@ -107,10 +110,27 @@ def _run(model, sc, path, build_dir, progress, label, **kw) -> SimResult:
 
 
 
+@dataclass(frozen=True)
+class SeriesAgain:
+    """The second phase of a batch study (:func:`run_into_store`): once every row is in, the runs
+    ``plan`` keeps that have no series yet are run again for it.
+
+    Attributes
+    ----------
+    plan : SeriesPlan, which runs keep their series (:class:`.store.SeriesPlan`)
+    failed : callable, ``failed(row)``: a failed run with a series to keep (the study's registry predicate)
+    task : callable, ``task(run id)``: the task that re-runs the run asking for its series
+    ignore : tuple of str, the row keys that may differ between the run and its re-run
+    """
+
+    plan: SeriesPlan
+    failed: Callable[[dict], bool]
+    task: Callable[[int], tuple]
+    ignore: tuple[str, ...] = ("wall_time_s",)
+
+
 def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_worker: Callable, line: Callable,
-                   workers: int, scheduler: str | None = None, progress: Progress = None,
-                   plan: SeriesPlan | None = None, failed: Callable | None = None,
-                   series_task: Callable | None = None, ignore=("wall_time_s",)) -> dict:
+                   opts: RunOptions, again: SeriesAgain | None = None) -> dict:
     """Run a batch study's missing runs through :func:`.batch.run_batch` into its store; its wall times.
 
     Returns the keys of :class:`WallClock` (``wall_time_s``: the study's
@@ -122,18 +142,21 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
     called (once) only when there is work (it may compile); a task's result is
     ``(row, series or None)``, appended by this process as it arrives;
     ``line(count, run id, row, elapsed s)``: the progress line of a finished
-    run (None: no line). Ctrl-C raises :class:`StudyInterrupted` after the
-    workers are stopped, naming what was kept.
+    run (None: no line). ``opts``: ``workers`` (a number, resolved by the
+    study), ``scheduler`` and ``progress`` (:class:`.options.RunOptions`).
+    Ctrl-C raises :class:`StudyInterrupted` after the workers are stopped,
+    naming what was kept.
 
-    With a ``plan`` (:class:`.store.SeriesPlan`), once every row is in, the runs
-    the plan keeps (``failed(row)``: a failed run with a series to keep) that
+    With ``again`` (:class:`SeriesAgain`), once every row is in, the runs its
+    plan keeps (``again.failed(row)``: a failed run with a series to keep) that
     have no series yet are run again through the same executor, their task
-    ``series_task(run id)`` asking for the series, and their series added
+    ``again.task(run id)`` asking for the series, and their series added
     (:meth:`.store.StudyStore.add_series`; the re-run's row must equal the stored
-    one but for the keys in ``ignore``, else :class:`.store.SeriesMismatch`).
+    one but for the keys in ``again.ignore``, else :class:`.store.SeriesMismatch`).
     A resume (also after a kill during these re-runs) redoes only the series
     not recorded.
     """
+    workers, scheduler, progress = opts.workers, opts.scheduler, opts.progress
     done = len(store.done_ids() & set(range(runs)))
     if done:
         _say(progress, f"{name}: resuming, {done} of {runs} runs already done")
@@ -162,25 +185,27 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
             raise StudyInterrupted(f"{name} interrupted; {count[0]} finished runs kept in {store.folder}; "
                                    "run the same command again to resume") from None
 
-    again = []
+    rerun = []
     try:
         if todo:
             worker()  # it may compile: before the line that says the runs start
             where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
             _say(progress, f"{name}: {len(todo)} runs on {where}")
             batch(todo, on_result)
-        _series_again(store, runs, plan, failed, series_task, ignore, name, progress, worker, batch, again)
+        if again is not None:
+            _series_again(store, runs, again, name, progress, worker, batch, rerun)
     finally:  # also on Ctrl-C: the time of the runs kept counts
-        wall = clock.record(count[0] - done, worked=count[0] > done or bool(again))
+        wall = clock.record(count[0] - done, worked=count[0] > done or bool(rerun))
     return wall
 
 
-def _series_again(store, runs, plan, failed, series_task, ignore, name, progress, worker, batch, again) -> None:
-    """The second phase of :func:`run_into_store`: re-run the runs ``plan`` keeps for their series
+def _series_again(store, runs, spec: SeriesAgain, name, progress, worker, batch, again) -> None:
+    """The second phase of :func:`run_into_store`: re-run the runs ``spec.plan`` keeps for their series
     (their ids appended to ``again``)."""
     rows = store.rows()
-    if plan is not None and all(i in rows for i in range(runs)):
-        fails = [i for i in range(runs) if failed(rows[i])]
+    plan = spec.plan
+    if all(i in rows for i in range(runs)):
+        fails = [i for i in range(runs) if spec.failed(rows[i])]
         have = set(store.series_ids())
         again += [i for i in plan.chosen(runs, fails) if i not in have]
         if again:
@@ -194,10 +219,10 @@ def _series_again(store, runs, plan, failed, series_task, ignore, name, progress
                 if series is None:
                     raise SeriesMismatch(f"run {i!r} re-run for its series returned none (its row: "
                                          f"{_one_line(row)}); this is a bug")
-                store.add_series(i, series, row=row, ignore=ignore)
+                store.add_series(i, series, row=row, ignore=spec.ignore)
             # task ids of their own (not the run ids): a Dask key is never the key of a run's first task
             ids = {f"series-{i}": i for i in again}
-            batch([(k, series_task(i)) for k, i in ids.items()], on_series)
+            batch([(k, spec.task(i)) for k, i in ids.items()], on_series)
 
 
 def _one_line(row: dict) -> str:

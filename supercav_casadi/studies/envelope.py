@@ -23,12 +23,14 @@ import numpy as np
 from ..allocation.trim import max_yaw_rate
 from ..model import VehicleModel
 from ..params import VehicleParams
+from . import runfolder as rf
 from .batch import run_batch
-from .engine import WallClock
+from .engine import WallClock, model_config, study_wall_time
+from .options import RunOptions
 from .runfolder import write_csv
 from .store import StudyStore
 
-__all__ = ["ENVELOPE_AXES", "envelope", "envelope_order", "write_envelope_csv"]
+__all__ = ["ENVELOPE_AXES", "envelope", "envelope_study", "envelope_manifest", "envelope_order", "write_envelope_csv"]
 
 ENVELOPE_CSV_KEYS = ["axis", "value", "max_yaw_rate_deg_s", "turn_radius_m", "binding", "status"]
 ENVELOPE_AXES = {
@@ -68,23 +70,24 @@ def _point(base: VehicleParams, task) -> dict:
     return row
 
 
-def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store=None, workers: int = 1,
-             scheduler: str | None = None) -> list[dict]:
+def envelope(base: VehicleParams, axes: dict | None = None, opts: RunOptions | None = None,
+             manifest: dict | None = None) -> list[dict]:
     """Rows ``{axis, value, max_yaw_rate_deg_s, turn_radius_m, binding, status}``, in axis and value order.
 
-    The points run through :func:`.batch.run_batch` (``workers`` local
-    processes, default this one, or Dask with ``scheduler``). With ``store =
-    (folder, manifest, fresh)`` (or ``(..., say)``: ``say(line)`` hears of the
-    records set aside) each point is a row of a :class:`.store.StudyStore`
-    (run id ``<axis>-<index>``) as soon as it is solved, and a resumed
-    envelope solves only the missing points.
+    The points run through :func:`.batch.run_batch` (``opts.workers`` local
+    processes, default this one, or Dask with ``opts.scheduler``); ``opts.progress``
+    hears a line per point. With ``opts.out`` each point is a row of a
+    :class:`.store.StudyStore` there (run id ``<axis>-<index>``; its manifest
+    ``manifest``, default :func:`envelope_manifest` of ``base``) as soon as it is
+    solved, and a resumed envelope solves only the missing points.
     """
+    opts = opts or RunOptions()
     axes = axes or ENVELOPE_AXES
     tasks = [(f"{axis}-{k}", (axis, float(v))) for axis, values in axes.items() for k, v in enumerate(values)]
     st = None
-    if store is not None:  # (folder, manifest, fresh[, say]): say(line) hears of the records set aside
-        st = StudyStore.open(*store[:3], valid_id={t[0] for t in tasks}.__contains__,
-                             progress=store[3] if len(store) > 3 else None)
+    if opts.out is not None:  # the store's progress hears of the records set aside
+        st = StudyStore.open(opts.out, manifest or envelope_manifest(base), opts.fresh,
+                             valid_id={t[0] for t in tasks}.__contains__, progress=opts.progress)
     rows = dict(st.rows()) if st is not None else {}
     total = len(tasks)
 
@@ -92,20 +95,43 @@ def envelope(base: VehicleParams, axes: dict | None = None, progress=None, store
         rows[run_id] = row
         if st is not None:
             st.append(run_id, row)
-        if progress:
-            progress(len(rows), total, row)
+        opts.say(f"[{len(rows)}/{total}] {row['axis']}={row['value']:g}: {row['max_yaw_rate_deg_s']:.2f} deg/s")
     before = len(rows)
-    clock = None
-    if st is not None:
-        clock = WallClock(st.folder)  # the envelope's wall time over every call
+    clock = WallClock(st.folder) if st is not None else None  # the envelope's wall time over every call
     try:
-        run_batch([t for t in tasks if t[0] not in rows], partial(_make_point, base), on_result, workers=workers,
-                  scheduler=scheduler)
+        run_batch([t for t in tasks if t[0] not in rows], partial(_make_point, base), on_result,
+                  workers=opts.workers, scheduler=opts.scheduler)
     finally:
         if st is not None:
             st.close()
             clock.record(len(rows) - before)  # also on Ctrl-C
     return [rows[run_id] for run_id, _ in tasks]
+
+
+def envelope_study(base: VehicleParams, opts: RunOptions, axes: dict | None = None) -> dict:
+    """``supercav envelope``: :func:`envelope` into the study store ``opts.out``, then
+    ``envelope.csv``, the figures (one per axis, the base vehicle's value marked) and
+    ``envelope.json`` (the CSV's and figures' paths, the rows, the wall times); the latter returned."""
+    out = opts.folder("envelope")
+    rows = envelope(base, axes, opts)
+    csv_path = write_envelope_csv(rows, out / "envelope.csv")
+    pngs = []
+    if opts.figures:
+        from ..plotting.envelope import plot_envelope  # matplotlib only when figures are drawn
+
+        opts.say(f"envelope: figures into {out}")
+        pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(base.delta_r_max),
+                                                  "speed_m_s": base.V, "sigma": base.sigma})
+    walls = study_wall_time(out)
+    walls.pop("wall_time_calls", None)
+    summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows, **walls}
+    rf.write_json(out / "envelope.json", summary)
+    return summary
+
+
+def envelope_manifest(base: VehicleParams) -> dict:
+    """The envelope's manifest: the vehicle it starts from, every parameter and effect switch."""
+    return rf.manifest("envelope", {"model": model_config(VehicleModel.build(base))})
 
 
 def envelope_order(run_ids, axes: dict | None = None) -> list:

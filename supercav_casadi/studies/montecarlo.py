@@ -16,10 +16,11 @@ from ..simulation.runner import FastRunner, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob
-from .engine import STORE_LAYOUT, Progress, _manifest, _say, run_into_store
+from .engine import STORE_LAYOUT, SeriesAgain, _manifest, _say, run_into_store
+from .options import RunOptions
 from .paper import PAPER
 from .runfolder import figures_into, run_arrays
-from .store import MAX_SERIES, SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
+from .store import SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
 
 __all__ = ["montecarlo_failed", "MonteCarloWorker", "MONTECARLO_CSV_KEYS", "montecarlo", "montecarlo_stats"]
 
@@ -88,10 +89,7 @@ MONTECARLO_CSV_KEYS = ["run", "seed", "max_cross_track_m", "rmse_cross_track_m",
                        "wall_time_s", "stopped", "estimator_collapses", "max_yaw_rate_overshoot_deg_s"]
 
 
-def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, workers: int | None = None,
-               seed: int = 0, figures: bool = True, build_dir=None, progress: Progress = None,
-               fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed",
-               max_series: int = MAX_SERIES) -> dict:
+def montecarlo(model: VehicleModel, scenario: Scenario, opts: RunOptions, runs: int = 50, seed: int = 0) -> dict:
     """``supercav montecarlo`` (Section 4.3): LOS path following with D_q1 and
     noise on the yaw-rate measurement, ``runs`` seeds (run i: seed + i).
 
@@ -107,35 +105,40 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
     are about 110 MB. Runs go through :func:`.batch.run_batch` (``workers`` local
     processes, or Dask with ``scheduler``). Resumable: finished runs are not
     redone; a folder made with other settings is refused. Ctrl-C raises
-    :class:`StudyInterrupted` after the workers are stopped; finished runs stay.
+    :class:`.engine.StudyInterrupted` after the workers are stopped; finished runs stay.
+
+    ``opts`` (:class:`.options.RunOptions`): the folder ``out``, ``fresh``, ``workers``,
+    ``scheduler``, ``build_dir``, ``progress``, the series policy ``keep`` (default
+    first,failed) and ``max_series``, ``figures``.
     """
     check_duration(scenario, model.params)
-    plan = SeriesPlan(keep, max_series)  # a bad policy or bound is refused before any work
+    progress, scheduler, keep = opts.progress, opts.scheduler, opts.keep_or("first,failed")
+    plan = SeriesPlan(keep, opts.max_series)  # a bad policy or bound is refused before any work
     scenario = scenario.with_(seed=seed)  # the base seed is part of the study; run i uses seed + i
     man = _manifest("montecarlo", model, scenario, layout=STORE_LAYOUT)
     chunk = min(1000, scenario.n_steps)
-    store = StudyStore.open(out, man, fresh=fresh, valid_id=_run_index, progress=progress)
+    store = StudyStore.open(opts.folder("montecarlo"), man, fresh=opts.fresh, valid_id=_run_index, progress=progress)
     out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
     try:
         # compile once here so that the workers only load the library
         _say(progress, "montecarlo: building the closed loop")
         cl = ClosedLoop(model, scenario)
-        fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=build_dir, progress=progress)
+        fr = FastRunner(cl, chunk=chunk, compiled=True, build_dir=opts.build_dir, progress=progress)
         done = store.done_ids()
         todo = [(i, (i, seed + i, plan.phase1(i))) for i in range(runs) if i not in done]
-        n_workers = max(1, workers or (os.cpu_count() or 1))
+        n_workers = max(1, opts.workers or (os.cpu_count() or 1))
 
         def line(n, i, row, elapsed):
             return (f"[{n}/{runs}] run {i:3d}: max cross-track {row['max_cross_track_m']:.3f} m, "
                     f"RMSE {row['rmse_cross_track_m']:.3f} m ({elapsed:.1f} s)")
 
         def make_worker():
-            return MonteCarloWorker(model, scenario, chunk, build_dir=build_dir, keep=keep,
+            return MonteCarloWorker(model, scenario, chunk, build_dir=opts.build_dir, keep=keep,
                                     library=LibraryBlob(fr.library) if scheduler else None,
                                     prebuilt=None if scheduler else (model, cl, fr))
 
-        walls = run_into_store(store, "montecarlo", runs, todo, make_worker, line, n_workers, scheduler, progress,
-                              plan=plan, failed=montecarlo_failed, series_task=lambda i: (i, seed + i, SERIES_YES))
+        walls = run_into_store(store, "montecarlo", runs, todo, make_worker, line, opts.with_(workers=n_workers),
+                               SeriesAgain(plan, montecarlo_failed, lambda i: (i, seed + i, SERIES_YES)))
         rows = store.rows()
         ordered = [rows[i] for i in range(runs) if i in rows]
         kept = sorted(i for i in store.series_ids() if isinstance(i, int) and 0 <= i < runs)
@@ -150,20 +153,26 @@ def montecarlo(model: VehicleModel, scenario: Scenario, out, runs: int = 50, wor
                       "mean_rmse_cross_track_m": PAPER["montecarlo_mean_rmse_cross_track_m"]},
         }
         rf.write_json(out / "summary.json", summary)
-        if figures and 0 in kept:
-            from ..plotting.sim import plot_montecarlo
-
-            _say(progress, f"montecarlo: figures into {out}")
-            path_xz = cl.path.sample(1.0)
-            first = rf.result_from_arrays(store.series(0), path_xz=path_xz)
-            others = []
-            for i in kept[1:]:
-                d = store.series(i)
-                others.append((d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")]))
-            figures_into(out, lambda d: plot_montecarlo(first, ordered, d, others=others))
+        if opts.figures and 0 in kept:
+            _figures(store, cl, ordered, kept, progress)
     finally:
         store.close()
     return summary
+
+
+def _figures(store: StudyStore, cl: ClosedLoop, ordered: list[dict], kept: list[int], progress) -> None:
+    """The Monte Carlo's figures from its kept series (run 0 in full, the others' tracks)."""
+    from ..plotting.sim import plot_montecarlo  # matplotlib only when figures are drawn
+
+    out = store.folder
+    _say(progress, f"montecarlo: figures into {out}")
+    path_xz = cl.path.sample(1.0)
+    first = rf.result_from_arrays(store.series(0), path_xz=path_xz)
+    others = []
+    for i in kept[1:]:
+        d = store.series(i)
+        others.append((d["x"][:, STATE.index("x_E")], d["x"][:, STATE.index("z_E")]))
+    figures_into(out, lambda d: plot_montecarlo(first, ordered, d, others=others))
 
 
 def montecarlo_stats(ordered: list[dict], runs: int) -> dict:

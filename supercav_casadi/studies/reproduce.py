@@ -17,6 +17,7 @@ from .calibrate import calibrated_model_path, format_limit_sets_table, limit_set
 from .circle import disturbed_circle
 from .montecarlo import montecarlo
 from .paper import PAPER
+from .options import RunOptions
 from .presets import (MONTECARLO_RUNS, PAPER_CONTROLLER, PATH_CONTROLLER, SWEEP_DURATION_S, disturbed_scenario,
                       montecarlo_scenario)
 from .sweep import sweep
@@ -53,50 +54,68 @@ def _figure_links(out: Path) -> list[str]:
     return lines
 
 
-def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, workers=None, build_dir=None,
-              progress=None, fresh: bool = False, scheduler: str | None = None, keep: str = "first,failed",
-              max_series: int = 10) -> dict:
-    """Run the studies into ``out`` and write ``report.md`` and ``report.json``.
+def reproduce(model_file, scenario_file, opts: RunOptions, runs: int = MONTECARLO_RUNS) -> dict:
+    """Run the studies into ``opts.out`` and write ``report.md`` and ``report.json``.
 
     Beside the studies, the trims and maximum steady yaw rate of two limit
     sets (:func:`.calibrate.limit_sets_table`): the assumed deflection limits
     of the vehicle file and the paper-calibrated set
     (``models/yang2023_calibrated.toml``, rudder limit such that the steady
-    limit is the paper's 42 deg/s). ``workers`` and ``scheduler`` go to the
-    sweep and the Monte Carlo (:func:`.sweep.sweep`,
-    :func:`.montecarlo.montecarlo`), ``keep`` and ``max_series`` to the Monte
-    Carlo (the sweep keeps every case's series: its figures overlay them).
+    limit is the paper's 42 deg/s). ``opts`` goes to every study, in its
+    sub-folder: ``workers`` and ``scheduler`` to the sweep and the Monte Carlo
+    (:func:`.sweep.sweep`, :func:`.montecarlo.montecarlo`), ``keep`` and
+    ``max_series`` to the Monte Carlo (the sweep keeps every case's series: its
+    figures overlay them).
     """
-    say = progress or (lambda msg: None)
-    out = Path(out)
+    out = opts.folder("reproduce")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     model = VehicleModel.from_file(model_file)
     base = load_scenario(scenario_file)
+    r = _studies(model, base, opts, runs)
+    opts.say("reproduce: trims of the assumed and the paper-calibrated limit sets")
+    limits = limit_sets_table({"assumed": model.params.source or default_model_path(),
+                               "paper-calibrated": calibrated_model_path()})
+    table = _table(r)
+    lines = _report_lines(model, base, table, limits, time.perf_counter() - t0) + _figure_links(out)
+    rf.atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    mc, mcr = r["mc"], r["mcr"]
+    report = {"table": [{"quantity": a, "paper": b, "ours": c} for a, b, c in table],
+              "max_yaw_rate": r["mx"].as_dict(model.params.V), "planing_onset_sway_m_s": r["onset"],
+              "disturbed_circle": r["dc"]["summary"], "montecarlo": mc,
+              f"montecarlo_{PATH_CONTROLLER}": mcr, "sweep": r["sw"]["rows"], "limit_sets": limits}
+    rf.write_json(out / "report.json", report)
+    return rf.jsonable(report)
+
+
+def _studies(model: VehicleModel, base, opts: RunOptions, runs: int) -> dict:
+    """The studies of Section 4, each into its sub-folder of ``opts.out``, and the trims they
+    are compared with: ``mx`` (the maximum steady yaw rate), ``onset``, ``sw``, ``y_dist``,
+    ``dc``, ``mc`` (the paper's network), ``mcr`` (:data:`.presets.PATH_CONTROLLER`)."""
+    out = opts.out
     scd = disturbed_scenario(base, 0.0)  # its duration is checked before any work; yaw rate set below
     scm = montecarlo_scenario(base, model.params.V)  # run below with each controller
     for sc in (base.with_(duration=SWEEP_DURATION_S), scd, scm):
         check_duration(sc, model.params)
-    say("reproduce: maximum steady yaw rate (trim NLP and bisection)")
+    opts.say("reproduce: maximum steady yaw rate (trim NLP and bisection)")
     mx = max_yaw_rate(model)
     onset = model.planing_onset_sway()
-    say("reproduce: Section 4.1 sweep")
-    sw = sweep(model, base.with_(duration=SWEEP_DURATION_S), out / "sweep", build_dir=build_dir,
-                          progress=progress, fresh=fresh, workers=workers, scheduler=scheduler)
+    opts.say("reproduce: Section 4.1 sweep")
+    sw = sweep(model, base.with_(duration=SWEEP_DURATION_S), opts.with_(out=out / "sweep", keep=None))
     y_dist = default_disturbed_yaw_rate(model)
-    say("reproduce: Section 4.2 disturbed circle")
-    dc = disturbed_circle(model, disturbed_scenario(base, y_dist), out / "disturbed_circle",
-                                     build_dir=build_dir, progress=progress, fresh=fresh)
+    opts.say("reproduce: Section 4.2 disturbed circle")
+    dc = disturbed_circle(model, disturbed_scenario(base, y_dist), opts.with_(out=out / "disturbed_circle"))
     mcs = {}
     for ctrl, sub in ((PAPER_CONTROLLER, "montecarlo"), (PATH_CONTROLLER, f"montecarlo_{PATH_CONTROLLER}")):
-        say(f"reproduce: Section 4.3 Monte Carlo, {ctrl}")
-        mcs[ctrl] = montecarlo(model, scm.with_(controller=ctrl), out / sub, runs=runs, workers=workers,
-                                          build_dir=build_dir, progress=progress, fresh=fresh, scheduler=scheduler,
-                                          keep=keep, max_series=max_series)
-    mc, mcr = mcs[PAPER_CONTROLLER], mcs[PATH_CONTROLLER]
-    say("reproduce: trims of the assumed and the paper-calibrated limit sets")
-    limits = limit_sets_table({"assumed": model.params.source or default_model_path(),
-                               "paper-calibrated": calibrated_model_path()})
+        opts.say(f"reproduce: Section 4.3 Monte Carlo, {ctrl}")
+        mcs[ctrl] = montecarlo(model, scm.with_(controller=ctrl), opts.with_(out=out / sub), runs=runs)
+    return {"mx": mx, "onset": onset, "sw": sw, "y_dist": y_dist, "dc": dc, "mc": mcs[PAPER_CONTROLLER],
+            "mcr": mcs[PATH_CONTROLLER]}
+
+
+def _table(studies: dict) -> list[tuple[str, str, str]]:
+    """The report's rows ``(quantity, paper, ours)`` from the studies' results (:func:`_studies`)."""
+    mx, onset, sw, y_dist, dc, mc, mcr = (studies[k] for k in ("mx", "onset", "sw", "y_dist", "dc", "mc", "mcr"))
     rows_smc = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") != "pid" and "error" not in r}
     rows_pid = {r["yaw_rate_deg_s"]: r for r in sw["rows"] if r.get("controller") == "pid" and "error" not in r}
     held = [y for y, r in rows_smc.items() if r["planing_time_fraction"] == 0 and not r["stopped"]
@@ -112,7 +131,7 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
         if r["stopped"]:
             t += f" (stopped at {r['sim_time_s']:.3f} s: {r['stopped'].split(': ', 1)[-1]})"
         return t
-    table = [
+    return [
         ("Planing onset, sway velocity in straight flight", "1.64 m/s (cited, ref. [43])", f"{onset:.4f} m/s"),
         ("Max steady yaw rate (trim within bounds, no planing)", PAPER["max_yaw_rate_deg_s"] + " deg/s",
          f"{math.degrees(mx.yaw_rate):.2f} deg/s (bisection {math.degrees(mx.bisection):.2f}); binding: "
@@ -141,11 +160,16 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
         ("Roll rate, largest over the disturbed circle (RBFNN)", "zero",
          f"{dc['summary']['rbfnn']['max_abs_roll_rate_deg_s']:.4f} deg/s"),
     ] + events_table(sw["rows"], dc["summary"], mc)
-    lines = [
+
+
+def _report_lines(model: VehicleModel, base, table: list, limits: list, seconds: float) -> list[str]:
+    """``report.md`` but its figure links: the table of ours beside the paper's, what the
+    sub-folders hold, the limit sets."""
+    return [
         "# supercav_casadi: our numbers beside the paper's",
         "",
         f"Vehicle `{model.params.source}`, scenario `{base.source}`. Generated by `supercav reproduce` "
-        f"in {time.perf_counter() - t0:.0f} s.",
+        f"in {seconds:.0f} s.",
         "",
         "| quantity | paper (Yang, Lu & Xu 2023) | this implementation |",
         "| --- | --- | --- |",
@@ -169,11 +193,4 @@ def reproduce(model_file, scenario_file, out, runs: int = MONTECARLO_RUNS, worke
         "Trims of a steady level turn (deflections in deg, fin efficiencies n, thrust, transom clearance).",
         "",
         format_limit_sets_table(limits),
-    ] + _figure_links(out)
-    rf.atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
-    report = {"table": [{"quantity": a, "paper": b, "ours": c} for a, b, c in table],
-              "max_yaw_rate": mx.as_dict(model.params.V), "planing_onset_sway_m_s": onset,
-              "disturbed_circle": dc["summary"], "montecarlo": mc,
-              f"montecarlo_{PATH_CONTROLLER}": mcr, "sweep": sw["rows"], "limit_sets": limits}
-    rf.write_json(out / "report.json", report)
-    return rf.jsonable(report)
+    ]

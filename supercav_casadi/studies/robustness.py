@@ -15,7 +15,7 @@ What a study is:
 
 One compiled closed loop (free parameters = the file's, ``mismatch=True``)
 serves every run; a worker builds it once and runs many samples
-(:class:`RobustnessWorker`, :func:`robustness_run`).
+(:class:`RobustnessWorker`, :meth:`RobustnessWorker.one`).
 
 The study folder is a compact study store (:mod:`.store`, as the Monte Carlo's):
 ``manifest.json`` (configuration and hash: the uncertainty file by content and
@@ -37,9 +37,11 @@ criteria are in :mod:`.criteria`; the statistics (without scipy) in :mod:`.stats
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 from ..allocation.trim import default_disturbed_yaw_rate
@@ -51,15 +53,16 @@ from . import presets
 from . import runfolder as rf
 from .batch import LibraryBlob
 from .criteria import Criteria, evaluate, report_markdown
-from .engine import STORE_LAYOUT, _say, run_into_store, study_config
+from .engine import STORE_LAYOUT, SeriesAgain, _say, run_into_store, study_config
 from .robustness_report import METRICS, _stored, no_effect, report, store_row
 from .runfolder import run_arrays
 from .sampling import sample
-from .store import MAX_SERIES, SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
+from .options import RunOptions
+from .store import SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
 from .uncertainty import Uncertainty, load_uncertainty
 
-__all__ = ["MANEUVERS", "robustness_failed", "robustness_run", "RobustnessWorker", "RobustnessMaker", "robustness",
-           "robustness_scenario", "check_fuel"]
+__all__ = ["MANEUVERS", "robustness_failed", "RobustnessWorker", "RobustnessMaker", "RobustnessStudy",
+           "robustness", "robustness_scenario", "check_fuel"]
 
 Progress = Callable[[str], None] | None
 
@@ -76,63 +79,52 @@ def robustness_failed(row: dict) -> bool:
 
 
 # ====================================================================== one run
-def _robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
-                    seed: int, values, known: bool = False):
-    """:func:`robustness_run` and the run's :class:`SimResult` (None when the run raised)."""
-    cl = closed_loop
-    values = [float(v) for v in values]
-    sc = scenario.with_(seed=int(seed))
-    row = {"run": int(i), "seed": int(seed), "params": dict(zip(unc.names, values))}
-    t0 = time.perf_counter()
-    try:
-        th = cl.theta_for(unc.theta(values), sc)
-        res = simulate(model, sc, theta=th, theta_ctrl=cl.controller_theta(th, known=known),
-                       closed_loop=cl, runner=runner)
-    except (ValueError, RuntimeError) as exc:  # one bad sample never ends the study
-        row.update({m: None for m in METRICS})  # JSON null: no number
-        row.update(stopped="", error=str(exc).splitlines()[0][:300], passed=False,
-                   reasons=["error"], wall_time_s=time.perf_counter() - t0)
-        return row, None
-    s = res.summary
-    row.update({m: (float(s[m]) if s.get(m) is not None else math.nan) for m in METRICS})
-    row.update({m: int(s[m]) for m in _COUNTS})
-    row.update({m: s[m] for m in _OPTIONAL_METRICS if s.get(m) is not None})
-    row["sim_time_s"] = float(s["sim_time_s"])
-    row["stopped"] = s["stopped"]
-    row["error"] = ""
-    ok, why = evaluate(row, criteria)  # the row carries what any criteria need (criteria.ROW_KEYS)
-    row.update(passed=ok, reasons=why, wall_time_s=time.perf_counter() - t0)
-    return row, res
-
-
-def robustness_run(model, scenario, closed_loop, runner, unc: Uncertainty, criteria: Criteria, i: int,
-                   seed: int, values, known: bool = False) -> dict:
-    """One run of a robustness study: the row it writes.
-
-    ``values``: the sample (file units, ``unc.names`` order); ``seed``: the noise
-    seed; ``closed_loop`` and ``runner``: the study's loop (free = ``unc.names``,
-    ``mismatch=True``) and its compiled runner, made once per worker. Pure: the
-    row depends on its inputs only (but ``wall_time_s``).
-    """
-    return _robustness_run(model, scenario, closed_loop, runner, unc, criteria, i, seed, values, known)[0]
-
-
 class RobustnessWorker:
-    """The closed loop and compiled runner of a study made once, many runs (:meth:`one`)."""
+    """The closed loop and compiled runner of a study made once (free parameters = ``unc.names``,
+    ``mismatch=True``), many runs (:meth:`one`) judged by ``unc.criteria``; ``known``: the
+    controller knows the sampled vehicle."""
 
-    def __init__(self, model, scenario, unc: Uncertainty, criteria: Criteria, known: bool, build_dir=None,
-                 chunk: int = 1000, progress=None):
-        self.model, self.scenario, self.unc, self.criteria, self.known = model, scenario, unc, criteria, known
+    def __init__(self, model, scenario, unc: Uncertainty, known: bool, build_dir=None, chunk: int = 1000,
+                 progress=None):
+        self.model, self.scenario, self.unc, self.known = model, scenario, unc, known
         self.cl = ClosedLoop(model, scenario, free=unc.names, mismatch=True)
         self.runner = FastRunner(self.cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir,
                                  progress=progress)
 
     def one(self, i, seed, values) -> dict:
+        """One run of the study: the row it writes.
+
+        ``values``: the sample (file units, ``unc.names`` order); ``seed``: the noise
+        seed. Pure: the row depends on its inputs only (but ``wall_time_s``).
+        """
         return self.one_with_result(i, seed, values)[0]
 
     def one_with_result(self, i, seed, values):
-        return _robustness_run(self.model, self.scenario, self.cl, self.runner, self.unc, self.criteria, i, seed,
-                               values, self.known)
+        """:meth:`one` and the run's :class:`SimResult` (None when the run raised)."""
+        cl, unc = self.cl, self.unc
+        values = [float(v) for v in values]
+        sc = self.scenario.with_(seed=int(seed))
+        row = {"run": int(i), "seed": int(seed), "params": dict(zip(unc.names, values))}
+        t0 = time.perf_counter()
+        try:
+            th = cl.theta_for(unc.theta(values), sc)
+            res = simulate(self.model, sc, theta=th, theta_ctrl=cl.controller_theta(th, known=self.known),
+                           closed_loop=cl, runner=self.runner)
+        except (ValueError, RuntimeError) as exc:  # one bad sample never ends the study
+            row.update({m: None for m in METRICS})  # JSON null: no number
+            row.update(stopped="", error=str(exc).splitlines()[0][:300], passed=False,
+                       reasons=["error"], wall_time_s=time.perf_counter() - t0)
+            return row, None
+        s = res.summary
+        row.update({m: (float(s[m]) if s.get(m) is not None else math.nan) for m in METRICS})
+        row.update({m: int(s[m]) for m in _COUNTS})
+        row.update({m: s[m] for m in _OPTIONAL_METRICS if s.get(m) is not None})
+        row["sim_time_s"] = float(s["sim_time_s"])
+        row["stopped"] = s["stopped"]
+        row["error"] = ""
+        ok, why = evaluate(row, unc.criteria)  # the row carries what any criteria need (criteria.ROW_KEYS)
+        row.update(passed=ok, reasons=why, wall_time_s=time.perf_counter() - t0)
+        return row, res
 
 
 class RobustnessMaker:
@@ -145,14 +137,14 @@ class RobustnessMaker:
     ``(run, seed, sample, series)``, ``series`` what the study asks of the
     run's series (:data:`.store.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``:
     failed = did not pass; without it the unbounded policy ``keep``, run 0 the
-    first); the result ``(stored row, series or None)`` (:func:`store_row`): a
-    series the client will not keep is never sent.
+    first); the result ``(stored row, series or None)`` (:func:`.robustness_report.store_row`):
+    a series the client will not keep is never sent.
     """
 
-    def __init__(self, model, scenario, unc, criteria, known, build_dir=None, library=None,
-                 keep="first,failed", prebuilt=None):
+    def __init__(self, model, scenario, unc, known, build_dir=None, library=None, keep="first,failed",
+                 prebuilt=None):
         self.params, self.effects = model.params, model.effects
-        self.scenario, self.unc, self.criteria, self.known = scenario, unc, criteria, known
+        self.scenario, self.unc, self.known = scenario, unc, known
         self.build_dir, self.library, self.keep, self.prebuilt = build_dir, library, keep, prebuilt
 
     def __getstate__(self):
@@ -165,7 +157,7 @@ class RobustnessMaker:
             if self.library is not None:
                 build_dir = self.library.install().parent  # into this worker's own cache: no compiler needed
             model = VehicleModel.build(self.params, self.effects)
-            w = RobustnessWorker(model, self.scenario, self.unc, self.criteria, self.known, build_dir)
+            w = RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir)
 
         def one(task):
             i, seed, values, *mode = task
@@ -176,7 +168,6 @@ class RobustnessMaker:
                 keep = res is not None and keep_series(self.keep, first=(i == 0), failed=not row["passed"])
             return store_row(row), (run_arrays(res) if keep else None)
         return one
-
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
@@ -220,51 +211,71 @@ def check_fuel(scenario, params, unc: Uncertainty, what: str = "duration") -> No
 
 
 
-def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int = 100, seed: int = 0,
-               sampler: str = "lhs", known: bool = False, criteria: Criteria | None = None,
-               workers: int | None = None, figures: bool = True, build_dir=None, progress: Progress = None,
-               fresh: bool = False, maneuver: str = "path", scheduler: str | None = None,
-               keep: str = "first,failed", max_series: int = MAX_SERIES) -> dict:
-    """Run a robustness study into ``out`` and return its :func:`report` (also ``summary.json``).
+@dataclass(frozen=True)
+class RobustnessStudy:
+    """What a robustness study computes (how it runs is a :class:`.options.RunOptions`).
 
-    ``scenario``: the maneuver's (:func:`robustness_scenario`); ``criteria``
-    default the file's. The folder is a :class:`.store.StudyStore` (a row per
-    run, :func:`store_row`; the series ``keep`` asks for, at most ``max_series``
+    Attributes
+    ----------
+    unc : Uncertainty or None, the distributions and criteria (:func:`.uncertainty.load_uncertainty`);
+        None: the package's ``models/uncertainty/yang2023.toml``
+    runs : int, the number of samples (run ``i``: sample ``i``, noise seed ``seed + i``)
+    seed : int, the seed of the samples and the base noise seed
+    sampler : str, ``lhs`` (a Latin hypercube) or ``random`` (:func:`.sampling.sample`)
+    known : bool, the controller knows the sampled vehicle (else model mismatch: it flies the nominal one)
+    criteria : Criteria or None, the pass/fail criteria; None: the uncertainty file's
+    maneuver : str, the maneuver's name for the manifest and summary (one of :data:`MANEUVERS`;
+        its scenario is :func:`robustness_scenario`'s)
+    """
+
+    unc: Uncertainty | None = None
+    runs: int = 100
+    seed: int = 0
+    sampler: str = "lhs"
+    known: bool = False
+    criteria: Criteria | None = None
+    maneuver: str = "path"
+
+
+def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None = None) -> dict:
+    """Run a robustness study into ``opts.out`` and return its :func:`.robustness_report.report`
+    (also ``summary.json``).
+
+    ``scenario``: the maneuver's (:func:`robustness_scenario`); ``study``: what it computes
+    (default :class:`RobustnessStudy`: 100 runs of the package's uncertainty file on the path).
+    The folder is a :class:`.store.StudyStore` (a row per run, :func:`.robustness_report.store_row`;
+    the series ``opts.keep`` asks for (default first,failed), at most ``opts.max_series``
     (default :data:`.store.MAX_SERIES` = 10; 0: no bound) chosen by run id:
     :class:`.store.SeriesPlan`, failed = did not pass, the failed runs with the
     smallest ids, re-run for their series once every row is in). Size: about
     0.8 kB a row and 10 MB a kept series of the 21 s path: 10,000 runs with the
     default 10 series are about 110 MB (60 % of them fail: unbounded, 60 GB).
-    The runs go through :func:`.batch.run_batch` (``workers`` local processes,
-    or Dask with ``scheduler``). Resumable: finished runs are not redone; a
+    The runs go through :func:`.batch.run_batch` (``opts.workers`` local processes,
+    or Dask with ``opts.scheduler``). Resumable: finished runs are not redone; a
     folder made with other settings is refused (the manifest names what
-    differs) unless ``fresh``. Ctrl-C raises :class:`.engine.StudyInterrupted`.
+    differs) unless ``opts.fresh``. Ctrl-C raises :class:`.engine.StudyInterrupted`.
     """
-    unc = unc or load_uncertainty()
-    criteria = criteria or unc.criteria
+    st = study or RobustnessStudy()
+    unc = st.unc or load_uncertainty()
+    criteria = st.criteria or unc.criteria
+    unc = dataclasses.replace(unc, criteria=criteria)  # the criteria the runs are judged by
+    runs, seed, keep, progress = st.runs, st.seed, opts.keep_or("first,failed"), opts.progress
     check_duration(scenario, model.params)
     check_fuel(scenario, model.params, unc)  # the lightest sampled vehicle empties first
-    plan = SeriesPlan(keep, max_series)  # a bad policy or bound is refused before any work
-    samples = sample(unc, runs, seed, sampler)
-    cfg = study_config(model, scenario.with_(seed=seed), maneuver=maneuver, runs=runs, sampler=sampler,
-                       controller_knows_vehicle=bool(known), criteria=rf.jsonable(criteria),
-                       uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names),
-                                    "distributions": rf.jsonable(list(unc.parameters))},
-                       layout=STORE_LAYOUT)
-    man = rf.manifest("robustness", cfg)
-    man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
-                    "path": str(scenario.path_file) if scenario.path_file else None}
+    plan = SeriesPlan(keep, opts.max_series)  # a bad policy or bound is refused before any work
+    samples = sample(unc, runs, seed, st.sampler)
     inert = no_effect(unc.names, scenario)
     for name, why in inert.items():
         _say(progress, f"robustness: {name} has no effect in this maneuver ({why}): sampled, not ranked as a driver")
-    store = StudyStore.open(out, man, fresh=fresh, valid_id=range(runs).__contains__, progress=progress)
+    store = StudyStore.open(opts.folder("robustness"), _manifest(model, scenario, st, unc, criteria),
+                            fresh=opts.fresh, valid_id=range(runs).__contains__, progress=progress)
     out = store.folder
     try:
         def task(i, mode):
             return (i, seed + i, [float(v) for v in samples[i]], mode)
 
         todo = [(i, task(i, plan.phase1(i))) for i in range(runs) if i not in store.done_ids()]
-        workers = max(1, workers or (os.cpu_count() or 1))
+        workers = max(1, opts.workers or (os.cpu_count() or 1))
 
         def line(n, i, row, elapsed):
             if n == runs or n % max(1, runs // 50) == 0 or runs <= 50:
@@ -273,30 +284,41 @@ def robustness(model, scenario, out, unc: Uncertainty | None = None, runs: int =
 
         def make_worker():
             _say(progress, "robustness: building the closed loop")
-            parent = RobustnessWorker(model, scenario, unc, criteria, known, build_dir, progress=progress)
-            return RobustnessMaker(model, scenario, unc, criteria, known, build_dir=build_dir, keep=keep,
-                                   library=LibraryBlob(parent.runner.library) if scheduler else None,
-                                   prebuilt=None if scheduler else parent)
+            parent = RobustnessWorker(model, scenario, unc, st.known, opts.build_dir, progress=progress)
+            return RobustnessMaker(model, scenario, unc, st.known, build_dir=opts.build_dir, keep=keep,
+                                   library=LibraryBlob(parent.runner.library) if opts.scheduler else None,
+                                   prebuilt=None if opts.scheduler else parent)
 
-        walls = run_into_store(store, "robustness", runs, todo, make_worker, line, workers, scheduler, progress,
-                              plan=plan, failed=robustness_failed,
-                              series_task=lambda i: task(i, SERIES_YES))
+        walls = run_into_store(store, "robustness", runs, todo, make_worker, line, opts.with_(workers=workers),
+                               SeriesAgain(plan, robustness_failed, lambda i: task(i, SERIES_YES)))
         ordered = _stored(store, runs)
         kept = sorted(i for i in store.series_ids() if isinstance(i, int) and i < runs)
     finally:
         store.close()
     summ = report(ordered, unc, criteria, inert)
-    summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=sampler,
-                maneuver=maneuver, controller_knows_vehicle=bool(known), uncertainty=unc.source,
-                workers=workers, scheduler=scheduler, kept_series=kept, keep_series=keep, max_series=max_series,
-                **walls)  # wall_time_s (every call), wall_time_this_call_s, runs_this_call: engine.WallClock
+    summ.update(runs_requested=runs, complete=len(ordered) == runs, seed=seed, sampler=st.sampler,
+                maneuver=st.maneuver, controller_knows_vehicle=bool(st.known), uncertainty=unc.source,
+                workers=workers, scheduler=opts.scheduler, kept_series=kept, keep_series=keep,
+                max_series=opts.max_series, **walls)  # wall_time_s (every call), ..._this_call: engine.WallClock
     rf.write_json(out / "summary.json", summ)
     rf.atomic_write_text(out / "report.md", report_markdown(summ))
-    if figures and ordered:
-        from ..plotting.robustness import plot_robustness
+    if opts.figures and ordered:
+        from ..plotting.robustness import plot_robustness  # matplotlib only when figures are drawn
 
         _say(progress, f"robustness: figures into {out}")
         rf.figures_into(out, lambda d: plot_robustness(ordered, summ, d))
     return summ
 
 
+def _manifest(model, scenario, st: RobustnessStudy, unc: Uncertainty, criteria: Criteria) -> dict:
+    """The study's manifest: its configuration (the uncertainty file by content and its
+    distributions, runs, seed, sampler, maneuver, criteria, mismatch) and the files it read."""
+    cfg = study_config(model, scenario.with_(seed=st.seed), maneuver=st.maneuver, runs=st.runs, sampler=st.sampler,
+                       controller_knows_vehicle=bool(st.known), criteria=rf.jsonable(criteria),
+                       uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names),
+                                    "distributions": rf.jsonable(list(unc.parameters))},
+                       layout=STORE_LAYOUT)
+    man = rf.manifest("robustness", cfg)
+    man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
+                    "path": str(scenario.path_file) if scenario.path_file else None}
+    return man

@@ -40,7 +40,7 @@ def store_row(row: dict) -> dict:
 
 
 def unstore_row(flat: dict) -> dict:
-    """The row of :func:`robustness_run` back from :func:`store_row`."""
+    """The row of :meth:`.robustness.RobustnessWorker.one` back from :func:`store_row`."""
     row, params = {}, {}
     for k, v in flat.items():
         if k.startswith("params."):
@@ -54,7 +54,8 @@ def unstore_row(flat: dict) -> dict:
 
 
 def _stored(study, runs: int | None = None) -> list[dict]:
-    """The rows of a :class:`.store.Study` (or store) in run order, as :func:`robustness_run` made them."""
+    """The rows of a :class:`.store.Study` (or store) in run order, as
+    :meth:`.robustness.RobustnessWorker.one` made them."""
     rows = study.rows if isinstance(study.rows, dict) else study.rows()
     ids = sorted(i for i in rows if isinstance(i, int) and (runs is None or 0 <= i < runs))
     return [unstore_row(rows[i]) for i in ids]

@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-__all__ = ["Z95", "norm_cdf", "norm_ppf", "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman", "binned_failure_rates"]
+__all__ = ["Z95", "norm_cdf", "norm_ppf", "wilson_interval", "clopper_pearson_interval", "rankdata", "spearman",
+           "binned_failure_rates"]
 
 Z95 = 1.959963984540054  # the 97.5 % quantile of the standard normal
 

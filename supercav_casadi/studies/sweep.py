@@ -13,7 +13,8 @@ from ..simulation.runner import FastRunner, SimResult, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob, TaskFailed, _call, run_batch
-from .engine import STORE_LAYOUT, Progress, StudyInterrupted, WallClock, _manifest, _run, _say
+from .engine import STORE_LAYOUT, StudyInterrupted, WallClock, _manifest, _run, _say
+from .options import RunOptions
 from .montecarlo import montecarlo_failed
 from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG
 from .runfolder import figures_into, run_arrays
@@ -62,7 +63,8 @@ def sweep_retried(row: dict) -> bool:
 
 
 class SweepWorker:
-    """``make_worker`` of the sweep (:func:`.batch.run_batch`): one turn per task ``(controller, yaw rate deg/s, first)``.
+    """``make_worker`` of the sweep (:func:`.batch.run_batch`): one turn per task
+    ``(controller, yaw rate deg/s, first)``.
 
     A task's result is ``(row, series or None)`` (the series under the
     ``keep`` policy of :func:`.store.keep_series`, ``first``: the sweep's
@@ -117,111 +119,130 @@ def _sweep_tables(out: Path, cases: list, rows: dict) -> list[dict]:
     return ordered
 
 
-def sweep(model: VehicleModel, scenario: Scenario, out, yaw_rates_deg=SWEEP_YAW_RATES_DEG,
-          pid_rates_deg=SWEEP_PID_RATES_DEG, path: str = "fast", figures: bool = True, build_dir=None,
-          progress: Progress = None, fresh: bool = False, workers: int | None = 1, scheduler: str | None = None,
-          keep: str = "all") -> dict:
+def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_deg=SWEEP_YAW_RATES_DEG,
+          pid_rates_deg=SWEEP_PID_RATES_DEG, path: str = "fast") -> dict:
     """``supercav sweep`` (Section 4.1): steady turns without disturbance at
     several yaw rates (up to and beyond the limit), and the PID baseline.
 
-    The folder is a :class:`.store.StudyStore`: one row per case in
+    The folder ``opts.out`` is a :class:`.store.StudyStore`: one row per case in
     ``rows.jsonl`` (``controller``, ``yaw_rate_deg_s`` and the run's summary,
     or ``error`` for a case that failed, with ``attempts`` and
     ``error_repeated``), run ids naming the cases (:func:`sweep_cases`), the
-    series of the cases ``keep`` asks for (default all: the figures need
+    series of the cases ``opts.keep`` asks for (default all: the figures need
     them) in ``series/``, and ``sweep.json`` and ``sweep.csv`` (the rows in
-    case order) and the figures (from the kept series).
+    case order) and the figures (from the kept series). ``path``: the back-end
+    (``fast`` or ``ipopt``).
 
-    The cases run through :func:`.batch.run_batch` (``workers=1``: one after
+    The cases run through :func:`.batch.run_batch` (``opts.workers=1``: one after
     the other in this process, with each case's progress; ``workers`` local
     processes, None the number of CPUs, or Dask with ``scheduler``); this
     process alone writes the store, each case as it arrives. Resumable: run
     again into the same folder, only the missing cases run, and the failed
     ones (:func:`sweep_retried`); a folder of another configuration is
-    refused. A failed case is recorded and never stops the others. Ctrl-C
-    raises :class:`StudyInterrupted` after the workers are stopped; finished
+    refused (unless ``opts.fresh``). A failed case is recorded and never stops the others. Ctrl-C
+    raises :class:`.engine.StudyInterrupted` after the workers are stopped; finished
     cases stay.
     """
     check_duration(scenario, model.params)
+    keep = opts.keep_or("all")
     keep_series(keep, False, False)  # a bad policy is refused before any work
     cases = sweep_cases(scenario.controller, yaw_rates_deg, pid_rates_deg)
     man = _manifest("sweep", model, scenario.with_(disturbance="none"), yaw_rates_deg=list(yaw_rates_deg),
                     pid_rates_deg=list(pid_rates_deg), path_kind=path, layout=STORE_LAYOUT)
-    store = StudyStore.open(out, man, fresh=fresh, valid_id={c[2] for c in cases}.__contains__, progress=progress)
+    store = StudyStore.open(opts.folder("sweep"), man, fresh=opts.fresh, valid_id={c[2] for c in cases}.__contains__,
+                            progress=opts.progress)
     out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
     try:
-        stored = store.rows()
-        todo = [k for k, (_, _, cid) in enumerate(cases) if cid not in stored or sweep_retried(stored[cid])]
-        total = len(cases)
-        if len(todo) < total or stored:
-            again = [cases[k][2] for k in todo if cases[k][2] in stored]
-            _say(progress, f"sweep: resuming, {total - len(todo)} of {total} cases already done"
-                 + (f"; retrying the failed {', '.join(again)}" if again else ""))
-        sw = SweepWorker(model, scenario, path, build_dir, keep=keep)
-        count = [total - len(todo)]
-        t0 = time.perf_counter()
+        rec = _SweepRecorder(store, cases, opts.progress)
+        todo = [k for k, (_, _, cid) in enumerate(cases) if cid not in rec.stored or sweep_retried(rec.stored[cid])]
+        if len(todo) < len(cases) or rec.stored:
+            again = [cases[k][2] for k in todo if cases[k][2] in rec.stored]
+            opts.say(f"sweep: resuming, {len(cases) - len(todo)} of {len(cases)} cases already done"
+                     + (f"; retrying the failed {', '.join(again)}" if again else ""))
+        rec.count = len(cases) - len(todo)
+        sw = SweepWorker(model, scenario, path, opts.build_dir, keep=keep)
         clock = WallClock(out)
-        ran = [0]  # the cases recorded by this call
-
-        def record(k, row, series):
-            cid = cases[k][2]
-            old = stored.get(cid)
-            if "error" in row:
-                before = old is not None and "error" in old
-                row = row | {"attempts": int(old.get("attempts", 1)) + 1 if before else 1,
-                             "error_repeated": before and old["error"] == row["error"]}
-            (store.supersede if old is not None else store.append)(cid, row, series)
-            count[0] += 1
-            ran[0] += 1
-            _say(progress, _sweep_line(count[0], total, row, time.perf_counter() - t0))
-
-        def on_error(k, message):
-            record(k, {"controller": cases[k][0], "yaw_rate_deg_s": cases[k][1], "error": message}, None)
-
         try:
-            if todo and workers == 1 and scheduler is None:
-                # in this process, one case after another, with the progress of each
-                for k in todo:
-                    ctrl, y, _ = cases[k]
-                    res = _call(lambda sc: _run(model, sc, path, build_dir, progress, f"sweep {ctrl} {y:g} deg/s"),
-                                sw.case(ctrl, y))
-                    if isinstance(res, TaskFailed):
-                        on_error(k, res.message)
-                    else:
-                        record(k, *sw.result(ctrl, y, res, first=(k == 0)))
+            if todo and opts.workers == 1 and opts.scheduler is None:
+                _in_this_process(model, path, opts, cases, todo, sw, rec)
             elif todo:
-                if scheduler and path == "fast":  # compile here, ship the libraries to the workers
-                    libs = {}
-                    for k in todo:
-                        ctrl, y, _ = cases[k]
-                        _say(progress, f"sweep {ctrl} {y:g} deg/s: building the closed loop")
-                        fr = FastRunner(ClosedLoop(model, sw.case(ctrl, y)), chunk=min(1000, scenario.n_steps),
-                                        compiled=True, build_dir=build_dir, progress=progress)
-                        libs[(ctrl, y)] = LibraryBlob(fr.library)
-                    sw.libraries = libs
-                where = f"Dask scheduler {scheduler}" if scheduler else f"{workers or 'all CPU'} worker(s)"
-                _say(progress, f"sweep: {len(todo)} cases on {where}")
-                run_batch([(k, (cases[k][0], cases[k][1], k == 0)) for k in todo], sw,
-                          lambda k, result: record(k, *result), workers=workers, scheduler=scheduler,
-                          progress=progress, on_error=on_error)
+                _on_workers(model, scenario, path, opts, cases, todo, sw, rec)
         except KeyboardInterrupt:
             _sweep_tables(out, cases, store.rows())
-            raise StudyInterrupted(f"sweep interrupted; {count[0]} finished cases kept in {out}; "
+            raise StudyInterrupted(f"sweep interrupted; {rec.count} finished cases kept in {out}; "
                                    "run the same command again to resume") from None
         finally:  # also on Ctrl-C: the time of the cases kept counts
-            walls = clock.record(ran[0])
+            walls = clock.record(rec.ran)
         rows = _sweep_tables(out, cases, store.rows())
     finally:
         store.close()
-    got = read_sweep(out, series=figures)
-    if figures and got["results"]:
-        from ..plotting.sim import plot_sweep
+    got = read_sweep(out, series=opts.figures)
+    if opts.figures and got["results"]:
+        from ..plotting.sim import plot_sweep  # matplotlib only when figures are drawn
 
-        _say(progress, f"sweep: figures into {out}")
+        opts.say(f"sweep: figures into {out}")
         figures_into(out, lambda d: plot_sweep(got["results"], d, pid_results=got["pid"] or None))
-    elif figures:
-        _say(progress, f"sweep: no figures (no kept series of the {scenario.controller} cases)")
+    elif opts.figures:
+        opts.say(f"sweep: no figures (no kept series of the {scenario.controller} cases)")
     return {"results": got["results"], "pid": got["pid"], "rows": rows, **walls}
+
+
+class _SweepRecorder:
+    """The store's writer of a sweep call: each case as it arrives, a failed case with its
+    ``attempts`` and ``error_repeated``, and its progress line."""
+
+    def __init__(self, store: StudyStore, cases: list, progress):
+        self.store, self.cases, self.progress = store, cases, progress
+        self.stored = store.rows()
+        self.count = 0  # the cases with a row, this call's included
+        self.ran = 0  # the cases recorded by this call
+        self.t0 = time.perf_counter()
+
+    def record(self, k, row, series):
+        cid = self.cases[k][2]
+        old = self.stored.get(cid)
+        if "error" in row:
+            before = old is not None and "error" in old
+            row = row | {"attempts": int(old.get("attempts", 1)) + 1 if before else 1,
+                         "error_repeated": before and old["error"] == row["error"]}
+        (self.store.supersede if old is not None else self.store.append)(cid, row, series)
+        self.count += 1
+        self.ran += 1
+        _say(self.progress, _sweep_line(self.count, len(self.cases), row, time.perf_counter() - self.t0))
+
+    def on_error(self, k, message):
+        self.record(k, {"controller": self.cases[k][0], "yaw_rate_deg_s": self.cases[k][1], "error": message}, None)
+
+
+def _in_this_process(model, path, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
+    """The cases one after another in this process, with the progress of each."""
+    for k in todo:
+        ctrl, y, _ = cases[k]
+        res = _call(lambda sc: _run(model, sc, path, opts.build_dir, opts.progress, f"sweep {ctrl} {y:g} deg/s"),
+                    sw.case(ctrl, y))
+        if isinstance(res, TaskFailed):
+            rec.on_error(k, res.message)
+        else:
+            rec.record(k, *sw.result(ctrl, y, res, first=(k == 0)))
+
+
+def _on_workers(model, scenario, path, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
+    """The cases on local worker processes or Dask; for Dask the fast path's libraries are
+    compiled here and shipped (:class:`.batch.LibraryBlob`)."""
+    if opts.scheduler and path == "fast":
+        libs = {}
+        for k in todo:
+            ctrl, y, _ = cases[k]
+            opts.say(f"sweep {ctrl} {y:g} deg/s: building the closed loop")
+            fr = FastRunner(ClosedLoop(model, sw.case(ctrl, y)), chunk=min(1000, scenario.n_steps),
+                            compiled=True, build_dir=opts.build_dir, progress=opts.progress)
+            libs[(ctrl, y)] = LibraryBlob(fr.library)
+        sw.libraries = libs
+    where = f"Dask scheduler {opts.scheduler}" if opts.scheduler else f"{opts.workers or 'all CPU'} worker(s)"
+    opts.say(f"sweep: {len(todo)} cases on {where}")
+    run_batch([(k, (cases[k][0], cases[k][1], k == 0)) for k in todo], sw,
+              lambda k, result: rec.record(k, *result), workers=opts.workers, scheduler=opts.scheduler,
+              progress=opts.progress, on_error=rec.on_error)
 
 
 def read_sweep(folder, series: bool = True) -> dict:

@@ -80,7 +80,8 @@ def reproduce_report_text(d: dict) -> str:
 
 def montecarlo_report_text(d: dict) -> str:
     """``supercav report`` of a Monte Carlo."""
-    return report_head(d) + "\n" + montecarlo_text(d["summary"], d["folder"], "the last call").replace("wrote ", "    ", 1)
+    return (report_head(d) + "\n"
+            + montecarlo_text(d["summary"], d["folder"], "the last call").replace("wrote ", "    ", 1))
 
 
 def sweep_report_text(d: dict) -> str | None:
