@@ -42,7 +42,7 @@ from supercav_casadi.simulation import fpenv
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import robustness as rb, sampling, uncertainty
 from supercav_casadi.studies.batch import run_batch
-from supercav_casadi.studies.store import SERIES_YES
+from supercav_casadi.studies.series import SERIES_YES
 
 needs_cc = pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
                               reason="the compiled fast path needs a C compiler (gcc or cc) on PATH")
@@ -77,7 +77,7 @@ FRESH = textwrap.dedent("""
     from supercav_casadi.simulation.scenario import load_scenario
     from supercav_casadi.studies import robustness as rb, uncertainty
     from supercav_casadi.studies.runfolder import run_arrays
-    from supercav_casadi.studies.store import SERIES_YES
+    from supercav_casadi.studies.series import SERIES_YES
     model = VehicleModel.from_file()
     sc = rb.robustness_scenario(model, load_scenario(), td.MANEUVER, duration=td.DURATION_S)
     make = rb.RobustnessMaker(model, sc, uncertainty.load_uncertainty(), False, build_dir={build!r})

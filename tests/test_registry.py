@@ -17,7 +17,7 @@ import pytest
 
 from supercav_casadi.studies import montecarlo as mc_study, registry, robustness as rb, sweep as sweep_study
 from supercav_casadi.studies.options import RunOptions
-from supercav_casadi.studies.store import MAX_SERIES
+from supercav_casadi.studies.series import MAX_SERIES
 
 PACKAGE = Path(__file__).resolve().parents[1] / "supercav_casadi"
 
@@ -157,5 +157,5 @@ def test_no_import_goes_back_up_to_the_studies_or_the_cli(room, above):
 
 def test_the_studies_rooms_are_at_most_450_lines():
     big = {f.name: n for f in (PACKAGE / "studies").glob("*.py")
-           if (n := len(f.read_text().splitlines())) > 450 and f.name != "store.py"}
+           if (n := len(f.read_text().splitlines())) > 450}
     assert not big, big

@@ -611,7 +611,8 @@ def test_bytes_per_run_of_the_default_policy_meet_the_10000_run_target(model, tm
     the default plan keeps at the shipped file's failure fraction (125 of 200 runs of the 21 s path
     failed, seed 0) and at the worst case (every run fails). Target (issue 9): <= 200 MB."""
     from supercav_casadi.studies import runfolder as rf
-    from supercav_casadi.studies.store import SERIES, SeriesPlan
+    from supercav_casadi.studies.series import SeriesPlan
+    from supercav_casadi.studies.store import SERIES
 
     unc = uncertainty.load_uncertainty()
     sc = rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=1.0)

@@ -11,9 +11,9 @@ import pytest
 
 from supercav_casadi.studies import engine, montecarlo as mc_study, runfolder as rf
 from supercav_casadi.studies.options import RunOptions
-from supercav_casadi.studies.store import (MAX_SERIES, ROWS, SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES,
-                                           DuplicateRun, SeriesMismatch, SeriesPlan, StudyStore, flatten,
-                                           keep_series, read_study, wants_series)
+from supercav_casadi.studies.series import (MAX_SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES, SeriesPlan,
+                                            keep_series, wants_series)
+from supercav_casadi.studies.store import ROWS, SERIES, DuplicateRun, SeriesMismatch, StudyStore, flatten, read_study
 
 from test_studies import mc_scenario
 

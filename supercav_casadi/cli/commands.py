@@ -79,7 +79,7 @@ def _study_out(args, build: bool = True) -> Path:
 def _run_options(args, out):
     """The :class:`..studies.options.RunOptions` of a study command: its folder and the flags of how it runs."""
     from ..studies.options import RunOptions
-    from ..studies.store import MAX_SERIES
+    from ..studies.series import MAX_SERIES
 
     return RunOptions(out=out, fresh=getattr(args, "fresh", False), workers=getattr(args, "workers", 1),
                       scheduler=getattr(args, "scheduler", None), build_dir=getattr(args, "build_dir", None),

@@ -146,7 +146,7 @@ def _scheduler_arg(p):
                         "(pip install 'supercav_casadi[cluster]') (default: local processes, --workers)")
 
 
-MAX_SERIES = 10  # = studies.store.MAX_SERIES (not imported here: the store imports NumPy)
+MAX_SERIES = 10  # = studies.series.MAX_SERIES (not imported here: it imports NumPy)
 
 
 #: What the ``failed`` policy of --keep-series counts as failed, per command (the code's test:

@@ -75,37 +75,8 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
 
     t_ip, f_ip = run(ipopt, "ipopt")
     t_gp, f_gp = run(gen, "generated C via ctypes")
-    # the sqpmethod graph of the closed loop, reachable and saturated targets
-    import casadi as ca
-
-    from ..allocation.problem import AllocationProblem
-    from ..allocation.sqp_allocator import sqp_solve_function
-
-    pr = AllocationProblem(model)
-    old = sqp_solve_function(pr)
-    sat = [np.where(np.arange(4) % 2 == k % 2, 1.0, -1.0) * (2.0, 10.0, 100.0, 1000.0)[k % 4] * pr.scales
-           for k in range(n_cases)]
-    t_old, t_old_sat, t_new_sat = [], [], []
-    for r in range(repeats):
-        for x, t, d0, ts in zip(xs, taus, prevs, sat):
-            for target, bucket in ((t, t_old), (ts, t_old_sat)):
-                P = ca.DM(pr.pack(x, target, d0))
-                t1 = time.perf_counter()
-                old(ca.DM(np.clip(d0, pr.lbx, pr.ubx)), P)
-                bucket.append(time.perf_counter() - t1)
-            t1 = time.perf_counter()
-            gen.solve_raw(x, ts, d0)
-            t_new_sat.append(time.perf_counter() - t1)
-        if progress:
-            progress(f"casadi sqp (VM): repeat {r + 1}/{repeats}")
-    proc = subprocess.run([str(out / "test_alloc"), str(max(repeats, 5))], capture_output=True, text=True)
-    c_loop = json.loads(proc.stdout.strip().splitlines()[-1])
-    adversarial = None
-    if search:
-        if progress:
-            progress(f"adversarial search: {search} absurd inputs (search_alloc)")
-        sp = subprocess.run([str(out / "search_alloc"), str(search), str(seed), "3"], capture_output=True, text=True)
-        adversarial = json.loads(sp.stdout.strip().splitlines()[-1]) | {"check_exit_code": sp.returncode}
+    t_old, t_old_sat, t_new_sat = _sqp_vm_times(model, gen, xs, taus, prevs, repeats, progress)
+    c_loop, loop_rc, adversarial = _c_programs(out, repeats, search, seed, progress)
     ip, gp = _stats(t_ip), _stats(t_gp)
     gp["failures"], ip["failures"] = f_gp, f_ip
     result = {
@@ -117,7 +88,7 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
         "generated_c_python": gp,
         "generated_c_python_saturated": _stats(t_new_sat),
         "generated_c_loop": {"median_us": c_loop["median_us"], "p99_us": c_loop["p99_us"],
-                             "n": c_loop["solves_timed"], "check_exit_code": proc.returncode,
+                             "n": c_loop["solves_timed"], "check_exit_code": loop_rc,
                              "max_delta_err_rad": c_loop["max_delta_err_rad"]},
         "generated_c_loop_reachable": c_loop["reachable"],
         "generated_c_loop_saturated": c_loop["saturated"],
@@ -133,3 +104,46 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
     if tmp is not None:
         tmp.cleanup()
     return result
+
+
+def _sqp_vm_times(model: VehicleModel, gen: GeneratedAllocator, xs, taus, prevs, repeats: int, progress) -> tuple:
+    """The sqpmethod graph of the closed loop in CasADi's VM on the reachable and on saturated
+    targets (2x to 1000x beyond reach, alternating signs), and the C on the saturated ones [s]."""
+    import casadi as ca  # only the benchmark times the VM graph
+
+    from ..allocation.problem import AllocationProblem
+    from ..allocation.sqp_allocator import sqp_solve_function
+
+    pr = AllocationProblem(model)
+    old = sqp_solve_function(pr)
+    n_cases = len(xs)
+    sat = [np.where(np.arange(4) % 2 == k % 2, 1.0, -1.0) * (2.0, 10.0, 100.0, 1000.0)[k % 4] * pr.scales
+           for k in range(n_cases)]
+    t_old, t_old_sat, t_new_sat = [], [], []
+    for r in range(repeats):
+        for x, t, d0, ts in zip(xs, taus, prevs, sat):
+            for target, bucket in ((t, t_old), (ts, t_old_sat)):
+                P = ca.DM(pr.pack(x, target, d0))
+                t1 = time.perf_counter()
+                old(ca.DM(np.clip(d0, pr.lbx, pr.ubx)), P)
+                bucket.append(time.perf_counter() - t1)
+            t1 = time.perf_counter()
+            gen.solve_raw(x, ts, d0)
+            t_new_sat.append(time.perf_counter() - t1)
+        if progress:
+            progress(f"casadi sqp (VM): repeat {r + 1}/{repeats}")
+    return t_old, t_old_sat, t_new_sat
+
+
+def _c_programs(out: Path, repeats: int, search: int, seed: int, progress) -> tuple:
+    """The generated C's own timing loop (``test_alloc``) and, with ``search``, its seeded
+    adversarial search (``search_alloc``): ``(loop result, loop exit code, search result or None)``."""
+    proc = subprocess.run([str(out / "test_alloc"), str(max(repeats, 5))], capture_output=True, text=True)
+    c_loop = json.loads(proc.stdout.strip().splitlines()[-1])
+    adversarial = None
+    if search:
+        if progress:
+            progress(f"adversarial search: {search} absurd inputs (search_alloc)")
+        sp = subprocess.run([str(out / "search_alloc"), str(search), str(seed), "3"], capture_output=True, text=True)
+        adversarial = json.loads(sp.stdout.strip().splitlines()[-1]) | {"check_exit_code": sp.returncode}
+    return c_loop, proc.returncode, adversarial

@@ -27,7 +27,8 @@ from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import run_batch
 from .options import RunOptions
-from .store import SeriesMismatch, SeriesPlan, StudyStore, read_study
+from .series import SeriesPlan
+from .store import SeriesMismatch, StudyStore, read_study
 
 __all__ = ["STORE_LAYOUT", "WALL_TIME", "StudyInterrupted", "model_config", "study_config", "SeriesAgain",
            "run_into_store",
@@ -117,7 +118,7 @@ class SeriesAgain:
 
     Attributes
     ----------
-    plan : SeriesPlan, which runs keep their series (:class:`.store.SeriesPlan`)
+    plan : SeriesPlan, which runs keep their series (:class:`.series.SeriesPlan`)
     failed : callable, ``failed(row)``: a failed run with a series to keep (the study's registry predicate)
     task : callable, ``task(run id)``: the task that re-runs the run asking for its series
     ignore : tuple of str, the row keys that may differ between the run and its re-run

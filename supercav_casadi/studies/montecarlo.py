@@ -20,7 +20,8 @@ from .engine import STORE_LAYOUT, SeriesAgain, _manifest, _say, run_into_store
 from .options import RunOptions
 from .paper import PAPER
 from .runfolder import figures_into, run_arrays
-from .store import SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
+from .series import SERIES_YES, SeriesPlan, keep_series, wants_series
+from .store import StudyStore
 
 __all__ = ["montecarlo_failed", "MonteCarloWorker", "MONTECARLO_CSV_KEYS", "montecarlo", "montecarlo_stats"]
 
@@ -44,8 +45,8 @@ class MonteCarloWorker:
     worker, 10 ms), the compiled loop as a :class:`.batch.LibraryBlob` when
     the worker is not this machine's fork (Dask). A task is ``(run, seed)`` or
     ``(run, seed, series)``, ``series`` what the study asks of the run's series
-    (:data:`.store.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``; without it
-    the unbounded policy ``keep``, :func:`.store.keep_series`); the result is
+    (:data:`.series.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``; without it
+    the unbounded policy ``keep``, :func:`.series.keep_series`); the result is
     ``(row, series or None)``: a series the client will not keep is never sent.
     """
 
@@ -96,7 +97,7 @@ def montecarlo(model: VehicleModel, scenario: Scenario, opts: RunOptions, runs: 
     The study is a :class:`.store.StudyStore`: one row per run in
     ``rows.jsonl`` (the run's summary with ``run`` and ``seed``), the series of
     the runs ``keep`` asks for, at most ``max_series`` (0: no bound) chosen by
-    run id (:class:`.store.SeriesPlan`: run 0 is the first; failed:
+    run id (:class:`.series.SeriesPlan`: run 0 is the first; failed:
     :func:`montecarlo_failed`, the failed runs with the smallest ids, re-run
     for their series once every row is in) in ``series/``, and
     ``montecarlo.csv``, ``summary.json`` (``kept_series``: the ids) and the

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from .store import MAX_SERIES, keep_series
+from .series import MAX_SERIES, keep_series
 
 __all__ = ["RunOptions"]
 
@@ -38,7 +38,7 @@ class RunOptions:
         None: local processes (``workers``)
     build_dir : Path or None, where the fast path compiles; None: the per-user cache
     progress : callable or None, ``progress(message)`` hears every progress line; studies never print
-    keep : str or None, the series policy of a batch study (:func:`.store.keep_series`: none,
+    keep : str or None, the series policy of a batch study (:func:`.series.keep_series`: none,
         first, failed, first,failed, all); None: the study's own default (the sweep keeps all,
         its figures overlay them; the others first,failed)
     max_series : int, keep at most this many series in all, chosen by run id (0: no bound)

@@ -145,23 +145,7 @@ def read_table(path: Path, valid_id=None) -> Table:
     where = f"{path.name} line"
     valid = []
     for n, raw in enumerate(lines, 1):
-        m = _SUM.search(raw)
-        why = None
-        if m is None:
-            why = "no checksum (not a line this store wrote, or damaged)"
-        else:
-            body = raw[:m.start()] + b"}"
-            if hashlib.sha256(body).hexdigest() != m.group(1).decode():
-                why = "its checksum does not match (edited or damaged)"
-            else:
-                try:
-                    rec = json.loads(body)
-                except (ValueError, UnicodeDecodeError):
-                    why = "not JSON"
-                else:
-                    why = shape(rec)
-                    if why is None and valid_id is not None and not valid_id(rec["id"]):
-                        why = f"run id {_short(rec['id'])} is not one of this study's runs"
+        rec, why = _check_line(raw, valid_id)
         if why is None:
             valid.append((n, raw, rec))
         else:
@@ -206,6 +190,25 @@ def read_table(path: Path, valid_id=None) -> Table:
             continue
         t.keep.append(raw + b"\n")
     return t
+
+
+def _check_line(raw: bytes, valid_id):
+    """``(record, None)`` of a whole line with its checksum right, a record's shape and a run of
+    the study; ``(None, why)`` otherwise."""
+    m = _SUM.search(raw)
+    if m is None:
+        return None, "no checksum (not a line this store wrote, or damaged)"
+    body = raw[:m.start()] + b"}"
+    if hashlib.sha256(body).hexdigest() != m.group(1).decode():
+        return None, "its checksum does not match (edited or damaged)"
+    try:
+        rec = json.loads(body)
+    except (ValueError, UnicodeDecodeError):
+        return None, "not JSON"
+    why = shape(rec)
+    if why is None and valid_id is not None and not valid_id(rec["id"]):
+        why = f"run id {_short(rec['id'])} is not one of this study's runs"
+    return rec, why
 
 
 def read_legacy(path: Path) -> list[dict]:

@@ -24,7 +24,7 @@ its distributions, runs, seed, sampler, maneuver, criteria, mismatch),
 fsynced as each run finishes: a killed study loses only the runs in flight; a
 resume drops a torn last line and never doubles a run), ``series/`` (the full
 time series of the runs ``keep`` asks for within ``max_series``, default the first
-and the 9 failed runs with the smallest ids: :class:`.store.SeriesPlan`),
+and the 9 failed runs with the smallest ids: :class:`.series.SeriesPlan`),
 ``summary.json`` (:func:`report`; ``supercav report DIR`` recomputes it from the
 rows, :func:`stored_report`), ``report.md`` (the verdict under the file's and the strict
 criteria, :func:`.criteria.report_markdown`) and the figures (:mod:`supercav_casadi.plotting.robustness`).
@@ -58,7 +58,8 @@ from .robustness_report import METRICS, _stored, no_effect, report, store_row
 from .runfolder import run_arrays
 from .sampling import sample
 from .options import RunOptions
-from .store import SERIES_YES, SeriesPlan, StudyStore, keep_series, wants_series
+from .series import SERIES_YES, SeriesPlan, keep_series, wants_series
+from .store import StudyStore
 from .uncertainty import Uncertainty, load_uncertainty
 
 __all__ = ["MANEUVERS", "robustness_failed", "RobustnessWorker", "RobustnessMaker", "RobustnessStudy",
@@ -135,7 +136,7 @@ class RobustnessMaker:
     forked local worker inherits the parent's :class:`RobustnessWorker`
     (``prebuilt``, never pickled). A task is ``(run, seed, sample)`` or
     ``(run, seed, sample, series)``, ``series`` what the study asks of the
-    run's series (:data:`.store.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``:
+    run's series (:data:`.series.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``:
     failed = did not pass; without it the unbounded policy ``keep``, run 0 the
     first); the result ``(stored row, series or None)`` (:func:`.robustness_report.store_row`):
     a series the client will not keep is never sent.
@@ -245,8 +246,8 @@ def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None 
     (default :class:`RobustnessStudy`: 100 runs of the package's uncertainty file on the path).
     The folder is a :class:`.store.StudyStore` (a row per run, :func:`.robustness_report.store_row`;
     the series ``opts.keep`` asks for (default first,failed), at most ``opts.max_series``
-    (default :data:`.store.MAX_SERIES` = 10; 0: no bound) chosen by run id:
-    :class:`.store.SeriesPlan`, failed = did not pass, the failed runs with the
+    (default :data:`.series.MAX_SERIES` = 10; 0: no bound) chosen by run id:
+    :class:`.series.SeriesPlan`, failed = did not pass, the failed runs with the
     smallest ids, re-run for their series once every row is in). Size: about
     0.8 kB a row and 10 MB a kept series of the 21 s path: 10,000 runs with the
     default 10 series are about 110 MB (60 % of them fail: unbounded, 60 GB).

@@ -18,9 +18,9 @@ configuration. Its folder holds:
   of the run's series file. A new attempt of a run (:meth:`StudyStore.supersede`,
   or a run redone) is one attempt higher; the highest is in force, at the place of
   the id's first line. The series of the failed runs a study keeps are only known
-  once every row is in (:class:`SeriesPlan`), hence :meth:`StudyStore.add_series`;
+  once every row is in (:class:`.series.SeriesPlan`), hence :meth:`StudyStore.add_series`;
 * ``series/run_<RUN_ID>.npz``: the full time series of the runs kept
-  (:class:`SeriesPlan`), compressed NPZ (``np.savez_compressed``), float64 as
+  (:class:`.series.SeriesPlan`), compressed NPZ (``np.savez_compressed``), float64 as
   simulated: the figures and every metric computed from a kept series are
   those of the run. A series is written (atomically) before its record, so a
   record that names a series always has its file;
@@ -50,8 +50,8 @@ A folder whose table has no checksums (an older version) is refused by the
 writer in one line and read unverified by :func:`read_study`.
 
 Which series are kept: ``--keep-series none|first|failed|first,failed|all``
-(:data:`KEEP_SERIES`) bounded by ``--max-series N`` (:class:`SeriesPlan`,
-default :data:`MAX_SERIES` = 10, 0 = no bound). The kept runs are chosen by
+(:data:`.series.KEEP_SERIES`) bounded by ``--max-series N`` (:class:`.series.SeriesPlan`,
+default :data:`.series.MAX_SERIES` = 10, 0 = no bound). The kept runs are chosen by
 run id only, never by arrival order, so the same study keeps the same series
 on any number of workers or any scheduler.
 
@@ -73,8 +73,7 @@ API
 attempt of an id is what reads back), ``store.problems`` (the lines set aside on open), ``store.rows() -> dict[id, row]`` (in the order written), ``store.series(run_id) -> dict``,
 ``store.series_ids() -> list``, ``store.close()`` (also a context manager);
 ``read_study(folder, valid_id=None) -> Study`` (manifest, rows, series ids, problems) without writing or locking;
-``SeriesPlan(keep, max_series)``, ``check_max_series(n)``;
-``keep_series(policy, first, failed) -> bool`` (the unbounded policy of one run);
+(which series a study keeps: :mod:`.series`);
 ``flatten(row) -> dict`` (nested dicts such as a run's ``theta`` as ``theta.m0`` columns).
 Run ids are ``int`` or ``str`` (``[A-Za-z0-9_.-]``).
 """
@@ -93,21 +92,8 @@ from .records import (ID as _ID, REJECTED, ROWS, SERIES, Table as _Table, check_
                       clean_leftovers as _clean_leftovers, digest as _digest, dumps as _dumps, line as _line,
                       read_legacy as _read_legacy, read_table as _read_table, series_name as _series_name)
 
-__all__ = ["StudyStore", "Study", "read_study", "keep_series", "flatten", "KEEP_SERIES", "DuplicateRun", "ROWS",
-           "SERIES", "SeriesPlan", "check_max_series", "MAX_SERIES", "SeriesMismatch", "same_row",
-           "SERIES_YES", "SERIES_NO", "SERIES_IF_FAILED", "wants_series"]
-
-KEEP_SERIES = ("none", "first", "failed", "first,failed", "all")
-
-#: The default bound on the kept series of a study (``--max-series``). A kept series of the
-#: Section 4.3 path is about 10 MB and a row about 0.8 kB, so a 10,000-run study with the default
-#: ``first,failed`` keeps 10,000 x 0.8 kB + 10 x 10 MB = about 110 MB, within the 200 MB target
-#: with 90 MB to spare, however many runs fail.
-MAX_SERIES = 10
-
-#: What a worker is asked about a run's series (the last element of a study's task).
-SERIES_YES, SERIES_NO, SERIES_IF_FAILED = "yes", "no", "if-failed"
-
+__all__ = ["StudyStore", "Study", "read_study", "flatten", "DuplicateRun", "ROWS", "SERIES", "SeriesMismatch",
+           "same_row"]
 
 class DuplicateRun(ValueError):
     """A run id appended twice to one store (or a second series for one run)."""
@@ -116,87 +102,6 @@ class DuplicateRun(ValueError):
 class SeriesMismatch(RuntimeError):
     """A run re-run for its series gave another row than the one stored: the loop is not
     deterministic, which is a bug (the study stops, the store keeps what it had)."""
-
-
-def check_max_series(n) -> int:
-    """``--max-series``: a whole number >= 0 (0: no bound); anything else is refused in one line."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ValueError(f"--max-series {n!r}: a whole number >= 0 (the most series a study keeps; 0: no bound)")
-    return int(n)
-
-
-def wants_series(mode: str, failed: bool) -> bool:
-    """Whether a worker returns a run's series, asked ``mode`` (:data:`SERIES_YES`, ...)."""
-    if mode == SERIES_IF_FAILED:
-        return bool(failed)
-    if mode in (SERIES_YES, SERIES_NO):
-        return mode == SERIES_YES
-    raise ValueError(f"series mode {mode!r}: one of {SERIES_YES!r}, {SERIES_NO!r}, {SERIES_IF_FAILED!r}")
-
-
-def keep_series(policy: str, first: bool, failed: bool) -> bool:
-    """Whether a run's series is kept under ``policy`` (one of :data:`KEEP_SERIES`)."""
-    if policy not in KEEP_SERIES:
-        raise ValueError(f"--keep-series {policy!r}: choose one of {', '.join(KEEP_SERIES)}")
-    parts = set(policy.split(","))
-    return policy == "all" or (first and "first" in parts) or (failed and "failed" in parts)
-
-
-@dataclass(frozen=True)
-class SeriesPlan:
-    """Which runs of a study keep their full time series: ``keep`` (:data:`KEEP_SERIES`) within
-    ``max_series`` series in all (0: no bound).
-
-    The kept runs depend on the run ids and the rows only (never on the order
-    runs finish in, the worker count or the scheduler):
-
-    * ``first``: run 0; ``all``: runs ``0 .. max_series - 1``; these are known
-      before any run and their series come with their rows (:meth:`phase1`);
-    * ``failed``: the failed runs with the smallest run ids, as many as the
-      bound leaves (``first,failed``: run 0 and the ``max_series - 1`` failed
-      runs with the smallest ids other than 0). They are only known once every
-      row is in: the study then re-runs them asking for their series (the loop
-      is deterministic; the re-run's row must equal the stored one,
-      :class:`SeriesMismatch`) and adds them (:meth:`StudyStore.add_series`);
-    * with no bound (``max_series = 0``) ``failed`` keeps every failed run's
-      series as it finishes (no re-run) and ``all`` every run's.
-
-    A resume never removes a kept series: resuming with a larger bound adds series.
-    """
-
-    keep: str = "first,failed"
-    max_series: int = MAX_SERIES
-
-    def __post_init__(self):
-        keep_series(self.keep, False, False)
-        check_max_series(self.max_series)
-
-    @property
-    def _parts(self) -> set:
-        return set(self.keep.split(","))
-
-    def phase1(self, run_id) -> str:
-        """What a run's task asks of its series when it first runs (:data:`SERIES_YES`, ...)."""
-        n = self.max_series
-        if self.keep == "all":
-            return SERIES_YES if n == 0 or (isinstance(run_id, int) and run_id < n) else SERIES_NO
-        if "first" in self._parts and run_id == 0:
-            return SERIES_YES
-        if "failed" in self._parts and n == 0:
-            return SERIES_IF_FAILED
-        return SERIES_NO
-
-    def chosen(self, runs: int, failed_ids) -> list:
-        """The ids of ``range(runs)`` that keep a series once every row is in (sorted);
-        ``failed_ids``: the runs that failed and have a series to keep."""
-        known = [i for i in range(runs) if self.phase1(i) == SERIES_YES]
-        if "failed" not in self._parts:
-            return known
-        have = set(known)
-        failed = sorted(i for i in set(failed_ids) if i not in have and 0 <= i < runs)
-        if self.max_series:
-            failed = failed[:max(0, self.max_series - len(known))]
-        return sorted(have.union(failed))
 
 
 def same_row(a: dict, b: dict, ignore=()) -> list:

@@ -18,7 +18,8 @@ from .options import RunOptions
 from .montecarlo import montecarlo_failed
 from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG
 from .runfolder import figures_into, run_arrays
-from .store import StudyStore, keep_series, read_study
+from .series import keep_series
+from .store import StudyStore, read_study
 
 __all__ = ["SWEEP_CSV_KEYS", "sweep_cases", "sweep_failed", "sweep_retried", "SweepWorker", "sweep", "read_sweep"]
 
@@ -67,7 +68,7 @@ class SweepWorker:
     ``(controller, yaw rate deg/s, first)``.
 
     A task's result is ``(row, series or None)`` (the series under the
-    ``keep`` policy of :func:`.store.keep_series`, ``first``: the sweep's
+    ``keep`` policy of :func:`.series.keep_series`, ``first``: the sweep's
     first case; failed: :func:`sweep_failed`); a task that raises comes back
     as its one-line message (:class:`.batch.TaskFailed`). Each case is its own
     closed loop (the controller and the commanded yaw rate are part of the
