@@ -35,7 +35,7 @@ from supercav_casadi.studies.integration_error import integration_error
 
 
 def cases(model, base):
-    from supercav_casadi.studies.simstudies import default_disturbed_yaw_rate
+    from supercav_casadi.allocation.trim import default_disturbed_yaw_rate
 
     return {
         "circle20": ("20 deg/s circle, 5 s", lambda: base.with_(yaw_rate=math.radians(20.0), duration=5.0)),

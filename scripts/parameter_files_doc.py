@@ -13,7 +13,7 @@ from supercav_casadi import params
 from supercav_casadi.guidance import path
 from supercav_casadi.schema import markdown
 from supercav_casadi.simulation import scenario
-from supercav_casadi.studies import criteria, robustness
+from supercav_casadi.studies import criteria, uncertainty
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "parameter_files.md"
 
@@ -42,13 +42,13 @@ Bounds and ranges are in the file's unit; loaded values are SI (degrees become r
 
 def _uncertainty() -> str:
     rows = ["## Uncertainty file (`models/uncertainty/*.toml`)", "",
-            markdown(robustness.SCHEMA.tables, "x").split("\n", 2)[2],
+            markdown(uncertainty.SCHEMA.tables, "x").split("\n", 2)[2],
             "`[parameters.<name>]`: one table per free parameter, the keys of its distribution "
             "(`uniform`: low, high; `normal`: mean, std (> 0), low, high; `triangular`: low, mode, high; "
             "a mode or mean within [low, high], low < high), its `unit` and its `source` (not empty).", "",
             "| parameter | unit | physical range of low and high |", "| --- | --- | --- |"]
-    rows += [f"| `{n}` | {robustness.FILE_UNITS[n][0]} | [{lo:g}, {hi:g}] |"
-             for n, (lo, hi) in robustness.RANGES.items()]
+    rows += [f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | [{lo:g}, {hi:g}] |"
+             for n, (lo, hi) in uncertainty.RANGES.items()]
     rows += ["", markdown(criteria.CRITERIA_TABLES.values(), "x").split("\n", 2)[2]]
     return "\n".join(rows)
 

@@ -19,7 +19,9 @@ import sys
 
 import pytest
 
-from supercav_casadi.studies import batch, dask_probe, simstudies
+from supercav_casadi.studies import batch, dask_probe
+from supercav_casadi.studies.montecarlo import montecarlo
+from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import read_study
 
 from test_studies import mc_scenario
@@ -38,11 +40,11 @@ def test_the_start_method_forks_only_on_linux(monkeypatch):
 def test_a_study_on_spawned_local_workers_gives_the_rows_of_the_in_process_run(tmp_path, model, build_dir,
                                                                                monkeypatch):
     sc = mc_scenario(0.3)
-    inline = simstudies.montecarlo(model, sc, tmp_path / "inline", runs=2, figures=False, build_dir=build_dir,
-                                   workers=1)
+    inline = montecarlo(model, sc, RunOptions(tmp_path / "inline", figures=False, build_dir=build_dir, workers=1),
+                        runs=2)
     monkeypatch.setattr(batch, "start_method", lambda: "spawn")
-    spawned = simstudies.montecarlo(model, sc, tmp_path / "spawned", runs=2, figures=False, build_dir=build_dir,
-                                    workers=2)
+    spawned = montecarlo(model, sc, RunOptions(tmp_path / "spawned", figures=False, build_dir=build_dir, workers=2),
+                         runs=2)
     assert inline["complete"] and spawned["complete"]
     rows = _rows(tmp_path / "inline")
     assert len(rows) == 2 and _rows(tmp_path / "spawned") == rows
@@ -80,8 +82,8 @@ def test_a_users_client_is_used_and_left_open(cluster, tmp_path, model, build_di
         batch.run_batch([(i, i) for i in range(4)], _square_worker, seen.__setitem__, scheduler=client)
         assert seen == {0: 0, 1: 1, 2: 4, 3: 9}
         assert client.status == "running"  # not closed by the executor
-        s = simstudies.montecarlo(model, mc_scenario(0.3), tmp_path / "mc", runs=2, figures=False,
-                                  build_dir=build_dir, scheduler=client)
+        s = montecarlo(model, mc_scenario(0.3),
+                       RunOptions(tmp_path / "mc", figures=False, build_dir=build_dir, scheduler=client), runs=2)
         assert s["complete"] and s["scheduler"] == f"client of {cluster.scheduler_address}"
         assert client.status == "running"
     with pytest.raises(ValueError, match="--scheduler: give local:N, a Dask scheduler's address or a "

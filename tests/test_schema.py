@@ -19,7 +19,7 @@ from supercav_casadi.params import default_model_path, load_params
 from supercav_casadi.schema import (MAX_MAGNITUDE, Key, Schema, SchemaError, Table, check, check_value, file_label,
                                     name_label)
 from supercav_casadi.simulation.scenario import Scenario, load_scenario
-from supercav_casadi.studies.robustness import default_uncertainty_path, load_uncertainty
+from supercav_casadi.studies.uncertainty import default_uncertainty_path, load_uncertainty
 
 #: The one format: the file, then ``[table]`` (absent for a top-level key), then the key, then why.
 FORMAT = re.compile(r"^(?P<file>.+?): (?:\[(?P<table>[^\]]+)\](?: (?P<key>[^\s:]+))?|(?P<topkey>[A-Za-z0-9_.-]+))"

@@ -9,11 +9,11 @@ import struct
 import numpy as np
 import pytest
 
-from supercav_casadi.studies import runfolder as rf
-from supercav_casadi.studies import simstudies
-from supercav_casadi.studies.store import (MAX_SERIES, ROWS, SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES,
-                                           DuplicateRun, SeriesMismatch, SeriesPlan, StudyStore, flatten,
-                                           keep_series, read_study, wants_series)
+from supercav_casadi.studies import engine, montecarlo as mc_study, runfolder as rf
+from supercav_casadi.studies.options import RunOptions
+from supercav_casadi.studies.series import (MAX_SERIES, SERIES_IF_FAILED, SERIES_NO, SERIES_YES, SeriesPlan,
+                                            keep_series, wants_series)
+from supercav_casadi.studies.store import ROWS, SERIES, DuplicateRun, SeriesMismatch, StudyStore, flatten, read_study
 
 from test_studies import mc_scenario
 
@@ -165,8 +165,8 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     fail (first,failed within --max-series 10: 10 series)."""
     out = tmp_path / "mc"
     runs = 3
-    s = simstudies.montecarlo(model, mc_scenario(), out, runs=runs, workers=1, figures=False, build_dir=build_dir,
-                              keep="all")
+    s = mc_study.montecarlo(model, mc_scenario(),
+                            RunOptions(out, workers=1, build_dir=build_dir, keep="all", figures=False), runs=runs)
     assert s["kept_series"] == [0, 1, 2]
     row_bytes = (out / ROWS).stat().st_size / runs
     steps = len(read_study(out).series(0)["t"])
@@ -184,7 +184,7 @@ def test_bytes_per_run_meet_the_size_targets(tmp_path, model, build_dir):
     assert mc50 <= 30e6, mc50
     assert big <= 200e6, big
     for f in out.iterdir():  # the folder holds the store, the table and the summary only
-        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json", simstudies.WALL_TIME}, f.name
+        assert f.name in {rf.MANIFEST, ROWS, SERIES, "montecarlo.csv", "summary.json", engine.WALL_TIME}, f.name
     summ = json.loads((out / "summary.json").read_text())
     assert math.isfinite(summ["mean_max_cross_track_m"])
 
