@@ -20,7 +20,7 @@ TEXT_SUFFIXES = {".py", ".md", ".toml", ".c", ".h", ".txt", ".json", ".in", ""}
 README_MAX_WORDS = 1000
 FIRST_COMMANDS = (
     "python3 -m venv .venv && . .venv/bin/activate && pip install -e . && supercav reproduce --out runs/reproduce",
-    "python3 -m venv .venv && . .venv/bin/activate && pip install -e '.[test]' && python -m pytest -q",
+    "python3 -m venv .venv && . .venv/bin/activate && pip install -e '.[test]' && python -m pytest -q -n 2 --dist loadfile",
 )
 
 
@@ -72,7 +72,7 @@ def test_readme_is_short_and_starts_with_the_two_commands():
     lines = block.group(1).strip().splitlines()
     assert tuple(lines[:2]) == FIRST_COMMANDS
     assert md.index(block.group(0)) < 400  # on its first lines, before any prose of length
-    assert "python -m pytest -q" in (ROOT / ".ci" / "run").read_text()
+    assert FIRST_COMMANDS[1].split(" && ")[-1] in (ROOT / ".ci" / "run").read_text()
 
 
 def test_relative_links_of_the_docs_resolve():
