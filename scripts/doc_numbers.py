@@ -175,7 +175,7 @@ def absurd_set(work: Path, v: Values) -> None:
 def host_workspaces(work: Path, v: Values) -> None:
     """sizeof(supercav_alloc_workspace) on the host, nominal and theta variant (the libraries
     GeneratedAllocator builds from the M7 folders' sources through their Makefile.host)."""
-    from supercav_casadi.codegen.allocator import GeneratedAllocator
+    from supercav_casadi.allocation.c_solver import GeneratedAllocator
 
     v.add("host_alloc_workspace", GeneratedAllocator(work / "m7_alloc").workspace_bytes, ALLOC_DOC,
           what="sizeof(supercav_alloc_workspace) on x86-64 [B]")

@@ -69,6 +69,15 @@ _EXT = re.compile(r'node: \{ title: "([^"]+)" label: "[^"]*" shape : ellipse')
 _EDGE = re.compile(r'edge: \{ sourcename: "([^"]+)" targetname: "([^"]+)"')
 
 
+_CLONE = re.compile(r"(\.(?:constprop|isra|part|cold|lto_priv)(?:\.\d+)?)+$")
+
+
+def _unclone(name: str) -> str:
+    """A function's name without GCC's clone suffix (``ext_solve.constprop.0`` is ``ext_solve``):
+    a clone stands for its function in the graph (the deeper frame of the two is kept)."""
+    return _CLONE.sub("", name)
+
+
 class CallGraph:
     """The call graph of the ``.ci`` files of a folder (GCC ``-fcallgraph-info=su``).
 
@@ -85,10 +94,12 @@ class CallGraph:
         for ci in files:
             text = ci.read_text()
             for name, size, kind in _NODE.findall(text):
-                self.frames[name], self.kind[name] = int(size), kind
-            self.external.update(_EXT.findall(text))
+                name = _unclone(name)
+                if int(size) >= self.frames.get(name, -1):
+                    self.frames[name], self.kind[name] = int(size), kind
+            self.external.update(_unclone(n) for n in _EXT.findall(text))
             for a, b in _EDGE.findall(text):
-                self.edges.setdefault(a, []).append(b)
+                self.edges.setdefault(_unclone(a), []).append(_unclone(b))
         self.external -= set(self.frames)
 
     def _resolve(self, name: str) -> str:
