@@ -98,11 +98,16 @@ STRICT = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 GENERATED = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-Wno-unused-parameter")
 
 
-class Built(NamedTuple):
-    """A library of the content-hashed cache and the hash in its name (its build record's ``source``)."""
+# The functional form keeps real types in the fields (the module's postponed annotations
+# would leave the generated __init__ with names the API reference cannot resolve).
+Built = NamedTuple("Built", [("library", Path), ("digest", str)])
+Built.__doc__ = """A library of the content-hashed cache and the hash in its name (its build record's ``source``).
 
-    library: Path
-    digest: str
+Attributes
+----------
+library : Path, the loadable library
+digest : str, the content hash in its name
+"""
 
 
 def _units(sources: Mapping[str, bytes], checks: Mapping[str, Sequence[str]]) -> list[tuple[str, list[str]]]:
