@@ -84,7 +84,7 @@ def test_the_integrator_is_a_scenario_and_cli_option_refused_on_the_compiled_pat
     f.write_text('[simulation]\nintegrator = "idas"\n')
     assert load_scenario(f).integrator == "idas" and load_scenario().integrator == "rk"
     f.write_text('[simulation]\nintegrator = "rk45"\n')
-    with pytest.raises(ValueError, match=r"sc.toml: scenario integrator must be one of"):
+    with pytest.raises(ValueError, match=r"sc.toml: \[simulation\] integrator: must be one of"):
         load_scenario(f)
     cl = ClosedLoop(model, load_scenario(integrator="cvodes", duration=0.01))
     with pytest.raises(ValueError, match="integrator 'cvodes' .* is not compiled: use path='fast-vm'"):

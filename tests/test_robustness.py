@@ -438,7 +438,7 @@ def test_same_rows_on_local_processes_and_a_dask_cluster_of_2_and_report_reads_t
     from supercav_casadi.cli import main
 
     base = ["robustness", "--runs", "4", "--duration", "1", "--seed", "5", "--no-figures", "--json",
-            "--build-dir", str(build_dir), "--max-cross-track", "1.5"]
+            "--build-dir", str(build_dir), "--max-cross-track", "0.4"]
     got = {}
     for name, extra in {"processes": ["--workers", "2"], "local2": ["--scheduler", "local:2"],
                         "none": ["--workers", "1", "--keep-series", "none"]}.items():
@@ -451,7 +451,7 @@ def test_same_rows_on_local_processes_and_a_dask_cluster_of_2_and_report_reads_t
     ref_rows, ref_series, ref_summ = got["processes"]
     assert sorted(ref_rows) == [0, 1, 2, 3] and len({r["max_cross_track_m"] for r in ref_rows.values()}) == 4
     failed = [i for i, r in ref_rows.items() if not r["passed"]]
-    assert 0 < len(failed) < 4, "the 1.5 m criterion must split the runs (1 s of the path: 1.07 to 2.43 m)"
+    assert 0 < len(failed) < 4, "the 0.4 m criterion must split the runs (1 s of the path: 0.25 to 0.55 m)"
     assert ref_series == sorted({0, *failed})  # first,failed
     assert got["local2"][0] == ref_rows and got["local2"][1] == ref_series
     assert got["none"][0] == ref_rows and got["none"][1] == []
