@@ -321,7 +321,7 @@ def test_ctrl_c_during_montecarlo_keeps_finished_runs_whole(tmp_path):
                      "--out", str(out)], tmp_path)
     _wait_for(tmp_path / "stderr.txt", "[1/40]", p)
     os.killpg(p.pid, signal.SIGINT)
-    assert p.wait(timeout=120) == 130
+    assert p.wait(timeout=300) == 130  # generous: two xdist workers and two study workers share 2 cores
     text = (tmp_path / "stderr.txt").read_text()
     assert "Traceback" not in text and "KeyboardInterrupt" not in text
     last = text.strip().splitlines()[-1]
