@@ -258,6 +258,21 @@ def _drain_pool(pool, tasks, on_result, on_error):
                 p.kill()
             except (OSError, AttributeError):
                 pass
+        for p in procs:
+            try:
+                p.join(5.0)
+            except (OSError, AttributeError, AssertionError):
+                pass
+        # A worker killed while it wrote a result leaves half a message in the result pipe, and
+        # the pool's manager thread blocks reading the rest, so shutdown(wait=True) would wait
+        # forever. With every worker dead, closing the parent's write end of that pipe (the only
+        # one left) turns the blocked read into end-of-file: the thread sees a broken pool and exits.
+        writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+        if writer is not None:
+            try:
+                writer.close()
+            except OSError:
+                pass
         pool.shutdown(wait=True, cancel_futures=True)
         raise
 
