@@ -13,7 +13,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-#: "issue 14", "Issue #9", "issue10": a tracker number in prose or code.
+#: A tracker number in prose or code: the word "issue", then an optional space and "#", then digits.
 TRACKER = re.compile(r"issue ?#?[0-9]+", re.IGNORECASE)
 SEARCHED = ("supercav_casadi", "docs", "tests", "scripts", "README.md", "CHANGELOG.md")
 TEXT_SUFFIXES = {".py", ".md", ".toml", ".c", ".h", ".txt", ".json", ".in", ""}
