@@ -210,13 +210,19 @@ def cmd_codegen(args) -> int:
     if args.build and args.target == "cortex-m7" and shutil.which("arm-none-eabi-gcc") is None:
         raise ValueError("--target cortex-m7 --build needs arm-none-eabi-gcc on PATH "
                          "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+    if args.build and args.mex:
+        from ..codegen.mex import find_octave
+
+        if find_octave() is None:
+            raise ValueError("--mex --build needs GNU Octave and mkoctfile on PATH "
+                             "(Debian: apt-get install octave liboctave-dev); without --build, --mex only writes")
     _check_build(args)
     model = _model(args)
     if args.controller:
         return _codegen_controller(args, model, out)
     progress(f"codegen: generating the C allocator and {args.cases} Ipopt reference cases into {out}")
     out = generate_allocator(model, out, max_iter=args.max_iter, n_cases=args.cases, target=args.target,
-                             build_dir=args.build_dir)
+                             build_dir=args.build_dir, mex=args.mex)
     return _codegen_done(args, out, build_allocator, "allocator")
 
 
@@ -227,6 +233,11 @@ def _codegen_done(args, out, build, what: str) -> int:
         progress(f"codegen: make in {out}")
         build(out)
         msg["built"] = True
+        if args.mex:
+            from ..codegen.mex import build_mex
+
+            progress(f"codegen: mkoctfile --mex in {out}")
+            msg["mex"] = build_mex(out).name
     emit(args, msg, lambda m: f"wrote the C {what} to {m['out']}: {', '.join(m['files'])}")
     return 0
 
@@ -238,7 +249,8 @@ def _codegen_controller(args, model, out) -> int:
 
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
     progress(f"codegen: generating the {args.kind} C controller and a {args.steps}-step replay run into {out}")
-    out = generate_controller(model, sc, out, steps=args.steps, build_dir=args.build_dir, target=args.target)
+    out = generate_controller(model, sc, out, steps=args.steps, build_dir=args.build_dir, target=args.target,
+                              mex=args.mex)
     return _codegen_done(args, out, build_controller, "controller")
 
 

@@ -11,6 +11,7 @@ import math
 
 from .. import __version__
 from ..studies import presets
+from .opts_mex import add_mex_option
 
 __all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
 
@@ -278,6 +279,7 @@ def _opts_codegen(p: argparse.ArgumentParser) -> None:
                    help="--controller: commanded yaw rate of the recorded replay run [deg/s]")
     p.add_argument("--steps", type=number(1, 100000, integer=True), default=2000, metavar="N",
                    help="--controller: control steps of the recorded replay run")
+    add_mex_option(p)
     _build_arg(p)
     _model_arg(p)
 

@@ -40,6 +40,7 @@ from ..physics.rigid_body import inertia
 from ..simulation.closed_loop import LOG, ClosedLoop
 from ..simulation.runner import simulate
 from ..simulation.scenario import load_scenario
+from .mex import write_allocator_mex
 
 __all__ = ["generate_allocator", "build_allocator", "random_cases", "closed_loop_cases", "CL_SCENARIOS", "TEMPLATES"]
 
@@ -154,6 +155,7 @@ def generate_allocator(
     target: str = "host",
     cl_stride: int | None = CL_STRIDE,
     build_dir=None,
+    mex: bool = False,
 ) -> Path:
     """Write the C allocator and its test programs into ``out_dir``.
 
@@ -161,8 +163,12 @@ def generate_allocator(
     :class:`IpoptAllocator` (reachable random cases, :func:`random_cases`).
     ``target`` selects the Makefile: ``"host"`` (gcc, shared library, test
     programs, sanitizers) or ``"cortex-m7"`` (arm-none-eabi-gcc, newlib-nano,
-    sizes and stack depth; it also keeps the host rules).
+    sizes and stack depth; it also keeps the host rules). ``mex``: also write the
+    MATLAB/Octave MEX gateway, its build files and the reference cases as text
+    (:func:`~supercav_casadi.codegen.mex.write_allocator_mex`).
     """
+    if not isinstance(mex, bool):
+        raise ValueError(f"mex must be True or False, got {mex!r}")
     if target not in TARGETS:
         raise ValueError(f"target must be one of {sorted(TARGETS)}, got {target!r}")
     if not (isinstance(n_cases, int) and n_cases >= 1):
@@ -211,10 +217,12 @@ def generate_allocator(
         body += ["#define ALLOC_NCL 0 /* no closed-loop cases (generate_allocator(cl_stride=None)) */"]
     body.append("#endif")
     (out / "alloc_cases.h").write_text("\n".join(body) + "\n")
+    if mex:
+        write_allocator_mex(out, xs, taus, prevs, np.array(refs))
     (out / "manifest.json").write_text(json.dumps({
         "model": str(model.params.source), "max_iter": max_iter, "qp_max_iter": QP_MAX_ITER,
         "qp_budget": QP_BUDGET, "eval_budget": EVAL_BUDGET, "ls_max": LS_MAX,
-        "kkt_tol": KKT_TOL, "reach_tol": reach_tol, "target": target,
+        "kkt_tol": KKT_TOL, "reach_tol": reach_tol, "target": target, "mex": mex,
         "n_cases": n_cases, "seed": seed, "closed_loop_cases": n_cl, "closed_loop_stride": cl_stride,
         "rti_iter": RTI_ITER, "weights": {"w": list(problem.weights.w), "mu": problem.weights.mu},
         "generated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

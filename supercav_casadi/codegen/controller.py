@@ -43,6 +43,7 @@ from ..simulation.scenario import Scenario
 from ..build import load_made, run_make
 from ..checks import real_scalar, real_vector
 from .allocator import TEMPLATES, _c_array
+from .mex import write_controller_mex
 
 __all__ = ["controller_layout", "controller_function", "generate_controller", "GeneratedController",
            "CTRL_STATUS_NAMES", "REJECTED"]
@@ -132,14 +133,18 @@ def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
 
 
 def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps: int = 2000,
-                        build_dir=None, target: str = "host") -> Path:
+                        build_dir=None, target: str = "host", mex: bool = False) -> Path:
     """Write the generated controller and its test programs into ``out_dir`` (see the module docstring).
 
     The replay cases are ``steps`` control steps of the scenario's fast-path run.
     ``target``: ``"host"`` (gcc: library, replay, threads, sanitizers, qemu-arm) or
     ``"cortex-m7"`` (arm-none-eabi-gcc, newlib-nano: ``m7_ctrl.elf``, sizes, stack
     usage and call graph); both folders keep the host rules in ``Makefile.host``.
+    ``mex``: also write the MATLAB/Octave MEX gateway, its build files and the replay
+    cases as text (:func:`~supercav_casadi.codegen.mex.write_controller_mex`).
     """
+    if not isinstance(mex, bool):
+        raise ValueError(f"mex must be True or False, got {mex!r}")
     if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 1):
         raise ValueError(f"steps must be an integer >= 1, got {steps!r}")
     if target not in CTRL_TARGETS:
@@ -178,11 +183,13 @@ def generate_controller(model: VehicleModel, scenario: Scenario, out_dir, steps:
             _c_array("ctrl_x", X), _c_array("ctrl_delta", D),
             "static const double ctrl_t[%d] = {%s};" % (len(T), ", ".join(f"{v:.17g}" for v in T)), "#endif"]
     (out / "ctrl_cases.h").write_text("\n".join(body) + "\n")
+    if mex:
+        write_controller_mex(out, Z, subs["@SCENARIO@"], X, T, D, command)
     (out / "manifest.json").write_text(json.dumps({
         "model": str(model.params.source), "scenario": str(sc.source), "controller": sc.controller,
         "guidance": sc.guidance, "yaw_rate_rad_s": sc.yaw_rate, "dt": sc.dt, "nz": Z.size,
         "z_layout": list(Z.names), "steps": len(T), "rti_iter": cl.rti_iter, "roll_hold": cl.roll_hold,
-        "target": target,
+        "target": target, "mex": mex,
         "generated_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }, indent=2) + "\n")
     return out
