@@ -2,13 +2,14 @@
 
 What is checked (GNU Octave's ``mkoctfile --mex``; skipped with a message without it):
 
-* the controller bundle written with ``mex=True`` for the 20 deg/s circle is built in
-  Octave, and its example ``example_replay.m``, fed the recorded measured states of the
+* the controller bundle of the 20 deg/s circle with its gateway is built in Octave, and
+  its example ``example_replay.m``, fed the recorded measured states of the
   Python fast path's first 1000 steps, gives the fast path's deflections and controller
   (adaptive) states to 1e-12 (measured: bit for bit, both on the same glibc libm), and
   every step's whole state z and status equal the C library's (ctypes) bit for bit;
-* ``supercav codegen --controller --mex`` writes the same gateway, help and build files
-  as the Python API (and the first rows of the same replay cases);
+* ``supercav codegen --controller --mex --build`` writes and builds the bundle, and the
+  Python API writes the same gateway, help and build files (and the first rows of the
+  same replay cases);
 * the allocator's gateway solves reference cases (default, roll_d, run-time limits,
   real-time iteration) as ``supercav_alloc_solve_full`` through ctypes does, bit for bit;
 * a wrong size, type or option is an Octave error naming the argument (exit status 1,
@@ -61,18 +62,18 @@ def circle():
 
 
 @pytest.fixture(scope="module")
-def ctrl_mex(model, circle, tmp_path_factory, build_dir):
-    """The controller bundle with its MEX gateway, built in Octave (once for the module)."""
-    out = generate_controller(model, circle, tmp_path_factory.mktemp("ctrl_mex"), steps=STEPS, build_dir=build_dir,
-                              mex=True)
-    build = _octave_ok(out, "build_mex")
-    return out, build.stdout + build.stderr
+def ctrl_mex(tmp_path_factory, build_dir):
+    """The controller bundle with its MEX gateway, written and built by the CLI (once for the module)."""
+    out = tmp_path_factory.mktemp("ctrl_mex")
+    assert cli_main(["codegen", "--controller", "--mex", "--build", "--out", str(out), "--steps", str(STEPS),
+                     "--yaw-rate", str(YAW_DEG), "--build-dir", str(build_dir)]) == 0
+    return out
 
 
 @pytest.fixture(scope="module")
 def replay(ctrl_mex):
     """example_replay.m's rows: delta (6), z_next (nz), status, one row per step."""
-    out, _ = ctrl_mex
+    out = ctrl_mex
     r = _octave_ok(out, "example_replay('replay_out.txt');")
     return r.stdout, np.loadtxt(out / "replay_out.txt")
 
@@ -101,7 +102,8 @@ def test_octave_replay_of_the_circle_is_the_fast_path(model, circle, ctrl_mex, r
 
 @needs_octave
 def test_the_gateway_builds_without_warnings_and_reports_its_layout(model, circle, ctrl_mex):
-    out, build = ctrl_mex
+    out = ctrl_mex
+    build = (out / "build_mex.log").read_text()
     assert "warning" not in build.lower(), build
     Z = controller_layout(ClosedLoop(model, circle))
     r = _octave_ok(out, "i = supercav_controller('info'); z0 = supercav_controller('z0'); "
@@ -115,16 +117,23 @@ def test_the_gateway_builds_without_warnings_and_reports_its_layout(model, circl
 
 
 @needs_octave
-def test_the_cli_writes_the_same_gateway(ctrl_mex, tmp_path, build_dir):
-    out, _ = ctrl_mex
+def test_the_python_api_writes_the_same_gateway(model, circle, ctrl_mex, tmp_path, build_dir):
     n = 20
-    assert cli_main(["codegen", "--controller", "--mex", "--out", str(tmp_path), "--steps", str(n),
-                     "--yaw-rate", str(YAW_DEG), "--build-dir", str(build_dir)]) == 0
+    generate_controller(model, circle, tmp_path, steps=n, build_dir=build_dir, mex=True)
     for name in MEX_FILES:
-        assert (tmp_path / name).read_bytes() == (out / name).read_bytes(), name
-    api = (out / "ctrl_cases.txt").read_text().splitlines()
-    cli = (tmp_path / "ctrl_cases.txt").read_text().splitlines()
-    assert len(cli) == len(api) - STEPS + n and cli[3:] == api[3:3 + n]
+        assert (tmp_path / name).read_bytes() == (ctrl_mex / name).read_bytes(), name
+    cli = (ctrl_mex / "ctrl_cases.txt").read_text().splitlines()
+    api = (tmp_path / "ctrl_cases.txt").read_text().splitlines()
+    assert len(api) == len(cli) - STEPS + n and api[3:] == cli[3:3 + n]
+
+
+def test_mex_build_without_octave_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("supercav_casadi.codegen.mex.find_octave", lambda: None)
+    out = tmp_path / "c"
+    assert cli_main(["codegen", "--mex", "--build", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--mex --build needs GNU Octave" in err[0], err
+    assert not out.exists()
 
 
 CTRL_BAD = [  # (call, identifier, message)
@@ -172,13 +181,13 @@ def _named_errors(folder, cases, prefix):
 @needs_octave
 def test_bad_input_to_the_controller_is_a_named_error(ctrl_mex):
     """Called directly (through the .m wrapper Octave adds its "called from" lines)."""
-    _named_errors(ctrl_mex[0], CTRL_BAD, "controller")
+    _named_errors(ctrl_mex, CTRL_BAD, "controller")
 
 
 @needs_octave
 def test_a_nonfinite_sample_is_rejected_not_kept(ctrl_mex):
     """NaN in x_meas: status 4, z passed through bit for bit (the C API's contract, through the gateway)."""
-    out, _ = ctrl_mex
+    out = ctrl_mex
     r = _octave_ok(out, "z = supercav_controller('z0'); [d, z1, s] = supercav_controller(nan(12, 1), 0, 0, z); "
                         "printf('%d %d %d\\n', s, isequal(z1, z), isequal(d, z(1:6)));")
     assert r.stdout.split() == ["4", "1", "1"], r.stdout
@@ -187,7 +196,7 @@ def test_a_nonfinite_sample_is_rejected_not_kept(ctrl_mex):
 @pytest.fixture(scope="module")
 def alloc_mex(model, tmp_path_factory):
     out = generate_allocator(model, tmp_path_factory.mktemp("alloc_mex"), n_cases=6, cl_stride=None, mex=True)
-    _octave_ok(out, "build_mex")
+    assert build_mex(out) == out / "supercav_alloc_mex.mex"
     return out
 
 

@@ -139,12 +139,14 @@ def run_octave(folder, code: str, timeout: float = 600) -> subprocess.CompletedP
 def build_mex(out_dir, timeout: float = 900) -> Path:
     """Compile a bundle's MEX gateway in Octave (``build_mex.m``); the MEX file's path.
 
-    Raises RuntimeError with Octave's output when the build fails or Octave is absent.
+    Octave's output (mkoctfile's warnings, if any) goes to ``build_mex.log`` in the folder.
+    Raises RuntimeError with that output when the build fails or Octave is absent.
     """
     out = Path(out_dir)
     if not (out / "build_mex.m").exists():
         raise ValueError(f"{out} has no build_mex.m: generate it with --mex (mex=True)")
     r = run_octave(out, "build_mex", timeout)
+    (out / "build_mex.log").write_text(r.stdout + r.stderr)
     built = sorted(out.glob("*_mex.mex"))
     if r.returncode != 0 or not built:
         raise RuntimeError(f"the MEX build in {out} failed:\n{r.stdout}\n{r.stderr}")
