@@ -12,6 +12,8 @@ What is checked (GNU Octave's ``mkoctfile --mex``; skipped with a message withou
   same replay cases);
 * the allocator's gateway solves reference cases (default, roll_d, run-time limits,
   real-time iteration) as ``supercav_alloc_solve_full`` through ctypes does, bit for bit;
+* both gateways compile without a warning, also under the strict flags of the bundles'
+  hand-written C (``-std=c99 -Wall -Wextra -Wpedantic -Werror``);
 * a wrong size, type or option is an Octave error naming the argument (exit status 1,
   a one-line message), not a crash.
 
@@ -24,11 +26,13 @@ from __future__ import annotations
 import math
 import re
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
 
 from supercav_casadi.allocation.c_solver import GeneratedAllocator
+from supercav_casadi.build import STRICT
 from supercav_casadi.cli import main as cli_main
 from supercav_casadi.codegen.allocator import generate_allocator
 from supercav_casadi.codegen.controller import controller_layout, generate_controller
@@ -48,6 +52,14 @@ STEPS = 1000
 YAW_DEG = 20.0
 CTRL, Z0 = "supercav_controller_mex", "supercav_controller_mex('z0')"
 MEX_FILES = ("supercav_controller_mex.c", "supercav_controller.m", "example_replay.m", "build_mex.m", "Makefile.mex")
+
+
+def _strict(folder, gateway):
+    """The hand-written gateway under the bundles' strict checks (build.STRICT), against Octave's mex.h."""
+    inc = subprocess.run(["mkoctfile", "-p", "INCFLAGS"], capture_output=True, text=True, timeout=120).stdout.split()
+    r = subprocess.run([CC, "-fsyntax-only", *STRICT, *inc, gateway], cwd=folder, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and not r.stderr, r.stderr
 
 
 def _octave_ok(folder, code):
@@ -105,6 +117,7 @@ def test_the_gateway_builds_without_warnings_and_reports_its_layout(model, circl
     out = ctrl_mex
     build = (out / "build_mex.log").read_text()
     assert "warning" not in build.lower(), build
+    _strict(out, "supercav_controller_mex.c")
     Z = controller_layout(ClosedLoop(model, circle))
     r = _octave_ok(out, "i = supercav_controller('info'); z0 = supercav_controller('z0'); "
                         "printf('%d %d %d %d %d\\n', i.nx, i.nz, i.ndelta, i.blocks.buffer, numel(z0)); "
@@ -197,6 +210,8 @@ def test_a_nonfinite_sample_is_rejected_not_kept(ctrl_mex):
 def alloc_mex(model, tmp_path_factory):
     out = generate_allocator(model, tmp_path_factory.mktemp("alloc_mex"), n_cases=6, cl_stride=None, mex=True)
     assert build_mex(out) == out / "supercav_alloc_mex.mex"
+    assert "warning" not in (out / "build_mex.log").read_text().lower()
+    _strict(out, "supercav_alloc_mex.c")
     return out
 
 
