@@ -14,6 +14,7 @@ What is checked (GNU Octave's ``mkoctfile --mex``; skipped with a message withou
   real-time iteration) as ``supercav_alloc_solve_full`` through ctypes does, bit for bit;
 * both gateways compile without a warning, also under the strict flags of the bundles'
   hand-written C (``-std=c99 -Wall -Wextra -Wpedantic -Werror``);
+* the theta variant (a vehicle with free model parameters) passes ``opts.theta`` on;
 * a wrong size, type or option is an Octave error naming the argument (exit status 1,
   a one-line message), not a crash.
 
@@ -38,6 +39,7 @@ from supercav_casadi.codegen.allocator import generate_allocator
 from supercav_casadi.codegen.controller import controller_layout, generate_controller
 from supercav_casadi.codegen.mex import build_mex, find_octave, run_octave, write_controller_mex
 from supercav_casadi.layout import STATE, Composite, Layout
+from supercav_casadi.model import VehicleModel
 from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.runner import simulate
 from supercav_casadi.simulation.scenario import load_scenario
@@ -245,6 +247,30 @@ def test_octave_allocator_is_the_c_solve_bit_for_bit(alloc_mex):
 @needs_octave
 def test_bad_input_to_the_allocator_is_a_named_error(alloc_mex):
     _named_errors(alloc_mex, ALLOC_BAD, "alloc")
+
+
+@needs_octave
+def test_the_theta_build_takes_the_free_parameters(tmp_path):
+    """A vehicle with free model parameters: the gateway's opts.theta is supercav_alloc_solve_full's theta.
+
+    ~12 s of CPU (the theta variant compiled twice, for Octave and for ctypes): the only test of
+    the gateway's theta branch."""
+    out = generate_allocator(VehicleModel.from_file(None, free=("m0", "sigma", "C_x0")), tmp_path, n_cases=1,
+                             cl_stride=None, mex=True)
+    build_mex(out)
+    g = GeneratedAllocator(out)
+    theta = g.theta_nominal * np.array([1.04, 0.9, 1.1])
+    row = np.loadtxt(out / "alloc_cases.txt", comments="%", ndmin=2)[0]
+    r = _octave_ok(out, "C = load('alloc_cases.txt'); [d, s] = supercav_alloc_mex(C(1, 1:12), C(1, 13:16), "
+                        f"C(1, 17:22), 0, struct('theta', [{' '.join(f'{v:.17g}' for v in theta)}]));"
+                        "printf('%.17g ', [d; s]);")
+    got = np.array(r.stdout.split(), float)
+    s, d, _ = g.solve_raw(row[:12], row[12:16], row[16:22], theta=theta)
+    np.testing.assert_array_equal(got[:6], d)
+    assert got[6] == s
+    assert not np.array_equal(d, g.solve_raw(row[:12], row[12:16], row[16:22])[1])  # theta is read
+    r = run_octave(out, "supercav_alloc_mex(zeros(12, 1), zeros(4, 1), zeros(6, 1), 0, struct('theta', 1))")
+    assert r.returncode == 1 and "opts.theta must have 3 elements, got 1" in r.stderr, r.stderr
 
 
 # ------------------------------------------------------------------ without Octave
