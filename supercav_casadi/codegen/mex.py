@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..layout import STATE, Composite
+from ..layout import DEFLECTIONS, STATE, Composite
 
 __all__ = ["write_controller_mex", "write_allocator_mex", "build_mex", "find_octave", "run_octave",
            "CONTROLLER_SOURCES", "ALLOCATOR_SOURCES"]
@@ -41,7 +41,6 @@ CONTROLLER_SOURCES = ("supercav_controller.c", "supercav_ctrl_gen.c", "supercav_
 ALLOCATOR_SOURCES = ("supercav_alloc.c", "supercav_alloc_gen.c")
 # the code flags of the bundles' Makefiles (one rounding per operation: the fast path's numbers)
 MEX_CFLAGS = "-std=c99 -O2 -ffp-contract=off -fno-fast-math -fPIC"
-DELTA_NAMES = ("delta_psi", "delta_theta", "delta_r1", "delta_r2", "delta_e3", "delta_e4")
 
 
 def _fill(name: str, subs: dict) -> str:
@@ -94,7 +93,7 @@ def write_controller_mex(out_dir, Z: Composite, scenario_text: str, X, T, D, com
         f"{scenario_text}. One row per control step, columns:",
         "1 t [s] | 2 command: yaw rate [rad/s] | 3-14 measured state " + " ".join(STATE.names)
         + " (SI, rad; the run's yaw-rate noise added to q) | 15-20 the deflections the loop applied "
-        + " ".join(DELTA_NAMES) + " [rad]"], rows)
+        + " ".join(DEFLECTIONS.names) + " [rad]"], rows)
     return out
 
 
