@@ -36,7 +36,7 @@ from ..allocation.problem import REACH_TOL
 from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
-from . import fpenv
+from . import fpenv, tabular
 from .closed_loop import LOG, ClosedLoop
 from .estimator_health import health_summary
 from .events import (LOSS_OF_CONTROL_RATE_RAD_S, allocation_failed, allocation_saturated, allocation_unmet,
@@ -116,6 +116,18 @@ class SimResult:
         if name in DEFLECTIONS.names:
             return self.delta[:, DEFLECTIONS.index(name)]
         return self.x[:, STATE.index(name)]
+
+    def to_pandas(self):
+        """The series as a DataFrame, units in ``attrs`` (:func:`.tabular.to_pandas`)."""
+        return tabular.to_pandas(self)
+
+    def to_xarray(self):
+        """The series as an xarray Dataset over ``time`` (:func:`.tabular.to_xarray`)."""
+        return tabular.to_xarray(self)
+
+    def plot(self, ax=None, signals=("q",), degrees: bool = True, **style):
+        """Draw signals against time; returns the lines (:func:`.tabular.plot`)."""
+        return tabular.plot(self, ax, signals, degrees, **style)
 
 
 def _noise(scenario: Scenario, n: int, standard: bool = False) -> np.ndarray:
