@@ -121,7 +121,7 @@ def plot(res, ax=None, signals=("q",), degrees: bool = True, **style):
     degrees : bool
         Draw angles, rates and angular accelerations in degrees (rad -> deg), else in SI.
     **style
-        Passed to ``Axes.plot`` for every line.
+        Passed to ``Axes.plot`` for every line (a ``label`` replaces the default ``name [unit]``).
 
     Returns
     -------
@@ -145,7 +145,7 @@ def plot(res, ax=None, signals=("q",), degrees: bool = True, **style):
         v = _column(res, name, n)
         if degrees and unit in _ANGLE_UNITS:
             v, unit = np.degrees(v), _ANGLE_UNITS[unit]
-        lines += ax.plot(res.t, v, label=f"{name} [{unit}]", **style)
+        lines += ax.plot(res.t, v, **{"label": f"{name} [{unit}]", **style})
         shown.append(unit)
     ax.set_xlabel("t [s]")
     if len(set(shown)) == 1:
