@@ -34,7 +34,7 @@ _LAZY = {
     "sweep": "studies.sweep", "montecarlo": "studies.montecarlo",
     "robustness": "studies.robustness", "RobustnessStudy": "studies.robustness",
     "robustness_scenario": "studies.robustness", "load_uncertainty": "studies.uncertainty",
-    "envelope": "studies.envelope", "reproduce": "studies.reproduce",
+    "envelope": "studies.envelope", "envelope_study": "studies.envelope", "reproduce": "studies.reproduce",
     "montecarlo_scenario": "studies.presets", "disturbed_scenario": "studies.presets",
     "read_study": "studies.reader",
 }

@@ -21,6 +21,8 @@ _DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 
 
 def main(argv: list[str] | None = None) -> int:
+    # the commands write PNG files: Agg, unless the user chose a backend (the package itself never selects one)
+    os.environ.setdefault("MPLBACKEND", "Agg")
     parser, subs = build_parser()
     try:
         args, extra = parser.parse_known_args(argv)

@@ -1,4 +1,6 @@
-"""Figures (matplotlib, Agg backend, PNG). Nothing else imports plotting."""
-import matplotlib
+"""Figures (matplotlib, PNG). Nothing else imports plotting.
 
-matplotlib.use("Agg")
+The package never selects a matplotlib backend: the figures are drawn with the
+backend of whoever runs them (a notebook's inline backend stays in place) and
+closed once written; the command line selects Agg (``supercav_casadi.cli``).
+"""

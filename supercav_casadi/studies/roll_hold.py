@@ -17,7 +17,6 @@ import numpy as np
 from ..allocation.trim import default_disturbed_yaw_rate
 from ..layout import STATE
 from ..model import VehicleModel
-from ..plotting.roll_hold import plot_roll_hold
 from ..simulation.closed_loop import LOG, ClosedLoop
 from ..simulation.runner import simulate
 from ..simulation.scenario import Scenario, load_scenario
@@ -60,6 +59,8 @@ def roll_hold_study(model: VehicleModel, out, duration: float = 3.0, maneuvers=t
                          "tail_max_abs_roll_moment_Nm": float(np.max(np.abs(res.log[tail, LOG.index("roll_moment")]))),
                          "stopped": res.stopped}
         if figures:
+            from ..plotting.roll_hold import plot_roll_hold  # matplotlib only when figures are drawn
+
             plot_roll_hold(runs, out / f"roll_rate_{name}.png",
                            f"{name.replace('_', ' ')} at {math.degrees(y):.0f} deg/s: roll rate, allocation at the "
                            "sampling instant vs at mid-interval", TARGETS_DEG_S[name])
