@@ -18,6 +18,8 @@ source pdoc cannot locate; their docs are rendered all the same.
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import pkgutil
 import re
 import sys
 import warnings
@@ -27,6 +29,20 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "docs" / "api"
 #: pdoc warnings that do not fail the build (see the module docstring).
 TOLERATED = (re.compile(r"^Cannot determine where \S+ is taken from, assuming current file\.$"),)
+
+
+def _with_submodules(modules) -> list[str]:
+    """The modules and the direct submodules of each package among them: pdoc leaves out the
+    submodules that a package's ``__all__`` does not name, and the top level's ``__all__`` lists
+    its API (docs/api.md), not its floors."""
+    out = []
+    for m in modules:
+        out.append(m)
+        spec = importlib.util.find_spec(m)
+        if spec is not None and spec.submodule_search_locations:
+            out += [f"{m}.{i.name}" for i in pkgutil.iter_modules(spec.submodule_search_locations)
+                    if i.name != "__main__"]  # running it is the CLI, not a module to document
+    return out
 
 
 def build(out: Path, modules=("supercav_casadi",), show_source: bool = True) -> list[str]:
@@ -40,7 +56,7 @@ def build(out: Path, modules=("supercav_casadi",), show_source: bool = True) -> 
                           footer_text="supercav_casadi API reference")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        pdoc.pdoc(*modules, output_directory=Path(out))
+        pdoc.pdoc(*_with_submodules(modules), output_directory=Path(out))
     return [str(w.message) for w in caught if not any(t.match(str(w.message)) for t in TOLERATED)]
 
 

@@ -30,9 +30,8 @@ def test_import_loads_no_heavy_module():
 
 
 def test_every_exported_name_is_the_package_object():
+    assert ("read_study" in sc.__all__) == (importlib.util.find_spec("supercav_casadi.studies.reader") is not None)
     for name in sc.__all__:
-        if name == "read_study" and importlib.util.find_spec("supercav_casadi.studies.reader") is None:
-            continue  # written on another branch (export): checked once it is merged
         obj = getattr(sc, name)
         module = sc._LAZY.get(name)
         if module:
