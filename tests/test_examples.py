@@ -106,3 +106,19 @@ def test_the_notebook_runs_in_a_kernel(tmp_path):
     images = [c for c in code if any("image/png" in o.get("data", {}) for o in c.outputs)]
     assert len(images) >= 2, [c.source[:40] for c in images]
     assert (tmp_path / "runs" / "headline" / "montecarlo" / "rows.jsonl").is_file()
+
+
+def headline_lines(nb) -> list[str]:
+    """The notebook's headline workflow: the code lines (not blank, not comments) of the cells
+    from the one that loads the model to the last one that plots."""
+    code = [c.source for c in nb.cells if c.cell_type == "code"]
+    first = next(i for i, s in enumerate(code) if "sc.load_model(" in s)
+    last = max(i for i, s in enumerate(code) if ".plot(" in s)
+    return [ln for s in code[first:last + 1] for ln in s.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+
+
+def test_docs_give_the_notebooks_headline_line_count():
+    nbformat = pytest.importorskip("nbformat")
+    n = len(headline_lines(nbformat.read(EXAMPLES / "headline.ipynb", as_version=4)))
+    doc = (EXAMPLES.parent / "docs" / "api.md").read_text()
+    assert f"**{n} code lines**" in doc, n

@@ -82,6 +82,16 @@ def test_installed_package_is_not_the_checkout(installed):
     assert Path(model).is_relative_to(base / "venv") and Path(model).is_file()
 
 
+def test_the_top_level_api_from_outside_the_checkout(installed):
+    exe, py, work, env, base = installed
+    code = ("import json, sys, supercav_casadi as sc; heavy = 'casadi' in sys.modules; m = sc.load_model(); "
+            "t = sc.trim(m, 10.0); print(json.dumps([heavy, t.feasible, sc.simulate.__module__, sc.__file__]))")
+    heavy, feasible, module, where = json.loads(_run([str(py), "-c", code], work, env).stdout)
+    assert not heavy and feasible and module == "supercav_casadi.simulation.runner"
+    assert Path(where).is_relative_to(base / "venv")
+    assert list(work.iterdir()) == []
+
+
 def test_four_commands_from_an_empty_directory(installed):
     exe, py, work, env, base = installed
     out = base / "out"
