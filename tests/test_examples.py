@@ -89,16 +89,10 @@ def test_the_notebook_runs_in_a_kernel(tmp_path):
             c.source = SMALL
     if not HAS_READER:
         nb.cells = [c for c in nb.cells if "read_study" not in c.metadata.get("tags", [])]
-    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}  # the kernel's own (inline) backend
+    # the kernel's own (inline) backend: not the Agg that an in-process CLI test put in MPLBACKEND
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": tmp_path}})
-    saved = dict(os.environ)
-    os.environ.clear()
-    os.environ.update(env)
-    try:
-        client.execute()
-    finally:
-        os.environ.clear()
-        os.environ.update(saved)
+    client.execute(env=env)
     code = [c for c in nb.cells if c.cell_type == "code"]
     text = "\n".join(o.get("text", "") + str(o.get("data", {}).get("text/plain", "")) for c in code for o in c.outputs)
     assert "steady-turn limit 35." in text and "bound by ['delta_r1', 'delta_r2']" in text
