@@ -37,6 +37,7 @@ def res():
 
 def test_every_layout_entry_is_a_column_once_with_its_declared_unit():
     sig = tabular.signal_table()
+    assert len(sig) == STATE.size + DEFLECTIONS.size + LOG.size  # no name in two layouts
     assert list(sig)[: STATE.size] == list(STATE.names)
     assert set(DEFLECTIONS.names) | set(LOG.names) <= set(sig)
     assert sig["q"] == ("rad/s", STATE.doc[STATE.index("q")])

@@ -39,7 +39,7 @@ def signal_table() -> dict:
     out = {}
     for _, lay in _BLOCKS:
         for n, u, d in zip(lay.names, lay.units, lay.doc):
-            out.setdefault(n, (u, d))  # a LOG entry never shadows a state: SimResult.series reads LOG first
+            out[n] = (u, d)  # the three layouts share no name (tests/test_tabular.py)
     return out
 
 
