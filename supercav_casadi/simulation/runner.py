@@ -117,17 +117,8 @@ class SimResult:
             return self.delta[:, DEFLECTIONS.index(name)]
         return self.x[:, STATE.index(name)]
 
-    def to_pandas(self):
-        """The series as a DataFrame, units in ``attrs`` (:func:`.tabular.to_pandas`)."""
-        return tabular.to_pandas(self)
-
-    def to_xarray(self):
-        """The series as an xarray Dataset over ``time`` (:func:`.tabular.to_xarray`)."""
-        return tabular.to_xarray(self)
-
-    def plot(self, ax=None, signals=("q",), degrees: bool = True, **style):
-        """Draw signals against time; returns the lines (:func:`.tabular.plot`)."""
-        return tabular.plot(self, ax, signals, degrees, **style)
+    # a DataFrame and an xarray Dataset of the series (units from the layouts), a quick plot
+    to_pandas, to_xarray, plot = tabular.to_pandas, tabular.to_xarray, tabular.plot
 
 
 def _noise(scenario: Scenario, n: int, standard: bool = False) -> np.ndarray:
