@@ -36,7 +36,7 @@ from ..allocation.problem import REACH_TOL
 from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
-from . import fpenv
+from . import fpenv, tabular
 from .closed_loop import LOG, ClosedLoop
 from .estimator_health import health_summary
 from .events import (LOSS_OF_CONTROL_RATE_RAD_S, allocation_failed, allocation_saturated, allocation_unmet,
@@ -116,6 +116,9 @@ class SimResult:
         if name in DEFLECTIONS.names:
             return self.delta[:, DEFLECTIONS.index(name)]
         return self.x[:, STATE.index(name)]
+
+    # a DataFrame and an xarray Dataset of the series (units from the layouts), a quick plot
+    to_pandas, to_xarray, plot = tabular.to_pandas, tabular.to_xarray, tabular.plot
 
 
 def _noise(scenario: Scenario, n: int, standard: bool = False) -> np.ndarray:
