@@ -1,13 +1,21 @@
 """The lines of a study's table (``rows.jsonl``): checksummed records, each checked on its own.
 
-A record is one line of canonical JSON (:func:`dumps`: no spaces, keys in the
-order written, floats by ``repr``, NaN and inf as JSON's common extension)
-whose last field, ``"sha256"``, is the SHA-256 of the line without that
-field (:func:`line`). Two kinds (:func:`shape`):
+A record is one line of standard JSON (RFC 8259: no ``NaN`` or ``Infinity``
+tokens, so ``JSON.parse``, ``jq`` and ``pandas.read_json`` read it as it is;
+no spaces, keys in the order written, floats by ``repr``) whose last field,
+``"sha256"``, is the SHA-256 of the line without that field (:func:`line`).
+Two kinds (:func:`shape`):
 
 * a run, ``{"id", "attempt", "series", "row"}``: ``attempt`` 0, 1, ... (a
   new attempt of a run is one higher, the highest is in force), ``series``
-  null or the SHA-256 of the run's series file (``series/run_<id>.npz``);
+  null or the SHA-256 of the run's series file (``series/run_<id>.npz``).
+  A non-finite float of the row is written as ``null`` and named in a
+  ``"nonfinite"`` field after the row, ``{"key": "nan" | "inf" | "-inf"}``
+  (:func:`encode_nonfinite`); reading puts the float back (:func:`restore_nonfinite`),
+  bit for bit for the infinities and as Python's ``float("nan")`` for a NaN
+  (what ``repr`` and the older bare ``NaN`` token kept too). Lines of an older
+  version with bare ``NaN``/``Infinity`` tokens are still read, their checksums
+  checked over the bytes as written;
 * a series added to the run in force, ``{"id", "attempt", "kind": "series",
   "series"}``, ``series`` the digest of its file.
 
@@ -30,6 +38,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
 import shutil
@@ -38,8 +47,9 @@ from pathlib import Path
 
 from . import runfolder as rf
 
-__all__ = ["ROWS", "SERIES", "REJECTED", "ID", "line", "shape", "read_table", "read_legacy", "check_table",
-           "clean_leftovers", "series_name", "dumps", "digest", "Table"]
+__all__ = ["ROWS", "SERIES", "REJECTED", "ID", "NONFINITE", "line", "shape", "read_table", "read_legacy",
+           "check_table", "clean_leftovers", "series_name", "dumps", "digest", "Table", "encode_nonfinite",
+           "restore_nonfinite"]
 
 ROWS = "rows.jsonl"
 SERIES = "series"
@@ -55,13 +65,43 @@ def series_name(run_id) -> str:
 
 
 def dumps(obj) -> str:
-    # allow_nan: NaN and inf as JSON's common extension (json.loads reads them back)
+    # allow_nan: the compact form of a value, also a non-finite one (row comparisons, rows.rejected.jsonl);
+    # the lines of rows.jsonl go through encode_nonfinite first and are standard JSON (line)
     return json.dumps(obj, allow_nan=True, separators=(",", ":"))
 
 
+#: How ``"nonfinite"`` names the float a ``null`` of a row stands for.
+NONFINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+
+
+def encode_nonfinite(record: dict) -> dict:
+    """A run record with each non-finite float of its row as ``null``, named in ``"nonfinite"``
+    (``{"key": "nan" | "inf" | "-inf"}``, after the row); a record without one is returned as it is."""
+    row = record.get("row")
+    if not isinstance(row, dict):
+        return record
+    bad = {k: ("nan" if math.isnan(v) else "inf" if v > 0 else "-inf") for k, v in row.items()
+           if isinstance(v, float) and not math.isfinite(v)}
+    if not bad:
+        return record
+    return record | {"row": {k: (None if k in bad else v) for k, v in row.items()}, "nonfinite": bad}
+
+
+def restore_nonfinite(record: dict) -> dict:
+    """The record as written (:func:`encode_nonfinite` undone): the row with its non-finite floats back,
+    without ``"nonfinite"``. The record must have passed :func:`shape`."""
+    bad = record.get("nonfinite")
+    if bad is None:
+        return record
+    rec = {k: v for k, v in record.items() if k != "nonfinite"}
+    rec["row"] = {k: (NONFINITE[bad[k]] if k in bad else v) for k, v in record["row"].items()}
+    return rec
+
+
 def line(record: dict) -> bytes:
-    """A record as its line: its canonical JSON with ``"sha256"`` (of that JSON) as the last field."""
-    body = dumps(record)
+    """A record as its line: its standard JSON (non-finite floats of the row encoded, :func:`encode_nonfinite`)
+    with ``"sha256"`` (of that JSON) as the last field."""
+    body = json.dumps(encode_nonfinite(record), allow_nan=False, separators=(",", ":"))
     digest = hashlib.sha256(body.encode("utf-8")).hexdigest()
     return f'{body[:-1]},"sha256":"{digest}"}}\n'.encode("utf-8")
 
@@ -85,7 +125,7 @@ def shape(rec) -> str | None:
         if set(rec) != {"id", "attempt", "kind", "series"} or not (isinstance(sha, str) and _HEX.match(sha)):
             return "a series record without the digest of its file"
         return None
-    if set(rec) != {"id", "attempt", "series", "row"}:
+    if set(rec) - {"nonfinite"} != {"id", "attempt", "series", "row"}:
         return f"its fields {sorted(rec)} are not those of a run record"
     if sha is not None and not (isinstance(sha, str) and _HEX.match(sha)):
         return f"its series {_short(sha)} is neither null nor the digest of a file"
@@ -93,7 +133,13 @@ def shape(rec) -> str | None:
     if not isinstance(row, dict):
         return f"its row is a {type(row).__name__}, not a table of scalars"
     bad = [k for k, v in row.items() if not (v is None or isinstance(v, (bool, int, float, str)))]
-    return f"its row value {bad[0]!r} is not a scalar" if bad else None
+    if bad:
+        return f"its row value {bad[0]!r} is not a scalar"
+    nf = rec.get("nonfinite")
+    if "nonfinite" in rec and not (isinstance(nf, dict) and nf and all(
+            row.get(k, 0) is None and v in NONFINITE for k, v in nf.items())):
+        return "its nonfinite field does not name null values of its row as nan, inf or -inf"
+    return None
 
 
 def _short(v) -> str:
@@ -208,7 +254,7 @@ def _check_line(raw: bytes, valid_id):
     why = shape(rec)
     if why is None and valid_id is not None and not valid_id(rec["id"]):
         why = f"run id {_short(rec['id'])} is not one of this study's runs"
-    return rec, why
+    return (restore_nonfinite(rec) if why is None else rec), why
 
 
 def read_legacy(path: Path) -> list[dict]:
