@@ -388,7 +388,15 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _data():
+    from . import data_commands  # it imports this module's emit and progress
+
+    return data_commands
+
+
 COMMANDS = {
+    "export": lambda args: _data().cmd_export(args),
+    "plot": lambda args: _data().cmd_plot(args),
     "params": cmd_params,
     "trim": cmd_trim,
     "max-yaw-rate": cmd_max_yaw_rate,

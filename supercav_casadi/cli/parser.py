@@ -11,6 +11,7 @@ import math
 
 from .. import __version__
 from ..studies import presets
+from . import opts_data
 
 __all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
 
@@ -433,6 +434,8 @@ COMMANDS = (
     ("robustness", "Monte Carlo over parameter uncertainty and seeds: success probability, what drives failures", _opts_robustness),
     ("reproduce", "all studies into one folder with a table of ours beside the paper's", _opts_reproduce),
     ("report", "a study's summary from its folder (written by montecarlo, sweep, envelope, ...)", _opts_report),
+    ("export", "a study's rows and kept series as csv, parquet, netcdf or mat, with units", opts_data.opts_export),
+    ("plot", "every figure of a stored study drawn again from its folder", opts_data.opts_plot),
     ("bench", "benchmarks (medians over repeated runs, paths side by side)", _opts_bench),
 )
 
