@@ -2,8 +2,8 @@
 
 The study of this module (:func:`make_study`) is a real 6-run robustness study of the
 steady 20 deg/s circle for 1 s (the compiled loop the other robustness tests build), its
-pass/fail limit on the max cross-track set between the runs' values (0.12 m: the six runs
-reach 0.115 to 0.126 m) so that some runs pass and some fail, at most 2 kept series (run 0
+pass/fail limit on the max cross-track set between the runs' values (0.12 m: run 0 reaches
+0.1198 m, the others 0.124 to 1.03 m) so that some runs pass and some fail, at most 2 kept series (run 0
 and the first failed run), and one run without a series superseded by a second attempt
 whose row has NaN and infinite values.
 """
@@ -139,8 +139,9 @@ def test_read_study_holds_the_rows_in_force_in_run_order(study):
     data = read_study(study)
     store = read_store(study)
     assert list(data.rows) == list(range(6))
-    assert data.rows == {i: store.rows[i] for i in range(6)} or all(
-        same(data.rows[i][k], v) for i in range(6) for k, v in store.rows[i].items())
+    for i in range(6):
+        assert data.rows[i].keys() == store.rows[i].keys()
+        assert all(same(data.rows[i][k], v) for k, v in store.rows[i].items()), i
     raw = [strict(x) for x in (study / ROWS).read_text().splitlines()]
     assert sum(1 for r in raw if r["id"] == SUPERSEDED and "row" in r) == 2  # two attempts stored
     r5 = data.rows[SUPERSEDED]  # the second is in force, once

@@ -107,8 +107,13 @@ def _write_csv(path: Path, cols: dict, units: list) -> None:
         w = csv.writer(fh)
         w.writerow(names)
         w.writerow(units)
-        for k in range(n):
-            w.writerow([_cell(cols[c][k].item() if isinstance(cols[c][k], np.generic) else cols[c][k]) for c in names])
+        if names and all(cols[c].dtype == np.float64 for c in names):  # a series: floats only, written faster
+            for r in np.column_stack([cols[c] for c in names]).tolist():
+                fh.write(",".join(map(repr, r)) + "\r\n")  # csv.writer's line end
+        else:
+            for k in range(n):
+                w.writerow([_cell(cols[c][k].item() if isinstance(cols[c][k], np.generic) else cols[c][k])
+                            for c in names])
     tmp.replace(path)
 
 
