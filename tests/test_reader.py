@@ -256,6 +256,14 @@ def test_a_path_that_is_not_a_study_is_one_line(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ValueError, match="not a study folder"):
         read_study(tmp_path / "empty")
+    (tmp_path / "damaged").mkdir()
+    (tmp_path / "damaged" / "manifest.json").write_text('{"config": {"study": "robustness"}, "hash": "0"')
+    with pytest.raises(ValueError, match="damaged"):
+        read_study(tmp_path / "damaged")
+    (tmp_path / "norows").mkdir()
+    rf.write_json(tmp_path / "norows" / "manifest.json", rf.manifest("circle", {"study": "circle"}))
+    with pytest.raises(ValueError, match="without a table of runs"):
+        read_study(tmp_path / "norows")
 
 
 def test_a_missing_extra_is_one_line_naming_it(monkeypatch):
