@@ -10,7 +10,7 @@ and per format the bytes of every file written and the wall time of the export.
 from __future__ import annotations
 
 import json
-import platform
+import os
 import sys
 import time
 from pathlib import Path
@@ -21,13 +21,22 @@ from supercav_casadi.studies.reader import read_study
 _EXT = {"csv": "csv", "parquet": "parquet", "netcdf": "nc", "mat": "mat"}
 
 
+def _machine() -> str:
+    """The CPU model and count, from /proc/cpuinfo (Linux)."""
+    try:
+        name = next(x.split(":", 1)[1].strip() for x in open("/proc/cpuinfo") if x.startswith("model name"))
+    except (OSError, StopIteration):
+        name = "unknown CPU"
+    return f"{os.cpu_count()} x {name}"
+
+
 def main(study: str, out: str) -> dict:
     data = read_study(study)
     folder = Path(study)
     rows = (folder / "rows.jsonl").stat().st_size
     series = sum(p.stat().st_size for p in (folder / "series").glob("*.npz"))
     got = {"study": data.study, "runs": len(data.rows), "kept_series": len(data.series_ids),
-           "rows_jsonl_bytes": rows, "series_npz_bytes": series, "machine": platform.processor() or platform.machine(),
+           "rows_jsonl_bytes": rows, "series_npz_bytes": series, "machine": _machine(),
            "formats": {}}
     for fmt in FORMATS:
         for with_series in (True, False):

@@ -185,9 +185,7 @@ def _to_parquet(data: StudyData, out: Path, series: bool) -> list[Path]:
 
 def _to_netcdf(data: StudyData, out: Path, series: bool) -> list[Path]:
     need("h5netcdf")
-    ds = data.to_xarray()
-    if not series:
-        ds = ds.drop_dims([d for d in ("series_run", "step") if d in ds.dims])
+    ds = data.to_xarray(series=series)
     ds.to_netcdf(out, engine="h5netcdf")
     return [out]
 

@@ -235,8 +235,8 @@ class StudyData:
             out[name] = col
         return out
 
-    def to_xarray(self):
-        """Rows and kept series as an ``xarray.Dataset``.
+    def to_xarray(self, series: bool = True):
+        """Rows and (unless ``series`` is False) kept series as an ``xarray.Dataset``.
 
         Row columns are variables over ``run`` (its coordinate: the run ids; a ``run`` column equal to
         the ids is that coordinate). The kept series are variables over ``series_run`` (their run ids)
@@ -253,7 +253,7 @@ class StudyData:
                     raise ValueError(f"{self.folder}: the rows' run column is not their run id")
                 continue
             ds[c] = ("run", a, {"units": self.columns[c].unit, "long_name": self.columns[c].doc})
-        if self.series_ids:
+        if series and self.series_ids:
             tables = [self.series_table(i) for i in self.series_ids]
             n = max(len(tb["t"]) for tb in tables)
             sids = np.array(self.series_ids, dtype=ids.dtype)
