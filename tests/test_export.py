@@ -157,17 +157,21 @@ def test_octave_reads_the_mat(data, tmp_path):
 
 
 def test_supercav_plot_draws_the_figures_the_study_wrote(study, tmp_path):
+    """By default into DIR/figures: the study's own PNGs stay as they were."""
     from matplotlib.image import imread
 
     wrote = sorted(p.name for p in study.glob("*.png"))
     assert wrote, "the study wrote no figures"
-    out = tmp_path / "figs"
-    assert main(["plot", str(study), "--out", str(out)]) == 0
+    before = {n: (study / n).read_bytes() for n in wrote}
+    assert main(["plot", str(study)]) == 0
+    out = study / "figures"
     assert sorted(p.name for p in out.glob("*.png")) == wrote
     for name in wrote:
+        assert (study / name).read_bytes() == before[name], f"{name} was replaced"
         a, b = imread(study / name), imread(out / name)
         assert a.shape == b.shape, name
         assert float(np.std(b)) > 0.01, f"{name} is blank"
+    shutil.rmtree(out)  # the other tests read the folder as the study left it
 
 
 # ----------------------------------------------------------------- bad input

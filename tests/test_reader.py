@@ -167,6 +167,33 @@ def test_every_row_column_of_the_stored_studies_has_a_declared_unit(study):
                 (study_name, c)
 
 
+@needs_cc
+@pytest.mark.parametrize("kind", ["montecarlo", "sweep"])
+def test_the_other_stored_studies_rows_have_declared_units(kind, tmp_path, build_dir):
+    """The tiny studies of tests/test_cli_report.py (their compiled loops are shared in the session's
+    build folder): every key their rows hold is declared, and the series signals are the layouts'."""
+    from test_cli_report import batch_args
+
+    out = tmp_path / kind
+    assert main(batch_args(kind, out, build_dir)) == 0
+    data = read_study(out)  # refuses an undeclared key in one line
+    assert data.study == kind and data.rows and undeclared(kind, data.rows.values()) == []
+    assert all(data.columns[c].unit for c in ("max_cross_track_m", "max_abs_sway_m_s", "sim_time_s"))
+    sig = data.signals()
+    assert sig["w"].unit == "m/s" and sig["planing_force"].unit == "N"
+    if kind == "sweep":  # the PID cases' adaptive state is the PID's, the others' the RBFNN's
+        assert sig["int_e_q"].unit == "rad" and "W_q0" in sig
+        assert "W_q0" not in data.signals("pid_20") and "int_e_q" not in data.signals("rbfnn_10")
+
+
+def test_the_envelopes_rows_have_declared_units(model):
+    from supercav_casadi.studies import envelope
+
+    row = envelope._point(model.params, ("sigma", 0.03))  # one point of the study: one NLP
+    assert undeclared("envelope", [row]) == []
+    assert STUDY_COLUMNS["envelope"]["max_yaw_rate_deg_s"].unit == "deg/s"
+
+
 def test_a_row_column_without_a_declared_unit_is_refused_naming_it(tmp_path):
     man = rf.manifest("robustness", {"study": "robustness"})
     with StudyStore.open(tmp_path / "s", man) as st:
