@@ -39,7 +39,8 @@ NONFINITE = {"max_allocation_residual": math.nan, "final_yaw_rate_deg_s": math.i
 def make_study(out, build_dir):
     """The module's study (see the module docstring) into ``out``; returns ``out``."""
     args = ["robustness", "--maneuver", "circle", "--yaw-rate", "20", "--duration", "1", "--runs", "6",
-            "--workers", "1", "--max-cross-track", "0.12", "--max-series", "2", "--out", str(out), "--build-dir", str(build_dir)]
+            "--workers", "1", "--max-cross-track", "0.12", "--max-series", "2", "--out", str(out),
+            "--build-dir", str(build_dir)]
     assert main(args) == 0
     man = rf.read_json(out / "manifest.json")
     with StudyStore.open(out, man) as st:
