@@ -159,3 +159,58 @@ def test_the_studies_rooms_are_at_most_450_lines():
     big = {f.name: n for f in (PACKAGE / "studies").glob("*.py")
            if (n := len(f.read_text().splitlines())) > 450}
     assert not big, big
+
+
+# ------------------------------------------------------------------ the parser reads the registry
+def test_the_study_commands_are_the_registrys_with_their_help_and_failed_policy():
+    """Each entry with a command is a sub-command whose help is the entry's, and its
+    ``--keep-series`` help says what the entry's ``failed`` counts."""
+    from supercav_casadi.cli.parser import build_parser
+
+    _, subs = build_parser()
+    commands = {e.command: e for e in registry.study_commands()}
+    assert set(commands) == {"envelope", "sweep", "montecarlo", "robustness", "reproduce"}
+    for name, e in commands.items():
+        assert subs[name].description == e.help
+        keep = next((a for a in subs[name]._actions if a.dest == "keep_series"), None)
+        if keep is not None:
+            assert e.failed_means and e.failed_means in keep.help, name
+
+
+def test_a_new_registry_entry_is_a_command_without_a_parser_edit(monkeypatch, capsys):
+    """A study registered with its options and run functions: ``supercav toy --n 3`` parses and
+    runs it, and its misspelt flag is refused like any other command's."""
+    from supercav_casadi.cli import main
+
+    seen = {}
+
+    def options(p):
+        p.add_argument("--n", type=int, default=1, help="how many")
+
+    def run(args):
+        seen["n"] = args.n
+        return 0
+
+    toy = registry.StudyEntry("toy", command="toy", help="a toy study", options=options, run=run)
+    monkeypatch.setitem(registry.STUDIES, "toy", toy)
+    assert main(["toy", "--n", "3"]) == 0 and seen == {"n": 3}
+    assert main(["toy", "--m", "3"]) == 2
+    assert "unrecognized arguments: --m" in capsys.readouterr().err
+
+
+def test_a_registry_entry_naming_a_missing_function_is_refused_in_one_line():
+    with pytest.raises(ValueError) as exc:
+        registry.resolve("supercav_casadi.studies.sweep:no_such_function")
+    assert "no_such_function" in str(exc.value) and "\n" not in str(exc.value)
+    assert registry.resolve(None) is None and registry.resolve(len) is len
+
+
+def test_the_parser_reads_the_registry_without_importing_the_studies():
+    """The registry names its functions, so ``supercav --help`` imports no study module."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from supercav_casadi.cli.parser import build_parser; build_parser(); "
+            "print(sorted(m for m in sys.modules if m.startswith('supercav_casadi.studies.')))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "montecarlo" not in loaded and "robustness" not in loaded and "sweep" not in loaded, loaded

@@ -12,7 +12,7 @@ import os
 import sys
 
 from . import checks
-from .commands import COMMANDS
+from .commands import command
 from .parser import build_parser
 
 __all__ = ["main", "build_parser"]
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     rc = 2
     try:
         checks.precheck(args)
-        rc = COMMANDS[args.command](args)
+        rc = command(args.command)(args)
         if interrupted:
             raise interrupted[-1]
         return rc

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from . import checks, text
 
-__all__ = ["COMMANDS", "emit", "progress"]
+__all__ = ["COMMANDS", "command", "emit", "progress"]
 
 
 def progress(msg: str) -> None:
@@ -404,3 +404,15 @@ COMMANDS = {
     "report": cmd_report,
     "bench": cmd_bench,
 }
+
+
+def command(name: str):
+    """The function of a command: :data:`COMMANDS`', else the one its study registry entry names (``run``)."""
+    if name in COMMANDS:
+        return COMMANDS[name]
+    from ..studies.registry import resolve, study_commands
+
+    e = next(e for e in study_commands() if e.command == name)
+    if e.run is None:  # a registry entry with a command needs a function to run it
+        raise RuntimeError(f"study registry: {e.name!r} offers the command {name!r} but names no run function")
+    return resolve(e.run)

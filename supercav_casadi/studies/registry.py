@@ -1,73 +1,129 @@
 """The registry of the studies: for each study name (the ``study`` of its manifest), what
 ``supercav report DIR`` recomputes from its folder, the text it shows, the figures the study
-draws and the predicate of a failed run or case.
+draws, the predicate of a failed run or case and, for a study with a command of its own, the
+command's name, help and options.
 
-``supercav report`` (:func:`.summary.study_summary`) and its text (:func:`report_text`) read
-this table instead of testing the name; a new study is its module, its figures and one entry.
+``supercav report`` (:func:`.summary.study_summary`), its text (:func:`report_text`) and the
+command line's parser read this table instead of testing the name; a new study is its module,
+its figures and one entry.
+
+The functions an entry names may be given as ``"module:function"`` and are imported when first
+read: the parser reads this table at every start of ``supercav``, which must not pay for
+importing the studies (and CasADi) to show its help or refuse a bad flag.
 """
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
-from . import runfolder as rf
-from . import texts
-from .engine import STORE_LAYOUT
-from .envelope import envelope_order
-from .montecarlo import montecarlo_failed, montecarlo_stats
-from .robustness import robustness_failed
-from .robustness_report import stored_report
-from .store import Study
-from .sweep import read_sweep, sweep_failed
+if TYPE_CHECKING:
+    from .store import Study
 
-__all__ = ["StudyEntry", "STUDIES", "entry", "report_text"]
+__all__ = ["StudyEntry", "STUDIES", "entry", "report_text", "resolve", "study_commands"]
 
 
-@dataclass(frozen=True)
+def resolve(ref):
+    """A callable given as itself or as ``"module:function"`` (imported here); None stays None."""
+    if ref is None or callable(ref):
+        return ref
+    module, _, name = str(ref).partition(":")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"study registry: {ref!r} names no function ({type(exc).__name__}: {exc})") from None
+
+
+class _Ref:
+    """A field of :class:`StudyEntry` holding a callable or its ``"module:function"``, resolved
+    (and then kept) the first time it is read."""
+
+    def __set_name__(self, owner, name):
+        self.slot = "_" + name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:  # the dataclass asks for the field's default
+            return None
+        ref = getattr(obj, self.slot)
+        fn = resolve(ref)
+        if fn is not ref:
+            object.__setattr__(obj, self.slot, fn)
+        return fn
+
+    def __set__(self, obj, value):
+        object.__setattr__(obj, self.slot, value)
+
+
+@dataclass(frozen=True, eq=False, repr=False)  # eq, repr would import every function named
 class StudyEntry:
-    """One study as the commands that read its folder see it.
+    """One study as the commands that read its folder, and the parser, see it.
 
     Attributes
     ----------
     name : str, the study's name in its manifest (``config.study``)
-    summary : callable or None, ``summary(folder, study, summ) -> dict or None``: the summary
-        recomputed from the store (``study``: :class:`.store.Study`; ``summ``: its
-        ``summary.json``, {} when absent); None (or a None result): the summary as written
-    text : callable or None, ``text(report) -> str or None``: the lines of ``supercav report``
-        from :func:`.summary.study_summary`'s dict; None (or a None result): the summary's
-        numbers, flattened (:func:`.texts.generic_report_text`)
+    summary : callable, ``"module:function"`` or None, ``summary(folder, study, summ) -> dict or
+        None``: the summary recomputed from the store (``study``: :class:`.store.Study`; ``summ``:
+        its ``summary.json``, {} when absent); None (or a None result): the summary as written
+    text : callable, ``"module:function"`` or None, ``text(report) -> str or None``: the lines of
+        ``supercav report`` from :func:`.summary.study_summary`'s dict; None (or a None result):
+        the summary's numbers, flattened (:func:`.texts.generic_report_text`)
     figures : tuple of str, the plotting functions the study draws its figures with
         (``module:function``), named so that the registry needs no matplotlib
-    failed : callable or None, ``failed(row) -> bool``: a run or case the ``failed`` series
-        policy keeps (:mod:`.store`); None: the study has no such runs
+    failed : callable, ``"module:function"`` or None, ``failed(row) -> bool``: a run or case the
+        ``failed`` series policy keeps (:mod:`.store`); None: the study has no such runs
+    failed_means : str, what ``failed`` counts, in words, for ``--keep-series`` help ("" when
+        the study has no ``failed`` policy)
+    command : str or None, the ``supercav`` command that runs the study; None: none of its own
+        (``circle``, ``disturbed-circle``: ``supercav simulate``)
+    help : str, the command's one-line help
+    options : callable, str or None, the function (or its ``"module:function"``) adding the command's options to its argparse
+        parser, ``options(p)``; None: ``_opts_<command>`` of ``cli/options_studies.py``
+    run : callable, str or None, the function (or its ``"module:function"``) running the command, ``run(args) -> exit status``;
+        None: ``cmd_<command>`` of ``cli/commands.py``
     """
 
     name: str
-    summary: Callable[[Path, Study, dict], dict | None] | None = None
-    text: Callable[[dict], str | None] | None = None
+    summary: Callable[[Path, "Study", dict], dict | None] | str | None = _Ref()
+    text: Callable[[dict], str | None] | str | None = _Ref()
     figures: tuple[str, ...] = ()
-    failed: Callable[[dict], bool] | None = None
+    failed: Callable[[dict], bool] | str | None = _Ref()
+    failed_means: str = ""
+    command: str | None = None
+    help: str = ""
+    options: Callable | str | None = None
+    run: Callable | str | None = None
+
+    def __repr__(self):
+        return f"StudyEntry({self.name!r}, command={self.command!r})"
 
 
-def _kept(st: Study, runs: int) -> list:
+def _kept(st: "Study", runs: int) -> list:
     return sorted(i for i in st.series_ids if i in range(runs))
 
 
-def _montecarlo_summary(folder: Path, st: Study, summ: dict) -> dict:
+def _montecarlo_summary(folder: Path, st: "Study", summ: dict) -> dict:
+    from .montecarlo import montecarlo_stats
+
     runs = int(summ.get("runs_requested", len(st.rows)))
     ordered = [st.rows[i] for i in range(runs) if i in st.rows]
     return summ | montecarlo_stats(ordered, runs) | {"kept_series": _kept(st, runs)}
 
 
-def _robustness_summary(folder: Path, st: Study, summ: dict) -> dict:
+def _robustness_summary(folder: Path, st: "Study", summ: dict) -> dict:
+    from .robustness_report import stored_report
+
     runs = int(st.manifest.get("config", {}).get("runs", len(st.rows)))
     return summ | stored_report(st) | {"complete": all(i in st.rows for i in range(runs)),
                                        "kept_series": _kept(st, runs)}
 
 
-def _sweep_summary(folder: Path, st: Study, summ: dict) -> dict | None:
+def _sweep_summary(folder: Path, st: "Study", summ: dict) -> dict | None:
+    from . import runfolder as rf
+    from .engine import STORE_LAYOUT
+    from .sweep import read_sweep
+
     if st.manifest.get("config", {}).get("layout") == STORE_LAYOUT:
         return summ | {k: v for k, v in read_sweep(folder, series=False).items() if k not in ("results", "pid")}
     if not summ and isinstance(rf.read_json(folder / "sweep.json"), list):
@@ -75,27 +131,41 @@ def _sweep_summary(folder: Path, st: Study, summ: dict) -> dict | None:
     return None
 
 
-def _envelope_summary(folder: Path, st: Study, summ: dict) -> dict | None:
+def _envelope_summary(folder: Path, st: "Study", summ: dict) -> dict | None:
+    from .envelope import envelope_order
+
     if not st.rows:
         return None
     # the store holds the points in the order they arrived; listed in the axes' order
     return summ | {"rows": [st.rows[i] for i in envelope_order(st.rows)]}
 
 
-#: Every study, by the name its manifest (or, for ``reproduce``, its folder) gives it.
+_P = "supercav_casadi.plotting."
+_S = "supercav_casadi.studies."
+_T = _S + "texts:"
+
+#: Every study, by the name its manifest (or, for ``reproduce``, its folder) gives it; the studies
+#: with a command are offered by ``supercav --help`` in this order, after the other commands.
 STUDIES: dict[str, StudyEntry] = {e.name: e for e in (
-    StudyEntry("circle", figures=("supercav_casadi.plotting.sim:plot_run",)),
-    StudyEntry("disturbed-circle", figures=("supercav_casadi.plotting.sim:plot_run",
-                                            "supercav_casadi.plotting.sim:plot_comparison")),
-    StudyEntry("sweep", _sweep_summary, texts.sweep_report_text, ("supercav_casadi.plotting.sim:plot_sweep",),
-               sweep_failed),
-    StudyEntry("montecarlo", _montecarlo_summary, texts.montecarlo_report_text,
-               ("supercav_casadi.plotting.sim:plot_montecarlo",), montecarlo_failed),
-    StudyEntry("robustness", _robustness_summary, texts.robustness_report_text,
-               ("supercav_casadi.plotting.robustness:plot_robustness",), robustness_failed),
-    StudyEntry("envelope", _envelope_summary, texts.envelope_report_text,
-               ("supercav_casadi.plotting.envelope:plot_envelope",)),
-    StudyEntry("reproduce", text=texts.reproduce_report_text),
+    StudyEntry("circle", figures=(_P + "sim:plot_run",)),
+    StudyEntry("disturbed-circle", figures=(_P + "sim:plot_run", _P + "sim:plot_comparison")),
+    StudyEntry("envelope", _envelope_summary, _T + "envelope_report_text", (_P + "envelope:plot_envelope",),
+               command="envelope", help="max yaw rate vs fin limit, speed and cavitation number (CSV, PNG)"),
+    StudyEntry("sweep", _sweep_summary, _T + "sweep_report_text", (_P + "sim:plot_sweep",),
+               _S + "sweep:sweep_failed", "an error, stopped, planing or an allocation failure",
+               command="sweep", help="Section 4.1: steady turns at several yaw rates, and the PID comparison"),
+    StudyEntry("montecarlo", _montecarlo_summary, _T + "montecarlo_report_text", (_P + "sim:plot_montecarlo",),
+               _S + "montecarlo:montecarlo_failed", "stopped (left the model's validity), planing or an "
+               "allocation failure", command="montecarlo",
+               help="Section 4.3: path following, D_q1 and yaw-rate noise, many seeds"),
+    StudyEntry("robustness", _robustness_summary, _T + "robustness_report_text",
+               (_P + "robustness:plot_robustness",), _S + "robustness:robustness_failed",
+               "did not pass the criteria, whatever the reason (cross-track above the limit alone counts)",
+               command="robustness",
+               help="Monte Carlo over parameter uncertainty and seeds: success probability, what drives failures"),
+    StudyEntry("reproduce", text=_T + "reproduce_report_text",
+               failed_means="the Monte Carlo's: stopped, planing or an allocation failure",
+               command="reproduce", help="all studies into one folder with a table of ours beside the paper's"),
 )}
 
 
@@ -105,9 +175,16 @@ def entry(name) -> StudyEntry:
     return STUDIES.get(name) or StudyEntry(str(name))
 
 
+def study_commands() -> list[StudyEntry]:
+    """The entries with a ``supercav`` command, in the table's order."""
+    return [e for e in STUDIES.values() if e.command]
+
+
 def report_text(d: dict) -> str:
     """``supercav report``: the study, its store and its summary (:func:`.summary.study_summary`),
     in its entry's words, else its summary's numbers."""
+    from . import texts
+
     e = entry(d["study"])
     out = e.text(d) if e.text is not None else None
     return out if out is not None else texts.generic_report_text(d)
