@@ -17,7 +17,7 @@ import pytest
 
 GUIDE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
 BLOCK = re.compile(r"<!-- example: ([\w-]+) -->\n```python\n(.*?)```", re.S)
-EXPECTED = {"python-use", "control-law", "figure"}
+EXPECTED = {"python-use", "control-law", "figure", "study-module", "study-figures", "study-registry"}
 
 
 def examples(text: str) -> dict[str, str]:
@@ -83,3 +83,52 @@ def test_figure_example_draws_the_runs_yaw_rate():
     assert png.name == "yaw_tracking.png" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert png.stat().st_size > 5_000
     plt.close("all")
+
+
+@pytest.fixture
+def turn_rates_study(tmp_path, monkeypatch):
+    """The worked study's two modules written where the package finds them (``studies/``,
+    ``plotting/``, here on an extra search path) and its entry in the registry."""
+    import sys
+
+    import supercav_casadi.plotting as plotting_pkg
+    import supercav_casadi.studies as studies_pkg
+    from supercav_casadi.studies import registry
+
+    code = examples(GUIDE.read_text(encoding="utf-8"))
+    for room, pkg, block in (("studies", studies_pkg, "study-module"), ("plotting", plotting_pkg, "study-figures")):
+        (tmp_path / room).mkdir()
+        (tmp_path / room / "turn_rates.py").write_text(code[block])
+        monkeypatch.setattr(pkg, "__path__", [*pkg.__path__, str(tmp_path / room)])
+    entry = run_example("study-registry")["TURN_RATES"]
+    monkeypatch.setitem(registry.STUDIES, "turn-rates", entry)
+    yield entry
+    for m in ("supercav_casadi.studies.turn_rates", "supercav_casadi.plotting.turn_rates"):
+        sys.modules.pop(m, None)
+
+
+def test_the_worked_study_is_a_command_a_store_a_figure_and_a_report(turn_rates_study, tmp_path, capsys):
+    """Three files and no other edit: ``supercav turn-rates`` is offered and runs a 0.2 s turn into a
+    resumable store with its figure; ``supercav report`` shows it in the study's words; a second call
+    finds the row and runs nothing. (One yaw rate: each builds its own closed loop; about 10 s of
+    CPU, the build and the turn.)"""
+    from supercav_casadi.cli import main
+    from supercav_casadi.studies.summary import study_summary
+
+    out = tmp_path / "tr"
+    assert main(["turn-rates", "--help"]) == 0
+    assert "--yaw-rates" in capsys.readouterr().out
+    assert main(["turn-rates", "--out", str(out), "--yaw-rates", "15"]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert len(printed) == 1 and printed[0].startswith("  15.0 deg/s ->")
+    assert (out / "turn_rates.png").stat().st_size > 1000
+    d = study_summary(out)
+    assert d["study"] == "turn-rates" and d["rows"] == 1
+    (row,) = d["summary"]["rows"]
+    # 0.2 s from straight flight: the spin-up has reached the command and overshoots it (17.04 deg/s at
+    # 15 when the guide was written); a turn to port, nowhere near the steady limit (~34 deg/s)
+    assert row["yaw_rate_deg_s"] == 15.0 and 15.0 < row["final_yaw_rate_deg_s"] < 20.0
+    assert main(["report", str(out)]) == 0
+    assert printed[0] in capsys.readouterr().out
+    assert main(["turn-rates", "--out", str(out), "--yaw-rates", "15"]) == 0  # resumed: nothing to run
+    assert d["summary"]["runs_this_call"] == 1 and study_summary(out)["summary"]["runs_this_call"] == 0
