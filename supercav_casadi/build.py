@@ -37,7 +37,7 @@ import casadi as ca
 from . import verify
 
 __all__ = ["cache_dir", "cache_folder", "find_c_compiler", "check_writable", "compile_library", "compile_function",
-           "load_function", "content_named_copy", "build_function", "run_make", "Built", "CACHE_WHAT", "CC_FLAGS",
+           "load_function", "content_named_copy", "build_function", "run_make", "Built", "BuildWords", "CACHE_WHAT", "CC_FLAGS",
            "STRICT", "GENERATED"]
 
 CACHE_WHAT = "the compiled-code cache (set SUPERCAV_CACHE to move it)"
@@ -126,10 +126,18 @@ def _digest(sources: Mapping[str, bytes], checks: Mapping[str, Sequence[str]]) -
     return h.hexdigest()[:16]
 
 
+class BuildWords(NamedTuple):
+    """How a build names itself to the user: ``label``, the library in the progress line (None: its
+    name); ``missing``, the one-line error when no C compiler is there for a library not cached."""
+
+    label: str | None = None
+    missing: str = "compiling needs a C compiler (gcc or cc) on PATH"
+
+
 def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Path | None = None, *,
                     kind: str = "closed_loop", checks: Mapping[str, Sequence[str]] | None = None,
-                    library: str | None = None, missing: str = "compiling needs a C compiler (gcc or cc) on PATH",
-                    progress: Callable[[str], None] | None = None, label: str | None = None) -> Built:
+                    library: str | None = None, progress: Callable[[str], None] | None = None,
+                    words: BuildWords = BuildWords()) -> Built:
     """Compile C ``sources`` into a library of the content-hashed cache (once), return it.
 
     The one compile step of the package (the closed loop, the C solver). ``sources``:
@@ -143,14 +151,14 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     compiled into another library). A library found under its name is used only
     if its bytes match its build record (:mod:`supercav_casadi.verify`) and, for
     a folder, its sources still hash to its name; else it is rebuilt, or refused
-    in one line without a compiler (``missing``: the message when none is there
-    for a library that is not cached). Built under a temporary name and renamed
-    into place: concurrent builders of the same library both succeed.
+    in one line without a compiler (``words.missing``, :class:`BuildWords`). Built under a
+    temporary name and renamed into place: concurrent builders of the same library both succeed.
 
     ``build_dir``: the folder (``--build-dir``), default ``kind/`` in the per-user
     cache (:func:`cache_folder`). Raises RuntimeError when compiling fails,
     ValueError when the folder cannot be used, OSError(ENOSPC) for a full disk.
     """
+    label, missing = words
     checks = dict(checks or {})
     units = _units(sources, checks)
     folder = (verify.secure_folder(build_dir, "--build-dir") if build_dir is not None else cache_folder(kind))
@@ -260,8 +268,8 @@ def compile_function(fn: ca.Function, build_dir: str | Path | None = None,
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     cg.add(fn)
     sources = {f"{name}.c": cg.dump().encode(), **(extra_sources or {})}
-    return compile_library(name, sources, build_dir, checks=checks, progress=progress, label=label,
-                           missing="compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'").library
+    words = BuildWords(label, "compiling needs a C compiler (gcc or cc) on PATH; use path='fast-vm'")
+    return compile_library(name, sources, build_dir, checks=checks, progress=progress, words=words).library
 
 
 def content_named_copy(lib: str | Path, source: str | None = None) -> Path:

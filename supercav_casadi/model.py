@@ -55,7 +55,8 @@ from .physics.frames import rotation_body_to_earth
 from .physics.friction import friction_force
 from .physics.memory import cavity_record, fin_offsets, steady_record
 from .physics.planing import planing_clearance, planing_force, transom_geometry
-from .physics.rigid_body import gravity_force, inertia, mass_at, rigid_body_rates, thrust_holding_speed
+from .physics.rigid_body import (RigidBodyInputs, gravity_force, inertia, mass_at, rigid_body_rates,
+                                  thrust_holding_speed)
 
 __all__ = ["VehicleModel", "Effects", "FORCE_OUTPUTS", "model_validity"]
 
@@ -397,9 +398,8 @@ def _state_derivative(x, outs, dist, p: VehicleParams):
     Dd = DISTURBANCE.unpack(dist)
     accel = ca.vertcat(0.0, Dd["D_v"], Dd["D_w"])
     ang = ca.vertcat(Dd["D_p"], Dd["D_q"], Dd["D_r"])
-    pos_dot, eul_dot, v_dot, om_dot = rigid_body_rates(
+    pos_dot, eul_dot, v_dot, om_dot = rigid_body_rates(RigidBodyInputs(
         outs["_R"], S["phi"], S["theta"], outs["_v_b"], outs["_om"], outs["F_total"], outs["M_total"],
-        outs["mass"], p, accel=accel, ang_accel=ang,
-    )
+        outs["mass"], accel=accel, ang_accel=ang), p)
     # state order: x_E y_E z_E phi psi theta u v w p q r
     return ca.vertcat(pos_dot, eul_dot, v_dot, om_dot)

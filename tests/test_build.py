@@ -127,4 +127,4 @@ def test_a_build_folder_keeps_its_sources_and_is_rebuilt_when_they_change(tmp_pa
     monkeypatch.setattr(build, "find_c_compiler", lambda: None)
     assert build.compile_library("a", sources, tmp_path, library="liba.so", checks={"a.c": build.STRICT}) == first
     with pytest.raises(RuntimeError, match="no compiler here"):
-        build.compile_library("b", sources, tmp_path, library="libb.so", missing="no compiler here")
+        build.compile_library("b", sources, tmp_path, library="libb.so", words=build.BuildWords(missing="no compiler here"))

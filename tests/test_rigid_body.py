@@ -232,3 +232,25 @@ def test_without_thrust_the_speed_decays():
     d = DEFLECTIONS.pack()
     xdot = dm(model.dynamics(x, d, model.steady_memory(x, d), 0.0, DISTURBANCE.pack())).ravel()
     assert xdot[STATE.index("u")] < -50.0
+
+
+def test_rigid_body_rates_from_named_inputs_by_hand():
+    """Level flight at u = 75 m/s, pitching at r = 0.2 rad/s (about Z_b), no force: v_dot = -omega x v - k_m mdot v / m
+    = (-k_m mdot u / m, -r u, 0); a 1 m/s^2 disturbance adds to v_dot; omega_dot = -(omega x J omega) / J
+    vanishes for a spin about one principal axis; the CG moves at R_bE v_b."""
+    import casadi as ca
+    import numpy as np
+
+    from supercav_casadi.params import load_params
+    from supercav_casadi.physics.rigid_body import RigidBodyInputs, rigid_body_rates
+
+    p = load_params()
+    m, u, r = 100.0, 75.0, 0.2
+    s = RigidBodyInputs(ca.DM.eye(3), 0.0, 0.0, ca.DM([u, 0, 0]), ca.DM([0, 0, r]), ca.DM.zeros(3), ca.DM.zeros(3),
+                        m, accel=ca.DM([0, 1.0, 0]))
+    pos, eul, v_dot, om_dot = (np.array(ca.DM(a)).ravel() for a in rigid_body_rates(s, p))
+    k_m = 1.0 if p.mass_rate_terms == "paper" else 0.0
+    np.testing.assert_allclose(v_dot, [-k_m * p.mdot * u / m, -r * u + 1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(om_dot, 0.0, atol=1e-12)
+    np.testing.assert_allclose(pos, [u, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(eul, [0.0, 0.0, r], atol=1e-12)  # eq. (2) at phi = theta = 0: theta' = r

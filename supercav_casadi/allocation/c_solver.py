@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build import compile_library, content_named_copy, load_made
+from ..build import BuildWords, compile_library, content_named_copy, load_made
 from ..checks import count, flag, real_scalar, real_vector
 from .c_sources import EVAL_BUDGET, LIBRARY_CHECKS, QP_BUDGET, library_sources
 from .problem import REACH_TOL, ROLL_TOL, AllocationProblem, check_inputs, check_vector
@@ -61,8 +61,8 @@ def compiled_allocator(problem: AllocationProblem, max_iter: int = 40, reach_tol
     """
     sources = library_sources(problem, max_iter, reach_tol)
     built = compile_library("alloc", sources, build_dir, kind="allocator", checks=LIBRARY_CHECKS, library=LIBRARY,
-                            missing="the C solver needs a C compiler (gcc or cc) on PATH to be built",
-                            progress=progress, label="the C solver")
+                            progress=progress, words=BuildWords("the C solver", "the C solver needs a C compiler "
+                                                                "(gcc or cc) on PATH to be built"))
     alloc = GeneratedAllocator(built.library.parent, library=built.library, source=built.digest)
     alloc.sources = sources
     return alloc
@@ -179,10 +179,11 @@ class GeneratedAllocator:
                         ctypes.byref(info), ctypes.cast(ws, ctypes.c_void_p))
         return s, np.array(delta[:]), info
 
-    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, delta_max=None,
-              rti: bool = False, max_iter: int = 0, theta=None) -> AllocationResult:
+    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, theta=None,
+              **run) -> AllocationResult:
         """Same interface and result as :class:`~.ipopt_allocator.IpoptAllocator.solve` (``delta_init`` is
-        not used: the C warm-starts from ``delta_prev``). ``delta_max``: run-time
+        not used: the C warm-starts from ``delta_prev``). ``run``: the run-time options of
+        :meth:`solve_raw`, by name: ``delta_max``: run-time
         deflection limits [rad] (default: the model file's); ``rti``: the
         real-time-iteration mode (a fixed small number of SQP iterations from
         ``delta_prev``, no second start; status from the KKT conditions at the
@@ -192,8 +193,7 @@ class GeneratedAllocator:
         roll_d = real_scalar("roll_d", roll_d, finite=False)  # None refused, as by every allocator
         if delta_init is not None:  # not used, but a bad one is still an error
             check_vector("delta_init", delta_init, 6)
-        s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d,
-                                        delta_max=delta_max, rti=rti, max_iter=max_iter, theta=theta)
+        s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d, theta=theta, **run)
         dt = time.perf_counter() - t0
         name = STATUS_NAMES.get(s, f"status {s}")
         status = {"clipped": "unreachable"}.get(name, name)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -16,6 +17,34 @@ __all__ = ["IpoptAllocator"]
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
+
+
+@dataclass(frozen=True)
+class _Solved:
+    """What a solver returned for one allocation, before it is judged (:meth:`IpoptAllocator._finish`).
+
+    Attributes
+    ----------
+    delta : np.ndarray (6,), the deflections [rad], clipped into the bounds
+    ok : bool, the solver's own status is a success
+    status : str, the solver's status text
+    iterations : int
+    solve_time_s : float, wall time of the solve [s]
+    objective : float
+    solver : str, its name
+    lam_g : float, the multiplier of the roll equality
+    lam_x : np.ndarray (6,), the multipliers of the bounds
+    """
+
+    delta: np.ndarray
+    ok: bool
+    status: str
+    iterations: int
+    solve_time_s: float
+    objective: float
+    solver: str
+    lam_g: float
+    lam_x: np.ndarray
 
 class IpoptAllocator:
     """Allocation NLP solved by Ipopt, warm-started from the previous step.
@@ -96,9 +125,10 @@ class IpoptAllocator:
         dt = time.perf_counter() - t0
         stats = self.solver.stats()
         delta = np.clip(np.array(sol["x"]).ravel(), lbx, ubx)
-        return self._finish(delta, P, stats.get("return_status", "?") in _IPOPT_OK, stats.get("return_status", "?"),
-                            int(stats.get("iter_count", 0)), dt, float(sol["f"]), "ipopt",
-                            float(sol["lam_g"]), np.array(sol["lam_x"]).ravel(), tau_given, note)
+        status = stats.get("return_status", "?")
+        solved = _Solved(delta, status in _IPOPT_OK, status, int(stats.get("iter_count", 0)), dt, float(sol["f"]),
+                         "ipopt", float(sol["lam_g"]), np.array(sol["lam_x"]).ravel())
+        return self._finish(solved, P, tau_given, note)
 
     def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver, theta=None):
         """(P, warm start, None, (tau_d, roll_d) as given, note), or (None, None, result, None, "")
@@ -131,9 +161,11 @@ class IpoptAllocator:
         P, note = cond
         return P, x0, None, (tau_d, roll_d), note
 
-    def _finish(self, delta, P, solver_ok, solver_status, iters, dt, obj, name, lam_g, lam_x, tau_given,
-                note) -> AllocationResult:
+    def _finish(self, solved: _Solved, P, tau_given, note) -> AllocationResult:
+        """The result of a solve: its residual against ``tau_given`` = (tau_d, roll_d) as given, and
+        its status (converged, not_converged, unreachable) with the reason."""
         pr = self.problem
+        delta, solver_ok, solver_status = solved.delta, solved.ok, solved.status
         tau_given, roll_given = tau_given
         tau, _, roll = (np.array(v).ravel() for v in pr.residuals(delta, P))
         resid = tau - tau_given  # against the target as given (P may hold it pulled in)
@@ -157,5 +189,5 @@ class IpoptAllocator:
             status, ok, reason = "converged", True, ""
         if note:
             reason = f"{reason}; {note}" if reason else note
-        return AllocationResult(delta, tau, resid, float(roll[0]), ok, status, reason, iters, dt, obj, name,
-                                lam_g, lam_x)
+        return AllocationResult(delta, tau, resid, float(roll[0]), ok, status, reason, solved.iterations,
+                                solved.solve_time_s, solved.objective, solved.solver, solved.lam_g, solved.lam_x)

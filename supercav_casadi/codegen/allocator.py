@@ -24,6 +24,7 @@ import json
 import math
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +42,7 @@ from ..simulation.closed_loop import LOG, ClosedLoop
 from ..simulation.runner import simulate
 from ..simulation.scenario import load_scenario
 
-__all__ = ["generate_allocator", "build_allocator", "random_cases", "closed_loop_cases", "CL_SCENARIOS", "TEMPLATES"]
+__all__ = ["generate_allocator", "AllocatorTuning", "build_allocator", "random_cases", "closed_loop_cases", "CL_SCENARIOS", "TEMPLATES"]
 
 # the bundle's own files: test programs, target stubs, Makefiles (the library's: allocation/templates)
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -143,22 +144,37 @@ def _c_array(name: str, a: np.ndarray) -> str:
     return f"static const double {name}[{a.shape[0]}][{a.shape[1]}] = {{\n  {rows}\n}};\n"
 
 
+@dataclass(frozen=True)
+class AllocatorTuning:
+    """The settings of a generated allocator that the command line leaves at their defaults.
+
+    Attributes
+    ----------
+    weights : AllocationWeights or None, the allocation NLP's weights (None: the defaults)
+    reach_tol : float, the scaled residual above which a target is unreachable (:data:`REACH_TOL`)
+    seed : int, the seed of the random reference cases (:func:`random_cases`)
+    """
+
+    weights: AllocationWeights | None = None
+    reach_tol: float = REACH_TOL
+    seed: int = 0
+
+
 def generate_allocator(
     model: VehicleModel,
     out_dir: str | Path,
     max_iter: int = 40,
-    weights: AllocationWeights | None = None,
     n_cases: int = 200,
-    seed: int = 0,
-    reach_tol: float = REACH_TOL,
     target: str = "host",
     cl_stride: int | None = CL_STRIDE,
     build_dir=None,
+    tuning: AllocatorTuning = AllocatorTuning(),
 ) -> Path:
     """Write the C allocator and its test programs into ``out_dir``.
 
     Returns the output folder. Reference solutions come from
-    :class:`IpoptAllocator` (reachable random cases, :func:`random_cases`).
+    :class:`IpoptAllocator` (reachable random cases, :func:`random_cases`,
+    with ``tuning``'s weights, reach tolerance and seed).
     ``target`` selects the Makefile: ``"host"`` (gcc, shared library, test
     programs, sanitizers) or ``"cortex-m7"`` (arm-none-eabi-gcc, newlib-nano,
     sizes and stack depth; it also keeps the host rules).
@@ -168,6 +184,7 @@ def generate_allocator(
     if not (isinstance(n_cases, int) and n_cases >= 1):
         raise ValueError(f"n_cases must be an integer >= 1, got {n_cases!r}")
     out = Path(out_dir)
+    weights, reach_tol, seed = tuning.weights, tuning.reach_tol, tuning.seed
     problem = AllocationProblem(model, weights)
     write_library_sources(problem, out, max_iter, reach_tol)
     for name in TEMPLATE_FILES:

@@ -20,13 +20,14 @@ Gravity ``G = R_b^E^T (0, -m g, 0)``: -g along Y_E.
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
 import casadi as ca
 
 from ..params import VehicleParams
 from .frames import euler_rates
 
-__all__ = ["inertia", "mass_at", "gravity_force", "thrust_holding_speed", "rigid_body_rates"]
+__all__ = ["inertia", "mass_at", "gravity_force", "thrust_holding_speed", "RigidBodyInputs", "rigid_body_rates"]
 
 
 def inertia(p: VehicleParams) -> tuple[float, float, float]:
@@ -58,19 +59,48 @@ def thrust_holding_speed(F_b, v_b, omega_b, m, p: VehicleParams):
     return m * (q * w - r * v) + _km(p) * p.mdot * u - F_b[0]
 
 
-def rigid_body_rates(R_bE, phi, theta, v_b, omega_b, F_b, M_b, m, p: VehicleParams, accel=None, ang_accel=None):
-    """State derivative parts: (pos_dot_E, (phi,psi,theta)_dot, v_dot, omega_dot).
+class RigidBodyInputs(NamedTuple):
+    """What the rigid-body rates are computed from, as CasADi expressions (or numbers).
 
-    ``F_b`` includes the thrust. ``accel``/``ang_accel`` (3x1) are added to
+    Attributes
+    ----------
+    R_bE : 3x3, the rotation from body to earth axes, ``x_E = R_bE x_b``
+    phi, theta : roll and pitch angles [rad] (Euler order of :mod:`.frames`)
+    v_b : 3x1, the velocity of the CG in the body frame (u, v, w) [m/s]
+    omega_b : 3x1, the angular velocity in the body frame (p, q, r) [rad/s]
+    F_b : 3x1, the total force in the body frame, thrust included [N]
+    M_b : 3x1, the total moment about the CG in the body frame [N m]
+    m : the mass m(t) [kg]
+    accel, ang_accel : 3x1 or None, accelerations added to v_dot [m/s^2] and omega_dot [rad/s^2]
+        (the disturbances of eqs. 42-43); None: none
+    """
+
+    R_bE: Any
+    phi: Any
+    theta: Any
+    v_b: Any
+    omega_b: Any
+    F_b: Any
+    M_b: Any
+    m: Any
+    accel: Any = None
+    ang_accel: Any = None
+
+
+def rigid_body_rates(s: RigidBodyInputs, p: VehicleParams):
+    """State derivative parts: (pos_dot_E, (phi,psi,theta)_dot, v_dot, omega_dot), eqs. (1)-(2).
+
+    ``s.F_b`` includes the thrust; ``s.accel``/``s.ang_accel`` (3x1, when given) are added to
     v_dot/omega_dot (disturbances, eqs. 42-43).
     """
     J = ca.vertcat(*inertia(p))
-    v_dot = (F_b - _km(p) * p.mdot * v_b) / m - ca.cross(omega_b, v_b)
-    omega_dot = (M_b - ca.cross(omega_b, J * omega_b)) / J
-    if accel is not None:
-        v_dot = v_dot + accel
-    if ang_accel is not None:
-        omega_dot = omega_dot + ang_accel
-    pos_dot = ca.mtimes(R_bE, v_b)
-    phi_dot, psi_dot, theta_dot = euler_rates(phi, theta, omega_b[0], omega_b[1], omega_b[2])
+    v_b, omega_b = s.v_b, s.omega_b
+    v_dot = (s.F_b - _km(p) * p.mdot * v_b) / s.m - ca.cross(omega_b, v_b)
+    omega_dot = (s.M_b - ca.cross(omega_b, J * omega_b)) / J
+    if s.accel is not None:
+        v_dot = v_dot + s.accel
+    if s.ang_accel is not None:
+        omega_dot = omega_dot + s.ang_accel
+    pos_dot = ca.mtimes(s.R_bE, v_b)
+    phi_dot, psi_dot, theta_dot = euler_rates(s.phi, s.theta, omega_b[0], omega_b[1], omega_b[2])
     return pos_dot, ca.vertcat(phi_dot, psi_dot, theta_dot), v_dot, omega_dot

@@ -107,23 +107,25 @@ def draw_other(ax, ext: Extents, X, Z, **kw) -> list:
     return artists
 
 
-def draw_track(ax, ext: Extents, res, label=None, color=None, lw=1.4, ls="-", tail_s=LOST_TAIL_S,
-               zorder=2.0, alpha=1.0) -> list:
+def draw_track(ax, ext: Extents, res, tail_s=LOST_TAIL_S, **style) -> list:
     """Draw one CG track (Z_E right, X_E up); return the artists.
 
-    After a loss of control the track is drawn thin and faded for ``tail_s``
-    seconds (None: to the end), the loss marked x. ``zorder``, ``alpha``:
-    what lies on top where tracks overlap (a dashed track above a solid one).
+    ``style``: the track's line keywords (``label``, ``color``, ``lw`` 1.4, ``ls`` "-",
+    ``zorder`` 2, ``alpha`` 1, and any other of matplotlib's ``plot``). After a loss of control
+    the track is drawn thin and faded for ``tail_s`` seconds (None: to the end), the loss marked
+    x. ``zorder``, ``alpha``: what lies on top where tracks overlap (a dashed track above a solid one).
     """
+    style = {"lw": 1.4, "ls": "-", "zorder": 2.0, "alpha": 1.0} | style
+    color, zorder = style.get("color"), style["zorder"]
     X, Z = res.series("x_E"), res.series("z_E")
     n = len(X)
     nh = healthy_count(res, n)
     zd, xd = decimate_xy(Z[:nh], X[:nh])
-    artists = ax.plot(zd, xd, ls, color=color, lw=lw, label=label, zorder=zorder, alpha=alpha)
+    artists = ax.plot(zd, xd, **style)
     if 0 < nh < n:
         n = tail_end(np.asarray(res.t), nh, n, tail_s)
         zd, xd = decimate_xy(Z[nh - 1:n], X[nh - 1:n])
-        artists += ax.plot(zd, xd, ls, color=artists[0].get_color(), lw=0.6, alpha=0.35, zorder=0.5)
+        artists += ax.plot(zd, xd, style["ls"], color=artists[0].get_color(), lw=0.6, alpha=0.35, zorder=0.5)
     ext.add(Z[:nh], X[:nh], Z[:n], X[:n])
     k = res.diagnostics.loss_index
     if k is not None and k < len(X) and np.isfinite(X[k]) and np.isfinite(Z[k]):

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.c_solver import GeneratedAllocator
-from ..codegen.allocator import build_allocator, generate_allocator, random_cases
+from ..codegen.allocator import AllocatorTuning, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
 __all__ = ["bench_allocation"]
@@ -53,7 +53,7 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
         out_dir = tmp.name
     out = Path(out_dir)
     t0 = time.perf_counter()
-    generate_allocator(model, out, n_cases=n_cases, seed=seed)
+    generate_allocator(model, out, n_cases=n_cases, tuning=AllocatorTuning(seed=seed))
     build_allocator(out)
     t_gen = time.perf_counter() - t0
     gen = GeneratedAllocator(out)
