@@ -31,7 +31,7 @@ from .series import SeriesPlan
 from .store import SeriesMismatch, StudyStore, read_study
 
 __all__ = ["STORE_LAYOUT", "WALL_TIME", "StudyInterrupted", "model_config", "study_config", "SeriesAgain",
-           "run_into_store",
+           "Recorder", "run_into_store",
            "WallClock", "study_wall_time"]
 
 
@@ -130,7 +130,45 @@ class SeriesAgain:
     ignore: tuple[str, ...] = ("wall_time_s",)
 
 
-def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_worker: Callable, line: Callable,
+class Recorder:
+    """How :func:`run_into_store` writes a study's finished runs into its store and says so.
+
+    The default appends each result's ``(row, series or None)``, says the study's progress line
+    ``line(count, run id, row, elapsed s)`` (None: no line) and lets a failed task end the study
+    (RuntimeError naming the task). A study whose runs may fail and be retried (the sweep)
+    overrides :meth:`result` and :meth:`error`; ``unit`` is the word of its messages.
+    """
+
+    unit = "runs"
+
+    def __init__(self, store: StudyStore, line: Callable | None = None, progress: Progress = None):
+        self.store, self.line, self.progress = store, line, progress
+        self.count = 0  # the runs with a row, this call's included
+        self.ran = 0  # the runs recorded by this call
+        self.t0 = time.perf_counter()
+
+    def resuming(self, name: str, done: int, total: int) -> str:
+        """The line that says a study resumes with ``done`` of its ``total`` runs already done."""
+        return f"{name}: resuming, {done} of {total} {self.unit} already done"
+
+    def result(self, i, result) -> None:
+        row, series = result
+        self.store.append(i, row, series)
+        self.said(row, i)
+
+    def said(self, row: dict, i) -> None:
+        """Count a recorded run and say its progress line."""
+        self.count += 1
+        self.ran += 1
+        msg = self.line(self.count, i, row, time.perf_counter() - self.t0) if self.line else None
+        if msg:
+            _say(self.progress, msg)
+
+    def error(self, i, message: str) -> None:
+        raise RuntimeError(f"task {i!r} failed: {message}")
+
+
+def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_worker: Callable, line,
                    opts: RunOptions, again: SeriesAgain | None = None) -> dict:
     """Run a batch study's missing runs through :func:`.batch.run_batch` into its store; its wall times.
 
@@ -138,15 +176,16 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
     total over every call, ``wall_time_this_call_s``, ``runs_this_call``),
     recorded in the folder also when the call is interrupted.
 
-    ``todo``: ``(run id, task)`` pairs of the runs not in ``store`` (ids in
-    ``range(runs)``); ``make_worker()``: the study's picklable ``make_worker``,
-    called (once) only when there is work (it may compile); a task's result is
-    ``(row, series or None)``, appended by this process as it arrives;
-    ``line(count, run id, row, elapsed s)``: the progress line of a finished
-    run (None: no line). ``opts``: ``workers`` (a number, resolved by the
-    study), ``scheduler`` and ``progress`` (:class:`.options.RunOptions`).
-    Ctrl-C raises :class:`StudyInterrupted` after the workers are stopped,
-    naming what was kept.
+    ``runs``: the number of the study's runs; ``todo``: ``(run id, task)`` pairs of
+    the runs to run (the rest are in ``store``); ``make_worker()``: the study's
+    picklable ``make_worker``, called (once) only when there is work (it may compile);
+    a task's result is ``(row, series or None)``, written by this process as it
+    arrives. ``line``: the progress line of a finished run, ``line(count, run id,
+    row, elapsed s)`` (None: no line), or a :class:`Recorder` (how a result and a
+    failed task are written, and the words of the messages). ``opts``: ``workers``
+    (a number, resolved by the study), ``scheduler`` and ``progress``
+    (:class:`.options.RunOptions`). Ctrl-C raises :class:`StudyInterrupted` after the
+    workers are stopped, naming what was kept.
 
     With ``again`` (:class:`SeriesAgain`), once every row is in, the runs its
     plan keeps (``again.failed(row)``: a failed run with a series to keep) that
@@ -155,15 +194,15 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
     (:meth:`.store.StudyStore.add_series`; the re-run's row must equal the stored
     one but for the keys in ``again.ignore``, else :class:`.store.SeriesMismatch`).
     A resume (also after a kill during these re-runs) redoes only the series
-    not recorded.
+    not recorded. (Run ids are ``range(runs)`` when ``again`` is given.)
     """
     workers, scheduler, progress = opts.workers, opts.scheduler, opts.progress
-    done = len(store.done_ids() & set(range(runs)))
+    rec = line if isinstance(line, Recorder) else Recorder(store, line, progress)
+    done = runs - len(todo)
     if done:
-        _say(progress, f"{name}: resuming, {done} of {runs} runs already done")
-    t0 = time.perf_counter()
+        _say(progress, rec.resuming(name, done, runs))
     clock = WallClock(store.folder)
-    count = [done]  # todo is the rest of range(runs)
+    rec.count = done
     made = []
 
     def worker():
@@ -171,19 +210,12 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
             made.append(make_worker())
         return made[0]
 
-    def on_result(i, result):
-        row, series = result
-        store.append(i, row, series)
-        count[0] += 1
-        msg = line(count[0], i, row, time.perf_counter() - t0)
-        if msg:
-            _say(progress, msg)
-
     def batch(tasks, on):
         try:
-            run_batch(tasks, worker(), on, workers=workers, scheduler=scheduler, progress=progress)
+            run_batch(tasks, worker(), on, workers=workers, scheduler=scheduler, progress=progress,
+                      on_error=rec.error)
         except KeyboardInterrupt:
-            raise StudyInterrupted(f"{name} interrupted; {count[0]} finished runs kept in {store.folder}; "
+            raise StudyInterrupted(f"{name} interrupted; {rec.count} finished {rec.unit} kept in {store.folder}; "
                                    "run the same command again to resume") from None
 
     rerun = []
@@ -191,12 +223,12 @@ def run_into_store(store: StudyStore, name: str, runs: int, todo: list, make_wor
         if todo:
             worker()  # it may compile: before the line that says the runs start
             where = f"Dask scheduler {scheduler}" if scheduler else f"{min(workers, len(todo))} worker(s)"
-            _say(progress, f"{name}: {len(todo)} runs on {where}")
-            batch(todo, on_result)
+            _say(progress, f"{name}: {len(todo)} {rec.unit} on {where}")
+            batch(todo, rec.result)
         if again is not None:
             _series_again(store, runs, again, name, progress, worker, batch, rerun)
     finally:  # also on Ctrl-C: the time of the runs kept counts
-        wall = clock.record(count[0] - done, worked=count[0] > done or bool(rerun))
+        wall = clock.record(rec.ran, worked=rec.ran > 0 or bool(rerun))
     return wall
 
 

@@ -19,11 +19,12 @@ from .batch import LibraryBlob, scheduler_label
 from .engine import STORE_LAYOUT, SeriesAgain, _manifest, _say, run_into_store
 from .options import RunOptions
 from .paper import PAPER
-from .runfolder import figures_into, run_arrays
-from .series import SERIES_YES, SeriesPlan, keep_series, wants_series
+from .runfolder import figures_into
+from .series import SERIES_YES, SeriesPlan
 from .store import StudyStore
+from .worker import StudyWorker
 
-__all__ = ["montecarlo_failed", "MonteCarloWorker", "MONTECARLO_CSV_KEYS", "montecarlo", "montecarlo_stats"]
+__all__ = ["montecarlo_failed", "MonteCarloRuns", "MonteCarloWorker", "MONTECARLO_CSV_KEYS", "montecarlo", "montecarlo_stats"]
 
 
 def _run_index(run_id) -> bool:
@@ -38,51 +39,33 @@ def montecarlo_failed(row: dict) -> bool:
             or bool(row.get("planing_time_fraction")))
 
 
-class MonteCarloWorker:
-    """``make_worker`` of the Monte Carlo (:func:`.batch.run_batch`): picklable, builds one loop per process.
+class MonteCarloRuns:
+    """The Monte Carlo's part of the :class:`.worker.StudyWorker`: one closed loop and compiled
+    runner a process (the noise is an input: one loop serves every seed); a task ``(run, seed)``."""
 
-    The vehicle travels as its parameters and effect switches (rebuilt on the
-    worker, 10 ms), the compiled loop as a :class:`.batch.LibraryBlob` when
-    the worker is not this machine's fork (Dask). A task is ``(run, seed)`` or
-    ``(run, seed, series)``, ``series`` what the study asks of the run's series
-    (:data:`.series.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``; without it
-    the unbounded policy ``keep``, :func:`.series.keep_series`); the result is
-    ``(row, series or None)``: a series the client will not keep is never sent.
-    """
+    arity = 2
 
-    def __init__(self, model, scenario, chunk, build_dir=None, library=None, keep="first,failed", prebuilt=None):
-        self.params, self.effects = model.params, model.effects
-        self.scenario, self.chunk, self.build_dir = scenario, chunk, build_dir
-        self.library, self.keep = library, keep
-        # (model, closed loop, runner) of the parent: a forked worker inherits them (no
-        # rebuild); they are never pickled (a Dask worker builds its own)
-        self.prebuilt = prebuilt
+    def __init__(self, scenario, chunk: int):
+        self.scenario, self.chunk = scenario, chunk
 
-    def __getstate__(self):
-        return self.__dict__ | {"prebuilt": None}
+    def build(self, model, build_dir):
+        cl = ClosedLoop(model, self.scenario)
+        return model, cl, FastRunner(cl, chunk=self.chunk, compiled=True, build_dir=build_dir)
 
-    def __call__(self):
-        if self.prebuilt is not None:
-            model, cl, runner = self.prebuilt
-        else:
-            build_dir = self.build_dir
-            if self.library is not None:
-                build_dir = self.library.install().parent  # into this worker's own cache: no compiler needed
-            model = VehicleModel.build(self.params, self.effects)
-            cl = ClosedLoop(model, self.scenario)
-            runner = FastRunner(cl, chunk=self.chunk, compiled=True, build_dir=build_dir)
+    def run(self, built, task):
+        model, cl, runner = built
+        i, seed = task
+        res = simulate(model, cl.scenario.with_(seed=seed), path="fast", closed_loop=cl, runner=runner)
+        row = {"run": i, "seed": seed} | res.summary
+        return row, res, montecarlo_failed(row)
 
-        def one(task):
-            i, seed, *mode = task
-            # the closed loop does not depend on the seed (noise is an input): reuse it
-            res = simulate(model, cl.scenario.with_(seed=seed), path="fast", closed_loop=cl, runner=runner)
-            row = {"run": i, "seed": seed} | res.summary
-            if mode:
-                keep = wants_series(mode[0], montecarlo_failed(row))
-            else:
-                keep = keep_series(self.keep, first=(i == 0), failed=montecarlo_failed(row))
-            return row, (run_arrays(res) if keep else None)
-        return one
+
+def MonteCarloWorker(model, scenario, chunk, build_dir=None, library=None, keep="first,failed",
+                     prebuilt=None) -> StudyWorker:
+    """``make_worker`` of the Monte Carlo (:func:`.batch.run_batch`): the :class:`.worker.StudyWorker`
+    of :class:`MonteCarloRuns`. A task is ``(run, seed)`` or ``(run, seed, series)``; ``prebuilt``:
+    the parent's ``(model, closed loop, runner)``, which a forked worker inherits."""
+    return StudyWorker(model, MonteCarloRuns(scenario, chunk), keep, build_dir, library, prebuilt)
 
 
 MONTECARLO_CSV_KEYS = ["run", "seed", "max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s",

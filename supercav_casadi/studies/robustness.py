@@ -45,7 +45,6 @@ from dataclasses import dataclass
 from typing import Callable
 
 from ..allocation.trim import default_disturbed_yaw_rate
-from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
 from ..simulation.runner import FastRunner, simulate
 from ..simulation.scenario import check_duration
@@ -55,14 +54,14 @@ from .batch import LibraryBlob, scheduler_label
 from .criteria import Criteria, evaluate, report_markdown
 from .engine import STORE_LAYOUT, SeriesAgain, _say, run_into_store, study_config
 from .robustness_report import METRICS, _stored, no_effect, report, store_row
-from .runfolder import run_arrays
 from .sampling import sample
 from .options import RunOptions
-from .series import SERIES_YES, SeriesPlan, keep_series, wants_series
+from .series import SERIES_YES, SeriesPlan
 from .store import StudyStore
 from .uncertainty import Uncertainty, load_uncertainty
+from .worker import StudyWorker
 
-__all__ = ["MANEUVERS", "robustness_failed", "RobustnessWorker", "RobustnessMaker", "RobustnessStudy",
+__all__ = ["MANEUVERS", "robustness_failed", "RobustnessWorker", "RobustnessRuns", "RobustnessMaker", "RobustnessStudy",
            "robustness", "robustness_scenario", "check_fuel"]
 
 Progress = Callable[[str], None] | None
@@ -128,47 +127,31 @@ class RobustnessWorker:
         return row, res
 
 
-class RobustnessMaker:
-    """``make_worker`` of a robustness study (:func:`.batch.run_batch`): picklable, one loop per process.
+class RobustnessRuns:
+    """The robustness study's part of the :class:`.worker.StudyWorker`: a
+    :class:`RobustnessWorker` a process; a task ``(run, seed, sample)``, failed = did not pass;
+    the stored row is :func:`.robustness_report.store_row`'s."""
 
-    The vehicle travels as its parameters and effect switches (rebuilt on the
-    worker), the compiled loop as a :class:`.batch.LibraryBlob` on Dask; a
-    forked local worker inherits the parent's :class:`RobustnessWorker`
-    (``prebuilt``, never pickled). A task is ``(run, seed, sample)`` or
-    ``(run, seed, sample, series)``, ``series`` what the study asks of the
-    run's series (:data:`.series.SERIES_YES`, ``SERIES_NO``, ``SERIES_IF_FAILED``:
-    failed = did not pass; without it the unbounded policy ``keep``, run 0 the
-    first); the result ``(stored row, series or None)`` (:func:`.robustness_report.store_row`):
-    a series the client will not keep is never sent.
-    """
+    arity = 3
 
-    def __init__(self, model, scenario, unc, known, build_dir=None, library=None, keep="first,failed",
-                 prebuilt=None):
-        self.params, self.effects = model.params, model.effects
+    def __init__(self, scenario, unc, known):
         self.scenario, self.unc, self.known = scenario, unc, known
-        self.build_dir, self.library, self.keep, self.prebuilt = build_dir, library, keep, prebuilt
 
-    def __getstate__(self):
-        return self.__dict__ | {"prebuilt": None}
+    def build(self, model, build_dir):
+        return RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir)
 
-    def __call__(self):
-        w = self.prebuilt
-        if w is None:
-            build_dir = self.build_dir
-            if self.library is not None:
-                build_dir = self.library.install().parent  # into this worker's own cache: no compiler needed
-            model = VehicleModel.build(self.params, self.effects)
-            w = RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir)
+    def run(self, w, task):
+        row, res = w.one_with_result(*task)
+        return store_row(row), res, not row["passed"]
 
-        def one(task):
-            i, seed, values, *mode = task
-            row, res = w.one_with_result(i, seed, values)
-            if mode:
-                keep = res is not None and wants_series(mode[0], not row["passed"])
-            else:
-                keep = res is not None and keep_series(self.keep, first=(i == 0), failed=not row["passed"])
-            return store_row(row), (run_arrays(res) if keep else None)
-        return one
+
+def RobustnessMaker(model, scenario, unc, known, build_dir=None, library=None, keep="first,failed",
+                    prebuilt=None) -> StudyWorker:
+    """``make_worker`` of a robustness study (:func:`.batch.run_batch`): the :class:`.worker.StudyWorker`
+    of :class:`RobustnessRuns`. A task is ``(run, seed, sample)`` or ``(run, seed, sample, series)``;
+    ``prebuilt``: the parent's :class:`RobustnessWorker`, which a forked worker inherits; a refused
+    sample (``error``) has no series."""
+    return StudyWorker(model, RobustnessRuns(scenario, unc, known), keep, build_dir, library, prebuilt)
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,

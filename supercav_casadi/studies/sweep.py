@@ -4,24 +4,25 @@
 from __future__ import annotations
 
 import math
-import time
+import os
 from pathlib import Path
 
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
-from ..simulation.runner import FastRunner, SimResult, simulate
+from ..simulation.runner import FastRunner, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
-from .batch import LibraryBlob, TaskFailed, _call, run_batch
-from .engine import STORE_LAYOUT, StudyInterrupted, WallClock, _manifest, _run, _say
+from .batch import LibraryBlob
+from .engine import STORE_LAYOUT, Recorder, StudyInterrupted, _manifest, _run, run_into_store
 from .options import RunOptions
 from .montecarlo import montecarlo_failed
 from .presets import SWEEP_PID_RATES_DEG, SWEEP_YAW_RATES_DEG
-from .runfolder import figures_into, run_arrays
+from .runfolder import figures_into
 from .series import keep_series
 from .store import StudyStore, read_study
+from .worker import StudyWorker
 
-__all__ = ["SWEEP_CSV_KEYS", "sweep_cases", "sweep_failed", "sweep_retried", "SweepWorker", "sweep", "read_sweep"]
+__all__ = ["SWEEP_CSV_KEYS", "sweep_cases", "sweep_failed", "sweep_retried", "SweepRuns", "sweep", "read_sweep"]
 
 SWEEP_CSV_KEYS = ["controller", "yaw_rate_deg_s", "final_yaw_rate_deg_s", "max_cross_track_m",
                   "max_abs_roll_rate_deg_s", "max_abs_sway_m_s", "planing_time_fraction", "max_planing_force_N",
@@ -63,44 +64,43 @@ def sweep_retried(row: dict) -> bool:
     return "error" in row and not row.get("error_repeated")
 
 
-class SweepWorker:
-    """``make_worker`` of the sweep (:func:`.batch.run_batch`): one turn per task
-    ``(controller, yaw rate deg/s, first)``.
+class SweepRuns:
+    """The sweep's part of the :class:`.worker.StudyWorker`: one turn a task ``(case index,
+    controller, yaw rate deg/s)``, the row ``controller``, ``yaw_rate_deg_s`` and the run's
+    summary, failed: :func:`sweep_failed`.
 
-    A task's result is ``(row, series or None)`` (the series under the
-    ``keep`` policy of :func:`.series.keep_series`, ``first``: the sweep's
-    first case; failed: :func:`sweep_failed`); a task that raises comes back
-    as its one-line message (:class:`.batch.TaskFailed`). Each case is its own
-    closed loop (the controller and the commanded yaw rate are part of the
-    compiled step). On Dask the libraries travel as :class:`.batch.LibraryBlob`
-    (compiled by the client), elsewhere a worker finds them in the build folder.
+    Each case is its own closed loop (the controller and the commanded yaw rate are part of the
+    compiled step): a process builds the model alone. On Dask the libraries travel as
+    :class:`.batch.LibraryBlob` (``libraries``, compiled by the client), elsewhere a worker finds
+    them in the build folder. ``here``: the cases run one after another in this process, each
+    saying its build and its steps through ``progress`` (:func:`.engine._run`).
     """
 
-    def __init__(self, model, scenario, path, build_dir=None, libraries=None, keep="all"):
-        self.params, self.effects = model.params, model.effects
-        self.scenario, self.path, self.build_dir, self.libraries = scenario, path, build_dir, libraries
-        self.keep = keep
+    arity = 3
+
+    def __init__(self, scenario, path, libraries=None, here: bool = False, progress=None):
+        self.scenario, self.path, self.libraries, self.here, self.progress = scenario, path, libraries, here, progress
+
+    def __getstate__(self):
+        return self.__dict__ | {"here": False, "progress": None}  # a worker process says nothing of its own
 
     def case(self, ctrl, y):
         return self.scenario.with_(controller=ctrl, yaw_rate=math.radians(y), disturbance="none")
 
-    def result(self, ctrl, y, res: SimResult, first: bool) -> tuple:
-        """The ``(row, series or None)`` of a finished case."""
-        row = {"controller": ctrl, "yaw_rate_deg_s": y} | res.summary
-        keep = keep_series(self.keep, first=first, failed=sweep_failed(row))
-        return row, (run_arrays(res) if keep else None)
+    def build(self, model, build_dir):
+        return model, build_dir
 
-    def __call__(self):
-        model = VehicleModel.build(self.params, self.effects)
-
-        def one(task):
-            ctrl, y, first = task
-            build_dir = self.build_dir
+    def run(self, built, task):
+        model, build_dir = built
+        _, ctrl, y = task
+        if self.here:  # in this process: the case's build and steps are said
+            res = _run(model, self.case(ctrl, y), self.path, build_dir, self.progress, f"sweep {ctrl} {y:g} deg/s")
+        else:
             if self.libraries and (ctrl, y) in self.libraries:
                 build_dir = self.libraries[(ctrl, y)].install().parent
-            return self.result(ctrl, y, simulate(model, self.case(ctrl, y), path=self.path, build_dir=build_dir),
-                               first)
-        return one
+            res = simulate(model, self.case(ctrl, y), path=self.path, build_dir=build_dir)
+        row = {"controller": ctrl, "yaw_rate_deg_s": y} | res.summary
+        return row, res, sweep_failed(row)
 
 
 def _sweep_line(n: int, total: int, row: dict, elapsed: float) -> str:
@@ -134,7 +134,7 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
     case order) and the figures (from the kept series). ``path``: the back-end
     (``fast`` or ``ipopt``).
 
-    The cases run through :func:`.batch.run_batch` (``opts.workers=1``: one after
+    The cases run through :func:`.engine.run_into_store` (``opts.workers=1``: one after
     the other in this process, with each case's progress; ``workers`` local
     processes, None the number of CPUs, or Dask with ``scheduler``); this
     process alone writes the store, each case as it arrives. Resumable: run
@@ -156,24 +156,25 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
     try:
         rec = _SweepRecorder(store, cases, opts.progress)
         todo = [k for k, (_, _, cid) in enumerate(cases) if cid not in rec.stored or sweep_retried(rec.stored[cid])]
-        if len(todo) < len(cases) or rec.stored:
-            again = [cases[k][2] for k in todo if cases[k][2] in rec.stored]
-            opts.say(f"sweep: resuming, {len(cases) - len(todo)} of {len(cases)} cases already done"
-                     + (f"; retrying the failed {', '.join(again)}" if again else ""))
+        rec.again = [cases[k][2] for k in todo if cases[k][2] in rec.stored]
+        if rec.stored and len(todo) == len(cases):  # every stored case is retried: still a resume
+            opts.say(rec.resuming("sweep", 0, len(cases)))
+        local = opts.workers == 1 and opts.scheduler is None
+        runs = SweepRuns(scenario, path, here=local, progress=opts.progress)
+        sw = StudyWorker(model, runs, keep, opts.build_dir)
         rec.count = len(cases) - len(todo)
-        sw = SweepWorker(model, scenario, path, opts.build_dir, keep=keep)
-        clock = WallClock(out)
         try:
-            if todo and opts.workers == 1 and opts.scheduler is None:
-                _in_this_process(model, path, opts, cases, todo, sw, rec)
-            elif todo:
-                _on_workers(model, scenario, path, opts, cases, todo, sw, rec)
-        except KeyboardInterrupt:
+            if todo and opts.scheduler and path == "fast":
+                runs.libraries = _libraries(model, scenario, opts, [cases[k] for k in todo], runs)
+            tasks = [(k, (k, cases[k][0], cases[k][1])) for k in todo]
+            walls = run_into_store(store, "sweep", len(cases), tasks, lambda: sw, rec,
+                                   opts.with_(workers=max(1, opts.workers or (os.cpu_count() or 1))))
+        except KeyboardInterrupt as exc:  # the tables of what was kept, whenever Ctrl-C came
             _sweep_tables(out, cases, store.rows())
+            if isinstance(exc, StudyInterrupted):
+                raise
             raise StudyInterrupted(f"sweep interrupted; {rec.count} finished cases kept in {out}; "
                                    "run the same command again to resume") from None
-        finally:  # also on Ctrl-C: the time of the cases kept counts
-            walls = clock.record(rec.ran)
         rows = _sweep_tables(out, cases, store.rows())
     finally:
         store.close()
@@ -188,18 +189,25 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
     return {"results": got["results"], "pid": got["pid"], "rows": rows, **walls}
 
 
-class _SweepRecorder:
-    """The store's writer of a sweep call: each case as it arrives, a failed case with its
-    ``attempts`` and ``error_repeated``, and its progress line."""
+class _SweepRecorder(Recorder):
+    """The store's writer of a sweep call (:class:`.engine.Recorder`): each case as it arrives under
+    its case id, a failed case with its ``attempts`` and ``error_repeated`` (superseding the row of
+    an earlier attempt), and its progress line."""
+
+    unit = "cases"
 
     def __init__(self, store: StudyStore, cases: list, progress):
-        self.store, self.cases, self.progress = store, cases, progress
+        super().__init__(store, lambda n, k, row, elapsed: _sweep_line(n, len(cases), row, elapsed), progress)
+        self.cases = cases
         self.stored = store.rows()
-        self.count = 0  # the cases with a row, this call's included
-        self.ran = 0  # the cases recorded by this call
-        self.t0 = time.perf_counter()
+        self.again = []  # the ids of the failed cases this call retries
 
-    def record(self, k, row, series):
+    def resuming(self, name: str, done: int, total: int) -> str:
+        return (super().resuming(name, done, total)
+                + (f"; retrying the failed {', '.join(self.again)}" if self.again else ""))
+
+    def result(self, k, result) -> None:
+        row, series = result
         cid = self.cases[k][2]
         old = self.stored.get(cid)
         if "error" in row:
@@ -207,43 +215,23 @@ class _SweepRecorder:
             row = row | {"attempts": int(old.get("attempts", 1)) + 1 if before else 1,
                          "error_repeated": before and old["error"] == row["error"]}
         (self.store.supersede if old is not None else self.store.append)(cid, row, series)
-        self.count += 1
-        self.ran += 1
-        _say(self.progress, _sweep_line(self.count, len(self.cases), row, time.perf_counter() - self.t0))
+        self.said(row, cid)
 
-    def on_error(self, k, message):
-        self.record(k, {"controller": self.cases[k][0], "yaw_rate_deg_s": self.cases[k][1], "error": message}, None)
-
-
-def _in_this_process(model, path, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
-    """The cases one after another in this process, with the progress of each."""
-    for k in todo:
-        ctrl, y, _ = cases[k]
-        res = _call(lambda sc: _run(model, sc, path, opts.build_dir, opts.progress, f"sweep {ctrl} {y:g} deg/s"),
-                    sw.case(ctrl, y))
-        if isinstance(res, TaskFailed):
-            rec.on_error(k, res.message)
-        else:
-            rec.record(k, *sw.result(ctrl, y, res, first=(k == 0)))
+    def error(self, k, message) -> None:
+        self.result(k, ({"controller": self.cases[k][0], "yaw_rate_deg_s": self.cases[k][1], "error": message},
+                        None))
 
 
-def _on_workers(model, scenario, path, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
-    """The cases on local worker processes or Dask; for Dask the fast path's libraries are
-    compiled here and shipped (:class:`.batch.LibraryBlob`)."""
-    if opts.scheduler and path == "fast":
-        libs = {}
-        for k in todo:
-            ctrl, y, _ = cases[k]
-            opts.say(f"sweep {ctrl} {y:g} deg/s: building the closed loop")
-            fr = FastRunner(ClosedLoop(model, sw.case(ctrl, y)), chunk=min(1000, scenario.n_steps),
-                            compiled=True, build_dir=opts.build_dir, progress=opts.progress)
-            libs[(ctrl, y)] = LibraryBlob(fr.library)
-        sw.libraries = libs
-    where = f"Dask scheduler {opts.scheduler}" if opts.scheduler else f"{opts.workers or 'all CPU'} worker(s)"
-    opts.say(f"sweep: {len(todo)} cases on {where}")
-    run_batch([(k, (cases[k][0], cases[k][1], k == 0)) for k in todo], sw,
-              lambda k, result: rec.record(k, *result), workers=opts.workers, scheduler=opts.scheduler,
-              progress=opts.progress, on_error=rec.on_error)
+def _libraries(model, scenario, opts: RunOptions, cases: list, sw: SweepRuns) -> dict:
+    """For Dask: the fast path's libraries of ``cases``, compiled here and shipped
+    (:class:`.batch.LibraryBlob`)."""
+    libs = {}
+    for ctrl, y, _ in cases:
+        opts.say(f"sweep {ctrl} {y:g} deg/s: building the closed loop")
+        fr = FastRunner(ClosedLoop(model, sw.case(ctrl, y)), chunk=min(1000, scenario.n_steps),
+                        compiled=True, build_dir=opts.build_dir, progress=opts.progress)
+        libs[(ctrl, y)] = LibraryBlob(fr.library)
+    return libs
 
 
 def read_sweep(folder, series: bool = True) -> dict:
@@ -252,7 +240,7 @@ def read_sweep(folder, series: bool = True) -> dict:
     Returns ``rows`` (in case order, exactly as stored), ``cases`` (the case
     ids in order), ``complete`` (every case has a row and none failed),
     ``failed_cases``, ``kept_series`` (case ids) and, with ``series``,
-    ``results`` and ``pid``: the kept runs as :class:`SimResult` (label
+    ``results`` and ``pid``: the kept runs as :class:`~supercav_casadi.simulation.runner.SimResult` (label
     ``"20 deg/s"``; the row as summary, its ``stopped``).
     """
     import dataclasses
