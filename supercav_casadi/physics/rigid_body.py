@@ -20,7 +20,7 @@ Gravity ``G = R_b^E^T (0, -m g, 0)``: -g along Y_E.
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import casadi as ca
 
@@ -60,7 +60,8 @@ def thrust_holding_speed(F_b, v_b, omega_b, m, p: VehicleParams):
 
 
 class RigidBodyInputs(NamedTuple):
-    """What the rigid-body rates are computed from, as CasADi expressions (or numbers).
+    """What the rigid-body rates are computed from, as CasADi expressions (or numbers; typed
+    ``object``, which both are).
 
     Attributes
     ----------
@@ -75,16 +76,16 @@ class RigidBodyInputs(NamedTuple):
         (the disturbances of eqs. 42-43); None: none
     """
 
-    R_bE: Any
-    phi: Any
-    theta: Any
-    v_b: Any
-    omega_b: Any
-    F_b: Any
-    M_b: Any
-    m: Any
-    accel: Any = None
-    ang_accel: Any = None
+    R_bE: object
+    phi: object
+    theta: object
+    v_b: object
+    omega_b: object
+    F_b: object
+    M_b: object
+    m: object
+    accel: object = None
+    ang_accel: object = None
 
 
 def rigid_body_rates(s: RigidBodyInputs, p: VehicleParams):
