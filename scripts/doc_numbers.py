@@ -80,11 +80,11 @@ def _make(folder: Path, *targets: str) -> str:
 
 
 def m7_allocator(model, work: Path, v: Values, theta: bool = False) -> None:
-    from supercav_casadi.codegen.allocator import generate_allocator
+    from supercav_casadi.codegen.allocator import AllocatorTuning, generate_allocator
     from supercav_casadi.codegen.sizes import CallGraph, case_array_bytes, section_sizes, symbol_sizes
 
     tag = "m7_theta" if theta else "m7_alloc"
-    kw = {"n_cases": 20, "cl_stride": None} if theta else {}  # the theta folder: sizes of code only
+    kw = {"n_cases": 20, "tuning": AllocatorTuning(cl_stride=None)} if theta else {}  # the theta folder: sizes of code only
     out = generate_allocator(model, work / tag, target="cortex-m7", **kw)
     _make(out, "all")
     s = section_sizes(out, ["m7_alloc.o", "m7_gen.o", "m7_alloc.elf"])

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from supercav_casadi.codegen.allocator import generate_allocator
+from supercav_casadi.codegen.allocator import AllocatorTuning, generate_allocator
 from supercav_casadi.codegen.controller import controller_layout, generate_controller
 from supercav_casadi.codegen.mex import find_octave, run_octave
 from supercav_casadi.model import VehicleModel
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     model = VehicleModel.from_file()
     sc = load_scenario(yaw_rate=math.radians(20.0), duration=args.steps * 0.001, controller=PATH_CONTROLLER)
     ctrl = generate_controller(model, sc, work / "ctrl", steps=args.steps, build_dir=work / "build", mex=True)
-    alloc = generate_allocator(model, work / "alloc", n_cases=6, cl_stride=None, mex=True)
+    alloc = generate_allocator(model, work / "alloc", n_cases=6, tuning=AllocatorTuning(cl_stride=None), mex=True)
     _, build_ctrl = _octave(ctrl, "build_mex")
     _, build_alloc = _octave(alloc, "build_mex")
     r, _ = _octave(ctrl, "tic; example_replay('replay_out.txt'); printf('loop_s %.6f\\n', toc);")

@@ -27,7 +27,7 @@ from supercav_casadi.allocation.ipopt_allocator import IpoptAllocator
 from supercav_casadi.allocation.problem import ROLL_TOL
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator
 from supercav_casadi.allocation.c_sources import EVAL_BUDGET, QP_BUDGET
-from supercav_casadi.codegen.allocator import generate_allocator, random_cases
+from supercav_casadi.codegen.allocator import AllocatorTuning, generate_allocator, random_cases
 from supercav_casadi.layout import STATE
 
 SEARCH = 2000
@@ -140,7 +140,7 @@ def test_mode_options_are_type_checked(allocs, base_cases, name):
 
 @pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="needs a C compiler")
 def test_c_search_stays_within_the_coded_work_bounds(model, tmp_path):
-    out = generate_allocator(model, tmp_path / "alloc", n_cases=10, cl_stride=None)
+    out = generate_allocator(model, tmp_path / "alloc", n_cases=10, tuning=AllocatorTuning(cl_stride=None))
     r = subprocess.run(["make", "-s", "search_alloc"], cwd=out, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     r = subprocess.run(["./search_alloc", "2000", "5", "1"], cwd=out, capture_output=True, text=True, timeout=600)

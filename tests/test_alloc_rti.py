@@ -29,7 +29,8 @@ from supercav_casadi.allocation.sqp_allocator import SqpAllocator
 from supercav_casadi.allocation.c_solver import GeneratedAllocator
 from supercav_casadi.allocation.c_sources import RTI_ITER
 from supercav_casadi.build import find_c_compiler
-from supercav_casadi.codegen.allocator import build_allocator, closed_loop_cases, generate_allocator, random_cases
+from supercav_casadi.codegen.allocator import (AllocatorTuning, build_allocator, closed_loop_cases, generate_allocator,
+                                              random_cases)
 from supercav_casadi.model import VehicleModel
 
 pytestmark = pytest.mark.skipif(find_c_compiler() is None, reason="needs gcc or cc")
@@ -40,7 +41,7 @@ CL_STRIDE = 20  # 150 + 150 closed-loop cases: enough to see saturation, quick t
 @pytest.fixture(scope="module")
 def cl_gen(model, tmp_path_factory):
     out = tmp_path_factory.mktemp("alloc_rti")
-    generate_allocator(model, out, n_cases=10, cl_stride=CL_STRIDE, build_dir=out / "build")
+    generate_allocator(model, out, n_cases=10, tuning=AllocatorTuning(cl_stride=CL_STRIDE), build_dir=out / "build")
     build_allocator(out)
     return out
 

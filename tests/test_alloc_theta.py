@@ -42,7 +42,7 @@ from supercav_casadi.allocation.problem import REACH_TOL, AllocationProblem  # n
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator  # noqa: E402
 from supercav_casadi import build as alloc_mod  # noqa: E402
 from supercav_casadi.allocation.c_sources import TEMPLATES, select_variant  # noqa: E402
-from supercav_casadi.codegen.allocator import random_cases  # noqa: E402
+from supercav_casadi.codegen.allocator import AllocatorTuning, random_cases  # noqa: E402
 from supercav_casadi.model import VehicleModel  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -265,7 +265,7 @@ def test_generated_theta_folder_passes_its_c_tests(pmodel, tmp_path):
     cases (nominal theta, through the nominal entry points) and the two-pthread test."""
     from supercav_casadi.codegen.allocator import build_allocator, generate_allocator
 
-    out = generate_allocator(pmodel, tmp_path / "gen", n_cases=20, cl_stride=None)
+    out = generate_allocator(pmodel, tmp_path / "gen", n_cases=20, tuning=AllocatorTuning(cl_stride=None))
     build_allocator(out)
     assert "supercav_alloc_solve_theta" in (out / "supercav_alloc.h").read_text()
     r = subprocess.run(["make", "-s", "threads"], cwd=out, capture_output=True, text=True, timeout=600)

@@ -60,9 +60,9 @@ def test_controller_state_counts(model, kind):
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc on PATH")
 def test_absurd_set_statuses(model, tmp_path):
     """The absurd set uses the first 10 reference cases; 10 cases give the same ones as the 200 the script used."""
-    from supercav_casadi.codegen.allocator import generate_allocator
+    from supercav_casadi.codegen.allocator import AllocatorTuning, generate_allocator
 
-    out = generate_allocator(model, tmp_path / "a", n_cases=10, cl_stride=None)
+    out = generate_allocator(model, tmp_path / "a", n_cases=10, tuning=AllocatorTuning(cl_stride=None))
     r = subprocess.run(["make", "-s", "test_alloc"], cwd=out, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(subprocess.run(["./test_alloc", "1"], cwd=out, capture_output=True, text=True,

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from supercav_casadi.cli import main as cli_main
-from supercav_casadi.codegen.allocator import generate_allocator
+from supercav_casadi.codegen.allocator import AllocatorTuning, generate_allocator
 from supercav_casadi.codegen.sizes import CallGraph, case_array_bytes, section_sizes, symbol_sizes
 from supercav_casadi.model import VehicleModel
 
@@ -115,7 +115,7 @@ def test_the_controller_m7_build_needs_its_compiler(tmp_path, monkeypatch, capsy
 @pytest.fixture(scope="module")
 def theta_m7(tmp_path_factory):
     pmodel = VehicleModel.from_file(None, free=("m0", "sigma", "C_x0"))
-    return generate_allocator(pmodel, tmp_path_factory.mktemp("theta_m7"), n_cases=2, cl_stride=None,
+    return generate_allocator(pmodel, tmp_path_factory.mktemp("theta_m7"), n_cases=2, tuning=AllocatorTuning(cl_stride=None),
                               target="cortex-m7")
 
 
@@ -132,7 +132,7 @@ def test_theta_variant_builds_for_the_m7(theta_m7):
 
 
 def test_allocator_m7_numbers_are_the_recorded_ones(model, tmp_path):
-    out = generate_allocator(model, tmp_path / "m7", n_cases=2, cl_stride=None, target="cortex-m7")
+    out = generate_allocator(model, tmp_path / "m7", n_cases=2, tuning=AllocatorTuning(cl_stride=None), target="cortex-m7")
     s, sym, g, _ = _common(out, "m7_alloc.elf", ["m7_alloc.o", "m7_gen.o"])
     assert s["m7_alloc.o"]["text"] == recorded("m7_alloc_solver_text")
     assert s["m7_gen.o"]["text"] == recorded("m7_alloc_model_text")

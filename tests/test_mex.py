@@ -35,7 +35,7 @@ import pytest
 from supercav_casadi.allocation.c_solver import GeneratedAllocator
 from supercav_casadi.build import STRICT
 from supercav_casadi.cli import main as cli_main
-from supercav_casadi.codegen.allocator import generate_allocator
+from supercav_casadi.codegen.allocator import AllocatorTuning, generate_allocator
 from supercav_casadi.codegen.controller import controller_layout, generate_controller
 from supercav_casadi.codegen.mex import build_mex, find_octave, run_octave, write_controller_mex
 from supercav_casadi.layout import STATE, Composite, Layout
@@ -210,7 +210,7 @@ def test_a_nonfinite_sample_is_rejected_not_kept(ctrl_mex):
 
 @pytest.fixture(scope="module")
 def alloc_mex(model, tmp_path_factory):
-    out = generate_allocator(model, tmp_path_factory.mktemp("alloc_mex"), n_cases=6, cl_stride=None, mex=True)
+    out = generate_allocator(model, tmp_path_factory.mktemp("alloc_mex"), n_cases=6, tuning=AllocatorTuning(cl_stride=None), mex=True)
     assert build_mex(out) == out / "supercav_alloc_mex.mex"
     assert "warning" not in (out / "build_mex.log").read_text().lower()
     _strict(out, "supercav_alloc_mex.c")
@@ -256,7 +256,7 @@ def test_the_theta_build_takes_the_free_parameters(tmp_path):
     ~12 s of CPU (the theta variant compiled twice, for Octave and for ctypes): the only test of
     the gateway's theta branch."""
     out = generate_allocator(VehicleModel.from_file(None, free=("m0", "sigma", "C_x0")), tmp_path, n_cases=1,
-                             cl_stride=None, mex=True)
+                             tuning=AllocatorTuning(cl_stride=None), mex=True)
     build_mex(out)
     g = GeneratedAllocator(out)
     theta = g.theta_nominal * np.array([1.04, 0.9, 1.1])
