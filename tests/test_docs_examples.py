@@ -132,3 +132,11 @@ def test_the_worked_study_is_a_command_a_store_a_figure_and_a_report(turn_rates_
     assert printed[0] in capsys.readouterr().out
     assert main(["turn-rates", "--out", str(out), "--yaw-rates", "15"]) == 0  # resumed: nothing to run
     assert d["summary"]["runs_this_call"] == 1 and study_summary(out)["summary"]["runs_this_call"] == 0
+    # the entry's columns and redraw: read back as data with units, its figure drawn from the folder
+    from supercav_casadi.studies.reader import read_study
+
+    data = read_study(out)
+    assert [r["yaw_rate_deg_s"] for r in data.rows.values()] == [15.0]
+    assert data.units()["final_yaw_rate_deg_s"] == "deg/s"
+    assert main(["plot", str(out), "--out", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again" / "turn_rates.png").stat().st_size > 1000

@@ -85,7 +85,7 @@ def redraw(data, out: Path, ax=None) -> list:
     """Every figure of the study ``data`` (:class:`.reader.StudyData`) written into ``out`` (created);
     their paths. ValueError in one line for a study without figures or what they need."""
     try:
-        f = REDRAW[data.study]
+        f = entry(data.study).redraw or REDRAW[data.study]
     except KeyError:
         raise ValueError(f"{data.folder}: a {data.study or 'unnamed'} study: no figures are drawn from a "
                          f"folder of this kind (studies: {', '.join(REDRAW)})") from None

@@ -82,6 +82,13 @@ class StudyEntry:
         parser, ``options(p)``; None: ``_opts_<command>`` of ``cli/options_studies.py``
     run : callable, str or None, the function (or its ``"module:function"``) running the command, ``run(args) -> exit status``;
         None: ``cmd_<command>`` of ``cli/commands.py``
+    columns : str, dict or None, the columns of the study's rows (name, unit, description: a dict
+        ``{name: row_units.Column}`` or an iterable of ``Column``, or its ``"module:NAME"``), which
+        :func:`.reader.read_study` and ``supercav export`` need; None: the study's table in
+        :data:`.row_units.STUDY_COLUMNS`
+    redraw : callable, str or None, ``redraw(data, out) -> [paths]``: the study's figures drawn
+        again from its folder (``supercav plot``; ``data``: :class:`.reader.StudyData`); None: the
+        study's function in :data:`.redraw.REDRAW`
     """
 
     name: str
@@ -94,6 +101,8 @@ class StudyEntry:
     help: str = ""
     options: Callable | str | None = None
     run: Callable | str | None = None
+    columns: object = None
+    redraw: Callable | str | None = _Ref()
 
     def __repr__(self):
         return f"StudyEntry({self.name!r}, command={self.command!r})"

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .registry import entry, resolve
+
 __all__ = ["Column", "SUMMARY_COLUMNS", "STUDY_COLUMNS", "PARAMS_PREFIX", "columns", "undeclared"]
 
 PARAMS_PREFIX = "params."
@@ -130,17 +132,28 @@ STUDY_COLUMNS: dict[str, dict[str, Column]] = {
 def columns(study: str, manifest: dict | None = None) -> dict[str, Column]:
     """The declared row columns of ``study``; ``manifest``: the study's, for the robustness study's
     sampled parameters (``params.<name>``, unit and source from the uncertainty file's distributions)."""
-    try:
-        out = dict(STUDY_COLUMNS[study])
-    except KeyError:
-        raise ValueError(f"study {study!r}: no row columns are declared for it (studies with a table of "
-                         f"runs: {', '.join(STUDY_COLUMNS)})") from None
+    out = _declared(study)
     cfg = (manifest or {}).get("config", {})
     for d in cfg.get("uncertainty", {}).get("distributions", []) if study == "robustness" else []:
         name = PARAMS_PREFIX + d["name"]
         out[name] = Column(name, str(d.get("unit", "")), f"sampled {d['name']} ({d.get('kind', '')} "
                            f"{d.get('low')} .. {d.get('high')}): {d.get('source', '')}".strip())
     return out
+
+
+def _declared(study: str) -> dict[str, Column]:
+    """The columns of ``study``: its registry entry's ``columns``, else its table here."""
+    cols = entry(study).columns
+    if isinstance(cols, str):
+        cols = resolve(cols)
+    if cols is not None:
+        return dict(cols) if isinstance(cols, dict) else {c.name: c for c in cols}
+    try:
+        return dict(STUDY_COLUMNS[study])
+    except KeyError:
+        raise ValueError(f"study {study!r}: no row columns are declared for it (studies with a table of "
+                         f"runs: {', '.join(STUDY_COLUMNS)}, and any whose registry entry names its "
+                         f"columns)") from None
 
 
 def undeclared(study: str, rows, manifest: dict | None = None) -> list[str]:
