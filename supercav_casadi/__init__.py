@@ -40,15 +40,7 @@ _LAZY = {
 }
 
 
-def _has_study_reader() -> bool:
-    # read_study (studies/reader.py) may be absent from a partial checkout; a name in __all__
-    # that does not resolve would break ``from supercav_casadi import *`` and the API reference
-    import os.path
-
-    return os.path.isfile(os.path.join(os.path.dirname(__file__), "studies", "reader.py"))
-
-
-__all__ = ["__version__", *(n for n in _LAZY if n != "read_study" or _has_study_reader())]
+__all__ = ["__version__", *_LAZY]
 
 
 def __getattr__(name):

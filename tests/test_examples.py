@@ -11,7 +11,6 @@ These are the slowest tests of the API (each builds a few closed loops: 10-30 s 
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -20,8 +19,6 @@ from pathlib import Path
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-HAS_READER = importlib.util.find_spec("supercav_casadi.studies.reader") is not None
-NO_READER = "supercav_casadi.studies.reader (read_study) is not on this branch yet"
 
 pytestmark = pytest.mark.slow
 
@@ -61,7 +58,6 @@ def test_controller_example_agrees_with_the_fast_path_bit_for_bit(tmp_path):
     assert (tmp_path / "ctrl" / "supercav_controller.c").is_file()
 
 
-@pytest.mark.skipif(not HAS_READER, reason=NO_READER)
 def test_robustness_example_reads_the_study_into_pandas(tmp_path):
     out = _run("robustness_to_pandas.py", tmp_path, "--runs", "2", "--duration", "0.5", "--out", "rb")
     assert "2 runs, complete: True" in out and "units:" in out
@@ -87,8 +83,6 @@ def test_the_notebook_runs_in_a_kernel(tmp_path):
     for c in nb.cells:
         if "parameters" in c.metadata.get("tags", []):
             c.source = SMALL
-    if not HAS_READER:
-        nb.cells = [c for c in nb.cells if "read_study" not in c.metadata.get("tags", [])]
     # the kernel's own (inline) backend: not the Agg that an in-process CLI test put in MPLBACKEND
     env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": tmp_path}})
