@@ -12,7 +12,7 @@ import casadi as ca
 from supercav_casadi.allocation.trim import TurnTrim, max_yaw_rate
 from supercav_casadi.layout import STATE
 from supercav_casadi.model import VehicleModel
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 
 OUT = Path(__file__).resolve().parent.parent / "tests" / "regression" / "reference.json"
@@ -25,7 +25,7 @@ def main():
     trims = {str(y): list(map(float, tt.solve(math.radians(y)).delta)) for y in (0, 10, 20, 30)}
     mx = max_yaw_rate(m, check=False)
     sc = load_scenario(yaw_rate=math.radians(20.0), duration=2.0)
-    res = simulate(m, sc, path="fast-vm")
+    res = simulate(m, sc, SimOptions(backend="fast-vm"))
     ref = {
         "note": ("Produced by scripts/make_regression.py from models/yang2023.toml and "
                  "models/scenarios/paper.toml on " + time.strftime("%Y-%m-%d") + f", CasADi {ca.__version__}, "

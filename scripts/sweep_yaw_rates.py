@@ -19,7 +19,7 @@ import numpy as np
 from supercav_casadi.model import VehicleModel
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.runner import FastRunner, simulate
+from supercav_casadi.simulation.runner import FastRunner, SimOptions, simulate
 
 
 def main():
@@ -41,7 +41,7 @@ def main():
         sc = base.with_(yaw_rate=math.radians(y))
         t0 = time.perf_counter()
         try:
-            s = simulate(model, sc, path="fast", closed_loop=cl, runner=runner).summary
+            s = simulate(model, sc, SimOptions(backend="fast"), closed_loop=cl, runner=runner).summary
         except (RuntimeError, ValueError) as exc:
             s = {"error": str(exc)}
         held = ("error" not in s and not s["stopped"] and abs(s["final_yaw_rate_deg_s"] - y) < 0.5

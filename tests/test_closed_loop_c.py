@@ -17,7 +17,7 @@ import pytest
 from supercav_casadi.allocation.sqp_allocator import SqpAllocator
 from supercav_casadi.model import VehicleModel
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
@@ -68,8 +68,8 @@ def test_rti_in_the_loop_stays_near_the_converged_allocation(model, build_dir):
     """Measured on 10 s (docs/allocation.md): 2 iterations per step stay within 4e-4 deg of the
     converged deflections on the 20 deg/s circle and the trajectories within 4e-8 m."""
     sc = load_scenario(yaw_rate=math.radians(20.0), duration=1.0)
-    ref = simulate(model, sc, closed_loop=ClosedLoop(model, sc), build_dir=build_dir)
-    rti = simulate(model, sc, closed_loop=ClosedLoop(model, sc, rti_iter=2), build_dir=build_dir)
+    ref = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=ClosedLoop(model, sc))
+    rti = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=ClosedLoop(model, sc, rti_iter=2))
     assert ref.stopped == rti.stopped == ""
     assert np.max(np.abs(rti.delta - ref.delta)) < 1e-4  # rad
     assert np.max(np.abs(rti.x[:, :3] - ref.x[:, :3])) < 1e-6  # m
@@ -95,6 +95,6 @@ def test_free_rudder_limit_in_the_loop_bounds_the_c_allocation(build_dir):
     sc = load_scenario(yaw_rate=math.radians(30.0), duration=0.5)
     cl = ClosedLoop(model, sc)
     lim = math.radians(15.0)
-    res = simulate(model, sc, closed_loop=cl, build_dir=build_dir, theta=[lim])
+    res = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=cl, theta=[lim])
     assert np.max(np.abs(res.delta[1:, 2:4])) <= lim + 1e-15
     assert np.max(np.abs(res.delta[1:, 2:4])) > 0.99 * lim  # the limit binds at 30 deg/s

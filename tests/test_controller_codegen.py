@@ -29,7 +29,7 @@ from supercav_casadi.codegen.controller import (CTRL_STATUS_NAMES, GeneratedCont
                                                 controller_layout, initial_controller_state)
 from supercav_casadi.layout import STATE
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.runner import loss_of_control_index, simulate
+from supercav_casadi.simulation.runner import loss_of_control_index, SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies.presets import PATH_CONTROLLER
 
@@ -54,7 +54,7 @@ def ctrl_dir(tmp_path_factory):
 def test_generated_controller_drives_the_plant_like_the_fast_path(model, ctrl_dir, build_dir):
     sc = load_scenario(yaw_rate=math.radians(YAW_DEG), duration=STEPS * 0.001, controller=PATH_CONTROLLER)
     cl = ClosedLoop(model, sc)
-    ref = simulate(model, sc, closed_loop=cl, build_dir=build_dir)
+    ref = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=cl)
     gc = GeneratedController(ctrl_dir)
     xc = cl.initial_state(yaw_rate=sc.yaw_rate)
     z = gc.z0

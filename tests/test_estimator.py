@@ -31,7 +31,7 @@ from supercav_casadi.guidance.path import PlanarPath
 from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.estimator_health import (collapse_times, estimator_collapses, health_totals,
                                                          yaw_rate_overshoot)
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import presets
 
@@ -52,7 +52,7 @@ def path_run(model, build_dir):
                                              duration=SHORT_S, controller=controller).with_(seed=seed)
             if controller not in loops:
                 loops[controller] = ClosedLoop(model, sc)
-            cache[key] = simulate(model, sc, closed_loop=loops[controller], build_dir=build_dir)
+            cache[key] = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=loops[controller])
         return cache[key]
 
     return run
@@ -95,11 +95,11 @@ def test_new_controller_on_the_ipopt_and_parametric_loops(model, path_run):
     ref = path_run("rbfnn_robust")
     sc = presets.montecarlo_scenario(load_scenario(), model.params.V, duration=0.2,
                                      controller="rbfnn_robust").with_(seed=0)
-    ri = simulate(model, sc, path="ipopt")
+    ri = simulate(model, sc, SimOptions(backend="ipopt"))
     n = len(ri.x)
     assert np.abs(ri.x - ref.x[:n]).max() < 1e-6
     assert np.abs(ri.adaptive - ref.adaptive[:n]).max() < 1e-5
-    rp = simulate(model, sc, path="fast-vm", free=("dist_amplitude",))
+    rp = simulate(model, sc, SimOptions(backend="fast-vm"), free=("dist_amplitude",))
     np.testing.assert_allclose(rp.x, ref.x[:n], rtol=0, atol=1e-9)
     np.testing.assert_allclose(rp.adaptive, ref.adaptive[:n], rtol=0, atol=1e-9)
 

@@ -36,7 +36,7 @@ from supercav_casadi.model import VehicleModel
 from supercav_casadi.simulation import closed_loop as closed_loop_mod
 from supercav_casadi.simulation import runner as runner_mod
 from supercav_casadi.simulation.closed_loop import LOG, ClosedLoop
-from supercav_casadi.simulation.runner import FastRunner, simulate
+from supercav_casadi.simulation.runner import FastRunner, SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.theta import params_with
 
@@ -290,7 +290,7 @@ def test_bad_theta_is_refused_naming_the_entry(model):
     with pytest.raises(ValueError, match="no free parameters"):
         nominal.theta_for([0.03])
     with pytest.raises(ValueError, match="no free parameters"):
-        simulate(model, sc, theta={"sigma": 0.03}, closed_loop=nominal, path="fast-vm")
+        simulate(model, sc, SimOptions(backend="fast-vm"), theta={"sigma": 0.03}, closed_loop=nominal)
     cl = ClosedLoop(model, sc, free=("sigma", "delta_r_max"))
     with pytest.raises(ValueError, match="'m0' is not a free parameter"):
         cl.theta_for({"m0": 20.0})
@@ -301,14 +301,15 @@ def test_bad_theta_is_refused_naming_the_entry(model):
     with pytest.raises(ValueError, match="sigma.*not supercavitating"):
         cl.theta_for({"sigma": 0.04})
     with pytest.raises(ValueError, match="path='ipopt' does not take free parameters"):
-        simulate(model, sc, theta={"sigma": 0.031}, closed_loop=cl, path="ipopt")
+        simulate(model, sc, SimOptions(backend="ipopt"), theta={"sigma": 0.031}, closed_loop=cl)
 
 
 def test_simulate_builds_a_parametric_loop_from_free_or_from_the_model(model):
     sc = load_scenario(duration=0.01)
-    a = simulate(model, sc, free=("sigma",), theta={"sigma": 0.031}, path="fast-vm")
-    b = simulate(VehicleModel.build(model.params, free=("sigma",)), sc, theta=[0.031], path="fast-vm")
+    a = simulate(model, sc, SimOptions(backend="fast-vm"), free=("sigma",), theta={"sigma": 0.031})
+    b = simulate(VehicleModel.build(model.params, free=("sigma",)), sc, SimOptions(backend="fast-vm"),
+                 theta=[0.031])
     assert a.summary["theta"] == b.summary["theta"] == {"sigma": 0.031}
     np.testing.assert_array_equal(a.x, b.x)
-    c = simulate(model, sc, path="fast-vm")  # another sigma, another run
+    c = simulate(model, sc, SimOptions(backend="fast-vm"))  # another sigma, another run
     assert not np.array_equal(a.log, c.log) and "theta" not in c.summary

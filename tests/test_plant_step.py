@@ -30,7 +30,7 @@ from supercav_casadi.simulation.closed_loop import ClosedLoop
 from supercav_casadi.simulation.delay_buffer import DelayBuffer
 from supercav_casadi.simulation.integrator import rk4
 from supercav_casadi.simulation.plant_step import PlantStep
-from supercav_casadi.simulation.runner import FastRunner, simulate
+from supercav_casadi.simulation.runner import FastRunner, SimOptions, simulate
 from supercav_casadi.simulation.scenario import Scenario, load_scenario
 from supercav_casadi.studies.integration_error import integration_error, position_error
 
@@ -43,10 +43,10 @@ def test_the_rk_plugin_is_the_hand_written_rk4_bit_for_bit(model, substeps, dist
     cl = ClosedLoop(model, load_scenario(substeps=substeps, disturbance=disturbance), free=free or None)
     xc, t, delta = cl.layout.sym(), ca.SX.sym("t"), DEFLECTIONS.sym()
     B = cl.layout.split(xc)
-    hand = rk4(lambda x, c: cl._plant_rate(x, delta, B, t, c), B["plant"], cl.scenario.dt, substeps)
-    step, held = cl._plant_step()
+    hand = rk4(lambda x, c: cl.plant_part.rate(x, delta, B, t, c), B["plant"], cl.scenario.dt, substeps)
+    step, held = cl.plant_part.step()
     assert step.fn.name() == "plant_rk" and step.compiles
-    plugin = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, **cl._theta_kw(B)))
+    plugin = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, **cl.free_values.kw(B)))
     F_hand, F_plugin = (ca.Function(n, [xc, t, delta], [e]) for n, e in (("hand", hand), ("plugin", plugin)))
     assert F_plugin.n_instructions() == F_hand.n_instructions()
     x0 = cl.initial_state()
@@ -102,8 +102,8 @@ def test_cvodes_and_idas_agree_on_a_short_run(model):
     """Two variable-step references of the same step agree to their tolerances (the state's scale is
     V = 75 m/s, so reltol 1e-10 is ~1e-8 m/s in u)."""
     sc = load_scenario(duration=0.05)
-    a = simulate(model, sc.with_(integrator="cvodes"), path="fast-vm")
-    b = simulate(model, sc.with_(integrator="idas"), path="fast-vm")
+    a = simulate(model, sc.with_(integrator="cvodes"), SimOptions(backend="fast-vm"))
+    b = simulate(model, sc.with_(integrator="idas"), SimOptions(backend="fast-vm"))
     assert len(a.t) == len(b.t) == 51 and not a.stopped and not b.stopped
     assert np.max(position_error(a, b)) < 1e-9
     assert np.max(np.abs(a.x - b.x)) < 1e-6

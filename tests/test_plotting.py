@@ -25,7 +25,7 @@ from supercav_casadi.plotting import sweep as sweep_figs
 from supercav_casadi.plotting.render import DEG, Figure, Panel, Run, Series
 from supercav_casadi.simulation import runner
 from supercav_casadi.simulation.closed_loop import LOG
-from supercav_casadi.simulation.runner import SimResult, simulate
+from supercav_casadi.simulation.runner import SimResult, SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -34,7 +34,7 @@ MIN_BYTES = 5_000  # a figure with axes, labels and lines is well above this
 
 def _run(model, **kw):
     sc = load_scenario(duration=1.0, **kw)
-    return simulate(model, sc, path="fast-vm")
+    return simulate(model, sc, SimOptions(backend="fast-vm"))
 
 
 @pytest.fixture(scope="module")

@@ -191,13 +191,13 @@ def test_bad_preview_is_refused():
 
 # ---------------------------------------------------------------- closed loop
 def _path_run(model, build_dir, preview, duration=6.0):
-    from supercav_casadi.simulation.runner import simulate
+    from supercav_casadi.simulation.runner import SimOptions, simulate
     from supercav_casadi.simulation.scenario import load_scenario
     from supercav_casadi.studies.presets import montecarlo_scenario
 
     sc = montecarlo_scenario(load_scenario(), model.params.V, noise_deg_s=0.0, duration=duration)
     sc = sc.with_(disturbance="none", preview=preview)
-    return simulate(model, sc, build_dir=build_dir).summary
+    return simulate(model, sc, SimOptions(build_dir=build_dir)).summary
 
 
 @needs_cc

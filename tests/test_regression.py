@@ -13,7 +13,7 @@ import pytest
 
 from supercav_casadi.allocation.trim import TurnTrim, max_yaw_rate
 from supercav_casadi.layout import STATE
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 
 REF = json.loads((Path(__file__).parent / "regression" / "reference.json").read_text())
@@ -43,7 +43,7 @@ def test_trims_and_max_yaw_rate(model):
 
 def test_short_circle_final_state(model):
     r = REF["circle20_2s_final_state"]
-    res = simulate(model, load_scenario(yaw_rate=math.radians(20.0), duration=2.0), path="fast-vm")
+    res = simulate(model, load_scenario(yaw_rate=math.radians(20.0), duration=2.0), SimOptions(backend="fast-vm"))
     got = dict(zip(STATE.names, res.x[-1]))
     for k, v in r["values"].items():
         assert got[k] == pytest.approx(v, abs=r["atol"]), k

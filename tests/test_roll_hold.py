@@ -79,13 +79,13 @@ def test_roll_rate_bound_on_the_section43_path(model, build_dir):
     n moves it by dM_x/dq n (about 12 N m per rad/s), a kick of about 0.1 deg/s per step that
     the roll-damping target must remove. With the former gains (k_p = 40 1/s, k_phi = 400
     1/s^2) it accumulates to more than 0.5 deg/s (the test can fail)."""
-    from supercav_casadi.simulation.runner import simulate
+    from supercav_casadi.simulation.runner import SimOptions, simulate
     from supercav_casadi.studies.presets import montecarlo_scenario
 
     sc = montecarlo_scenario(load_scenario(), model.params.V, duration=6.0)
     peaks = {}
     for name, gains in (("now", {}), ("before", dict(roll_kp=40.0, roll_kphi=400.0))):
-        s = simulate(model, sc.with_(**gains), build_dir=build_dir).summary
+        s = simulate(model, sc.with_(**gains), SimOptions(build_dir=build_dir)).summary
         assert s["stopped"] == "" and s["allocation_failures"] == 0
         peaks[name] = s["max_abs_roll_rate_deg_s"]
     assert peaks["now"] <= 0.5

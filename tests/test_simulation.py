@@ -48,7 +48,7 @@ from supercav_casadi.simulation import scenario as scenario_mod
 from supercav_casadi.simulation.closed_loop import LOG, ClosedLoop, disturbance_expr
 from supercav_casadi.simulation.delay_buffer import DelayBuffer
 from supercav_casadi.simulation.disturbances import DISTURBANCES, REGISTRY
-from supercav_casadi.simulation.runner import VALIDITY, FastRunner, simulate
+from supercav_casadi.simulation.runner import VALIDITY, FastRunner, SimOptions, simulate
 from supercav_casadi.simulation.scenario import RUNTIME, Scenario, load_scenario
 
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -72,7 +72,7 @@ def run(model, build_dir):
         if key not in cache:
             if path == "fast" and not HAVE_CC:
                 pytest.skip("the compiled fast path needs a C compiler (gcc or cc) on PATH")
-            cache[key] = simulate(model, load_scenario(**kw), path=path, x0=x0, build_dir=build_dir)
+            cache[key] = simulate(model, load_scenario(**kw), SimOptions(backend=path, x0=x0, build_dir=build_dir))
         return cache[key]
 
     return _run
@@ -339,8 +339,8 @@ def test_same_seed_same_run_different_seed_different_run(model, build_dir, run):
     """Two separate simulate() calls with noise on and the same seed are bitwise equal;
     another seed, or no noise, gives another run."""
     kw = dict(controller="rbfnn", yaw_rate=20 * DEG, duration=1.0, noise_q=0.25 * DEG)
-    a = simulate(model, load_scenario(seed=7, **kw), path="fast", build_dir=build_dir)
-    b = simulate(model, load_scenario(seed=7, **kw), path="fast", build_dir=build_dir)
+    a = simulate(model, load_scenario(seed=7, **kw), SimOptions(backend="fast", build_dir=build_dir))
+    b = simulate(model, load_scenario(seed=7, **kw), SimOptions(backend="fast", build_dir=build_dir))
     c = run(seed=8, **kw)
     clean = run(controller="rbfnn", yaw_rate=20 * DEG, duration=1.0)
     for name in ("t", "x", "delta", "adaptive", "log"):
@@ -356,7 +356,7 @@ def test_same_seed_same_run_different_seed_different_run(model, build_dir, run):
 def test_summary_reports_the_scenario_that_was_run(model, build_dir):
     sc = load_scenario(controller="rbfnn", yaw_rate=20 * DEG, duration=1.0, noise_q=0.25 * DEG, seed=0)
     cl = ClosedLoop(model, sc)
-    res = simulate(model, sc.with_(seed=5), path="fast", closed_loop=cl, build_dir=build_dir)
+    res = simulate(model, sc.with_(seed=5), SimOptions(backend="fast", build_dir=build_dir), closed_loop=cl)
     assert res.summary["seed"] == 5
 
 
@@ -470,7 +470,7 @@ def test_nan_stops_the_run_and_keeps_what_was_computed(run, model, build_dir, mo
     kw = dict(controller="rbfnn", yaw_rate=20 * DEG, duration=1.0)
     clean = run(path, **kw)
     monkeypatch.setattr(runner_mod, "_noise", _nan_noise_at(100))  # NaN measurement at step 100 (t = 0.1 s)
-    res = simulate(model, load_scenario(**kw), path=path, build_dir=build_dir)
+    res = simulate(model, load_scenario(**kw), SimOptions(backend=path, build_dir=build_dir))
     assert "NaN" in res.stopped
     assert stop_time(res) == pytest.approx(0.101, abs=1e-9)
     assert len(res.log) == 100 and res.t[-1] == pytest.approx(0.1)
@@ -488,7 +488,7 @@ def test_nan_stops_the_run_and_keeps_what_was_computed(run, model, build_dir, mo
 def test_nan_initial_state_stops_without_raising(model, build_dir):
     x0 = STATE.pack(u=model.params.V)
     x0[I("w")] = np.nan
-    res = simulate(model, load_scenario(duration=1.0), path="fast", x0=x0, build_dir=build_dir)
+    res = simulate(model, load_scenario(duration=1.0), SimOptions(backend="fast", x0=x0, build_dir=build_dir))
     assert "NaN" in res.stopped
     assert len(res.log) == 0 and len(res.x) == 1
 
@@ -499,8 +499,8 @@ STOP_PATHS = [pytest.param("fast", marks=needs_cc), "ipopt"]
 @pytest.mark.parametrize("path", STOP_PATHS)
 def test_huge_initial_sway_stops_by_the_validity_check(model, build_dir, path):
     x0 = STATE.pack(u=model.params.V, w=20.0)
-    res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=1.0), path=path, x0=x0,
-                   build_dir=build_dir)
+    res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=1.0),
+                   SimOptions(backend=path, x0=x0, build_dir=build_dir))
     assert f"sway velocity exceeded {VALIDITY['max_abs_vw_m_s']}" in res.stopped
     assert stop_time(res) == pytest.approx(res.t[-1] + 0.001, abs=1e-9)
     assert len(res.x) == len(res.log) + 1
@@ -518,8 +518,8 @@ def test_buried_transom_stops_by_the_validity_check(model, build_dir, path):
     """Straight flight with 5 m/s sway buries the transom deeper than R_b at once (planing onset
     is ~1.5 m/s): every path must stop with the planing-range reason."""
     x0 = STATE.pack(u=model.params.V, w=5.0)
-    res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=1.0), path=path, x0=x0,
-                   build_dir=build_dir)
+    res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=1.0),
+                   SimOptions(backend=path, x0=x0, build_dir=build_dir))
     assert "transom was immersed deeper than the body radius" in res.stopped
     if len(res.log):
         assert np.all(res.series("h_p") <= VALIDITY["max_h_p_over_R_b"] * model.params.R_b)
@@ -527,8 +527,8 @@ def test_buried_transom_stops_by_the_validity_check(model, build_dir, path):
 
 def test_buried_transom_stop_does_not_depend_on_the_chunk(model):
     x0 = STATE.pack(u=model.params.V, w=5.0)
-    res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=0.02), path="fast-vm",
-                   x0=x0, chunk=1)
+    res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=0.02),
+                   SimOptions(backend="fast-vm", x0=x0, chunk=1))
     assert "transom was immersed deeper than the body radius" in res.stopped
 
 
@@ -562,9 +562,9 @@ def test_far_outside_the_envelope_stops_or_fails_never_raises(run, ctrl, yaw_deg
     assert np.abs(res.x[:, STATE.slice("v", "w")]).max() <= VALIDITY["max_abs_vw_m_s"]
 
 
-def test_unknown_path_is_refused(model):
-    with pytest.raises(ValueError, match="path"):
-        simulate(model, load_scenario(duration=0.01), path="turbo")
+def test_unknown_backend_is_refused(model):
+    with pytest.raises(ValueError, match="backend must be"):
+        simulate(model, load_scenario(duration=0.01), SimOptions(backend="turbo"))
 
 
 def test_log_layout_is_consistent():
@@ -643,9 +643,9 @@ def test_a_loop_of_another_shape_is_refused_naming_the_field(model):
     sc = load_scenario(duration=0.01)
     cl = ClosedLoop(model, sc)
     with pytest.raises(ValueError, match=r"differs in \['controller', 'dt'\]"):
-        simulate(model, sc.with_(controller="smc", dt=0.0005), path="fast-vm", closed_loop=cl)
+        simulate(model, sc.with_(controller="smc", dt=0.0005), SimOptions(backend="fast-vm"), closed_loop=cl)
     with pytest.raises(ValueError, match=r"differs in \['roll_kp'\]"):
         cl.check_fits(sc.with_(roll_kp=41.0))
-    res = simulate(model, sc.with_(seed=4, noise_q=0.001, yaw_rate=0.2), path="fast-vm", closed_loop=cl,
-                   runner=FastRunner(cl, chunk=10, compiled=False))
+    res = simulate(model, sc.with_(seed=4, noise_q=0.001, yaw_rate=0.2), SimOptions(backend="fast-vm"),
+                   closed_loop=cl, runner=FastRunner(cl, chunk=10, compiled=False))
     assert res.stopped == "" and len(res.log) == 10

@@ -19,7 +19,7 @@ from supercav_casadi.cli import main
 from supercav_casadi.layout import DEFLECTIONS, STATE
 from supercav_casadi.params import MODELS_DIR
 from supercav_casadi.simulation.closed_loop import LOG
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import circle as circle_study, engine, montecarlo as mc_study, runfolder as rf
 from supercav_casadi.studies.options import RunOptions
@@ -41,7 +41,7 @@ SECTION43 = str(MODELS_DIR / "paths" / "section43.toml")
 @pytest.fixture(scope="module")
 def circle_run(model, build_dir):
     sc = load_scenario(controller="rbfnn", yaw_rate=20 * DEG, duration=1.0)
-    return sc, simulate(model, sc, path="fast", build_dir=build_dir)
+    return sc, simulate(model, sc, SimOptions(backend="fast", build_dir=build_dir))
 
 
 def mc_scenario(duration=1.0):

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from supercav_casadi.cli import main
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import engine, runfolder as rf, sweep as sweep_study
 from supercav_casadi.studies.options import RunOptions
@@ -92,7 +92,8 @@ def test_the_sweep_folder_is_a_store_with_one_row_and_series_per_case(reference,
     assert back["rows"] == r["rows"] and back["complete"] and back["kept_series"] == IDS
     assert list(back["results"]) == ["10 deg/s", "20 deg/s"] and list(back["pid"]) == ["20 deg/s"]
     # the kept series is the run, bit for bit
-    direct = simulate(model, _sc().with_(yaw_rate=math.radians(20), disturbance="none"), build_dir=build_dir)
+    direct = simulate(model, _sc().with_(yaw_rate=math.radians(20), disturbance="none"),
+                      SimOptions(build_dir=build_dir))
     for name in ("t", "x", "delta", "adaptive", "log"):
         assert np.array_equal(getattr(back["results"]["20 deg/s"], name), getattr(direct, name)), name
     assert {k: v for k, v in direct.summary.items() if k != "wall_time_s"} == {

@@ -38,7 +38,7 @@ from ..layout import STATE
 from ..model import VehicleModel
 from ..physics.rigid_body import inertia
 from ..simulation.closed_loop import LOG, ClosedLoop
-from ..simulation.runner import simulate
+from ..simulation.runner import SimOptions, simulate
 from ..simulation.scenario import load_scenario
 
 __all__ = ["generate_allocator", "build_allocator", "random_cases", "closed_loop_cases", "CL_SCENARIOS", "TEMPLATES"]
@@ -121,7 +121,8 @@ def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=Non
         sc = base.with_(yaw_rate=y, duration=dur, disturbance=dist, noise_q=0.0)
         # allocation at the sampling instant, so that the inputs are exactly those of the
         # kept rows (the default mid-interval state needs the delay buffer, not kept)
-        r = simulate(model, sc, build_dir=build_dir, closed_loop=ClosedLoop(model, sc, roll_hold="sample"))
+        r = simulate(model, sc, SimOptions(build_dir=build_dir),
+                     closed_loop=ClosedLoop(model, sc, roll_hold="sample"))
         n = len(r.log)
         ks = np.arange(0, n, stride)
         xs = r.x[ks]

@@ -38,7 +38,7 @@ from ..allocation.c_sources import write_library_sources
 from ..layout import STATE, Composite, Layout
 from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
-from ..simulation.runner import simulate
+from ..simulation.runner import SimOptions, simulate
 from ..simulation.scenario import Scenario
 from ..build import load_made, run_make
 from ..checks import real_scalar, real_vector
@@ -91,12 +91,9 @@ def controller_function(cl: ClosedLoop, build_dir=None) -> ca.Function:
     pushed = cl.delay.push(B["buffer"], cl.model.cavity_record(x, B["applied"]))
     buf = [ca.if_else(B["pending"] > 0.5, a, b) for a, b in zip(pushed, B["buffer"])]
     guidance = command if cl.guidance.kind == "yaw_rate" else B["guidance"]
-    xc = cl.layout.join(plant=x, applied=B["applied"], controller=B["controller"], guidance=guidance,
-                        buffer=buf, alloc=ca.MX.zeros(cl.layout.block_size("alloc")))
-    P, aux = cl.pre(xc, t, 0.0)
-    d, status, _ = cl.allocate_c(P, build_dir)
-    A = cl.aux.split(aux)
-    z_next = Z.join(applied=d, controller=A["controller"], guidance=A["guidance"], buffer=buf, pending=1.0)
+    d, status, nxt = cl.controller_graph(x, t, {"applied": B["applied"], "controller": B["controller"],
+                                                "guidance": guidance, "buffer": buf}, build_dir)
+    z_next = Z.join(applied=d, controller=nxt["controller"], guidance=nxt["guidance"], buffer=buf, pending=1.0)
     return ca.Function("supercav_ctrl_step", [x, t, command, z], [d, z_next, status],
                        ["x_meas", "t", "command", "z"], ["delta", "z_next", "status"])
 
@@ -121,7 +118,7 @@ def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
     """
     from ..simulation.runner import _noise, simulate
 
-    res = simulate(model, scenario, closed_loop=cl, build_dir=build_dir)
+    res = simulate(model, scenario, SimOptions(build_dir=build_dir), closed_loop=cl)
     if res.stopped:
         raise RuntimeError(f"the recorded run stopped: {res.stopped}")
     n = len(res.log)

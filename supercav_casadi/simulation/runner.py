@@ -1,14 +1,14 @@
 """Run a closed loop: the Ipopt reference path or the compiled fast path.
 
-``simulate(model, scenario, path="fast")`` returns a :class:`SimResult`.
+``simulate(model, scenario, SimOptions(backend="fast"))`` returns a :class:`SimResult`.
 
-* ``path="ipopt"``: Python steps ``pre``, :class:`IpoptAllocator`, ``post``.
-* ``path="fast"``: the whole step (with the SQP allocator inside) mapped over
+* ``backend="ipopt"``: Python steps ``pre``, :class:`IpoptAllocator`, ``post``.
+* ``backend="fast"``: the whole step (with the SQP allocator inside) mapped over
   chunks of steps with ``mapaccum``, generated as C, compiled with gcc -O2
   and loaded by :mod:`supercav_casadi.build` (per-user cache, or
   ``build_dir``; the library name carries a hash of the generated code, so a
   changed model never reuses an old library).
-* ``path="fast-vm"``: the same chunk function evaluated by CasADi's virtual
+* ``backend="fast-vm"``: the same chunk function evaluated by CasADi's virtual
   machine (no compiler needed; slower).
 
 A loop with free parameters (``ClosedLoop(model, scenario, free=(...))``)
@@ -42,9 +42,10 @@ from .estimator_health import health_summary
 from .events import (LOSS_OF_CONTROL_RATE_RAD_S, allocation_failed, allocation_saturated, allocation_unmet,
                      loss_of_control_index, run_events)
 from .scenario import Scenario
+from .sim_options import SimOptions
 
 __all__ = ["SimResult", "Diagnostics", "diagnose", "allocation_failed", "allocation_saturated", "allocation_unmet",
-           "loss_of_control_index", "simulate", "summarize", "FastRunner", "REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S"]
+           "loss_of_control_index", "simulate", "SimOptions", "summarize", "FastRunner", "REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S"]
 
 
 @dataclass(frozen=True)
@@ -389,10 +390,11 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
                        "psi_d_dot")}, sc.guidance, cl.path_for(sc), cl.model.params.V, sc.yaw_rate)
 
 
-def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=None, build_dir=None,
-             progress=None, closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None,
-             chunk: int = 1000, theta=None, free=None, build_progress=None, theta_ctrl=None) -> SimResult:
-    """Simulate one scenario. See the module docstring for ``path``.
+def simulate(model: VehicleModel, scenario: Scenario, options: SimOptions | None = None,
+             closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None, theta=None, free=None,
+             theta_ctrl=None) -> SimResult:
+    """Simulate one scenario; ``options`` (:class:`~.sim_options.SimOptions`): the back-end
+    (see the module docstring), x0, the build folder, progress, chunk.
 
     ``theta``: the free parameters of the run (a vector in the loop's theta
     layout or ``{name: value}``; default nominal) on a loop with free
@@ -402,6 +404,9 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     ``theta_ctrl``: the controller's vehicle on a loop built with
     ``mismatch=True`` (default :meth:`ClosedLoop.controller_theta`).
     """
+    opt = SimOptions() if options is None else options
+    if not isinstance(opt, SimOptions):
+        raise TypeError(f"options must be a SimOptions, got {type(opt).__name__}")
     fpenv.reset()  # before the trim: the whole run in the default floating-point modes
     cl = closed_loop or ClosedLoop(model, scenario, free=free)
     if closed_loop is not None:
@@ -409,23 +414,21 @@ def simulate(model: VehicleModel, scenario: Scenario, path: str = "fast", x0=Non
     th = cl.theta_for(theta, scenario)
     if cl.noise_scaled:
         scenario = scenario.with_(noise_q=float(th[cl.theta.index("noise_q")]))
-    if cl.theta.size and path == "ipopt":
-        raise ValueError("path='ipopt' does not take free parameters (its allocator uses the nominal model); "
-                         "use path='fast' or 'fast-vm'")
+    if cl.theta.size and opt.backend == "ipopt":
+        raise ValueError("backend='ipopt' does not take free parameters (its allocator uses the nominal model); "
+                         "use backend='fast' or 'fast-vm'")
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
     noise = _noise(scenario, n, standard=True) if cl.noise_scaled else _noise(scenario, n)
-    xc0 = cl.initial_state(x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None,
+    xc0 = cl.initial_state(opt.x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None,
                            theta_ctrl=theta_ctrl)
     t0 = time.perf_counter()
-    if path == "ipopt":
-        X, L, stopped = _run_ipopt(cl, xc0, times, noise, progress)
-    elif path in ("fast", "fast-vm"):
-        fr = runner or FastRunner(cl, chunk=min(chunk, n), compiled=(path == "fast"), build_dir=build_dir,
-                                 progress=build_progress)
-        X, L, stopped = fr.run(xc0, times, noise, progress)
+    if opt.backend == "ipopt":
+        X, L, stopped = _run_ipopt(cl, xc0, times, noise, opt.progress)
     else:
-        raise ValueError(f"path must be 'ipopt', 'fast' or 'fast-vm', got {path!r}")
+        fr = runner or FastRunner(cl, chunk=min(opt.chunk, n), compiled=(opt.backend == "fast"),
+                                 build_dir=opt.build_dir, progress=opt.build_progress)
+        X, L, stopped = fr.run(xc0, times, noise, opt.progress)
     wall = time.perf_counter() - t0
     Xall = np.vstack([xc0[None, cl.keep_rows], X])
     res = SimResult(

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
-from ..simulation.runner import FastRunner, _noise, simulate
+from ..simulation.runner import FastRunner, _noise, SimOptions, simulate
 from ..simulation.scenario import load_scenario
 from . import robustness as rb
 from .montecarlo import montecarlo
@@ -110,7 +110,7 @@ def _profile(model, scm, cl, fr, repeats: int, tmp: Path, opts: RunOptions) -> d
     sims = []
     for r in range(repeats):
         t0 = time.perf_counter()
-        res = simulate(model, scm.with_(seed=r), path="fast", closed_loop=cl, runner=fr)
+        res = simulate(model, scm.with_(seed=r), SimOptions(backend="fast"), closed_loop=cl, runner=fr)
         sims.append(time.perf_counter() - t0)
     prof["simulate_s"] = float(np.median(sims))
     with StudyStore.open(tmp / "store", manifest("bench", {})) as st:

@@ -16,7 +16,7 @@ import numpy as np
 from ..allocation.c_sources import RTI_ITER
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
-from ..simulation.runner import FastRunner, simulate
+from ..simulation.runner import FastRunner, SimOptions, simulate
 from ..simulation.scenario import load_scenario
 from .montecarlo import montecarlo
 from .options import RunOptions
@@ -64,7 +64,7 @@ def _ipopt_per_step(model: VehicleModel, scs, repeats: int, opts: RunOptions) ->
     cl = ClosedLoop(model, scs)
     per = []
     for r in range(repeats):
-        res = simulate(model, scs, path="ipopt", closed_loop=cl)
+        res = simulate(model, scs, SimOptions(backend="ipopt"), closed_loop=cl)
         per.append(res.summary["wall_time_s"] / scs.n_steps)
         opts.say(f"closed loop, ipopt path: repeat {r + 1}/{repeats}")
     return {"median": float(np.median(per)) * 1e6, "min": float(np.min(per)) * 1e6, "steps": scs.n_steps}
@@ -140,13 +140,14 @@ def _time_fast(model, scf, repeats: int, loops: dict, clp, frp, thetas: list, op
     nominal, samples = [], []
     for r in range(repeats):
         for k, (cl, fr) in loops.items():
-            res = simulate(model, scf, path="fast", closed_loop=cl, runner=fr)
+            res = simulate(model, scf, SimOptions(backend="fast"), closed_loop=cl, runner=fr)
             cpu[k].append(cpu_steps(k))
             wall[k].append(res.summary["wall_time_s"] / scf.n_steps)
             runs[k] = res
-        res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=thetas[0])
+        res = simulate(model, scf, SimOptions(backend="fast"), closed_loop=clp, runner=frp, theta=thetas[0])
         nominal.append(res.summary["wall_time_s"] / scf.n_steps)
-        res = simulate(model, scf, path="fast", closed_loop=clp, runner=frp, theta=thetas[1:][r % (len(thetas) - 1)])
+        res = simulate(model, scf, SimOptions(backend="fast"), closed_loop=clp, runner=frp,
+                       theta=thetas[1:][r % (len(thetas) - 1)])
         samples.append(res.summary["wall_time_s"] / scf.n_steps)
         opts.say(f"closed loop, fast path (nominal and parametric): repeat {r + 1}/{repeats}")
     return {"wall": wall, "cpu": cpu, "runs": runs, "nominal": nominal, "samples": samples}

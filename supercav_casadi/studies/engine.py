@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..model import VehicleModel
-from ..simulation.runner import SimResult, simulate
+from ..simulation.runner import SimResult, SimOptions, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import run_batch
@@ -106,8 +106,8 @@ def _start(out, study: str, model: VehicleModel, scenario: Scenario, fresh: bool
 def _run(model, sc, path, build_dir, progress, label, **kw) -> SimResult:
     check_duration(sc, model.params)
     _say(progress, f"{label}: building the closed loop")
-    return simulate(model, sc, path=path, build_dir=build_dir, progress=_step_reporter(progress, label),
-                    build_progress=progress, **kw)
+    return simulate(model, sc, SimOptions(backend=path, build_dir=build_dir, progress=_step_reporter(progress, label),
+                                          build_progress=progress), **kw)
 
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..layout import STATE
 from ..model import VehicleModel
-from ..simulation.runner import SimResult, simulate
+from ..simulation.runner import SimResult, SimOptions, simulate
 from ..simulation.scenario import Scenario
 
 __all__ = ["integration_error", "position_error"]
@@ -46,11 +46,12 @@ def integration_error(model: VehicleModel, scenario: Scenario, reference: str = 
     the largest, ``max_q_error_deg_s``, ``max_p_error_deg_s`` (yaw and roll rate)
     and ``max_cross_track_difference_m``, the study's headline metric's change).
     """
-    ref = simulate(model, scenario.with_(integrator=reference), path="fast-vm")
+    ref = simulate(model, scenario.with_(integrator=reference), SimOptions(backend="fast-vm"))
     runs, rows = {}, {}
     iq, ip = STATE.index("q"), STATE.index("p")
     for n in substeps:
-        r = simulate(model, scenario.with_(integrator="rk", substeps=int(n)), path="fast", build_dir=build_dir)
+        r = simulate(model, scenario.with_(integrator="rk", substeps=int(n)),
+                     SimOptions(backend="fast", build_dir=build_dir))
         e = position_error(r, ref)
         m = min(len(r.t), len(ref.t))
         runs[n] = r

@@ -12,7 +12,7 @@ from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
 from ..simulation.estimator_health import health_totals
 from ..simulation.events import events_over_runs
-from ..simulation.runner import FastRunner, simulate
+from ..simulation.runner import FastRunner, SimOptions, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob, scheduler_label
@@ -75,7 +75,8 @@ class MonteCarloWorker:
         def one(task):
             i, seed, *mode = task
             # the closed loop does not depend on the seed (noise is an input): reuse it
-            res = simulate(model, cl.scenario.with_(seed=seed), path="fast", closed_loop=cl, runner=runner)
+            res = simulate(model, cl.scenario.with_(seed=seed), SimOptions(backend="fast"), closed_loop=cl,
+                           runner=runner)
             row = {"run": i, "seed": seed} | res.summary
             if mode:
                 keep = wants_series(mode[0], montecarlo_failed(row))

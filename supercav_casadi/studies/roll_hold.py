@@ -19,7 +19,7 @@ from ..layout import STATE
 from ..model import VehicleModel
 from ..plotting.roll_hold import plot_roll_hold
 from ..simulation.closed_loop import LOG, ClosedLoop
-from ..simulation.runner import simulate
+from ..simulation.runner import SimOptions, simulate
 from ..simulation.scenario import Scenario, load_scenario
 from .runfolder import write_json
 
@@ -51,7 +51,8 @@ def roll_hold_study(model: VehicleModel, out, duration: float = 3.0, maneuvers=t
         sc = base.with_(yaw_rate=y, duration=duration, disturbance=dist)
         runs, row = {}, {"yaw_rate_deg_s": math.degrees(y), "target_deg_s": TARGETS_DEG_S[name]}
         for hold in ("sample", "mid"):
-            res = simulate(model, sc, closed_loop=ClosedLoop(model, sc, roll_hold=hold), build_dir=build_dir)
+            res = simulate(model, sc, SimOptions(build_dir=build_dir),
+                           closed_loop=ClosedLoop(model, sc, roll_hold=hold))
             p = np.degrees(res.x[:, ip])
             tail = res.t[:-1] >= res.t[-1] - 0.5
             runs[f"roll_hold={hold}"] = res

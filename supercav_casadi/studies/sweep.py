@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
-from ..simulation.runner import FastRunner, SimResult, simulate
+from ..simulation.runner import FastRunner, SimResult, SimOptions, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob, TaskFailed, _call, run_batch
@@ -98,7 +98,8 @@ class SweepWorker:
             build_dir = self.build_dir
             if self.libraries and (ctrl, y) in self.libraries:
                 build_dir = self.libraries[(ctrl, y)].install().parent
-            return self.result(ctrl, y, simulate(model, self.case(ctrl, y), path=self.path, build_dir=build_dir),
+            return self.result(ctrl, y, simulate(model, self.case(ctrl, y),
+                                                 SimOptions(backend=self.path, build_dir=build_dir)),
                                first)
         return one
 

@@ -55,7 +55,7 @@ import numpy as np
 from supercav_casadi.model import VehicleModel
 from supercav_casadi.params import MODELS_DIR
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.runner import FastRunner, simulate
+from supercav_casadi.simulation.runner import FastRunner, SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 
 OUT = Path(__file__).resolve().parent / "closed_loop_300.npz"
@@ -82,7 +82,7 @@ def run(model, sc, path, build_dir):
     """One run of ``sc`` on ``path`` ("fast": chunk of 1000 steps, padded)."""
     cl = ClosedLoop(model, sc)
     runner = FastRunner(cl, chunk=CHUNK, compiled=True, build_dir=build_dir) if path == "fast" else None
-    return simulate(model, sc, path=path, closed_loop=cl, runner=runner)
+    return simulate(model, sc, SimOptions(backend=path), closed_loop=cl, runner=runner)
 
 
 def main(out: Path = OUT):
