@@ -45,15 +45,15 @@ def test_loop_step_is_the_python_c_allocator(model):
 @pytest.mark.parametrize("mismatch", [False, True])
 def test_loop_with_free_model_parameters_is_the_python_c_allocator(model, mismatch):
     """Free m0, sigma, C_x0 (and a limit): the loop's C allocation (supercav_alloc_theta_ext,
-    theta from P) equals SqpAllocator at the same theta bit for bit; with mismatch the
-    allocation's theta is the controller's (nominal vehicle), not the plant's."""
+    theta from P) equals SqpAllocator at the same theta bit for bit; with mismatch (the
+    controller's theta the nominal vehicle) the allocation's theta is the controller's, not the plant's."""
     sc = load_scenario(yaw_rate=math.radians(20.0), duration=0.05)
-    cl = ClosedLoop(model, sc, free=("m0", "sigma", "C_x0", "delta_r_max"), mismatch=mismatch)
+    cl = ClosedLoop(model, sc, free=("m0", "sigma", "C_x0", "delta_r_max"))
     assert cl.allocator == "c"
     step, sqp = cl.step_function(), SqpAllocator(cl.model)
     th = cl.theta_for({"m0": 24.0, "sigma": 0.031, "C_x0": 0.80, "delta_r_max": math.radians(22.0)})
-    xc = cl.initial_state(yaw_rate=sc.yaw_rate, theta=th)
     want_theta = cl.controller_theta(th) if mismatch else th
+    xc = cl.initial_state(yaw_rate=sc.yaw_rate, theta=th, theta_ctrl=want_theta)
     for k in range(15):
         t = k * sc.dt
         P = np.array(cl.pre(xc, t, 0.0)[0]).ravel()

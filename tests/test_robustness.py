@@ -61,32 +61,23 @@ def _write(tmp_path, text, name="u.toml"):
 # =================================================================== model mismatch
 @pytest.fixture(scope="module")
 def mm(model, build_dir):
-    """The 20 deg/s circle, 3 s, on a mismatch loop and on the plain parametric loop."""
+    """The 20 deg/s circle, 3 s, on the parametric loop of the study's free parameters."""
     sc = load_scenario(duration=3.0, yaw_rate=20 * DEG)
-    cl = ClosedLoop(model, sc, free=STUDY, mismatch=True)
-    plain = ClosedLoop(model, sc, free=STUDY)
-    return {"sc": sc, "cl": cl, "fr": FastRunner(cl, build_dir=build_dir), "plain": plain,
-            "fp": FastRunner(plain, build_dir=build_dir)}
+    cl = ClosedLoop(model, sc, free=STUDY)
+    return {"sc": sc, "cl": cl, "fr": FastRunner(cl, build_dir=build_dir)}
 
 
 @needs_cc
-def test_mismatch_at_nominal_is_the_nominal_run_bit_for_bit(model, mm):
-    a = simulate(model, mm["sc"], closed_loop=mm["cl"], runner=mm["fr"])
-    b = simulate(model, mm["sc"], closed_loop=mm["plain"], runner=mm["fp"])
-    for k in ("x", "delta", "adaptive", "log"):
-        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
-
-
-@needs_cc
-def test_controller_knowing_the_vehicle_is_the_plain_loop_bit_for_bit(model, mm):
+def test_the_controller_assumes_the_plants_values_unless_told_otherwise(model, mm):
+    """No theta_ctrl is theta_ctrl = theta (no mismatch) bit for bit; the nominal design vehicle
+    (controller_theta) is another run."""
     cl = mm["cl"]
     th = cl.theta_for({"m0": 25.0, "sigma": 0.031, "delta_r_max": 22 * DEG})
     a = simulate(model, mm["sc"], theta=th, theta_ctrl=th, closed_loop=cl, runner=mm["fr"])
-    b = simulate(model, mm["sc"], theta=th, closed_loop=mm["plain"], runner=mm["fp"])
+    b = simulate(model, mm["sc"], theta=th, closed_loop=cl, runner=mm["fr"])
     for k in ("x", "delta", "adaptive", "log"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
-    # the default theta_ctrl is the nominal vehicle: a different run
-    c = simulate(model, mm["sc"], theta=th, closed_loop=cl, runner=mm["fr"])
+    c = simulate(model, mm["sc"], theta=th, theta_ctrl=cl.controller_theta(th), closed_loop=cl, runner=mm["fr"])
     assert not np.array_equal(a.x, c.x)
 
 
@@ -99,16 +90,17 @@ def test_controller_theta_nominal_vehicle_known_limits_plant_noise(model, mm):
     assert (tc["m0"], tc["sigma"], tc["C_x0"]) == (p.m0, p.sigma, p.C_x0)
     assert (tc["delta_r_max"], tc["dist_amplitude"], tc["noise_q"]) == (22 * DEG, 1.3, 0.4 * DEG)
     np.testing.assert_array_equal(cl.controller_theta(th, known=True), th)
-    xc = cl.layout.split(cl.initial_state(theta=th))
+    xc = cl.layout.split(cl.initial_state(theta=th, theta_ctrl=cl.controller_theta(th)))
     np.testing.assert_array_equal(xc["theta"], th)
     np.testing.assert_array_equal(xc["theta_ctrl"], cl.controller_theta(th))
+    np.testing.assert_array_equal(cl.layout.split(cl.initial_state(theta=th))["theta_ctrl"], th)
 
 
-def test_mismatch_needs_free_parameters_and_theta_ctrl_a_mismatch_loop(model, mm):
-    with pytest.raises(ValueError, match="mismatch=True needs free parameters"):
-        ClosedLoop(model, mm["sc"], mismatch=True)
-    with pytest.raises(ValueError, match="theta_ctrl needs a loop built with mismatch=True"):
-        mm["plain"].initial_state(theta_ctrl=mm["plain"].theta_for())
+def test_a_bad_controller_vector_is_refused_by_name(model, mm):
+    with pytest.raises(ValueError, match="'mass' is not a free parameter"):
+        mm["cl"].initial_state(theta_ctrl={"mass": 25.0})
+    with pytest.raises(ValueError, match="this closed loop has no free parameters"):
+        ClosedLoop(model, mm["sc"]).initial_state(theta_ctrl=[25.0])
 
 
 @needs_cc

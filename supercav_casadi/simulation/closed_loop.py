@@ -31,22 +31,25 @@ start and regularisation target of the next allocation), ``controller`` (the
 controller's adaptive state), ``guidance`` (the guidance law's state: the
 commanded yaw rate, or the heading reference filter and the path segment),
 ``buffer`` (the K+1 cavity records of the delay buffer), ``alloc`` (three
-allocation diagnostics of the last step) and, for a loop with free parameters,
-``theta`` (:mod:`supercav_casadi.theta`: constant over a run, carried from
-step to step like the commanded yaw rate). Nothing else is remembered between
+allocation diagnostics of the last step), ``theta`` (the free parameters of
+the vehicle that flies, :mod:`supercav_casadi.theta`) and ``theta_ctrl`` (those
+the controller assumes); both are constant over a run, carried from step to
+step like the commanded yaw rate, and empty for the nominal loop. Nothing else is remembered between
 steps, so a run is a pure function of the initial state, the times and the
 noise samples.
 
 Free parameters (``ClosedLoop(model, scenario, free=("m0", "delta_r_max"))``,
-or a model built with ``free=``): theta is read from the state by ``pre``
-(the controller's model: mass, inertia, gravity, planing; the allocation's
-parameter vector P ends with theta, so its bounds are the run-time limits),
-by the SQP (``lbx/ubx = problem.bounds(P)``) and by ``post`` (the plant, the
-disturbance scaled by ``dist_amplitude``); ``noise_q`` free makes the noise
-input a standard-normal sample that ``pre`` scales by theta's level. The
-initial state (straight-flight trim, steady buffer fill) is computed at
-theta. The nominal loop (no free parameters) has no theta block and builds
-exactly the expressions it built before. ``pre`` hands ``post`` the vector ``aux``
+or a model built with ``free=``): ``theta_ctrl`` is read by ``pre`` (the
+controller's model: mass, inertia, gravity, planing; the allocation's
+parameter vector P ends with it, so its bounds are the run-time limits) and by
+the SQP (``lbx/ubx = problem.bounds(P)``); ``theta`` by the sensor
+(``noise_q`` free makes the noise input a standard-normal sample scaled by its
+level) and by ``post`` (the plant, the disturbance scaled by
+``dist_amplitude``). Model mismatch is a run whose two vectors differ
+(:meth:`ClosedLoop.controller_theta`); a run without passes the same values,
+the default. The initial state (straight-flight trim, steady buffer fill) is
+computed at the plant's theta. The nominal loop's two blocks are empty, so it
+builds exactly the expressions it built before. ``pre`` hands ``post`` the vector ``aux``
 (:attr:`ClosedLoop.aux`: the controller's and guidance's next states and the
 quantities of the log they computed); the log is :data:`LOG`.
 """
@@ -98,8 +101,7 @@ class ClosedLoop:
     """
 
     def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None,
-                 allocator: str | None = None, rti_iter: int = 0, roll_hold: str = "mid",
-                 mismatch: bool = False):
+                 allocator: str | None = None, rti_iter: int = 0, roll_hold: str = "mid"):
         """Build ``pre`` and ``post`` (the commanded yaw rate, the noise and the free
         parameters theta are run-time inputs: a compiled loop is reused across yaw
         rates, seeds and theta).
@@ -122,11 +124,6 @@ class ClosedLoop:
         zero-order hold, not only at its start; in a steady
         state the prediction is the state itself, so eq. (59) holds unchanged.
         ``"sample"``: the measured state at the sampling instant.
-
-        ``mismatch`` (a loop with free parameters): the controller and the
-        allocation read a second block ``theta_ctrl`` (the vehicle the
-        controller was designed for) while the plant reads ``theta`` (the
-        vehicle that flies); see :meth:`controller_theta` for its default.
         """
         if free is not None:
             free = (free,) if isinstance(free, str) else tuple(free)
@@ -134,9 +131,6 @@ class ClosedLoop:
                 model = VehicleModel.build(model.params, model.effects, free)
         self.model, self.scenario = model, scenario
         self.theta = model.theta
-        if mismatch and not self.theta.size:
-            raise ValueError("mismatch=True needs free parameters: ClosedLoop(model, scenario, free=(...), mismatch=True)")
-        self.mismatch = bool(mismatch)
         self.free_values = FreeValues(model, scenario.noise_q)
         self.theta_nominal = self.free_values.nominal
         self._trim = None
@@ -171,12 +165,10 @@ class ClosedLoop:
 
     def _state_layout(self) -> Composite:
         blocks = dict(plant=STATE, applied=APPLIED, controller=self.ctrl.state_layout,
-                      guidance=self.guidance.state_layout, buffer=self.delay.block, alloc=ALLOC_DIAG)
-        if self.theta.size:
-            blocks["theta"] = self.theta
-        if self.mismatch:
-            blocks["theta_ctrl"] = Layout("theta_ctrl", tuple(f"{n}_ctrl" for n in self.theta.names),
-                                          self.theta.units, tuple(f"controller's {d}" for d in self.theta.doc))
+                      guidance=self.guidance.state_layout, buffer=self.delay.block, alloc=ALLOC_DIAG,
+                      theta=self.theta)
+        blocks["theta_ctrl"] = Layout("theta_ctrl", tuple(f"{n}_ctrl" for n in self.theta.names),
+                                      self.theta.units, tuple(f"controller's {d}" for d in self.theta.doc))
         return Composite("xc", **blocks)
 
     # ------------------------------------------------------------------ free parameters
@@ -251,7 +243,8 @@ class ClosedLoop:
         """
         xc = self.layout.join(plant=x_meas, applied=blocks["applied"], controller=blocks["controller"],
                               guidance=blocks["guidance"], buffer=blocks["buffer"],
-                              alloc=ca.MX.zeros(self.layout.block_size("alloc")))
+                              alloc=ca.MX.zeros(self.layout.block_size("alloc")),
+                              theta=ca.MX(self.theta.size, 1), theta_ctrl=ca.MX(self.theta.size, 1))
         P, aux = self.pre(xc, t, 0.0)
         d, status, _ = self.allocate_c(P, build_dir)
         A = self.aux.split(aux)
@@ -283,28 +276,24 @@ class ClosedLoop:
         are those of the vehicle at theta (the mass and the limits change the
         trim, sigma and C_x0 the cavity), and theta is stored in the state.
 
-        ``theta_ctrl`` (a loop built with ``mismatch=True``; vector or mapping
-        of plant-layout names): the controller's vehicle, default
-        :meth:`controller_theta` of theta (nominal vehicle, the plant's limits).
-        The plant starts in the straight-flight trim of the true vehicle.
+        ``theta_ctrl`` (vector or mapping of the same names): the free parameters
+        the controller assumes, default theta itself (no model mismatch; for the
+        nominal vehicle with the plant's limits pass :meth:`controller_theta` of
+        theta). The plant starts in the straight-flight trim of the true vehicle.
         """
         p = self.model.params
         th = self.theta_for(theta)
-        targs = (th,) if self.theta.size else ()
+        th_ctrl = th if theta_ctrl is None else self.theta_for(theta_ctrl)
         x0 = np.asarray(STATE.pack(u=p.V) if x0 is None else x0, float)
         if delta0 is None:
             delta0 = self.trim.solve(0.0, theta=th if self.theta.size else None).delta
         delta0 = np.asarray(delta0, float)
-        carried = {"theta": th} if self.theta.size else {}
-        if self.mismatch:
-            carried["theta_ctrl"] = self.controller_theta(th) if theta_ctrl is None else self.theta_for(theta_ctrl)
-        elif theta_ctrl is not None:
-            raise ValueError("theta_ctrl needs a loop built with mismatch=True")
+        targs = self.model.theta_args(th)
         return self.layout.join(
             plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
             buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
-            alloc=ALLOC_DIAG.pack(alloc_ok=1.0), **carried)
+            alloc=ALLOC_DIAG.pack(alloc_ok=1.0), theta=th, theta_ctrl=th_ctrl)
 
     # ------------------------------------------------------------------ views
     @property

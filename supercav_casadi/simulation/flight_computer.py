@@ -12,8 +12,8 @@ theta. ``pre`` is that SX function; the allocator back-end
 
 The parts are held to the contracts of :mod:`supercav_casadi.control.contracts`
 (checked when ``pre`` is built). The controller's model reads the free
-parameters the controller assumes: the state's ``theta_ctrl`` block under model
-mismatch, else ``theta``.
+parameters the controller assumes, the state's ``theta_ctrl`` block (equal to
+the plant's ``theta`` unless the run is one of model mismatch).
 """
 
 from __future__ import annotations
@@ -113,9 +113,9 @@ class FlightComputer:
         xm = self.sensor.measure(B["plant"], noise, B)
         g, guidance_next = self.guidance.law(xm, B["guidance"], t)
         check_outputs(f"guidance {self.guidance.kind!r}", g, GUIDANCE_OUTPUTS)
-        # model mismatch: the controller's model and the allocation see the design vehicle
-        # theta_ctrl; the sensor above and the plant (post) see the true theta
-        Bc = dict(B, theta=B["theta_ctrl"]) if "theta_ctrl" in B else B
+        # the controller's model and the allocation see the vehicle the controller assumes
+        # (theta_ctrl); the sensor above and the plant (post) see the true theta
+        Bc = dict(B, theta=B["theta_ctrl"])
         tau_d, zdot, diag = self.law.law(self.context(xm, Bc, t, g), B["controller"])
         check_outputs(f"control law {self.law.kind!r}", diag, LAW_DIAG)
         xa = self.allocation_state(xm, Bc, t, diag)  # predicted by the controller's own model

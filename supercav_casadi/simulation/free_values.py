@@ -4,8 +4,10 @@ A loop built with free parameters carries theta (:mod:`supercav_casadi.theta`)
 as a block of its state, constant over a run. :class:`FreeValues` is what the
 parts share about it: the symbolic reads of the state's block (the model call's
 extra argument, the vehicle parameters with the free ones replaced, one entry
-by name) and the numeric values of a run, checked once
-(:meth:`FreeValues.for_run`).
+by name) and the numeric values of a run, checked once at the boundary
+(:meth:`FreeValues.for_run`): the vector it returns is read-only and known to it,
+so handing it on (to ``simulate``, ``initial_state``, ``controller``) does not
+check it again.
 """
 
 from __future__ import annotations
@@ -34,9 +36,23 @@ class FreeValues:
         disturbance amplitude 1.
     """
 
+    _KEEP = 16  # checked vectors remembered (a study hands on a few per run)
+
     def __init__(self, model: VehicleModel, noise_q: float):
         self.model, self.layout = model, model.theta
         self.nominal = nominal_theta(model.params, self.layout, {"noise_q": noise_q})
+        self._checked: dict[int, np.ndarray] = {}  # id -> the read-only vector (kept alive: ids stay unique)
+
+    def _remember(self, th: np.ndarray) -> np.ndarray:
+        th.flags.writeable = False
+        if len(self._checked) >= self._KEEP:
+            self._checked.pop(next(iter(self._checked)))
+        self._checked[id(th)] = th
+        return th
+
+    def checked(self, theta) -> bool:
+        """True for a vector this loop's :meth:`for_run` returned (read-only: unchanged since)."""
+        return isinstance(theta, np.ndarray) and self._checked.get(id(theta)) is theta
 
     # ------------------------------------------------------------------ symbolic reads
     def args(self, B) -> tuple:
@@ -67,6 +83,8 @@ class FreeValues:
         :func:`~supercav_casadi.model.model_validity`) is refused, the entries named.
         """
         lay = self.layout
+        if self.checked(theta):
+            return theta
         if not lay.size:
             if theta is not None and (isinstance(theta, dict) or np.size(theta)):
                 raise ValueError("this closed loop has no free parameters; build it with "
@@ -86,7 +104,7 @@ class FreeValues:
             model_validity(params_with(self.model.params, **vehicle))
         except ValueError as exc:
             raise ValueError(f"theta {vehicle} is outside the model's validity: {exc}") from None
-        return th
+        return self._remember(np.array(th, dtype=float))
 
     def controller(self, theta, known: bool = False) -> np.ndarray:
         """The controller's theta of a run whose plant has ``theta`` (checked by :meth:`for_run`).
@@ -97,9 +115,11 @@ class FreeValues:
         disturbance amplitude, which only the plant and the sensor use) are the plant's.
         ``known``: the controller knows the vehicle (the same values).
         """
-        out = self.for_run(theta).copy()
-        if not known:
-            for i, n in enumerate(self.layout.names):
-                if FREE_PARAMETERS[n].where == "model":
-                    out[i] = self.nominal[i]
-        return out
+        th = self.for_run(theta)
+        if known:
+            return th
+        out = th.copy()
+        for i, n in enumerate(self.layout.names):
+            if FREE_PARAMETERS[n].where == "model":
+                out[i] = self.nominal[i]  # the nominal vehicle holds: nothing to check again
+        return self._remember(out)

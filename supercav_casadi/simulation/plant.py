@@ -62,10 +62,8 @@ class Plant:
     def step(self):
         """The plant's advance over a step (:mod:`.plant_step`) and the layout of its held inputs."""
         sc = self.scenario
-        blocks = dict(delta=DEFLECTIONS, buffer=self.delay.block)
-        if self.free.layout.size:
-            blocks["theta"] = self.free.layout
-        held = Composite("held", **blocks, t=Layout("t", ("t",), ("s",), ("start time of the step",)))
+        held = Composite("held", delta=DEFLECTIONS, buffer=self.delay.block, theta=self.free.layout,
+                         t=Layout("t", ("t",), ("s",), ("start time of the step",)))
 
         def rate(x, p, c):
             H = held.split(p)
@@ -89,19 +87,18 @@ class Plant:
     def post(self, layout: Composite, aux: Composite) -> ca.Function:
         """``cl_post(xc, t, delta, aux, alloc_diag) -> (xc_next, log)``: the step of the closed-loop
         state ``layout`` given the deflections and what the controller part handed over (``aux``).
-        The blocks the plant does not change (theta, the controller's theta) are carried."""
+        The blocks the plant does not change (theta and theta_ctrl) are carried."""
         step, held = self.step()
         sym = ca.SX if step.compiles else ca.MX  # a variable-step integrator is a call, not SX arithmetic
         xc, t = layout.sym(sym), sym.sym("t")
         delta, a, adiag = DEFLECTIONS.sym(sym), aux.sym(sym), ALLOC_DIAG.sym(sym)
         B, A = layout.split(xc), aux.split(a)
-        x_next = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, **self.free.kw(B)))
-        carried = {k: B[k] for k in ("theta", "theta_ctrl") if k in layout.block_names}
+        x_next = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, theta=B["theta"]))
         xc_next = layout.join(
             plant=x_next, applied=delta,
             controller=A["controller"], guidance=A["guidance"],
             buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta, *self.free.args(B))),
-            alloc=adiag, **carried)
+            alloc=adiag, theta=B["theta"], theta_ctrl=B["theta_ctrl"])
         return ca.Function("cl_post", [xc, t, delta, a, adiag], [xc_next, self.log(B, A, t, delta, adiag)],
                            ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
 

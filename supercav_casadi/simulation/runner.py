@@ -401,8 +401,8 @@ def simulate(model: VehicleModel, scenario: Scenario, options: SimOptions | None
     parameters: ``closed_loop`` (and ``runner``) built with ``free=(...)``, or
     ``free`` here to build one. theta's ``noise_q``, when free, overrides the
     scenario's noise level (the summary reports the level that was run).
-    ``theta_ctrl``: the controller's vehicle on a loop built with
-    ``mismatch=True`` (default :meth:`ClosedLoop.controller_theta`).
+    ``theta_ctrl``: the free parameters the controller assumes (default theta: no model
+    mismatch; :meth:`ClosedLoop.controller_theta` gives the nominal vehicle's).
     """
     opt = SimOptions() if options is None else options
     if not isinstance(opt, SimOptions):
@@ -420,8 +420,7 @@ def simulate(model: VehicleModel, scenario: Scenario, options: SimOptions | None
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
     noise = _noise(scenario, n, standard=True) if cl.noise_scaled else _noise(scenario, n)
-    xc0 = cl.initial_state(opt.x0, yaw_rate=scenario.yaw_rate, theta=th if cl.theta.size else None,
-                           theta_ctrl=theta_ctrl)
+    xc0 = cl.initial_state(opt.x0, yaw_rate=scenario.yaw_rate, theta=th, theta_ctrl=theta_ctrl)
     t0 = time.perf_counter()
     if opt.backend == "ipopt":
         X, L, stopped = _run_ipopt(cl, xc0, times, noise, opt.progress)

@@ -13,8 +13,8 @@ What a study is:
   limits (known hardware) (:meth:`ClosedLoop.controller_theta`); with
   ``known=True`` the controller knows the vehicle.
 
-One compiled closed loop (free parameters = the file's, ``mismatch=True``)
-serves every run; a worker builds it once and runs many samples
+One compiled closed loop (free parameters = the file's; the plant's and the
+controller's values are separate run-time inputs) serves every run; a worker builds it once and runs many samples
 (:class:`RobustnessWorker`, :meth:`RobustnessWorker.one`).
 
 The study folder is a compact study store (:mod:`.store`, as the Monte Carlo's):
@@ -81,14 +81,14 @@ def robustness_failed(row: dict) -> bool:
 
 # ====================================================================== one run
 class RobustnessWorker:
-    """The closed loop and compiled runner of a study made once (free parameters = ``unc.names``,
-    ``mismatch=True``), many runs (:meth:`one`) judged by ``unc.criteria``; ``known``: the
+    """The closed loop and compiled runner of a study made once (free parameters = ``unc.names``),
+    many runs (:meth:`one`) judged by ``unc.criteria``; ``known``: the
     controller knows the sampled vehicle."""
 
     def __init__(self, model, scenario, unc: Uncertainty, known: bool, build_dir=None, chunk: int = 1000,
                  progress=None):
         self.model, self.scenario, self.unc, self.known = model, scenario, unc, known
-        self.cl = ClosedLoop(model, scenario, free=unc.names, mismatch=True)
+        self.cl = ClosedLoop(model, scenario, free=unc.names)
         self.runner = FastRunner(self.cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir,
                                  progress=progress)
 
