@@ -9,7 +9,11 @@ parameters. The nominal model (``free=()``) has no ``theta`` input and is
 bit-identical to a model built without this module.
 
 Every parameter that may be free is declared once in :data:`FREE_PARAMETERS`
-with its unit, what it is and where it enters:
+with everything about it: its SI unit, its unit in the study files (uncertainty
+files, shown values) and the factor to SI, its physical range (the parameter
+file's, :data:`~supercav_casadi.params.PHYSICAL_RANGES`, for a vehicle entry),
+its calibration search range, whether the maximum-yaw-rate sensitivity table
+offers it, and where it enters:
 
 * ``model``: an input of the model functions (mass, cavity, drag);
 * ``bounds``: a deflection limit, i.e. a bound of the allocation and trim
@@ -62,6 +66,18 @@ class FreeParameter:
         ``"model"``, ``"bounds"`` or ``"scenario"`` (see the module docstring).
     fields : tuple of str
         The :class:`VehicleParams` fields it sets (empty for scenario entries).
+    file_unit : str
+        Its unit in the study files (uncertainty files; degrees for limits, deg/s for the noise).
+    to_si : float
+        SI value = file value * to_si.
+    file_range : tuple of float, optional
+        Its physical range in ``file_unit`` for a scenario entry; a vehicle entry's is its
+        parameter-file range (:attr:`physical_range`).
+    calibration : tuple, optional
+        The calibration search range (:mod:`supercav_casadi.studies.calibrate`): ``(low, high)``
+        in SI or ``("rel", low, high)`` factors of the nominal value; None: not calibrated.
+    sensitivity : bool
+        Offered by the max-yaw-rate sensitivity table (a vehicle entry that enters a steady turn).
     """
 
     name: str
@@ -69,28 +85,49 @@ class FreeParameter:
     doc: str
     where: str
     fields: tuple[str, ...] = ()
+    file_unit: str = "1"
+    to_si: float = 1.0
+    file_range: tuple[float, float] | None = None
+    calibration: tuple | None = None
+    sensitivity: bool = False
 
+    @property
+    def physical_range(self) -> tuple[float, float]:
+        """(low, high) in :attr:`file_unit`: the parameter file's range
+        (:data:`~supercav_casadi.params.PHYSICAL_RANGES`, of the first field it sets) for a vehicle
+        entry, :attr:`file_range` for a scenario entry."""
+        if not self.fields:
+            return self.file_range
+        from .params import PHYSICAL_RANGES
+
+        return next(r for k, r in PHYSICAL_RANGES.items() if k.split(".", 1)[1] == self.fields[0])
+
+
+_DEG = math.pi / 180.0
+_LIMIT = {"file_unit": "deg", "to_si": _DEG}
 
 FREE_PARAMETERS: dict[str, FreeParameter] = {f.name: f for f in (
     FreeParameter("m0", "kg", "initial mass; scales rho_b and the inertias (J proportional to m0)", "model",
-                  ("m0", "rho_b")),
+                  ("m0", "rho_b"), "kg", calibration=("rel", 0.5, 2.0), sensitivity=True),
     FreeParameter("sigma", "1", "cavitation number: C_x, L_c, R_c, R(x), eq. (7) coefficients", "model",
-                  ("sigma",)),
+                  ("sigma",), calibration=(0.020, 0.034), sensitivity=True),
     FreeParameter("C_x0", "1", "cavitator drag coefficient at sigma = 0: C_x, L_c, R_c, eq. (7) term 3",
-                  "model", ("C_x0",)),
+                  "model", ("C_x0",), calibration=(0.5, 1.2), sensitivity=True),
     FreeParameter("delta_psi_max", "rad", "cavitator yaw deflection limit (NLP bound)", "bounds",
-                  ("delta_psi_max",)),
+                  ("delta_psi_max",), **_LIMIT, calibration=(1 * _DEG, 45 * _DEG), sensitivity=True),
     FreeParameter("delta_theta_max", "rad", "cavitator pitch deflection limit (NLP bound)", "bounds",
-                  ("delta_theta_max",)),
+                  ("delta_theta_max",), **_LIMIT, calibration=(1 * _DEG, 45 * _DEG), sensitivity=True),
     FreeParameter("delta_r_max", "rad", "rudder deflection limit, both rudders (NLP bound)", "bounds",
-                  ("delta_r_max",)),
+                  ("delta_r_max",), **_LIMIT, calibration=(5 * _DEG, 60 * _DEG), sensitivity=True),
     FreeParameter("delta_e_max", "rad", "elevator deflection limit, both elevators (NLP bound)", "bounds",
-                  ("delta_e_max",)),
+                  ("delta_e_max",), **_LIMIT, calibration=(5 * _DEG, 60 * _DEG), sensitivity=True),
+    # the four fins together: the table offers the rudders and elevators separately
     FreeParameter("delta_f_max", "rad", "all four fin limits together (rudders and elevators; NLP bound)",
-                  "bounds", ("delta_r_max", "delta_e_max")),
+                  "bounds", ("delta_r_max", "delta_e_max"), **_LIMIT, calibration=(5 * _DEG, 60 * _DEG)),
     FreeParameter("dist_amplitude", "1", "disturbance amplitude factor (1 = the scenario's), closed loop only",
-                  "scenario"),
-    FreeParameter("noise_q", "rad/s", "std of the yaw-rate sensor noise, closed loop only", "scenario"),
+                  "scenario", file_range=(1e-6, 100.0)),  # a factor on the scenario's disturbance
+    FreeParameter("noise_q", "rad/s", "std of the yaw-rate sensor noise, closed loop only", "scenario",
+                  file_unit="deg/s", to_si=_DEG, file_range=(0.0, 20.0)),  # a gyro worse than 20 deg/s is no gyro
 )}
 
 EMPTY_THETA = Layout("theta", (), (), ())
@@ -174,17 +211,8 @@ def check_theta(layout: Layout, theta, nominal=None) -> np.ndarray:
 
 
 def _theta_ranges() -> dict:
-    """Free parameter -> (low, high, unit) of :data:`~supercav_casadi.params.PHYSICAL_RANGES` (deg for limits)."""
-    from .params import PHYSICAL_RANGES
-
-    out = {}
-    for name, fp in FREE_PARAMETERS.items():
-        field = "delta_r_max" if name == "delta_f_max" else (fp.fields[0] if fp.fields else None)
-        keys = [k for k in PHYSICAL_RANGES if k.split(".", 1)[1] == field] if field else []
-        if keys:
-            lo, hi = PHYSICAL_RANGES[keys[0]]
-            out[name] = (lo, hi, "deg" if fp.where == "bounds" else fp.unit)
-    return out
+    """Vehicle free parameter -> (low, high, file unit) of its physical range (the parameter file's)."""
+    return {n: (*fp.physical_range, fp.file_unit) for n, fp in FREE_PARAMETERS.items() if fp.fields}
 
 
 _THETA_RANGES = _theta_ranges()

@@ -285,3 +285,26 @@ def test_sqp_with_runtime_bounds_from_theta():
     _, resid, _ = (np.array(v).ravel() for v in pr.residuals(out[25.0], pr.pack(x, tau, np.zeros(6))))
     assert np.max(np.abs(resid) / pr.scales) < 1e-4
     np.testing.assert_allclose(np.abs(out[5.0][2:4]), math.radians(5.0), atol=1e-9)
+
+
+def test_the_study_vocabularies_are_views_of_the_one_declaration():
+    """FILE_UNITS, RANGES, CALIBRATION_PARAMETERS and SENSITIVITY_PARAMETERS come from FREE_PARAMETERS:
+    hand-checked entries, and a changed declaration would show in each."""
+    from supercav_casadi.allocation.sensitivity import SENSITIVITY_PARAMETERS
+    from supercav_casadi.params import PHYSICAL_RANGES
+    from supercav_casadi.studies.calibrate import CALIBRATION_PARAMETERS
+    from supercav_casadi.studies.uncertainty import FILE_UNITS, RANGES
+
+    deg = math.pi / 180
+    assert FILE_UNITS["noise_q"] == ("deg/s", deg) and FILE_UNITS["delta_r_max"] == ("deg", deg)
+    assert FILE_UNITS["m0"] == ("kg", 1.0) and FILE_UNITS["sigma"] == ("1", 1.0)
+    assert RANGES["delta_f_max"] == PHYSICAL_RANGES["limits.delta_r_max"]  # the rudders' range (deg)
+    assert RANGES["m0"] == PHYSICAL_RANGES["vehicle.m0"] and RANGES["noise_q"] == (0.0, 20.0)
+    assert CALIBRATION_PARAMETERS["m0"] == ("rel", 0.5, 2.0)
+    assert CALIBRATION_PARAMETERS["delta_r_max"] == pytest.approx((5 * deg, 60 * deg), rel=1e-15)
+    assert "noise_q" not in CALIBRATION_PARAMETERS and "dist_amplitude" not in CALIBRATION_PARAMETERS
+    assert SENSITIVITY_PARAMETERS == ("m0", "sigma", "C_x0", "delta_psi_max", "delta_theta_max", "delta_r_max",
+                                      "delta_e_max")
+    for name, fp in FREE_PARAMETERS.items():
+        assert (FILE_UNITS[name], RANGES[name]) == ((fp.file_unit, fp.to_si), fp.physical_range), name
+        assert CALIBRATION_PARAMETERS.get(name) == fp.calibration, name

@@ -46,8 +46,9 @@ from .trim import MaxYawRateResult, TurnTrim, max_yaw_rate
 __all__ = ["SENSITIVITY_PARAMETERS", "MaxYawRateSensitivity", "finite_difference", "sensitivity_table",
            "format_sensitivity_table"]
 
-# the vehicle parameters of the table (the scenario entries of theta do not enter a steady turn)
-SENSITIVITY_PARAMETERS = ("m0", "sigma", "C_x0", "delta_psi_max", "delta_theta_max", "delta_r_max", "delta_e_max")
+# the vehicle parameters of the table, as declared in FREE_PARAMETERS (the scenario entries of theta
+# do not enter a steady turn)
+SENSITIVITY_PARAMETERS = tuple(n for n, f in FREE_PARAMETERS.items() if f.sensitivity)
 
 _ACTIVE_MULT = 1e-10  # a constraint with a smaller multiplier is treated as inactive
 _ACTIVE_GAP = 1e-7  # [rad] / scaled units: how close to its bound an active constraint must be

@@ -39,20 +39,10 @@ from .runfolder import atomic_write_text
 __all__ = ["CALIBRATION_PARAMETERS", "calibrate", "paper_calibration", "calibrated_model_path", "from_shown",
            "write_model_file", "write_calibration", "limit_sets_table", "format_limit_sets_table"]
 
-_DEG = math.pi / 180.0
 
-# parameter -> (low, high) search range in SI, or a factor range of the nominal value ("rel");
-# an end where the model does not hold is moved inside (see _range)
-CALIBRATION_PARAMETERS = {
-    "delta_r_max": (5 * _DEG, 60 * _DEG),
-    "delta_e_max": (5 * _DEG, 60 * _DEG),
-    "delta_f_max": (5 * _DEG, 60 * _DEG),
-    "delta_psi_max": (1 * _DEG, 45 * _DEG),
-    "delta_theta_max": (1 * _DEG, 45 * _DEG),
-    "sigma": (0.020, 0.034),
-    "C_x0": (0.5, 1.2),
-    "m0": ("rel", 0.5, 2.0),
-}
+# parameter -> (low, high) search range in SI, or a factor range of the nominal value ("rel"),
+# as declared in FREE_PARAMETERS; an end where the model does not hold is moved inside (see _range)
+CALIBRATION_PARAMETERS = {n: f.calibration for n, f in FREE_PARAMETERS.items() if f.calibration is not None}
 
 PAPER_BAND_DEG_S = (40.0, 42.0)  # Section 4.1: stable below 40 deg/s, no allocation solution above 42 deg/s
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..inputs import show
-from ..params import PHYSICAL_RANGES, data_file
+from ..params import data_file
 from ..schema import Key, Schema, SchemaError, Table, check, check_table, file_label, read_toml
 from ..theta import FREE_PARAMETERS
 from .criteria import Criteria, load_criteria
@@ -23,27 +23,14 @@ from .stats import norm_cdf, norm_ppf
 
 __all__ = ["FILE_UNITS", "RANGES", "SCHEMA", "Distribution", "Uncertainty", "default_uncertainty_path", "load_uncertainty"]
 
-#: The unit each free parameter has in an uncertainty file, and its factor to SI.
-FILE_UNITS: dict[str, tuple[str, float]] = {
-    "m0": ("kg", 1.0), "sigma": ("1", 1.0), "C_x0": ("1", 1.0),
-    "delta_psi_max": ("deg", math.pi / 180), "delta_theta_max": ("deg", math.pi / 180),
-    "delta_r_max": ("deg", math.pi / 180), "delta_e_max": ("deg", math.pi / 180),
-    "delta_f_max": ("deg", math.pi / 180),
-    "dist_amplitude": ("1", 1.0), "noise_q": ("deg/s", math.pi / 180),
-}
+#: The unit each free parameter has in an uncertainty file, and its factor to SI
+#: (a view of :data:`~supercav_casadi.theta.FREE_PARAMETERS`).
+FILE_UNITS: dict[str, tuple[str, float]] = {n: (f.file_unit, f.to_si) for n, f in FREE_PARAMETERS.items()}
 
 #: Physical range of each entry in the file's unit: the parameter file's
-#: (:data:`~supercav_casadi.params.PHYSICAL_RANGES`) for vehicle entries.
-RANGES: dict[str, tuple[float, float]] = {
-    "m0": PHYSICAL_RANGES["vehicle.m0"], "sigma": PHYSICAL_RANGES["cavity.sigma"],
-    "C_x0": PHYSICAL_RANGES["cavitator.C_x0"],
-    "delta_psi_max": PHYSICAL_RANGES["limits.delta_psi_max"],
-    "delta_theta_max": PHYSICAL_RANGES["limits.delta_theta_max"],
-    "delta_r_max": PHYSICAL_RANGES["limits.delta_r_max"], "delta_e_max": PHYSICAL_RANGES["limits.delta_e_max"],
-    "delta_f_max": PHYSICAL_RANGES["limits.delta_r_max"],
-    "dist_amplitude": (1e-6, 100.0),  # a factor on the scenario's disturbance
-    "noise_q": (0.0, 20.0),  # deg/s rms: a gyro worse than 20 deg/s is no gyro
-}
+#: (:data:`~supercav_casadi.params.PHYSICAL_RANGES`) for vehicle entries (a view of
+#: :data:`~supercav_casadi.theta.FREE_PARAMETERS`).
+RANGES: dict[str, tuple[float, float]] = {n: f.physical_range for n, f in FREE_PARAMETERS.items()}
 
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("mean", "std", "low", "high"),
               "triangular": ("low", "mode", "high")}
