@@ -12,7 +12,7 @@ from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
 from ..simulation.estimator_health import health_totals
 from ..simulation.events import events_over_runs
-from ..simulation.runner import FastRunner, simulate
+from ..simulation.runner import FastRunner, SimOptions, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob, scheduler_label
