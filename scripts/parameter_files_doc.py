@@ -12,7 +12,7 @@ from pathlib import Path
 from supercav_casadi import params
 from supercav_casadi.guidance import path
 from supercav_casadi.schema import markdown
-from supercav_casadi.simulation import scenario
+from supercav_casadi.simulation import maneuvers, scenario
 from supercav_casadi.studies import criteria, uncertainty
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "parameter_files.md"
@@ -59,7 +59,8 @@ def render() -> str:
              markdown(scenario.SCHEMA.tables, "Scenario file (`models/scenarios/*.toml`), gains included"),
              markdown(path.SCHEMA.tables, "Path file (`models/paths/*.toml`)"),
              markdown(path.SEGMENT_TABLES.values(), "Path segments (`[[segment]]`, named `segment i` from 0)"),
-             _uncertainty()]
+             _uncertainty(),
+             markdown((maneuvers.MANEUVER_TABLE,), "Maneuver catalogue (`models/maneuvers.toml`)")]
     return "\n".join(p.rstrip("\n") + "\n" for p in parts)
 
 

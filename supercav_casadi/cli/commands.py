@@ -334,20 +334,22 @@ def cmd_montecarlo(args) -> int:
 def cmd_robustness(args) -> int:
     import dataclasses
 
+    from ..simulation.maneuvers import load_maneuvers
     from ..studies import robustness as rb
     from ..studies.texts import robustness_text
     from ..studies.uncertainty import load_uncertainty
 
     out = _study_out(args)
-    if args.maneuver == "path" and args.yaw_rate is not None:
-        raise ValueError("--yaw-rate applies to --maneuver circle or disturbed-circle, not to path")
+    entry = load_maneuvers()[args.maneuver]
+    if entry.kind == "path" and args.yaw_rate is not None:
+        raise ValueError(f"--yaw-rate applies to --maneuver circle or disturbed-circle, not to {args.maneuver}")
     model = _model(args)
     unc = load_uncertainty(args.uncertainty, params=model.params)
     criteria = unc.criteria
     if args.max_cross_track is not None:
         criteria = dataclasses.replace(criteria, max_cross_track_m=args.max_cross_track,
                                        sources=criteria.sources | {"max_cross_track_m": "--max-cross-track"})
-    if args.maneuver == "disturbed-circle" and args.yaw_rate is None:
+    if entry.kind != "path" and entry.yaw_rate is None and args.yaw_rate is None:
         progress("robustness: the maximum steady yaw rate (trim NLP)")
     sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, args.yaw_rate, args.duration,
                                 controller=args.controller)

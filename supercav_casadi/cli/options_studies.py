@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..simulation.maneuvers import maneuver_names
 from ..studies import presets
 from .options_common import (DURATION, WORKERS, _build_arg, _fresh_arg, _keep_series_arg, _model_arg, _out_arg,
                              _path_controller_arg, _scheduler_arg, _series_args, _sim_common, number, yaw_rate)
@@ -67,8 +68,9 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
                    help="seed of the sampler and of the first run's noise")
     p.add_argument("--sampler", choices=("lhs", "random"), default="lhs",
                    help="lhs: Latin hypercube (one sample per stratum in each parameter); random: plain random")
-    p.add_argument("--maneuver", choices=("path", "circle", "disturbed-circle"), default="path",
-                   help="path: the Section 4.3 path (LOS, D_q1, noise); circle: a steady turn at --yaw-rate; "
+    p.add_argument("--maneuver", choices=maneuver_names(), default="path",
+                   help="an entry of the maneuver catalogue (models/maneuvers.toml; docs/extending.md): path: the "
+                        "Section 4.3 path (LOS, D_q1, noise); circle: a steady turn at --yaw-rate; "
                         "disturbed-circle: Section 4.2's disturbed turn")
     p.add_argument("--yaw-rate", type=yaw_rate, default=None, metavar="DEG",
                    help="yaw rate of the circle maneuvers [deg/s] (default: 30 for circle, the maximum "

@@ -21,7 +21,6 @@ with :func:`build_allocator` is loaded by
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from dataclasses import dataclass
@@ -33,12 +32,12 @@ from ..allocation.c_sources import EVAL_BUDGET, LS_MAX, QP_BUDGET, QP_MAX_ITER, 
 from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.problem import KKT_TOL, REACH_TOL, AllocationProblem, AllocationWeights
 from ..allocation.sqp_allocator import roll_projection
-from ..allocation.trim import default_disturbed_yaw_rate
 from ..build import find_c_compiler, run_make
 from ..layout import STATE
 from ..model import VehicleModel
 from ..physics.rigid_body import inertia
 from ..simulation.closed_loop import LOG, ClosedLoop
+from ..simulation.maneuvers import load_maneuvers
 from ..simulation.runner import simulate
 from ..simulation.scenario import load_scenario
 
@@ -91,10 +90,11 @@ def random_cases(model: VehicleModel, n: int, seed: int = 0, max_deflection: flo
     return np.array(xs), np.array(taus), np.array(prevs)
 
 
-# The closed-loop cases shipped with the generated C (speed and RTI checks): the
-# 20 deg/s circle spin-up (3 s) and the disturbed circle at the maximum yaw rate
-# (34 deg/s for the default vehicle; 3 s of it), every `CL_STRIDE`-th step.
-CL_SCENARIOS = (("circle_20", 20.0, "none", 3.0), ("disturbed_circle", None, "paper", 3.0))
+# The closed-loop cases shipped with the generated C (speed and RTI checks), by their names in the
+# maneuver catalogue (models/maneuvers.toml): the 20 deg/s circle spin-up (3 s) and the disturbed
+# circle at the maximum yaw rate (34 deg/s for the default vehicle; 3 s of it), no noise, every
+# `CL_STRIDE`-th step.
+CL_SCENARIOS = ("circle_20", "disturbed_circle")
 CL_STRIDE = 3
 
 
@@ -117,9 +117,9 @@ def closed_loop_cases(model: VehicleModel, stride: int = CL_STRIDE, scenario=Non
     J_xx = inertia(model.params)[0]
     out = {k: [] for k in ("x", "tau", "prev", "roll", "next", "source")}
     ides = [LOG.index(n) for n in ("F_h_d", "M_h_d", "F_L_d", "M_L_d")]
-    for i, (_, rate, dist, dur) in enumerate(CL_SCENARIOS):
-        y = math.radians(rate) if rate is not None else default_disturbed_yaw_rate(model)
-        sc = base.with_(yaw_rate=y, duration=dur, disturbance=dist, noise_q=0.0)
+    catalogue = load_maneuvers()
+    for i, name in enumerate(CL_SCENARIOS):
+        sc = catalogue[name].scenario(model, base)
         # allocation at the sampling instant, so that the inputs are exactly those of the
         # kept rows (the default mid-interval state needs the delay buffer, not kept)
         r = simulate(model, sc, build_dir=build_dir, closed_loop=ClosedLoop(model, sc, roll_hold="sample"))
@@ -216,7 +216,7 @@ def generate_allocator(
         body += [
             "/* Closed-loop cases: allocation inputs recorded from fast-path runs (CL_SCENARIOS in",
             " * supercav_casadi/codegen/allocator.py: %s), every %d-th step; cl_next: the deflections"
-            % (", ".join(c[0] for c in CL_SCENARIOS), cl_stride),
+            % (", ".join(CL_SCENARIOS), cl_stride),
             " * the closed loop applied (the same C solver, converged mode, roll_hold = sample). */",
             f"#define ALLOC_NCL {n_cl}",
             _c_array("cl_x", cl["x"]), _c_array("cl_tau", cl["tau"]), _c_array("cl_prev", cl["prev"]),

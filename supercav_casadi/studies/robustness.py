@@ -44,8 +44,8 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
-from ..allocation.trim import default_disturbed_yaw_rate
 from ..simulation.closed_loop import ClosedLoop
+from ..simulation.maneuvers import load_maneuvers, maneuver_names
 from ..simulation.runner import FastRunner, simulate
 from ..simulation.scenario import check_duration
 from . import presets
@@ -66,7 +66,8 @@ __all__ = ["MANEUVERS", "robustness_failed", "RobustnessWorker", "RobustnessRuns
 
 Progress = Callable[[str], None] | None
 
-MANEUVERS = ("path", "circle", "disturbed-circle")
+#: The package catalogue's maneuver names (``models/maneuvers.toml``, read at import: TOML only).
+MANEUVERS = maneuver_names()
 #: Counts among the metrics, stored as integers; a summary key copied into the row when present.
 _COUNTS = ("allocation_failures", "saturated_steps", "saturation_episodes")
 _OPTIONAL_METRICS = ("estimator_collapses",)
@@ -155,23 +156,20 @@ def RobustnessMaker(model, scenario, unc, known, build_dir=None, library=None, k
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
-                        duration: float | None = None, controller: str | None = None):
-    """The scenario of a maneuver: ``path`` (Section 4.3: LOS, D_q1, 0.25 deg/s noise),
-    ``circle`` (a steady turn, default 30 deg/s, no disturbance) or ``disturbed-circle``
-    (Section 4.2's disturbance, default yaw rate :func:`~supercav_casadi.allocation.trim.default_disturbed_yaw_rate`);
-    the controller (default :data:`~.presets.PATH_CONTROLLER`) flies every maneuver."""
-    base = base.with_(controller=controller or presets.PATH_CONTROLLER)
-    if maneuver == "path":
-        if yaw_rate_deg is not None:
-            raise ValueError("--yaw-rate applies to the circle maneuvers, not to 'path'")
-        return presets.montecarlo_scenario(base, model.params.V, duration=duration, controller=base.controller)
-    if maneuver == "circle":
-        return base.with_(yaw_rate=math.radians(30.0 if yaw_rate_deg is None else yaw_rate_deg),
-                          duration=duration or presets.CIRCLE_DURATION_S)
-    if maneuver == "disturbed-circle":
-        w = default_disturbed_yaw_rate(model) if yaw_rate_deg is None else math.radians(yaw_rate_deg)
-        return presets.disturbed_scenario(base, w, duration)
-    raise ValueError(f"maneuver must be one of {MANEUVERS}, got {maneuver!r}")
+                        duration: float | None = None, controller: str | None = None, catalogue=None):
+    """The scenario of a catalogue maneuver (:mod:`supercav_casadi.simulation.maneuvers`; ``catalogue``:
+    a :class:`~supercav_casadi.simulation.maneuvers.Catalogue`, default the package's
+    ``models/maneuvers.toml``): ``path`` (Section 4.3: LOS, D_q1, 0.25 deg/s noise), ``circle``
+    (a steady turn, 30 deg/s, 20 s) or ``disturbed-circle`` (Section 4.2's disturbance, 30 s at
+    :func:`~supercav_casadi.allocation.trim.default_disturbed_yaw_rate`) or any other entry;
+    ``yaw_rate_deg``, ``duration``, ``controller``: overrides of the entry's (the controller
+    default :data:`~.presets.PATH_CONTROLLER` when the entry names none)."""
+    entry = (catalogue or load_maneuvers())[maneuver]
+    if entry.kind == "path" and yaw_rate_deg is not None:
+        raise ValueError(f"--yaw-rate applies to the circle maneuvers, not to {maneuver!r}")
+    base = base.with_(controller=controller or entry.controller or presets.PATH_CONTROLLER)
+    return entry.scenario(model, base, None if yaw_rate_deg is None else math.radians(yaw_rate_deg), duration,
+                          base.controller)
 
 
 
@@ -208,7 +206,7 @@ class RobustnessStudy:
     sampler : str, ``lhs`` (a Latin hypercube) or ``random`` (:func:`.sampling.sample`)
     known : bool, the controller knows the sampled vehicle (else model mismatch: it flies the nominal one)
     criteria : Criteria or None, the pass/fail criteria; None: the uncertainty file's
-    maneuver : str, the maneuver's name for the manifest and summary (one of :data:`MANEUVERS`;
+    maneuver : str, the maneuver's name for the manifest and summary (a catalogue entry, :data:`MANEUVERS`;
         its scenario is :func:`robustness_scenario`'s)
     """
 
