@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Closed-loop maneuver sweep through the top-level API: which commanded yaw rates does the vehicle hold?
 
-    python examples/sweep_yaw_rates.py --from 20 --to 40 --step 1 [--controller rbfnn] [--duration 10] [--path fast-vm]
+    python examples/sweep_yaw_rates.py --from 20 --to 40 --step 1 [--controller rbfnn] [--duration 10] [--backend fast-vm]
 
 Shows: one closed loop built and compiled once (``sc.ClosedLoop``, ``sc.FastRunner``) and
 flown at every yaw rate (the commanded yaw rate is a run-time input of the compiled loop);
@@ -27,7 +27,7 @@ def main(argv=None):
     ap.add_argument("--controller", default="rbfnn", choices=("rbfnn", "rbfnn_robust", "smc", "pid"))
     ap.add_argument("--duration", type=float, default=10.0, help="simulated time a case [s]")
     ap.add_argument("--model", default=None, help="vehicle parameter file (default: the paper's)")
-    ap.add_argument("--path", default="fast", choices=("fast", "fast-vm"),
+    ap.add_argument("--backend", default="fast", choices=("fast", "fast-vm"),
                     help="fast: compiled with gcc (once); fast-vm: CasADi's virtual machine (no compiler, slower)")
     ap.add_argument("--out", default="sweep_yaw_rates.csv")
     a = ap.parse_args(argv)
@@ -38,13 +38,13 @@ def main(argv=None):
     print(f"steady-turn limit of the trim: {limit:.2f} deg/s")
     base = sc.load_scenario(duration=a.duration, controller=a.controller)
     cl = sc.ClosedLoop(model, base)
-    runner = sc.FastRunner(cl, chunk=min(1000, base.n_steps), compiled=a.path == "fast")
+    runner = sc.FastRunner(cl, chunk=min(1000, base.n_steps), compiled=a.backend == "fast")
     rows = []
     for y in np.arange(a.lo, a.hi + 1e-9, a.step):
         t0 = time.perf_counter()
         try:
-            s = sc.simulate(model, base.with_(yaw_rate=math.radians(y)), closed_loop=cl, runner=runner,
-                           path=a.path).summary
+            s = sc.simulate(model, base.with_(yaw_rate=math.radians(y)), sc.SimOptions(backend=a.backend),
+                            closed_loop=cl, runner=runner).summary
         except (RuntimeError, ValueError) as exc:
             s = {"error": str(exc)}
         held = ("error" not in s and not s["stopped"] and abs(s["final_yaw_rate_deg_s"] - y) < 0.5

@@ -34,7 +34,7 @@ from supercav_casadi.codegen.controller import controller_layout, generate_contr
 from supercav_casadi.codegen.mex import find_octave, run_octave
 from supercav_casadi.model import VehicleModel
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies.presets import PATH_CONTROLLER
 
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
     rows = np.loadtxt(ctrl / "replay_out.txt")
     cl = ClosedLoop(model, sc)
     Z = controller_layout(cl)
-    ref = simulate(model, sc, closed_loop=cl, build_dir=work / "build")
+    ref = simulate(model, sc, SimOptions(build_dir=work / "build"), closed_loop=cl)
     n = args.steps
     d_diff = float(np.max(np.abs(rows[:, :6] - ref.delta[1:n + 1])))
     z_diff = float(np.max(np.abs(rows[:, 6:6 + Z.size][:, Z.span("controller")] - ref.adaptive[1:n + 1])))

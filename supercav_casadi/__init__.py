@@ -26,7 +26,7 @@ _LAZY = {
     "STATE": "layout", "DEFLECTIONS": "layout", "LOG": "simulation.closed_loop",
     # steady turns and simulation
     "max_yaw_rate": "allocation.trim", "TurnTrim": "allocation.trim",
-    "simulate": "simulation.runner", "SimResult": "simulation.runner",
+    "simulate": "simulation.runner", "SimResult": "simulation.runner", "SimOptions": "simulation.sim_options",
     "ClosedLoop": "simulation.closed_loop", "FastRunner": "simulation.runner",
     # studies
     "RunOptions": "studies.options",

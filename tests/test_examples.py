@@ -41,7 +41,7 @@ def test_every_example_has_a_header_and_a_test():
 
 def test_sweep_example(tmp_path):
     out = _run("sweep_yaw_rates.py", tmp_path, "--from", "20", "--to", "36", "--step", "16", "--duration", "1",
-               "--path", "fast-vm",
+               "--backend", "fast-vm",
                "--out", "sweep.csv")
     lines = out.splitlines()
     assert lines[0].startswith("steady-turn limit of the trim: 35.")
@@ -65,7 +65,7 @@ def test_robustness_example_reads_the_study_into_pandas(tmp_path):
 
 
 # ------------------------------------------------------------------ the notebook
-SMALL = 'CIRCLE_S, DISTURBED_S = 0.5, 0.5\nMC_RUNS, MC_S = 2, 0.3\nOUT = "runs/headline"\nPATH = "fast-vm"'
+SMALL = 'CIRCLE_S, DISTURBED_S = 0.5, 0.5\nMC_RUNS, MC_S = 2, 0.3\nOUT = "runs/headline"\nBACKEND = "fast-vm"'
 
 
 def test_the_committed_notebook_has_no_outputs():

@@ -41,7 +41,7 @@ from supercav_casadi.codegen.mex import build_mex, find_octave, run_octave, writ
 from supercav_casadi.layout import STATE, Composite, Layout
 from supercav_casadi.model import VehicleModel
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.runner import simulate
+from supercav_casadi.simulation.runner import SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies.presets import PATH_CONTROLLER
 
@@ -97,7 +97,7 @@ def test_octave_replay_of_the_circle_is_the_fast_path(model, circle, ctrl_mex, r
     stdout, rows = replay
     cl = ClosedLoop(model, circle)
     Z = controller_layout(cl)
-    ref = simulate(model, circle, closed_loop=cl, build_dir=build_dir)
+    ref = simulate(model, circle, SimOptions(build_dir=build_dir), closed_loop=cl)
     assert rows.shape == (STEPS, 6 + Z.size + 1)
     delta, z = rows[:, :6], rows[:, 6:6 + Z.size]
     status = rows[:, -1]

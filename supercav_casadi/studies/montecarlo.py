@@ -55,7 +55,8 @@ class MonteCarloRuns:
     def run(self, built, task):
         model, cl, runner = built
         i, seed = task
-        res = simulate(model, cl.scenario.with_(seed=seed), path="fast", closed_loop=cl, runner=runner)
+        res = simulate(model, cl.scenario.with_(seed=seed), SimOptions(backend="fast"), closed_loop=cl,
+                       runner=runner)
         row = {"run": i, "seed": seed} | res.summary
         return row, res, montecarlo_failed(row)
 

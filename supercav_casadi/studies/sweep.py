@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..model import VehicleModel
 from ..simulation.closed_loop import ClosedLoop
-from ..simulation.runner import FastRunner, simulate
+from ..simulation.runner import FastRunner, SimOptions, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
 from .batch import LibraryBlob
@@ -98,7 +98,7 @@ class SweepRuns:
         else:
             if self.libraries and (ctrl, y) in self.libraries:
                 build_dir = self.libraries[(ctrl, y)].install().parent
-            res = simulate(model, self.case(ctrl, y), path=self.path, build_dir=build_dir)
+            res = simulate(model, self.case(ctrl, y), SimOptions(backend=self.path, build_dir=build_dir))
         row = {"controller": ctrl, "yaw_rate_deg_s": y} | res.summary
         return row, res, sweep_failed(row)
 
