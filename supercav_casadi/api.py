@@ -26,7 +26,7 @@ def load_model(path: str | Path | None = None, free=()) -> VehicleModel:
     path : str or Path, optional
         A vehicle parameter file (docs/parameter_files.md); None: the default vehicle.
     free : sequence of str
-        Names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` to make run-time inputs.
+        Names of :data:`~supercav_casadi.free_params.FREE_PARAMETERS` to make run-time inputs.
 
     Raises
     ------

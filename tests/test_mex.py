@@ -251,26 +251,26 @@ def test_bad_input_to_the_allocator_is_a_named_error(alloc_mex):
 
 @needs_octave
 def test_the_theta_build_takes_the_free_parameters(tmp_path):
-    """A vehicle with free model parameters: the gateway's opts.theta is supercav_alloc_solve_full's theta.
+    """A vehicle with free model parameters: the gateway's opts.free_layout is supercav_alloc_solve_full's p_free.
 
     ~12 s of CPU (the theta variant compiled twice, for Octave and for ctypes): the only test of
-    the gateway's theta branch."""
+    the gateway's p_free branch."""
     out = generate_allocator(VehicleModel.from_file(None, free=("m0", "sigma", "C_x0")), tmp_path, n_cases=1,
                              tuning=AllocatorTuning(cl_stride=None), mex=True)
     build_mex(out)
     g = GeneratedAllocator(out)
-    theta = g.theta_nominal * np.array([1.04, 0.9, 1.1])
+    p_free = g.p_free_nominal * np.array([1.04, 0.9, 1.1])
     row = np.loadtxt(out / "alloc_cases.txt", comments="%", ndmin=2)[0]
     r = _octave_ok(out, "C = load('alloc_cases.txt'); [d, s] = supercav_alloc_mex(C(1, 1:12), C(1, 13:16), "
-                        f"C(1, 17:22), 0, struct('theta', [{' '.join(f'{v:.17g}' for v in theta)}]));"
+                        f"C(1, 17:22), 0, struct('p_free', [{' '.join(f'{v:.17g}' for v in p_free)}]));"
                         "printf('%.17g ', [d; s]);")
     got = np.array(r.stdout.split(), float)
-    s, d, _ = g.solve_raw(row[:12], row[12:16], row[16:22], theta=theta)
+    s, d, _ = g.solve_raw(row[:12], row[12:16], row[16:22], p_free=p_free)
     np.testing.assert_array_equal(got[:6], d)
     assert got[6] == s
-    assert not np.array_equal(d, g.solve_raw(row[:12], row[12:16], row[16:22])[1])  # theta is read
-    r = run_octave(out, "supercav_alloc_mex(zeros(12, 1), zeros(4, 1), zeros(6, 1), 0, struct('theta', 1))")
-    assert r.returncode == 1 and "opts.theta must have 3 elements, got 1" in r.stderr, r.stderr
+    assert not np.array_equal(d, g.solve_raw(row[:12], row[12:16], row[16:22])[1])  # p_free is read
+    r = run_octave(out, "supercav_alloc_mex(zeros(12, 1), zeros(4, 1), zeros(6, 1), 0, struct('p_free', 1))")
+    assert r.returncode == 1 and "opts.free_layout must have 3 elements, got 1" in r.stderr, r.stderr
 
 
 # ------------------------------------------------------------------ without Octave

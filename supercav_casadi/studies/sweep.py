@@ -78,8 +78,8 @@ class SweepRuns:
 
     arity = 3
 
-    def __init__(self, scenario, path, libraries=None, here: bool = False, progress=None):
-        self.scenario, self.path, self.libraries, self.here, self.progress = scenario, path, libraries, here, progress
+    def __init__(self, scenario, backend, libraries=None, here: bool = False, progress=None):
+        self.scenario, self.backend, self.libraries, self.here, self.progress = scenario, backend, libraries, here, progress
 
     def __getstate__(self):
         return self.__dict__ | {"here": False, "progress": None}  # a worker process says nothing of its own
@@ -94,11 +94,11 @@ class SweepRuns:
         model, build_dir = built
         _, ctrl, y = task
         if self.here:  # in this process: the case's build and steps are said
-            res = _run(model, self.case(ctrl, y), self.path, build_dir, self.progress, f"sweep {ctrl} {y:g} deg/s")
+            res = _run(model, self.case(ctrl, y), self.backend, build_dir, self.progress, f"sweep {ctrl} {y:g} deg/s")
         else:
             if self.libraries and (ctrl, y) in self.libraries:
                 build_dir = self.libraries[(ctrl, y)].install().parent
-            res = simulate(model, self.case(ctrl, y), SimOptions(backend=self.path, build_dir=build_dir))
+            res = simulate(model, self.case(ctrl, y), SimOptions(backend=self.backend, build_dir=build_dir))
         row = {"controller": ctrl, "yaw_rate_deg_s": y} | res.summary
         return row, res, sweep_failed(row)
 
@@ -121,7 +121,7 @@ def _sweep_tables(out: Path, cases: list, rows: dict) -> list[dict]:
 
 
 def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_deg=SWEEP_YAW_RATES_DEG,
-          pid_rates_deg=SWEEP_PID_RATES_DEG, path: str = "fast") -> dict:
+          pid_rates_deg=SWEEP_PID_RATES_DEG, backend: str = "fast") -> dict:
     """``supercav sweep`` (Section 4.1): steady turns without disturbance at
     several yaw rates (up to and beyond the limit), and the PID baseline.
 
@@ -149,7 +149,7 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
     keep_series(keep, False, False)  # a bad policy is refused before any work
     cases = sweep_cases(scenario.controller, yaw_rates_deg, pid_rates_deg)
     man = _manifest("sweep", model, scenario.with_(disturbance="none"), yaw_rates_deg=list(yaw_rates_deg),
-                    pid_rates_deg=list(pid_rates_deg), path_kind=path, layout=STORE_LAYOUT)
+                    pid_rates_deg=list(pid_rates_deg), path_kind=backend, layout=STORE_LAYOUT)
     store = StudyStore.open(opts.folder("sweep"), man, fresh=opts.fresh, valid_id={c[2] for c in cases}.__contains__,
                             progress=opts.progress)
     out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
@@ -160,11 +160,11 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
         if rec.stored and len(todo) == len(cases):  # every stored case is retried: still a resume
             opts.say(rec.resuming("sweep", 0, len(cases)))
         local = opts.workers == 1 and opts.scheduler is None
-        runs = SweepRuns(scenario, path, here=local, progress=opts.progress)
+        runs = SweepRuns(scenario, backend, here=local, progress=opts.progress)
         sw = StudyWorker(model, runs, keep, opts.build_dir)
         rec.count = len(cases) - len(todo)
         try:
-            if todo and opts.scheduler and path == "fast":
+            if todo and opts.scheduler and backend == "fast":
                 runs.libraries = _libraries(model, scenario, opts, [cases[k] for k in todo], runs)
             tasks = [(k, (k, cases[k][0], cases[k][1])) for k in todo]
             walls = run_into_store(store, "sweep", len(cases), tasks, lambda: sw, rec,
