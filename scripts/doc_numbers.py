@@ -79,12 +79,12 @@ def _make(folder: Path, *targets: str) -> str:
     return r.stdout
 
 
-def m7_allocator(model, work: Path, v: Values, theta: bool = False) -> None:
+def m7_allocator(model, work: Path, v: Values, p_free: bool = False) -> None:
     from supercav_casadi.codegen.allocator import generate_allocator
     from supercav_casadi.codegen.sizes import CallGraph, case_array_bytes, section_sizes, symbol_sizes
 
-    tag = "m7_theta" if theta else "m7_alloc"
-    kw = {"n_cases": 20, "cl_stride": None} if theta else {}  # the theta folder: sizes of code only
+    tag = "m7_theta" if p_free else "m7_alloc"
+    kw = {"n_cases": 20, "cl_stride": None} if p_free else {}  # the p_free folder: sizes of code only
     out = generate_allocator(model, work / tag, target="cortex-m7", **kw)
     _make(out, "all")
     s = section_sizes(out, ["m7_alloc.o", "m7_gen.o", "m7_alloc.elf"])
@@ -96,7 +96,7 @@ def m7_allocator(model, work: Path, v: Values, theta: bool = False) -> None:
     v.add(f"{tag}_stack", stack.bytes, ALLOC_DOC,
           what="worst static stack path from supercav_alloc_solve_opt [B]: " +
           " -> ".join(f"{n} {b}" for n, b in stack.chain))
-    if theta:
+    if p_free:
         return
     cases = case_array_bytes(sym)
     v.add("m7_alloc_elf_text", s["m7_alloc.elf"]["text"], ALLOC_DOC, what="m7_alloc.elf .text (200 cases) [B]")
@@ -231,7 +231,7 @@ def main(argv=None) -> int:
         work.mkdir(parents=True, exist_ok=True)
         controller_states(model, v)
         m7_allocator(model, work, v)
-        m7_allocator(VehicleModel.from_file(None, free=("m0", "sigma", "C_x0")), work, v, theta=True)
+        m7_allocator(VehicleModel.from_file(None, free=("m0", "sigma", "C_x0")), work, v, p_free=True)
         m7_controller(model, work, v)
         absurd_set(work, v)
         host_workspaces(work, v)

@@ -27,11 +27,11 @@ Functions (inputs and outputs named; layouts in :mod:`supercav_casadi.layout`):
     and of time.
 
 Free parameters: ``VehicleModel.build(params, free=("sigma", "m0"))`` makes
-the named parameters the entries of a run-time input ``theta`` (layout
-``model.theta``, :mod:`supercav_casadi.theta`), appended as the LAST input of
-every function above, e.g. ``dynamics(x, delta, memory, t, dist, theta)``.
-Pass it always (a named call without ``theta`` would evaluate at theta = 0);
-``model.theta_nominal`` holds the parameter file's values. With ``free=()``
+the named parameters the entries of a run-time input ``p_free`` (layout
+``model.free_layout``, :mod:`supercav_casadi.free_params`), appended as the LAST input of
+every function above, e.g. ``dynamics(x, delta, memory, t, dist, p_free)``.
+Pass it always (a named call without ``p_free`` would evaluate at p_free = 0);
+``model.p_free_nominal`` holds the parameter file's values. With ``free=()``
 (the default) the functions have exactly the inputs listed above.
 """
 
@@ -47,7 +47,7 @@ from .layout import DEFLECTIONS, DISTURBANCE, MEMORY, STATE, Layout
 from .params import VehicleParams, load_params
 from .checks import real_scalar
 from .schema import SchemaError, file_label
-from .theta import EMPTY_THETA, check_theta, nominal_theta, symbolic_params, theta_layout
+from .free_params import EMPTY_FREE, check_p_free, nominal_p_free, symbolic_params, free_layout_of
 from .physics import cavity as cav
 from .physics.cavitator import cavitator_force
 from .physics.fins import fin_efficiencies, fin_forces, fin_radius
@@ -150,11 +150,11 @@ class VehicleModel:
     params : VehicleParams
         The nominal (numeric) parameters.
     dynamics, forces, cavity_record, steady_memory, actuators, past_memory : ca.Function
-    theta : Layout
+    free_layout : Layout
         Layout of the free parameters (empty for the nominal model); when not
-        empty every function above takes ``theta`` as its last input.
-    theta_nominal : np.ndarray
-        theta at the parameter file's values.
+        empty every function above takes ``p_free`` as its last input.
+    p_free_nominal : np.ndarray
+        p_free at the parameter file's values.
     """
 
     params: VehicleParams
@@ -165,8 +165,8 @@ class VehicleModel:
     steady_memory: ca.Function
     actuators: ca.Function
     past_memory: ca.Function
-    theta: Layout = EMPTY_THETA
-    theta_nominal: np.ndarray = field(default_factory=lambda: np.zeros(0), compare=False)
+    free_layout: Layout = EMPTY_FREE
+    p_free_nominal: np.ndarray = field(default_factory=lambda: np.zeros(0), compare=False)
 
     @classmethod
     def from_file(
@@ -184,15 +184,15 @@ class VehicleModel:
         p : VehicleParams
         effects : Effects, optional
         free : sequence of str
-            Names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` to make
-            run-time inputs (``theta``, in this order). Empty: the nominal model.
+            Names of :data:`~supercav_casadi.free_params.FREE_PARAMETERS` to make
+            run-time inputs (``p_free``, in this order). Empty: the nominal model.
         """
         effects = effects or Effects()
         model_validity(p)
-        layout = theta_layout(free)
-        theta = layout.sym()
+        layout = free_layout_of(free)
+        p_free = layout.sym()
         # symbols in place of the free fields; the fixed ones stay floats (same graph as before)
-        ps = symbolic_params(p, layout, ca.vertsplit(theta)) if layout.size else p
+        ps = symbolic_params(p, layout, ca.vertsplit(p_free)) if layout.size else p
         x = STATE.sym()
         delta = DEFLECTIONS.sym()
         memory = MEMORY.sym()
@@ -201,7 +201,7 @@ class VehicleModel:
 
         def fn(name, ins, outs, in_names, out_names):
             if layout.size:
-                ins, in_names = [*ins, theta], [*in_names, "theta"]
+                ins, in_names = [*ins, p_free], [*in_names, "p_free"]
             return ca.Function(name, ins, outs, in_names, out_names)
 
         outs = _assemble(x, delta, memory, t, ps, effects)
@@ -223,48 +223,48 @@ class VehicleModel:
         tau = ca.vertcat(F_act[2], M_act[1], F_act[1], M_act[2])
         actuators = fn("actuators", [x, delta], [tau, M_act[0]], ["x", "delta"], ["tau", "roll"])
         return cls(p, effects, dynamics, forces, cavity_record_f, steady_f, actuators, past_f,
-                   layout, nominal_theta(p, layout))
+                   layout, nominal_p_free(p, layout))
 
     @property
     def free(self) -> tuple[str, ...]:
-        """Names of the free parameters (entries of theta)."""
-        return self.theta.names
+        """Names of the free parameters (entries of p_free)."""
+        return self.free_layout.names
 
-    def theta_args(self, theta=None) -> tuple:
-        """``()`` for the nominal model, else ``(theta,)`` (default: nominal) to append to a call."""
-        if not self.theta.size:
-            if theta is not None and np.size(theta):
-                raise ValueError("this model has no free parameters; build it with free=(...) to pass theta")
+    def p_free_args(self, p_free=None) -> tuple:
+        """``()`` for the nominal model, else ``(p_free,)`` (default: nominal) to append to a call."""
+        if not self.free_layout.size:
+            if p_free is not None and np.size(p_free):
+                raise ValueError("this model has no free parameters; build it with free=(...) to pass p_free")
             return ()
-        return (self.theta_nominal if theta is None else check_theta(self.theta, theta),)
+        return (self.p_free_nominal if p_free is None else check_p_free(self.free_layout, p_free),)
 
-    def theta_of(self, **values) -> np.ndarray:
-        """theta with some entries changed from nominal, by name."""
-        th = self.theta_nominal.copy()
+    def p_free_of(self, **values) -> np.ndarray:
+        """p_free with some entries changed from nominal, by name."""
+        th = self.p_free_nominal.copy()
         for k, v in values.items():
-            th[self.theta.index(k)] = real_scalar(f"theta[{k}]", v, finite=False)  # checked as theta is
+            th[self.free_layout.index(k)] = real_scalar(f"p_free[{k}]", v, finite=False)  # checked as p_free is
         return th
 
-    def transom_clearance_straight_sway(self, w: float, theta=None) -> float:
+    def transom_clearance_straight_sway(self, w: float, p_free=None) -> float:
         """Transom clearance [m] in steady straight flight with sway velocity w [m/s].
 
         Zero deflections, steady cavity memory (:attr:`steady_memory`); free
-        parameters at ``theta`` (default nominal).
+        parameters at ``p_free`` (default nominal).
         """
         x = STATE.pack(u=self.params.V, w=w)
         d = DEFLECTIONS.pack()
-        th = self.theta_args(theta)
+        th = self.p_free_args(p_free)
         f = self.forces(x, d, self.steady_memory(x, d, *th), 0.0, *th)
         return float(f[_FORCE_INDEX["transom_clearance"]])
 
-    def planing_onset_sway(self, tol: float = 1e-9, theta=None) -> float:
+    def planing_onset_sway(self, tol: float = 1e-9, p_free=None) -> float:
         """Sway velocity [m/s] at which planing starts in steady straight flight.
 
         Bisection on :meth:`transom_clearance_straight_sway` (monotone in w
         for w >= 0). The paper cites 1.64 m/s (Section 3.1, ref. [43]).
         """
         lo, hi = 0.0, 0.5 * self.params.V
-        if self.transom_clearance_straight_sway(hi, theta) > 0.0:
+        if self.transom_clearance_straight_sway(hi, p_free) > 0.0:
             raise ValueError("no planing onset below V/2: the cavity is wider than the model can represent")
         # stop on the absolute tolerance, a relative one (the float spacing near a
         # large onset is above tol) or the iteration bound, whichever comes first
@@ -272,7 +272,7 @@ class VehicleModel:
             if not hi - lo > max(tol, 4.0 * 2.0**-52 * hi):
                 break
             mid = 0.5 * (lo + hi)
-            if self.transom_clearance_straight_sway(mid, theta) > 0.0:
+            if self.transom_clearance_straight_sway(mid, p_free) > 0.0:
                 lo = mid
             else:
                 hi = mid
@@ -285,7 +285,7 @@ class VehicleModel:
         J_xx, J_yy, J_zz = inertia(p)
         x0 = STATE.pack(u=p.V)
         d0 = DEFLECTIONS.pack()
-        th = self.theta_args()
+        th = self.p_free_args()
         mem0 = self.steady_memory(x0, d0, *th)
         f = dict(zip(self.forces.name_out(), self.forces(x0, d0, mem0, 0.0, *th)))
         return {

@@ -124,7 +124,7 @@ def free_rudder():
 
 
 def test_runtime_limits_match_ipopt(free_rudder, model):
-    """A free rudder limit (theta) is a run-time bound of the C: with 15 deg instead of
+    """A free rudder limit (p_free) is a run-time bound of the C: with 15 deg instead of
     25 deg the C's answers lie within it and match Ipopt's on the same NLP and bounds."""
     model, model_nominal = free_rudder, model
     sqp = SqpAllocator(model)
@@ -142,7 +142,7 @@ def test_runtime_limits_match_ipopt(free_rudder, model):
         assert ub[2] == ub[3] == th[0]
         d0 = np.clip(d0, lb, ub)
         P = pr.pack(x, t, d0, 0.0, th)
-        r = sqp.solve(x, t, d0, theta=th)
+        r = sqp.solve(x, t, d0, p_free=th)
         assert r.status in ("converged", "unreachable"), r.reason
         assert np.all(np.abs(r.delta) <= ub)
         n_clipped += r.status == "unreachable"
@@ -164,9 +164,9 @@ def test_free_model_parameter_is_a_run_time_input_of_the_c():
     """Since the C takes free model parameters (tests/test_alloc_theta.py), a free sigma
     builds the theta variant; an impossible value is refused naming the entry."""
     a = SqpAllocator(VehicleModel.from_file(None, free=("sigma",)))
-    assert a._c.n_theta == 1 and a._c.theta_nominal.tolist() == [a.problem.model.params.sigma]
+    assert a._c.n_theta == 1 and a._c.p_free_nominal.tolist() == [a.problem.model.params.sigma]
     with pytest.raises(ValueError, match="sigma"):
-        a.solve(np.zeros(12), np.zeros(4), np.zeros(6), theta=[1.5])
+        a.solve(np.zeros(12), np.zeros(4), np.zeros(6), p_free=[1.5])
 
 
 def test_opt_external_is_the_same_solver(cl_gen, cases):

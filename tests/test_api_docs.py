@@ -34,7 +34,7 @@ def test_api_reference_builds_without_warnings(tmp_path):
     pages = {p.relative_to(out).as_posix() for p in out.rglob("*.html")}
     # the floors of the stack, each with a page (a module that failed to import would have none);
     # cli/ documents its __all__ only (main, build_parser), its submodules are the command line's own
-    for mod in ("params", "layout", "model", "theta", "physics/cavity", "allocation/trim", "control/laws",
+    for mod in ("params", "layout", "model", "free_params", "physics/cavity", "allocation/trim", "control/laws",
                 "simulation/closed_loop", "studies/store", "plotting/render", "cli"):
         assert f"supercav_casadi/{mod}.html" in pages, mod
     assert "index.html" in pages

@@ -4,7 +4,7 @@
   ``_solve_theta``) is a thin wrapper of ``supercav_alloc_solve_full``, the one that
   Python binds: called through ctypes on the same inputs, each gives the same status,
   deflections and diagnostics, bit for bit, as ``GeneratedAllocator.solve_raw``;
-* a build without free model parameters does not read ``theta`` (NaN there changes nothing);
+* a build without free model parameters does not read ``p_free`` (NaN there changes nothing);
 * the closed loop and its C solver are compiled by the one compile step with the same
   code flags, and both go to ``--build-dir`` when one is given (the cache stays empty).
 """
@@ -36,7 +36,7 @@ INFO_FIELDS = [name for name, _ in _Info._fields_]
 def solvers(model, build_dir):
     pmodel = VehicleModel.from_file(None, free=("m0", "sigma", "C_x0"))
     return {"nominal": compiled_allocator(AllocationProblem(model), build_dir=build_dir),
-            "theta": compiled_allocator(AllocationProblem(pmodel), build_dir=build_dir)}
+            "p_free": compiled_allocator(AllocationProblem(pmodel), build_dir=build_dir)}
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,7 @@ def _arr(v):
     return np.ascontiguousarray(v, dtype=float)
 
 
-def _wrapper(c, name, x, tau, prev, roll_d=0.0, opt=None, theta=None):
+def _wrapper(c, name, x, tau, prev, roll_d=0.0, opt=None, p_free=None):
     """Call the C entry point ``name`` with its own arguments: (status, delta, info)."""
     f = getattr(c._lib, name)
     f.restype = ctypes.c_int
@@ -66,7 +66,7 @@ def _wrapper(c, name, x, tau, prev, roll_d=0.0, opt=None, theta=None):
     elif name == "supercav_alloc_solve_opt":
         s = f(*head, ctypes.c_double(roll_d), prev.ctypes.data_as(DBL), opt, *tail)
     else:  # supercav_alloc_solve_theta
-        s = f(*head, ctypes.c_double(roll_d), prev.ctypes.data_as(DBL), _arr(theta).ctypes.data_as(DBL), opt, *tail)
+        s = f(*head, ctypes.c_double(roll_d), prev.ctypes.data_as(DBL), _arr(p_free).ctypes.data_as(DBL), opt, *tail)
     return s, np.array(delta[:]), info
 
 
@@ -78,7 +78,7 @@ def _same(a, b):
     assert bytes(ia) == bytes(ib), [n for n in INFO_FIELDS if bytes(memoryview(ia)) != bytes(memoryview(ib))]
 
 
-@pytest.mark.parametrize("variant", ["nominal", "theta"])
+@pytest.mark.parametrize("variant", ["nominal", "p_free"])
 def test_every_entry_point_is_the_one_python_binds(solvers, inputs, variant):
     c = solvers[variant]
     lim = np.full(6, math.radians(12.0))
@@ -91,14 +91,14 @@ def test_every_entry_point_is_the_one_python_binds(solvers, inputs, variant):
         _same(_wrapper(c, "supercav_alloc_solve_opt", x, t, d, roll_d=1.0, opt=ctypes.byref(opt)),
               c.solve_raw(x, t, d, 1.0, delta_max=lim, max_iter=k % 4, rti=bool(k % 2)))
         n_called += 4
-        if variant == "theta":
-            th = c.theta_nominal * (1.0 + 0.03 * np.array([1.0, -1.0, 0.5]))
-            _same(_wrapper(c, "supercav_alloc_solve_theta", x, t, d, roll_d=1.0, opt=ctypes.byref(opt), theta=th),
-                  c.solve_raw(x, t, d, 1.0, delta_max=lim, max_iter=k % 4, rti=bool(k % 2), theta=th))
-            # theta = NULL in the one entry point: the model file's values
-            _same(_wrapper(c, "supercav_alloc_solve_theta", x, t, d, theta=c.theta_nominal), c.solve_raw(x, t, d, 0.0))
+        if variant == "p_free":
+            th = c.p_free_nominal * (1.0 + 0.03 * np.array([1.0, -1.0, 0.5]))
+            _same(_wrapper(c, "supercav_alloc_solve_theta", x, t, d, roll_d=1.0, opt=ctypes.byref(opt), p_free=th),
+                  c.solve_raw(x, t, d, 1.0, delta_max=lim, max_iter=k % 4, rti=bool(k % 2), p_free=th))
+            # p_free = NULL in the one entry point: the model file's values
+            _same(_wrapper(c, "supercav_alloc_solve_theta", x, t, d, p_free=c.p_free_nominal), c.solve_raw(x, t, d, 0.0))
             n_called += 2
-    assert n_called == len(inputs) * (6 if variant == "theta" else 4)
+    assert n_called == len(inputs) * (6 if variant == "p_free" else 4)
     statuses = {c.solve_raw(x, t, d)[0] for x, t, d in inputs}
     assert statuses >= {0, 2}  # reachable and saturated targets both compared (else the test checks less)
 

@@ -19,7 +19,7 @@ from supercav_casadi.allocation.trim import max_yaw_rate
 from supercav_casadi.cli import main
 from supercav_casadi.model import VehicleModel, model_validity
 from supercav_casadi.params import default_model_path, load_params
-from supercav_casadi.theta import params_with
+from supercav_casadi.free_params import params_with
 from supercav_casadi.studies.calibrate import (
     CALIBRATION_PARAMETERS,
     _range,

@@ -167,7 +167,7 @@ def test_overflowing_and_denormal_numbers_are_refused_or_handled(tmp_path, capsy
 
 def test_a_yaw_rate_above_the_steady_maximum_is_warned_before_the_run(tmp_path, capsys):
     out = tmp_path / "c"
-    rc = main(["simulate", "circle", "--yaw-rate", "100", "--duration", "0.002", "--path", "fast-vm",
+    rc = main(["simulate", "circle", "--yaw-rate", "100", "--duration", "0.002", "--backend", "fast-vm",
                "--no-figures", "--out", str(out)])
     assert rc in (0, 1)
     err = _err_lines(capsys)

@@ -45,20 +45,20 @@ def test_loop_step_is_the_python_c_allocator(model):
 @pytest.mark.parametrize("mismatch", [False, True])
 def test_loop_with_free_model_parameters_is_the_python_c_allocator(model, mismatch):
     """Free m0, sigma, C_x0 (and a limit): the loop's C allocation (supercav_alloc_theta_ext,
-    theta from P) equals SqpAllocator at the same theta bit for bit; with mismatch (the
-    controller's theta the nominal vehicle) the allocation's theta is the controller's, not the plant's."""
+    p_free from P) equals SqpAllocator at the same p_free bit for bit; with mismatch (the
+    controller's p_free the nominal vehicle) the allocation's p_free is the controller's, not the plant's."""
     sc = load_scenario(yaw_rate=math.radians(20.0), duration=0.05)
     cl = ClosedLoop(model, sc, free=("m0", "sigma", "C_x0", "delta_r_max"))
     assert cl.allocator == "c"
     step, sqp = cl.step_function(), SqpAllocator(cl.model)
-    th = cl.theta_for({"m0": 24.0, "sigma": 0.031, "C_x0": 0.80, "delta_r_max": math.radians(22.0)})
-    want_theta = cl.controller_theta(th) if mismatch else th
-    xc = cl.initial_state(yaw_rate=sc.yaw_rate, theta=th, theta_ctrl=want_theta)
+    th = cl.p_free_for({"m0": 24.0, "sigma": 0.031, "C_x0": 0.80, "delta_r_max": math.radians(22.0)})
+    want_p_free = cl.controller_p_free(th) if mismatch else th
+    xc = cl.initial_state(yaw_rate=sc.yaw_rate, p_free=th, p_free_ctrl=want_p_free)
     for k in range(15):
         t = k * sc.dt
         P = np.array(cl.pre(xc, t, 0.0)[0]).ravel()
-        np.testing.assert_array_equal(P[23:], want_theta)
-        want = sqp.solve(P[:12], P[12:16], P[16:22], roll_d=P[22], theta=P[23:])
+        np.testing.assert_array_equal(P[23:], want_p_free)
+        want = sqp.solve(P[:12], P[12:16], P[16:22], roll_d=P[22], p_free=P[23:])
         xn = np.array(step(xc, [t, 0.0])[0]).ravel()
         np.testing.assert_array_equal(cl.layout.split(xn)["applied"], want.delta)
         xc = xn
@@ -79,7 +79,7 @@ def test_rti_in_the_loop_stays_near_the_converged_allocation(model, build_dir):
 def test_allocator_choice(model):
     sc = load_scenario(duration=0.01)
     assert ClosedLoop(model, sc, free=("delta_r_max",)).allocator == "c"  # run-time limits: the C takes them
-    assert ClosedLoop(model, sc, free=("m0",)).allocator == "c"  # model parameters: the C's run-time theta
+    assert ClosedLoop(model, sc, free=("m0",)).allocator == "c"  # model parameters: the C's run-time p_free
     assert ClosedLoop(model, sc, free=("m0",), allocator="sqpmethod").allocator == "sqpmethod"  # still selectable
     with pytest.raises(ValueError, match="allocator"):
         ClosedLoop(model, sc, allocator="ipopt")
@@ -95,6 +95,6 @@ def test_free_rudder_limit_in_the_loop_bounds_the_c_allocation(build_dir):
     sc = load_scenario(yaw_rate=math.radians(30.0), duration=0.5)
     cl = ClosedLoop(model, sc)
     lim = math.radians(15.0)
-    res = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=cl, theta=[lim])
+    res = simulate(model, sc, SimOptions(build_dir=build_dir), closed_loop=cl, p_free=[lim])
     assert np.max(np.abs(res.delta[1:, 2:4])) <= lim + 1e-15
     assert np.max(np.abs(res.delta[1:, 2:4])) > 0.99 * lim  # the limit binds at 30 deg/s

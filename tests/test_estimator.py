@@ -90,7 +90,7 @@ def test_new_estimator_removes_the_yaw_rate_spike_of_the_first_arc(path_run):
 
 @needs_cc
 def test_new_controller_on_the_ipopt_and_parametric_loops(model, path_run):
-    """The Ipopt reference path and the parametric loop (fast-vm, theta at nominal) give
+    """The Ipopt reference path and the parametric loop (fast-vm, p_free at nominal) give
     the compiled run's first 200 steps (allocator tolerances; the same expressions)."""
     ref = path_run("rbfnn_robust")
     sc = presets.montecarlo_scenario(load_scenario(), model.params.V, duration=0.2,
@@ -191,7 +191,7 @@ def test_weights_stay_bounded_under_a_constant_input():
 
 
 def test_estimate_converges_to_a_constant_disturbance():
-    """Scalar error dynamics of the yaw law, ``S-dot = -k S + D - D-hat`` (k = 10 1/s, cos theta = 1),
+    """Scalar error dynamics of the yaw law, ``S-dot = -k S + D - D-hat`` (k = 10 1/s, cos p_free = 1),
     with the network at a fixed operating point: D-hat -> D = 3 rad/s^2."""
     c = _estimator()
     W, z, S = ca.SX.sym("W", c.nq), ca.SX.sym("z", c.nq), ca.SX.sym("S")

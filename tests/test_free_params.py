@@ -1,4 +1,4 @@
-"""Free parameters as run-time inputs (theta) of the model, trim and allocation.
+"""Free parameters as run-time inputs (p_free) of the model, trim and allocation.
 
 Three kinds of check:
 
@@ -8,7 +8,7 @@ Three kinds of check:
   model's numbers (to round-off, <= 1e-12 relative);
 * a changed free parameter gives exactly what a model rebuilt from the
   parameter file with that value gives (so every derived quantity, L_c, R_c,
-  R(x), C_x, the wall angle, the inertias, follows theta), and the physics
+  R(x), C_x, the wall angle, the inertias, follows p_free), and the physics
   moves the way it should (smaller rudder limit -> lower maximum yaw rate,
   larger sigma -> shorter, narrower cavity -> planing at a smaller sway).
 """
@@ -27,7 +27,7 @@ from supercav_casadi.allocation.problem import AllocationProblem
 from supercav_casadi.allocation.trim import TurnTrim
 from supercav_casadi.layout import DEFLECTIONS, STATE
 from supercav_casadi.model import VehicleModel
-from supercav_casadi.theta import FREE_PARAMETERS, check_theta, params_with, theta_layout
+from supercav_casadi.free_params import FREE_PARAMETERS, check_p_free, params_with, free_layout_of
 
 ALL_FREE = ("m0", "sigma", "C_x0", "delta_psi_max", "delta_theta_max", "delta_r_max", "delta_e_max",
             "dist_amplitude", "noise_q")
@@ -49,7 +49,7 @@ def _points(model, n=12, seed=3):
         x[STATE.index("u")] = model.params.V * (1 + 0.01 * rng.normal())
         x[STATE.index("q")] = rng.uniform(-0.6, 0.6)
         d = rng.normal(size=6) * 0.1
-        mem = np.array(model.steady_memory(x, d, *model.theta_args())).ravel() + rng.normal(size=9) * 2e-3
+        mem = np.array(model.steady_memory(x, d, *model.p_free_args())).ravel() + rng.normal(size=9) * 2e-3
         out.append((x, d, mem, float(rng.uniform(0, 20)), rng.normal(size=5), float(rng.uniform(0.001, 0.03))))
     return out
 
@@ -72,41 +72,41 @@ def _assert_close(a_list, b_list, rtol, what):
         assert err <= rtol, (what, i, err)
 
 
-# --- the theta layout ---------------------------------------------------------------
+# --- the p_free layout ---------------------------------------------------------------
 def test_theta_layout_by_name():
-    lay = theta_layout(("sigma", "delta_r_max"))
-    assert lay.name == "theta" and lay.names == ("sigma", "delta_r_max")
+    lay = free_layout_of(("sigma", "delta_r_max"))
+    assert lay.name == "p_free" and lay.names == ("sigma", "delta_r_max")
     assert lay.index("delta_r_max") == 1 and lay.units == ("1", "rad")
     for bad, msg in [(("mass",), "unknown free parameter"), (("sigma", "sigma"), "repeated"),
                      (("delta_f_max", "delta_r_max"), "both set delta_r_max")]:
         with pytest.raises(ValueError, match=msg):
-            theta_layout(bad)
+            free_layout_of(bad)
     # every entry documented with its unit and where it enters
     for fp in FREE_PARAMETERS.values():
         assert fp.doc and fp.unit and fp.where in ("model", "bounds", "scenario")
 
 
 def test_check_theta_refuses_bad_values():
-    lay = theta_layout(("sigma", "delta_r_max", "m0"))
+    lay = free_layout_of(("sigma", "delta_r_max", "m0"))
     with pytest.raises(ValueError, match="3"):
-        check_theta(lay, [0.03, 0.4])
+        check_p_free(lay, [0.03, 0.4])
     with pytest.raises(ValueError, match="sigma"):
-        check_theta(lay, [float("nan"), 0.4, 23.0])
+        check_p_free(lay, [float("nan"), 0.4, 23.0])
     with pytest.raises(ValueError, match="delta_r_max"):
-        check_theta(lay, [0.03, 2.0, 23.0])
+        check_p_free(lay, [0.03, 2.0, 23.0])
     with pytest.raises(ValueError, match="m0"):
-        check_theta(lay, [0.03, 0.4, -1.0])
-    # theta admits what a parameter file admits (params.PHYSICAL_RANGES), no more
-    with pytest.raises(ValueError, match=r"theta\[sigma\] = 0.8 1 is outside the physical range \[0.0001, 0.5\]"):
-        check_theta(lay, [0.8, 0.4, 23.0])
-    with pytest.raises(ValueError, match=r"theta\[delta_r_max\] = 0.0572958 deg is outside"):
-        check_theta(lay, [0.03, 1e-3, 23.0])
+        check_p_free(lay, [0.03, 0.4, -1.0])
+    # p_free admits what a parameter file admits (params.PHYSICAL_RANGES), no more
+    with pytest.raises(ValueError, match=r"p_free\[sigma\] = 0.8 1 is outside the physical range \[0.0001, 0.5\]"):
+        check_p_free(lay, [0.8, 0.4, 23.0])
+    with pytest.raises(ValueError, match=r"p_free\[delta_r_max\] = 0.0572958 deg is outside"):
+        check_p_free(lay, [0.03, 1e-3, 23.0])
     with pytest.raises(ValueError, match="m0.*outside the physical range"):
-        check_theta(lay, [0.03, 0.4, 1e-3])
-    check_theta(lay, [0.5, math.radians(89.9), 1e5])  # the ends of the ranges are admitted
+        check_p_free(lay, [0.03, 0.4, 1e-3])
+    check_p_free(lay, [0.5, math.radians(89.9), 1e5])  # the ends of the ranges are admitted
     m = VehicleModel.from_file(free=("sigma",))
     with pytest.raises(ValueError, match="has 1"):
-        m.theta_args([0.03, 0.1])
+        m.p_free_args([0.03, 0.1])
 
 
 def test_nominal_model_signatures_unchanged(model):
@@ -116,26 +116,26 @@ def test_nominal_model_signatures_unchanged(model):
               "past_memory": ["x", "delta", "lag"], "actuators": ["x", "delta"]}
     for name, ins in expect.items():
         assert getattr(model, name).name_in() == ins, name
-    assert model.theta.size == 0 and model.free == ()
+    assert model.free_layout.size == 0 and model.free == ()
     with pytest.raises(ValueError, match="no free parameters"):
-        model.theta_args([0.03])
+        model.p_free_args([0.03])
 
 
 def test_free_model_has_theta_last(free_model):
     for name in FUNCS:
         f = getattr(free_model, name)
-        assert f.name_in()[-1] == "theta", name
+        assert f.name_in()[-1] == "p_free", name
         assert f.size1_in(f.n_in() - 1) == len(ALL_FREE), name
-    th = free_model.theta_nominal
+    th = free_model.p_free_nominal
     p = free_model.params
-    assert th[free_model.theta.index("sigma")] == p.sigma
-    assert th[free_model.theta.index("delta_r_max")] == p.delta_r_max
-    assert th[free_model.theta.index("m0")] == p.m0
+    assert th[free_model.free_layout.index("sigma")] == p.sigma
+    assert th[free_model.free_layout.index("delta_r_max")] == p.delta_r_max
+    assert th[free_model.free_layout.index("m0")] == p.m0
 
 
 # --- free parameters at their nominal values ---------------------------------------------
 def test_free_at_nominal_equals_nominal(model, free_model):
-    th = free_model.theta_nominal
+    th = free_model.p_free_nominal
     for pt in _points(model):
         for name in FUNCS:
             a = _outs(getattr(model, name), _args(name, pt))
@@ -169,8 +169,8 @@ def test_free_at_nominal_trim_and_max(model, free_model):
 
 def test_scenario_entries_do_not_change_the_model(free_model):
     """dist_amplitude and noise_q are closed-loop entries: the model functions ignore them."""
-    th0 = free_model.theta_nominal
-    th1 = free_model.theta_of(dist_amplitude=3.0, noise_q=0.01)
+    th0 = free_model.p_free_nominal
+    th1 = free_model.p_free_of(dist_amplitude=3.0, noise_q=0.01)
     for pt in _points(free_model, n=3):
         a = _outs(free_model.dynamics, (*_args("dynamics", pt), th0))
         b = _outs(free_model.dynamics, (*_args("dynamics", pt), th1))
@@ -180,10 +180,10 @@ def test_scenario_entries_do_not_change_the_model(free_model):
 # --- a changed free parameter is the rebuilt model ------------------------------------------
 @pytest.mark.parametrize("name,value", [("sigma", 0.0325), ("sigma", 0.026), ("C_x0", 0.78), ("m0", 26.0)])
 def test_changed_parameter_equals_rebuilt_model(model, free_model, name, value):
-    """theta[name] = value gives what the parameter file with that value gives: the cavity
-    length and radii (sigma, C_x0), the mass and the inertias (m0) follow theta."""
+    """p_free[name] = value gives what the parameter file with that value gives: the cavity
+    length and radii (sigma, C_x0), the mass and the inertias (m0) follow p_free."""
     rebuilt = VehicleModel.build(params_with(model.params, **{name: value}))
-    th = free_model.theta_of(**{name: value})
+    th = free_model.p_free_of(**{name: value})
     for pt in _points(model, n=6, seed=7):
         for n in FUNCS:
             a = _outs(getattr(rebuilt, n), _args(n, pt))
@@ -203,7 +203,7 @@ def test_mass_scales_inertia():
     p = m.params
     x = STATE.pack(u=p.V)
     d = DEFLECTIONS.pack(delta_r1=0.1, delta_r2=0.1)
-    mem = m.steady_memory(x, d, m.theta_nominal)
+    mem = m.steady_memory(x, d, m.p_free_nominal)
     qd = [float(m.dynamics(x, d, mem, 0.0, np.zeros(5), [m0])[STATE.index("q")]) for m0 in (p.m0, 2 * p.m0)]
     assert qd[1] == pytest.approx(qd[0] / 2, rel=1e-12)
     assert abs(qd[0]) > 1.0
@@ -212,26 +212,26 @@ def test_mass_scales_inertia():
 def test_smaller_rudder_limit_lowers_max_yaw_rate():
     m = VehicleModel.from_file(free=("delta_r_max",))
     tt = TurnTrim(m)
-    rates = [tt.solve_max(theta=[math.radians(v)]).yaw_rate for v in (15.0, 20.0, 25.0)]
+    rates = [tt.solve_max(p_free=[math.radians(v)]).yaw_rate for v in (15.0, 20.0, 25.0)]
     assert rates[0] < rates[1] < rates[2]
-    res = tt.solve_max(theta=[math.radians(20.0)])
+    res = tt.solve_max(p_free=[math.radians(20.0)])
     assert res.trim.feasible and set(res.binding) == {"delta_r1", "delta_r2"}
     np.testing.assert_allclose(np.abs(res.trim.delta[2:4]), math.radians(20.0), atol=1e-9)
     # the run-time bound is also the trim's: 30 deg/s needs more than 15 deg of rudder
-    assert tt.solve(math.radians(30.0), theta=[math.radians(25.0)]).feasible
-    assert not tt.solve(math.radians(30.0), theta=[math.radians(15.0)]).feasible
+    assert tt.solve(math.radians(30.0), p_free=[math.radians(25.0)]).feasible
+    assert not tt.solve(math.radians(30.0), p_free=[math.radians(15.0)]).feasible
 
 
 def test_larger_sigma_plans_earlier():
     """A larger sigma: shorter, narrower cavity, less clearance at the transom, planing at a smaller sway."""
     m = VehicleModel.from_file(free=("sigma",))
-    onset = [m.planing_onset_sway(theta=[s]) for s in (0.028, 0.030, 0.032)]
+    onset = [m.planing_onset_sway(p_free=[s]) for s in (0.028, 0.030, 0.032)]
     assert onset[0] > onset[1] > onset[2]
     assert onset[1] == pytest.approx(REF["planing_onset_sway_m_s"]["value"], abs=1e-7)
     # beyond sigma ~ 0.0325 planing, not the rudders, sets the maximum yaw rate
     tt = TurnTrim(m)
-    assert "no_planing (transom clearance)" not in tt.solve_max(theta=[0.030]).binding
-    assert "no_planing (transom clearance)" in tt.solve_max(theta=[0.033]).binding
+    assert "no_planing (transom clearance)" not in tt.solve_max(p_free=[0.030]).binding
+    assert "no_planing (transom clearance)" in tt.solve_max(p_free=[0.033]).binding
 
 
 # --- allocation problem with run-time bounds --------------------------------------------------
@@ -249,7 +249,7 @@ def test_allocation_free_at_nominal_and_runtime_bounds(model):
     np.testing.assert_array_equal(ub, a0.problem.ubx)
     np.testing.assert_array_equal(lb, -a0.problem.ubx)
     # a 5 deg rudder limit as a run-time bound: the rudders stop there, the target is missed
-    P = pr.pack(x, tau, np.zeros(6), 0.0, mf.theta_of(delta_r_max=math.radians(5.0)))
+    P = pr.pack(x, tau, np.zeros(6), 0.0, mf.p_free_of(delta_r_max=math.radians(5.0)))
     lb, ub = pr.bounds_at(P)
     assert ub[2] == ub[3] == pytest.approx(math.radians(5.0), rel=1e-15) and ub[0] == a0.problem.ubx[0]
     sol = af.solver(x0=np.zeros(6), p=P, lbx=lb, ubx=ub, lbg=0.0, ubg=0.0)

@@ -98,21 +98,21 @@ def test_simulate_takes_options_only_as_a_sim_options(model):
 
 
 def test_a_free_parameter_vector_is_checked_once_at_the_boundary(model, monkeypatch):
-    """One run hands its vector to controller_theta, initial_state and simulate: the model's validity is
-    checked once, when theta_for makes the vector; a changed copy is checked again (and refused)."""
+    """One run hands its vector to controller_p_free, initial_state and simulate: the model's validity is
+    checked once, when p_free_for makes the vector; a changed copy is checked again (and refused)."""
     from supercav_casadi.simulation import free_values
 
     calls = []
     real = free_values.model_validity
     monkeypatch.setattr(free_values, "model_validity", lambda p: calls.append(p) or real(p))
     cl = ClosedLoop(model, load_scenario(controller="smc"), free=("sigma", "delta_r_max"))
-    th = cl.theta_for({"sigma": 0.031})
+    th = cl.p_free_for({"sigma": 0.031})
     assert len(calls) == 1
-    cl.initial_state(theta=th, theta_ctrl=cl.controller_theta(th))
-    assert cl.theta_for(th) is th and len(calls) == 1
+    cl.initial_state(p_free=th, p_free_ctrl=cl.controller_p_free(th))
+    assert cl.p_free_for(th) is th and len(calls) == 1
     with pytest.raises(ValueError, match="read-only"):
         th[0] = 0.04
     bad = th.copy()
-    bad[cl.theta.index("sigma")] = 0.04  # a cavity shorter than the body
+    bad[cl.free_layout.index("sigma")] = 0.04  # a cavity shorter than the body
     with pytest.raises(ValueError, match="outside the model's validity|outside the physical range"):
-        cl.theta_for(bad)
+        cl.p_free_for(bad)

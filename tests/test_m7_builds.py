@@ -121,7 +121,7 @@ def theta_m7(tmp_path_factory):
 
 def test_theta_variant_builds_for_the_m7(theta_m7):
     s, sym, g, names = _common(theta_m7, "m7_alloc.elf", ["m7_alloc.o", "m7_gen.o"])
-    # one C entry point: the stub calls a thin wrapper of solve_full; the theta entry is compiled
+    # one C entry point: the stub calls a thin wrapper of solve_full; the p_free entry is compiled
     # (its frame is in the call graph) and linked only when called
     assert "supercav_alloc_solve_full" in names and "supercav_alloc_solve_theta" in g.frames
     assert g.worst("supercav_alloc_solve_opt").bytes > 1000

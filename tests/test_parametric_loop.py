@@ -1,6 +1,6 @@
-"""The closed loop with free parameters theta at the closed-loop level.
+"""The closed loop with free parameters p_free at the closed-loop level.
 
-One compiled loop, built with ``free=(...)``, runs every theta of a study; theta is a
+One compiled loop, built with ``free=(...)``, runs every p_free of a study; p_free is a
 block of the closed-loop state (constant over a run). What is checked:
 
 * at the nominal values the parametric loop gives the nominal loop's run: bit for bit
@@ -8,7 +8,7 @@ block of the closed-loop state (constant over a run). What is checked:
   vehicle entries free too, the plant state to ~1e-13 and the achieved forces to
   ~1e-13 of their scale, the deflections differing only along the allocation's null
   direction (see ``test_all_free_at_nominal``);
-* one build serves many theta (counted), and each theta reaches the compiled code;
+* one build serves many p_free (counted), and each p_free reaches the compiled code;
 * the physics: a rudder limit below what the steady 20 deg/s turn needs (the trim says
   12 deg holds at most 18.4 deg/s) saturates the allocation where the nominal 25 deg
   holds the turn, and the rudders never pass the run-time bound; a larger sigma
@@ -17,7 +17,7 @@ block of the closed-loop state (constant over a run). What is checked:
   vehicle does not; a heavier vehicle starts from its own (heavier) trim; a larger
   disturbance amplitude gives a proportionally larger sway error; noise level 0 is the
   noise-free run;
-* bad theta is refused with the entry named.
+* bad p_free is refused with the entry named.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from supercav_casadi.simulation import runner as runner_mod
 from supercav_casadi.simulation.closed_loop import LOG, ClosedLoop
 from supercav_casadi.simulation.runner import FastRunner, SimOptions, simulate
 from supercav_casadi.simulation.scenario import load_scenario
-from supercav_casadi.theta import params_with
+from supercav_casadi.free_params import params_with
 
 pytestmark = pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
                                 reason="the compiled fast path needs a C compiler (gcc or cc) on PATH")
@@ -53,9 +53,9 @@ RUDDERS = [DEFLECTIONS.index("delta_r1"), DEFLECTIONS.index("delta_r2")]
 REF = regression_script()
 
 
-def _run(model, cl, fr, sc, theta=None):
-    res = simulate(model, sc, theta=theta, closed_loop=cl, runner=fr)
-    assert res.summary.get("theta") is not None or not cl.theta.size
+def _run(model, cl, fr, sc, p_free=None):
+    res = simulate(model, sc, p_free=p_free, closed_loop=cl, runner=fr)
+    assert res.summary.get("theta") is not None or not cl.free_layout.size
     return res
 
 
@@ -108,7 +108,7 @@ def test_scale_entries_at_nominal_give_the_nominal_run_bit_for_bit(model, build_
 @pytest.mark.parametrize("name", ["circle", "los"])
 def test_all_free_at_nominal(model, build_dir, ref_runs, name, allocator):
     """Every free parameter, at its nominal value, against the nominal loop (300 steps), with
-    each allocator (the C, default, takes the model entries as its run-time theta; sqpmethod
+    each allocator (the C, default, takes the model entries as its run-time p_free; sqpmethod
     reads them from P).
 
     The vehicle entries enter the expressions as symbols instead of folded constants, so
@@ -122,7 +122,7 @@ def test_all_free_at_nominal(model, build_dir, ref_runs, name, allocator):
     adaptive states. The C (converged to its KKT tolerance by exact active-set QPs) shows
     far less of that amplification, measured: 4e-15 rad (circle) and 1.2e-14 (LOS) on the
     deflections, 4e-15 and 2e-15 on the state, 2.5e-16 and 7e-17 on the forces, 2.2e-16 on
-    the adaptive states; its tolerances below are about 100 times those (a theta entry
+    the adaptive states; its tolerances below are about 100 times those (a p_free entry
     that reached the C's model wrongly moves the deflections by 1e-3 to 4e-2 rad:
     tests/test_alloc_theta.py)."""
     tol = {"c": dict(x=1e-13, delta=1e-12, forces=1e-14, adaptive=1e-14),
@@ -147,15 +147,15 @@ def test_all_free_at_nominal(model, build_dir, ref_runs, name, allocator):
 
 
 def test_free_parameters_leave_the_delay_buffer_unchanged(model):
-    """tau = L_b/V depends on none of theta (sigma moves the cavity, not the transom's distance)."""
+    """tau = L_b/V depends on none of p_free (sigma moves the cavity, not the transom's distance)."""
     sc = load_scenario(duration=0.01)
     a, b = ClosedLoop(model, sc), ClosedLoop(model, sc, free=ALL)
     assert a.K == b.K and a.n_tau == b.n_tau
     assert b.layout.size == a.layout.size + len(ALL)
-    assert b.kept.size == a.kept.size  # theta is not a kept row
+    assert b.kept.size == a.kept.size  # p_free is not a kept row
 
 
-# =================================================================== one build, many theta
+# =================================================================== one build, many p_free
 def test_one_build_runs_many_theta_without_recompiling(model, build_dir, monkeypatch):
     counts = {"step_function": 0, "FastRunner": 0}
     step_function, runner_init = ClosedLoop.step_function, FastRunner.__init__
@@ -174,13 +174,13 @@ def test_one_build_runs_many_theta_without_recompiling(model, build_dir, monkeyp
     cl = ClosedLoop(model, sc, free=STUDY)
     fr = FastRunner(cl, chunk=300, build_dir=build_dir)
     lib = fr.library
-    thetas = [cl.theta_for(), cl.theta_for({"m0": 25.0, "delta_r_max": 20 * DEG}),
-              cl.theta_for({"sigma": 0.032, "C_x0": 0.85})]
-    runs = [simulate(model, sc, theta=th, closed_loop=cl, runner=fr) for th in thetas]
+    p_free_list = [cl.p_free_for(), cl.p_free_for({"m0": 25.0, "delta_r_max": 20 * DEG}),
+              cl.p_free_for({"sigma": 0.032, "C_x0": 0.85})]
+    runs = [simulate(model, sc, p_free=th, closed_loop=cl, runner=fr) for th in p_free_list]
     assert counts == {"step_function": 1, "FastRunner": 1} and fr.library == lib
-    for th, r in zip(thetas, runs):
+    for th, r in zip(p_free_list, runs):
         assert r.stopped == "" and list(r.summary["theta"].values()) == list(th)
-    # each theta reached the compiled code: three different trajectories
+    # each p_free reached the compiled code: three different trajectories
     assert not np.array_equal(runs[0].x, runs[1].x) and not np.array_equal(runs[0].x, runs[2].x)
     assert not np.array_equal(runs[1].x, runs[2].x)
 
@@ -188,8 +188,8 @@ def test_one_build_runs_many_theta_without_recompiling(model, build_dir, monkeyp
 # =================================================================== physics
 def test_smaller_rudder_limit_saturates_where_the_nominal_holds_the_turn(circle):
     cl, trim = circle.cl, circle.cl.trim
-    # the steady envelope (trim at theta): 25 deg (nominal) holds 35.1 deg/s, 15 deg 22.7, 12 deg 18.4
-    max_at = {r: math.degrees(trim.solve_max(theta=cl.theta_for({"delta_r_max": r * DEG})).yaw_rate)
+    # the steady envelope (trim at p_free): 25 deg (nominal) holds 35.1 deg/s, 15 deg 22.7, 12 deg 18.4
+    max_at = {r: math.degrees(trim.solve_max(p_free=cl.p_free_for({"delta_r_max": r * DEG})).yaw_rate)
               for r in (25, 15, 12)}
     assert max_at[25] > max_at[15] > 20.0 > max_at[12]
     nominal, r15, r12 = circle(), circle(delta_r_max=15 * DEG), circle(delta_r_max=12 * DEG)
@@ -214,8 +214,8 @@ def test_larger_sigma_lowers_the_transom_clearance_as_the_trim_says(circle):
     cl = circle.cl
     ends = {}
     for s in (0.030, 0.033):
-        th = cl.theta_for({"sigma": s})
-        want = cl.trim.solve(20 * DEG, theta=th).transom_clearance
+        th = cl.p_free_for({"sigma": s})
+        want = cl.trim.solve(20 * DEG, p_free=th).transom_clearance
         res = circle(sigma=s)
         assert res.stopped == "" and res.summary["planing_time_fraction"] == 0.0
         ends[s] = res.series("transom_clearance")[-1]
@@ -225,11 +225,11 @@ def test_larger_sigma_lowers_the_transom_clearance_as_the_trim_says(circle):
 
 def test_larger_sigma_planes_at_a_yaw_rate_the_nominal_does_not(circle):
     cl = circle.cl
-    th = cl.theta_for({"sigma": 0.034})
+    th = cl.p_free_for({"sigma": 0.034})
     # the steady prediction: planing onset at 0.10 m/s of sway instead of 1.46 m/s,
     # and no trim at 20 deg/s without touching the wall
-    assert cl.model.planing_onset_sway(theta=th) < 0.1 < 1.4 < cl.model.planing_onset_sway(theta=cl.theta_for())
-    assert not cl.trim.solve(20 * DEG, theta=th).feasible
+    assert cl.model.planing_onset_sway(p_free=th) < 0.1 < 1.4 < cl.model.planing_onset_sway(p_free=cl.p_free_for())
+    assert not cl.trim.solve(20 * DEG, p_free=th).feasible
     assert circle().summary["planing_time_fraction"] == 0.0
     res = circle(sigma=0.034)
     assert res.summary["planing_time_fraction"] > 0.1
@@ -242,7 +242,7 @@ def test_heavier_vehicle_starts_from_its_own_trim(model, circle):
     cl = circle.cl
     m0 = 1.1 * model.params.m0
     d_nom = cl.layout.split(cl.initial_state())["applied"]
-    d_hvy = cl.layout.split(cl.initial_state(theta={"m0": m0}))["applied"]
+    d_hvy = cl.layout.split(cl.initial_state(p_free={"m0": m0}))["applied"]
     want = TurnTrim(VehicleModel.build(params_with(model.params, m0=m0))).solve(0.0).delta
     np.testing.assert_allclose(d_hvy, want, rtol=0, atol=1e-9)
     pitch = [DEFLECTIONS.index(n) for n in ("delta_theta", "delta_e3", "delta_e4")]
@@ -253,7 +253,7 @@ def test_larger_disturbance_amplitude_larger_deviation(model, build_dir):
     sc = load_scenario(duration=3.0, yaw_rate=20 * DEG, disturbance="paper")
     cl = ClosedLoop(model, sc, free=("dist_amplitude",))
     fr = FastRunner(cl, chunk=1000, build_dir=build_dir)
-    runs = {a: simulate(model, sc, theta=[a], closed_loop=cl, runner=fr) for a in (1.0, 2.0, 4.0)}
+    runs = {a: simulate(model, sc, p_free=[a], closed_loop=cl, runner=fr) for a in (1.0, 2.0, 4.0)}
     for a in (2.0, 4.0):  # the true disturbance is scaled exactly (a power of two)
         for k in ("D_w", "D_q"):
             np.testing.assert_array_equal(runs[a].series(k), a * runs[1.0].series(k))
@@ -266,7 +266,7 @@ def test_larger_disturbance_amplitude_larger_deviation(model, build_dir):
 
 
 def test_noise_level_is_a_run_time_input(model, build_dir):
-    """theta's noise level 0 is the noise-free run, and any level is the nominal loop's run
+    """p_free's noise level 0 is the noise-free run, and any level is the nominal loop's run
     with that noise level in the scenario: bit for bit."""
     sc = load_scenario(duration=0.3, yaw_rate=20 * DEG, noise_q=0.25 * DEG, seed=3)
     cl = ClosedLoop(model, sc, free=("noise_q",))
@@ -274,13 +274,13 @@ def test_noise_level_is_a_run_time_input(model, build_dir):
     nom = ClosedLoop(model, sc)
     fn = FastRunner(nom, chunk=300, build_dir=build_dir)
     for level in (0.0, 0.25 * DEG, 1.0 * DEG):
-        a = simulate(model, sc, theta={"noise_q": level}, closed_loop=cl, runner=fr)
+        a = simulate(model, sc, p_free={"noise_q": level}, closed_loop=cl, runner=fr)
         b = simulate(model, sc.with_(noise_q=level), closed_loop=nom, runner=fn)
         np.testing.assert_array_equal(a.x, b.x)
         np.testing.assert_array_equal(a.log, b.log)
         assert a.summary["noise_q_deg_s"] == pytest.approx(math.degrees(level))
     quiet = simulate(model, sc.with_(noise_q=0.0, seed=0), closed_loop=nom, runner=fn)
-    np.testing.assert_array_equal(simulate(model, sc, theta=[0.0], closed_loop=cl, runner=fr).x, quiet.x)
+    np.testing.assert_array_equal(simulate(model, sc, p_free=[0.0], closed_loop=cl, runner=fr).x, quiet.x)
 
 
 # =================================================================== bad input
@@ -288,27 +288,27 @@ def test_bad_theta_is_refused_naming_the_entry(model):
     sc = load_scenario(duration=0.01)
     nominal = ClosedLoop(model, sc)
     with pytest.raises(ValueError, match="no free parameters"):
-        nominal.theta_for([0.03])
+        nominal.p_free_for([0.03])
     with pytest.raises(ValueError, match="no free parameters"):
-        simulate(model, sc, SimOptions(backend="fast-vm"), theta={"sigma": 0.03}, closed_loop=nominal)
+        simulate(model, sc, SimOptions(backend="fast-vm"), p_free={"sigma": 0.03}, closed_loop=nominal)
     cl = ClosedLoop(model, sc, free=("sigma", "delta_r_max"))
     with pytest.raises(ValueError, match="'m0' is not a free parameter"):
-        cl.theta_for({"m0": 20.0})
-    with pytest.raises(ValueError, match="theta has 1 entries"):
-        cl.theta_for([0.03])
-    with pytest.raises(ValueError, match=r"theta\[delta_r_max\]"):
-        cl.theta_for({"delta_r_max": 2.0})
+        cl.p_free_for({"m0": 20.0})
+    with pytest.raises(ValueError, match="p_free has 1 entries"):
+        cl.p_free_for([0.03])
+    with pytest.raises(ValueError, match=r"p_free\[delta_r_max\]"):
+        cl.p_free_for({"delta_r_max": 2.0})
     with pytest.raises(ValueError, match="sigma.*not supercavitating"):
-        cl.theta_for({"sigma": 0.04})
+        cl.p_free_for({"sigma": 0.04})
     with pytest.raises(ValueError, match="path='ipopt' does not take free parameters"):
-        simulate(model, sc, SimOptions(backend="ipopt"), theta={"sigma": 0.031}, closed_loop=cl)
+        simulate(model, sc, SimOptions(backend="ipopt"), p_free={"sigma": 0.031}, closed_loop=cl)
 
 
 def test_simulate_builds_a_parametric_loop_from_free_or_from_the_model(model):
     sc = load_scenario(duration=0.01)
-    a = simulate(model, sc, SimOptions(backend="fast-vm"), free=("sigma",), theta={"sigma": 0.031})
+    a = simulate(model, sc, SimOptions(backend="fast-vm"), free=("sigma",), p_free={"sigma": 0.031})
     b = simulate(VehicleModel.build(model.params, free=("sigma",)), sc, SimOptions(backend="fast-vm"),
-                 theta=[0.031])
+                 p_free=[0.031])
     assert a.summary["theta"] == b.summary["theta"] == {"sigma": 0.031}
     np.testing.assert_array_equal(a.x, b.x)
     c = simulate(model, sc, SimOptions(backend="fast-vm"))  # another sigma, another run

@@ -92,7 +92,7 @@ def test_the_integrator_is_a_scenario_and_cli_option_refused_on_the_compiled_pat
     rc = main(["simulate", "circle", "--yaw-rate", "20", "--duration", "0.01", "--integrator", "cvodes",
                "--out", str(tmp_path / "run"), "--no-figures"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and "--integrator cvodes" in err[0] and "--path fast-vm" in err[0], err
+    assert rc == 2 and len(err) == 1 and "--integrator cvodes" in err[0] and "--backend fast-vm" in err[0], err
     assert not (tmp_path / "run").exists()
     with pytest.raises(ValueError, match="integrator must be one of"):
         PlantStep(lambda x, p, s: x, 1, 0, 0.001, method="rk45")

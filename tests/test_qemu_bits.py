@@ -69,7 +69,7 @@ def test_theta_variant_on_qemu_is_the_host_bit_for_bit(tmp_path):
     """The theta variant (free m0, sigma, C_x0; nominal theta through the nominal entry
     points): 20 reachable cases and their 80 saturated variants."""
     pmodel = VehicleModel.from_file(None, free=("m0", "sigma", "C_x0"))
-    out = generate_allocator(pmodel, tmp_path / "theta", n_cases=20, cl_stride=None)
+    out = generate_allocator(pmodel, tmp_path / "p_free", n_cases=20, cl_stride=None)
     build_allocator(out)
     assert "supercav_alloc_solve_theta" in (out / "supercav_alloc.h").read_text()
     r = subprocess.run(["make", "-s", "qemu"], cwd=out, capture_output=True, text=True, timeout=900)

@@ -69,46 +69,46 @@ def mm(model, build_dir):
 
 @needs_cc
 def test_the_controller_assumes_the_plants_values_unless_told_otherwise(model, mm):
-    """No theta_ctrl is theta_ctrl = theta (no mismatch) bit for bit; the nominal design vehicle
-    (controller_theta) is another run."""
+    """No p_free_ctrl is p_free_ctrl = p_free (no mismatch) bit for bit; the nominal design vehicle
+    (controller_p_free) is another run."""
     cl = mm["cl"]
-    th = cl.theta_for({"m0": 25.0, "sigma": 0.031, "delta_r_max": 22 * DEG})
-    a = simulate(model, mm["sc"], theta=th, theta_ctrl=th, closed_loop=cl, runner=mm["fr"])
-    b = simulate(model, mm["sc"], theta=th, closed_loop=cl, runner=mm["fr"])
+    th = cl.p_free_for({"m0": 25.0, "sigma": 0.031, "delta_r_max": 22 * DEG})
+    a = simulate(model, mm["sc"], p_free=th, p_free_ctrl=th, closed_loop=cl, runner=mm["fr"])
+    b = simulate(model, mm["sc"], p_free=th, closed_loop=cl, runner=mm["fr"])
     for k in ("x", "delta", "adaptive", "log"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
-    c = simulate(model, mm["sc"], theta=th, theta_ctrl=cl.controller_theta(th), closed_loop=cl, runner=mm["fr"])
+    c = simulate(model, mm["sc"], p_free=th, p_free_ctrl=cl.controller_p_free(th), closed_loop=cl, runner=mm["fr"])
     assert not np.array_equal(a.x, c.x)
 
 
 def test_controller_theta_nominal_vehicle_known_limits_plant_noise(model, mm):
     cl = mm["cl"]
-    th = cl.theta_for({"m0": 25.0, "sigma": 0.031, "C_x0": 0.8, "delta_r_max": 22 * DEG,
+    th = cl.p_free_for({"m0": 25.0, "sigma": 0.031, "C_x0": 0.8, "delta_r_max": 22 * DEG,
                        "dist_amplitude": 1.3, "noise_q": 0.4 * DEG})
-    tc = dict(zip(cl.theta.names, cl.controller_theta(th)))
+    tc = dict(zip(cl.free_layout.names, cl.controller_p_free(th)))
     p = model.params
     assert (tc["m0"], tc["sigma"], tc["C_x0"]) == (p.m0, p.sigma, p.C_x0)
     assert (tc["delta_r_max"], tc["dist_amplitude"], tc["noise_q"]) == (22 * DEG, 1.3, 0.4 * DEG)
-    np.testing.assert_array_equal(cl.controller_theta(th, known=True), th)
-    xc = cl.layout.split(cl.initial_state(theta=th, theta_ctrl=cl.controller_theta(th)))
-    np.testing.assert_array_equal(xc["theta"], th)
-    np.testing.assert_array_equal(xc["theta_ctrl"], cl.controller_theta(th))
-    np.testing.assert_array_equal(cl.layout.split(cl.initial_state(theta=th))["theta_ctrl"], th)
+    np.testing.assert_array_equal(cl.controller_p_free(th, known=True), th)
+    xc = cl.layout.split(cl.initial_state(p_free=th, p_free_ctrl=cl.controller_p_free(th)))
+    np.testing.assert_array_equal(xc["p_free"], th)
+    np.testing.assert_array_equal(xc["p_free_ctrl"], cl.controller_p_free(th))
+    np.testing.assert_array_equal(cl.layout.split(cl.initial_state(p_free=th))["p_free_ctrl"], th)
 
 
 def test_a_bad_controller_vector_is_refused_by_name(model, mm):
     with pytest.raises(ValueError, match="'mass' is not a free parameter"):
-        mm["cl"].initial_state(theta_ctrl={"mass": 25.0})
+        mm["cl"].initial_state(p_free_ctrl={"mass": 25.0})
     with pytest.raises(ValueError, match="this closed loop has no free parameters"):
-        ClosedLoop(model, mm["sc"]).initial_state(theta_ctrl=[25.0])
+        ClosedLoop(model, mm["sc"]).initial_state(p_free_ctrl=[25.0])
 
 
 @needs_cc
 def test_heavier_plant_the_D_w_estimate_absorbs_the_mass_difference(model, mm):
     cl = mm["cl"]
     m_t0 = 1.1 * model.params.m0
-    th = cl.theta_for({"m0": m_t0})
-    runs = {known: simulate(model, mm["sc"], theta=th, theta_ctrl=cl.controller_theta(th, known=known),
+    th = cl.p_free_for({"m0": m_t0})
+    runs = {known: simulate(model, mm["sc"], p_free=th, p_free_ctrl=cl.controller_p_free(th, known=known),
                             closed_loop=cl, runner=mm["fr"]) for known in (False, True)}
     mis, kn = runs[False], runs[True]
     assert mis.summary["allocation_failures"] == kn.summary["allocation_failures"] == 0
@@ -139,7 +139,7 @@ def test_shipped_file_loads_with_every_source_stated():
             c.max_saturation_episode_s, c.max_unmet_steps) == (3.0, 0.0, 0, True, 0.25, None)
     assert set(c.sources) == {"max_cross_track_m", "max_planing_fraction", "max_allocation_failures",
                               "max_saturation_episode_s", "require_valid"} and all(c.sources.values())
-    assert u.theta([23.0, 0.03, 0.82, 25.0, 1.0, 0.25]) == pytest.approx(
+    assert u.p_free([23.0, 0.03, 0.82, 25.0, 1.0, 0.25]) == pytest.approx(
         {"m0": 23.0, "sigma": 0.03, "C_x0": 0.82, "delta_r_max": 25 * DEG, "dist_amplitude": 1.0,
          "noise_q": 0.25 * DEG})
 

@@ -77,7 +77,7 @@ def test_sensitivity_where_planing_binds(model):
 def test_sensitivity_at_another_theta_without_rebuilding(model):
     """The same built NLP gives the derivative at a 30 deg rudder limit (FD of rebuilt models)."""
     s = MaxYawRateSensitivity(model.params, ("delta_r_max", "m0"))
-    th = s.theta(delta_r_max=math.radians(30.0))
+    th = s.p_free(delta_r_max=math.radians(30.0))
     der = s.derivatives(s.solve(th))
     fd = finite_difference(model.params.replace(delta_r_max=math.radians(30.0)), "delta_r_max")
     assert der["d_yaw_rate"][0] == pytest.approx(fd, rel=1e-2)

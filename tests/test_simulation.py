@@ -67,12 +67,12 @@ def run(model, build_dir):
     """``run(path="fast", **scenario_overrides)``: simulate once per distinct input, cached."""
     cache = {}
 
-    def _run(path="fast", x0=None, **kw):
-        key = (path, None if x0 is None else tuple(np.asarray(x0, float)), tuple(sorted(kw.items())))
+    def _run(backend="fast", x0=None, **kw):
+        key = (backend, None if x0 is None else tuple(np.asarray(x0, float)), tuple(sorted(kw.items())))
         if key not in cache:
-            if path == "fast" and not HAVE_CC:
+            if backend == "fast" and not HAVE_CC:
                 pytest.skip("the compiled fast path needs a C compiler (gcc or cc) on PATH")
-            cache[key] = simulate(model, load_scenario(**kw), SimOptions(backend=path, x0=x0, build_dir=build_dir))
+            cache[key] = simulate(model, load_scenario(**kw), SimOptions(backend=backend, x0=x0, build_dir=build_dir))
         return cache[key]
 
     return _run
@@ -465,12 +465,12 @@ NAN_PATHS = [
 ]
 
 
-@pytest.mark.parametrize("path", NAN_PATHS)
-def test_nan_stops_the_run_and_keeps_what_was_computed(run, model, build_dir, monkeypatch, path):
+@pytest.mark.parametrize("backend", NAN_PATHS)
+def test_nan_stops_the_run_and_keeps_what_was_computed(run, model, build_dir, monkeypatch, backend):
     kw = dict(controller="rbfnn", yaw_rate=20 * DEG, duration=1.0)
-    clean = run(path, **kw)
+    clean = run(backend, **kw)
     monkeypatch.setattr(runner_mod, "_noise", _nan_noise_at(100))  # NaN measurement at step 100 (t = 0.1 s)
-    res = simulate(model, load_scenario(**kw), SimOptions(backend=path, build_dir=build_dir))
+    res = simulate(model, load_scenario(**kw), SimOptions(backend=backend, build_dir=build_dir))
     assert "NaN" in res.stopped
     assert stop_time(res) == pytest.approx(0.101, abs=1e-9)
     assert len(res.log) == 100 and res.t[-1] == pytest.approx(0.1)
@@ -496,11 +496,11 @@ def test_nan_initial_state_stops_without_raising(model, build_dir):
 STOP_PATHS = [pytest.param("fast", marks=needs_cc), "ipopt"]
 
 
-@pytest.mark.parametrize("path", STOP_PATHS)
-def test_huge_initial_sway_stops_by_the_validity_check(model, build_dir, path):
+@pytest.mark.parametrize("backend", STOP_PATHS)
+def test_huge_initial_sway_stops_by_the_validity_check(model, build_dir, backend):
     x0 = STATE.pack(u=model.params.V, w=20.0)
     res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=1.0),
-                   SimOptions(backend=path, x0=x0, build_dir=build_dir))
+                   SimOptions(backend=backend, x0=x0, build_dir=build_dir))
     assert f"sway velocity exceeded {VALIDITY['max_abs_vw_m_s']}" in res.stopped
     assert stop_time(res) == pytest.approx(res.t[-1] + 0.001, abs=1e-9)
     assert len(res.x) == len(res.log) + 1
@@ -513,13 +513,13 @@ BURIED_PATHS = [
 ]
 
 
-@pytest.mark.parametrize("path", BURIED_PATHS)
-def test_buried_transom_stops_by_the_validity_check(model, build_dir, path):
+@pytest.mark.parametrize("backend", BURIED_PATHS)
+def test_buried_transom_stops_by_the_validity_check(model, build_dir, backend):
     """Straight flight with 5 m/s sway buries the transom deeper than R_b at once (planing onset
     is ~1.5 m/s): every path must stop with the planing-range reason."""
     x0 = STATE.pack(u=model.params.V, w=5.0)
     res = simulate(model, load_scenario(controller="smc", yaw_rate=0.0, duration=1.0),
-                   SimOptions(backend=path, x0=x0, build_dir=build_dir))
+                   SimOptions(backend=backend, x0=x0, build_dir=build_dir))
     assert "transom was immersed deeper than the body radius" in res.stopped
     if len(res.log):
         assert np.all(res.series("h_p") <= VALIDITY["max_h_p_over_R_b"] * model.params.R_b)
@@ -612,18 +612,18 @@ REF_RUNS = [pytest.param(name, path, marks=[needs_cc] if path == "fast" else [])
 
 
 @pytest.mark.parametrize("name, path", REF_RUNS)
-def test_trajectories_equal_those_before_the_restructuring(model, build_dir, name, path):
+def test_trajectories_equal_those_before_the_restructuring(model, build_dir, name, backend):
     """The runs of tests/regression/make_closed_loop_npz.py, made from main's code before the
     closed loop was rebuilt from named blocks (see the file's note). Measured: equal bit for bit
     on the machine that made them; the tolerance only allows for another CPU's libm."""
     ref = np.load(REF.OUT)
     sc, _ = REF.scenarios()[name]
-    res = REF.run(model, sc, path, build_dir)
+    res = REF.run(model, sc, backend, build_dir)
     assert res.stopped == ""
     for k in ("x", "delta", "adaptive", "log"):
-        want, got = ref[f"{name}_{path}_{k}"], getattr(res, k)
+        want, got = ref[f"{name}_{backend}_{k}"], getattr(res, k)
         assert got.shape == want.shape, k
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=f"{name} {path} {k}")
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=f"{name} {backend} {k}")
 
 
 # =================================================================== one loop, many runs

@@ -254,7 +254,7 @@ def test_cli_max_yaw_rate_json(capsys, model, max_res):
 # --- free parameters -------------------------------------------------------------------
 def test_nominal_trim_refuses_theta(trim):
     with pytest.raises(ValueError, match="no free parameters"):
-        trim.solve(0.1, theta=[0.03])
+        trim.solve(0.1, p_free=[0.03])
     np.testing.assert_array_equal(trim.limits(), trim.ubx)
 
 
@@ -268,8 +268,8 @@ def test_trim_limits_follow_theta():
     lim = tt.limits([math.radians(12.0)])
     np.testing.assert_allclose(lim[2:], math.radians(12.0), rtol=1e-15)
     np.testing.assert_array_equal(lim[:2], tt.ubx[:2])
-    assert tt.solve(math.radians(15.0), theta=[math.radians(20.0)]).feasible
-    r = tt.solve(math.radians(25.0), theta=[math.radians(12.0)])
+    assert tt.solve(math.radians(15.0), p_free=[math.radians(20.0)]).feasible
+    r = tt.solve(math.radians(25.0), p_free=[math.radians(12.0)])
     assert not r.feasible and np.all(np.abs(r.delta) <= lim + 1e-12)
     with pytest.raises(ValueError, match="delta_f_max"):
-        tt.solve(0.1, theta=[float("nan")])
+        tt.solve(0.1, p_free=[float("nan")])

@@ -2,7 +2,7 @@
 
 Both take the allocation parameters P (:meth:`AllocationProblem.split`: state,
 tau_d, the previous deflections, the roll target and, with free parameters,
-theta last) as MX and return the six deflections [rad], a status and the
+p_free last) as MX and return the six deflections [rad], a status and the
 three diagnostics the loop logs (KKT stationarity, max scaled residual, ok);
 they satisfy :class:`~supercav_casadi.control.contracts.AllocatorBackend`.
 
@@ -11,7 +11,7 @@ they satisfy :class:`~supercav_casadi.control.contracts.AllocatorBackend`.
   compiled step; ``rti_iter`` = 0 its converged mode, n >= 1 its real-time
   iteration mode with n SQP iterations a step. Free deflection limits are its
   run-time bounds and free model parameters (m0, sigma, C_x0) its run-time
-  theta (``supercav_alloc_theta_ext``), so one build serves every sample.
+  p_free (``supercav_alloc_theta_ext``), so one build serves every sample.
 * :class:`SqpmethodBackend` (``"sqpmethod"``): CasADi's sqpmethod graph
   (:func:`~.sqp_allocator.sqp_solve_function`), ``sqp_max_iter`` iterations.
 """
@@ -65,9 +65,9 @@ class CBackend:
         x, tau_d, dprev, roll_d = pr.split(P)
         _, ub = pr.bounds(P)
         args = [x, tau_d, dprev, roll_d, ub, float(self.rti_iter)]
-        if pr.theta_model:
-            args.append(ca.vertcat(*(P[AllocationProblem.n_p + i] for i in pr.theta_model)))
-        name = "supercav_alloc_theta_ext" if pr.theta_model else "supercav_alloc_opt_ext"
+        if pr.p_free_model:
+            args.append(ca.vertcat(*(P[AllocationProblem.n_p + i] for i in pr.p_free_model)))
+        name = "supercav_alloc_theta_ext" if pr.p_free_model else "supercav_alloc_opt_ext"
         ext = ca.external(name, str(self.solver(build_dir).library))
         d, status, _, stat = ext(*args)
         rmax = _max_scaled_residual(pr, d, P)

@@ -6,7 +6,7 @@
 verified build folder; :class:`GeneratedAllocator` loads that library, or one
 that ``make`` built in a generated bundle (``supercav codegen``), and calls its
 one solve entry point, ``supercav_alloc_solve_full(x, tau_d, roll_d,
-delta_prev, theta, opt, delta, info, ws)``: theta (the free model parameters,
+delta_prev, p_free, opt, delta, info, ws)``: p_free (the free model parameters,
 NULL for the model file's values) and the options (run-time deflection limits
 [rad], iteration bound, real-time mode) are optional. The C's other entry
 points (``supercav_alloc_solve``, ``_solve_roll``, ``_solve_opt``,
@@ -107,8 +107,8 @@ class GeneratedAllocator:
     during the call.
 
     A library built for free model parameters (``n_theta > 0``) takes them as
-    ``theta`` (the :attr:`AllocationProblem.theta_model` entries, order and
-    units of ``theta_names``; default :attr:`theta_nominal`).
+    ``p_free`` (the :attr:`AllocationProblem.p_free_model` entries, order and
+    units of ``p_free_names``; default :attr:`p_free_nominal`).
 
     ``sources``: the library's sources (file name -> bytes) when it was built by
     :func:`compiled_allocator`, else None.
@@ -137,20 +137,20 @@ class GeneratedAllocator:
         self.ubx = np.array((ctypes.c_double * 6).in_dll(self._lib, "SUPERCAV_ALLOC_DELTA_MAX")[:])
         self.lbx = -self.ubx
         self.scales = np.array((ctypes.c_double * 4).in_dll(self._lib, "SUPERCAV_ALLOC_SCALE")[:])
-        # the theta size and values exist only in a build with free model parameters
+        # the p_free size and values exist only in a build with free model parameters
         self.n_theta = int(self._lib.supercav_alloc_theta_size()) if hasattr(self._lib, "supercav_alloc_theta_size") else 0
-        self.theta_nominal = np.zeros(0)
+        self.p_free_nominal = np.zeros(0)
         if self.n_theta:
-            self.theta_nominal = np.array((ctypes.c_double * self.n_theta).in_dll(
+            self.p_free_nominal = np.array((ctypes.c_double * self.n_theta).in_dll(
                 self._lib, "SUPERCAV_ALLOC_THETA_NOMINAL")[:])
 
     def solve_raw(self, x, tau_d, delta_prev, roll_d: float | None = None, delta_max=None, rti: bool = False,
-                  max_iter: int = 0, theta=None):
+                  max_iter: int = 0, p_free=None):
         """Call the C solver, ``supercav_alloc_solve_full``. Returns (status code, delta, info).
 
         ``roll_d`` [N m] (None: 0, as ``supercav_alloc_solve``); run-time limits
         ``delta_max`` (6, rad; default the model file's), the real-time mode
-        ``rti``, an iteration bound ``max_iter`` (0: the default) and ``theta``
+        ``rti``, an iteration bound ``max_iter`` (0: the default) and ``p_free``
         (``n_theta`` free model parameters; default the model file's values):
         each call gives what the C entry point of those inputs
         (``supercav_alloc_solve``, ``_solve_roll``, ``_solve_opt``,
@@ -161,13 +161,13 @@ class GeneratedAllocator:
         an int >= 0.
         """
         xa, ta, pa, rd = check_inputs(x, tau_d, delta_prev, 0.0 if roll_d is None else roll_d)
-        # NaN/inf limits or theta reach the C, which reports them as a status
+        # NaN/inf limits or p_free reach the C, which reports them as a status
         lim = real_vector("delta_max", delta_max, 6, finite=False) if delta_max is not None else None
         th = None
-        if theta is not None:
+        if p_free is not None:
             if not self.n_theta:
-                raise ValueError("theta: this C allocator was built for a model without free model parameters")
-            th = real_vector("theta", theta, self.n_theta, finite=False)
+                raise ValueError("p_free: this C allocator was built for a model without free model parameters")
+            th = real_vector("p_free", p_free, self.n_theta, finite=False)
         rti = flag("rti", rti)
         max_iter = count("max_iter", max_iter)
         opt = _Options(lim.ctypes.data_as(_DBL) if lim is not None else None, int(max_iter), int(bool(rti)))
@@ -180,20 +180,20 @@ class GeneratedAllocator:
         return s, np.array(delta[:]), info
 
     def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, delta_max=None,
-              rti: bool = False, max_iter: int = 0, theta=None) -> AllocationResult:
+              rti: bool = False, max_iter: int = 0, p_free=None) -> AllocationResult:
         """Same interface and result as :class:`~.ipopt_allocator.IpoptAllocator.solve` (``delta_init`` is
         not used: the C warm-starts from ``delta_prev``). ``delta_max``: run-time
         deflection limits [rad] (default: the model file's); ``rti``: the
         real-time-iteration mode (a fixed small number of SQP iterations from
         ``delta_prev``, no second start; status from the KKT conditions at the
         returned point); ``max_iter``: the iteration bound (0: default);
-        ``theta``: the free model parameters of a theta build (default nominal)."""
+        ``p_free``: the free model parameters of a p_free build (default nominal)."""
         t0 = time.perf_counter()
         roll_d = real_scalar("roll_d", roll_d, finite=False)  # None refused, as by every allocator
         if delta_init is not None:  # not used, but a bad one is still an error
             check_vector("delta_init", delta_init, 6)
         s, delta, info = self.solve_raw(x, tau_d, delta_prev, None if roll_d == 0.0 else roll_d,
-                                        delta_max=delta_max, rti=rti, max_iter=max_iter, theta=theta)
+                                        delta_max=delta_max, rti=rti, max_iter=max_iter, p_free=p_free)
         dt = time.perf_counter() - t0
         name = STATUS_NAMES.get(s, f"status {s}")
         status = {"clipped": "unreachable"}.get(name, name)
@@ -203,7 +203,7 @@ class GeneratedAllocator:
             "not_converged": f"KKT conditions not met ({why or 'stopped'}) after {info.iterations} iterations",
             "unreachable": "target not reachable within the bounds: best feasible deflections"
                            + (f" ({why})" if why else ""),
-            "invalid_input": "state, target, previous deflections or theta contain NaN or inf"
+            "invalid_input": "state, target, previous deflections or p_free contain NaN or inf"
                              if info.flags & 1 else f"invalid input: {why}",
         }
         return AllocationResult(

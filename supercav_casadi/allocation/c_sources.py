@@ -2,7 +2,7 @@
 
 The run-time C solver of the allocation (Yang, Lu & Xu 2023, eqs. 58-59) is
 five files: ``supercav_alloc_gen.c/.h``, CasADi code of the pure model
-functions of ``(delta, x[, theta])`` (:meth:`AllocationProblem.model_functions`:
+functions of ``(delta, x[, p_free])`` (:meth:`AllocationProblem.model_functions`:
 forces, roll moment, Jacobians, Hessians), and ``supercav_alloc.c/.h`` and
 ``supercav_alloc_casadi.c``, the hand-written bounded SQP, its C API and its
 CasADi external entry points, with the problem's constants (limits [rad],
@@ -43,13 +43,13 @@ LIBRARY_CHECKS = {"supercav_alloc.c": STRICT, "supercav_alloc_gen.c": GENERATED,
 TEMPLATED = ("supercav_alloc.h", "supercav_alloc.c", "supercav_alloc_casadi.c")
 
 
-def select_variant(text: str, theta: bool) -> str:
+def select_variant(text: str, p_free: bool) -> str:
     """The nominal or the theta variant of a C template.
 
     A line ending in ``/*@theta*/`` is kept (marker removed) only when the
     model functions take free model parameters, one ending in ``/*@nominal*/``
     only when they do not; the lines between ``/*@theta{*/`` and ``/*}@theta*/``
-    (marker lines removed) only with theta. Both variants offer the same solve
+    (marker lines removed) only with p_free. Both variants offer the same solve
     entry point, ``supercav_alloc_solve_full``, with the same arguments.
     """
     out, block = [], False
@@ -61,9 +61,9 @@ def select_variant(text: str, theta: bool) -> str:
         if s == "/*}@theta*/":
             block = False
             continue
-        if block and not theta:
+        if block and not p_free:
             continue
-        for mark, keep in ((" /*@theta*/", theta), (" /*@nominal*/", not theta)):
+        for mark, keep in ((" /*@theta*/", p_free), (" /*@nominal*/", not p_free)):
             if s.endswith(mark):
                 if not keep:
                     break
@@ -98,7 +98,7 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
     for f in funcs:
         sizes = [max(a, b) for a, b in zip(sizes, (f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()))]
     for name in TEMPLATED:
-        text = select_variant((TEMPLATES / name).read_text(), bool(problem.theta_model))
+        text = select_variant((TEMPLATES / name).read_text(), bool(problem.p_free_model))
         for k, v in _substitutions(problem, max_iter, reach_tol, sizes).items():
             text = text.replace(k, v)
         (out / name).write_text(text)
@@ -135,7 +135,7 @@ def _substitutions(problem: AllocationProblem, max_iter: int, reach_tol: float, 
         "@SCALE@": ", ".join(f"{v:.17g}" for v in problem.scales),
         "@WEIGHTS@": ", ".join(f"{v:.17g}" for v in problem.weights.w),
         "@MU@": f"{problem.weights.mu:.17g}",
-        "@NTHETA@": str(len(problem.theta_model)),
-        "@THETA_NOMINAL@": ", ".join(f"{v:.17g}" for v in problem.model_theta()),
-        "@THETA_DOC@": ", ".join(f"{problem.theta.names[i]} [{problem.theta.units[i]}]" for i in problem.theta_model),
+        "@NTHETA@": str(len(problem.p_free_model)),
+        "@THETA_NOMINAL@": ", ".join(f"{v:.17g}" for v in problem.model_p_free()),
+        "@THETA_DOC@": ", ".join(f"{problem.free_layout.names[i]} [{problem.free_layout.units[i]}]" for i in problem.p_free_model),
     }

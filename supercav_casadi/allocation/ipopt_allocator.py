@@ -72,12 +72,12 @@ class IpoptAllocator:
             opts.update({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
         self.solver = ca.nlpsol("alloc_ipopt", "ipopt", self.problem.nlp, opts)
 
-    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, theta=None) -> AllocationResult:
+    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, p_free=None) -> AllocationResult:
         """Allocate ``tau_d`` at state ``x`` (roll moment ``roll_d``, 0 = eq. 59).
 
-        ``theta``: the free parameters of a model built with ``free=(...)``
-        (default nominal): the forces at theta, the bounds ``problem.bounds(P)``
-        (the reference the C solver's theta is checked against).
+        ``p_free``: the free parameters of a model built with ``free=(...)``
+        (default nominal): the forces at p_free, the bounds ``problem.bounds(P)``
+        (the reference the C solver's p_free is checked against).
 
         Never raises for bad numbers: NaN/inf inputs, or finite inputs at
         which the model's forces are not finite (u = 0, 1e300), give ``status
@@ -87,10 +87,10 @@ class IpoptAllocator:
         ValueError naming the argument.
         """
         pr = self.problem
-        P, x0, invalid, tau_given, note = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt", theta)
+        P, x0, invalid, tau_given, note = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt", p_free)
         if invalid is not None:
             return invalid
-        lbx, ubx = pr.bounds_at(P) if pr.theta.size else (pr.lbx, pr.ubx)
+        lbx, ubx = pr.bounds_at(P) if pr.free_layout.size else (pr.lbx, pr.ubx)
         t0 = time.perf_counter()
         sol = self.solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         dt = time.perf_counter() - t0
@@ -100,19 +100,19 @@ class IpoptAllocator:
                             int(stats.get("iter_count", 0)), dt, float(sol["f"]), "ipopt",
                             float(sol["lam_g"]), np.array(sol["lam_x"]).ravel(), tau_given, note)
 
-    def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver, theta=None):
+    def _prepare(self, x, tau_d, delta_prev, delta_init, roll_d, solver, p_free=None):
         """(P, warm start, None, (tau_d, roll_d) as given, note), or (None, None, result, None, "")
         for invalid inputs. P may hold the target pulled in (``precondition``)."""
         pr = self.problem
         x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
         if delta_init is not None:
             delta_init = check_vector("delta_init", delta_init, DEFLECTIONS.size)
-        if theta is not None and pr.theta.size:
-            from ..theta import check_theta
+        if p_free is not None and pr.free_layout.size:
+            from ..free_params import check_p_free
 
-            theta = check_theta(pr.theta, theta, nominal=pr.model.theta_nominal)
-        P = pr.pack(x, tau_d, delta_prev, roll_d, theta)
-        lbx, ubx = pr.bounds_at(P) if pr.theta.size else (pr.lbx, pr.ubx)
+            p_free = check_p_free(pr.free_layout, p_free, nominal=pr.model.p_free_nominal)
+        P = pr.pack(x, tau_d, delta_prev, roll_d, p_free)
+        lbx, ubx = pr.bounds_at(P) if pr.free_layout.size else (pr.lbx, pr.ubx)
         safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), lbx, ubx)
 
         def invalid(why):

@@ -26,8 +26,8 @@ paper's roll equality (59); the closed loop may set it to a roll-damping
 moment (zero whenever roll angle and rate are zero, see docs/control.md).
 
 Free parameters: for a model built with ``free=(...)`` the parameter vector
-is ``P = [x, tau_d, delta_prev, M_x,d, theta]`` (theta last, layout
-``model.theta``), and the deflection limits in theta become run-time bounds:
+is ``P = [x, tau_d, delta_prev, M_x,d, p_free]`` (p_free last, layout
+``model.free_layout``), and the deflection limits in p_free become run-time bounds:
 :attr:`AllocationProblem.bounds` gives ``(lbx, ubx)`` as a function of P, to
 pass to the solver at each call. The residual scales (F, M) stay fixed at the
 nominal parameters (a normalisation, not physics); the regularisation is
@@ -46,7 +46,7 @@ from ..checks import real_scalar, real_vector
 from ..layout import DEFLECTIONS, STATE, Layout
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
-from ..theta import FREE_PARAMETERS, symbolic_params
+from ..free_params import FREE_PARAMETERS, symbolic_params
 
 __all__ = ["TARGETS", "AllocationWeights", "AllocationProblem", "check_inputs", "TARGET_CLIP", "MODEL_RANGE", "REACH_TOL",
            "ROLL_TOL", "KKT_TOL"]
@@ -154,12 +154,12 @@ class AllocationProblem:
     residuals : ca.Function
         ``(delta, P) -> (tau, residual, roll)``.
     n_p : int
-        Size of P (23 without free parameters, 23 + theta size with).
-    theta_model : tuple of int
-        Indices into theta of the free *model* parameters (m0, sigma, C_x0:
-        the entries the forces depend on), in theta's order; empty when none
+        Size of P (23 without free parameters, 23 + p_free size with).
+    p_free_model : tuple of int
+        Indices into p_free of the free *model* parameters (m0, sigma, C_x0:
+        the entries the forces depend on), in p_free's order; empty when none
         is free. The C solver takes exactly these at run time
-        (:meth:`model_functions`, :meth:`model_theta`).
+        (:meth:`model_functions`, :meth:`model_p_free`).
     """
 
     n_p = STATE.size + TARGETS.size + DEFLECTIONS.size + 1
@@ -174,18 +174,18 @@ class AllocationProblem:
         self.scales = np.array([F, F * p.L_b, F, F * p.L_b])
         self.ubx = np.array(p.deflection_limits)
         self.lbx = -self.ubx
-        self.theta = model.theta
-        self.theta_model = tuple(i for i, n in enumerate(self.theta.names) if FREE_PARAMETERS[n].where == "model")
+        self.free_layout = model.free_layout
+        self.p_free_model = tuple(i for i, n in enumerate(self.free_layout.names) if FREE_PARAMETERS[n].where == "model")
         n_base = type(self).n_p
-        self.n_p = n_base + self.theta.size
+        self.n_p = n_base + self.free_layout.size
 
         delta = DEFLECTIONS.sym()
         P = ca.SX.sym("P", self.n_p)
         x, tau_d, delta_prev, roll_d = self.split(P)
-        if self.theta.size:
-            theta = P[n_base:]
-            tau, roll = model.actuators(x, delta, theta)
-            ubx_P = ca.vertcat(*symbolic_params(p, self.theta, ca.vertsplit(theta)).deflection_limits)
+        if self.free_layout.size:
+            p_free = P[n_base:]
+            tau, roll = model.actuators(x, delta, p_free)
+            ubx_P = ca.vertcat(*symbolic_params(p, self.free_layout, ca.vertsplit(p_free)).deflection_limits)
         else:
             tau, roll = model.actuators(x, delta)
             ubx_P = ca.DM(self.ubx)
@@ -210,12 +210,12 @@ class AllocationProblem:
         n3 = n2 + DEFLECTIONS.size
         return P[:n1], P[n1:n2], P[n2:n3], P[n3]
 
-    def pack(self, x, tau_d, delta_prev, roll_d=0.0, theta=None) -> np.ndarray:
-        """Parameter vector P from its parts (numeric); ``theta`` defaults to nominal."""
+    def pack(self, x, tau_d, delta_prev, roll_d=0.0, p_free=None) -> np.ndarray:
+        """Parameter vector P from its parts (numeric); ``p_free`` defaults to nominal."""
         parts = [np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]
-        if self.theta.size:
-            parts.append(np.ravel(self.model.theta_nominal if theta is None else theta))
-        elif theta is not None and np.size(theta):
+        if self.free_layout.size:
+            parts.append(np.ravel(self.model.p_free_nominal if p_free is None else p_free))
+        elif p_free is not None and np.size(p_free):
             raise ValueError("this allocation problem's model has no free parameters (build it with free=(...))")
         return np.concatenate(parts).astype(float)
 
@@ -224,11 +224,11 @@ class AllocationProblem:
         lb, ub = self.bounds(ca.DM(P))
         return np.array(lb).ravel(), np.array(ub).ravel()
 
-    def model_theta(self, theta=None) -> np.ndarray:
-        """The free model parameters (:attr:`theta_model` entries) of a full theta
-        (default nominal): what the C solver takes as its ``theta``."""
-        th = self.model.theta_nominal if theta is None else np.asarray(theta, dtype=float).ravel()
-        return np.array([th[i] for i in self.theta_model], dtype=float)
+    def model_p_free(self, p_free=None) -> np.ndarray:
+        """The free model parameters (:attr:`p_free_model` entries) of a full p_free
+        (default nominal): what the C solver takes as its ``p_free``."""
+        th = self.model.p_free_nominal if p_free is None else np.asarray(p_free, dtype=float).ravel()
+        return np.array([th[i] for i in self.p_free_model], dtype=float)
 
     def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
         """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
@@ -243,22 +243,22 @@ class AllocationProblem:
         enter the forces; the C takes the limits at run time
         (``supercav_alloc_solve_opt``, ``delta_max``), and the functions keep
         the inputs ``(delta, x)``. Free *model* parameters (m0, sigma, C_x0:
-        :attr:`theta_model`) enter them: each function then takes a third
-        input ``theta`` holding just those entries (:meth:`model_theta`), and
+        :attr:`p_free_model`) enter them: each function then takes a third
+        input ``p_free`` holding just those entries (:meth:`model_p_free`), and
         the C passes it through (``supercav_alloc_solve_theta``).
         """
         d = self.delta_sym
         x = ca.SX.sym("x", STATE.size)
         ins, names = [d, x], ["delta", "x"]
-        if self.theta_model:
-            th_m = ca.SX.sym("theta", len(self.theta_model))
+        if self.p_free_model:
+            th_m = ca.SX.sym("p_free", len(self.p_free_model))
             # the other entries (limits, scenario) do not enter the forces: fixed at nominal
-            full = [th_m[self.theta_model.index(i)] if i in self.theta_model else ca.SX(v)
-                    for i, v in enumerate(self.model.theta_nominal)]
+            full = [th_m[self.p_free_model.index(i)] if i in self.p_free_model else ca.SX(v)
+                    for i, v in enumerate(self.model.p_free_nominal)]
             tau, roll = self.model.actuators(x, d, ca.vertcat(*full))
-            ins, names = [*ins, th_m], [*names, "theta"]
-        elif self.theta.size:
-            tau, roll = self.model.actuators(x, d, ca.DM(self.model.theta_nominal))
+            ins, names = [*ins, th_m], [*names, "p_free"]
+        elif self.free_layout.size:
+            tau, roll = self.model.actuators(x, d, ca.DM(self.model.p_free_nominal))
         else:
             tau, roll = self.model.actuators(x, d)
         jt = ca.densify(ca.jacobian(tau, d))
@@ -277,7 +277,7 @@ class AllocationProblem:
         from what the actuators give at ``delta0`` pulled in along its
         direction, or ``None`` when the model's forces or slopes at ``delta0``
         are not finite or beyond ``MODEL_RANGE`` (e.g. u = 0, u = 1e300): such
-        inputs are invalid. Works with free parameters (theta in P).
+        inputs are invalid. Works with free parameters (p_free in P).
         """
         if getattr(self, "_slopes", None) is None:
             d, Pv = self.delta_sym, self.P_sym

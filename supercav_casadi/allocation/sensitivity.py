@@ -5,22 +5,22 @@ The maximum yaw rate is the optimal value of the NLP of
 
     max  Omega  (minus 1e-6 sum (delta/delta_max)^2)
     s.t. v_dot = w_dot = p_dot = q_dot = r_dot = 0,  transom clearance >= 0,
-         -delta_max(theta) <= delta <= delta_max(theta),
+         -delta_max(p_free) <= delta <= delta_max(p_free),
 
-built with the free parameters theta as NLP parameters (``free=(...)``) and
+built with the free parameters p_free as NLP parameters (``free=(...)``) and
 the deflection limits as run-time bounds. At the solution the active set is
 fixed (the equalities, the constraints with a non-zero multiplier: the two
 rudder limits in the default vehicle, the no-planing constraint at large
 sigma) and the implicit-function theorem on the KKT system gives the exact
-derivative of the primal-dual solution with respect to theta:
+derivative of the primal-dual solution with respect to p_free:
 
-    [ H    J_A^T  E_B^T ] [dz  ]     [ d(grad_z L)/d theta ]
-    [ J_A  0      0     ] [dlam] = - [ d g_A / d theta     ]
-    [ E_B  0      0     ] [dmu ]     [ -d b_B / d theta    ]
+    [ H    J_A^T  E_B^T ] [dz  ]     [ d(grad_z L)/d p_free ]
+    [ J_A  0      0     ] [dlam] = - [ d g_A / d p_free     ]
+    [ E_B  0      0     ] [dmu ]     [ -d b_B / d p_free    ]
 
 with H the exact Hessian of the Lagrangian, J_A the Jacobian of the active
 constraints, E_B the rows of the identity picking the variables at a bound
-and b_B(theta) those bounds. ``dOmega/dtheta`` is the last row of dz. Every
+and b_B(p_free) those bounds. ``dOmega/dtheta`` is the last row of dz. Every
 matrix is an exact CasADi derivative (SX); only the linear solve is numeric.
 
 Two independent checks are provided: the envelope theorem (the derivative of
@@ -40,13 +40,13 @@ import numpy as np
 from ..layout import DEFLECTIONS
 from ..model import VehicleModel
 from ..params import VehicleParams
-from ..theta import FREE_PARAMETERS, params_with
+from ..free_params import FREE_PARAMETERS, params_with
 from .trim import MaxYawRateResult, TurnTrim, max_yaw_rate
 
 __all__ = ["SENSITIVITY_PARAMETERS", "MaxYawRateSensitivity", "finite_difference", "sensitivity_table",
            "format_sensitivity_table"]
 
-# the vehicle parameters of the table, as declared in FREE_PARAMETERS (the scenario entries of theta
+# the vehicle parameters of the table, as declared in FREE_PARAMETERS (the scenario entries of p_free
 # do not enter a steady turn)
 SENSITIVITY_PARAMETERS = tuple(n for n, f in FREE_PARAMETERS.items() if f.sensitivity)
 
@@ -89,7 +89,7 @@ class MaxYawRateSensitivity:
     Attributes
     ----------
     model : VehicleModel
-        Built once with ``free``; every evaluation at another theta reuses it.
+        Built once with ``free``; every evaluation at another p_free reuses it.
     trim : TurnTrim
     """
 
@@ -107,29 +107,29 @@ class MaxYawRateSensitivity:
             [z, lam_g, th],
             [ca.jacobian(grad, z), ca.jacobian(grad, th), g, ca.jacobian(g, z), ca.jacobian(g, th),
              nlp["lbx"], nlp["ubx"], ca.jacobian(nlp["lbx"], th), ca.jacobian(nlp["ubx"], th), ca.gradient(f, th)],
-            ["z", "lam_g", "theta"],
+            ["z", "lam_g", "p_free"],
             ["H", "H_theta", "g", "J", "J_theta", "lbx", "ubx", "dlbx", "dubx", "df_theta"],
         )
         self.lbg, self.ubg = self.trim._bounds()
 
     @property
     def names(self) -> tuple[str, ...]:
-        return self.model.theta.names
+        return self.model.free_layout.names
 
-    def theta(self, **values) -> np.ndarray:
-        """theta with some entries changed from nominal (SI units)."""
-        return self.model.theta_of(**values)
+    def p_free(self, **values) -> np.ndarray:
+        """p_free with some entries changed from nominal (SI units)."""
+        return self.model.p_free_of(**values)
 
-    def solve(self, theta=None) -> MaxYawRateResult:
-        """The maximum steady yaw rate at ``theta`` (default nominal)."""
-        return self.trim.solve_max(theta=theta)
+    def solve(self, p_free=None) -> MaxYawRateResult:
+        """The maximum steady yaw rate at ``p_free`` (default nominal)."""
+        return self.trim.solve_max(p_free=p_free)
 
     def derivatives(self, res: MaxYawRateResult) -> dict:
         """Exact dOmega_max/dtheta at a solution of :meth:`solve` (implicit-function theorem).
 
         Returns
         -------
-        dict with ``d_yaw_rate`` (np.ndarray, rad/s per SI unit of each theta
+        dict with ``d_yaw_rate`` (np.ndarray, rad/s per SI unit of each p_free
         entry), ``envelope`` (the same from the envelope theorem, value
         derivative of the NLP: agrees to the 1e-6 regularisation),
         ``active_constraints`` (names) and ``multipliers`` (name -> value).
@@ -143,7 +143,7 @@ class MaxYawRateSensitivity:
         if not res.trim.feasible:
             raise ValueError(f"no sensitivity at an infeasible maximum ({res.status})")
         sol = res.solution
-        z, lam_g, lam_x, th = sol["x"], sol["lam_g"], sol["lam_x"], sol["theta"]
+        z, lam_g, lam_x, th = sol["x"], sol["lam_g"], sol["lam_x"], sol["p_free"]
         H, H_th, g, J, J_th, lbx, ubx, dlbx, dubx, df_th = (np.array(v) for v in self._kkt_parts(z, lam_g, th))
         lbx, ubx, g, df_th = lbx.ravel(), ubx.ravel(), g.ravel(), df_th.ravel()
         n, n_th = z.size, th.size
@@ -174,7 +174,7 @@ class MaxYawRateSensitivity:
         if np.linalg.matrix_rank(K) < K.shape[0]:
             raise ValueError("KKT matrix singular at this solution (degenerate active set): no unique derivative")
         dz = np.linalg.solve(K, rhs)
-        # envelope theorem: d f*/d theta = d_theta L = df/dtheta + lam_g^T dg/dtheta - sum_B lam_x db_B/dtheta
+        # envelope theorem: d f*/d p_free = d_theta L = df/dtheta + lam_g^T dg/dtheta - sum_B lam_x db_B/dtheta
         df_star = df_th + lam_g[act_g] @ J_th[act_g, :] - sum(lam_x[i] * d for i, d in zip(act_b, db))
         return {
             "d_yaw_rate": dz[n - 1, :],
@@ -190,8 +190,8 @@ def finite_difference(params: VehicleParams, name: str, rel_step: float = 1e-4, 
     """Central finite difference of the envelope, dOmega_max/d(name) [rad/s per SI unit].
 
     Each side rebuilds the model from ``params`` with the value changed
-    (:func:`~supercav_casadi.theta.params_with`, re-validated): independent
-    of theta, the parametric NLP and its derivatives.
+    (:func:`~supercav_casadi.free_params.params_with`, re-validated): independent
+    of p_free, the parametric NLP and its derivatives.
     """
     if name not in FREE_PARAMETERS:
         raise ValueError(f"unknown parameter {name!r}; allowed: {sorted(FREE_PARAMETERS)}")
@@ -228,7 +228,7 @@ def sensitivity_table(params: VehicleParams, names=SENSITIVITY_PARAMETERS, fd: b
     res = sens.solve()
     der = sens.derivatives(res)
     Omega = res.yaw_rate
-    th = sens.model.theta_nominal
+    th = sens.model.p_free_nominal
     rows = []
     for i, n in enumerate(sens.names):
         unit, k = _display(n)

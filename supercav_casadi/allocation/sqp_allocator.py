@@ -11,7 +11,7 @@ Two things live here:
   converges only linearly (docs/allocation.md). With free parameters (a model
   built with ``free=(...)``) its bounds, those of its roll projection and the
   Hessian's regularisation are the run-time ones, ``problem.bounds(P)``, so one
-  compiled closed loop serves every deflection limit in theta; for the nominal
+  compiled closed loop serves every deflection limit in p_free; for the nominal
   model they are the constants of before (bit-identical output).
 * :class:`SqpAllocator`: the bounded, reentrant C solver of
   :mod:`.c_solver` (exact active-set QPs, exact Hessian where
@@ -79,7 +79,7 @@ def sqp_solve_function(problem: AllocationProblem, max_iter: int = 20) -> ca.Fun
     S = sqp_solver(problem, max_iter)
     x0 = ca.MX.sym("x0", 6)
     P = ca.MX.sym("P", problem.n_p)
-    lbx, ubx = problem.bounds(P) if problem.theta.size else (problem.lbx, problem.ubx)
+    lbx, ubx = problem.bounds(P) if problem.free_layout.size else (problem.lbx, problem.ubx)
     sol = S(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
     delta = roll_projection(problem)(sol["x"], P)
     return ca.Function(
@@ -142,28 +142,28 @@ class SqpAllocator:
         self.max_iter = max_iter
         self._c = compiled_allocator(self.problem, max_iter=max_iter, reach_tol=reach_tol, build_dir=build_dir)
 
-    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, theta=None,
+    def solve(self, x, tau_d, delta_prev, delta_init=None, roll_d: float = 0.0, p_free=None,
               rti: bool = False) -> AllocationResult:
         """Allocate ``tau_d`` at ``x``; never raises for bad numbers (a status),
         ValueError naming the argument for a wrong shape. ``delta_init`` is not
-        used (the C warm-starts from ``delta_prev``). ``theta``: the free
+        used (the C warm-starts from ``delta_prev``). ``p_free``: the free
         parameters of a parametric model, default nominal: free deflection
         limits become the C's run-time limits (:meth:`AllocationProblem.bounds_at`),
-        free model parameters (m0, sigma, C_x0) its run-time ``theta``
-        (:meth:`AllocationProblem.model_theta`).
+        free model parameters (m0, sigma, C_x0) its run-time ``p_free``
+        (:meth:`AllocationProblem.model_p_free`).
         ``rti``: the real-time-iteration mode of the C (docs/allocation.md)."""
-        delta_max = theta_m = None
+        delta_max = p_free_m = None
         pr = self.problem
-        if pr.theta.size:
-            from ..theta import check_theta
+        if pr.free_layout.size:
+            from ..free_params import check_p_free
 
-            th = pr.model.theta_nominal if theta is None else check_theta(pr.theta, theta, pr.model.theta_nominal)
+            th = pr.model.p_free_nominal if p_free is None else check_p_free(pr.free_layout, p_free, pr.model.p_free_nominal)
             delta_max = pr.bounds_at(pr.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
-            if pr.theta_model:
-                theta_m = pr.model_theta(th)
-        elif theta is not None and np.size(theta):
+            if pr.p_free_model:
+                p_free_m = pr.model_p_free(th)
+        elif p_free is not None and np.size(p_free):
             raise ValueError("this allocator's model has no free parameters (build it with free=(...))")
         r = self._c.solve(x, tau_d, delta_prev, delta_init, roll_d=roll_d, delta_max=delta_max, rti=rti,
-                          theta=theta_m)
+                          p_free=p_free_m)
         r.solver = "sqp"
         return r

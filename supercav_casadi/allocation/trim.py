@@ -28,7 +28,7 @@ from ..layout import DEFLECTIONS, DISTURBANCE, STATE
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 from ..physics.rigid_body import inertia
-from ..theta import check_theta, symbolic_params
+from ..free_params import check_p_free, symbolic_params
 
 __all__ = ["TrimResult", "TurnTrim", "MaxYawRateResult", "max_yaw_rate", "default_disturbed_yaw_rate"]
 
@@ -99,9 +99,9 @@ class TurnTrim:
     Parameters
     ----------
     model : VehicleModel
-        With free parameters (``model.theta`` not empty) the NLPs take theta
-        as a parameter: every method accepts ``theta=`` (default: nominal) and
-        the deflection limits in theta are run-time bounds of the NLPs.
+        With free parameters (``model.free_layout`` not empty) the NLPs take p_free
+        as a parameter: every method accepts ``p_free=`` (default: nominal) and
+        the deflection limits in p_free are run-time bounds of the NLPs.
     t : float
         Time [s] at which the mass is taken (m(t) = m0 + mdot t).
     residual_tol : float
@@ -110,10 +110,10 @@ class TurnTrim:
     Attributes
     ----------
     ubx : np.ndarray (6,)
-        Nominal deflection limits [rad] (:meth:`limits` gives them for a theta).
+        Nominal deflection limits [rad] (:meth:`limits` gives them for a p_free).
     max_nlp : dict
-        The max-yaw-rate NLP ``{"x": (delta, Omega), "f", "g", "p": theta}``
-        and its bounds ``lbx``/``ubx`` as expressions of theta (for
+        The max-yaw-rate NLP ``{"x": (delta, Omega), "f", "g", "p": p_free}``
+        and its bounds ``lbx``/``ubx`` as expressions of p_free (for
         :mod:`supercav_casadi.allocation.sensitivity`).
     """
 
@@ -130,12 +130,12 @@ class TurnTrim:
         # (a fixed normalisation at the nominal parameters, also for a free m0)
         self.eq_scale = np.array([m / F, m / F, J[0] / (F * p.L_b), J[1] / (F * p.L_b), J[2] / (F * p.L_b)])
 
-        self.layout = model.theta
-        theta = self.layout.sym()
-        th = (theta,) if self.layout.size else ()
+        self.layout = model.free_layout
+        p_free = self.layout.sym()
+        th = (p_free,) if self.layout.size else ()
         if self.layout.size:
-            ubx_expr = ca.vertcat(*symbolic_params(p, self.layout, ca.vertsplit(theta)).deflection_limits)
-            self._limits_fn = ca.Function("trim_limits", [theta], [ubx_expr], ["theta"], ["ubx"])
+            ubx_expr = ca.vertcat(*symbolic_params(p, self.layout, ca.vertsplit(p_free)).deflection_limits)
+            self._limits_fn = ca.Function("trim_limits", [p_free], [ubx_expr], ["p_free"], ["ubx"])
         else:
             ubx_expr = ca.DM(self.ubx)
 
@@ -145,7 +145,7 @@ class TurnTrim:
         mem = model.steady_memory(x, delta, *th)
         xdot = model.dynamics(x, delta, mem, self.t, ca.DM.zeros(DISTURBANCE.size), *th)
         acc = ca.vertcat(*[xdot[i] for i in _ACC])
-        f_out = model.forces(x=x, delta=delta, memory=mem, t=self.t, **self._theta_kw(theta))
+        f_out = model.forces(x=x, delta=delta, memory=mem, t=self.t, **self._p_free_kw(p_free))
         clearance = f_out["transom_clearance"]
         g = ca.vertcat(acc * ca.DM(self.eq_scale), clearance / p.R_b)
         self._g_fun = ca.Function("trim_g", [delta, Omega, *th], [acc, clearance])
@@ -153,34 +153,34 @@ class TurnTrim:
                  "bound_relax_factor": 0.0, "honor_original_bounds": "yes"}
         base = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
         step = delta / ubx_expr
-        P_trim = ca.vertcat(Omega, theta) if self.layout.size else Omega
+        P_trim = ca.vertcat(Omega, p_free) if self.layout.size else Omega
         self.trim_solver = ca.nlpsol("trim", "ipopt", {"x": delta, "p": P_trim, "f": ca.dot(step, step), "g": g}, base)
         z = ca.vertcat(delta, Omega)
         scale_O = 1.0  # rad/s
         max_nlp = {"x": z, "f": -Omega / scale_O + 1e-6 * ca.dot(step, step), "g": g}
         if self.layout.size:
-            max_nlp["p"] = theta
+            max_nlp["p"] = p_free
         self.max_solver = ca.nlpsol("max_yaw_rate", "ipopt", max_nlp, base)
-        self.max_nlp = {**max_nlp, "p": theta, "lbx": ca.vertcat(-ubx_expr, 0.0),
+        self.max_nlp = {**max_nlp, "p": p_free, "lbx": ca.vertcat(-ubx_expr, 0.0),
                         "ubx": ca.vertcat(ubx_expr, math.radians(180.0))}
         self.n_eq = 5
 
     @staticmethod
-    def _theta_kw(theta) -> dict:
-        return {"theta": theta} if theta is not None and theta.numel() else {}
+    def _p_free_kw(p_free) -> dict:
+        return {"p_free": p_free} if p_free is not None and p_free.numel() else {}
 
-    def _theta(self, theta):
-        """(theta vector, args to append to a call) for a numeric theta (default nominal)."""
+    def _p_free(self, p_free):
+        """(p_free vector, args to append to a call) for a numeric p_free (default nominal)."""
         if not self.layout.size:
-            if theta is not None and np.size(theta):
+            if p_free is not None and np.size(p_free):
                 raise ValueError("this trim's model has no free parameters (build it with free=(...))")
             return None, ()
-        th = self.model.theta_nominal if theta is None else check_theta(self.layout, theta)
+        th = self.model.p_free_nominal if p_free is None else check_p_free(self.layout, p_free)
         return th, (th,)
 
-    def limits(self, theta=None) -> np.ndarray:
-        """Deflection limits [rad] (DEFLECTIONS order) at ``theta`` (default nominal)."""
-        th, _ = self._theta(theta)
+    def limits(self, p_free=None) -> np.ndarray:
+        """Deflection limits [rad] (DEFLECTIONS order) at ``p_free`` (default nominal)."""
+        th, _ = self._p_free(p_free)
         return self.ubx if th is None else np.array(self._limits_fn(th)).ravel()
 
     def _bounds(self):
@@ -188,14 +188,14 @@ class TurnTrim:
         ubg = np.r_[np.zeros(self.n_eq), np.inf]
         return lbg, ubg
 
-    def evaluate(self, delta, Omega, status="evaluated", solver_ok=True, theta=None) -> TrimResult:
+    def evaluate(self, delta, Omega, status="evaluated", solver_ok=True, p_free=None) -> TrimResult:
         """Diagnostics of the deflections ``delta`` as a trim at yaw rate Omega."""
         p = self.model.params
-        th, targs = self._theta(theta)
+        th, targs = self._p_free(p_free)
         ubx = self.limits(th)
         x = _turn_state(Omega, p)
         mem = self.model.steady_memory(x, delta, *targs)
-        kw = {"theta": th} if th is not None else {}
+        kw = {"p_free": th} if th is not None else {}
         f = self.model.forces(x=x, delta=delta, memory=mem, t=self.t, **kw)
         acc, clearance = (np.array(v).ravel() for v in self._g_fun(delta, Omega, *targs))
         resid = float(np.max(np.abs(acc)))
@@ -209,9 +209,9 @@ class TurnTrim:
             status, np.array(f["fin_offset"]).ravel(),
         )
 
-    def solve(self, Omega: float, delta_init=None, theta=None) -> TrimResult:
-        """Trim at yaw rate ``Omega`` [rad/s] (free parameters at ``theta``, default nominal)."""
-        th, _ = self._theta(theta)
+    def solve(self, Omega: float, delta_init=None, p_free=None) -> TrimResult:
+        """Trim at yaw rate ``Omega`` [rad/s] (free parameters at ``p_free``, default nominal)."""
+        th, _ = self._p_free(p_free)
         ubx = self.limits(th)
         lbg, ubg = self._bounds()
         x0 = np.zeros(6) if delta_init is None else np.clip(delta_init, -ubx, ubx)
@@ -221,31 +221,31 @@ class TurnTrim:
         delta = np.clip(np.array(sol["x"]).ravel(), -ubx, ubx)
         return self.evaluate(delta, Omega, st, st in _IPOPT_OK, th)
 
-    def bisect_max(self, hi: float = math.radians(90.0), tol: float = math.radians(0.01), theta=None) -> float:
+    def bisect_max(self, hi: float = math.radians(90.0), tol: float = math.radians(0.01), p_free=None) -> float:
         """Largest feasible yaw rate [rad/s] by bisection on :meth:`solve`."""
         lo = 0.0
-        if not self.solve(0.0, theta=theta).feasible:
+        if not self.solve(0.0, p_free=p_free).feasible:
             return float("nan")
-        if self.solve(hi, theta=theta).feasible:
+        if self.solve(hi, p_free=p_free).feasible:
             return hi
         guess = None
         for _ in range(100):  # bounded even for tol <= 0
             if not hi - lo > tol:
                 break
             mid = 0.5 * (lo + hi)
-            r = self.solve(mid, guess, theta=theta)
+            r = self.solve(mid, guess, p_free=p_free)
             if r.feasible:
                 lo, guess = mid, r.delta
             else:
                 hi = mid
         return lo
 
-    def solve_max(self, Omega_init: float = math.radians(20.0), theta=None) -> "MaxYawRateResult":
+    def solve_max(self, Omega_init: float = math.radians(20.0), p_free=None) -> "MaxYawRateResult":
         """Maximise the yaw rate over the trim set (NLP in delta and Omega)."""
-        th, _ = self._theta(theta)
+        th, _ = self._p_free(p_free)
         ubx = self.limits(th)
         lbg, ubg = self._bounds()
-        start = self.solve(Omega_init, theta=th)
+        start = self.solve(Omega_init, p_free=th)
         z0 = np.r_[start.delta, Omega_init]
         lbx = np.r_[-ubx, 0.0]
         ubx_z = np.r_[ubx, math.radians(180.0)]
@@ -260,7 +260,7 @@ class TurnTrim:
             binding.append("no_planing (transom clearance)")
         res = MaxYawRateResult(Omega, trim, binding, st)
         res.solution = {"x": z, "lam_x": np.array(sol["lam_x"]).ravel(), "lam_g": np.array(sol["lam_g"]).ravel(),
-                        "theta": th}
+                        "p_free": th}
         return res
 
 
@@ -280,7 +280,7 @@ class MaxYawRateResult:
         Cross-check by bisection [rad/s] (NaN if not run).
     solution : dict
         The NLP's primal-dual solution ``x`` (delta, Omega), ``lam_x``,
-        ``lam_g`` and the ``theta`` it was solved at (None: nominal model).
+        ``lam_g`` and the ``p_free`` it was solved at (None: nominal model).
     """
 
     yaw_rate: float
@@ -303,12 +303,12 @@ class MaxYawRateResult:
         }
 
 
-def max_yaw_rate(model: VehicleModel, t: float = 0.0, check: bool = True, theta=None) -> MaxYawRateResult:
+def max_yaw_rate(model: VehicleModel, t: float = 0.0, check: bool = True, p_free=None) -> MaxYawRateResult:
     """Maximum steady yaw rate of a model; with ``check`` also by bisection."""
     tt = TurnTrim(model, t)
-    res = tt.solve_max(theta=theta)
+    res = tt.solve_max(p_free=p_free)
     if check:
-        res.bisection = tt.bisect_max(theta=theta)
+        res.bisection = tt.bisect_max(p_free=p_free)
     return res
 
 

@@ -115,7 +115,7 @@ def _scenario(args, **kw):
     sc = load_scenario(args.scenario, **kw)
     if sc.integrator != "rk" and getattr(args, "path", "fast") == "fast":
         raise ValueError(f"--integrator {sc.integrator}: the variable-step reference is not compiled; "
-                         "add --path fast-vm (or --path ipopt)")
+                         "add --backend fast-vm (or --backend ipopt)")
     return sc
 
 
@@ -283,7 +283,7 @@ def cmd_simulate(args) -> int:
                        duration=args.duration or presets.CIRCLE_DURATION_S, disturbance=args.disturbance)
         _check_duration(model, sc)
         checks.warn_above_steady_max(model, args.yaw_rate)
-        res = circle(model, sc, opts, path=args.path)
+        res = circle(model, sc, opts, backend=args.backend)
         emit(args, res.summary, lambda s: summary_text(s, f"wrote {out}", res.stopped))
         return 0 if not res.stopped else 1
     base = _scenario(args, disturbance=args.disturbance)
@@ -294,7 +294,7 @@ def cmd_simulate(args) -> int:
         progress("disturbed-circle: the maximum steady yaw rate (trim NLP)")
         y = default_disturbed_yaw_rate(model)
     sc = presets.disturbed_scenario(base, y, args.duration)
-    r = disturbed_circle(model, sc, opts, path=args.path)
+    r = disturbed_circle(model, sc, opts, backend=args.backend)
     emit(args, r["summary"], lambda s: text.disturbed_text(s, out, math.degrees(y), sc.disturbance))
     return 0
 
@@ -308,7 +308,7 @@ def cmd_sweep(args) -> int:
     sc = _scenario(args, duration=args.duration)
     _check_duration(model, sc)
     r = sweep(model, sc, _run_options(args, out), yaw_rates_deg=args.yaw_rates, pid_rates_deg=args.pid_rates,
-              path=args.path)
+              backend=args.backend)
     emit(args, r["rows"], lambda rows: sweep_text(rows, out) + "\n    " + wall_text(r, "cases"))
     return 1 if any("error" in row for row in r["rows"]) else 0
 
@@ -319,8 +319,8 @@ def cmd_montecarlo(args) -> int:
     from ..studies.texts import montecarlo_text
 
     out = _study_out(args)
-    if args.path != "fast":
-        raise ValueError("--path: the Monte Carlo runs on the fast path only")
+    if args.backend != "fast":
+        raise ValueError("--backend: the Monte Carlo runs on the fast path only")
     model = _model(args)
     sc = presets.montecarlo_scenario(_scenario(args), model.params.V, path_file=args.path_file,
                                      noise_deg_s=args.noise_deg_s, duration=args.duration,

@@ -185,13 +185,13 @@ def _sim_common(p, out_default: str | None, what: str, default_text: str | None 
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
     _out_arg(p, out_default, what, default_text)
-    p.add_argument("--path", choices=("fast", "ipopt", "fast-vm"), default="fast",
+    p.add_argument("--backend", choices=("fast", "ipopt", "fast-vm"), default="fast",
                    help="fast: compiled step with the generated SQP allocator; ipopt: the Python-stepped "
                         "reference; fast-vm: the fast step in CasADi's virtual machine, no compiler")
     p.add_argument("--integrator", choices=("rk", "cvodes", "idas"), default=None,
                    help="the plant's integrator over a control step: rk (fixed-step RK4, compiled) or the "
                         "variable-step reference cvodes/idas (abstol 1e-16, reltol 1e-10; not compiled: "
-                        "with --path fast-vm or ipopt) (default: the scenario file's, rk)")
+                        "with --backend fast-vm or ipopt) (default: the scenario file's, rk)")
     _build_arg(p)
     p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
     p.add_argument("--disturbance-units", choices=("force", "acceleration"), default=None,

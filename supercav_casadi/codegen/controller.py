@@ -66,9 +66,9 @@ def controller_layout(cl: ClosedLoop) -> Composite:
 
 
 def _check_loop(cl: ClosedLoop) -> None:
-    if cl.theta.size:
+    if cl.free_layout.size:
         raise ValueError(f"the generated controller is built for the nominal vehicle; this loop has free parameters "
-                         f"{cl.theta.names} (build it without free=...)")
+                         f"{cl.free_layout.names} (build it without free=...)")
     if cl.allocator != "c":
         raise ValueError("the generated controller needs the C allocator (allocator='c')")
 

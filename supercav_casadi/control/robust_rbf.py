@@ -20,7 +20,7 @@ of the first four removes one route to a collapse, the fifth a windup:
    moves only between the weights of neighbouring fields.
 4. *Consensus leakage and projection* of the weights,
 
-   ``W-dot_j = zeta-bar_j S / (gamma cos theta) - sigma (W_j - D-hat)``,
+   ``W-dot_j = zeta-bar_j S / (gamma cos p_free) - sigma (W_j - D-hat)``,
 
    each held at ``|W_j| <= W_max`` (the component pushing outward is dropped).
 5. *Adaptation only inside the operating range*: the first term is multiplied

@@ -1,7 +1,7 @@
 """Numeric-or-symbolic elementary functions for the physics modules.
 
 A parameter is a Python float for a fixed vehicle and a CasADi symbol when it
-is a run-time input ``theta`` (:mod:`supercav_casadi.theta`). Derived
+is a run-time input ``theta`` (:mod:`supercav_casadi.free_params`). Derived
 quantities such as the cavity length then become expressions of theta. For a
 float the ``math`` function is used, exactly as before theta existed, so the
 nominal model's numbers do not change by one bit; for a symbol the CasADi one.

@@ -31,24 +31,24 @@ start and regularisation target of the next allocation), ``controller`` (the
 controller's adaptive state), ``guidance`` (the guidance law's state: the
 commanded yaw rate, or the heading reference filter and the path segment),
 ``buffer`` (the K+1 cavity records of the delay buffer), ``alloc`` (three
-allocation diagnostics of the last step), ``theta`` (the free parameters of
-the vehicle that flies, :mod:`supercav_casadi.theta`) and ``theta_ctrl`` (those
+allocation diagnostics of the last step), ``p_free`` (the free parameters of
+the vehicle that flies, :mod:`supercav_casadi.free_params`) and ``p_free_ctrl`` (those
 the controller assumes); both are constant over a run, carried from step to
 step like the commanded yaw rate, and empty for the nominal loop. Nothing else is remembered between
 steps, so a run is a pure function of the initial state, the times and the
 noise samples.
 
 Free parameters (``ClosedLoop(model, scenario, free=("m0", "delta_r_max"))``,
-or a model built with ``free=``): ``theta_ctrl`` is read by ``pre`` (the
+or a model built with ``free=``): ``p_free_ctrl`` is read by ``pre`` (the
 controller's model: mass, inertia, gravity, planing; the allocation's
 parameter vector P ends with it, so its bounds are the run-time limits) and by
-the SQP (``lbx/ubx = problem.bounds(P)``); ``theta`` by the sensor
+the SQP (``lbx/ubx = problem.bounds(P)``); ``p_free`` by the sensor
 (``noise_q`` free makes the noise input a standard-normal sample scaled by its
 level) and by ``post`` (the plant, the disturbance scaled by
 ``dist_amplitude``). Model mismatch is a run whose two vectors differ
-(:meth:`ClosedLoop.controller_theta`); a run without passes the same values,
+(:meth:`ClosedLoop.controller_p_free`); a run without passes the same values,
 the default. The initial state (straight-flight trim, steady buffer fill) is
-computed at the plant's theta. The nominal loop's two blocks are empty, so it
+computed at the plant's p_free. The nominal loop's two blocks are empty, so it
 builds exactly the expressions it built before. ``pre`` hands ``post`` the vector ``aux``
 (:attr:`ClosedLoop.aux`: the controller's and guidance's next states and the
 quantities of the log they computed); the log is :data:`LOG`.
@@ -95,18 +95,18 @@ class ClosedLoop:
     pre, post : ca.Function (SX)
     path : PlanarPath (the reference path of the run)
     n_tau : float, tau/dt; K : int, buffer length - 1
-    theta : Layout of the free parameters (empty for the nominal loop)
-    theta_nominal : np.ndarray, theta at the parameter file's values (noise level
+    free_layout : Layout of the free parameters (empty for the nominal loop)
+    p_free_nominal : np.ndarray, p_free at the parameter file's values (noise level
         of ``scenario``, disturbance amplitude 1)
     """
 
     def __init__(self, model: VehicleModel, scenario: Scenario, sqp_max_iter: int = 20, free=None,
                  allocator: str | None = None, rti_iter: int = 0, roll_hold: str = "mid"):
         """Build ``pre`` and ``post`` (the commanded yaw rate, the noise and the free
-        parameters theta are run-time inputs: a compiled loop is reused across yaw
-        rates, seeds and theta).
+        parameters p_free are run-time inputs: a compiled loop is reused across yaw
+        rates, seeds and p_free).
 
-        ``free``: names of :data:`~supercav_casadi.theta.FREE_PARAMETERS` (default:
+        ``free``: names of :data:`~supercav_casadi.free_params.FREE_PARAMETERS` (default:
         those of ``model``); when they differ from ``model.free`` the model is
         rebuilt from its (nominal) parameters with ``free``.
 
@@ -130,9 +130,9 @@ class ClosedLoop:
             if free != model.free:
                 model = VehicleModel.build(model.params, model.effects, free)
         self.model, self.scenario = model, scenario
-        self.theta = model.theta
+        self.free_layout = model.free_layout
         self.free_values = FreeValues(model, scenario.noise_q)
-        self.theta_nominal = self.free_values.nominal
+        self.p_free_nominal = self.free_values.nominal
         self._trim = None
         p, sc = model.params, scenario
         self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid, sc.rbf_robust)
@@ -166,31 +166,31 @@ class ClosedLoop:
     def _state_layout(self) -> Composite:
         blocks = dict(plant=STATE, applied=APPLIED, controller=self.ctrl.state_layout,
                       guidance=self.guidance.state_layout, buffer=self.delay.block, alloc=ALLOC_DIAG,
-                      theta=self.theta)
-        blocks["theta_ctrl"] = Layout("theta_ctrl", tuple(f"{n}_ctrl" for n in self.theta.names),
-                                      self.theta.units, tuple(f"controller's {d}" for d in self.theta.doc))
+                      p_free=self.free_layout)
+        blocks["p_free_ctrl"] = Layout("p_free_ctrl", tuple(f"{n}_ctrl" for n in self.free_layout.names),
+                                      self.free_layout.units, tuple(f"controller's {d}" for d in self.free_layout.doc))
         return Composite("xc", **blocks)
 
     # ------------------------------------------------------------------ free parameters
-    def theta_for(self, theta=None, scenario: Scenario | None = None) -> np.ndarray:
-        """theta of a run, checked (:meth:`FreeValues.for_run <.free_values.FreeValues.for_run>`).
+    def p_free_for(self, p_free=None, scenario: Scenario | None = None) -> np.ndarray:
+        """p_free of a run, checked (:meth:`FreeValues.for_run <.free_values.FreeValues.for_run>`).
 
-        ``theta=None``: the nominal values, with the noise level of ``scenario``
+        ``p_free=None``: the nominal values, with the noise level of ``scenario``
         (default the loop's). A mapping ``{name: value}`` changes those entries
-        from nominal. The nominal loop takes no theta (ValueError if one is given).
+        from nominal. The nominal loop takes no p_free (ValueError if one is given).
         """
-        return self.free_values.for_run(theta, None if scenario is None else scenario.noise_q)
+        return self.free_values.for_run(p_free, None if scenario is None else scenario.noise_q)
 
-    def controller_theta(self, theta, known: bool = False) -> np.ndarray:
-        """The controller's theta (``theta_ctrl``) of a run whose plant has ``theta``
+    def controller_p_free(self, p_free, known: bool = False) -> np.ndarray:
+        """The controller's p_free (``p_free_ctrl``) of a run whose plant has ``p_free``
         (:meth:`FreeValues.controller <.free_values.FreeValues.controller>`): by default
         the nominal vehicle with the plant's deflection limits, noise and disturbance;
-        ``known``: theta itself."""
-        return self.free_values.controller(theta, known)
+        ``known``: p_free itself."""
+        return self.free_values.controller(p_free, known)
 
     @property
     def noise_scaled(self) -> bool:
-        """True when the noise input is a standard-normal sample scaled by theta's ``noise_q``."""
+        """True when the noise input is a standard-normal sample scaled by p_free's ``noise_q``."""
         return self.sensor.scaled
 
     @property
@@ -228,7 +228,7 @@ class ClosedLoop:
     def allocate_c(self, P, build_dir=None):
         """``(delta, status, alloc_diag)`` of the C solver for the allocation parameters P (MX),
         as the loop's step (and the generated controller) computes them. With free model
-        parameters the C's theta is their entries of P's theta (``supercav_alloc_theta_ext``)."""
+        parameters the C's p_free is their entries of P's p_free (``supercav_alloc_theta_ext``)."""
         if self.allocator != "c":
             raise ValueError("allocate_c needs a loop built with allocator='c'")
         return self.backend.allocate(P, None, build_dir)
@@ -244,7 +244,7 @@ class ClosedLoop:
         xc = self.layout.join(plant=x_meas, applied=blocks["applied"], controller=blocks["controller"],
                               guidance=blocks["guidance"], buffer=blocks["buffer"],
                               alloc=ca.MX.zeros(self.layout.block_size("alloc")),
-                              theta=ca.MX(self.theta.size, 1), theta_ctrl=ca.MX(self.theta.size, 1))
+                              p_free=ca.MX(self.free_layout.size, 1), p_free_ctrl=ca.MX(self.free_layout.size, 1))
         P, aux = self.pre(xc, t, 0.0)
         d, status, _ = self.allocate_c(P, build_dir)
         A = self.aux.split(aux)
@@ -266,34 +266,34 @@ class ClosedLoop:
             return self.guidance.reference_path(scenario.yaw_rate, self.model.params.V)
         return self.path
 
-    def initial_state(self, x0=None, delta0=None, yaw_rate=None, theta=None, theta_ctrl=None) -> np.ndarray:
+    def initial_state(self, x0=None, delta0=None, yaw_rate=None, p_free=None, p_free_ctrl=None) -> np.ndarray:
         """Closed-loop state at t = 0: straight level flight at the origin unless
         ``x0`` is given; deflections of the straight-flight trim unless given;
         the delay buffer filled with the records of the steady motion of x0.
 
-        ``theta`` (a loop with free parameters; vector or ``{name: value}``, see
-        :meth:`theta_for`; default nominal): the trim and the buffer's records
-        are those of the vehicle at theta (the mass and the limits change the
-        trim, sigma and C_x0 the cavity), and theta is stored in the state.
+        ``p_free`` (a loop with free parameters; vector or ``{name: value}``, see
+        :meth:`p_free_for`; default nominal): the trim and the buffer's records
+        are those of the vehicle at p_free (the mass and the limits change the
+        trim, sigma and C_x0 the cavity), and p_free is stored in the state.
 
-        ``theta_ctrl`` (vector or mapping of the same names): the free parameters
-        the controller assumes, default theta itself (no model mismatch; for the
-        nominal vehicle with the plant's limits pass :meth:`controller_theta` of
-        theta). The plant starts in the straight-flight trim of the true vehicle.
+        ``p_free_ctrl`` (vector or mapping of the same names): the free parameters
+        the controller assumes, default p_free itself (no model mismatch; for the
+        nominal vehicle with the plant's limits pass :meth:`controller_p_free` of
+        p_free). The plant starts in the straight-flight trim of the true vehicle.
         """
         p = self.model.params
-        th = self.theta_for(theta)
-        th_ctrl = th if theta_ctrl is None else self.theta_for(theta_ctrl)
+        th = self.p_free_for(p_free)
+        th_ctrl = th if p_free_ctrl is None else self.p_free_for(p_free_ctrl)
         x0 = np.asarray(STATE.pack(u=p.V) if x0 is None else x0, float)
         if delta0 is None:
-            delta0 = self.trim.solve(0.0, theta=th if self.theta.size else None).delta
+            delta0 = self.trim.solve(0.0, p_free=th if self.free_layout.size else None).delta
         delta0 = np.asarray(delta0, float)
-        targs = self.model.theta_args(th)
+        targs = self.model.p_free_args(th)
         return self.layout.join(
             plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
             buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
-            alloc=ALLOC_DIAG.pack(alloc_ok=1.0), theta=th, theta_ctrl=th_ctrl)
+            alloc=ALLOC_DIAG.pack(alloc_ok=1.0), p_free=th, p_free_ctrl=th_ctrl)
 
     # ------------------------------------------------------------------ views
     @property

@@ -7,13 +7,13 @@ tau_d = (F_h [N], M_h [N m], F_L [N], M_L [N m]) and its adaptive state's rate
 (explicit Euler at the control rate); the allocation's parameter vector P
 (:meth:`AllocationProblem.split`) collects the state the allocation is solved
 at, tau_d, the last deflections, the roll target and, with free parameters,
-theta. ``pre`` is that SX function; the allocator back-end
+p_free. ``pre`` is that SX function; the allocator back-end
 (:mod:`supercav_casadi.allocation.backends`) turns P into the deflections.
 
 The parts are held to the contracts of :mod:`supercav_casadi.control.contracts`
 (checked when ``pre`` is built). The controller's model reads the free
-parameters the controller assumes, the state's ``theta_ctrl`` block (equal to
-the plant's ``theta`` unless the run is one of model mismatch).
+parameters the controller assumes, the state's ``p_free_ctrl`` block (equal to
+the plant's ``p_free`` unless the run is one of model mismatch).
 """
 
 from __future__ import annotations
@@ -114,8 +114,8 @@ class FlightComputer:
         g, guidance_next = self.guidance.law(xm, B["guidance"], t)
         check_outputs(f"guidance {self.guidance.kind!r}", g, GUIDANCE_OUTPUTS)
         # the controller's model and the allocation see the vehicle the controller assumes
-        # (theta_ctrl); the sensor above and the plant (post) see the true theta
-        Bc = dict(B, theta=B["theta_ctrl"])
+        # (p_free_ctrl); the sensor above and the plant (post) see the true p_free
+        Bc = dict(B, p_free=B["p_free_ctrl"])
         tau_d, zdot, diag = self.law.law(self.context(xm, Bc, t, g), B["controller"])
         check_outputs(f"control law {self.law.kind!r}", diag, LAW_DIAG)
         xa = self.allocation_state(xm, Bc, t, diag)  # predicted by the controller's own model

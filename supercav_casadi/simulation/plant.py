@@ -3,12 +3,12 @@
 Over a control step of dt the plant (:mod:`.plant_step`) integrates the model
 (RK4 by default) with the deflections held, the disturbances
 (:mod:`.disturbances`) D_w [m/s^2] and D_q [rad/s^2] added to the w and q
-equations (scaled by theta's ``dist_amplitude`` when it is free), the cavity
+equations (scaled by p_free's ``dist_amplitude`` when it is free), the cavity
 memory read from the delay buffer (:mod:`.delay_buffer`) at each stage time
 minus tau; then it pushes the cavity record of the new state in front of the
 buffer and writes the step's log row (:data:`~.loop_log.LOG`, the state at the
 step start). The plant reads the vehicle's free parameters from the state's
-``theta`` block: the true vehicle, whatever the controller assumes.
+``p_free`` block: the true vehicle, whatever the controller assumes.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class Plant:
         self.model, self.scenario, self.delay, self.n_tau, self.free = model, scenario, delay, n_tau, free
 
     def disturbance(self, B, p, t):
-        """(D_w, D_q) at time t, scaled by theta's ``dist_amplitude`` when it is free."""
+        """(D_w, D_q) at time t, scaled by p_free's ``dist_amplitude`` when it is free."""
         sc = self.scenario
         Dw, Dq = disturbance_expr(sc.disturbance, t, sc.disturbance_units, mass_at(t, p), inertia(p)[1])
         a = self.free.entry(B, "dist_amplitude")
@@ -62,7 +62,7 @@ class Plant:
     def step(self):
         """The plant's advance over a step (:mod:`.plant_step`) and the layout of its held inputs."""
         sc = self.scenario
-        held = Composite("held", delta=DEFLECTIONS, buffer=self.delay.block, theta=self.free.layout,
+        held = Composite("held", delta=DEFLECTIONS, buffer=self.delay.block, p_free=self.free.layout,
                          t=Layout("t", ("t",), ("s",), ("start time of the step",)))
 
         def rate(x, p, c):
@@ -87,18 +87,18 @@ class Plant:
     def post(self, layout: Composite, aux: Composite) -> ca.Function:
         """``cl_post(xc, t, delta, aux, alloc_diag) -> (xc_next, log)``: the step of the closed-loop
         state ``layout`` given the deflections and what the controller part handed over (``aux``).
-        The blocks the plant does not change (theta and theta_ctrl) are carried."""
+        The blocks the plant does not change (p_free and p_free_ctrl) are carried."""
         step, held = self.step()
         sym = ca.SX if step.compiles else ca.MX  # a variable-step integrator is a call, not SX arithmetic
         xc, t = layout.sym(sym), sym.sym("t")
         delta, a, adiag = DEFLECTIONS.sym(sym), aux.sym(sym), ALLOC_DIAG.sym(sym)
         B, A = layout.split(xc), aux.split(a)
-        x_next = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, theta=B["theta"]))
+        x_next = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, p_free=B["p_free"]))
         xc_next = layout.join(
             plant=x_next, applied=delta,
             controller=A["controller"], guidance=A["guidance"],
             buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta, *self.free.args(B))),
-            alloc=adiag, theta=B["theta"], theta_ctrl=B["theta_ctrl"])
+            alloc=adiag, p_free=B["p_free"], p_free_ctrl=B["p_free_ctrl"])
         return ca.Function("cl_post", [xc, t, delta, a, adiag], [xc_next, self.log(B, A, t, delta, adiag)],
                            ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
 

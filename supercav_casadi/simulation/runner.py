@@ -12,9 +12,9 @@
   machine (no compiler needed; slower).
 
 A loop with free parameters (``ClosedLoop(model, scenario, free=(...))``)
-runs any theta on one compiled library: ``simulate(..., theta=..., closed_loop=cl,
-runner=fr)``; theta travels in the closed-loop state, so ``FastRunner.run``
-takes it in ``xc0 = cl.initial_state(theta=...)`` (docs/control.md).
+runs any p_free on one compiled library: ``simulate(..., p_free=..., closed_loop=cl,
+runner=fr)``; p_free travels in the closed-loop state, so ``FastRunner.run``
+takes it in ``xc0 = cl.initial_state(p_free=...)`` (docs/control.md).
 
 A failed allocation never ends a run (the best feasible deflections are used
 and the failure is counted). A NaN state stops the run with a message and
@@ -391,18 +391,18 @@ def summarize(cl: ClosedLoop, res: SimResult, wall: float, scenario: Scenario | 
 
 
 def simulate(model: VehicleModel, scenario: Scenario, options: SimOptions | None = None,
-             closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None, theta=None, free=None,
-             theta_ctrl=None) -> SimResult:
+             closed_loop: ClosedLoop | None = None, runner: FastRunner | None = None, p_free=None, free=None,
+             p_free_ctrl=None) -> SimResult:
     """Simulate one scenario; ``options`` (:class:`~.sim_options.SimOptions`): the back-end
     (see the module docstring), x0, the build folder, progress, chunk.
 
-    ``theta``: the free parameters of the run (a vector in the loop's theta
+    ``p_free``: the free parameters of the run (a vector in the loop's p_free
     layout or ``{name: value}``; default nominal) on a loop with free
     parameters: ``closed_loop`` (and ``runner``) built with ``free=(...)``, or
-    ``free`` here to build one. theta's ``noise_q``, when free, overrides the
+    ``free`` here to build one. p_free's ``noise_q``, when free, overrides the
     scenario's noise level (the summary reports the level that was run).
-    ``theta_ctrl``: the free parameters the controller assumes (default theta: no model
-    mismatch; :meth:`ClosedLoop.controller_theta` gives the nominal vehicle's).
+    ``p_free_ctrl``: the free parameters the controller assumes (default p_free: no model
+    mismatch; :meth:`ClosedLoop.controller_p_free` gives the nominal vehicle's).
     """
     opt = SimOptions() if options is None else options
     if not isinstance(opt, SimOptions):
@@ -411,16 +411,16 @@ def simulate(model: VehicleModel, scenario: Scenario, options: SimOptions | None
     cl = closed_loop or ClosedLoop(model, scenario, free=free)
     if closed_loop is not None:
         closed_loop.check_fits(scenario)
-    th = cl.theta_for(theta, scenario)
+    th = cl.p_free_for(p_free, scenario)
     if cl.noise_scaled:
-        scenario = scenario.with_(noise_q=float(th[cl.theta.index("noise_q")]))
-    if cl.theta.size and opt.backend == "ipopt":
+        scenario = scenario.with_(noise_q=float(th[cl.free_layout.index("noise_q")]))
+    if cl.free_layout.size and opt.backend == "ipopt":
         raise ValueError("backend='ipopt' does not take free parameters (its allocator uses the nominal model); "
                          "use backend='fast' or 'fast-vm'")
     n = scenario.n_steps
     times = np.arange(n) * scenario.dt
     noise = _noise(scenario, n, standard=True) if cl.noise_scaled else _noise(scenario, n)
-    xc0 = cl.initial_state(opt.x0, yaw_rate=scenario.yaw_rate, theta=th, theta_ctrl=theta_ctrl)
+    xc0 = cl.initial_state(opt.x0, yaw_rate=scenario.yaw_rate, p_free=th, p_free_ctrl=p_free_ctrl)
     t0 = time.perf_counter()
     if opt.backend == "ipopt":
         X, L, stopped = _run_ipopt(cl, xc0, times, noise, opt.progress)
@@ -436,6 +436,6 @@ def simulate(model: VehicleModel, scenario: Scenario, options: SimOptions | None
         stopped=stopped, path_xz=cl.path_for(scenario).sample(1.0),
     )
     res.summary = summarize(cl, res, wall, scenario)
-    if cl.theta.size:
-        res.summary["theta"] = dict(zip(cl.theta.names, map(float, th)))
+    if cl.free_layout.size:
+        res.summary["theta"] = dict(zip(cl.free_layout.names, map(float, th)))
     return res

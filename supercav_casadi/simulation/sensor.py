@@ -3,7 +3,7 @@
 The yaw rate q [rad/s] carries additive white noise, one sample a control step
 (``Scenario.noise_q`` its standard deviation; the samples are the run's input
 ``noise``, drawn from ``Scenario.seed``). With ``noise_q`` a free parameter the
-input is a standard-normal sample and the sensor scales it by theta's level,
+input is a standard-normal sample and the sensor scales it by p_free's level,
 so one compiled loop runs every noise level. The other eleven states are
 measured exactly.
 """
@@ -31,7 +31,7 @@ class Sensor:
 
     @property
     def scaled(self) -> bool:
-        """True when the noise input is a standard-normal sample scaled by theta's ``noise_q``."""
+        """True when the noise input is a standard-normal sample scaled by p_free's ``noise_q``."""
         return "noise_q" in self.free.layout.names
 
     def measure(self, x, noise, B):

@@ -179,7 +179,7 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
     run 0 and of the failed runs with the smallest ids, re-run for them once every row is in;
     no figures), ``runs_per_s``, ``success_probability``, ``ci95_wilson``; ``store_bytes`` (the
     study folder's bytes), ``store_bytes_per_run``, ``kept_series`` (how many);
-    ``per_run_ms``: ``initial_state`` (straight-flight trim at theta and buffer fill),
+    ``per_run_ms``: ``initial_state`` (straight-flight trim at p_free and buffer fill),
     ``steps`` (the compiled chunks and the validity check), ``rest`` (noise, result,
     summary, pass/fail), ``total``; ``us_per_step`` (steps / number of steps).
 
@@ -203,9 +203,9 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
         t0 = time.perf_counter()
         w.one(i, i, v)
         parts["total"].append(time.perf_counter() - t0)
-        th = w.cl.theta_for(unc.theta(v), sc)
+        th = w.cl.p_free_for(unc.p_free(v), sc)
         t0 = time.perf_counter()
-        xc0 = w.cl.initial_state(theta=th)
+        xc0 = w.cl.initial_state(p_free=th)
         parts["initial_state"].append(time.perf_counter() - t0)
         noise = _noise(sc.with_(seed=i), n, standard=w.cl.noise_scaled)
         t0 = time.perf_counter()

@@ -25,7 +25,7 @@ from .presets import montecarlo_scenario
 __all__ = ["PARAMETRIC_FREE", "PARAMETRIC_SAMPLES", "bench_closed_loop"]
 
 # The parametric loop of the closed-loop benchmark: the free parameters of a robustness study
-# and the theta it runs after the nominal one (all inside the 20 deg/s envelope).
+# and the p_free it runs after the nominal one (all inside the 20 deg/s envelope).
 PARAMETRIC_FREE = ("m0", "sigma", "C_x0", "delta_r_max", "dist_amplitude", "noise_q")
 PARAMETRIC_SAMPLES = ({"m0": 25.0, "sigma": 0.031}, {"C_x0": 0.85, "delta_r_max": 0.40}, {"noise_q": 0.004})
 
@@ -36,7 +36,7 @@ def bench_closed_loop(model: VehicleModel, opts: RunOptions | None = None, repea
     (circle at 20 deg/s, RBFNN-SMC), medians over ``repeats`` runs; beside the
     nominal fast path the parametric one (the loop built with
     ``free=PARAMETRIC_FREE``, one library): ``fast_parametric_us_per_step`` at the
-    nominal theta (``ratio_parametric_over_fast``) and
+    nominal p_free (``ratio_parametric_over_fast``) and
     ``fast_parametric_samples_us_per_step`` cycling through ``PARAMETRIC_SAMPLES``;
     and the wall time of the Section 4.3 Monte Carlo on the fast path.
 
@@ -72,7 +72,7 @@ def _ipopt_per_step(model: VehicleModel, scs, repeats: int, opts: RunOptions) ->
 
 def _fast_per_step(model: VehicleModel, scf, repeats: int, opts: RunOptions) -> dict:
     """The fast path: compiled mapaccum chunks with the generated SQP allocator; beside it the
-    parametric loop (free parameters theta as run-time inputs, one build for every theta) and
+    parametric loop (free parameters p_free as run-time inputs, one build for every p_free) and
     the allocation variants, repeats interleaved so that all see the same machine load."""
     build_dir = opts.build_dir
     cl = ClosedLoop(model, scf)
@@ -83,18 +83,18 @@ def _fast_per_step(model: VehicleModel, scf, repeats: int, opts: RunOptions) -> 
     t0 = time.perf_counter()
     frp = FastRunner(clp, chunk=1000, compiled=True, build_dir=build_dir)
     build_p = time.perf_counter() - t0
-    # per repeat: the nominal loop; the parametric loop at the nominal theta (the same
-    # trajectory to round-off: the pure cost of theta as an input); and at one of a study's
+    # per repeat: the nominal loop; the parametric loop at the nominal p_free (the same
+    # trajectory to round-off: the pure cost of p_free as an input); and at one of a study's
     # samples (another vehicle, the same library: its SQP may iterate more or less)
-    nominal_theta = clp.theta_for()
-    samples = [clp.theta_for(v) for v in PARAMETRIC_SAMPLES]
+    nominal_p_free = clp.p_free_for()
+    samples = [clp.p_free_for(v) for v in PARAMETRIC_SAMPLES]
     # the nominal loop's allocation variants: the C solver's real-time mode and CasADi's
     # sqpmethod graph (the loop before), each timed by wall and by CPU time
     variants = {"rti": ClosedLoop(model, scf, rti_iter=RTI_ITER),
                 "sqpmethod": ClosedLoop(model, scf, allocator="sqpmethod")}
     loops = {"converged": (cl, fr)} | {k: (v, FastRunner(v, chunk=1000, compiled=True, build_dir=build_dir))
                                        for k, v in variants.items()}
-    t = _time_fast(model, scf, repeats, loops, clp, frp, [nominal_theta, *samples], opts)
+    t = _time_fast(model, scf, repeats, loops, clp, frp, [nominal_p_free, *samples], opts)
     per_v, cpu_v, runs_v = t["wall"], t["cpu"], t["runs"]
 
     def us(v):
@@ -114,19 +114,19 @@ def _fast_per_step(model: VehicleModel, scf, repeats: int, opts: RunOptions) -> 
                                                              "free": list(PARAMETRIC_FREE), "theta": "nominal"}
     out["fast_parametric_samples_us_per_step"] = us(t["samples"]) | {"samples": [dict(v) for v in PARAMETRIC_SAMPLES]}
     out["ratio_parametric_over_fast"] = out["fast_parametric_us_per_step"]["median"] / out["fast_us_per_step"]["median"]
-    # per run, outside the steps: the initial state at theta (the straight-flight trim, an Ipopt solve)
+    # per run, outside the steps: the initial state at p_free (the straight-flight trim, an Ipopt solve)
     setup = []
-    for th in [nominal_theta, *samples] * max(1, repeats):
+    for th in [nominal_p_free, *samples] * max(1, repeats):
         t0 = time.perf_counter()
-        clp.initial_state(theta=th)
+        clp.initial_state(p_free=th)
         setup.append(time.perf_counter() - t0)
     out["parametric_initial_state_ms"] = {"median": float(np.median(setup)) * 1e3, "n": len(setup)}
     return out
 
 
-def _time_fast(model, scf, repeats: int, loops: dict, clp, frp, thetas: list, opts: RunOptions) -> dict:
+def _time_fast(model, scf, repeats: int, loops: dict, clp, frp, p_free_list: list, opts: RunOptions) -> dict:
     """The repeats of :func:`_fast_per_step`: per loop of ``loops`` (name: (loop, runner)) the wall
-    and CPU time per step and its last run; the parametric loop at ``thetas[0]`` (nominal) and
+    and CPU time per step and its last run; the parametric loop at ``p_free_list[0]`` (nominal) and
     cycling through the others."""
     xc0s = {k: v[0].initial_state(yaw_rate=scf.yaw_rate) for k, v in loops.items()}
     steps_t, steps_noise = np.arange(scf.n_steps) * scf.dt, np.zeros(scf.n_steps)
@@ -144,10 +144,10 @@ def _time_fast(model, scf, repeats: int, loops: dict, clp, frp, thetas: list, op
             cpu[k].append(cpu_steps(k))
             wall[k].append(res.summary["wall_time_s"] / scf.n_steps)
             runs[k] = res
-        res = simulate(model, scf, SimOptions(backend="fast"), closed_loop=clp, runner=frp, theta=thetas[0])
+        res = simulate(model, scf, SimOptions(backend="fast"), closed_loop=clp, runner=frp, p_free=p_free_list[0])
         nominal.append(res.summary["wall_time_s"] / scf.n_steps)
         res = simulate(model, scf, SimOptions(backend="fast"), closed_loop=clp, runner=frp,
-                       theta=thetas[1:][r % (len(thetas) - 1)])
+                       p_free=p_free_list[1:][r % (len(p_free_list) - 1)])
         samples.append(res.summary["wall_time_s"] / scf.n_steps)
         opts.say(f"closed loop, fast path (nominal and parametric): repeat {r + 1}/{repeats}")
     return {"wall": wall, "cpu": cpu, "runs": runs, "nominal": nominal, "samples": samples}

@@ -1,7 +1,7 @@
 """Calibration: the value of one parameter at which the maximum steady yaw rate
 equals a target, and the paper-calibrated rudder limit.
 
-The maximum steady yaw rate Omega_max(theta) is the optimal value of the
+The maximum steady yaw rate Omega_max(p_free) is the optimal value of the
 max-yaw-rate NLP (:mod:`supercav_casadi.allocation.trim`); its exact
 derivative comes from :mod:`supercav_casadi.allocation.sensitivity`. The
 model is built once with the parameter free, so each iteration is one NLP
@@ -33,7 +33,7 @@ from ..allocation.trim import TurnTrim
 from ..layout import DEFLECTIONS
 from ..model import VehicleModel, model_validity
 from ..params import VehicleParams, default_model_path, load_params
-from ..theta import FREE_PARAMETERS, params_with
+from ..free_params import FREE_PARAMETERS, params_with
 from .runfolder import atomic_write_text
 
 __all__ = ["CALIBRATION_PARAMETERS", "calibrate", "paper_calibration", "calibrated_model_path", "from_shown",

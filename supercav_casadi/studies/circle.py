@@ -20,31 +20,31 @@ from .runfolder import figures_into, write_run
 __all__ = ["circle", "disturbed_circle"]
 
 
-def circle(model: VehicleModel, scenario: Scenario, opts: RunOptions, path: str = "fast") -> SimResult:
+def circle(model: VehicleModel, scenario: Scenario, opts: RunOptions, backend: str = "fast") -> SimResult:
     """``supercav simulate circle``: one steady turn at the commanded yaw rate, into the run
     folder ``opts.out`` (``path``: the back-end, ``fast`` or ``ipopt``)."""
     check_duration(scenario, model.params)
-    out = _start(opts.folder("circle"), "circle", model, scenario, opts.fresh, path_kind=path)
+    out = _start(opts.folder("circle"), "circle", model, scenario, opts.fresh, path_kind=backend)
     label = f"circle {math.degrees(scenario.yaw_rate):g} deg/s"
-    res = _run(model, scenario, path, opts.build_dir, opts.progress, label)
+    res = _run(model, scenario, backend, opts.build_dir, opts.progress, label)
     opts.say(f"writing {out}" + (" and its figures" if opts.figures else ""))
     write_run(out, model, scenario, res, opts.figures)
     return res
 
 
 
-def disturbed_circle(model: VehicleModel, scenario: Scenario, opts: RunOptions, path: str = "fast") -> dict:
+def disturbed_circle(model: VehicleModel, scenario: Scenario, opts: RunOptions, backend: str = "fast") -> dict:
     """``supercav simulate disturbed-circle`` (Section 4.2): RBFNN-SMC against
     plain SMC with D_q = D_w = 6 sin(0.3 t), and beside them the RBFNN-SMC with
     the estimator that does not collapse (:data:`.presets.PATH_CONTROLLER`), into ``opts.out``."""
     check_duration(scenario, model.params)
     figures, progress = opts.figures, opts.progress
     out = _start(opts.folder("disturbed-circle"), "disturbed-circle", model, scenario, opts.fresh,
-                 controller=f"rbfnn, smc and {PATH_CONTROLLER}", path_kind=path)
+                 controller=f"rbfnn, smc and {PATH_CONTROLLER}", path_kind=backend)
     results = {}
     for ctrl in ("rbfnn", "smc", PATH_CONTROLLER):
         sc = scenario.with_(controller=ctrl, disturbance=disturbed_disturbance(scenario.disturbance))
-        res = _run(model, sc, path, opts.build_dir, progress, f"disturbed circle, {ctrl}")
+        res = _run(model, sc, backend, opts.build_dir, progress, f"disturbed circle, {ctrl}")
         _say(progress, f"disturbed circle, {ctrl}: writing {out / ctrl}" + (" and its figures" if figures else ""))
         write_run(out / ctrl, model, sc, res, figures)
         results[ctrl] = res

@@ -103,10 +103,10 @@ def _start(out, study: str, model: VehicleModel, scenario: Scenario, fresh: bool
     return rf.prepare_study_folder(out, _manifest(study, model, scenario, **extra), fresh=fresh)
 
 
-def _run(model, sc, path, build_dir, progress, label, **kw) -> SimResult:
+def _run(model, sc, backend, build_dir, progress, label, **kw) -> SimResult:
     check_duration(sc, model.params)
     _say(progress, f"{label}: building the closed loop")
-    return simulate(model, sc, SimOptions(backend=path, build_dir=build_dir, progress=_step_reporter(progress, label),
+    return simulate(model, sc, SimOptions(backend=backend, build_dir=build_dir, progress=_step_reporter(progress, label),
                                           build_progress=progress), **kw)
 
 

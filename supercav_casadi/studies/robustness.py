@@ -3,14 +3,14 @@
 What a study is:
 
 * an uncertainty file (``models/uncertainty/*.toml``, :func:`load_uncertainty`):
-  one distribution per free parameter (:data:`~supercav_casadi.theta.FREE_PARAMETERS`)
+  one distribution per free parameter (:data:`~supercav_casadi.free_params.FREE_PARAMETERS`)
   with its bounds and where the range comes from, and the pass/fail criteria;
 * ``runs`` samples of it (:func:`sample`: a seeded Latin hypercube or plain
   random), run ``i`` with the noise seed ``seed + i``;
 * one maneuver (the Section 4.3 path, a circle at a yaw rate, the disturbed circle);
 * model mismatch by default: the plant flies the sampled vehicle, the controller
   and the allocation use the nominal (design) vehicle except for the deflection
-  limits (known hardware) (:meth:`ClosedLoop.controller_theta`); with
+  limits (known hardware) (:meth:`ClosedLoop.controller_p_free`); with
   ``known=True`` the controller knows the vehicle.
 
 One compiled closed loop (free parameters = the file's; the plant's and the
@@ -108,8 +108,8 @@ class RobustnessWorker:
         row = {"run": int(i), "seed": int(seed), "params": dict(zip(unc.names, values))}
         t0 = time.perf_counter()
         try:
-            th = cl.theta_for(unc.theta(values), sc)
-            res = simulate(self.model, sc, theta=th, theta_ctrl=cl.controller_theta(th, known=self.known),
+            th = cl.p_free_for(unc.p_free(values), sc)
+            res = simulate(self.model, sc, p_free=th, p_free_ctrl=cl.controller_p_free(th, known=self.known),
                            closed_loop=cl, runner=self.runner)
         except (ValueError, RuntimeError) as exc:  # one bad sample never ends the study
             row.update({m: None for m in METRICS})  # JSON null: no number

@@ -76,9 +76,9 @@ class SweepWorker:
     (compiled by the client), elsewhere a worker finds them in the build folder.
     """
 
-    def __init__(self, model, scenario, path, build_dir=None, libraries=None, keep="all"):
+    def __init__(self, model, scenario, backend, build_dir=None, libraries=None, keep="all"):
         self.params, self.effects = model.params, model.effects
-        self.scenario, self.path, self.build_dir, self.libraries = scenario, path, build_dir, libraries
+        self.scenario, self.backend, self.build_dir, self.libraries = scenario, backend, build_dir, libraries
         self.keep = keep
 
     def case(self, ctrl, y):
@@ -99,7 +99,7 @@ class SweepWorker:
             if self.libraries and (ctrl, y) in self.libraries:
                 build_dir = self.libraries[(ctrl, y)].install().parent
             return self.result(ctrl, y, simulate(model, self.case(ctrl, y),
-                                                 SimOptions(backend=self.path, build_dir=build_dir)),
+                                                 SimOptions(backend=self.backend, build_dir=build_dir)),
                                first)
         return one
 
@@ -122,7 +122,7 @@ def _sweep_tables(out: Path, cases: list, rows: dict) -> list[dict]:
 
 
 def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_deg=SWEEP_YAW_RATES_DEG,
-          pid_rates_deg=SWEEP_PID_RATES_DEG, path: str = "fast") -> dict:
+          pid_rates_deg=SWEEP_PID_RATES_DEG, backend: str = "fast") -> dict:
     """``supercav sweep`` (Section 4.1): steady turns without disturbance at
     several yaw rates (up to and beyond the limit), and the PID baseline.
 
@@ -150,7 +150,7 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
     keep_series(keep, False, False)  # a bad policy is refused before any work
     cases = sweep_cases(scenario.controller, yaw_rates_deg, pid_rates_deg)
     man = _manifest("sweep", model, scenario.with_(disturbance="none"), yaw_rates_deg=list(yaw_rates_deg),
-                    pid_rates_deg=list(pid_rates_deg), path_kind=path, layout=STORE_LAYOUT)
+                    pid_rates_deg=list(pid_rates_deg), path_kind=backend, layout=STORE_LAYOUT)
     store = StudyStore.open(opts.folder("sweep"), man, fresh=opts.fresh, valid_id={c[2] for c in cases}.__contains__,
                             progress=opts.progress)
     out = store.folder  # (a folder of another study, or locked by another process, is refused before any work)
@@ -162,13 +162,13 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
             opts.say(f"sweep: resuming, {len(cases) - len(todo)} of {len(cases)} cases already done"
                      + (f"; retrying the failed {', '.join(again)}" if again else ""))
         rec.count = len(cases) - len(todo)
-        sw = SweepWorker(model, scenario, path, opts.build_dir, keep=keep)
+        sw = SweepWorker(model, scenario, backend, opts.build_dir, keep=keep)
         clock = WallClock(out)
         try:
             if todo and opts.workers == 1 and opts.scheduler is None:
-                _in_this_process(model, path, opts, cases, todo, sw, rec)
+                _in_this_process(model, backend, opts, cases, todo, sw, rec)
             elif todo:
-                _on_workers(model, scenario, path, opts, cases, todo, sw, rec)
+                _on_workers(model, scenario, backend, opts, cases, todo, sw, rec)
         except KeyboardInterrupt:
             _sweep_tables(out, cases, store.rows())
             raise StudyInterrupted(f"sweep interrupted; {rec.count} finished cases kept in {out}; "
@@ -216,11 +216,11 @@ class _SweepRecorder:
         self.record(k, {"controller": self.cases[k][0], "yaw_rate_deg_s": self.cases[k][1], "error": message}, None)
 
 
-def _in_this_process(model, path, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
+def _in_this_process(model, backend, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
     """The cases one after another in this process, with the progress of each."""
     for k in todo:
         ctrl, y, _ = cases[k]
-        res = _call(lambda sc: _run(model, sc, path, opts.build_dir, opts.progress, f"sweep {ctrl} {y:g} deg/s"),
+        res = _call(lambda sc: _run(model, sc, backend, opts.build_dir, opts.progress, f"sweep {ctrl} {y:g} deg/s"),
                     sw.case(ctrl, y))
         if isinstance(res, TaskFailed):
             rec.on_error(k, res.message)
@@ -228,10 +228,10 @@ def _in_this_process(model, path, opts: RunOptions, cases, todo, sw: SweepWorker
             rec.record(k, *sw.result(ctrl, y, res, first=(k == 0)))
 
 
-def _on_workers(model, scenario, path, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
+def _on_workers(model, scenario, backend, opts: RunOptions, cases, todo, sw: SweepWorker, rec: _SweepRecorder) -> None:
     """The cases on local worker processes or Dask; for Dask the fast path's libraries are
     compiled here and shipped (:class:`.batch.LibraryBlob`)."""
-    if opts.scheduler and path == "fast":
+    if opts.scheduler and backend == "fast":
         libs = {}
         for k in todo:
             ctrl, y, _ = cases[k]

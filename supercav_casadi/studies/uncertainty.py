@@ -1,5 +1,5 @@
 """The uncertainty file of a robustness study (``models/uncertainty/*.toml``): one
-distribution per free parameter (:data:`~supercav_casadi.theta.FREE_PARAMETERS`) with its
+distribution per free parameter (:data:`~supercav_casadi.free_params.FREE_PARAMETERS`) with its
 bounds, file unit and where the range comes from, and the pass/fail criteria
 (:mod:`.criteria`). :func:`load_uncertainty` reads and checks one; the distributions'
 quantile functions (:meth:`Distribution.ppf`) turn unit samples (:mod:`.sampling`) into
@@ -17,19 +17,19 @@ import numpy as np
 from ..inputs import show
 from ..params import data_file
 from ..schema import Key, Schema, SchemaError, Table, check, check_table, file_label, read_toml
-from ..theta import FREE_PARAMETERS
+from ..free_params import FREE_PARAMETERS
 from .criteria import Criteria, load_criteria
 from .stats import norm_cdf, norm_ppf
 
 __all__ = ["FILE_UNITS", "RANGES", "SCHEMA", "Distribution", "Uncertainty", "default_uncertainty_path", "load_uncertainty"]
 
 #: The unit each free parameter has in an uncertainty file, and its factor to SI
-#: (a view of :data:`~supercav_casadi.theta.FREE_PARAMETERS`).
+#: (a view of :data:`~supercav_casadi.free_params.FREE_PARAMETERS`).
 FILE_UNITS: dict[str, tuple[str, float]] = {n: (f.file_unit, f.to_si) for n, f in FREE_PARAMETERS.items()}
 
 #: Physical range of each entry in the file's unit: the parameter file's
 #: (:data:`~supercav_casadi.params.PHYSICAL_RANGES`) for vehicle entries (a view of
-#: :data:`~supercav_casadi.theta.FREE_PARAMETERS`).
+#: :data:`~supercav_casadi.free_params.FREE_PARAMETERS`).
 RANGES: dict[str, tuple[float, float]] = {n: f.physical_range for n, f in FREE_PARAMETERS.items()}
 
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("mean", "std", "low", "high"),
@@ -42,7 +42,7 @@ class Distribution:
 
     Attributes
     ----------
-    name : str, a :data:`~supercav_casadi.theta.FREE_PARAMETERS` name
+    name : str, a :data:`~supercav_casadi.free_params.FREE_PARAMETERS` name
     kind : "uniform", "normal" (truncated to [low, high]) or "triangular"
     low, high : float, the bounds (every sample lies in [low, high])
     mean, std : float, the normal's (before truncation); NaN otherwise
@@ -96,7 +96,7 @@ class Uncertainty:
     def names(self) -> tuple[str, ...]:
         return tuple(d.name for d in self.parameters)
 
-    def theta(self, row) -> dict:
+    def p_free(self, row) -> dict:
         """``{name: SI value}`` of one sample (file units, in :attr:`names` order)."""
         return {d.name: d.to_si(v) for d, v in zip(self.parameters, row)}
 
@@ -166,7 +166,7 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
 
     from ..model import model_validity
     from ..params import load_params
-    from ..theta import params_with, theta_layout
+    from ..free_params import params_with, free_layout_of
 
     path = Path(path) if path is not None else default_uncertainty_path()
     data, raw = read_toml(path, "uncertainty file")
@@ -179,7 +179,7 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
         raise SchemaError(file, "parameters", "", "must hold at least one parameter table")
     dists = tuple(_distribution(file, n, e) for n, e in data["parameters"].items())
     try:
-        theta_layout([d.name for d in dists])
+        free_layout_of([d.name for d in dists])
     except ValueError as exc:
         raise SchemaError(file, "parameters", "", str(exc)) from None
     nominal = params if params is not None else load_params()

@@ -78,11 +78,11 @@ def scenarios():
     }
 
 
-def run(model, sc, path, build_dir):
+def run(model, sc, backend, build_dir):
     """One run of ``sc`` on ``path`` ("fast": chunk of 1000 steps, padded)."""
     cl = ClosedLoop(model, sc)
-    runner = FastRunner(cl, chunk=CHUNK, compiled=True, build_dir=build_dir) if path == "fast" else None
-    return simulate(model, sc, SimOptions(backend=path), closed_loop=cl, runner=runner)
+    runner = FastRunner(cl, chunk=CHUNK, compiled=True, build_dir=build_dir) if backend == "fast" else None
+    return simulate(model, sc, SimOptions(backend=backend), closed_loop=cl, runner=runner)
 
 
 def main(out: Path = OUT):

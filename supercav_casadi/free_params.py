@@ -1,11 +1,11 @@
-"""Free parameters: the run-time input ``theta`` of a parametric model.
+"""Free parameters: the run-time input ``p_free`` of a parametric model.
 
 ``VehicleModel.build(params, free=("sigma", "delta_r_max"))`` turns the named
-parameters into the entries of one symbolic vector ``theta`` (a
-:class:`~supercav_casadi.layout.Layout` named ``"theta"``, entries in the
+parameters into the entries of one symbolic vector ``p_free`` (a
+:class:`~supercav_casadi.layout.Layout` named ``"p_free"``, entries in the
 order given), appended as the last input of every named model function. One
 built (or compiled, or generated) function then serves every value of those
-parameters. The nominal model (``free=()``) has no ``theta`` input and is
+parameters. The nominal model (``free=()``) has no ``p_free`` input and is
 bit-identical to a model built without this module.
 
 Every parameter that may be free is declared once in :data:`FREE_PARAMETERS`
@@ -20,7 +20,7 @@ offers it, and where it enters:
   NLPs (a run-time bound ``lbx/ubx``; the model functions carry the entry but
   do not depend on it);
 * ``scenario``: a closed-loop quantity (disturbance amplitude, sensor noise),
-  declared here so that one ``theta`` layout covers a whole study; the model
+  declared here so that one ``p_free`` layout covers a whole study; the model
   functions carry the entry and ignore it, the closed loop reads it.
 
 Derived quantities follow the free parameters exactly as they follow the
@@ -29,7 +29,7 @@ density (``rho_b = rho_b,nom m0/m0,nom``, Table 1's uniform body) and with it
 the inertias, J proportional to m0; ``sigma`` and ``C_x0`` free make
 ``C_x``, ``k``, ``L_c``, ``R_c``, the section radii at fins and transom, the
 wall angle of eq. (9) and the cavity-shift coefficients of eq. (7)
-expressions of theta. The cavity-memory delay ``tau = L_b/V`` depends on
+expressions of p_free. The cavity-memory delay ``tau = L_b/V`` depends on
 neither (the transom is L_b behind the cavitator), so a free sigma leaves the
 delay buffer's length unchanged. The speed ``V`` is not a free parameter: it
 sets ``tau`` and hence the buffer length of the closed loop.
@@ -46,8 +46,8 @@ from .checks import real_array, real_scalar
 from .layout import Layout
 from .params import VehicleParams
 
-__all__ = ["FreeParameter", "FREE_PARAMETERS", "theta_layout", "EMPTY_THETA", "symbolic_params",
-           "nominal_theta", "params_with", "check_theta"]
+__all__ = ["FreeParameter", "FREE_PARAMETERS", "free_layout_of", "EMPTY_FREE", "symbolic_params",
+           "nominal_p_free", "params_with", "check_p_free"]
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class FreeParameter:
     Attributes
     ----------
     name : str
-        Entry name in theta.
+        Entry name in p_free.
     unit : str
         SI unit of the entry (radians for limits).
     doc : str
@@ -130,11 +130,11 @@ FREE_PARAMETERS: dict[str, FreeParameter] = {f.name: f for f in (
                   file_unit="deg/s", to_si=_DEG, file_range=(0.0, 20.0)),  # a gyro worse than 20 deg/s is no gyro
 )}
 
-EMPTY_THETA = Layout("theta", (), (), ())
+EMPTY_FREE = Layout("p_free", (), (), ())
 
 
-def theta_layout(free) -> Layout:
-    """The theta layout of the free parameters ``free`` (names, in that order).
+def free_layout_of(free) -> Layout:
+    """The p_free layout of the free parameters ``free`` (names, in that order).
 
     Raises
     ------
@@ -157,12 +157,12 @@ def theta_layout(free) -> Layout:
                 raise ValueError(f"free parameters {seen[f]!r} and {n!r} both set {f}; choose one")
             seen[f] = n
     return Layout(
-        "theta", names, tuple(FREE_PARAMETERS[n].unit for n in names), tuple(FREE_PARAMETERS[n].doc for n in names)
+        "p_free", names, tuple(FREE_PARAMETERS[n].unit for n in names), tuple(FREE_PARAMETERS[n].doc for n in names)
     )
 
 
-def nominal_theta(p: VehicleParams, layout: Layout, scenario_defaults: dict | None = None) -> np.ndarray:
-    """theta at the values of the parameter file (scenario entries: 1 and 0 unless given)."""
+def nominal_p_free(p: VehicleParams, layout: Layout, scenario_defaults: dict | None = None) -> np.ndarray:
+    """p_free at the values of the parameter file (scenario entries: 1 and 0 unless given)."""
     defaults = {"dist_amplitude": 1.0, "noise_q": 0.0, **(scenario_defaults or {})}
     out = np.zeros(layout.size)
     for i, n in enumerate(layout.names):
@@ -171,51 +171,51 @@ def nominal_theta(p: VehicleParams, layout: Layout, scenario_defaults: dict | No
     return out
 
 
-def check_theta(layout: Layout, theta, nominal=None) -> np.ndarray:
-    """theta as a float vector of the layout's size; refuse NaN/inf, wrong size, impossible values.
+def check_p_free(layout: Layout, p_free, nominal=None) -> np.ndarray:
+    """p_free as a float vector of the layout's size; refuse NaN/inf, wrong size, impossible values.
 
-    ``theta`` is a vector in the layout's order, or a mapping ``{name: value}``:
+    ``p_free`` is a vector in the layout's order, or a mapping ``{name: value}``:
     those entries changed from ``nominal`` (every entry named when no nominal is
     given). Values that are not real numbers (None, bool, complex, strings,
     10**400) are refused naming the entry (:mod:`supercav_casadi.checks`).
     """
-    if isinstance(theta, dict):
-        unknown = [k for k in theta if k not in layout.names]
+    if isinstance(p_free, dict):
+        unknown = [k for k in p_free if k not in layout.names]
         if unknown:
-            raise ValueError(f"theta: {unknown} not free parameters; free: {list(layout.names)}")
-        if nominal is None and set(theta) != set(layout.names):
-            raise ValueError(f"theta: a mapping must name every free parameter {list(layout.names)}, "
-                             f"missing {[n for n in layout.names if n not in theta]}")
+            raise ValueError(f"p_free: {unknown} not free parameters; free: {list(layout.names)}")
+        if nominal is None and set(p_free) != set(layout.names):
+            raise ValueError(f"p_free: a mapping must name every free parameter {list(layout.names)}, "
+                             f"missing {[n for n in layout.names if n not in p_free]}")
         th = np.array(nominal, dtype=float).ravel() if nominal is not None else np.zeros(layout.size)
-        for k, v in theta.items():
-            th[layout.index(k)] = real_scalar(f"theta[{k}]", v, finite=False)
-        theta = th
-    th = real_array("theta", theta, finite=False).ravel()
+        for k, v in p_free.items():
+            th[layout.index(k)] = real_scalar(f"p_free[{k}]", v, finite=False)
+        p_free = th
+    th = real_array("p_free", p_free, finite=False).ravel()
     if th.size != layout.size:
-        raise ValueError(f"theta has {th.size} entries, the layout {layout.names} has {layout.size}")
+        raise ValueError(f"p_free has {th.size} entries, the layout {layout.names} has {layout.size}")
     for n, v in zip(layout.names, th):
         if not math.isfinite(v):
-            raise ValueError(f"theta[{n}] = {v} must be finite")
+            raise ValueError(f"p_free[{n}] = {v} must be finite")
         rng = _THETA_RANGES.get(n)
-        if rng is not None:  # the parameter file's physical range, so theta admits what a file admits
+        if rng is not None:  # the parameter file's physical range, so p_free admits what a file admits
             lo, hi, unit = rng
             shown = math.degrees(v) if unit == "deg" else v
             if not lo <= shown <= hi:
-                raise ValueError(f"theta[{n}] = {shown:g} {unit} is outside the physical range [{lo:g}, {hi:g}] "
+                raise ValueError(f"p_free[{n}] = {shown:g} {unit} is outside the physical range [{lo:g}, {hi:g}] "
                                  f"{unit} (params.PHYSICAL_RANGES)")
         if n == "dist_amplitude" and not v > 0.0:
-            raise ValueError(f"theta[{n}] = {v} must be > 0")
+            raise ValueError(f"p_free[{n}] = {v} must be > 0")
         if n == "noise_q" and v < 0.0:
-            raise ValueError(f"theta[{n}] = {v} must be >= 0")
+            raise ValueError(f"p_free[{n}] = {v} must be >= 0")
     return th
 
 
-def _theta_ranges() -> dict:
+def _free_ranges() -> dict:
     """Vehicle free parameter -> (low, high, file unit) of its physical range (the parameter file's)."""
     return {n: (*fp.physical_range, fp.file_unit) for n, fp in FREE_PARAMETERS.items() if fp.fields}
 
 
-_THETA_RANGES = _theta_ranges()
+_THETA_RANGES = _free_ranges()
 
 
 def _field_values(p: VehicleParams, name: str, value) -> dict:
@@ -226,15 +226,15 @@ def _field_values(p: VehicleParams, name: str, value) -> dict:
     return {f: value for f in FREE_PARAMETERS[name].fields}
 
 
-def symbolic_params(p: VehicleParams, layout: Layout, theta) -> VehicleParams:
-    """A copy of ``p`` whose free fields are entries of ``theta`` (a symbol or numbers).
+def symbolic_params(p: VehicleParams, layout: Layout, p_free) -> VehicleParams:
+    """A copy of ``p`` whose free fields are entries of ``p_free`` (a symbol or numbers).
 
     Not validated (its fields may be symbols): the numeric model validity is
     checked on the nominal ``p`` and, for numbers, by :func:`params_with`.
     """
     data = {f.name: getattr(p, f.name) for f in fields(p)}
     for i, n in enumerate(layout.names):
-        data.update(_field_values(p, n, theta[i]))
+        data.update(_field_values(p, n, p_free[i]))
     return VehicleParams(**data)
 
 
