@@ -46,7 +46,7 @@ def test_the_rk_plugin_is_the_hand_written_rk4_bit_for_bit(model, substeps, dist
     hand = rk4(lambda x, c: cl.plant_part.rate(x, delta, B, t, c), B["plant"], cl.scenario.dt, substeps)
     step, held = cl.plant_part.step()
     assert step.fn.name() == "plant_rk" and step.compiles
-    plugin = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, **cl.free_values.kw(B)))
+    plugin = step(B["plant"], held.join(delta=delta, buffer=B["buffer"], t=t, p_free=B["p_free"]))
     F_hand, F_plugin = (ca.Function(n, [xc, t, delta], [e]) for n, e in (("hand", hand), ("plugin", plugin)))
     assert F_plugin.n_instructions() == F_hand.n_instructions()
     x0 = cl.initial_state()
