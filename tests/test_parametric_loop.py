@@ -151,7 +151,7 @@ def test_free_parameters_leave_the_delay_buffer_unchanged(model):
     sc = load_scenario(duration=0.01)
     a, b = ClosedLoop(model, sc), ClosedLoop(model, sc, free=ALL)
     assert a.K == b.K and a.n_tau == b.n_tau
-    assert b.layout.size == a.layout.size + len(ALL)
+    assert b.layout.size == a.layout.size + 2 * len(ALL)  # the plant's p_free and the controller's
     assert b.kept.size == a.kept.size  # p_free is not a kept row
 
 
