@@ -300,7 +300,7 @@ def test_bad_theta_is_refused_naming_the_entry(model):
         cl.p_free_for({"delta_r_max": 2.0})
     with pytest.raises(ValueError, match="sigma.*not supercavitating"):
         cl.p_free_for({"sigma": 0.04})
-    with pytest.raises(ValueError, match="path='ipopt' does not take free parameters"):
+    with pytest.raises(ValueError, match="backend='ipopt' does not take free parameters"):
         simulate(model, sc, SimOptions(backend="ipopt"), p_free={"sigma": 0.031}, closed_loop=cl)
 
 
