@@ -72,7 +72,7 @@ def test_generated_controller_drives_the_plant_like_the_fast_path(model, ctrl_di
         xn = np.array(cl.post(xc, t, d, aux0, adiag0)[0]).ravel()
         Bn = L.split(xn)
         xc = L.join(plant=Bn["plant"], applied=d, controller=B["controller"], guidance=B["guidance"],
-                    buffer=Bn["buffer"], alloc=adiag0)
+                    buffer=Bn["buffer"], alloc=adiag0, p_free=Bn["p_free"], p_free_ctrl=Bn["p_free_ctrl"])
         xs.append(Bn["plant"])
         ds.append(d)
     xs, ds = np.array(xs), np.array(ds)
@@ -173,7 +173,7 @@ def _loop(model, gc, n, corrupt=None, replay=None):
         xn = np.array(cl.post(xc, t, d, aux0, adiag0)[0]).ravel()
         Bn = L.split(xn)
         xc = L.join(plant=Bn["plant"], applied=d, controller=B["controller"], guidance=B["guidance"],
-                    buffer=Bn["buffer"], alloc=adiag0)
+                    buffer=Bn["buffer"], alloc=adiag0, p_free=Bn["p_free"], p_free_ctrl=Bn["p_free_ctrl"])
         xs.append(Bn["plant"])
         ds.append(d)
     X = np.array(xs)
