@@ -165,6 +165,27 @@ class AllocatorTuning:
     cl_stride: int | None = CL_STRIDE
 
 
+def _closed_loop_body(model: VehicleModel, cl_stride, build_dir, body: list) -> int:
+    """Append the closed-loop cases of ``alloc_cases.h`` to ``body`` (the speed of the converged
+    and real-time modes on what a control loop asks); their number (0 for ``cl_stride=None``)."""
+    if not cl_stride:
+        body += ["#define ALLOC_NCL 0 /* no closed-loop cases (AllocatorTuning(cl_stride=None)) */"]
+        return 0
+    cl = closed_loop_cases(model, cl_stride, build_dir=build_dir)
+    n_cl = len(cl["x"])
+    body += [
+        "/* Closed-loop cases: allocation inputs recorded from fast-path runs (CL_SCENARIOS in",
+        " * supercav_casadi/codegen/allocator.py: %s), every %d-th step; cl_next: the deflections"
+        % (", ".join(CL_SCENARIOS), cl_stride),
+        " * the closed loop applied (the same C solver, converged mode, roll_hold = sample). */",
+        f"#define ALLOC_NCL {n_cl}",
+        _c_array("cl_x", cl["x"]), _c_array("cl_tau", cl["tau"]), _c_array("cl_prev", cl["prev"]),
+        _c_array("cl_next", cl["next"]),
+        "static const double cl_roll[%d] = {%s};" % (n_cl, ", ".join(f"{v:.17g}" for v in cl["roll"])),
+    ]
+    return n_cl
+
+
 def generate_allocator(
     model: VehicleModel,
     out_dir: str | Path,
@@ -218,23 +239,7 @@ def generate_allocator(
         _c_array("alloc_ref", np.array(refs)),
         "static const double alloc_ref_obj[%d] = {%s};" % (n_cases, ", ".join(f"{v:.17g}" for v in objs)),
     ]
-    # closed-loop cases (speed of the converged and real-time modes on what a control loop asks)
-    if cl_stride:
-        cl = closed_loop_cases(model, cl_stride, build_dir=build_dir)
-        n_cl = len(cl["x"])
-        body += [
-            "/* Closed-loop cases: allocation inputs recorded from fast-path runs (CL_SCENARIOS in",
-            " * supercav_casadi/codegen/allocator.py: %s), every %d-th step; cl_next: the deflections"
-            % (", ".join(CL_SCENARIOS), cl_stride),
-            " * the closed loop applied (the same C solver, converged mode, roll_hold = sample). */",
-            f"#define ALLOC_NCL {n_cl}",
-            _c_array("cl_x", cl["x"]), _c_array("cl_tau", cl["tau"]), _c_array("cl_prev", cl["prev"]),
-            _c_array("cl_next", cl["next"]),
-            "static const double cl_roll[%d] = {%s};" % (n_cl, ", ".join(f"{v:.17g}" for v in cl["roll"])),
-        ]
-    else:
-        n_cl = 0
-        body += ["#define ALLOC_NCL 0 /* no closed-loop cases (AllocatorTuning(cl_stride=None)) */"]
+    n_cl = _closed_loop_body(model, cl_stride, build_dir, body)
     body.append("#endif")
     (out / "alloc_cases.h").write_text("\n".join(body) + "\n")
     if mex:
