@@ -7,30 +7,14 @@ scenario, then runs. Results go out through :func:`emit`.
 
 from __future__ import annotations
 
-import json
 import math
 import shutil
-import sys
 from pathlib import Path
 
 from . import checks, text
+from .output import emit, progress
 
 __all__ = ["COMMANDS", "command", "emit", "progress"]
-
-
-def progress(msg: str) -> None:
-    """Progress lines go to stderr, so ``--json`` output on stdout stays clean."""
-    print(msg, file=sys.stderr, flush=True)
-
-
-def emit(args, result, as_text) -> None:
-    """The one way a result leaves: JSON on stdout with ``--json``, else the text of ``as_text(result)``."""
-    if args.json:
-        from ..studies.runfolder import jsonable
-
-        print(json.dumps(jsonable(result), indent=2))
-    else:
-        print(as_text(result))
 
 
 def _check_out(folder, flag: str = "--out") -> Path:
@@ -403,7 +387,7 @@ def cmd_report(args) -> int:
 
 
 def _data():
-    from . import data_commands  # it imports this module's emit and progress
+    from . import data_commands  # pandas, xarray and the study reader only for export and plot
 
     return data_commands
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from .commands import emit, progress
+from .output import emit, progress
 
 __all__ = ["cmd_export", "cmd_plot"]
 
