@@ -64,7 +64,7 @@ VALIDITY_REASONS = ("NaN/inf", "body rate exceeded", "heave or sway velocity exc
 
 @pytest.fixture(scope="module")
 def run(model, build_dir):
-    """``run(path="fast", **scenario_overrides)``: simulate once per distinct input, cached."""
+    """``run(backend="fast", **scenario_overrides)``: simulate once per distinct input, cached."""
     cache = {}
 
     def _run(backend="fast", x0=None, **kw):

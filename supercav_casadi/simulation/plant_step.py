@@ -25,7 +25,7 @@ Methods (``Scenario.integrator``):
     distance flown): the reference
     the fixed-step error is measured against (docs/control.md). Not
     compiled: the loop's ``post`` becomes an MX function and runs in CasADi's
-    virtual machine (``path="fast-vm"`` or ``"ipopt"``).
+    virtual machine (``SimOptions(backend="fast-vm")`` or ``"ipopt"``).
 
 Only the integration differs between the methods: the deflections, the
 records and the linear interpolation between records (the model's own
