@@ -14,7 +14,7 @@ What is checked (GNU Octave's ``mkoctfile --mex``; skipped with a message withou
   real-time iteration) as ``supercav_alloc_solve_full`` through ctypes does, bit for bit;
 * both gateways compile without a warning, also under the strict flags of the bundles'
   hand-written C (``-std=c99 -Wall -Wextra -Wpedantic -Werror``);
-* the theta variant (a vehicle with free model parameters) passes ``opts.theta`` on;
+* the theta variant (a vehicle with free model parameters) passes ``opts.p_free`` on;
 * a wrong size, type or option is an Octave error naming the argument (exit status 1,
   a one-line message), not a crash.
 
@@ -251,7 +251,7 @@ def test_bad_input_to_the_allocator_is_a_named_error(alloc_mex):
 
 @needs_octave
 def test_the_theta_build_takes_the_free_parameters(tmp_path):
-    """A vehicle with free model parameters: the gateway's opts.free_layout is supercav_alloc_solve_full's p_free.
+    """A vehicle with free model parameters: the gateway's opts.p_free is supercav_alloc_solve_full's p_free.
 
     ~12 s of CPU (the theta variant compiled twice, for Octave and for ctypes): the only test of
     the gateway's p_free branch."""
@@ -270,7 +270,7 @@ def test_the_theta_build_takes_the_free_parameters(tmp_path):
     assert got[6] == s
     assert not np.array_equal(d, g.solve_raw(row[:12], row[12:16], row[16:22])[1])  # p_free is read
     r = run_octave(out, "supercav_alloc_mex(zeros(12, 1), zeros(4, 1), zeros(6, 1), 0, struct('p_free', 1))")
-    assert r.returncode == 1 and "opts.free_layout must have 3 elements, got 1" in r.stderr, r.stderr
+    assert r.returncode == 1 and "opts.p_free must have 3 elements, got 1" in r.stderr, r.stderr
 
 
 # ------------------------------------------------------------------ without Octave

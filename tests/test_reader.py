@@ -206,7 +206,7 @@ def test_a_row_column_without_a_declared_unit_is_refused_naming_it(tmp_path):
 @needs_cc
 def test_the_signals_carry_their_layouts_units(study):
     sig = read_study(study).signals()
-    assert (sig["x_E"].unit, sig["q"].unit, sig["p_free"].unit) == ("m", "rad/s", "rad")
+    assert (sig["x_E"].unit, sig["q"].unit, sig["theta"].unit) == ("m", "rad/s", "rad")
     assert sig["delta_r1"].unit == "rad" and sig["F_h_d"].unit == "N" and sig["M_h"].unit == "N m"
     assert sig["W_q0"].unit == "rad/s^2" and sig["tau_hat"].unit == "kg/s"
     blocks = [s.block for s in sig.values()]

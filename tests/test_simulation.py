@@ -611,7 +611,7 @@ REF_RUNS = [pytest.param(name, path, marks=[needs_cc] if path == "fast" else [])
             for name, (_, paths) in REF.scenarios().items() for path in paths]
 
 
-@pytest.mark.parametrize("name, path", REF_RUNS)
+@pytest.mark.parametrize("name, backend", REF_RUNS)
 def test_trajectories_equal_those_before_the_restructuring(model, build_dir, name, backend):
     """The runs of tests/regression/make_closed_loop_npz.py, made from main's code before the
     closed loop was rebuilt from named blocks (see the file's note). Measured: equal bit for bit

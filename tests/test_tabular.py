@@ -31,7 +31,7 @@ def res():
     log[:, LOG.index("h_p")] = 1e-3 * np.arange(N)
     log[:, LOG.index("alloc_ok")] = 1.0
     return SimResult(t=t, x=x, delta=delta, adaptive=np.zeros((N + 1, 0)), log=log,
-                     summary={"final_yaw_rate_deg_s": 22.9, "stopped": "", "seed": 3, "p_free": {"m0": 1.0},
+                     summary={"final_yaw_rate_deg_s": 22.9, "stopped": "", "seed": 3, "theta": {"m0": 1.0},
                               "yaw_rate_command_deg_s": None})
 
 
@@ -72,7 +72,7 @@ def test_to_xarray_dimension_units_and_summary(res):
     assert np.isnan(ds["h_p"].values[-1])
     # scalar summary entries only (a netCDF attribute cannot be None or a dict)
     assert ds.attrs["final_yaw_rate_deg_s"] == 22.9 and ds.attrs["seed"] == 3 and ds.attrs["stopped"] == ""
-    assert "p_free" not in ds.attrs and "yaw_rate_command_deg_s" not in ds.attrs
+    assert "theta" not in ds.attrs and "yaw_rate_command_deg_s" not in ds.attrs
 
 
 @pytest.mark.parametrize("method, module", [("to_pandas", "pandas"), ("to_xarray", "xarray")])

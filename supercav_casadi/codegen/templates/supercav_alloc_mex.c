@@ -84,13 +84,13 @@ static void read_options(const mxArray* s, supercav_alloc_options* opt, const do
     } else if (strcmp(f, "rti") == 0) {
       opt->rti = whole(v, "opts.rti", 1);
 #ifdef SUPERCAV_ALLOC_NTHETA
-    } else if (strcmp(f, "theta") == 0) {
-      *theta = real_doubles(v, "opts.theta", SUPERCAV_ALLOC_NTHETA);
+    } else if (strcmp(f, "p_free") == 0) {
+      *theta = real_doubles(v, "opts.p_free", SUPERCAV_ALLOC_NTHETA);
 #endif
     } else {
       fail(name, "is not an option (known: delta_max, max_iter, rti"
 #ifdef SUPERCAV_ALLOC_NTHETA
-                 ", theta"
+                 ", p_free"
 #endif
                  ")");
     }

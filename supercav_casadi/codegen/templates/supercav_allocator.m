@@ -18,7 +18,7 @@ function varargout = supercav_allocator(varargin)
 %   delta_prev  6 doubles   previous deflections [rad] (warm start, regularisation)
 %   roll_d      scalar      desired roll moment of the fins [N m] (default 0)
 %   opts        struct, any of: delta_max (6 run-time limits [rad]), max_iter (SQP
-%               iterations; 0: the build's), rti (1: real-time iteration), and theta
+%               iterations; 0: the build's), rti (1: real-time iteration), and p_free
 %               for a build with free model parameters; an unknown field is an error
 % Outputs
 %   delta       6 x 1   deflections delta_psi delta_theta delta_r1 delta_r2 delta_e3 delta_e4 [rad],
