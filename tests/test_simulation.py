@@ -584,11 +584,14 @@ SECTION43 = str(Path(__file__).resolve().parent.parent / "models" / "paths" / "s
 def test_closed_loop_state_blocks(model, kw):
     cl = ClosedLoop(model, load_scenario(**kw))
     L = cl.layout
-    assert L.block_names == ("plant", "applied", "controller", "guidance", "buffer", "alloc")
+    # the plant's and the controller's free-parameter vectors are always blocks, empty when nominal
+    assert L.block_names == ("plant", "applied", "controller", "guidance", "buffer", "alloc", "p_free",
+                             "p_free_ctrl")
     assert L.size == 12 + 6 + cl.ctrl.state_layout.size + cl.guidance.state_layout.size + 9 * (cl.K + 1) + 3
     xc = cl.initial_state(yaw_rate=0.1)
     B = L.split(xc)
     assert B["alloc"].tolist() == [0.0, 0.0, 1.0]
+    assert B["p_free"].shape == B["p_free_ctrl"].shape == (0,)
     np.testing.assert_array_equal(B["controller"], cl.ctrl.initial_state())
     np.testing.assert_array_equal(B["buffer"], cl.buffer(xc))
     if cl.guidance.kind == "yaw_rate":
