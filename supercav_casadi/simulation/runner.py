@@ -3,13 +3,13 @@
 ``simulate(model, scenario, SimOptions(backend="fast"))`` returns a :class:`SimResult`.
 
 * ``backend="ipopt"``: Python steps ``pre``, :class:`IpoptAllocator`, ``post``.
-* ``backend="fast"``: the whole step (with the SQP allocator inside) mapped over
-  chunks of steps with ``mapaccum``, generated as C, compiled with gcc -O2
+* ``backend="fast"``: the whole step (with the SQP allocator inside) generated as C and
+  stepped over chunks by a C loop (:mod:`.step_driver`), compiled with gcc -O2
   and loaded by :mod:`supercav_casadi.build` (per-user cache, or
   ``build_dir``; the library name carries a hash of the generated code, so a
   changed model never reuses an old library).
-* ``backend="fast-vm"``: the same chunk function evaluated by CasADi's virtual
-  machine (no compiler needed; slower).
+* ``backend="fast-vm"``: the step mapped over the chunk with ``mapaccum``, evaluated by
+  CasADi's virtual machine (no compiler needed; slower).
 
 A loop with free parameters (``ClosedLoop(model, scenario, free=(...))``)
 runs any p_free on one compiled library: ``simulate(..., p_free=..., closed_loop=cl,
@@ -33,7 +33,6 @@ import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.problem import REACH_TOL
-from ..build import compile_function
 from ..layout import DEFLECTIONS, STATE
 from ..model import VehicleModel
 from . import fpenv, tabular
@@ -43,6 +42,7 @@ from .events import (LOSS_OF_CONTROL_RATE_RAD_S, allocation_failed, allocation_s
                      loss_of_control_index, run_events)
 from .scenario import Scenario
 from .sim_options import SimOptions
+from .step_driver import DrivenChunk, compile_driven
 
 __all__ = ["SimResult", "Diagnostics", "diagnose", "allocation_failed", "allocation_saturated", "allocation_unmet",
            "loss_of_control_index", "simulate", "SimOptions", "summarize", "FastRunner", "REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S"]
@@ -170,51 +170,6 @@ def _first_invalid(cl, X: np.ndarray, L: np.ndarray, h_p_last: float = 0.0):
     return first, why
 
 
-class _DirectChunk:
-    """A compiled chunk function called through ctypes with numpy buffers.
-
-    CasADi's generated C API: ``name(arg, res, iw, w, mem)`` with the work sizes
-    from ``name_work``; every dense input/output a column-major double array.
-    Returns ``(xc_end (n,), X (n_keep, chunk), L (n_log, chunk))`` as new arrays.
-    """
-
-    def __init__(self, lib, name: str, n: int, n_keep: int, n_log: int, chunk: int):
-        import ctypes
-
-        self._lib = ctypes.CDLL(str(lib))
-        self._f = getattr(self._lib, name)
-        ll = ctypes.c_longlong
-        sz = [ll() for _ in range(4)]
-        getattr(self._lib, f"{name}_work")(*(ctypes.byref(v) for v in sz))
-        n_arg, n_res, n_iw, n_w = (int(v.value) for v in sz)
-        dp = ctypes.POINTER(ctypes.c_double)
-        self._arg = (dp * max(n_arg, 2))()
-        self._res = (dp * max(n_res, 3))()
-        self._iw = (ll * max(n_iw, 1))()
-        self._w = np.zeros(max(n_w, 1))
-        self._shapes = (n, (n_keep, chunk), (n_log, chunk))
-        self._dp = dp
-        self._f.restype = ctypes.c_int
-        self._f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
-        self._mem = getattr(self._lib, f"{name}_checkout")()
-
-    def __call__(self, xc: np.ndarray, U: np.ndarray):
-        xc = np.ascontiguousarray(xc, float)
-        Uf = np.asfortranarray(U, float)
-        n, sk, sl = self._shapes
-        xe = np.empty(n)
-        X = np.empty(sk, order="F")
-        L = np.empty(sl, order="F")
-        for i, a in enumerate((xc, Uf)):
-            self._arg[i] = a.ctypes.data_as(self._dp)
-        for i, a in enumerate((xe, X, L)):
-            self._res[i] = a.ctypes.data_as(self._dp)
-        self._w.fill(0.0)  # no call sees what an earlier run left (the generated code writes before it reads)
-        if self._f(self._arg, self._res, self._iw, self._w.ctypes.data, self._mem) != 0:
-            raise RuntimeError("the compiled closed-loop chunk returned an error")
-        return xe, X, L
-
-
 def _raise_if_interrupt(exc: RuntimeError) -> None:
     """CasADi's virtual machine reports Ctrl-C as a RuntimeError: turn it back into the interrupt it is."""
     if "KeyboardInterrupt" in str(exc):
@@ -244,10 +199,11 @@ class FastRunner:
         self.compiled = bool(compiled)
         if compiled:
             sources, checks = cl.alloc_sources(build_dir)
-            self.library = compile_function(fn, build_dir, progress=progress,
-                                            label=f"the closed loop ({chunk} steps a call)",
-                                            extra_sources=sources, checks=checks)
-            self._direct = _DirectChunk(self.library, fn.name(), cl.layout.size, len(keep), LOG.size, chunk)
+            # the step and a C loop over it, not the mapaccum chunk (step_driver: the same numbers, no history)
+            self.library = compile_driven(self.step, fn.name(), build_dir, progress=progress,
+                                          label=f"the closed loop ({chunk} steps a call)",
+                                          extra_sources=sources, checks=checks)
+            self._direct = DrivenChunk(self.library, cl.layout.size, keep, LOG.size, chunk)
 
     def _steps(self, xc, times, noise):
         """Step by step (after a chunk failed to evaluate): (X kept rows, LOG, reason or "", last full state)."""
@@ -288,7 +244,7 @@ class FastRunner:
                 if self.compiled:
                     # the compiled chunk called directly on numpy buffers (no DM conversions:
                     # they cost more than the steps' own arithmetic)
-                    xc_end, X, L = self._direct(np.asarray(xc, float).ravel(), U)
+                    xc_end, X, L = self._direct(np.asarray(xc, float).ravel(), U, m)
                 else:
                     xc_end, X, L = self.fn(xc, ca.DM(U))
                     X, L = X.full(), L.full()
