@@ -74,6 +74,7 @@ from .loop_log import ALLOC_DIAG, APPLIED, DESIRED, ESTIMATE, LOG, REFERENCE, SU
 from .plant import Plant
 from .scenario import RUNTIME, Scenario
 from .sensor import Sensor
+from .trim_cache import TrimCache
 
 __all__ = ["ClosedLoop", "LOG", "ALLOC_DIAG", "APPLIED", "disturbance_expr", "make_guidance"]
 
@@ -134,6 +135,7 @@ class ClosedLoop:
         self.free_values = FreeValues(model, scenario.noise_q)
         self.p_free_nominal = self.free_values.nominal
         self._trim = None
+        self.straight_trim = TrimCache(lambda th: self.trim.solve(0.0, p_free=th).delta)  # once per vehicle
         p, sc = model.params, scenario
         self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid, sc.rbf_robust)
         self.guidance = make_guidance(sc, p.V)
@@ -286,7 +288,7 @@ class ClosedLoop:
         th_ctrl = th if p_free_ctrl is None else self.p_free_for(p_free_ctrl)
         x0 = np.asarray(STATE.pack(u=p.V) if x0 is None else x0, float)
         if delta0 is None:
-            delta0 = self.trim.solve(0.0, p_free=th if self.free_layout.size else None).delta
+            delta0 = self.straight_trim(th if self.free_layout.size else None)
         delta0 = np.asarray(delta0, float)
         targs = self.model.p_free_args(th)
         return self.layout.join(
