@@ -252,8 +252,12 @@ def cmd_bench(args) -> int:
         res["closed_loop"] = bench_closed_loop(model, opts, repeats=args.repeats, montecarlo_runs=args.montecarlo_runs)
         res["batch"] = bench_batch(model, opts, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
                                    dask_repeats=args.batch_repeats)
+        if args.speed_runs > 0:
+            from ..studies.bench_runs import bench_runs
+
+            res["runs"] = bench_runs(model, opts, runs=args.speed_runs)
         if args.robustness_runs > 0:
-            res["robustness"] = bench_robustness(model, opts, runs=args.robustness_runs)
+            res["robustness"] = bench_robustness(model, opts, runs=args.robustness_runs, rti_iter=args.robustness_rti)
     emit(args, res, lambda r: text.bench_text(r, args.repeats))
     return 0
 

@@ -64,7 +64,7 @@ def bench_text(res: dict, repeats: int) -> str:
     if c:
         lines.append(f"closed loop ({c['maneuver']}), us per control step (median of {repeats}):")
         lines.append(f"  ipopt path (Python-stepped)   {c['ipopt_us_per_step']['median']:10.1f}")
-        lines.append(f"  fast path (compiled mapaccum) {c['fast_us_per_step']['median']:10.1f}"
+        lines.append(f"  fast path (compiled C loop)   {c['fast_us_per_step']['median']:10.1f}"
                      f"   ratio {c['ratio_ipopt_over_fast']:.0f}x")
         for k, v in c.get("fast_allocators_us_per_step", {}).items():
             lines.append(f"    allocation {k:<10s} wall {v['median']:7.2f} (min {v['min']:6.2f}), cpu "
@@ -88,6 +88,12 @@ def bench_text(res: dict, repeats: int) -> str:
                          f"2 workers {b['dask_local_2_s']:.1f} s, speed-up {b['dask_speedup_2_over_1']:.2f}x "
                          f"(medians of {b.get('dask_repeats', 1)}; pairs "
                          + ", ".join(f"{v:.2f}" for v in b.get("dask_speedups_2_over_1", [])) + ")")
+    rr = res.get("runs")
+    if rr:
+        lines.append(f"runs per second of one process ({rr['maneuver']}; medians of {rr['runs']} x {rr['repeats']}):")
+        for k, v in rr["loops"].items():
+            lines.append(f"  {k:<18s} {v['runs_per_s']:6.2f} runs/s wall, {v['cpu_runs_per_s']:6.2f} runs/s of CPU "
+                         f"({v['cpu_us_per_step']:.1f} us/step)")
     rb = res.get("robustness")
     if rb:
         p = rb["per_run_ms"]

@@ -33,6 +33,10 @@ class TrimCache:
         self._kept: OrderedDict[bytes | None, np.ndarray] = OrderedDict()
         self.hits = self.misses = 0
 
+    def clear(self) -> None:
+        """Forget every vehicle (a benchmark timing the solve clears it first)."""
+        self._kept.clear()
+
     def __call__(self, p_free) -> np.ndarray:
         key = None if p_free is None else np.ascontiguousarray(p_free, dtype=np.float64).tobytes()
         if key in self._kept:

@@ -105,6 +105,7 @@ def _profile(model, scm, cl, fr, repeats: int, tmp: Path, opts: RunOptions) -> d
     cl.initial_state(yaw_rate=scm.yaw_rate)  # the first call builds the trim's solver
     t0 = time.perf_counter()
     for _ in range(repeats):
+        cl.straight_trim.clear()  # the trim's solve, as a loop's first run pays it
         cl.initial_state(yaw_rate=scm.yaw_rate)
     prof["initial_state_ms"] = (time.perf_counter() - t0) / repeats * 1e3
     sims = []
@@ -168,7 +169,7 @@ def _dask_walls(model, scm, runs: int, repeats: int, tmp: Path, opts: RunOptions
 
 
 def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: int = 1000,
-                     profile_runs: int = 5) -> dict:
+                     profile_runs: int = 5, rti_iter: int = 0) -> dict:
     """Wall time of a ``runs``-run robustness study of the Section 4.3 path (the
     target: 1000 runs in at most 3 minutes on 2 cores), the loop compiled beforehand
     as a user's second study finds it, and where one run's time goes (median over
@@ -184,7 +185,7 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
     summary, pass/fail), ``total``; ``us_per_step`` (steps / number of steps).
 
     ``opts``: ``workers`` of the study (default the number of CPUs), ``build_dir`` (default a
-    temporary folder), ``progress``.
+    temporary folder), ``progress``; ``rti_iter``: the study's allocation (0 converged; key ``rti_iter``).
     """
     opts = opts or RunOptions(workers=None)
     build_dir, workers, progress = opts.build_dir, opts.workers, opts.progress
@@ -194,16 +195,18 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
         build_dir = tmp.name
     unc = load_uncertainty(params=model.params)
     sc = rb.robustness_scenario(model, load_scenario(), "path")
-    w = rb.RobustnessWorker(model, sc, unc, False, build_dir)  # compiles (cached by hash)
+    w = rb.RobustnessWorker(model, sc, unc, False, build_dir, rti_iter=rti_iter)  # compiles (cached by hash)
     S = sample(unc, max(profile_runs, 1), seed=1)
     parts = {"initial_state": [], "steps": [], "total": []}
     n = sc.n_steps
     times = np.arange(n) * sc.dt
     for i, v in enumerate(S):
+        w.cl.straight_trim.clear()  # every sample of a study is a new vehicle: time the trim's solve
         t0 = time.perf_counter()
         w.one(i, i, v)
         parts["total"].append(time.perf_counter() - t0)
         th = w.cl.p_free_for(unc.p_free(v), sc)
+        w.cl.straight_trim.clear()
         t0 = time.perf_counter()
         xc0 = w.cl.initial_state(p_free=th)
         parts["initial_state"].append(time.perf_counter() - t0)
@@ -218,14 +221,14 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
     out_dir = Path(tempfile.mkdtemp(prefix="supercav-bench-rbstudy-"))
     t0 = time.perf_counter()
     summ = rb.robustness(model, sc, RunOptions(out_dir, workers=workers, figures=False, build_dir=build_dir),
-                         rb.RobustnessStudy(unc, runs=runs, seed=0))
+                         rb.RobustnessStudy(unc, runs=runs, seed=0, rti_iter=rti_iter))
     wall = time.perf_counter() - t0
     store_bytes = sum(f.stat().st_size for f in out_dir.rglob("*") if f.is_file())
     shutil.rmtree(out_dir, ignore_errors=True)
     if tmp is not None:
         tmp.cleanup()
     return {"maneuver": "Section 4.3 path, model mismatch, models/uncertainty/yang2023.toml", "runs": summ["runs"],
-            "workers": summ["workers"], "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
+            "workers": summ["workers"], "rti_iter": rti_iter, "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
             "success_probability": summ["success_probability"], "ci95_wilson": summ["ci95_wilson"],
             "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n,
             "keep_series": summ["keep_series"], "max_series": summ["max_series"],

@@ -117,6 +117,7 @@ def _fast_per_step(model: VehicleModel, scf, repeats: int, opts: RunOptions) -> 
     # per run, outside the steps: the initial state at p_free (the straight-flight trim, an Ipopt solve)
     setup = []
     for th in [nominal_p_free, *samples] * max(1, repeats):
+        clp.straight_trim.clear()  # each run of a study is a new vehicle: the trim's solve included
         t0 = time.perf_counter()
         clp.initial_state(p_free=th)
         setup.append(time.perf_counter() - t0)

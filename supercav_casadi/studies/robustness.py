@@ -83,12 +83,13 @@ def robustness_failed(row: dict) -> bool:
 class RobustnessWorker:
     """The closed loop and compiled runner of a study made once (free parameters = ``unc.names``),
     many runs (:meth:`one`) judged by ``unc.criteria``; ``known``: the
-    controller knows the sampled vehicle."""
+    controller knows the sampled vehicle; ``rti_iter``: the allocation's mode (0 converged, n >= 1
+    n SQP iterations a step, :class:`~supercav_casadi.simulation.closed_loop.ClosedLoop`)."""
 
     def __init__(self, model, scenario, unc: Uncertainty, known: bool, build_dir=None, chunk: int = 1000,
-                 progress=None):
+                 progress=None, rti_iter: int = 0):
         self.model, self.scenario, self.unc, self.known = model, scenario, unc, known
-        self.cl = ClosedLoop(model, scenario, free=unc.names)
+        self.cl = ClosedLoop(model, scenario, free=unc.names, rti_iter=rti_iter)
         self.runner = FastRunner(self.cl, chunk=min(chunk, scenario.n_steps), compiled=True, build_dir=build_dir,
                                  progress=progress)
 
@@ -135,11 +136,11 @@ class RobustnessRuns:
 
     arity = 3
 
-    def __init__(self, scenario, unc, known):
-        self.scenario, self.unc, self.known = scenario, unc, known
+    def __init__(self, scenario, unc, known, rti_iter: int = 0):
+        self.scenario, self.unc, self.known, self.rti_iter = scenario, unc, known, rti_iter
 
     def build(self, model, build_dir):
-        return RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir)
+        return RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir, rti_iter=self.rti_iter)
 
     def run(self, w, task):
         row, res = w.one_with_result(*task)
@@ -147,12 +148,12 @@ class RobustnessRuns:
 
 
 def RobustnessMaker(model, scenario, unc, known, build_dir=None, library=None, keep="first,failed",
-                    prebuilt=None) -> StudyWorker:
+                    prebuilt=None, rti_iter: int = 0) -> StudyWorker:
     """``make_worker`` of a robustness study (:func:`.batch.run_batch`): the :class:`.worker.StudyWorker`
     of :class:`RobustnessRuns`. A task is ``(run, seed, sample)`` or ``(run, seed, sample, series)``;
     ``prebuilt``: the parent's :class:`RobustnessWorker`, which a forked worker inherits; a refused
     sample (``error``) has no series."""
-    return StudyWorker(model, RobustnessRuns(scenario, unc, known), keep, build_dir, library, prebuilt)
+    return StudyWorker(model, RobustnessRuns(scenario, unc, known, rti_iter), keep, build_dir, library, prebuilt)
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
@@ -208,6 +209,8 @@ class RobustnessStudy:
     criteria : Criteria or None, the pass/fail criteria; None: the uncertainty file's
     maneuver : str, the maneuver's name for the manifest and summary (a catalogue entry, :data:`MANEUVERS`;
         its scenario is :func:`robustness_scenario`'s)
+    rti_iter : int, the allocation: 0 converged (the default: every stored summary's), n >= 1 real-time
+        iteration, n SQP iterations a step (rows within :data:`.rti_rows.RTI_ROW_TOLERANCE` of converged)
     """
 
     unc: Uncertainty | None = None
@@ -217,6 +220,7 @@ class RobustnessStudy:
     known: bool = False
     criteria: Criteria | None = None
     maneuver: str = "path"
+    rti_iter: int = 0
 
 
 def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None = None) -> dict:
@@ -266,10 +270,11 @@ def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None 
 
         def make_worker():
             _say(progress, "robustness: building the closed loop")
-            parent = RobustnessWorker(model, scenario, unc, st.known, opts.build_dir, progress=progress)
+            parent = RobustnessWorker(model, scenario, unc, st.known, opts.build_dir, progress=progress,
+                                      rti_iter=st.rti_iter)
             return RobustnessMaker(model, scenario, unc, st.known, build_dir=opts.build_dir, keep=keep,
                                    library=LibraryBlob(parent.runner.library) if opts.scheduler else None,
-                                   prebuilt=None if opts.scheduler else parent)
+                                   prebuilt=None if opts.scheduler else parent, rti_iter=st.rti_iter)
 
         walls = run_into_store(store, "robustness", runs, todo, make_worker, line, opts.with_(workers=workers),
                                SeriesAgain(plan, robustness_failed, lambda i: task(i, SERIES_YES)))
@@ -299,7 +304,7 @@ def _manifest(model, scenario, st: RobustnessStudy, unc: Uncertainty, criteria: 
                        controller_knows_vehicle=bool(st.known), criteria=rf.jsonable(criteria),
                        uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names),
                                     "distributions": rf.jsonable(list(unc.parameters))},
-                       layout=STORE_LAYOUT)
+                       layout=STORE_LAYOUT, **({"allocation_rti_iter": st.rti_iter} if st.rti_iter else {}))
     man = rf.manifest("robustness", cfg)
     man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
                     "path": str(scenario.path_file) if scenario.path_file else None}
