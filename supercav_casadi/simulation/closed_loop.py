@@ -22,7 +22,7 @@ steps 5-6 and the log as ``post``); the free parameters they read are
 :class:`~.free_values.FreeValues`. The reference path calls
 ``pre``, Ipopt and ``post`` from Python; the fast path composes ``pre``, the
 generated-able SQP allocator and ``post`` into one ``ca.Function`` (``step``),
-maps it over a chunk of steps with ``mapaccum`` and compiles it to C.
+compiles it to C and steps it over a chunk with a C loop (:mod:`.step_driver`).
 
 The closed-loop state (:attr:`ClosedLoop.layout`, a
 :class:`~supercav_casadi.layout.Composite`) has the blocks ``plant`` (the

@@ -71,7 +71,7 @@ def _ipopt_per_step(model: VehicleModel, scs, repeats: int, opts: RunOptions) ->
 
 
 def _fast_per_step(model: VehicleModel, scf, repeats: int, opts: RunOptions) -> dict:
-    """The fast path: compiled mapaccum chunks with the generated SQP allocator; beside it the
+    """The fast path: compiled chunks (the C step loop) with the generated SQP allocator; beside it the
     parametric loop (free parameters p_free as run-time inputs, one build for every p_free) and
     the allocation variants, repeats interleaved so that all see the same machine load."""
     build_dir = opts.build_dir
