@@ -148,12 +148,12 @@ class RobustnessRuns:
 
 
 def RobustnessMaker(model, scenario, unc, known, build_dir=None, library=None, keep="first,failed",
-                    prebuilt=None, rti_iter: int = 0) -> StudyWorker:
+                    prebuilt=None) -> StudyWorker:
     """``make_worker`` of a robustness study (:func:`.batch.run_batch`): the :class:`.worker.StudyWorker`
     of :class:`RobustnessRuns`. A task is ``(run, seed, sample)`` or ``(run, seed, sample, series)``;
     ``prebuilt``: the parent's :class:`RobustnessWorker`, which a forked worker inherits; a refused
     sample (``error``) has no series."""
-    return StudyWorker(model, RobustnessRuns(scenario, unc, known, rti_iter), keep, build_dir, library, prebuilt)
+    return StudyWorker(model, RobustnessRuns(scenario, unc, known), keep, build_dir, library, prebuilt)
 
 
 def robustness_scenario(model, base, maneuver: str = "path", yaw_rate_deg: float | None = None,
@@ -272,9 +272,10 @@ def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None 
             _say(progress, "robustness: building the closed loop")
             parent = RobustnessWorker(model, scenario, unc, st.known, opts.build_dir, progress=progress,
                                       rti_iter=st.rti_iter)
-            return RobustnessMaker(model, scenario, unc, st.known, build_dir=opts.build_dir, keep=keep,
-                                   library=LibraryBlob(parent.runner.library) if opts.scheduler else None,
-                                   prebuilt=None if opts.scheduler else parent, rti_iter=st.rti_iter)
+            # RobustnessMaker's worker, in the study's allocation mode
+            return StudyWorker(model, RobustnessRuns(scenario, unc, st.known, st.rti_iter), keep, opts.build_dir,
+                               LibraryBlob(parent.runner.library) if opts.scheduler else None,
+                               None if opts.scheduler else parent)
 
         walls = run_into_store(store, "robustness", runs, todo, make_worker, line, opts.with_(workers=workers),
                                SeriesAgain(plan, robustness_failed, lambda i: task(i, SERIES_YES)))
