@@ -257,7 +257,7 @@ def cmd_bench(args) -> int:
 
             res["runs"] = bench_runs(model, opts, runs=args.speed_runs)
         if args.robustness_runs > 0:
-            res["robustness"] = bench_robustness(model, opts, runs=args.robustness_runs, rti_iter=args.robustness_rti)
+            res["robustness"] = bench_robustness(model, opts, runs=args.robustness_runs)
     emit(args, res, lambda r: text.bench_text(r, args.repeats))
     return 0
 

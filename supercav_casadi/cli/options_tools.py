@@ -95,8 +95,6 @@ def _opts_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robustness-runs", type=number(0, 1000000, integer=True), default=1000, metavar="N",
                    help="runs of the Section 4.3 robustness study to time (issue target: 1000 in <= 3 min on "
                         "2 cores); 0 skips it")
-    p.add_argument("--robustness-rti", type=number(0, 20, integer=True), default=0, metavar="N",
-                   help="allocation of that study: 0 converged (default), N real-time iteration (N SQP iterations)")
     p.add_argument("--speed-runs", type=number(0, 1000, integer=True), default=6, metavar="N",
                    help="samples per round of the runs-per-second bench (nominal, parametric, real time side by "
                         "side; 3 rounds); 0 skips it")

@@ -169,7 +169,7 @@ def _dask_walls(model, scm, runs: int, repeats: int, tmp: Path, opts: RunOptions
 
 
 def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: int = 1000,
-                     profile_runs: int = 5, rti_iter: int = 0) -> dict:
+                     profile_runs: int = 5) -> dict:
     """Wall time of a ``runs``-run robustness study of the Section 4.3 path (the
     target: 1000 runs in at most 3 minutes on 2 cores), the loop compiled beforehand
     as a user's second study finds it, and where one run's time goes (median over
@@ -185,7 +185,7 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
     summary, pass/fail), ``total``; ``us_per_step`` (steps / number of steps).
 
     ``opts``: ``workers`` of the study (default the number of CPUs), ``build_dir`` (default a
-    temporary folder), ``progress``; ``rti_iter``: the study's allocation (0 converged; key ``rti_iter``).
+    temporary folder), ``progress``.
     """
     opts = opts or RunOptions(workers=None)
     build_dir, workers, progress = opts.build_dir, opts.workers, opts.progress
@@ -195,7 +195,7 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
         build_dir = tmp.name
     unc = load_uncertainty(params=model.params)
     sc = rb.robustness_scenario(model, load_scenario(), "path")
-    w = rb.RobustnessWorker(model, sc, unc, False, build_dir, rti_iter=rti_iter)  # compiles (cached by hash)
+    w = rb.RobustnessWorker(model, sc, unc, False, build_dir)  # compiles (cached by hash)
     S = sample(unc, max(profile_runs, 1), seed=1)
     parts = {"initial_state": [], "steps": [], "total": []}
     n = sc.n_steps
@@ -221,14 +221,14 @@ def bench_robustness(model: VehicleModel, opts: RunOptions | None = None, runs: 
     out_dir = Path(tempfile.mkdtemp(prefix="supercav-bench-rbstudy-"))
     t0 = time.perf_counter()
     summ = rb.robustness(model, sc, RunOptions(out_dir, workers=workers, figures=False, build_dir=build_dir),
-                         rb.RobustnessStudy(unc, runs=runs, seed=0, rti_iter=rti_iter))
+                         rb.RobustnessStudy(unc, runs=runs, seed=0))
     wall = time.perf_counter() - t0
     store_bytes = sum(f.stat().st_size for f in out_dir.rglob("*") if f.is_file())
     shutil.rmtree(out_dir, ignore_errors=True)
     if tmp is not None:
         tmp.cleanup()
     return {"maneuver": "Section 4.3 path, model mismatch, models/uncertainty/yang2023.toml", "runs": summ["runs"],
-            "workers": summ["workers"], "rti_iter": rti_iter, "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
+            "workers": summ["workers"], "wall_time_s": wall, "runs_per_s": summ["runs"] / wall,
             "success_probability": summ["success_probability"], "ci95_wilson": summ["ci95_wilson"],
             "per_run_ms": med, "us_per_step": med["steps"] * 1e3 / n, "steps_per_run": n,
             "keep_series": summ["keep_series"], "max_series": summ["max_series"],

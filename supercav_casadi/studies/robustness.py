@@ -83,8 +83,10 @@ def robustness_failed(row: dict) -> bool:
 class RobustnessWorker:
     """The closed loop and compiled runner of a study made once (free parameters = ``unc.names``),
     many runs (:meth:`one`) judged by ``unc.criteria``; ``known``: the
-    controller knows the sampled vehicle; ``rti_iter``: the allocation's mode (0 converged, n >= 1
-    n SQP iterations a step, :class:`~supercav_casadi.simulation.closed_loop.ClosedLoop`)."""
+    controller knows the sampled vehicle; ``rti_iter``: the allocation's mode (0 converged, the
+    study's; n >= 1 real-time iteration, n SQP iterations a step: the trajectory metrics within
+    :data:`.rti_rows.RTI_ROW_TOLERANCE` of converged, the allocation counts and the verdict not
+    comparable, :mod:`.rti_rows`)."""
 
     def __init__(self, model, scenario, unc: Uncertainty, known: bool, build_dir=None, chunk: int = 1000,
                  progress=None, rti_iter: int = 0):
@@ -136,11 +138,11 @@ class RobustnessRuns:
 
     arity = 3
 
-    def __init__(self, scenario, unc, known, rti_iter: int = 0):
-        self.scenario, self.unc, self.known, self.rti_iter = scenario, unc, known, rti_iter
+    def __init__(self, scenario, unc, known):
+        self.scenario, self.unc, self.known = scenario, unc, known
 
     def build(self, model, build_dir):
-        return RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir, rti_iter=self.rti_iter)
+        return RobustnessWorker(model, self.scenario, self.unc, self.known, build_dir)
 
     def run(self, w, task):
         row, res = w.one_with_result(*task)
@@ -209,8 +211,6 @@ class RobustnessStudy:
     criteria : Criteria or None, the pass/fail criteria; None: the uncertainty file's
     maneuver : str, the maneuver's name for the manifest and summary (a catalogue entry, :data:`MANEUVERS`;
         its scenario is :func:`robustness_scenario`'s)
-    rti_iter : int, the allocation: 0 converged (the default: every stored summary's), n >= 1 real-time
-        iteration, n SQP iterations a step (rows within :data:`.rti_rows.RTI_ROW_TOLERANCE` of converged)
     """
 
     unc: Uncertainty | None = None
@@ -220,7 +220,6 @@ class RobustnessStudy:
     known: bool = False
     criteria: Criteria | None = None
     maneuver: str = "path"
-    rti_iter: int = 0
 
 
 def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None = None) -> dict:
@@ -270,12 +269,10 @@ def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None 
 
         def make_worker():
             _say(progress, "robustness: building the closed loop")
-            parent = RobustnessWorker(model, scenario, unc, st.known, opts.build_dir, progress=progress,
-                                      rti_iter=st.rti_iter)
-            # RobustnessMaker's worker, in the study's allocation mode
-            return StudyWorker(model, RobustnessRuns(scenario, unc, st.known, st.rti_iter), keep, opts.build_dir,
-                               LibraryBlob(parent.runner.library) if opts.scheduler else None,
-                               None if opts.scheduler else parent)
+            parent = RobustnessWorker(model, scenario, unc, st.known, opts.build_dir, progress=progress)
+            return RobustnessMaker(model, scenario, unc, st.known, build_dir=opts.build_dir, keep=keep,
+                                   library=LibraryBlob(parent.runner.library) if opts.scheduler else None,
+                                   prebuilt=None if opts.scheduler else parent)
 
         walls = run_into_store(store, "robustness", runs, todo, make_worker, line, opts.with_(workers=workers),
                                SeriesAgain(plan, robustness_failed, lambda i: task(i, SERIES_YES)))
@@ -305,7 +302,7 @@ def _manifest(model, scenario, st: RobustnessStudy, unc: Uncertainty, criteria: 
                        controller_knows_vehicle=bool(st.known), criteria=rf.jsonable(criteria),
                        uncertainty={"file_sha256": unc.digest, "parameters": list(unc.names),
                                     "distributions": rf.jsonable(list(unc.parameters))},
-                       layout=STORE_LAYOUT, **({"allocation_rti_iter": st.rti_iter} if st.rti_iter else {}))
+                       layout=STORE_LAYOUT)
     man = rf.manifest("robustness", cfg)
     man["files"] = {"model": str(model.params.source), "uncertainty": unc.source,
                     "path": str(scenario.path_file) if scenario.path_file else None}
