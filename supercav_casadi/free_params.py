@@ -21,7 +21,19 @@ offers it, and where it enters:
   do not depend on it);
 * ``scenario``: a closed-loop quantity (disturbance amplitude, sensor noise),
   declared here so that one ``p_free`` layout covers a whole study; the model
-  functions carry the entry and ignore it, the closed loop reads it.
+  functions carry the entry and ignore it, the closed loop reads it;
+* ``controller`` and ``guidance``: a design variable, a gain of a control law
+  or a setting of the LOS guidance (:attr:`FreeParameter.target`: the
+  :class:`~supercav_casadi.simulation.scenario.Scenario` field it replaces).
+  The plant ignores it; the flight computer builds its law with the entry of
+  the controller's vector ``p_free_ctrl`` in place of the scenario's number,
+  so one compiled loop serves a whole tuning run. Its nominal is the loop's
+  scenario value (:attr:`FreeParameter.nominal` is the default scenario's, the
+  gains dataclass default, used where no scenario is at hand); its bounds,
+  each with its stability or hardware reason, are in
+  ``models/design/bounds.toml`` (:mod:`supercav_casadi.design_vars`). Names are
+  ``<scenario table>_<scenario-file key>`` (``smc_k_psi``, ``rbf_robust_leak``,
+  ``guidance_lookahead_m``): bare TOML keys and row-column suffixes, no dots.
 
 Derived quantities follow the free parameters exactly as they follow the
 parameter file (docs/model.md, "Free parameters"): ``m0`` free scales the body
@@ -46,7 +58,7 @@ from .checks import real_array, real_scalar
 from .layout import Layout
 from .params import VehicleParams
 
-__all__ = ["FreeParameter", "FREE_PARAMETERS", "free_layout_of", "EMPTY_FREE", "symbolic_params",
+__all__ = ["FreeParameter", "FREE_PARAMETERS", "DESIGN_WHERE", "free_layout_of", "EMPTY_FREE", "symbolic_params",
            "nominal_p_free", "params_with", "check_p_free"]
 
 
@@ -63,7 +75,8 @@ class FreeParameter:
     doc : str
         What it is.
     where : str
-        ``"model"``, ``"bounds"`` or ``"scenario"`` (see the module docstring).
+        ``"model"``, ``"bounds"``, ``"scenario"``, ``"controller"`` or ``"guidance"`` (see the module
+        docstring).
     fields : tuple of str
         The :class:`VehicleParams` fields it sets (empty for scenario entries).
     file_unit : str
@@ -78,6 +91,12 @@ class FreeParameter:
         in SI or ``("rel", low, high)`` factors of the nominal value; None: not calibrated.
     sensitivity : bool
         Offered by the max-yaw-rate sensitivity table (a vehicle entry that enters a steady turn).
+    target : str
+        A design variable's :class:`~supercav_casadi.simulation.scenario.Scenario` field, dotted
+        into a gains table (``"smc.k_psi"``, ``"lookahead"``); empty for the other entries.
+    nominal : float, optional
+        A design variable's value in the default scenario (the gains dataclass default; a loop
+        takes its own scenario's value instead).
     """
 
     name: str
@@ -90,6 +109,13 @@ class FreeParameter:
     file_range: tuple[float, float] | None = None
     calibration: tuple | None = None
     sensitivity: bool = False
+    target: str = ""
+    nominal: float | None = None
+
+    @property
+    def vehicle(self) -> bool:
+        """True for an entry that sets vehicle parameters (``model`` and ``bounds``)."""
+        return self.where in ("model", "bounds")
 
     @property
     def physical_range(self) -> tuple[float, float]:
@@ -130,6 +156,54 @@ FREE_PARAMETERS: dict[str, FreeParameter] = {f.name: f for f in (
                   file_unit="deg/s", to_si=_DEG, file_range=(0.0, 20.0)),  # a gyro worse than 20 deg/s is no gyro
 )}
 
+
+def _design(table: str, key: str, unit: str, doc: str, nominal: float, field: str | None = None,
+            where: str = "controller") -> FreeParameter:
+    """A design variable: the key ``key`` of the scenario table ``[table]`` (Scenario field ``field``)."""
+    target = field if where == "guidance" else f"{table}.{field or key}"
+    return FreeParameter(f"{table}_{key}", unit, doc, where, file_unit=unit, target=target, nominal=nominal)
+
+
+# design variables (values: the paper's, Section 4, or ours where control/gains.py says so); the
+# units are those the laws give them (gamma, lambda: [S] / [W-dot] = s^2)
+FREE_PARAMETERS.update({f.name: f for f in (
+    _design("smc", "C_psi", "1/s", "yaw sliding-surface slope, eq. (25)", 10.0),
+    _design("smc", "k_psi", "1/s", "yaw reaching-law gain, eq. (28)", 10.0),
+    _design("smc", "eps_psi", "rad/s^2", "yaw switching gain, eq. (28) (RBFNN: the initial eps_psi-hat)", 0.01),
+    _design("smc", "k_w", "1/s", "sway gain, eq. (31)", 10.0),
+    _design("smc", "eps_w", "m/s^2", "sway switching gain (RBFNN: the initial eps_w-hat)", 0.01),
+    _design("smc", "C_theta", "1/s", "pitch sliding-surface slope, eq. (33)", 10.0),
+    _design("smc", "k_theta", "1/s", "pitch reaching-law gain", 10.0),
+    _design("smc", "eps_theta", "rad/s^2", "pitch switching gain", 0.01),
+    _design("smc", "k_v", "1/s", "heave gain, eq. (40)", 10.0),
+    _design("smc", "boundary_layer", "1", "thickness of sat, in the surface's unit (rad/s; m/s for sway)", 0.01),
+    _design("rbf", "gamma_q", "s^2", "weight-law constant of eq. (46), D_q", 0.04),
+    _design("rbf", "gamma_w", "s^2", "weight-law constant of eq. (46), D_w", 0.04),
+    _design("rbf", "lambda_q", "s^2", "switching-gain-law constant of eq. (49), D_q", 80.0),
+    _design("rbf", "lambda_w", "s^2", "switching-gain-law constant of eq. (49), D_w", 80.0),
+    _design("rbf", "rho", "m^2/kg^2", "gain of the mass-rate estimate, eq. (53)", 0.008),
+    _design("rbf", "width", "1", "Gaussian width b_j of eq. (45), on the raw inputs", 0.1),
+    _design("rbf", "derivative_filter_s", "s", "time constant of the e_q-dot filter", 0.1),
+    _design("rbf_robust", "gamma_q", "s^2", "weight-law constant on the normalised basis, D_q", 0.000825),
+    _design("rbf_robust", "gamma_w", "s^2", "weight-law constant on the normalised basis, D_w", 0.00287),
+    _design("rbf_robust", "leak", "1/s", "consensus leakage of the weights", 2.0),
+    _design("rbf_robust", "e_q_scale", "rad/s", "e_q mapped to 1", 0.1),
+    _design("rbf_robust", "e_q_dot_scale", "rad/s^2", "e_q-dot mapped to 1", 1.0),
+    _design("rbf_robust", "e_w_scale", "m/s", "e_w = w mapped to 1", 0.05),
+    _design("rbf_robust", "width", "1", "Gaussian width in scaled units", 0.5),
+    _design("rbf_robust", "derivative_filter_s", "s", "time constant of the e_q-dot filter", 0.1),
+    _design("pid", "K_p", "1/s", "PID proportional gain", 10.0),
+    _design("pid", "K_i", "1/s^2", "PID integral gain", 20.0),
+    _design("pid", "K_d", "1", "PID derivative gain", 0.05),
+    _design("guidance", "lookahead_m", "m", "LOS lookahead distance", 60.0, "lookahead", "guidance"),
+    _design("guidance", "filter_omega", "rad/s", "heading reference filter natural frequency", 3.0,
+            "filter_omega", "guidance"),
+    _design("guidance", "filter_zeta", "1", "heading reference filter damping", 1.0, "filter_zeta", "guidance"),
+    _design("guidance", "preview_m", "m", "curvature preview distance (a scenario with preview_m > 0)", 10.0,
+            "preview", "guidance"),
+)})
+DESIGN_WHERE = ("controller", "guidance")
+
 EMPTY_FREE = Layout("p_free", (), (), ())
 
 
@@ -162,8 +236,11 @@ def free_layout_of(free) -> Layout:
 
 
 def nominal_p_free(p: VehicleParams, layout: Layout, scenario_defaults: dict | None = None) -> np.ndarray:
-    """p_free at the values of the parameter file (scenario entries: 1 and 0 unless given)."""
-    defaults = {"dist_amplitude": 1.0, "noise_q": 0.0, **(scenario_defaults or {})}
+    """p_free at the values of the parameter file (scenario entries: 1 and 0 unless given; design
+    variables: :attr:`FreeParameter.nominal` unless given)."""
+    defaults = {"dist_amplitude": 1.0, "noise_q": 0.0,
+                **{n: f.nominal for n, f in FREE_PARAMETERS.items() if f.where in DESIGN_WHERE},
+                **(scenario_defaults or {})}
     out = np.zeros(layout.size)
     for i, n in enumerate(layout.names):
         fp = FREE_PARAMETERS[n]
@@ -207,6 +284,8 @@ def check_p_free(layout: Layout, p_free, nominal=None) -> np.ndarray:
             raise ValueError(f"p_free[{n}] = {v} must be > 0")
         if n == "noise_q" and v < 0.0:
             raise ValueError(f"p_free[{n}] = {v} must be >= 0")
+        if FREE_PARAMETERS[n].where in DESIGN_WHERE and not v > 0.0:  # as the scenario file's gt = 0
+            raise ValueError(f"p_free[{n}] = {v} must be > 0 (a design variable; bounds: models/design/bounds.toml)")
     return th
 
 
@@ -249,8 +328,8 @@ def params_with(p: VehicleParams, **values) -> VehicleParams:
         if n not in FREE_PARAMETERS:
             raise ValueError(f"unknown free parameter {n!r}; allowed: {sorted(FREE_PARAMETERS)}")
         fp = FREE_PARAMETERS[n]
-        if fp.where == "scenario":
-            raise ValueError(f"{n!r} is a closed-loop (scenario) quantity, not a vehicle parameter")
+        if not fp.vehicle:
+            raise ValueError(f"{n!r} is a closed-loop ({fp.where}) quantity, not a vehicle parameter")
         changes.update(_field_values(p, n, float(v)))
     return p.replace(**changes)
 

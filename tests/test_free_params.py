@@ -83,7 +83,7 @@ def test_theta_layout_by_name():
             free_layout_of(bad)
     # every entry documented with its unit and where it enters
     for fp in FREE_PARAMETERS.values():
-        assert fp.doc and fp.unit and fp.where in ("model", "bounds", "scenario")
+        assert fp.doc and fp.unit and fp.where in ("model", "bounds", "scenario", "controller", "guidance")
 
 
 def test_check_theta_refuses_bad_values():

@@ -62,10 +62,10 @@ _LIMITED = {  # deflections each limit parameter bounds
 
 
 def _refuse_scenario(names) -> None:
-    bad = [n for n in names if n in FREE_PARAMETERS and FREE_PARAMETERS[n].where == "scenario"]
+    bad = [n for n in names if n in FREE_PARAMETERS and not FREE_PARAMETERS[n].vehicle]
     if bad:
-        raise ValueError(f"{', '.join(bad)}: closed-loop (scenario) quantities do not enter a steady turn; "
-                         f"vehicle parameters: {', '.join(n for n, f in FREE_PARAMETERS.items() if f.where != 'scenario')}")
+        raise ValueError(f"{', '.join(bad)}: closed-loop quantities do not enter a steady turn; "
+                         f"vehicle parameters: {', '.join(n for n, f in FREE_PARAMETERS.items() if f.vehicle)}")
 
 
 def _display(name: str):

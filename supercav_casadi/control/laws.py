@@ -107,7 +107,7 @@ class RBFNetwork:
 
     def __init__(self, centers, width: float, dim: int):
         self.c = np.asarray(centers, float)
-        self.b = float(width)
+        self.b = width if isinstance(width, (ca.SX, ca.MX)) else float(width)  # a symbol: a design variable
         self.dim = dim
         self.n = len(self.c)
 

@@ -128,7 +128,7 @@ class NormalizedRBF:
 
     def __init__(self, centers, width: float, dim: int):
         self.grid = np.array(list(itertools.product(np.asarray(centers, float), repeat=dim)))
-        self.b = float(width)
+        self.b = width if isinstance(width, (ca.SX, ca.MX)) else float(width)  # a symbol: a design variable
         self.dim = dim
         self.n = len(self.grid)
         self.lo, self.hi = float(np.min(centers)), float(np.max(centers))

@@ -83,6 +83,11 @@ class LOSGuidance:
     omega, zeta : float, filter natural frequency [rad/s] and damping
     dt : float, control step [s]
     preview : float, the preview distance L [m]; 0: none (the curvature steps at each join)
+    preview_on : bool, optional
+        Whether the law has the preview (default ``preview > 0``); given when ``preview`` is a
+        symbol (a design variable), whose law has the preview of its scenario.
+
+    The settings may be CasADi symbols (design variables: one build for every value).
     """
 
     kind = "los"
@@ -91,10 +96,11 @@ class LOSGuidance:
         ("heading reference (filter output)", "its rate", "index of the active path segment"))
 
     def __init__(self, path: PlanarPath, speed: float, lookahead: float, omega: float, zeta: float, dt: float,
-                 preview: float = 0.0):
+                 preview: float = 0.0, preview_on: bool | None = None):
         self.path, self.V = path, speed
         self.lookahead, self.omega, self.zeta, self.dt = lookahead, omega, zeta, dt
-        self.preview = CurvaturePreview(path, preview) if preview > 0.0 else None
+        on = preview > 0.0 if preview_on is None else preview_on
+        self.preview = CurvaturePreview(path, preview) if on else None
 
     def initial_state(self, x0, yaw_rate: float = 0.0) -> np.ndarray:
         """The filter at rest on the initial heading, on the first segment."""

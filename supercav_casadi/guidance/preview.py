@@ -48,7 +48,7 @@ class CurvaturePreview:
     ----------
     path : PlanarPath
     half_width : float
-        The preview distance L [m], > 0.
+        The preview distance L [m], > 0 (or a CasADi symbol: a design variable).
 
     Attributes
     ----------
@@ -58,9 +58,10 @@ class CurvaturePreview:
     """
 
     def __init__(self, path: PlanarPath, half_width: float):
-        if not half_width > 0:
+        symbolic = isinstance(half_width, (ca.SX, ca.MX))
+        if not symbolic and not half_width > 0:
             raise ValueError(f"preview half-width must be > 0 m, got {half_width!r}")
-        self.L = float(half_width)
+        self.L = half_width if symbolic else float(half_width)
         lengths = np.array([sg.length for sg in path.segments])
         kappa = np.array([sg.curvature for sg in path.segments])
         self.starts = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])

@@ -67,6 +67,7 @@ from ..guidance.path import PlanarPath
 from ..layout import MEMORY, STATE, Composite, Layout
 from ..model import VehicleModel
 from .delay_buffer import DelayBuffer
+from .design_values import check_design_fits, controller_at, scenario_design_values
 from .disturbances import disturbance_expr
 from .flight_computer import FlightComputer, make_guidance
 from .free_values import FreeValues
@@ -131,7 +132,8 @@ class ClosedLoop:
                 model = VehicleModel.build(model.params, model.effects, free)
         self.model, self.scenario = model, scenario
         self.free_layout = model.free_layout
-        self.free_values = FreeValues(model, scenario.noise_q)
+        check_design_fits(scenario, self.free_layout)
+        self.free_values = FreeValues(model, scenario.noise_q, scenario_design_values(scenario, self.free_layout))
         self.p_free_nominal = self.free_values.nominal
         self._trim = None
         p, sc = model.params, scenario
@@ -290,7 +292,8 @@ class ClosedLoop:
         delta0 = np.asarray(delta0, float)
         targs = self.model.p_free_args(th)
         return self.layout.join(
-            plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
+            plant=x0, applied=delta0, controller=controller_at(self.scenario, self.free_layout, th_ctrl,
+                                                               self.ctrl).initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
             buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
             alloc=ALLOC_DIAG.pack(alloc_ok=1.0), p_free=th, p_free_ctrl=th_ctrl)

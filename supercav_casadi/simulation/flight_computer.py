@@ -13,7 +13,9 @@ p_free. ``pre`` is that SX function; the allocator back-end
 The parts are held to the contracts of :mod:`supercav_casadi.control.contracts`
 (checked when ``pre`` is built). The controller's model reads the free
 parameters the controller assumes, the state's ``p_free_ctrl`` block (equal to
-the plant's ``p_free`` unless the run is one of model mismatch).
+the plant's ``p_free`` unless the run is one of model mismatch); its design
+variables (:mod:`.design_values`) are the gains and guidance settings the laws
+are built with.
 """
 
 from __future__ import annotations
@@ -21,12 +23,14 @@ from __future__ import annotations
 import casadi as ca
 
 from ..control.contracts import GUIDANCE_OUTPUTS, LAW_DIAG, check_outputs
+from ..control.laws import make_controller
 from ..guidance.laws import LOSGuidance, YawRateGuidance
 from ..guidance.path import load_path
 from ..layout import DISTURBANCE, STATE, Composite
 from ..physics.frames import rotation_body_to_earth
 from ..physics.rigid_body import gravity_force, inertia, mass_at
 from .loop_log import ESTIMATE, REFERENCE, SURFACES
+from .design_values import design_entries, laws_at
 from .scenario import Scenario
 
 __all__ = ["FlightComputer", "make_guidance", "ROLL_HOLDS"]
@@ -34,13 +38,17 @@ __all__ = ["FlightComputer", "make_guidance", "ROLL_HOLDS"]
 ROLL_HOLDS = ("mid", "sample")
 
 
-def make_guidance(scenario: Scenario, speed: float):
-    """The guidance law of a scenario (``yaw_rate`` or ``los``); ``speed`` [m/s] the vehicle's."""
+def make_guidance(scenario: Scenario, speed: float, settings: dict | None = None):
+    """The guidance law of a scenario (``yaw_rate`` or ``los``); ``speed`` [m/s] the vehicle's;
+    ``settings``: the LOS settings (lookahead, filter_omega, filter_zeta, preview; numbers or
+    symbols), default the scenario's."""
     if scenario.guidance == "los":
         if not scenario.path_file:
             raise ValueError("guidance 'los' needs a path file")
-        return LOSGuidance(load_path(scenario.path_file), speed, scenario.lookahead, scenario.filter_omega,
-                           scenario.filter_zeta, scenario.dt, scenario.preview)
+        s = settings or {"lookahead": scenario.lookahead, "filter_omega": scenario.filter_omega,
+                         "filter_zeta": scenario.filter_zeta, "preview": scenario.preview}
+        return LOSGuidance(load_path(scenario.path_file), speed, s["lookahead"], s["filter_omega"],
+                           s["filter_zeta"], scenario.dt, s["preview"], preview_on=scenario.preview > 0.0)
     return YawRateGuidance()
 
 
@@ -65,6 +73,15 @@ class FlightComputer:
         self.model, self.scenario, self.law, self.guidance = model, scenario, law, guidance
         self.sensor, self.plant, self.roll_hold = sensor, plant, roll_hold
         self.free, self.delay, self.n_tau = plant.free, plant.delay, plant.n_tau
+
+    def laws(self, Bc):
+        """``(law, guidance)`` with the design variables read from the controller's p_free (``Bc``'s
+        ``p_free`` block); the loop's own laws when none is free."""
+        if not design_entries(self.free.layout):
+            return self.law, self.guidance
+        gains, settings = laws_at(self.scenario, self.free.layout, Bc["p_free"])
+        return (make_controller(self.scenario.controller, **gains),
+                make_guidance(self.scenario, self.model.params.V, settings))
 
     def context(self, xm, B, t, g):
         """The control law's context (:data:`~supercav_casadi.control.contracts.LAW_CONTEXT`)."""
@@ -111,13 +128,14 @@ class FlightComputer:
         xc, t, noise = layout.sym(), ca.SX.sym("t"), ca.SX.sym("noise")
         B = layout.split(xc)
         xm = self.sensor.measure(B["plant"], noise, B)
-        g, guidance_next = self.guidance.law(xm, B["guidance"], t)
-        check_outputs(f"guidance {self.guidance.kind!r}", g, GUIDANCE_OUTPUTS)
         # the controller's model and the allocation see the vehicle the controller assumes
-        # (p_free_ctrl); the sensor above and the plant (post) see the true p_free
+        # (p_free_ctrl); the sensor and the plant (post) see the true p_free
         Bc = dict(B, p_free=B["p_free_ctrl"])
-        tau_d, zdot, diag = self.law.law(self.context(xm, Bc, t, g), B["controller"])
-        check_outputs(f"control law {self.law.kind!r}", diag, LAW_DIAG)
+        law, guidance = self.laws(Bc)
+        g, guidance_next = guidance.law(xm, B["guidance"], t)
+        check_outputs(f"guidance {guidance.kind!r}", g, GUIDANCE_OUTPUTS)
+        tau_d, zdot, diag = law.law(self.context(xm, Bc, t, g), B["controller"])
+        check_outputs(f"control law {law.kind!r}", diag, LAW_DIAG)
         xa = self.allocation_state(xm, Bc, t, diag)  # predicted by the controller's own model
         P = ca.vertcat(xa, tau_d, B["applied"], self.roll_target(xa, t, self.free.params(Bc)), *self.free.args(Bc))
         a = aux.join(

@@ -32,15 +32,16 @@ class FreeValues:
     layout : Layout
         p_free's entries (empty for the nominal loop).
     nominal : np.ndarray
-        p_free at the parameter file's values, the noise level of the loop's scenario and
-        disturbance amplitude 1.
+        p_free at the parameter file's values, the noise level of the loop's scenario,
+        disturbance amplitude 1 and the design variables at the scenario's values (``design``).
     """
 
     _KEEP = 16  # checked vectors remembered (a study hands on a few per run)
 
-    def __init__(self, model: VehicleModel, noise_q: float):
+    def __init__(self, model: VehicleModel, noise_q: float, design: dict | None = None):
         self.model, self.layout = model, model.free_layout
-        self.nominal = nominal_p_free(model.params, self.layout, {"noise_q": noise_q})
+        self._defaults = dict(design or {})  # the scenario's values of the design variables
+        self.nominal = nominal_p_free(model.params, self.layout, {**self._defaults, "noise_q": noise_q})
         self._checked: dict[int, np.ndarray] = {}  # id -> the read-only vector (kept alive: ids stay unique)
 
     def _remember(self, th: np.ndarray) -> np.ndarray:
@@ -92,14 +93,14 @@ class FreeValues:
             return np.zeros(0)
         if p_free is None or isinstance(p_free, dict):
             th = self.nominal.copy() if noise_q is None else nominal_p_free(self.model.params, lay,
-                                                                           {"noise_q": noise_q})
+                                                                           {**self._defaults, "noise_q": noise_q})
             for k, v in (p_free or {}).items():
                 if k not in lay.names:
                     raise ValueError(f"{k!r} is not a free parameter of this loop; free: {list(lay.names)}")
                 th[lay.index(k)] = real_scalar(f"p_free[{k}]", v, finite=False)
             p_free = th
         th = check_p_free(lay, p_free)
-        vehicle = {n: float(v) for n, v in zip(lay.names, th) if FREE_PARAMETERS[n].where != "scenario"}
+        vehicle = {n: float(v) for n, v in zip(lay.names, th) if FREE_PARAMETERS[n].vehicle}
         try:
             model_validity(params_with(self.model.params, **vehicle))
         except ValueError as exc:
@@ -111,8 +112,9 @@ class FreeValues:
 
         Default (model mismatch): the controller was designed for the nominal vehicle of the
         parameter file, so the ``model`` entries (m0, sigma, C_x0) are nominal; the deflection
-        limits (``bounds``: known hardware) and the scenario entries (the noise level and
-        disturbance amplitude, which only the plant and the sensor use) are the plant's.
+        limits (``bounds``: known hardware), the scenario entries (the noise level and
+        disturbance amplitude, which only the plant and the sensor use) and the design variables
+        (the controller's own gains and guidance settings) are the plant's.
         ``known``: the controller knows the vehicle (the same values).
         """
         th = self.for_run(p_free)

@@ -184,7 +184,7 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
         raise SchemaError(file, "parameters", "", str(exc)) from None
     nominal = params if params is not None else load_params()
     for d in dists:
-        if FREE_PARAMETERS[d.name].where == "scenario":
+        if not FREE_PARAMETERS[d.name].vehicle:
             continue
         for k, v in (("low", d.low), ("high", d.high)):
             try:
