@@ -47,8 +47,9 @@ def _uncertainty() -> str:
             "(`uniform`: low, high; `normal`: mean, std (> 0), low, high; `triangular`: low, mode, high; "
             "a mode or mean within [low, high], low < high), its `unit` and its `source` (not empty).", "",
             "| parameter | unit | physical range of low and high |", "| --- | --- | --- |"]
-    rows += [f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | [{lo:g}, {hi:g}] |"
-             for n, (lo, hi) in uncertainty.RANGES.items()]
+    rows += [f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | [{r[0]:g}, {r[1]:g}] |" if r else
+             f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | > 0 (a design variable; bounds: `models/design/bounds.toml`) |"
+             for n, r in uncertainty.RANGES.items()]
     rows += ["", markdown(criteria.CRITERIA_TABLES.values(), "x").split("\n", 2)[2]]
     return "\n".join(rows)
 

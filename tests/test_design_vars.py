@@ -33,7 +33,8 @@ from supercav_casadi.free_params import DESIGN_WHERE, FREE_PARAMETERS
 from supercav_casadi.params import load_params
 from supercav_casadi.schema import SchemaError
 from supercav_casadi.simulation.closed_loop import ClosedLoop
-from supercav_casadi.simulation.design_values import LAW_TABLES, scenario_design_values
+from supercav_casadi.control.registry import LAWS
+from supercav_casadi.simulation.design_values import scenario_design_values
 from supercav_casadi.simulation.loop_log import LOG
 from supercav_casadi.simulation.runner import FastRunner, simulate
 from supercav_casadi.simulation.scenario import default_scenario_path, load_scenario
@@ -53,7 +54,7 @@ def _scenario(kind: str, where: str, steps: int):
 def _design_free(sc) -> tuple[str, ...]:
     """Every design variable the scenario's laws read."""
     return tuple(n for n, f in FREE_PARAMETERS.items()
-                 if (f.where == "controller" and f.target.split(".")[0] in LAW_TABLES[sc.controller])
+                 if (f.where == "controller" and f.target.split(".")[0] in LAWS[sc.controller].tables)
                  or (f.where == "guidance" and sc.guidance == "los"))
 
 

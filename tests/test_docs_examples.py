@@ -1,9 +1,11 @@
 """The worked examples of docs/extending.md, extracted and run, so the guide cannot drift from the code.
 
-A block is a fenced ``python`` block right after a ``<!-- example: NAME -->`` line. Each runs in
-a fresh namespace; the checks below read what it defined. The control-law example carries its
-own hand computation (M_h = J_yy K_p e_q, F_h = -m u psi_d-dot); the figure example's drawn line
-is compared with the run's series.
+A block is a fenced ``python`` (or ``toml``) block right after a ``<!-- example: NAME -->`` line.
+Each runs in a fresh namespace; the checks below read what it defined. The control law is two
+files and a scenario table (its module written into ``control/``, its entry added to the law
+registry, the table appended to a scenario file) and flies a turn; its check carries its own hand
+computation (M_h = J_yy K_p e_q, F_h = -m u psi_d-dot); the figure example's drawn line is
+compared with the run's series.
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ import numpy as np
 import pytest
 
 GUIDE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
-BLOCK = re.compile(r"<!-- example: ([\w-]+) -->\n```python\n(.*?)```", re.S)
-EXPECTED = {"python-use", "control-law", "figure", "study-module", "study-figures", "study-registry"}
+BLOCK = re.compile(r"<!-- example: ([\w-]+) -->\n```(?:python|toml)\n(.*?)```", re.S)
+EXPECTED = {"python-use", "control-law", "control-law-registry", "control-law-toml", "control-law-check", "figure",
+            "study-module", "study-figures", "study-registry"}
 
 
 def examples(text: str) -> dict[str, str]:
@@ -56,7 +59,25 @@ def test_python_use_example_runs_a_turn():
     assert float(ns["f"]["thrust"]) > 0.0  # thrust holds the speed against the drag
 
 
-def test_control_law_example_matches_the_pid_law_without_i_and_d():
+@pytest.fixture
+def yaw_p_law(tmp_path, monkeypatch):
+    """The worked law's module written where the package finds it (``control/``, here on an extra
+    search path) and its entry in the law registry."""
+    import sys
+
+    import supercav_casadi.control as control_pkg
+    from supercav_casadi.control import registry
+
+    (tmp_path / "control").mkdir()
+    (tmp_path / "control" / "yaw_p.py").write_text(examples(GUIDE.read_text(encoding="utf-8"))["control-law"])
+    monkeypatch.setattr(control_pkg, "__path__", [*control_pkg.__path__, str(tmp_path / "control")])
+    entry = run_example("control-law-registry")["YAW_P"]
+    monkeypatch.setitem(registry.LAWS, "yaw_p", entry)
+    yield entry
+    sys.modules.pop("supercav_casadi.control.yaw_p", None)
+
+
+def test_control_law_example_matches_the_pid_law_without_i_and_d(yaw_p_law):
     """The example's asserts are its hand computation; here it is also the library's PID with
     K_i = K_d = 0 (same M_h and F_h), and its longitudinal forces are the paper's."""
     import casadi as ca
@@ -64,13 +85,46 @@ def test_control_law_example_matches_the_pid_law_without_i_and_d():
     from supercav_casadi.control.gains import PIDGains, SMCGains
     from supercav_casadi.control.laws import PIDController
 
-    ns = run_example("control-law")
+    ns = run_example("control-law-check")
     ctx = ns["ctx"]
     pid = PIDController(PIDGains(K_p=10.0, K_i=0.0, K_d=0.0), SMCGains())
     tau_pid, _, _ = pid.law(ctx, ca.DM.zeros(2))  # K_i = K_d = 0: its integral and filter states do not enter
     np.testing.assert_allclose(np.array(ns["tau_d"]).ravel(), np.array(tau_pid).ravel(), rtol=1e-12)
     assert ns["diag"].keys() >= {"S_psi", "S_theta", "e_w", "e_q", "D_q_hat", "D_w_hat"}
-    assert ns["YawRatePController"].state_layout.size == ns["zdot"].numel() == 0
+    assert ns["law"].state_layout.size == ns["zdot"].numel() == 0
+
+
+def test_the_worked_law_is_a_kind_a_scenario_table_a_turn_and_a_cli_choice(yaw_p_law, tmp_path, capsys):
+    """Two files and a table, no other edit: the scenario file takes ``[yaw_p]`` (an unknown key in
+    it is refused naming it), the closed loop flies the kind, the legend names it, the CLI offers it.
+    0.2 s of a 20 deg/s turn from straight flight: the moment law makes e_q-dot = -K_p e_q, so
+    q = Omega (1 - exp(-K_p t)): 18.36 and 19.87 deg/s at 0.1 and 0.2 s for the file's K_p = 25 1/s
+    (measured 18.41 and 19.87)."""
+    import math
+
+    from supercav_casadi.cli import main
+    from supercav_casadi.model import VehicleModel
+    from supercav_casadi.plotting.run import controller_name
+    from supercav_casadi.schema import SchemaError
+    from supercav_casadi.simulation.runner import SimOptions, simulate
+    from supercav_casadi.simulation.scenario import default_scenario_path, load_scenario
+
+    table = examples(GUIDE.read_text(encoding="utf-8"))["control-law-toml"]
+    f = tmp_path / "yaw_p.toml"
+    f.write_text(default_scenario_path().read_text() + "\n" + table)
+    sc = load_scenario(f, controller="yaw_p", yaw_rate=math.radians(20.0), duration=0.2)
+    assert sc.gains_of("yaw_p").K_p == 25.0 and load_scenario().gains_of("yaw_p").K_p == 30.0  # file, default
+    res = simulate(VehicleModel.from_file(), sc, SimOptions(backend="fast-vm"))
+    assert res.stopped == "" and res.summary["controller"] == "yaw_p" and controller_name(res) == "P on the yaw rate"
+    q, i = np.degrees(res.series("q")), int(round(0.1 / sc.dt))
+    hand = [20.0 * (1.0 - math.exp(-25.0 * t)) for t in (0.1, 0.2)]
+    assert abs(q[i] - hand[0]) < 0.2 and abs(q[-1] - hand[1]) < 0.05
+    (tmp_path / "bad.toml").write_text(table.replace("K_p", "K_q"))
+    with pytest.raises(SchemaError, match=r"\[yaw_p\] K_q: unknown key"):
+        load_scenario(tmp_path / "bad.toml")
+    capsys.readouterr()
+    assert main(["simulate", "--help"]) == 0
+    assert "yaw_p" in capsys.readouterr().out
 
 
 def test_figure_example_draws_the_runs_yaw_rate():

@@ -67,7 +67,7 @@ def test_a_bad_backend_is_refused_by_name(model, kw, match):
 
 
 def test_a_law_without_a_required_diagnostic_is_named_when_the_loop_is_built(model, monkeypatch):
-    real = make_controller
+    from supercav_casadi.control.registry import build_law as real
 
     class Forgetful:
         def __init__(self, law):
@@ -80,7 +80,7 @@ def test_a_law_without_a_required_diagnostic_is_named_when_the_loop_is_built(mod
             tau_d, zdot, diag = self.inner.law(ctx, z)
             return tau_d, zdot, {k: v for k, v in diag.items() if k != "D_q_hat"}
 
-    monkeypatch.setattr(closed_loop_mod, "make_controller", lambda *a: Forgetful(real(*a)))
+    monkeypatch.setattr(closed_loop_mod, "build_law", lambda *a: Forgetful(real(*a)))
     with pytest.raises(ValueError, match=r"control law 'rbfnn'.*missing \['D_q_hat'\]"):
         ClosedLoop(model, load_scenario(controller="rbfnn"))
 

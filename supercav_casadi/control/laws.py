@@ -31,10 +31,13 @@ import numpy as np
 
 from ..layout import STATE, Layout
 from .gains import PIDGains, RBFGains, SMCGains
+from .registry import CONTROLLERS as _KINDS
+from .registry import build_law
 from .robust_rbf import RobustRBFEstimator, RobustRBFGains
 
 __all__ = ["switch", "LongitudinalSMC", "LateralSMC", "RBFNetwork", "PaperRBFEstimator", "RBFNNController",
-           "SMCController", "PIDController", "CONTROLLERS", "make_controller"]
+           "SMCController", "PIDController", "CONTROLLERS", "make_controller", "rbfnn_law", "rbfnn_robust_law",
+           "smc_law", "pid_law"]
 
 
 def switch(s, gains: SMCGains):
@@ -265,21 +268,34 @@ class PIDController(_Base):
         return ca.vertcat(F_h, M_h, F_L, M_L), ca.vertcat(e_q, e_q_dot), diag
 
 
-CONTROLLERS = ("rbfnn", "rbfnn_robust", "smc", "pid")
-"""Controller kinds: the paper's RBFNN-SMC, the same law with the estimator of
-:mod:`.robust_rbf`, plain SMC and the PID baseline."""
+CONTROLLERS = _KINDS
+"""Controller kinds (a live view of :data:`~.registry.LAWS`): the paper's RBFNN-SMC, the same law
+with the estimator of :mod:`.robust_rbf`, plain SMC and the PID baseline."""
+
+
+def rbfnn_law(smc: SMCGains, rbf: RBFGains) -> RBFNNController:
+    """Kind ``rbfnn`` (:data:`~.registry.LAWS`): the RBFNN-SMC with the paper's networks."""
+    return RBFNNController(smc, rbf, PaperRBFEstimator(rbf))
+
+
+def rbfnn_robust_law(smc: SMCGains, rbf: RBFGains, robust: RobustRBFGains) -> RBFNNController:
+    """Kind ``rbfnn_robust``: the RBFNN-SMC with the estimator of :mod:`.robust_rbf` (the
+    switching-gain and mass-rate laws read ``[rbf]``)."""
+    return RBFNNController(smc, rbf, RobustRBFEstimator(robust))
+
+
+def smc_law(smc: SMCGains) -> SMCController:
+    """Kind ``smc``: plain sliding mode."""
+    return SMCController(smc)
+
+
+def pid_law(pid: PIDGains, smc: SMCGains) -> PIDController:
+    """Kind ``pid``: the PID baseline with the sliding-mode longitudinal stabiliser."""
+    return PIDController(pid, smc)
 
 
 def make_controller(kind: str, smc: SMCGains, rbf: RBFGains, pid: PIDGains, robust=None):
-    """The controller of a kind (:data:`CONTROLLERS`); ``robust``: the
-    :class:`~.robust_rbf.RobustRBFGains` of ``rbfnn_robust`` (default: its defaults).
-    Both RBFNN kinds are :class:`RBFNNController`, with the paper's estimator or the robust one."""
-    if kind == "rbfnn_robust":
-        return RBFNNController(smc, rbf, RobustRBFEstimator(robust or RobustRBFGains()))
-    if kind == "rbfnn":
-        return RBFNNController(smc, rbf, PaperRBFEstimator(rbf))
-    if kind == "smc":
-        return SMCController(smc)
-    if kind == "pid":
-        return PIDController(pid, smc)
-    raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
+    """The controller of a built-in kind from the four gains tables (``robust``: the
+    :class:`~.robust_rbf.RobustRBFGains` of ``rbfnn_robust``, default its defaults);
+    :func:`~.registry.build_law` builds any registered kind from ``{table: gains}``."""
+    return build_law(kind, {"smc": smc, "rbf": rbf, "pid": pid, "rbf_robust": robust or RobustRBFGains()})

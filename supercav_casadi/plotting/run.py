@@ -11,6 +11,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from ..control.registry import LAWS
 from ..simulation.runner import REACH_TOL
 from . import tracks
 from .render import (DEG, Figure, Panel, Run, Series, check_result, draw_figure, healthy_count, lost_label,
@@ -106,14 +107,16 @@ FIGURES = (
 )
 
 
-#: The name a figure gives each controller of a scenario (``controller``); any other is shown as it is.
-CONTROLLER_NAMES = {"rbfnn": "RBFNN-SMC", "rbfnn_robust": "RBFNN-SMC, robust estimator", "smc": "SMC", "pid": "PID"}
+#: The name a figure gives each controller of a scenario (``controller``; the labels of the law
+#: registry at import); any other is shown as it is.
+CONTROLLER_NAMES = {k: e.label for k, e in LAWS.items()}
 
 
 def controller_name(res) -> str:
-    """The name of the controller a run was made with (its summary's ``controller``), or "run"."""
+    """The name of the controller a run was made with (its summary's ``controller``: its registry
+    label, :data:`~supercav_casadi.control.registry.LAWS`), or "run"."""
     c = (getattr(res, "summary", None) or {}).get("controller")
-    return CONTROLLER_NAMES.get(c, c) if c else "run"
+    return LAWS[c].label if c in LAWS else c if c else "run"
 
 
 def run_title(res) -> str:

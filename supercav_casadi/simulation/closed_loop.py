@@ -62,7 +62,7 @@ import numpy as np
 from ..allocation.backends import make_backend
 from ..allocation.problem import AllocationProblem
 from ..allocation.trim import TurnTrim
-from ..control.laws import make_controller
+from ..control.registry import build_law
 from ..guidance.path import PlanarPath
 from ..layout import MEMORY, STATE, Composite, Layout
 from ..model import VehicleModel
@@ -137,7 +137,7 @@ class ClosedLoop:
         self.p_free_nominal = self.free_values.nominal
         self._trim = None
         p, sc = model.params, scenario
-        self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid, sc.rbf_robust)
+        self.ctrl = build_law(sc.controller, sc.gains())
         self.guidance = make_guidance(sc, p.V)
         self.problem = AllocationProblem(model)
         self.sqp_max_iter = sqp_max_iter

@@ -11,27 +11,22 @@ values the laws compute the same floating-point operations in the same order
 as with the numbers, so the run is the nominal loop's bit for bit
 (tests/test_design_vars.py).
 
-Which tables a law reads is the law's declaration (:data:`LAW_TABLES`): a
-design variable that the loop's law or guidance does not read is refused when
-the loop is built, not silently ignored.
+Which tables a law reads is its registry entry's
+(:data:`~supercav_casadi.control.registry.LAWS`): a design variable that the
+loop's law or guidance does not read is refused when the loop is built, not
+silently ignored.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
-from functools import reduce
 
-from ..control.laws import make_controller
+from ..control.registry import build_law, law_entry
 from ..free_params import DESIGN_WHERE, FREE_PARAMETERS
 from .scenario import Scenario
 
-__all__ = ["LAW_TABLES", "GUIDANCE_FIELDS", "design_entries", "scenario_design_values", "check_design_fits",
-           "laws_at", "controller_at"]
-
-LAW_TABLES = {"rbfnn": ("smc", "rbf"), "rbfnn_robust": ("smc", "rbf", "rbf_robust"), "smc": ("smc",),
-              "pid": ("pid", "smc")}
-"""The gains tables each controller kind reads (``rbfnn_robust``: the paper's lambda and rho from ``[rbf]``;
-``pid``: the longitudinal sliding-mode stabiliser from ``[smc]``)."""
+__all__ = ["GUIDANCE_FIELDS", "design_entries", "scenario_design_values", "check_design_fits", "laws_at",
+           "controller_at"]
 
 GUIDANCE_FIELDS = ("lookahead", "filter_omega", "filter_zeta", "preview")
 """The Scenario fields of the LOS guidance that may be design variables."""
@@ -44,14 +39,19 @@ def design_entries(layout) -> list:
 
 def scenario_design_values(scenario: Scenario, layout) -> dict[str, float]:
     """``{name: value}`` of the layout's design variables in ``scenario`` (their nominal in the loop)."""
-    return {fp.name: float(reduce(getattr, fp.target.split("."), scenario)) for _, fp in design_entries(layout)}
+    return {fp.name: float(_value(scenario, fp.target)) for _, fp in design_entries(layout)}
+
+
+def _value(scenario: Scenario, target: str):
+    table, _, field = target.rpartition(".")
+    return getattr(scenario.gains_of(table) if table else scenario, field)
 
 
 def check_design_fits(scenario: Scenario, layout) -> None:
     """ValueError naming the entry for a design variable that the scenario's laws do not read: a gain of
     a table its controller kind does not use, a guidance setting of the yaw-rate guidance, or the
     preview distance of a scenario without preview (``preview_m = 0`` builds the law without it)."""
-    tables = LAW_TABLES[scenario.controller]
+    tables = law_entry(scenario.controller).tables
     for _, fp in design_entries(layout):
         if fp.where == "controller" and fp.target.split(".")[0] not in tables:
             raise ValueError(f"free parameter {fp.name!r}: controller {scenario.controller!r} reads the tables "
@@ -65,18 +65,17 @@ def check_design_fits(scenario: Scenario, layout) -> None:
 
 def laws_at(scenario: Scenario, layout, values) -> tuple[dict, dict]:
     """``(gains, guidance)`` of the scenario with the design variables at ``values`` (p_free_ctrl:
-    a symbol's entries or numbers). ``gains``: the keyword arguments of
-    :func:`~supercav_casadi.control.laws.make_controller` after ``kind``; ``guidance``: the LOS
-    settings ``{lookahead, filter_omega, filter_zeta, preview}``."""
-    gains = {"smc": scenario.smc, "rbf": scenario.rbf, "pid": scenario.pid, "robust": scenario.rbf_robust}
+    a symbol's entries or numbers). ``gains``: ``{table: gains}``
+    (:func:`~supercav_casadi.control.registry.build_law`); ``guidance``: the LOS settings
+    ``{lookahead, filter_omega, filter_zeta, preview}``."""
+    gains = scenario.gains()
     guidance = {f: getattr(scenario, f) for f in GUIDANCE_FIELDS}
     for i, fp in design_entries(layout):
         if fp.where == "guidance":
             guidance[fp.target] = values[i]
             continue
         table, field = fp.target.split(".")
-        key = "robust" if table == "rbf_robust" else table
-        gains[key] = replace(gains[key], **{field: values[i]})
+        gains[table] = replace(gains[table], **{field: values[i]})
     return gains, guidance
 
 
@@ -87,4 +86,4 @@ def controller_at(scenario: Scenario, layout, values, default=None):
     if default is not None and not design_entries(layout):
         return default
     gains, _ = laws_at(scenario, layout, values)
-    return make_controller(scenario.controller, **gains)
+    return build_law(scenario.controller, gains)

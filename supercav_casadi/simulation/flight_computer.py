@@ -23,7 +23,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..control.contracts import GUIDANCE_OUTPUTS, LAW_DIAG, check_outputs
-from ..control.laws import make_controller
+from ..control.registry import build_law
 from ..guidance.laws import LOSGuidance, YawRateGuidance
 from ..guidance.path import load_path
 from ..layout import DISTURBANCE, STATE, Composite
@@ -80,7 +80,7 @@ class FlightComputer:
         if not design_entries(self.free.layout):
             return self.law, self.guidance
         gains, settings = laws_at(self.scenario, self.free.layout, Bc["p_free"])
-        return (make_controller(self.scenario.controller, **gains),
+        return (build_law(self.scenario.controller, gains),
                 make_guidance(self.scenario, self.model.params.V, settings))
 
     def context(self, xm, B, t, g):

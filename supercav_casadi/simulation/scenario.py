@@ -18,15 +18,15 @@ import os
 from dataclasses import dataclass, field, fields, make_dataclass, replace
 from pathlib import Path
 
-from ..control.gains import PID_TABLE, RBF_TABLE, SMC_TABLE, PIDGains, RBFGains, SMCGains
-from ..control.laws import CONTROLLERS
-from ..control.robust_rbf import ROBUST_TABLE, RobustRBFGains
+from ..control.gains import PIDGains, RBFGains, SMCGains
+from ..control.registry import CONTROLLERS, gains_entries, resolve
+from ..control.robust_rbf import RobustRBFGains
 from ..params import data_file
 from ..schema import Key, Schema, Table, check, file_label, read_toml
 from .disturbances import DISTURBANCES
 from .plant_step import INTEGRATORS
 
-__all__ = ["Scenario", "LoopShape", "RUNTIME", "SCHEMA", "load_scenario", "DISTURBANCES", "default_scenario_path",
+__all__ = ["Scenario", "LoopShape", "RUNTIME", "SCHEMA", "scenario_schema", "load_scenario", "DISTURBANCES", "default_scenario_path",
            "check_duration"]
 
 RUNTIME = frozenset({"duration", "yaw_rate", "noise_q", "seed", "source"})
@@ -46,10 +46,14 @@ class Scenario:
 
     Attributes
     ----------
-    controller : "rbfnn" (the paper's network), "rbfnn_robust" (the estimator
-        of :mod:`~supercav_casadi.control.robust_rbf`), "smc" or "pid"
+    controller : a kind of :data:`~supercav_casadi.control.registry.LAWS`: "rbfnn" (the paper's
+        network), "rbfnn_robust" (the estimator of :mod:`~supercav_casadi.control.robust_rbf`),
+        "smc" or "pid"
     smc, rbf, pid : gains
     rbf_robust : gains of the "rbfnn_robust" estimator (table ``[rbf_robust]``)
+    law_gains : ``((table, gains), ...)``: the gains tables of registered laws that have no field
+        of their own (a law added by its module and registry entry); empty, it is left out of
+        manifests and run configs, which therefore read as before such a law existed
     dt : control step [s]
     substeps : RK4 steps per control step (integrator "rk")
     integrator : the plant's integrator over a control step
@@ -83,6 +87,7 @@ class Scenario:
     rbf: RBFGains = field(default_factory=RBFGains)
     pid: PIDGains = field(default_factory=PIDGains)
     rbf_robust: RobustRBFGains = field(default_factory=RobustRBFGains)
+    law_gains: tuple = field(default=(), metadata={"omit_empty": True})
     dt: float = 0.001
     substeps: int = 1
     integrator: str = "rk"
@@ -133,6 +138,23 @@ class Scenario:
         if round(self.duration / self.dt) < 1:
             raise ValueError(f"scenario duration {self.duration} s is shorter than one control step dt = {self.dt} s")
 
+    def gains_of(self, table: str):
+        """The gains of the scenario table ``table`` (a field, or an entry of :attr:`law_gains`, or the
+        defaults of its registered gains dataclass)."""
+        if table in _GAINS_FIELDS:
+            return getattr(self, table)
+        found = dict(self.law_gains).get(table)
+        if found is not None:
+            return found
+        entry = gains_entries().get(table)
+        if entry is None:
+            raise ValueError(f"no gains table [{table}]; registered: {', '.join(gains_entries())}")
+        return resolve(entry.gains)()
+
+    def gains(self) -> dict:
+        """``{table: gains}`` of every registered gains table (what a law is built from)."""
+        return {t: self.gains_of(t) for t in gains_entries()}
+
     def with_(self, **kw) -> "Scenario":
         return replace(self, **kw)
 
@@ -159,9 +181,9 @@ LoopShape = make_dataclass(
 
 _D = {f.name: f.default for f in fields(Scenario) if not callable(f.default_factory)}
 _DEG = math.pi / 180.0
+_GAINS_FIELDS = frozenset(f.name for f in fields(Scenario) if callable(f.default_factory))  # tables with a field
 
-SCHEMA = Schema("scenario file", (
-    SMC_TABLE, RBF_TABLE, ROBUST_TABLE, PID_TABLE,
+_SETTINGS = (
     Table("simulation", (
         Key("dt", "number", "control step", unit="s", default=_D["dt"], gt=0.0),
         Key("substeps", "integer", "RK4 steps per control step", unit="1", default=_D["substeps"], ge=1),
@@ -188,10 +210,18 @@ SCHEMA = Schema("scenario file", (
         Key("k_p", "number", "roll-rate gain", unit="1/s", default=_D["roll_kp"], gt=0.0, field="roll_kp"),
         Key("k_phi", "number", "roll-angle gain", unit="1/s^2", default=_D["roll_kphi"], gt=0.0, field="roll_kphi"),
     ), "the roll feedback (our addition)"),
-))
+)
+
+
+def scenario_schema() -> Schema:
+    """The scenario file's tables: the gains tables of the registered laws
+    (:func:`~supercav_casadi.control.registry.gains_entries`), then the settings."""
+    return Schema("scenario file", (*(resolve(g.schema) for g in gains_entries().values()), *_SETTINGS))
+
+
+SCHEMA = scenario_schema()
 """The scenario file: its tables and keys (:mod:`~supercav_casadi.schema`); absent keys take the
-:class:`Scenario` defaults."""
-_GAINS = {"smc": SMCGains, "rbf": RBFGains, "rbf_robust": RobustRBFGains, "pid": PIDGains}
+:class:`Scenario` defaults (the laws registered at import; :func:`scenario_schema` reads later ones)."""
 
 
 def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
@@ -206,8 +236,12 @@ def load_scenario(path: str | Path | None = None, **overrides) -> Scenario:
     path = Path(path) if path is not None else default_scenario_path()
     data, _ = read_toml(path, "scenario file")
     file = file_label(path)
-    tables = check(SCHEMA, data, file)
-    kw = {name: cls(**tables[name]) for name, cls in _GAINS.items()}
+    tables = check(scenario_schema(), data, file)
+    gains = {t: resolve(g.gains)(**tables[t]) for t, g in gains_entries().items()}
+    kw = {t: v for t, v in gains.items() if t in _GAINS_FIELDS}
+    extra = tuple((t, v) for t, v in gains.items() if t not in _GAINS_FIELDS)
+    if extra:
+        kw["law_gains"] = extra
     for name in ("simulation", "guidance", "roll"):
         kw.update(tables[name])
     kw["source"] = str(path)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from ..control.registry import CONTROLLERS as _KINDS
 from ..params import data_file
 
 if TYPE_CHECKING:  # the CLI's parser reads the constants without importing the simulation
@@ -28,9 +29,10 @@ __all__ = [
     "montecarlo_scenario",
 ]
 
-CONTROLLERS = ("rbfnn", "rbfnn_robust", "smc", "pid")
-"""The controller kinds the CLI offers (those of :data:`supercav_casadi.control.laws.CONTROLLERS`,
-written here so that the parser does not import CasADi)."""
+CONTROLLERS = _KINDS
+"""The controller kinds the CLI offers: a live view of the law registry
+(:data:`supercav_casadi.control.registry.LAWS`, which imports no law, so the parser does not
+import CasADi)."""
 PAPER_CONTROLLER = "rbfnn"
 """The paper's RBFNN-SMC: the Section 4.1 sweep, the circles and the reproduction of Section 4."""
 PATH_CONTROLLER = "rbfnn_robust"

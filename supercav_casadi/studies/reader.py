@@ -80,20 +80,18 @@ class Signal:
 
 def _adaptive_layout(manifest: dict, kind: str) -> Layout:
     """The adaptive state layout of controller ``kind`` with the manifest's scenario gains."""
-    from ..control.gains import PIDGains, RBFGains, SMCGains
-    from ..control.laws import make_controller
-    from ..control.robust_rbf import RobustRBFGains
+    from ..control.registry import build_law, gains_entries, resolve
 
     cfg = manifest.get("config", {})
     sc = cfg.get("scenario") or {}
+    stored = {**sc, **dict(sc.get("law_gains") or ())}  # a registered law's own table: a law_gains pair
 
-    def gains(cls, key):
-        d = sc.get(key) or {}
-        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+    def gains(table, entry):
+        d = stored.get(table) or {}
+        return resolve(entry.gains)(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
 
     try:
-        ctrl = make_controller(kind, gains(SMCGains, "smc"), gains(RBFGains, "rbf"), gains(PIDGains, "pid"),
-                               gains(RobustRBFGains, "rbf_robust"))
+        ctrl = build_law(kind, {t: gains(t, e) for t, e in gains_entries().items()})
     except (TypeError, ValueError) as exc:
         raise ValueError(f"the manifest's controller {kind!r} and gains do not give an adaptive state layout "
                          f"({exc})") from None

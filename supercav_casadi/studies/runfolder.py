@@ -73,9 +73,11 @@ _MODE = _file_mode()  # what open() would give; mkstemp's own is 0600
 
 
 def jsonable(o):
-    """Plain JSON types from dataclasses, NumPy scalars and non-finite floats (as strings)."""
+    """Plain JSON types from dataclasses, NumPy scalars and non-finite floats (as strings). A dataclass
+    field with ``metadata={"omit_empty": True}`` is left out while empty (``Scenario.law_gains``)."""
     if dataclasses.is_dataclass(o) and not isinstance(o, type):
-        return {k: jsonable(v) for k, v in dataclasses.asdict(o).items()}
+        return {f.name: jsonable(getattr(o, f.name)) for f in dataclasses.fields(o)
+                if not (f.metadata.get("omit_empty") and not getattr(o, f.name))}
     if isinstance(o, dict):
         return {str(k): jsonable(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):

@@ -118,9 +118,10 @@ _DIST_DOC = {"low": "lower bound", "high": "upper bound", "mean": "the normal's 
 
 def _dist_table(label: str, name: str, kind: str) -> Table:
     """The table ``[parameters.<name>]`` of a ``kind`` distribution, in the parameter's file unit."""
-    unit = FILE_UNITS[name][0]
-    num = {k: Key(k, "number", _DIST_DOC[k], unit=unit, range=RANGES[name] if k in ("low", "high") else None,
-                  gt=0.0 if k == "std" else None) for k in _DIST_KEYS[kind]}
+    unit, rng = FILE_UNITS[name][0], RANGES[name]
+    # a design variable has no physical range, only a sign (its bounds: models/design/bounds.toml)
+    num = {k: Key(k, "number", _DIST_DOC[k], unit=unit, range=rng if k in ("low", "high") else None,
+                  gt=0.0 if k == "std" or rng is None else None) for k in _DIST_KEYS[kind]}
     return Table(label, (Key("distribution", "choice", "the distribution", choices=tuple(_DIST_KEYS)),
                          *num.values(), Key("unit", "string", f"the parameter's unit, {unit!r}"),
                          Key("source", "string", "where the range comes from", nonempty=True)))
