@@ -121,7 +121,9 @@ def test_a_larger_k_psi_makes_the_yaw_surface_decay_faster_at_the_rate_k_psi(mod
     eq. (28), ``S-dot = -k_psi S - eps_psi sat(S/Delta)``: outside the boundary layer an
     exponential decay at k_psi [1/s] (eps_psi = 0.01 rad/s^2 adds < 2 % at |S| > 5 Delta). A
     5 deg/s turn commanded from straight flight starts at S_psi = -Omega = -0.087 rad/s; the
-    slope of ln|S_psi| while |S_psi| > 5 Delta is the decay rate, measured for k_psi = 5, 10, 20."""
+    slope of ln|S_psi| while |S_psi| > 5 Delta is the decay rate, measured for k_psi = 5, 10, 20:
+    5.22, 10.30, 20.51 1/s, k_psi plus eps_psi/|S| (0.1-0.2 1/s) plus the control step's
+    k_psi^2 dt/2 (0.2 1/s at 20 1/s)."""
     sc = load_scenario(duration=0.6, yaw_rate=5 * DEG, controller="smc")
     cl = ClosedLoop(model, sc, free=("smc_k_psi",))
     fr = FastRunner(cl, chunk=600, compiled=False)
@@ -153,6 +155,21 @@ def test_every_design_variable_has_bounds_with_a_reason_and_the_scenario_values_
             sc.with_(guidance="los", path_file=PATH), _layout(name))[name]
         assert si[name][0] <= value <= si[name][1], (name, value, si[name])
     assert si["delta_r_max"] == pytest.approx((14 * DEG, 30 * DEG), rel=1e-15)  # degrees in the file, SI out
+
+
+def test_the_design_variable_table_of_docs_control_is_made_from_the_declarations():
+    """docs/control.md's table is what scripts/design_vars_doc.py makes of FREE_PARAMETERS and the
+    bounds file (regenerate it with that script after changing either)."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "design_vars_doc.py"
+    spec = importlib.util.spec_from_file_location("design_vars_doc", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    table = mod.render()
+    assert mod.current(mod.OUT.read_text()) == table
+    assert "| `smc_k_psi` | controller | 1/s | 10 | 0.5 | 100 |" in table
+    assert "| `delta_r_max` | bounds | deg | 25 | 14 | 30 |" in table
 
 
 def _layout(name):
