@@ -34,7 +34,8 @@ def render() -> str:
     """The table, between its markers."""
     sc = load_scenario(guidance="los", path_file=default_path_file())
     p, bounds = load_params(), read_design_bounds()
-    rows = [BEGIN, "| name | where | unit | default | low | high | reason |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    rows = [BEGIN, "| name | where | unit | default | low | high | reason |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
     for n in DESIGN_VARIABLES:
         b = bounds[n]
         rows.append(f"| `{n}` | {FREE_PARAMETERS[n].where} | {b.unit} | {_value(n, sc, p):g} | {b.low:g} | "

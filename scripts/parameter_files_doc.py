@@ -48,7 +48,7 @@ def _uncertainty() -> str:
             "a mode or mean within [low, high], low < high), its `unit` and its `source` (not empty).", "",
             "| parameter | unit | physical range of low and high |", "| --- | --- | --- |"]
     rows += [f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | [{r[0]:g}, {r[1]:g}] |" if r else
-             f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | > 0 (a design variable; bounds: `models/design/bounds.toml`) |"
+             f"| `{n}` | {uncertainty.FILE_UNITS[n][0]} | > 0 (a design variable: `models/design/bounds.toml`) |"
              for n, r in uncertainty.RANGES.items()]
     rows += ["", markdown(criteria.CRITERIA_TABLES.values(), "x").split("\n", 2)[2]]
     return "\n".join(rows)

@@ -29,8 +29,8 @@ from ..guidance.path import load_path
 from ..layout import DISTURBANCE, STATE, Composite
 from ..physics.frames import rotation_body_to_earth
 from ..physics.rigid_body import gravity_force, inertia, mass_at
-from .loop_log import ESTIMATE, REFERENCE, SURFACES
 from .design_values import design_entries, laws_at
+from .loop_log import ESTIMATE, REFERENCE, SURFACES
 from .scenario import Scenario
 
 __all__ = ["FlightComputer", "make_guidance", "ROLL_HOLDS"]

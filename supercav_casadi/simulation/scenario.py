@@ -26,8 +26,8 @@ from ..schema import Key, Schema, Table, check, file_label, read_toml
 from .disturbances import DISTURBANCES
 from .plant_step import INTEGRATORS
 
-__all__ = ["Scenario", "LoopShape", "RUNTIME", "SCHEMA", "scenario_schema", "load_scenario", "DISTURBANCES", "default_scenario_path",
-           "check_duration"]
+__all__ = ["Scenario", "LoopShape", "RUNTIME", "SCHEMA", "scenario_schema", "load_scenario", "DISTURBANCES",
+           "default_scenario_path", "check_duration"]
 
 RUNTIME = frozenset({"duration", "yaw_rate", "noise_q", "seed", "source"})
 """Scenario fields a compiled closed loop takes at run time: ``duration`` (the
