@@ -94,14 +94,23 @@ def ref_runs(model, build_dir):
 @pytest.mark.parametrize("name", ["circle", "los"])
 def test_scale_entries_at_nominal_give_the_nominal_run_bit_for_bit(model, build_dir, ref_runs, name):
     """Disturbance amplitude 1 and the scenario's noise level (standard-normal samples times the
-    level: numpy's normal(0, s) is s * standard_normal bit for bit) change no number."""
+    level: numpy's normal(0, s) is s * standard_normal bit for bit) change no number; nor do the
+    design variables of the scenario's laws at the scenario's values, compiled (the same loop: no
+    extra build; tests/test_design_vars.py checks every kind in the VM)."""
+    from supercav_casadi.free_params import FREE_PARAMETERS
+
     sc = REF.scenarios()[name][0]
-    cl = ClosedLoop(model, sc, free=("dist_amplitude", "noise_q"))
+    reads = {"rbfnn": ("smc", "rbf")}[sc.controller]
+    design = tuple(n for n, f in FREE_PARAMETERS.items() if (f.where == "controller" and f.target.split(".")[0]
+                                                               in reads) or (f.where == "guidance" and name == "los"))
+    cl = ClosedLoop(model, sc, free=("dist_amplitude", "noise_q", *design))
     res = _run(model, cl, FastRunner(cl, chunk=REF.CHUNK, build_dir=build_dir), sc)
     ref = ref_runs(name)
     for k in ("x", "delta", "adaptive", "log"):
         np.testing.assert_array_equal(getattr(res, k), getattr(ref, k), err_msg=k)
-    assert res.summary["theta"] == {"dist_amplitude": 1.0, "noise_q": sc.noise_q}
+    theta = res.summary["theta"]
+    assert {k: theta.pop(k) for k in ("dist_amplitude", "noise_q")} == {"dist_amplitude": 1.0, "noise_q": sc.noise_q}
+    assert len(theta) == len(design) >= 17 and theta["smc_k_psi"] == sc.smc.k_psi
 
 
 @pytest.mark.parametrize("allocator", ["c", "sqpmethod"])
