@@ -12,10 +12,10 @@ What is checked:
   a value outside refused naming the key, a bad file refused in one line;
 * a design variable that the loop's laws do not read is refused when the loop is built.
 
-The runs use the CasADi VM (``compiled=False``): the compiled C is generated from the same
-expression graph (``-ffp-contract=off``: one rounding per operation as in the VM). Measured once
-by hand on the 2-core Xeon VM, the compiled rbfnn loop with its 17 design variables free ran the
-0.5 s turn bit for bit too (a compile of ~90 s, too long for the suite).
+The runs use the CasADi VM (``compiled=False``: a compile takes ~90 s); the compiled loop with
+the design variables free is checked against the regression's nominal runs in
+tests/test_parametric_loop.py (``test_scale_entries_at_nominal_give_the_nominal_run_bit_for_bit``,
+the loop it builds anyway).
 """
 
 from __future__ import annotations
