@@ -62,11 +62,12 @@ import numpy as np
 from ..allocation.backends import make_backend
 from ..allocation.problem import AllocationProblem
 from ..allocation.trim import TurnTrim
-from ..control.laws import make_controller
+from ..control.registry import build_law
 from ..guidance.path import PlanarPath
 from ..layout import MEMORY, STATE, Composite, Layout
 from ..model import VehicleModel
 from .delay_buffer import DelayBuffer
+from .design_values import check_design_fits, controller_at, scenario_design_values
 from .disturbances import disturbance_expr
 from .flight_computer import FlightComputer, make_guidance
 from .free_values import FreeValues
@@ -132,12 +133,13 @@ class ClosedLoop:
                 model = VehicleModel.build(model.params, model.effects, free)
         self.model, self.scenario = model, scenario
         self.free_layout = model.free_layout
-        self.free_values = FreeValues(model, scenario.noise_q)
+        check_design_fits(scenario, self.free_layout)
+        self.free_values = FreeValues(model, scenario.noise_q, scenario_design_values(scenario, self.free_layout))
         self.p_free_nominal = self.free_values.nominal
         self._trim = None
         self.straight_trim = TrimCache(lambda th: self.trim.solve(0.0, p_free=th).delta)  # once per vehicle
         p, sc = model.params, scenario
-        self.ctrl = make_controller(sc.controller, sc.smc, sc.rbf, sc.pid, sc.rbf_robust)
+        self.ctrl = build_law(sc.controller, sc.gains())
         self.guidance = make_guidance(sc, p.V)
         self.problem = AllocationProblem(model)
         self.sqp_max_iter = sqp_max_iter
@@ -292,7 +294,8 @@ class ClosedLoop:
         delta0 = np.asarray(delta0, float)
         targs = self.model.p_free_args(th)
         return self.layout.join(
-            plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
+            plant=x0, applied=delta0, controller=controller_at(self.scenario, self.free_layout, th_ctrl,
+                                                               self.ctrl).initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
             buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
             alloc=ALLOC_DIAG.pack(alloc_ok=1.0), p_free=th, p_free_ctrl=th_ctrl)
