@@ -64,7 +64,7 @@ def test_every_study_a_manifest_names_has_an_entry_and_its_figures_exist():
     """The names the studies write into their manifests (and reproduce's folder), each with its
     figures importable by name: a renamed plotting function fails here, not in a user's study."""
     assert set(registry.STUDIES) == {"circle", "disturbed-circle", "sweep", "montecarlo", "robustness",
-                                     "envelope", "reproduce"}
+                                     "envelope", "reproduce", "tune"}
     for name, e in registry.STUDIES.items():
         assert e.name == name
         for spec in e.figures:
@@ -169,7 +169,7 @@ def test_the_study_commands_are_the_registrys_with_their_help_and_failed_policy(
 
     _, subs = build_parser()
     commands = {e.command: e for e in registry.study_commands()}
-    assert set(commands) == {"envelope", "sweep", "montecarlo", "robustness", "reproduce"}
+    assert set(commands) == {"envelope", "sweep", "montecarlo", "robustness", "reproduce", "tune"}
     for name, e in commands.items():
         assert subs[name].description == e.help
         keep = next((a for a in subs[name]._actions if a.dest == "keep_series"), None)

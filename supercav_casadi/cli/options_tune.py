@@ -1,0 +1,165 @@
+"""``supercav tune``: its options (:func:`opts_tune`), its run (:func:`cmd_tune`) and its text.
+
+Three modes, one command: tune and validate (default); ``--validate FILE``: the held-out
+validation of a scenario file against ``--scenario``; ``--minimise NAME``: the smallest
+deflection limit for the mission with ``--scenario``'s gains (:mod:`..studies.tune_run`).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..simulation.maneuvers import maneuver_names
+from .options_common import (DURATION, WORKERS, _build_arg, _fresh_arg, _model_arg, _out_arg, _path_controller_arg,
+                             _scheduler_arg, number)
+from .output import emit
+
+__all__ = ["opts_tune", "cmd_tune", "tune_text"]
+
+_DEFAULT_VARS = ("smc_C_psi", "smc_k_psi", "smc_eps_psi", "guidance_lookahead_m", "guidance_filter_omega",
+                 "rbf_robust_gamma_q", "rbf_robust_leak")  # = studies.tune.DEFAULT_DESIGN_VARS (no CasADi here)
+_LIMITS = ("delta_r_max", "delta_e_max", "delta_f_max", "delta_psi_max", "delta_theta_max")
+
+
+def opts_tune(p: argparse.ArgumentParser) -> None:
+    """Options of ``supercav tune``."""
+    p.add_argument("--design-vars", nargs="+", default=list(_DEFAULT_VARS), metavar="NAME",
+                   help="the design variables (free parameters of where controller, guidance or bounds; "
+                        "models/design/bounds.toml) (default: %(default)s)")
+    p.add_argument("--var", action="append", default=[], metavar="NAME=LOW:HIGH",
+                   help="narrow a design variable's bounds (file units, inside the bounds file's); repeatable")
+    p.add_argument("--bounds", metavar="FILE", default=None,
+                   help="design-bounds file (default: the package's models/design/bounds.toml)")
+    p.add_argument("--uncertainty", metavar="FILE", default=None,
+                   help="uncertainty ranges and criteria (default: the package's uncertainty/yang2023.toml)")
+    p.add_argument("--metric", default="max_cross_track_m", metavar="NAME",
+                   help="the per-run metric (a robustness row column) (default: %(default)s)")
+    p.add_argument("--cvar", type=number(0.0, 0.999), default=0.9, metavar="ALPHA",
+                   help="the risk: CVaR at ALPHA, the mean of the worst (1 - ALPHA) of the runs (default: 0.9)")
+    p.add_argument("--failure-value", type=number(0.0, None, lo_open=True), default=None, metavar="V",
+                   help="what a failed run's metric counts as, at least (default: twice the cross-track limit)")
+    p.add_argument("--train", type=number(2, 100000, integer=True), default=200, metavar="N",
+                   help="training sample size (the same samples and noise seeds for every candidate)")
+    p.add_argument("--seed", type=number(0, 2**31, integer=True), default=0, metavar="S",
+                   help="seed of the training sample (noise seeds S..S+N-1); the optimiser's is S+1")
+    p.add_argument("--max-evals", type=number(2, 100000, integer=True), default=60, metavar="N",
+                   help="candidates evaluated at most, the start included (whole generations)")
+    p.add_argument("--popsize", type=number(2, 1000, integer=True), default=None, metavar="N",
+                   help="CMA-ES population (default: 4 + floor(3 ln n) for n design variables)")
+    p.add_argument("--sigma0", type=number(0.0, 1.0, lo_open=True), default=0.15, metavar="S",
+                   help="CMA-ES initial step, in units of the bounds' width (default: 0.15)")
+    p.add_argument("--validate-runs", type=number(0, 1000000, integer=True), default=1000, metavar="N",
+                   help="held-out runs of each design after tuning (0: none) (default: 1000)")
+    p.add_argument("--validate-seed", type=number(0, 2**32 - 1000001, integer=True), default=None, metavar="S",
+                   help="seed of the held-out sample (default: the training seed + 1,000,000)")
+    p.add_argument("--validate", metavar="FILE", default=None,
+                   help="only validate this scenario file (e.g. a tuned.toml) against --scenario")
+    p.add_argument("--minimise", choices=_LIMITS, default=None, metavar="LIMIT",
+                   help=f"only find the smallest deflection limit ({', '.join(_LIMITS)}) holding the mission "
+                        "with --scenario's gains, by bisection within its bounds")
+    p.add_argument("--success", type=number(0.0, 0.9999, lo_open=True), default=0.95, metavar="P",
+                   help="--minimise: the required lower end of the 95 %% Wilson interval (default: 0.95)")
+    p.add_argument("--actuator-runs", type=number(73, 1000000, integer=True), default=120, metavar="N",
+                   help="--minimise: runs at each limit (73 is the least whose all-pass Wilson bound reaches 0.95; "
+                        "the default 120 holds with one failure)")
+    p.add_argument("--tol", type=number(0.0, None, lo_open=True), default=0.5, metavar="X",
+                   help="--minimise: stop when the bracket is narrower (file units: deg) (default: 0.5)")
+    p.add_argument("--maneuver", choices=maneuver_names(), default="path",
+                   help="an entry of the maneuver catalogue (default: path, Section 4.3)")
+    p.add_argument("--duration", type=DURATION, default=None, metavar="S",
+                   help="simulated time of each run [s] (default: the maneuver's)")
+    _path_controller_arg(p)
+    p.add_argument("--controller-knows-vehicle", action="store_true",
+                   help="the controller uses the sampled vehicle (default: model mismatch, the nominal one)")
+    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
+                   help="parallel worker processes (default: the number of CPUs)")
+    _model_arg(p)
+    p.add_argument("--scenario", metavar="FILE", default=None,
+                   help="the starting gains and settings (default: the package's scenarios/paper.toml)")
+    _out_arg(p, "runs/tune", "the tuning run (resumable)")
+    _build_arg(p)
+    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    _fresh_arg(p)
+    _scheduler_arg(p)
+
+
+def _study(args, model):
+    from ..studies.tune import TuneStudy, require_cma
+    from ..studies.tune_space import parse_var
+    from ..studies.uncertainty import load_uncertainty
+
+    if args.minimise is None and args.validate is None:
+        require_cma()  # refused in one line before any work
+    return TuneStudy(design_vars=tuple(args.design_vars), narrower=tuple(parse_var(v) for v in args.var),
+                     bounds_file=args.bounds, unc=load_uncertainty(args.uncertainty, params=model.params),
+                     metric=args.metric, alpha=args.cvar, failure_value=args.failure_value, train=args.train,
+                     seed=args.seed, max_evals=args.max_evals, popsize=args.popsize, sigma0=args.sigma0,
+                     known=args.controller_knows_vehicle, maneuver=args.maneuver)
+
+
+def cmd_tune(args) -> int:
+    from ..studies import robustness as rb
+    from ..studies import tune_run
+    from .commands import _check_duration, _model, _run_options, _scenario, _study_out
+
+    model = _model(args)
+    study = _study(args, model)  # bad names and bounds refused before the folder is made
+    from ..studies.tune_space import design_bounds
+
+    design_bounds(study.design_vars if args.minimise is None else (args.minimise,), args.bounds)
+    out = _study_out(args)
+    sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, None, args.duration, controller=args.controller)
+    _check_duration(model, sc)
+    opts = _run_options(args, out)
+    if args.minimise:
+        res = tune_run.minimise_actuator(model, sc, opts, study, args.minimise, args.actuator_runs, args.success,
+                                         args.tol)
+    elif args.validate:
+        res = tune_run.validate_file(model, sc, opts, study, args.validate, args.validate_runs or 1000,
+                                     args.validate_seed)
+    else:
+        res = tune_run.tune_and_validate(model, sc, opts, study, args.validate_runs, args.validate_seed)
+    emit(args, res, lambda r: tune_text(r, out))
+    return 0
+
+
+def _design_line(d: dict) -> str:
+    return ", ".join(f"{k} = {v:.4g}" for k, v in d.items())
+
+
+def tune_text(r: dict, out) -> str:
+    """The lines ``supercav tune`` prints."""
+    lines = []
+    if r.get("study") == "tune-actuator":
+        lines.append(f"smallest {r['variable']} holding the mission (Wilson lower >= {r['success_required']:g}, "
+                     f"{r['runs_per_step']} runs a step): {r['verdict']}, bracket {r['bracket']} {r['unit']}")
+        for s in sorted(r["steps"], key=lambda s: s["value"]):
+            lo, hi = s["ci95_wilson"]
+            lines.append(f"  {s['value']:8.3f} {r['unit']}: {s['passed']}/{s['runs']} pass, Wilson [{lo:.3f}, "
+                         f"{hi:.3f}] {'holds' if s['holds'] else 'fails'}")
+        cal = r.get("calibrate") or {}
+        if "value" in cal:
+            lines.append(f"  steady calibrate for the path's {cal['target_yaw_rate_deg_s']:.2f} deg/s: "
+                         f"{cal['value']:.3f} {r['unit']}")
+        lines.append(f"  wrote {out}")
+        return "\n".join(lines)
+    if "history" in r:
+        lines += [f"tuned {len(r['design_vars'])} design variables, {r['evaluations']} candidates x {r['train']} "
+                  f"training runs: training {r['risk']} of {r['metric']} {r['start_fitness']:.4g} -> "
+                  f"{r['tuned_fitness']:.4g}",
+                  f"  start: {_design_line(r['start'])}", f"  tuned: {_design_line(r['tuned'])}"]
+        if r.get("at_bounds"):
+            lines.append(f"  at a bound: {', '.join(r['at_bounds'])}")
+    v = r.get("validation")
+    if v:
+        lines.append(f"held-out validation: {v['runs']} runs, seed {v['seed']}")
+        for k in ("start", "tuned"):
+            d = v[k]
+            lo, hi = d["ci95_wilson"]
+            ms = d["metric_summary"]
+            lines.append(f"  {k:>5}: {d['passed']}/{d['runs']} pass, Wilson [{lo:.3f}, {hi:.3f}], CVaR90 "
+                         f"{d['cvar']:.4g}, median {ms.get('median', float('nan')):.4g}, max {ms.get('max', float('nan')):.4g}")
+        if "cvar_change" in v:
+            lines.append(f"  CVaR change {100 * v['cvar_change']:+.1f} %")
+    lines.append(f"  wrote {out}")
+    return "\n".join(lines)

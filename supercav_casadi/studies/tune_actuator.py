@@ -1,0 +1,109 @@
+"""The smallest actuator for a mission (``supercav tune --minimise delta_r_max``): the smallest
+deflection limit at which the scenario's controller (the gains fixed, e.g. a tuned scenario
+file) holds the mission with a required success probability, by bisection over the limit.
+
+* Each step runs the same ``runs`` samples of the uncertainty (seed ``seed_a``, noise seeds
+  ``seed_a + i``; common random numbers between the steps, so the success count changes only
+  with the limit) with the design limit in the plant and the controller alike, replacing the
+  uncertainty file's sampled limit.
+* A limit **holds** when the lower end of the 95 % Wilson interval of its success probability is
+  at least ``success`` (default 0.95). With N runs all passing the lower end is N/(N + z^2)
+  (z = 1.96), so N >= 73 is needed at all; the default N = 120 holds with one failure
+  (0.954) and not with two (0.941).
+* The bracket: the bounds' high end must hold (else the mission cannot be flown within the
+  bounds: said so) and the low end must not (else the minimum is at or below it). Each step
+  halves the bracket until it is narrower than ``tol`` or ``max_steps`` steps are run. The
+  minimum limit lies in (highest failing, lowest holding]: reported with the Wilson interval at
+  both ends.
+* Every run is a row of ``actuator/`` (id ``step x runs + sample``); the bisection is a
+  deterministic function of the stored rows, so a resumed search replays it.
+* Beside it, the steady-state answer of ``supercav calibrate``
+  (:func:`.calibrate.calibrate`): the limit whose maximum steady yaw rate is the path's largest
+  commanded yaw rate (V x the largest arc curvature).
+"""
+
+from __future__ import annotations
+
+import math
+
+from . import runfolder as rf
+from .engine import STORE_LAYOUT, study_config
+from .sampling import sample
+from .stats import wilson_interval
+from .store import StudyStore
+
+__all__ = ["ACTUATOR_RUNS", "min_actuator", "path_yaw_rate_deg", "steady_limit"]
+
+ACTUATOR_RUNS = 120
+
+
+def path_yaw_rate_deg(scenario, speed: float) -> float | None:
+    """The largest yaw rate the scenario's path commands [deg/s] (V x max |curvature|); None without a path."""
+    if not scenario.path_file:
+        return None
+    from ..guidance.path import load_path
+
+    kappa = max(abs(s.curvature) for s in load_path(scenario.path_file).segments)
+    return math.degrees(speed * kappa) if kappa > 0 else None
+
+
+def steady_limit(params, name: str, target_deg_s: float) -> dict:
+    """``supercav calibrate NAME --target-yaw-rate TARGET``'s answer for the same vehicle."""
+    from .calibrate import calibrate
+
+    d = calibrate(params, name, target_deg_s)
+    return {"target_yaw_rate_deg_s": target_deg_s, "value": d["value_shown"], "calibrate": d}
+
+
+def min_actuator(runner, runs: int, seed_a: int, out, opts, success: float = 0.95, tol: float = 0.5,
+                 max_steps: int = 8) -> dict:
+    """The bisection (module docstring) of the runner's one design variable; its record."""
+    (name,) = runner.space.names
+    lo, hi = runner.space.low[0], runner.space.high[0]
+    samples = sample(runner.sampled, runs, seed_a, "lhs")
+    seeds = [seed_a + i for i in range(runs)]
+    cfg = study_config(runner.model, runner.scenario.with_(seed=seed_a), runs=runs, variable=name, low=lo, high=hi,
+                       success=success, tol=tol, max_steps=max_steps, uncertainty_sha256=runner.unc.digest,
+                       controller_knows_vehicle=bool(runner.known), layout=STORE_LAYOUT)
+    store = StudyStore.open(out, rf.manifest("tune-actuator", cfg), fresh=opts.fresh,
+                            valid_id=lambda i: isinstance(i, int) and 0 <= i < max_steps * runs,
+                            progress=opts.progress)
+    steps = []
+    try:
+        def judge(value: float) -> bool:
+            k = len(steps)
+            rows = runner.run(store, f"actuator step {k} ({name} = {value:.4g})",
+                              runner.tasks(k * runs, samples, seeds, [value]), runs)
+            passed = sum(bool(rows[k * runs + i]["passed"]) for i in range(runs))
+            w = wilson_interval(passed, runs)
+            steps.append({"step": k, "value": value, "passed": passed, "runs": runs, "ci95_wilson": list(w),
+                          "holds": w[0] >= success, "reasons": _reasons(rows.values())})
+            opts.say(f"tune: {name} = {value:.4g}: {passed}/{runs} pass, Wilson lower {w[0]:.3f} "
+                     f"({'holds' if w[0] >= success else 'does not hold'})")
+            return w[0] >= success
+
+        if not judge(hi):
+            verdict, bracket = "not within the bounds: the high end does not hold", [hi, None]
+        elif judge(lo):
+            verdict, bracket = "at or below the low end", [None, lo]
+        else:
+            a, b = lo, hi  # a fails, b holds
+            while b - a > tol and len(steps) < max_steps:
+                m = 0.5 * (a + b)
+                a, b = (a, m) if judge(m) else (m, b)
+            verdict, bracket = "bracketed", [a, b]
+    finally:
+        store.close()
+    at = {s["value"]: s for s in steps}
+    return {"variable": name, "unit": runner.unc.parameters[runner.unc.names.index(name)].unit,
+            "success_required": success, "runs_per_step": runs, "seed": seed_a, "tol": tol, "verdict": verdict,
+            "bracket": bracket, "minimum": bracket[1], "steps": steps,
+            "failing_end": at.get(bracket[0]), "holding_end": at.get(bracket[1])}
+
+
+def _reasons(rows) -> dict:
+    out: dict[str, int] = {}
+    for r in rows:
+        for why in (r.get("reasons") or []):
+            out[why] = out.get(why, 0) + 1
+    return dict(sorted(out.items()))
