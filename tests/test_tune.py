@@ -1,0 +1,264 @@
+"""``supercav tune``: the objective, the design space, common random numbers, determinism,
+resume, the tuned file, the held-out validation, the actuator bisection and bad input.
+
+The studies here fly a 2 s piece of the Section 4.3 path with the paper's network (``rbfnn``,
+whose compiled loop test_robustness.py shares), 3 training samples and 7 candidates (the start
+and two generations of 3): one closed loop (free: the uncertainty file's six and two design
+variables, k_psi and the LOS lookahead) compiled once for the module.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from supercav_casadi.simulation.scenario import load_scenario
+from supercav_casadi.studies import robustness as rb
+from supercav_casadi.studies import tune as tn
+from supercav_casadi.studies import tune_run
+from supercav_casadi.studies.options import RunOptions
+from supercav_casadi.studies.store import read_study
+from supercav_casadi.studies.tune_actuator import min_actuator
+from supercav_casadi.studies.tune_eval import DesignRunner
+from supercav_casadi.studies.tune_objective import cvar, fitness, surrogate
+from supercav_casadi.studies.tune_space import DesignSpace, make_space, parse_var
+from supercav_casadi.studies.tune_toml import scenario_key, tuned_toml
+from supercav_casadi.studies.uncertainty import load_uncertainty
+
+pytest.importorskip("cma")
+
+PAPER = "rbfnn"
+VARS = ("smc_k_psi", "guidance_lookahead_m")
+SMALL = dict(design_vars=VARS, train=3, max_evals=7, popsize=3)
+
+
+# ------------------------------------------------------------------ no simulation
+def test_cvar_is_the_mean_of_the_worst_tail_by_hand():
+    """CVaR90 of 1..20 is the mean of the worst 2 (19.5); of 10 values the worst one; alpha 0 the mean."""
+    v = list(range(1, 21))
+    assert cvar(v, 0.9) == 19.5
+    assert cvar(v[:10], 0.9) == 10.0
+    assert cvar(v, 0.0) == pytest.approx(10.5)
+    assert cvar(v, 0.5) == pytest.approx(np.mean(range(11, 21)))
+    with pytest.raises(ValueError, match="alpha"):
+        cvar(v, 1.0)
+
+
+def test_a_failed_run_counts_at_least_the_penalty_and_a_pass_its_metric():
+    ok = {"passed": True, "max_cross_track_m": 0.4}
+    far = {"passed": False, "max_cross_track_m": 9.0}
+    sat = {"passed": False, "max_cross_track_m": 0.3}  # failed on saturation: counted as the penalty
+    refused = {"passed": False, "max_cross_track_m": None}
+    assert [surrogate(r, "max_cross_track_m", 6.0) for r in (ok, far, sat, refused)] == [0.4, 9.0, 6.0, 6.0]
+    f = fitness([ok] * 9 + [sat], "max_cross_track_m", 0.9, 6.0)
+    assert f["fitness"] == 6.0 and f["passed"] == 9 and f["runs"] == 10
+
+
+def test_the_unit_cube_is_linear_or_logarithmic_by_the_bounds_and_clips():
+    """k_psi in [0.5, 100] (ratio 200) is searched on a log scale, the lookahead [15, 500] too,
+    a rudder limit [14, 30] linearly; the cube's corners are the bounds, a point off it is clipped."""
+    sp = DesignSpace(("smc_k_psi", "delta_r_max"), (0.5, 14.0), (100.0, 30.0), (10.0, 25.0))
+    assert list(sp.log) == [True, False]
+    u = sp.to_unit([10.0, 25.0])
+    assert u[0] == pytest.approx(math.log(20) / math.log(200)) and u[1] == pytest.approx(11 / 16)
+    assert np.allclose(sp.from_unit(u), [10.0, 25.0], rtol=1e-14)
+    assert list(sp.from_unit([-0.5, 1.5])) == [0.5, 30.0]
+    with pytest.raises(ValueError, match="starting value 200"):
+        DesignSpace(("smc_k_psi",), (0.5,), (100.0,), (200.0,))
+
+
+def test_bad_design_input_is_refused_in_one_line():
+    """An unknown name, a vehicle parameter, a bound outside the bounds file's, a malformed --var
+    and a missing cma each get one line naming what is wrong."""
+    start = {"smc_k_psi": 10.0, "delta_r_max": 25.0}
+    cases = [(("smc_k_pso",), (), "not a free parameter"), (("m0",), (), "sampled by the uncertainty"),
+             (("smc_k_psi",), (("smc_k_psi", 0.1, 20.0),), r"outside the bounds \[0.5, 100\]"),
+             (("smc_k_psi",), (("delta_r_max", 15.0, 20.0),), "not one of the design variables")]
+    for names, narrower, msg in cases:
+        with pytest.raises(ValueError, match=msg) as e:
+            make_space(names, start | {"m0": 23.0, "smc_k_pso": 1.0}, narrower)
+        assert "\n" not in str(e.value)
+    assert make_space(("delta_r_max",), start, (("delta_r_max", 15.0, 28.0),)).low == (15.0,)
+    with pytest.raises(ValueError, match="NAME=LOW:HIGH"):
+        parse_var("smc_k_psi:1:2")
+
+
+def test_missing_cma_is_refused_saying_how_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "cma", None)
+    with pytest.raises(ValueError, match=r"pip install 'supercav_casadi\[tune\]'"):
+        tn.require_cma()
+
+
+def test_the_tuned_file_rewrites_only_the_tuned_keys():
+    """A key of a table rewritten in place with its comment; a key the file lacks added under its
+    table; a table with an underscore split right; a limit only in the provenance."""
+    assert scenario_key("rbf_robust_gamma_q") == ("rbf_robust", "gamma_q")
+    assert scenario_key("guidance_lookahead_m") == ("guidance", "lookahead_m")
+    assert scenario_key("delta_r_max") is None
+    text = "[smc]\nC_psi = 10.0\nk_psi = 10.0   # eq. 28\n\n[guidance]\nlookahead_m = 60.0\n"
+    got = tuned_toml(text, {"smc_k_psi": 12.5, "guidance_filter_omega": 2.0, "delta_r_max": 20.0}, ["seed 0"])
+    assert "k_psi = 12.5   # eq. 28" in got and "C_psi = 10.0" in got
+    assert "[guidance]\nfilter_omega = 2.0\nlookahead_m = 60.0" in got
+    assert "# seed 0" in got and "tuned limit: delta_r_max = 20 deg" in got
+
+
+class _Fake:
+    """A runner whose runs pass exactly when the limit is at least 17.3 deg (no simulation)."""
+
+    def __init__(self):
+        self.space = DesignSpace(("delta_r_max",), (14.0,), (30.0,), (25.0,))
+        self.sampled = load_uncertainty()
+        self.unc = self.sampled
+        self.model, self.known = None, False
+        self.scenario = load_scenario(duration=1.0)
+        self.calls = []
+
+    def tasks(self, first, samples, seeds, design):
+        return [(first + i, int(s), [float(design[0])]) for i, s in enumerate(seeds)]
+
+    def run(self, store, name, tasks, total):
+        self.calls.append(tasks[0][2][0])
+        rows = {t[0]: {"passed": t[2][0] >= 17.3, "reasons": [] if t[2][0] >= 17.3 else ["saturation"]} for t in tasks}
+        done = store.done_ids()
+        for i, r in rows.items():
+            if i not in done:
+                store.append(i, {"passed": r["passed"]})
+        return rows
+
+
+def test_the_actuator_bisection_brackets_the_limit_and_replays_on_resume(tmp_path, model, monkeypatch):
+    """High end first, then the low end, then halving: the bracket holds 17.3 within tol; a
+    second call on the same folder replays every step from the store."""
+    fake = _Fake()
+    fake.model = model
+    opts = RunOptions(tmp_path, workers=1)
+    res = min_actuator(fake, 4, 7, tmp_path / "a", opts, success=0.3, tol=0.5)
+    assert fake.calls[:2] == [30.0, 14.0] and res["verdict"] == "bracketed"
+    lo, hi = res["bracket"]
+    assert lo < 17.3 <= hi and hi - lo <= 0.5 and res["minimum"] == hi
+    assert res["holding_end"]["passed"] == 4 and res["failing_end"]["passed"] == 0
+    again = min_actuator(fake, 4, 7, tmp_path / "a", opts, success=0.3, tol=0.5)
+    assert again["bracket"] == res["bracket"]
+
+
+# ------------------------------------------------------------------ tuning runs (one compiled loop)
+@pytest.fixture(scope="module")
+def start_sc(model):
+    return rb.robustness_scenario(model, load_scenario(), "path", controller=PAPER, duration=2.0)
+
+
+@pytest.fixture(scope="module")
+def detuned(model, start_sc, build_dir, tmp_path_factory):
+    """A tuning run from the paper's gains with k_psi halved (5 1/s)."""
+    sc = start_sc.with_(smc=dataclasses.replace(start_sc.smc, k_psi=5.0))
+    out = tmp_path_factory.mktemp("tune") / "a"
+    summ = tn.tune(model, sc, RunOptions(out, workers=1, build_dir=build_dir), tn.TuneStudy(**SMALL))
+    return {"sc": sc, "out": out, "summ": summ}
+
+
+def test_detuned_design_is_recovered_on_a_held_out_sample(model, start_sc, detuned, build_dir, tmp_path):
+    """From k_psi halved, the tuned design is at least as good as the paper's on 3 held-out runs
+    (another hypercube, disjoint noise seeds), and strictly better than the detuned start."""
+    s = detuned["summ"]
+    assert s["start"]["smc_k_psi"] == 5.0 and s["tuned_fitness"] <= s["start_fitness"]
+    unc = load_uncertainty()
+    space = make_space(VARS, s["start"])
+    runner = DesignRunner(model, start_sc, unc, space, False, RunOptions(tmp_path, workers=1, build_dir=build_dir))
+    from supercav_casadi.studies.tune_validate import held_out_seed, validate
+
+    seed_v = held_out_seed(0, 3, 3)
+    designs = {"paper": [10.0, 60.0], "tuned": [s["tuned"][n] for n in VARS], "start": [5.0, 60.0]}
+    reps = validate(runner, designs, 3, seed_v, tmp_path / "v", runner.opts, "max_cross_track_m", 0.9, 6.0)
+    assert reps["tuned"]["cvar"] <= reps["paper"]["cvar"] < reps["start"]["cvar"]
+    assert reps["tuned"]["passed"] == 3
+
+
+def test_every_candidate_sees_the_same_samples_and_noise_and_stays_in_bounds(detuned):
+    """Common random numbers: the stored runs of each candidate have the same noise seeds and the
+    same sampled values (the design's own columns aside); every candidate inside the bounds."""
+    st = read_study(detuned["out"] / "train")
+    n = 3
+    unc = load_uncertainty()
+    for k in range(7):
+        rows = [st.rows[k * n + i] for i in range(n)]
+        assert [r["seed"] for r in rows] == [0, 1, 2]
+        sampled = [[r[f"params.{p}"] for p in unc.names] for r in rows]
+        if k == 0:
+            first = sampled
+        assert sampled == first
+    s = detuned["summ"]
+    for h in s["history"]:
+        for name, v in h["design"].items():
+            assert s["bounds"][name]["low"] <= v <= s["bounds"][name]["high"]
+    assert len({tuple(h["design"].values()) for h in s["history"]}) == 7
+
+
+def test_a_killed_tuning_run_resumes_to_the_same_history_bit_for_bit(model, detuned, build_dir, tmp_path, monkeypatch):
+    """A run into a new folder with the same seed, killed half-way through generation 2 (an
+    exception after half its runs are stored), then run again: the same candidates and the same
+    fitness values, bit for bit, as the uninterrupted run (the same seed, the same history)."""
+    real = DesignRunner.run
+    calls = []
+
+    def killed(self, store, name, tasks, total):
+        calls.append(name)
+        if name.endswith("generation 2"):
+            real(self, store, name, tasks[: len(tasks) // 2], total)
+            raise KeyboardInterrupt("killed")
+        return real(self, store, name, tasks, total)
+
+    monkeypatch.setattr(DesignRunner, "run", killed)
+    opts = RunOptions(tmp_path / "b", workers=1, build_dir=build_dir)
+    with pytest.raises(KeyboardInterrupt):
+        tn.tune(model, detuned["sc"], opts, tn.TuneStudy(**SMALL))
+    assert len(read_study(tmp_path / "b" / "train").rows) == 3 * 4 + 4  # gens 0-1 and half of gen 2
+    monkeypatch.setattr(DesignRunner, "run", real)
+    again = tn.tune(model, detuned["sc"], opts, tn.TuneStudy(**SMALL))
+    ref = detuned["summ"]["history"]
+    assert [h["design"] for h in again["history"]] == [h["design"] for h in ref]
+    assert [h["fitness"] for h in again["history"]] == [h["fitness"] for h in ref]
+
+
+def test_the_tuned_file_loads_as_a_scenario_and_validates(model, start_sc, detuned, build_dir, tmp_path):
+    """tuned.toml is a scenario file (the loader accepts it: provenance as comments) with the tuned
+    gains; ``validate_file`` runs it through the loop against the start."""
+    s = detuned["summ"]
+    sc = load_scenario(detuned["out"] / "tuned.toml")
+    assert sc.smc.k_psi == s["tuned"]["smc_k_psi"] and sc.lookahead == s["tuned"]["guidance_lookahead_m"]
+    assert "# objective: CVaR90 of max_cross_track_m" in (detuned["out"] / "tuned.toml").read_text()
+    res = tune_run.validate_file(model, detuned["sc"], RunOptions(tmp_path, workers=1, build_dir=build_dir,
+                                                                  figures=False),
+                                 tn.TuneStudy(**SMALL), detuned["out"] / "tuned.toml", runs=2)
+    assert res["tuned"] == s["tuned"] and res["validation"]["tuned"]["runs"] == 2
+
+
+def test_the_start_design_in_the_tuning_loop_is_the_robustness_run_bit_for_bit(model, start_sc, build_dir, tmp_path):
+    """A run of the design variables at their scenario values in the tuning loop (free: the file's
+    six and two design variables) equals the robustness study's run of the same sample and seed
+    (free: the file's six) in every metric, bit for bit."""
+    unc = load_uncertainty()
+    space = make_space(VARS, {"smc_k_psi": 10.0, "guidance_lookahead_m": 60.0})
+    runner = DesignRunner(model, start_sc, unc, space, False, RunOptions(tmp_path, workers=1, build_dir=build_dir))
+    assert runner.nominal() == {"smc_k_psi": 10.0, "guidance_lookahead_m": 60.0}
+    x = [23.0, 0.0301, 0.84, 24.0, 1.2, 0.3]
+    tuned = runner.parent.one(0, 11, runner.values(x, [10.0, 60.0]))
+    plain = rb.RobustnessWorker(model, start_sc, unc, False, build_dir).one(0, 11, x)
+    for m in ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "final_yaw_rate_deg_s"):
+        assert tuned[m] == plain[m], m
+
+
+def test_the_same_history_on_a_dask_cluster_of_2(model, detuned, build_dir, tmp_path):
+    """The tuning run on a Dask LocalCluster of 2 workers: the same history bit for bit (its first
+    generation: a run allowed 4 evaluations asks the optimiser the same first candidates). Its
+    12 runs take seconds; the cluster's start (two worker processes importing CasADi and loading the
+    compiled loop) is most of this test's time."""
+    pytest.importorskip("distributed")
+    opts = RunOptions(tmp_path / "d", workers=1, build_dir=build_dir, scheduler="local:2")
+    s = tn.tune(model, detuned["sc"], opts, tn.TuneStudy(**(SMALL | {"max_evals": 4})))
+    ref = detuned["summ"]["history"][:4]
+    assert [h["design"] for h in s["history"]] == [h["design"] for h in ref]
+    assert [h["fitness"] for h in s["history"]] == [h["fitness"] for h in ref]
