@@ -22,9 +22,9 @@ from supercav_casadi.studies import tune as tn
 from supercav_casadi.studies import tune_run
 from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import read_study
-from supercav_casadi.studies.tune_actuator import min_actuator
+from supercav_casadi.studies.tune_actuator import Search, min_actuator
 from supercav_casadi.studies.tune_eval import DesignRunner
-from supercav_casadi.studies.tune_objective import cvar, fitness, surrogate
+from supercav_casadi.studies.tune_objective import Objective, cvar, fitness, surrogate
 from supercav_casadi.studies.tune_space import DesignSpace, make_space, parse_var
 from supercav_casadi.studies.tune_toml import scenario_key, tuned_toml
 from supercav_casadi.studies.uncertainty import load_uncertainty
@@ -136,12 +136,12 @@ def test_the_actuator_bisection_brackets_the_limit_and_replays_on_resume(tmp_pat
     fake = _Fake()
     fake.model = model
     opts = RunOptions(tmp_path, workers=1)
-    res = min_actuator(fake, 4, 7, tmp_path / "a", opts, success=0.3, tol=0.5)
+    res = min_actuator(fake, Search(4, success=0.3, tol=0.5), 7, tmp_path / "a", opts)
     assert fake.calls[:2] == [30.0, 14.0] and res["verdict"] == "bracketed"
     lo, hi = res["bracket"]
     assert lo < 17.3 <= hi and hi - lo <= 0.5 and res["minimum"] == hi
     assert res["holding_end"]["passed"] == 4 and res["failing_end"]["passed"] == 0
-    again = min_actuator(fake, 4, 7, tmp_path / "a", opts, success=0.3, tol=0.5)
+    again = min_actuator(fake, Search(4, success=0.3, tol=0.5), 7, tmp_path / "a", opts)
     assert again["bracket"] == res["bracket"]
 
 
@@ -172,7 +172,7 @@ def test_detuned_design_is_recovered_on_a_held_out_sample(model, start_sc, detun
 
     seed_v = held_out_seed(0, 3, 3)
     designs = {"paper": [10.0, 60.0], "tuned": [s["tuned"][n] for n in VARS], "start": [5.0, 60.0]}
-    reps = validate(runner, designs, 3, seed_v, tmp_path / "v", runner.opts, "max_cross_track_m", 0.9, 6.0)
+    reps = validate(runner, designs, 3, seed_v, tmp_path / "v", runner.opts, Objective())
     assert reps["tuned"]["cvar"] <= reps["paper"]["cvar"] < reps["start"]["cvar"]
     assert reps["tuned"]["passed"] == 3
 

@@ -112,8 +112,10 @@ def cmd_tune(args) -> int:
     _check_duration(model, sc)
     opts = _run_options(args, out)
     if args.minimise:
-        res = tune_run.minimise_actuator(model, sc, opts, study, args.minimise, args.actuator_runs, args.success,
-                                         args.tol)
+        from ..studies.tune_actuator import Search
+
+        res = tune_run.minimise_actuator(model, sc, opts, study, args.minimise,
+                                         Search(args.actuator_runs, args.success, args.tol))
     elif args.validate:
         res = tune_run.validate_file(model, sc, opts, study, args.validate, args.validate_runs or 1000,
                                      args.validate_seed)

@@ -25,6 +25,7 @@ file) holds the mission with a required success probability, by bisection over t
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from . import runfolder as rf
 from .engine import STORE_LAYOUT, study_config
@@ -32,9 +33,27 @@ from .sampling import sample
 from .stats import wilson_interval
 from .store import StudyStore
 
-__all__ = ["ACTUATOR_RUNS", "min_actuator", "path_yaw_rate_deg", "steady_limit"]
+__all__ = ["ACTUATOR_RUNS", "Search", "min_actuator", "path_yaw_rate_deg", "steady_limit"]
 
 ACTUATOR_RUNS = 120
+
+
+@dataclass(frozen=True)
+class Search:
+    """How the bisection runs.
+
+    Attributes
+    ----------
+    runs : int, runs at each limit (the same samples and noise seeds at every limit)
+    success : float, the required lower end of the 95 % Wilson interval
+    tol : float, stop once the bracket is narrower (the limit's file unit, deg)
+    max_steps : int, at most this many limits tried, the two ends included
+    """
+
+    runs: int = ACTUATOR_RUNS
+    success: float = 0.95
+    tol: float = 0.5
+    max_steps: int = 8
 
 
 def path_yaw_rate_deg(scenario, speed: float) -> float | None:
@@ -55,10 +74,10 @@ def steady_limit(params, name: str, target_deg_s: float) -> dict:
     return {"target_yaw_rate_deg_s": target_deg_s, "value": d["value_shown"], "calibrate": d}
 
 
-def min_actuator(runner, runs: int, seed_a: int, out, opts, success: float = 0.95, tol: float = 0.5,
-                 max_steps: int = 8) -> dict:
+def min_actuator(runner, search: Search, seed_a: int, out, opts) -> dict:
     """The bisection (module docstring) of the runner's one design variable; its record."""
     (name,) = runner.space.names
+    runs, success, tol, max_steps = search.runs, search.success, search.tol, search.max_steps
     lo, hi = runner.space.low[0], runner.space.high[0]
     samples = sample(runner.sampled, runs, seed_a, "lhs")
     seeds = [seed_a + i for i in range(runs)]

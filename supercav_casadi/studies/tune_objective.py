@@ -18,10 +18,21 @@ failed runs counted through a stated surrogate so that minimising the risk respe
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["cvar", "surrogate", "default_penalty", "fitness"]
+__all__ = ["Objective", "cvar", "surrogate", "default_penalty", "fitness"]
+
+
+@dataclass(frozen=True)
+class Objective:
+    """The risk a design is judged by: the CVaR at ``alpha`` of ``metric``, a failed run counted as
+    at least ``penalty`` (module docstring)."""
+
+    metric: str = "max_cross_track_m"
+    alpha: float = 0.9
+    penalty: float = 6.0
 
 
 def cvar(values, alpha: float) -> float:

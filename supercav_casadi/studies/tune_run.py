@@ -17,9 +17,9 @@ from pathlib import Path
 
 from . import runfolder as rf
 from .tune import TuneStudy, tune
-from .tune_actuator import ACTUATOR_RUNS, min_actuator, path_yaw_rate_deg, steady_limit
+from .tune_actuator import Search, min_actuator, path_yaw_rate_deg, steady_limit
 from .tune_eval import DesignRunner
-from .tune_objective import default_penalty
+from .tune_objective import Objective, default_penalty
 from .tune_space import make_space
 from .tune_toml import scenario_key
 from .tune_validate import held_out_seed, validate
@@ -74,8 +74,8 @@ def tune_and_validate(model, scenario, opts, study: TuneStudy, validate_runs: in
         space = make_space(study.design_vars, summ["start"], study.narrower, study.bounds_file)
         runner = DesignRunner(model, scenario, unc, space, study.known, opts)
         designs = {"start": [summ["start"][n] for n in space.names], "tuned": [summ["tuned"][n] for n in space.names]}
-        reps = validate(runner, designs, validate_runs, seed_v, out / "validation", opts, study.metric, study.alpha,
-                        summ["failure_value"])
+        reps = validate(runner, designs, validate_runs, seed_v, out / "validation", opts,
+                        Objective(study.metric, study.alpha, summ["failure_value"]))
         summ["validation"] = {"runs": validate_runs, "seed": seed_v, **{k: _brief(r) for k, r in reps.items()},
                               **_compare(reps)}
     else:
@@ -121,7 +121,7 @@ def validate_file(model, scenario, opts, study: TuneStudy, file, runs: int = VAL
     penalty = study.failure_value if study.failure_value is not None else default_penalty(study.metric, unc.criteria)
     reps = validate(probe, {"start": [start[n] for n in probe.space.names],
                             "tuned": [tuned[n] for n in probe.space.names]}, runs, seed_v, out / "validation", opts,
-                    study.metric, study.alpha, penalty)
+                    Objective(study.metric, study.alpha, penalty))
     summ = {"study": "tune-validation", "file": str(file), "design_vars": list(probe.space.names), "start": start,
             "tuned": tuned, "validation": {"runs": runs, "seed": seed_v, **{k: _brief(r) for k, r in reps.items()},
                                            **_compare(reps)}}
@@ -137,8 +137,8 @@ def _mids(study: TuneStudy) -> dict:
     return {n: 0.5 * (lo + hi) for n, (lo, hi, _) in b.items()}
 
 
-def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delta_r_max", runs: int = ACTUATOR_RUNS,
-                      success: float = 0.95, tol: float = 0.5, max_steps: int = 8) -> dict:
+def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delta_r_max",
+                      search: Search = Search()) -> dict:
     """The smallest ``name`` limit holding the mission (:func:`.tune_actuator.min_actuator`) with the
     scenario's gains, beside the steady-state calibration for the path's largest yaw rate."""
     out = opts.folder("tune")
@@ -147,7 +147,7 @@ def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delt
                        study.narrower, study.bounds_file)
     runner = DesignRunner(model, scenario, unc, space, study.known, opts)
     t0 = time.perf_counter()
-    res = min_actuator(runner, runs, study.seed + ACTUATOR_SEED_OFFSET, out / "actuator", opts, success, tol, max_steps)
+    res = min_actuator(runner, search, study.seed + ACTUATOR_SEED_OFFSET, out / "actuator", opts)
     res["wall_s"] = time.perf_counter() - t0
     target = path_yaw_rate_deg(scenario, model.params.V)
     if target is not None:

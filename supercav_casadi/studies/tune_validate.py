@@ -21,7 +21,7 @@ from .robustness_report import no_effect, report
 from .sampling import sample
 from .store import StudyStore
 from .tune_eval import DESIGN_SOURCE
-from .tune_objective import cvar, surrogate
+from .tune_objective import Objective, cvar, surrogate
 
 __all__ = ["HELD_OUT_OFFSET", "held_out_seed", "validate", "design_report"]
 
@@ -40,8 +40,9 @@ def held_out_seed(seed: int, train: int, runs: int, seed_v: int | None = None) -
     return v
 
 
-def design_report(rows: list[dict], runner, metric: str, alpha: float, penalty: float) -> dict:
+def design_report(rows: list[dict], runner, obj: Objective) -> dict:
     """The robustness report of one design's runs, with the design's risk and the metric's values."""
+    metric, alpha, penalty = obj.metric, obj.alpha, obj.penalty
     inert = {n: DESIGN_SOURCE for n in runner.space.names} | no_effect(runner.unc.names, runner.scenario)
     rep = report(rows, runner.unc, runner.unc.criteria, inert)
     s = [surrogate(r, metric, penalty) for r in rows]
@@ -53,8 +54,7 @@ def design_report(rows: list[dict], runner, metric: str, alpha: float, penalty: 
     return rep
 
 
-def validate(runner, designs: dict, runs: int, seed_v: int, out, opts, metric: str, alpha: float,
-             penalty: float) -> dict:
+def validate(runner, designs: dict, runs: int, seed_v: int, out, opts, obj: Objective) -> dict:
     """Run each design (``{label: values}``, file units, the runner's design order) on the held-out
     sample into ``out/<label>/`` and return ``{label: report}`` (each also its folder's ``summary.json``;
     the returned report carries the rows too, as ``_rows``)."""
@@ -72,7 +72,7 @@ def validate(runner, designs: dict, runs: int, seed_v: int, out, opts, metric: s
         finally:
             store.close()
         ordered = [rows[i] for i in range(runs)]
-        rep = design_report(ordered, runner, metric, alpha, penalty)
+        rep = design_report(ordered, runner, obj)
         rep.update(label=label, design=runner.space.as_dict(design), seed=seed_v, runs_requested=runs)
         rf.write_json(out / label / "summary.json", rep)
         reports[label] = rep | {"_rows": ordered}  # the rows for the figures, not for the summary
