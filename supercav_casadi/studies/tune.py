@@ -234,8 +234,8 @@ def _summary(st: TuneStudy, space, history: list[dict], penalty: float, unc, pop
         fs = [r["fitness"] for r in history if r["generation"] == g]
         so_far = min(so_far, min(fs))
         per_gen.append({"generation": g, "best": min(fs), "median": float(np.median(fs)), "best_so_far": so_far})
-    at_bound = [n for n, lo, hi in zip(space.names, space.low, space.high)
-                if min(best["design"][n] - lo, hi - best["design"][n]) <= 0.01 * (hi - lo)]
+    u = space.to_unit([best["design"][n] for n in space.names])  # within 1 % of the cube's face
+    at_bound = [n for n, x in zip(space.names, u) if min(x, 1.0 - x) <= 0.01]
     return {
         "study": "tune", "design_vars": list(space.names),
         "bounds": {n: {"low": lo, "high": hi, "source": s}
@@ -252,12 +252,19 @@ def _summary(st: TuneStudy, space, history: list[dict], penalty: float, unc, pop
     }
 
 
+def _shown(path) -> str:
+    """A path as the provenance shows it: from ``models/`` when it is a package file (machine-independent)."""
+    text = str(path)
+    mark = "supercav_casadi/models/"
+    return text[text.index(mark) + len("supercav_casadi/"):] if mark in text else text
+
+
 def _provenance(st: TuneStudy, summ: dict, unc, scenario) -> list[str]:
     import cma
 
-    return [f"start scenario: {scenario.source}; maneuver {st.maneuver}; controller {scenario.controller}; "
+    return [f"start scenario: {_shown(scenario.source)}; maneuver {st.maneuver}; controller {scenario.controller}; "
             f"model mismatch: {'no' if st.known else 'yes (the controller flies the nominal vehicle)'}",
-            f"uncertainty: {unc.source} (sha256 {unc.digest})",
+            f"uncertainty: {_shown(unc.source)} (sha256 {unc.digest})",
             f"objective: {summ['risk']} of {st.metric}, a failed run counted as max(metric, {summ['failure_value']:g})",
             f"training sample: {st.train} LHS samples, seed {st.seed} (noise seeds {st.seed}..{st.seed + st.train - 1})",
             f"optimiser: CMA-ES (cma {cma.__version__}), seed {st.seed + 1}, popsize {summ['popsize']}, "

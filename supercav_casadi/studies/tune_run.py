@@ -78,6 +78,7 @@ def tune_and_validate(model, scenario, opts, study: TuneStudy, validate_runs: in
                         Objective(study.metric, study.alpha, summ["failure_value"]))
         summ["validation"] = {"runs": validate_runs, "seed": seed_v, **{k: _brief(r) for k, r in reps.items()},
                               **_compare(reps)}
+        _note_validation(out / "tuned.toml", summ["validation"])
     else:
         reps = {}
     summ["wall_s"] = time.perf_counter() - t0
@@ -85,6 +86,19 @@ def tune_and_validate(model, scenario, opts, study: TuneStudy, validate_runs: in
     rf.write_json(out / "summary.json", summ)
     _figures(out, summ | _drawn(reps), opts)
     return summ
+
+
+def _note_validation(path: Path, v: dict) -> None:
+    """Add the held-out numbers to the tuned file's provenance (the comment block at its head)."""
+    lines = [f"# held-out validation: {v['runs']} runs, seed {v['seed']} (another hypercube, disjoint noise seeds):"]
+    for k in ("start", "tuned"):
+        d = v[k]
+        lo, hi = d["ci95_wilson"]
+        lines.append(f"#   {k}: {d['passed']}/{d['runs']} pass (95 % Wilson {lo:.3f}-{hi:.3f}), CVaR90 of the max "
+                     f"cross-track {d['cvar']:.4g} m, median {d['metric_summary'].get('median', float('nan')):.4g} m")
+    text = path.read_text()
+    head, sep, rest = text.partition("\n#\n")
+    rf.atomic_write_text(path, head + "\n" + "\n".join(lines) + sep + rest)
 
 
 def _drawn(reps: dict) -> dict:
