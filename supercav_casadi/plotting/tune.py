@@ -122,8 +122,9 @@ def plot_actuator(res: dict, out_dir) -> list:
         steps = sorted(res["steps"], key=lambda s: s["value"])
         x = [s["value"] for s in steps]
         p = [s["passed"] / s["runs"] for s in steps]
-        lo = [p_ - s["ci95_wilson"][0] for p_, s in zip(p, steps)]
-        hi = [s["ci95_wilson"][1] - p_ for p_, s in zip(p, steps)]
+        # the interval's ends are computed in floating point: an end a rounding inside p is p
+        lo = [max(0.0, p_ - s["ci95_wilson"][0]) for p_, s in zip(p, steps)]
+        hi = [max(0.0, s["ci95_wilson"][1] - p_) for p_, s in zip(p, steps)]
         ax.errorbar(x, p, yerr=[lo, hi], fmt="o", capsize=3, label=f"{res['runs_per_step']} runs a step (Wilson 95 %)")
         ax.axhline(res["success_required"], color="tab:red", ls="--", lw=0.8,
                    label=f"required lower bound {res['success_required']:g}")
