@@ -262,3 +262,25 @@ def test_the_same_history_on_a_dask_cluster_of_2(model, detuned, build_dir, tmp_
     ref = detuned["summ"]["history"][:4]
     assert [h["design"] for h in s["history"]] == [h["design"] for h in ref]
     assert [h["fitness"] for h in s["history"]] == [h["fitness"] for h in ref]
+
+
+def test_the_shipped_tuned_scenario_loads_with_the_design_its_provenance_names():
+    """models/scenarios/paper_tuned.toml is a scenario file (every command's --scenario) whose
+    gains are the tuned design its provenance comment names, inside the bounds file, and whose
+    untuned gains are paper.toml's."""
+    import re
+
+    from supercav_casadi.params import data_file
+
+    path = data_file("scenarios", "paper_tuned.toml")
+    sc, paper = load_scenario(path), load_scenario()
+    line = next(ln for ln in path.read_text().splitlines() if ln.startswith("# tuned design:"))
+    named = {k: float(v) for k, v in re.findall(r"(\w+) = ([-+.\deE]+)", line)}
+    got = {"smc_C_psi": sc.smc.C_psi, "smc_k_psi": sc.smc.k_psi, "guidance_lookahead_m": sc.lookahead,
+           "guidance_filter_omega": sc.filter_omega, "rbf_robust_gamma_q": sc.rbf_robust.gamma_q}
+    assert set(named) == set(got)
+    for k, v in named.items():
+        assert got[k] == pytest.approx(v, rel=1e-5), k  # the comment shows 6 digits
+    make_space(tuple(got), got)  # inside the bounds file's bounds
+    assert sc.smc.k_w == paper.smc.k_w and sc.rbf_robust.leak == paper.rbf_robust.leak
+    assert sc.controller == paper.controller and sc.filter_zeta == paper.filter_zeta
