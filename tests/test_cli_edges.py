@@ -38,7 +38,7 @@ def test_every_option_of_every_command_has_plain_help_and_its_default():
     parser, subs = build_parser()
     assert set(subs) == {"params", "trim", "max-yaw-rate", "envelope", "sensitivity", "calibrate", "codegen",
                          "simulate", "sweep",
-                         "montecarlo", "robustness", "reproduce", "report", "export", "plot", "bench"}
+                         "montecarlo", "robustness", "tune", "reproduce", "report", "export", "plot", "bench"}
     n = 0
     for name, p in _actions():
         text = p.format_help()

@@ -19,6 +19,9 @@ __all__ = ["opts_tune", "cmd_tune", "tune_text"]
 _DEFAULT_VARS = ("smc_C_psi", "smc_k_psi", "smc_eps_psi", "guidance_lookahead_m", "guidance_filter_omega",
                  "rbf_robust_gamma_q", "rbf_robust_leak")  # = studies.tune.DEFAULT_DESIGN_VARS (no CasADi here)
 _LIMITS = ("delta_r_max", "delta_e_max", "delta_f_max", "delta_psi_max", "delta_theta_max")
+# robustness row columns a design may be judged by (= part of studies.robustness_report.METRICS)
+_METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "max_abs_sway_m_s",
+            "planing_time_fraction", "longest_saturation_s", "saturation_time_s")
 
 
 def opts_tune(p: argparse.ArgumentParser) -> None:
@@ -27,13 +30,14 @@ def opts_tune(p: argparse.ArgumentParser) -> None:
                    help="the design variables (free parameters of where controller, guidance or bounds; "
                         "models/design/bounds.toml) (default: %(default)s)")
     p.add_argument("--var", action="append", default=[], metavar="NAME=LOW:HIGH",
-                   help="narrow a design variable's bounds (file units, inside the bounds file's); repeatable")
+                   help="narrow a design variable's bounds (file units, inside the bounds file's); repeatable "
+                        "(default: the bounds file's)")
     p.add_argument("--bounds", metavar="FILE", default=None,
                    help="design-bounds file (default: the package's models/design/bounds.toml)")
     p.add_argument("--uncertainty", metavar="FILE", default=None,
                    help="uncertainty ranges and criteria (default: the package's uncertainty/yang2023.toml)")
-    p.add_argument("--metric", default="max_cross_track_m", metavar="NAME",
-                   help="the per-run metric (a robustness row column) (default: %(default)s)")
+    p.add_argument("--metric", default="max_cross_track_m", choices=_METRICS, metavar="NAME",
+                   help=f"the per-run metric, one of {', '.join(_METRICS)} (default: %(default)s)")
     p.add_argument("--cvar", type=number(0.0, 0.999), default=0.9, metavar="ALPHA",
                    help="the risk: CVaR at ALPHA, the mean of the worst (1 - ALPHA) of the runs (default: 0.9)")
     p.add_argument("--failure-value", type=number(0.0, None, lo_open=True), default=None, metavar="V",
@@ -53,10 +57,11 @@ def opts_tune(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validate-seed", type=number(0, 2**32 - 1000001, integer=True), default=None, metavar="S",
                    help="seed of the held-out sample (default: the training seed + 1,000,000)")
     p.add_argument("--validate", metavar="FILE", default=None,
-                   help="only validate this scenario file (e.g. a tuned.toml) against --scenario")
+                   help="only validate this scenario file (e.g. a tuned.toml) against --scenario (default: tune, "
+                        "then validate)")
     p.add_argument("--minimise", choices=_LIMITS, default=None, metavar="LIMIT",
                    help=f"only find the smallest deflection limit ({', '.join(_LIMITS)}) holding the mission "
-                        "with --scenario's gains, by bisection within its bounds")
+                        "with --scenario's gains, by bisection within its bounds (default: tune)")
     p.add_argument("--success", type=number(0.0, 0.9999, lo_open=True), default=0.95, metavar="P",
                    help="--minimise: the required lower end of the 95 %% Wilson interval (default: 0.95)")
     p.add_argument("--actuator-runs", type=number(73, 1000000, integer=True), default=120, metavar="N",
@@ -90,11 +95,16 @@ def _study(args, model):
 
     if args.minimise is None and args.validate is None:
         require_cma()  # refused in one line before any work
-    return TuneStudy(design_vars=tuple(args.design_vars), narrower=tuple(parse_var(v) for v in args.var),
+    study = TuneStudy(design_vars=tuple(args.design_vars), narrower=tuple(parse_var(v) for v in args.var),
                      bounds_file=args.bounds, unc=load_uncertainty(args.uncertainty, params=model.params),
                      metric=args.metric, alpha=args.cvar, failure_value=args.failure_value, train=args.train,
                      seed=args.seed, max_evals=args.max_evals, popsize=args.popsize, sigma0=args.sigma0,
                      known=args.controller_knows_vehicle, maneuver=args.maneuver)
+    if args.minimise is None and args.validate is None:
+        from ..studies.tune import check_budget
+
+        check_budget(study)
+    return study
 
 
 def cmd_tune(args) -> int:
@@ -106,7 +116,16 @@ def cmd_tune(args) -> int:
     study = _study(args, model)  # bad names and bounds refused before the folder is made
     from ..studies.tune_space import design_bounds
 
-    design_bounds(study.design_vars if args.minimise is None else (args.minimise,), args.bounds)
+    names = study.design_vars if args.minimise is None else (args.minimise,)
+    design_bounds(names, args.bounds)
+    from ..free_params import free_layout_of
+
+    free_layout_of(study.unc.names + tuple(n for n in names if n not in study.unc.names))  # e.g. delta_f_max
+    # with a sampled delta_r_max: two entries setting one limit, refused before the folder is made
+    if args.validate:
+        from ..simulation.scenario import load_scenario
+
+        load_scenario(args.validate)  # a missing or bad file refused in one line, naming it
     out = _study_out(args)
     sc = rb.robustness_scenario(model, _scenario(args), args.maneuver, None, args.duration, controller=args.controller)
     _check_duration(model, sc)

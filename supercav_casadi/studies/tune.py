@@ -48,7 +48,7 @@ from .tune_space import make_space
 from .tune_toml import tuned_toml
 from .uncertainty import Uncertainty, load_uncertainty
 
-__all__ = ["DEFAULT_DESIGN_VARS", "TuneStudy", "require_cma", "tune", "Optimiser"]
+__all__ = ["DEFAULT_DESIGN_VARS", "TuneStudy", "require_cma", "check_budget", "tune", "Optimiser"]
 
 #: The design variables when none are named: the yaw loop of the path controller (``rbfnn_robust``):
 #: the sliding surface's slope, its reaching and switching gains, the LOS lookahead, the heading
@@ -138,6 +138,13 @@ class Optimiser:
         self._apart(lambda: self._es.tell(xs, [float(f) for f in fs]))
 
 
+def check_budget(study: TuneStudy) -> int:
+    """The generations ``study.max_evals`` allows (CMA-ES's default population 4 + floor(3 ln n)
+    unless ``popsize``); a budget without one whole generation refused in one line, before any work."""
+    pop = study.popsize or 4 + int(3 * math.log(len(study.design_vars)))
+    return _generations(study.max_evals, pop)
+
+
 def _generations(max_evals: int, popsize: int) -> int:
     g = (max_evals - 1) // popsize
     if g < 1:
@@ -157,6 +164,7 @@ def tune(model, scenario, opts: RunOptions, study: TuneStudy, start_text: str | 
     criteria = unc.criteria
     penalty = st.failure_value if st.failure_value is not None else default_penalty(st.metric, criteria)
     check_fuel(scenario, model.params, unc)
+    check_budget(st)
     out = opts.folder("tune")
     # the start from the loop's nominal values needs the loop: its space is made in two steps
     probe = make_space(st.design_vars, {n: _mid(n, st) for n in st.design_vars}, st.narrower, st.bounds_file)
