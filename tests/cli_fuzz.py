@@ -85,7 +85,7 @@ def _values(rng: random.Random, action, files: dict, tmp: Path, i: int) -> list[
 
 
 #: Commands whose valid runs take minutes (a study, a compile): the fuzz mostly poisons them.
-HEAVY = {"envelope", "codegen", "simulate", "sweep", "montecarlo", "robustness", "reproduce", "bench", "calibrate"}
+HEAVY = {"envelope", "codegen", "simulate", "sweep", "montecarlo", "robustness", "reproduce", "bench", "calibrate", "tune"}
 
 
 def _poison(rng: random.Random, actions, files: dict) -> list[str]:
