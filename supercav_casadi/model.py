@@ -2,7 +2,7 @@
 
 >>> from supercav_casadi.model import VehicleModel
 >>> model = VehicleModel.from_file()          # models/yang2023.toml
->>> xdot = model.dynamics(x, delta, memory, t, dist)
+>>> xdot = model.dynamics(x, delta, memory, t, dist, model.p_free_nominal)
 
 Functions (inputs and outputs named; layouts in :mod:`supercav_casadi.layout`):
 
@@ -26,13 +26,13 @@ Functions (inputs and outputs named; layouts in :mod:`supercav_casadi.layout`):
     (eq. 58), and their roll moment M_x (eq. 59). Independent of the memory
     and of time.
 
-Free parameters: ``VehicleModel.build(params, free=("sigma", "m0"))`` makes
-the named parameters the entries of a run-time input ``p_free`` (layout
-``model.free_layout``, :mod:`supercav_casadi.free_params`), appended as the LAST input of
-every function above, e.g. ``dynamics(x, delta, memory, t, dist, p_free)``.
-Pass it always (a named call without ``p_free`` would evaluate at p_free = 0);
-``model.p_free_nominal`` holds the parameter file's values. With ``free=()``
-(the default) the functions have exactly the inputs listed above.
+Free parameters: every function above takes a run-time input ``p_free`` as its
+LAST input, e.g. ``dynamics(x, delta, memory, t, dist, p_free)``.
+``VehicleModel.build(params, free=("sigma", "m0"))`` makes the named parameters
+its entries (layout ``model.free_layout``, :mod:`supercav_casadi.free_params`);
+with ``free=()`` (the default) it is a (0,) vector and the graph is the nominal
+one. Pass it always (a named call without ``p_free`` would evaluate at p_free = 0);
+``model.p_free_nominal`` holds the parameter file's values.
 """
 
 from __future__ import annotations
@@ -152,8 +152,9 @@ class VehicleModel:
         The nominal (numeric) parameters.
     dynamics, forces, cavity_record, steady_memory, actuators, past_memory : ca.Function
     free_layout : Layout
-        Layout of the free parameters (empty for the nominal model); when not
-        empty every function above takes ``p_free`` as its last input.
+        Layout of the free parameters (empty for the nominal model). Every
+        function above takes ``p_free`` as its last input: a (0,) vector for
+        the nominal model (:meth:`p_free_value` gives the one to pass).
     p_free_nominal : np.ndarray
         p_free at the parameter file's values.
     """
@@ -193,7 +194,7 @@ class VehicleModel:
         layout = free_layout_of(free)
         p_free = layout.sym()
         # symbols in place of the free fields; the fixed ones stay floats (same graph as before)
-        ps = symbolic_params(p, layout, ca.vertsplit(p_free)) if layout.size else p
+        ps = symbolic_params(p, layout, ca.vertsplit(p_free))
         x = STATE.sym()
         delta = DEFLECTIONS.sym()
         memory = MEMORY.sym()
@@ -201,9 +202,7 @@ class VehicleModel:
         dist = DISTURBANCE.sym()
 
         def fn(name, ins, outs, in_names, out_names):
-            if layout.size:
-                ins, in_names = [*ins, p_free], [*in_names, "p_free"]
-            return ca.Function(name, ins, outs, in_names, out_names)
+            return ca.Function(name, [*ins, p_free], outs, [*in_names, "p_free"], out_names)
 
         outs = _assemble(x, delta, memory, t, ps, effects)
         xdot = _state_derivative(x, outs, dist, ps)
@@ -231,13 +230,19 @@ class VehicleModel:
         """Names of the free parameters (entries of p_free)."""
         return self.free_layout.names
 
-    def p_free_args(self, p_free=None) -> tuple:
-        """``()`` for the nominal model, else ``(p_free,)`` (default: nominal) to append to a call."""
-        if not self.free_layout.size:
-            if p_free is not None and np.size(p_free):
-                raise ValueError("this model has no free parameters; build it with free=(...) to pass p_free")
-            return ()
-        return (self.p_free_nominal if p_free is None else check_p_free(self.free_layout, p_free),)
+    def p_free_value(self, p_free=None) -> np.ndarray:
+        """p_free to pass as the model functions' last input ((0,) for the nominal model).
+
+        ``None``: nominal; a vector in :attr:`free_layout` order; or a mapping
+        ``{name: value}`` of entries changed from nominal. Checked
+        (:func:`~supercav_casadi.free_params.check_p_free`).
+        """
+        if p_free is None:
+            return self.p_free_nominal
+        if not self.free_layout.size and (isinstance(p_free, dict) or np.size(p_free)):
+            # a clearer word than check_p_free's size mismatch for the common mistake
+            raise ValueError("this model has no free parameters; build it with free=(...) to pass p_free")
+        return check_p_free(self.free_layout, p_free, nominal=self.p_free_nominal)
 
     def p_free_of(self, **values) -> np.ndarray:
         """p_free with some entries changed from nominal, by name."""
@@ -254,8 +259,8 @@ class VehicleModel:
         """
         x = STATE.pack(u=self.params.V, w=w)
         d = DEFLECTIONS.pack()
-        th = self.p_free_args(p_free)
-        f = self.forces(x, d, self.steady_memory(x, d, *th), 0.0, *th)
+        th = self.p_free_value(p_free)
+        f = self.forces(x, d, self.steady_memory(x, d, th), 0.0, th)
         return float(f[_FORCE_INDEX["transom_clearance"]])
 
     def planing_onset_sway(self, tol: float = 1e-9, p_free=None) -> float:
@@ -286,9 +291,9 @@ class VehicleModel:
         J_xx, J_yy, J_zz = inertia(p)
         x0 = STATE.pack(u=p.V)
         d0 = DEFLECTIONS.pack()
-        th = self.p_free_args()
-        mem0 = self.steady_memory(x0, d0, *th)
-        f = dict(zip(self.forces.name_out(), self.forces(x0, d0, mem0, 0.0, *th)))
+        th = self.p_free_nominal
+        mem0 = self.steady_memory(x0, d0, th)
+        f = dict(zip(self.forces.name_out(), self.forces(x0, d0, mem0, 0.0, th)))
         return {
             "mass_kg": p.m0,
             "mass_rate_kg_s": p.mdot,

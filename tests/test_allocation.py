@@ -41,7 +41,7 @@ SOLVERS = ("ipopt", "sqp")
 
 # --- helpers -------------------------------------------------------------------
 def actuators(model, x, delta):
-    tau, roll = model.actuators(x, delta)
+    tau, roll = model.actuators(x, delta, np.zeros(0))
     return np.array(tau).ravel(), float(roll)
 
 
@@ -366,7 +366,7 @@ def test_regularisation_pulls_towards_previous(model, allocators):
         # first-order optimality: the step to the solution is orthogonal (in the
         # regulariser's metric) to the free direction of the solution set
         dsym = ca.SX.sym("d", 6)
-        tsym, rsym = model.actuators(x, dsym)
+        tsym, rsym = model.actuators(x, dsym, np.zeros(0))
         Jf = ca.Function("J", [dsym], [ca.jacobian(ca.vertcat(tsym / ca.DM(pr.scales), rsym / pr.moment_scale), dsym)])
         for r, prev in ((ra, prev_a), (rb, prev_b)):
             J = np.array(Jf(r.delta))

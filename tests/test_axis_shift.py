@@ -176,7 +176,7 @@ def test_transom_in_sideslip_sits_off_the_laid_section_in_both_readings(models, 
     b = math.atan(1.0 / V)
     x = STATE.pack(u=V, w=1.0)
     d = np.zeros(DEFLECTIONS.size)
-    clearance = float(m.forces(x=x, delta=d, memory=m.steady_memory(x, d), t=0.0)["transom_clearance"])
+    clearance = float(m.forces(x=x, delta=d, memory=m.steady_memory(x, d, np.zeros(0)), t=0.0)["transom_clearance"])
     gap = float(cavity_radius(L_B, m.params)) - m.params.R_b
     want = L_B * math.sin(b) + lift_sign * 2.0 * c3(L_B) * math.sin(b) * math.cos(b)
     assert gap - clearance == pytest.approx(want, rel=1e-4)

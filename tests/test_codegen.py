@@ -144,7 +144,7 @@ def test_c_agrees_with_ipopt(model, c_alloc, ipopt, cases):
             if gap > 1e-6:
                 bad.append((k, err, gap))
         # the reported residual is the model's, recomputed at the returned delta
-        tau, roll = model.actuators(x, delta)
+        tau, roll = model.actuators(x, delta, np.zeros(0))
         np.testing.assert_allclose(np.array(info.residual[:]), np.array(tau).ravel() - t, rtol=0,
                                    atol=1e-9 * pr.force_scale)
         assert abs(float(roll)) <= 1e-8 * pr.moment_scale, k

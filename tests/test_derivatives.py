@@ -85,7 +85,7 @@ def sym(model):
     mem = MEMORY.sym()
     t = ca.SX.sym("t")
     dist = DISTURBANCE.sym()
-    xdot = model.dynamics(x, d, mem, t, dist)
+    xdot = model.dynamics(x, d, mem, t, dist, np.zeros(0))
     J = ca.Function(
         "J",
         [x, d, mem, t, dist],
@@ -96,12 +96,12 @@ def sym(model):
     all_f = ca.Function("all", [x, d, mem, t, dist], [xdot, ca.jacobian(xdot, z), H])
 
     # the trim use: memory = steady_memory(x, delta)
-    xdot_s = model.dynamics(x, d, model.steady_memory(x, d), t, dist)
+    xdot_s = model.dynamics(x, d, model.steady_memory(x, d, np.zeros(0)), t, dist, np.zeros(0))
     zs = ca.vertcat(x, d)
     Hs, _ = ca.hessian(ca.sumsqr(xdot_s), zs)
     steady_f = ca.Function("steady_all", [x, d, t, dist], [xdot_s, ca.jacobian(xdot_s, zs), Hs])
 
-    rec = model.steady_memory(x, d)
+    rec = model.steady_memory(x, d, np.zeros(0))
     Hr, _ = ca.hessian(ca.sumsqr(rec), zs)
     rec_f = ca.Function("rec_all", [x, d], [rec, ca.jacobian(rec, zs), Hr])
     return {"J": J, "all": all_f, "steady": steady_f, "rec": rec_f}
@@ -154,7 +154,7 @@ def random_point(rng, model, planing):
         d = rng.uniform(-0.8, 0.8, size=6) * lim
         t = rng.uniform(0.0, 20.0)
         dist = rng.uniform(-3.0, 3.0, size=DISTURBANCE.size)
-        mem = dm(model.steady_memory(x, d)).ravel()
+        mem = dm(model.steady_memory(x, d, np.zeros(0))).ravel()
         if planing:
             # move the recorded section so the transom sits 1..8 mm outside the cavity
             n_dir = unit_perp(mem[3:6], rng)
@@ -202,7 +202,7 @@ def test_jacobians_match_finite_differences(model, sym, planing):
         f = model.forces(x=x, delta=d, memory=mem, t=t)
         n_planing_force += float(f["planing_magnitude"]) > 0.0
         _, Ax, Ad, Am = (dm(a) for a in sym["J"](x, d, mem, t, dist))
-        args = (x, d, mem, t, dist)
+        args = (x, d, mem, t, dist, np.zeros(0))
         for k, name, A in ((0, "x", Ax), (1, "delta", Ad), (2, "memory", Am)):
             A_fd = fd_jacobian(model.dynamics, args, k, FD_STEP)
             err = rel_err(A, A_fd)
@@ -259,7 +259,7 @@ def _switch_points(model):
     pts = {}
 
     def steady(x, d):
-        return dm(model.steady_memory(x, d)).ravel()
+        return dm(model.steady_memory(x, d, np.zeros(0))).ravel()
 
     x = STATE.pack(x_E=3.0, z_E=-2.0, psi=0.3, theta=0.1, phi=0.2, u=V, v=0.2, w=0.4, p=0.3, q=0.0, r=0.1)
     pts["q_zero"] = (x, d_gen, steady(x, d_gen))
@@ -440,7 +440,7 @@ def _onset_family(model, eps):
             r=rng.uniform(-0.3, 0.3),
         )
         d = DEFLECTIONS.pack()
-        mem = dm(model.steady_memory(x, d)).ravel()
+        mem = dm(model.steady_memory(x, d, np.zeros(0))).ravel()
         n_dir = unit_perp(mem[3:6], rng)
         out.append((x, d, mem, n_dir))
     return [(x, d, memory_at_offset(x, mem, gap + eps, p, n_dir)) for x, d, mem, n_dir in out]
@@ -471,7 +471,7 @@ def test_planing_and_friction_continuous_through_onset(model):
         assert float(f_deep["F_friction"][0]) < 0.0
         # and the whole right-hand side jumps by no more than its slope allows
         dist = DISTURBANCE.pack()
-        jump = dm(model.dynamics(x, d, m_out, 0.0, dist)) - dm(model.dynamics(x, d, m_in, 0.0, dist))
+        jump = dm(model.dynamics(x, d, m_out, 0.0, dist, np.zeros(0))) - dm(model.dynamics(x, d, m_in, 0.0, dist, np.zeros(0)))
         assert np.max(np.abs(jump)) < 1e-3
 
 
@@ -480,7 +480,7 @@ def test_friction_continuous_at_series_switch(model):
     p = model.params
     gap = planing_clearance(p)
     (x, d, _m), = _onset_family(model, 0.0)[:1]
-    mem0 = dm(model.steady_memory(x, d)).ravel()
+    mem0 = dm(model.steady_memory(x, d, np.zeros(0))).ravel()
     n_dir = unit_perp(mem0[3:6], np.random.default_rng(5))
     h_switch = 1e-4 * gap
     vals = []

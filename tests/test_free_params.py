@@ -49,7 +49,7 @@ def _points(model, n=12, seed=3):
         x[STATE.index("u")] = model.params.V * (1 + 0.01 * rng.normal())
         x[STATE.index("q")] = rng.uniform(-0.6, 0.6)
         d = rng.normal(size=6) * 0.1
-        mem = np.array(model.steady_memory(x, d, *model.p_free_args())).ravel() + rng.normal(size=9) * 2e-3
+        mem = np.array(model.steady_memory(x, d, model.p_free_nominal)).ravel() + rng.normal(size=9) * 2e-3
         out.append((x, d, mem, float(rng.uniform(0, 20)), rng.normal(size=5), float(rng.uniform(0.001, 0.03))))
     return out
 
@@ -106,22 +106,27 @@ def test_check_theta_refuses_bad_values():
     check_p_free(lay, [0.5, math.radians(89.9), 1e5])  # the ends of the ranges are admitted
     m = VehicleModel.from_file(free=("sigma",))
     with pytest.raises(ValueError, match="has 1"):
-        m.p_free_args([0.03, 0.1])
+        m.p_free_value([0.03, 0.1])
 
 
-def test_nominal_model_signatures_unchanged(model):
-    """No free parameter: the functions take exactly today's inputs (positional calls keep working)."""
+def test_nominal_model_takes_an_empty_p_free(model):
+    """No free parameter: every function still takes p_free last, a (0,) vector (callers never branch)."""
     expect = {"dynamics": ["x", "delta", "memory", "t", "dist"], "forces": ["x", "delta", "memory", "t"],
               "cavity_record": ["x", "delta"], "steady_memory": ["x", "delta"],
               "past_memory": ["x", "delta", "lag"], "actuators": ["x", "delta"]}
     for name, ins in expect.items():
-        assert getattr(model, name).name_in() == ins, name
+        f = getattr(model, name)
+        assert f.name_in() == [*ins, "p_free"], name
+        assert f.size_in(f.n_in() - 1) == (0, 1), name
     assert model.free_layout.size == 0 and model.free == ()
+    assert model.p_free_value().shape == (0,)
     with pytest.raises(ValueError, match="no free parameters"):
-        model.p_free_args([0.03])
+        model.p_free_value([0.03])
+    with pytest.raises(ValueError, match="no free parameters"):
+        model.p_free_value({"sigma": 0.03})
 
 
-def test_free_model_has_theta_last(free_model):
+def test_free_model_has_p_free_last(free_model):
     for name in FUNCS:
         f = getattr(free_model, name)
         assert f.name_in()[-1] == "p_free", name
@@ -138,7 +143,7 @@ def test_free_at_nominal_equals_nominal(model, free_model):
     th = free_model.p_free_nominal
     for pt in _points(model):
         for name in FUNCS:
-            a = _outs(getattr(model, name), _args(name, pt))
+            a = _outs(getattr(model, name), (*_args(name, pt), model.p_free_nominal))
             b = _outs(getattr(free_model, name), (*_args(name, pt), th))
             _assert_close(a, b, 1e-12, name)
 
@@ -186,12 +191,12 @@ def test_changed_parameter_equals_rebuilt_model(model, free_model, name, value):
     th = free_model.p_free_of(**{name: value})
     for pt in _points(model, n=6, seed=7):
         for n in FUNCS:
-            a = _outs(getattr(rebuilt, n), _args(n, pt))
+            a = _outs(getattr(rebuilt, n), (*_args(n, pt), rebuilt.p_free_nominal))
             b = _outs(getattr(free_model, n), (*_args(n, pt), th))
             _assert_close(a, b, 1e-11, (name, n))
     # and the numbers did move
     pt = _points(model, n=1)[0]
-    a = _outs(model.dynamics, _args("dynamics", pt))[0]
+    a = _outs(model.dynamics, (*_args("dynamics", pt), model.p_free_nominal))[0]
     b = _outs(free_model.dynamics, (*_args("dynamics", pt), th))[0]
     assert np.max(np.abs(a - b)) > 1e-6
 

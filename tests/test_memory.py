@@ -143,11 +143,11 @@ def test_steady_record_straight_sideslip(model, d):
     R = rot_np(0.3, -0.8, 0.2)
     pos_past = x[I_XE] - R @ x[I_UVW] * tau
     x_past = past_state(R, pos_past, x[I_UVW], x[I_PQR])
-    rec_now = dm(model.cavity_record(x, d)).ravel()
-    rec_past = dm(model.cavity_record(x_past, d)).ravel()
+    rec_now = dm(model.cavity_record(x, d, np.zeros(0))).ravel()
+    rec_past = dm(model.cavity_record(x_past, d, np.zeros(0))).ravel()
     # the record changes over tau by the path length |v| tau (non-trivial comparison)
     assert np.linalg.norm(rec_now[I_C] - rec_past[I_C]) == pytest.approx(np.linalg.norm(x[I_UVW]) * tau)
-    compare_records(model.steady_memory(x, d), rec_past, "straight sideslip")
+    compare_records(model.steady_memory(x, d, np.zeros(0)), rec_past, "straight sideslip")
 
 
 @pytest.mark.parametrize("q_deg", [20.0, -20.0, 40.0])
@@ -170,11 +170,11 @@ def test_steady_record_level_turn_analytic(model, q_deg, d):
         psi=psi - q * tau, u=v_b[0], v=v_b[1], w=v_b[2], q=q,
     )
     # cross-check the closed form against the kinematics of the package (eq. 2)
-    xdot = dm(model.dynamics(x, d, model.steady_memory(x, d), 0.0, np.zeros(5))).ravel()
+    xdot = dm(model.dynamics(x, d, model.steady_memory(x, d, np.zeros(0)), 0.0, np.zeros(5), np.zeros(0))).ravel()
     assert xdot[STATE.index("psi")] == pytest.approx(q, rel=1e-14)
     np.testing.assert_allclose(xdot[I_XE], rot_y(psi) @ v_b, rtol=1e-14)
-    rec_past = model.cavity_record(x_past, d)
-    compare_records(model.steady_memory(x, d), rec_past, f"level turn q = {q_deg} deg/s")
+    rec_past = model.cavity_record(x_past, d, np.zeros(0))
+    compare_records(model.steady_memory(x, d, np.zeros(0)), rec_past, f"level turn q = {q_deg} deg/s")
     # and against the numerically integrated rotation
     R_past, pos_past = integrate_back(rot_y(psi), pos, v_b, np.array([0.0, q, 0.0]), tau)
     np.testing.assert_allclose(pos_past, pos - shift, rtol=0, atol=1e-11)
@@ -196,7 +196,7 @@ def test_steady_record_pitch_loop_analytic(model):
     vz = np.array([C * v_b[0] - S * v_b[1], S * v_b[0] + C * v_b[1], tau * v_b[2]])
     pos_past = pos - rot_y(psi) @ vz
     x_past = past_state(rot_y(psi) @ rot_z(theta - r * tau), pos_past, v_b, [0.0, 0.0, r])
-    compare_records(model.steady_memory(x, DEFL), model.cavity_record(x_past, DEFL), "pitch loop")
+    compare_records(model.steady_memory(x, DEFL, np.zeros(0)), model.cavity_record(x_past, DEFL, np.zeros(0)), "pitch loop")
 
 
 @pytest.mark.parametrize(
@@ -219,16 +219,16 @@ def test_steady_record_general_screw(model, om):
     x_past = past_state(R_past, pos_past, v_b, om)
     # the history is a real screw: the attitude changed by |omega| tau
     assert np.linalg.norm(x_past[STATE.slice("phi", "theta")] - x[STATE.slice("phi", "theta")]) > 0.5 * np.linalg.norm(om) * p.tau
-    rec_past = model.cavity_record(x_past, DEFL)
-    compare_records(model.steady_memory(x, DEFL), rec_past, f"screw omega = {om}")
+    rec_past = model.cavity_record(x_past, DEFL, np.zeros(0))
+    compare_records(model.steady_memory(x, DEFL, np.zeros(0)), rec_past, f"screw omega = {om}")
 
 
 def test_steady_record_differs_from_current_record(model):
     """Control: the current record is not the steady one (the comparison above is not vacuous)."""
     p = model.params
     x = STATE.pack(u=p.V, w=1.0, p=0.5, q=0.3, r=-0.2)
-    now = dm(model.cavity_record(x, DEFL)).ravel()
-    past = dm(model.steady_memory(x, DEFL)).ravel()
+    now = dm(model.cavity_record(x, DEFL, np.zeros(0))).ravel()
+    past = dm(model.steady_memory(x, DEFL, np.zeros(0))).ravel()
     assert np.linalg.norm(now[I_C] - past[I_C]) == pytest.approx(p.L_b, rel=1e-3)
     assert np.linalg.norm(now[I_E] - past[I_E]) > 1e-3
 
@@ -365,7 +365,7 @@ def test_straight_flight_transom_on_section_axis(model, seed):
     )
     # fins deflected, cavitator not (a deflected disk shifts the cavity by its lift)
     d = DEFLECTIONS.pack(delta_r1=rng.uniform(-0.3, 0.3), delta_e3=rng.uniform(-0.3, 0.3))
-    mem = dm(model.steady_memory(x, d)).ravel()
+    mem = dm(model.steady_memory(x, d, np.zeros(0))).ravel()
     R = rot_np(*(STATE.unpack(x)[k] for k in ("phi", "psi", "theta")))
     np.testing.assert_allclose(mem[I_E], R[:, 0], atol=1e-15)
     np.testing.assert_allclose(mem[I_S], 0.0, atol=1e-15)

@@ -91,7 +91,7 @@ def hand_n_straight():
 
 def f_eval(model, x, delta=None, memory=None, t=0.0):
     delta = DEFLECTIONS.pack() if delta is None else delta
-    memory = model.steady_memory(x, delta) if memory is None else memory
+    memory = model.steady_memory(x, delta, np.zeros(0)) if memory is None else memory
     out = model.forces(x=x, delta=delta, memory=memory, t=t)
     return {k: np.array(v, dtype=float).ravel() for k, v in out.items()}
 
@@ -156,7 +156,7 @@ def test_dynamics_use_the_inertia_euler_equations():
     J_yy = 11.0 * RHO_B * math.pi * R_B**4 * L_B / 60.0 + 1891.0 * RHO_B * math.pi * R_B**2 * L_B**3 / 45360.0
     p, q, r = 3.0, 0.4, -0.7
     x = STATE.pack(u=V, p=p, q=q, r=r)
-    xdot = np.array(free.dynamics(x, DEFLECTIONS.pack(), free.steady_memory(x, DEFLECTIONS.pack()), 0.0, np.zeros(5))).ravel()
+    xdot = np.array(free.dynamics(x, DEFLECTIONS.pack(), free.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)), 0.0, np.zeros(5), np.zeros(0))).ravel()
     assert xdot[STATE.index("p")] == pytest.approx(0.0, abs=1e-12)
     assert xdot[STATE.index("q")] == pytest.approx((J_yy - J_xx) * r * p / J_yy, rel=EXACT)
     assert xdot[STATE.index("r")] == pytest.approx((J_xx - J_yy) * p * q / J_yy, rel=EXACT)
@@ -226,7 +226,7 @@ def test_rudder_force_eq16_straight(model, fin, sign, delta):
     """
     x = STATE.pack(u=V)
     dl = DEFLECTIONS.pack(**{f"delta_{fin}": delta})
-    f = f_eval(model, x, dl, model.steady_memory(x, DEFLECTIONS.pack()))
+    f = f_eval(model, x, dl, model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)))
     n = hand_n_straight()
     k = 0.5 * RHO * S_F * hand_Cx() * n * S_SIM * V * (V * math.sin(delta))
     F = np.array([-k * math.sin(delta), 0.0, -k * math.cos(delta)])
@@ -245,7 +245,7 @@ def test_elevator_force_eq16_straight(model, fin, sign, delta):
     """A single elevator: F_ey = +1/2 rho S_f C_x n S V (V sin d) cos d, F_ex = -(...) sin d."""
     x = STATE.pack(u=V)
     dl = DEFLECTIONS.pack(**{f"delta_{fin}": delta})
-    f = f_eval(model, x, dl, model.steady_memory(x, DEFLECTIONS.pack()))
+    f = f_eval(model, x, dl, model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)))
     n = hand_n_straight()
     k = 0.5 * RHO * S_F * hand_Cx() * n * S_SIM * V * (V * math.sin(delta))
     F = np.array([-k * math.sin(delta), +k * math.cos(delta), 0.0])
@@ -298,7 +298,7 @@ def test_cavitator_lateral_force_eq22_delta_psi(model, dpsi):
     n_c = R_y(delta_psi) [1,0,0] = (cos, 0, -sin), F = -1/2 rho S_n C_x V^2 cos(beta_c) n_c,
     M = r_c x F (23)."""
     x = STATE.pack(u=V)
-    f = f_eval(model, x, DEFLECTIONS.pack(delta_psi=dpsi), model.steady_memory(x, DEFLECTIONS.pack()))
+    f = f_eval(model, x, DEFLECTIONS.pack(delta_psi=dpsi), model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)))
     K = 0.5 * RHO * S_N * hand_Cx() * V**2 * math.cos(dpsi)
     F = -K * np.array([math.cos(dpsi), 0.0, -math.sin(dpsi)])
     M = np.cross([X_C, 0.0, 0.0], F)
@@ -312,7 +312,7 @@ def test_cavitator_lateral_force_eq22_delta_psi(model, dpsi):
 def test_cavitator_force_eq22_delta_theta(model, dth):
     """n_c = R_z(delta_theta) [1,0,0] = (cos, sin, 0)."""
     x = STATE.pack(u=V)
-    f = f_eval(model, x, DEFLECTIONS.pack(delta_theta=dth), model.steady_memory(x, DEFLECTIONS.pack()))
+    f = f_eval(model, x, DEFLECTIONS.pack(delta_theta=dth), model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)))
     K = 0.5 * RHO * S_N * hand_Cx() * V**2 * math.cos(dth)
     F = -K * np.array([math.cos(dth), math.sin(dth), 0.0])
     np.testing.assert_allclose(f["F_cavitator"], F, rtol=EXACT, atol=1e-12)
@@ -325,7 +325,7 @@ def shifted_memory(model, axis, offset):
     along earth axis ``axis`` ("y" or "z"): the transom sits ``offset`` from the section centre
     on the + side of that axis."""
     x = STATE.pack(u=V)
-    mem = np.array(model.steady_memory(x, DEFLECTIONS.pack()), dtype=float).ravel()
+    mem = np.array(model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)), dtype=float).ravel()
     mem[MEMORY.index(f"{axis}c_E")] -= offset
     return x, mem
 
@@ -427,7 +427,7 @@ def test_steady_memory_level_turn_is_the_circle(model):
     q = math.radians(20.0)
     tau = L_B / V
     x = STATE.pack(u=V, q=q)
-    mem = np.array(model.steady_memory(x, DEFLECTIONS.pack()), dtype=float).ravel()
+    mem = np.array(model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)), dtype=float).ravel()
     a = -q * tau
     cg = np.array([-V * math.sin(q * tau) / q, 0.0, -V * (1.0 - math.cos(q * tau)) / q])
     Ry = np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])

@@ -66,7 +66,7 @@ def _invariants(x, params):
 def _integrate_free(model, x0, t_final=T_FINAL, n_out=N_OUT):
     x = STATE.sym()
     t = ca.SX.sym("t")
-    ode = model.dynamics(x, DEFLECTIONS.pack(), MEMORY.pack(), t, DISTURBANCE.pack())
+    ode = model.dynamics(x, DEFLECTIONS.pack(), MEMORY.pack(), t, DISTURBANCE.pack(), np.zeros(0))
     grid = list(np.linspace(0.0, t_final, n_out)[1:])
     F = ca.integrator(
         "F", "cvodes", {"x": x, "t": t, "ode": ode}, 0.0, grid, {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 100000}
@@ -80,7 +80,7 @@ def test_free_body_has_no_force(free_body):
     params, model = free_body
     x = STATE.pack(u=70.0, v=1.0, w=-2.0, p=0.5, q=0.3, r=-0.2, theta=0.3)
     f = model.forces(x=x, delta=DEFLECTIONS.pack(), memory=MEMORY.pack(), t=0.0)
-    xdot = dm(model.dynamics(x, DEFLECTIONS.pack(), MEMORY.pack(), 0.0, DISTURBANCE.pack())).ravel()
+    xdot = dm(model.dynamics(x, DEFLECTIONS.pack(), MEMORY.pack(), 0.0, DISTURBANCE.pack(), np.zeros(0))).ravel()
     assert float(f["thrust"]) == 0.0
     np.testing.assert_allclose(xdot[I_UVW], -np.cross(x[I_PQR], x[I_UVW]), rtol=0, atol=1e-13)
 
@@ -151,7 +151,7 @@ def _random_states(model, rng, n):
             r=rng.uniform(-0.7, 0.7),
         )
         d = rng.uniform(-1, 1, 6) * np.array(p.deflection_limits)
-        mem = dm(model.steady_memory(x, d)).ravel()
+        mem = dm(model.steady_memory(x, d, np.zeros(0))).ravel()
         if k % 2:
             # move the recorded section so the transom planes
             e = mem[3:6]
@@ -179,8 +179,8 @@ def test_mass_rate_terms_paper_vs_textbook(paper_textbook, thrust):
     rng = np.random.default_rng(SEED)
     n_planing = 0
     for x, d, mem, t, dist in _random_states(mp, rng, 12):
-        xp = dm(mp.dynamics(x, d, mem, t, dist)).ravel()
-        xt = dm(mt.dynamics(x, d, mem, t, dist)).ravel()
+        xp = dm(mp.dynamics(x, d, mem, t, dist, np.zeros(0))).ravel()
+        xt = dm(mt.dynamics(x, d, mem, t, dist, np.zeros(0))).ravel()
         fp = mp.forces(x=x, delta=d, memory=mem, t=t)
         ft = mt.forces(x=x, delta=d, memory=mem, t=t)
         n_planing += float(fp["planing_magnitude"]) > 0.0
@@ -211,7 +211,7 @@ def test_thrust_holds_speed_at_random_states():
     rng = np.random.default_rng(SEED + 1)
     thrusts = []
     for x, d, mem, t, dist in _random_states(model, rng, 30):
-        xdot = dm(model.dynamics(x, d, mem, t, dist)).ravel()
+        xdot = dm(model.dynamics(x, d, mem, t, dist, np.zeros(0))).ravel()
         f = model.forces(x=x, delta=d, memory=mem, t=t)
         thrusts.append(float(f["thrust"]))
         assert abs(xdot[STATE.index("u")]) < 1e-10, f"u_dot = {xdot[STATE.index('u')]:.3e}"
@@ -230,7 +230,7 @@ def test_without_thrust_the_speed_decays():
     model = VehicleModel.build(load_params(), Effects(thrust=False))
     x = STATE.pack(u=75.0)
     d = DEFLECTIONS.pack()
-    xdot = dm(model.dynamics(x, d, model.steady_memory(x, d), 0.0, DISTURBANCE.pack())).ravel()
+    xdot = dm(model.dynamics(x, d, model.steady_memory(x, d, np.zeros(0)), 0.0, DISTURBANCE.pack(), np.zeros(0))).ravel()
     assert xdot[STATE.index("u")] < -50.0
 
 

@@ -55,8 +55,8 @@ def test_steady_turn_keeps_the_papers_equality(model, yaw_rate_deg):
     x_mid, roll_d = P[:STATE.size], P[22]
     assert abs(roll_d) < 1e-12  # N m
     scale = cl.problem.moment_scale
-    tau0, roll0 = (np.array(v).ravel() for v in model.actuators(x0, tr.delta))
-    tau1, roll1 = (np.array(v).ravel() for v in model.actuators(x_mid, tr.delta))
+    tau0, roll0 = (np.array(v).ravel() for v in model.actuators(x0, tr.delta, np.zeros(0)))
+    tau1, roll1 = (np.array(v).ravel() for v in model.actuators(x_mid, tr.delta, np.zeros(0)))
     assert abs(roll1 - roll0)[0] / scale < 1e-11
     assert np.max(np.abs(tau1 - tau0) / cl.problem.scales) < 1e-9
     # the sampling-instant variant hands the allocation the measured state itself

@@ -29,15 +29,15 @@ ZERO_DIST = np.zeros(5)
 
 def F(model, x, delta=None, memory=None, t=0.0):
     delta = DEFLECTIONS.pack() if delta is None else delta
-    memory = model.steady_memory(x, delta) if memory is None else memory
+    memory = model.steady_memory(x, delta, np.zeros(0)) if memory is None else memory
     out = model.forces(x=x, delta=delta, memory=memory, t=t)
     return {k: np.array(v, dtype=float).ravel() for k, v in out.items()}
 
 
 def xdot(model, x, delta=None, memory=None, t=0.0):
     delta = DEFLECTIONS.pack() if delta is None else delta
-    memory = model.steady_memory(x, delta) if memory is None else memory
-    return np.array(model.dynamics(x, delta, memory, t, ZERO_DIST), dtype=float).ravel()
+    memory = model.steady_memory(x, delta, np.zeros(0)) if memory is None else memory
+    return np.array(model.dynamics(x, delta, memory, t, ZERO_DIST, np.zeros(0)), dtype=float).ravel()
 
 
 def R_hand(phi, psi, theta):
@@ -205,7 +205,7 @@ def test_planing_zero_inside_cavity(model):
 
 def _shifted(model, axis, offset):
     x = STATE.pack(u=V)
-    mem = np.array(model.steady_memory(x, DEFLECTIONS.pack()), dtype=float).ravel()
+    mem = np.array(model.steady_memory(x, DEFLECTIONS.pack(), np.zeros(0)), dtype=float).ravel()
     mem[MEMORY.index(f"{axis}c_E")] -= offset  # section centre moved to -axis: transom on the + side
     return x, mem
 

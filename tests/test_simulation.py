@@ -147,11 +147,11 @@ def test_buffer_straight_flight_at_the_initial_state(model):
     B = cl.buffer(xc)
     assert B.shape == (cl.K + 1, 9)
     for j in range(cl.K + 1):
-        np.testing.assert_array_equal(B[j], np.array(model.past_memory(x0, d0, j * sc.dt)).ravel())
+        np.testing.assert_array_equal(B[j], np.array(model.past_memory(x0, d0, j * sc.dt, np.zeros(0))).ravel())
         # straight flight along X_E: the cavitator was V j dt further back, moving along X_E
         assert B[j][:3] == pytest.approx([p.x_c - p.V * j * sc.dt, 0.0, 0.0], abs=1e-12)
         assert B[j][3:6] == pytest.approx([1.0, 0.0, 0.0], abs=1e-12)
-    np.testing.assert_allclose(cl.memory_now(xc), np.array(model.steady_memory(x0, d0)).ravel(), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(cl.memory_now(xc), np.array(model.steady_memory(x0, d0, np.zeros(0))).ravel(), rtol=0, atol=1e-14)
 
 
 @pytest.fixture(scope="module")
@@ -178,7 +178,7 @@ def test_buffer_starts_with_the_exact_steady_turn_past(model, trimmed_turn_histo
     xc0 = H[0]
     x0 = xc0[: STATE.size]
     np.testing.assert_array_equal(xc0[STATE.size: STATE.size + 6], trim.delta)
-    np.testing.assert_allclose(cl.memory_now(xc0), np.array(model.steady_memory(x0, trim.delta)).ravel(),
+    np.testing.assert_allclose(cl.memory_now(xc0), np.array(model.steady_memory(x0, trim.delta, np.zeros(0))).ravel(),
                                rtol=0, atol=1e-13)
 
 
@@ -191,7 +191,7 @@ def test_buffer_entries_are_the_records_of_the_past_states(model, trimmed_turn_h
     for k in (cl.K + 1, 45, 60):
         B = cl.buffer(H[k])
         for j in range(cl.K + 1):
-            rec = np.array(model.cavity_record(H[k - j][: STATE.size], H[k - j][sd])).ravel()
+            rec = np.array(model.cavity_record(H[k - j][: STATE.size], H[k - j][sd], np.zeros(0))).ravel()
             np.testing.assert_allclose(B[j], rec, rtol=0, atol=1e-12, err_msg=f"k={k} j={j}")
         # tau = L_b / V = 24 ms is a whole number of 1 ms steps: t - tau is exactly entry 24
         assert j_tau == 24 and cl.n_tau == pytest.approx(24.0, abs=1e-9)
@@ -209,7 +209,7 @@ def test_buffer_record_of_t_minus_tau_is_the_steady_turn_record(model, trimmed_t
         x, d = H[k][: STATE.size], H[k][sd]
         assert abs(x[I("q")] - 20 * DEG) < 1e-8
         mem = cl.memory_now(H[k])
-        st = np.array(model.steady_memory(x, d)).ravel()
+        st = np.array(model.steady_memory(x, d, np.zeros(0))).ravel()
         np.testing.assert_allclose(mem[:3], st[:3], rtol=0, atol=1e-6)    # cavitator position [m]
         np.testing.assert_allclose(mem[3:6], st[3:6], rtol=0, atol=1e-7)  # unit direction
         np.testing.assert_allclose(mem[6:], st[6:], rtol=0, atol=1e-6)    # section shift [m]
@@ -231,7 +231,7 @@ def test_buffer_interpolates_between_entries(model, dt):
     x0 = STATE.pack(u=model.params.V, q=Om)
     xc = cl.initial_state(x0=x0, delta0=trim.delta)
     mem = cl.memory_now(xc)
-    st = np.array(model.steady_memory(x0, trim.delta)).ravel()
+    st = np.array(model.steady_memory(x0, trim.delta, np.zeros(0))).ravel()
     bound = 1.01 * model.params.V * Om * dt * dt / 8.0
     err = np.linalg.norm(mem[:3] - st[:3])
     assert err <= bound

@@ -46,7 +46,7 @@ def max_deg(max_res):
 def actuator_forces(model, Omega, delta):
     """(F_cavitator + F_fins) in the body frame [N], from model.forces at the turn state."""
     x = STATE.pack(u=model.params.V, q=Omega)
-    mem = model.steady_memory(x, delta)
+    mem = model.steady_memory(x, delta, np.zeros(0))
     f = model.forces(x=x, delta=delta, memory=mem, t=0.0)
     F = np.array(f["F_cavitator"] + f["F_fins"]).ravel()
     return F, f
@@ -96,7 +96,7 @@ def test_turns_below_max_are_feasible(model, trim, turn_series):
         assert r.yaw_rate == pytest.approx(math.radians(w), rel=1e-15)
         # accelerations recomputed from the dynamics
         x = STATE.pack(u=model.params.V, q=math.radians(w))
-        xdot = np.array(model.dynamics(x, r.delta, model.steady_memory(x, r.delta), 0.0, np.zeros(5))).ravel()
+        xdot = np.array(model.dynamics(x, r.delta, model.steady_memory(x, r.delta, np.zeros(0)), 0.0, np.zeros(5), np.zeros(0))).ravel()
         acc = xdot[[STATE.index(k) for k in ("v", "w", "p", "q", "r")]]
         assert np.max(np.abs(acc)) <= 1e-8, (w, acc)
 
@@ -107,7 +107,7 @@ def test_centripetal_balance(model, turn_series):
         q = math.radians(w)
         F, _ = actuator_forces(model, q, r.delta)
         x = STATE.pack(u=p.V, q=q)
-        tau = np.array(model.actuators(x, r.delta)[0]).ravel()
+        tau = np.array(model.actuators(x, r.delta, np.zeros(0))[0]).ravel()
         assert tau[0] == pytest.approx(F[2], rel=1e-12)  # F_h is F_z of cavitator + fins
         assert F[2] == pytest.approx(-p.m0 * p.V * q, rel=1e-6), w
         assert F[1] == pytest.approx(p.m0 * p.g, rel=1e-6), w
@@ -155,7 +155,7 @@ def test_trim_is_minimum_norm(model, trim, deg):
     assert np.all(np.abs(r.delta) < trim.ubx - 1e-6)
     d = ca.SX.sym("d", 6)
     x = STATE.pack(u=model.params.V, q=q)
-    xdot = model.dynamics(x, d, model.steady_memory(x, d), 0.0, np.zeros(5))
+    xdot = model.dynamics(x, d, model.steady_memory(x, d, np.zeros(0)), 0.0, np.zeros(5), np.zeros(0))
     acc = ca.vertcat(*[xdot[STATE.index(k)] for k in ("v", "w", "p", "q", "r")])
     J = np.array(ca.Function("J", [d], [ca.jacobian(acc, d)])(r.delta))
     assert np.linalg.matrix_rank(J) == 5

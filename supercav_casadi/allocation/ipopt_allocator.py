@@ -119,7 +119,7 @@ class IpoptAllocator:
         P, x0, invalid, tau_given, note = self._prepare(x, tau_d, delta_prev, delta_init, roll_d, "ipopt", p_free)
         if invalid is not None:
             return invalid
-        lbx, ubx = pr.bounds_at(P) if pr.free_layout.size else (pr.lbx, pr.ubx)
+        lbx, ubx = pr.bounds_at(P)
         t0 = time.perf_counter()
         sol = self.solver(x0=x0, p=P, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         dt = time.perf_counter() - t0
@@ -137,12 +137,8 @@ class IpoptAllocator:
         x, tau_d, delta_prev, roll_d = check_inputs(x, tau_d, delta_prev, roll_d)
         if delta_init is not None:
             delta_init = check_vector("delta_init", delta_init, DEFLECTIONS.size)
-        if p_free is not None and pr.free_layout.size:
-            from ..free_params import check_p_free
-
-            p_free = check_p_free(pr.free_layout, p_free, nominal=pr.model.p_free_nominal)
-        P = pr.pack(x, tau_d, delta_prev, roll_d, p_free)
-        lbx, ubx = pr.bounds_at(P) if pr.free_layout.size else (pr.lbx, pr.ubx)
+        P = pr.pack(x, tau_d, delta_prev, roll_d, pr.model.p_free_value(p_free))
+        lbx, ubx = pr.bounds_at(P)
         safe = np.clip(np.where(np.isfinite(delta_prev), delta_prev, 0.0), lbx, ubx)
 
         def invalid(why):

@@ -182,13 +182,9 @@ class AllocationProblem:
         delta = DEFLECTIONS.sym()
         P = ca.SX.sym("P", self.n_p)
         x, tau_d, delta_prev, roll_d = self.split(P)
-        if self.free_layout.size:
-            p_free = P[n_base:]
-            tau, roll = model.actuators(x, delta, p_free)
-            ubx_P = ca.vertcat(*symbolic_params(p, self.free_layout, ca.vertsplit(p_free)).deflection_limits)
-        else:
-            tau, roll = model.actuators(x, delta)
-            ubx_P = ca.DM(self.ubx)
+        p_free = P[n_base:]  # (0,) for the nominal model; its limits are then numbers
+        tau, roll = model.actuators(x, delta, p_free)
+        ubx_P = ca.vertcat(*symbolic_params(p, self.free_layout, ca.vertsplit(p_free)).deflection_limits)
         self.ubx_P, self.lbx_P = ubx_P, -ubx_P
         self.bounds = ca.Function("alloc_bounds", [P], [self.lbx_P, self.ubx_P], ["P"], ["lbx", "ubx"])
         res = (tau - tau_d) / ca.DM(self.scales)
@@ -212,11 +208,13 @@ class AllocationProblem:
 
     def pack(self, x, tau_d, delta_prev, roll_d=0.0, p_free=None) -> np.ndarray:
         """Parameter vector P from its parts (numeric); ``p_free`` defaults to nominal."""
-        parts = [np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d)]
-        if self.free_layout.size:
-            parts.append(np.ravel(self.model.p_free_nominal if p_free is None else p_free))
-        elif p_free is not None and np.size(p_free):
-            raise ValueError("this allocation problem's model has no free parameters (build it with free=(...))")
+        th = self.model.p_free_nominal if p_free is None else np.ravel(p_free)
+        if th.size != self.free_layout.size:
+            if not self.free_layout.size:
+                raise ValueError("this allocation problem's model has no free parameters (build it with free=(...))")
+            raise ValueError(f"p_free has {th.size} entries, the model's free parameters "
+                             f"{list(self.free_layout.names)} {self.free_layout.size}")
+        parts = [np.ravel(x), np.ravel(tau_d), np.ravel(delta_prev), np.ravel(roll_d), th]
         return np.concatenate(parts).astype(float)
 
     def bounds_at(self, P) -> tuple[np.ndarray, np.ndarray]:
@@ -257,10 +255,8 @@ class AllocationProblem:
                     for i, v in enumerate(self.model.p_free_nominal)]
             tau, roll = self.model.actuators(x, d, ca.vertcat(*full))
             ins, names = [*ins, th_m], [*names, "p_free"]
-        elif self.free_layout.size:
-            tau, roll = self.model.actuators(x, d, ca.DM(self.model.p_free_nominal))
         else:
-            tau, roll = self.model.actuators(x, d)
+            tau, roll = self.model.actuators(x, d, ca.DM(self.model.p_free_nominal))
         jt = ca.densify(ca.jacobian(tau, d))
         gr = ca.densify(ca.gradient(roll, d))
         hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]

@@ -28,7 +28,7 @@ from ..layout import DEFLECTIONS, DISTURBANCE, STATE
 from ..model import VehicleModel
 from ..physics.cavitator import straight_drag
 from ..physics.rigid_body import inertia
-from ..free_params import check_p_free, symbolic_params
+from ..free_params import symbolic_params
 
 __all__ = ["TrimResult", "TurnTrim", "MaxYawRateResult", "max_yaw_rate", "default_disturbed_yaw_rate"]
 
@@ -132,56 +132,44 @@ class TurnTrim:
 
         self.layout = model.free_layout
         p_free = self.layout.sym()
-        th = (p_free,) if self.layout.size else ()
-        if self.layout.size:
-            ubx_expr = ca.vertcat(*symbolic_params(p, self.layout, ca.vertsplit(p_free)).deflection_limits)
-            self._limits_fn = ca.Function("trim_limits", [p_free], [ubx_expr], ["p_free"], ["ubx"])
-        else:
-            ubx_expr = ca.DM(self.ubx)
+        # the nominal limits are numbers (the nominal NLP's bounds stay constants)
+        ubx_expr = ca.vertcat(*symbolic_params(p, self.layout, ca.vertsplit(p_free)).deflection_limits)
+        self._limits_fn = ca.Function("trim_limits", [p_free], [ubx_expr], ["p_free"], ["ubx"])
 
         delta = DEFLECTIONS.sym()
         Omega = ca.SX.sym("Omega")
         x = _turn_state(Omega, p)
-        mem = model.steady_memory(x, delta, *th)
-        xdot = model.dynamics(x, delta, mem, self.t, ca.DM.zeros(DISTURBANCE.size), *th)
+        mem = model.steady_memory(x, delta, p_free)
+        xdot = model.dynamics(x, delta, mem, self.t, ca.DM.zeros(DISTURBANCE.size), p_free)
         acc = ca.vertcat(*[xdot[i] for i in _ACC])
-        f_out = model.forces(x=x, delta=delta, memory=mem, t=self.t, **self._p_free_kw(p_free))
+        f_out = model.forces(x=x, delta=delta, memory=mem, t=self.t, p_free=p_free)
         clearance = f_out["transom_clearance"]
         g = ca.vertcat(acc * ca.DM(self.eq_scale), clearance / p.R_b)
-        self._g_fun = ca.Function("trim_g", [delta, Omega, *th], [acc, clearance])
+        self._g_fun = ca.Function("trim_g", [delta, Omega, p_free], [acc, clearance])
         ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-12, "constr_viol_tol": 1e-12, "max_iter": 500,
                  "bound_relax_factor": 0.0, "honor_original_bounds": "yes"}
         base = {"expand": True, "print_time": False, "error_on_fail": False, "ipopt": ipopt}
         step = delta / ubx_expr
-        P_trim = ca.vertcat(Omega, p_free) if self.layout.size else Omega
+        P_trim = ca.vertcat(Omega, p_free)
         self.trim_solver = ca.nlpsol("trim", "ipopt", {"x": delta, "p": P_trim, "f": ca.dot(step, step), "g": g}, base)
         z = ca.vertcat(delta, Omega)
         scale_O = 1.0  # rad/s
-        max_nlp = {"x": z, "f": -Omega / scale_O + 1e-6 * ca.dot(step, step), "g": g}
-        if self.layout.size:
-            max_nlp["p"] = p_free
+        max_nlp = {"x": z, "f": -Omega / scale_O + 1e-6 * ca.dot(step, step), "g": g, "p": p_free}
         self.max_solver = ca.nlpsol("max_yaw_rate", "ipopt", max_nlp, base)
-        self.max_nlp = {**max_nlp, "p": p_free, "lbx": ca.vertcat(-ubx_expr, 0.0),
+        self.max_nlp = {**max_nlp, "lbx": ca.vertcat(-ubx_expr, 0.0),
                         "ubx": ca.vertcat(ubx_expr, math.radians(180.0))}
         self.n_eq = 5
 
-    @staticmethod
-    def _p_free_kw(p_free) -> dict:
-        return {"p_free": p_free} if p_free is not None and p_free.numel() else {}
-
     def _p_free(self, p_free):
-        """(p_free vector, args to append to a call) for a numeric p_free (default nominal)."""
-        if not self.layout.size:
-            if p_free is not None and np.size(p_free):
-                raise ValueError("this trim's model has no free parameters (build it with free=(...))")
-            return None, ()
-        th = self.model.p_free_nominal if p_free is None else check_p_free(self.layout, p_free)
-        return th, (th,)
+        """The checked p_free vector (default nominal, (0,) for the nominal model)."""
+        try:
+            return self.model.p_free_value(p_free)
+        except ValueError as exc:
+            raise ValueError(f"trim: {exc}") from None
 
     def limits(self, p_free=None) -> np.ndarray:
         """Deflection limits [rad] (DEFLECTIONS order) at ``p_free`` (default nominal)."""
-        th, _ = self._p_free(p_free)
-        return self.ubx if th is None else np.array(self._limits_fn(th)).ravel()
+        return np.array(self._limits_fn(self._p_free(p_free))).ravel()
 
     def _bounds(self):
         lbg = np.r_[np.zeros(self.n_eq), 0.0]
@@ -191,13 +179,12 @@ class TurnTrim:
     def evaluate(self, delta, Omega, status="evaluated", solver_ok=True, p_free=None) -> TrimResult:
         """Diagnostics of the deflections ``delta`` as a trim at yaw rate Omega."""
         p = self.model.params
-        th, targs = self._p_free(p_free)
+        th = self._p_free(p_free)
         ubx = self.limits(th)
         x = _turn_state(Omega, p)
-        mem = self.model.steady_memory(x, delta, *targs)
-        kw = {"p_free": th} if th is not None else {}
-        f = self.model.forces(x=x, delta=delta, memory=mem, t=self.t, **kw)
-        acc, clearance = (np.array(v).ravel() for v in self._g_fun(delta, Omega, *targs))
+        mem = self.model.steady_memory(x, delta, th)
+        f = self.model.forces(x=x, delta=delta, memory=mem, t=self.t, p_free=th)
+        acc, clearance = (np.array(v).ravel() for v in self._g_fun(delta, Omega, th))
         resid = float(np.max(np.abs(acc)))
         clearance = float(clearance[0])
         planing = clearance < 0.0
@@ -211,11 +198,11 @@ class TurnTrim:
 
     def solve(self, Omega: float, delta_init=None, p_free=None) -> TrimResult:
         """Trim at yaw rate ``Omega`` [rad/s] (free parameters at ``p_free``, default nominal)."""
-        th, _ = self._p_free(p_free)
+        th = self._p_free(p_free)
         ubx = self.limits(th)
         lbg, ubg = self._bounds()
         x0 = np.zeros(6) if delta_init is None else np.clip(delta_init, -ubx, ubx)
-        P = Omega if th is None else np.r_[Omega, th]
+        P = np.r_[Omega, th]
         sol = self.trim_solver(x0=x0, p=P, lbx=-ubx, ubx=ubx, lbg=lbg, ubg=ubg)
         st = self.trim_solver.stats()["return_status"]
         delta = np.clip(np.array(sol["x"]).ravel(), -ubx, ubx)
@@ -242,15 +229,14 @@ class TurnTrim:
 
     def solve_max(self, Omega_init: float = math.radians(20.0), p_free=None) -> "MaxYawRateResult":
         """Maximise the yaw rate over the trim set (NLP in delta and Omega)."""
-        th, _ = self._p_free(p_free)
+        th = self._p_free(p_free)
         ubx = self.limits(th)
         lbg, ubg = self._bounds()
         start = self.solve(Omega_init, p_free=th)
         z0 = np.r_[start.delta, Omega_init]
         lbx = np.r_[-ubx, 0.0]
         ubx_z = np.r_[ubx, math.radians(180.0)]
-        kw = {} if th is None else {"p": th}
-        sol = self.max_solver(x0=z0, lbx=lbx, ubx=ubx_z, lbg=lbg, ubg=ubg, **kw)
+        sol = self.max_solver(x0=z0, lbx=lbx, ubx=ubx_z, lbg=lbg, ubg=ubg, p=th)
         st = self.max_solver.stats()["return_status"]
         z = np.array(sol["x"]).ravel()
         delta, Omega = np.clip(z[:6], -ubx, ubx), float(z[6])

@@ -84,7 +84,7 @@ def random_cases(model: VehicleModel, n: int, seed: int = 0, max_deflection: flo
         d = rng.uniform(-max_deflection, max_deflection, 6) * ub
         # make the deflections satisfy the roll equality, so the target is reachable under it
         d = np.array(project(d, problem.pack(x, np.zeros(4), d))).ravel()
-        tau, _ = model.actuators(x, d, *model.p_free_args())  # nominal p_free of a parametric model
+        tau, _ = model.actuators(x, d, model.p_free_nominal)
         xs.append(x)
         taus.append(np.array(tau).ravel())
         prevs.append(np.clip(d + rng.normal(0, 0.02, 6), -ub, ub))

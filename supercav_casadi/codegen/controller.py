@@ -89,7 +89,7 @@ def controller_function(cl: ClosedLoop, build_dir=None) -> ca.Function:
     command = ca.MX.sym("command")
     z = Z.sym(ca.MX)
     B = Z.split(z)
-    pushed = cl.delay.push(B["buffer"], cl.model.cavity_record(x, B["applied"]))
+    pushed = cl.delay.push(B["buffer"], cl.model.cavity_record(x, B["applied"], cl.model.p_free_nominal))
     buf = [ca.if_else(B["pending"] > 0.5, a, b) for a, b in zip(pushed, B["buffer"])]
     guidance = command if cl.guidance.kind == "yaw_rate" else B["guidance"]
     d, status, nxt = cl.controller_graph(x, t, {"applied": B["applied"], "controller": B["controller"],

@@ -286,13 +286,12 @@ class ClosedLoop:
         th_ctrl = th if p_free_ctrl is None else self.p_free_for(p_free_ctrl)
         x0 = np.asarray(STATE.pack(u=p.V) if x0 is None else x0, float)
         if delta0 is None:
-            delta0 = self.trim.solve(0.0, p_free=th if self.free_layout.size else None).delta
+            delta0 = self.trim.solve(0.0, p_free=th).delta
         delta0 = np.asarray(delta0, float)
-        targs = self.model.p_free_args(th)
         return self.layout.join(
             plant=x0, applied=delta0, controller=self.ctrl.initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
-            buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
+            buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, th)),
             alloc=ALLOC_DIAG.pack(alloc_ok=1.0), p_free=th, p_free_ctrl=th_ctrl)
 
     # ------------------------------------------------------------------ views

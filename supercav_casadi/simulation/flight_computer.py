@@ -73,7 +73,7 @@ class FlightComputer:
         m = mass_at(t, p)
         R = rotation_body_to_earth(S["phi"], S["psi"], S["theta"])
         fm = model.forces(x=xm, delta=B["applied"], memory=self.delay.read(B["buffer"], self.n_tau), t=t,
-                          **self.free.kw(B))
+                          p_free=self.free.of(B))
         return {
             "x": xm, "m": m, "mdot": p.mdot, "k_m": 1.0 if p.mass_rate_terms == "paper" else 0.0,
             "J": inertia(p), "G": gravity_force(R, m, p),
@@ -102,7 +102,7 @@ class FlightComputer:
         mem = self.delay.read(B["buffer"], self.n_tau - 0.5)
         est = {"D_w": diag["D_w_hat"], "D_q": diag["D_q_hat"]}
         dist = ca.vertcat(*(est.get(n, 0.0) for n in DISTURBANCE.names))
-        xdot = self.model.dynamics(xm, B["applied"], mem, t + h, dist, *self.free.args(B))
+        xdot = self.model.dynamics(xm, B["applied"], mem, t + h, dist, self.free.of(B))
         return xm + h * xdot
 
     def pre(self, layout: Composite, aux: Composite) -> ca.Function:
@@ -119,7 +119,7 @@ class FlightComputer:
         tau_d, zdot, diag = self.law.law(self.context(xm, Bc, t, g), B["controller"])
         check_outputs(f"control law {self.law.kind!r}", diag, LAW_DIAG)
         xa = self.allocation_state(xm, Bc, t, diag)  # predicted by the controller's own model
-        P = ca.vertcat(xa, tau_d, B["applied"], self.roll_target(xa, t, self.free.params(Bc)), *self.free.args(Bc))
+        P = ca.vertcat(xa, tau_d, B["applied"], self.roll_target(xa, t, self.free.params(Bc)), self.free.of(Bc))
         a = aux.join(
             controller=B["controller"] + self.scenario.dt * zdot,
             guidance=guidance_next, desired=tau_d,

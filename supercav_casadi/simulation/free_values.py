@@ -55,18 +55,13 @@ class FreeValues:
         return isinstance(p_free, np.ndarray) and self._checked.get(id(p_free)) is p_free
 
     # ------------------------------------------------------------------ symbolic reads
-    def args(self, B) -> tuple:
-        """``(p_free,)`` to append to a model call, ``()`` for the nominal loop."""
-        return (B["p_free"],) if self.layout.size else ()
-
-    def kw(self, B) -> dict:
-        """``{"p_free": p_free}`` for a model call by keyword, ``{}`` for the nominal loop."""
-        return {"p_free": B["p_free"]} if self.layout.size else {}
+    def of(self, B):
+        """The state's p_free block: the model functions' last input ((0,) for the nominal loop)."""
+        return B["p_free"]
 
     def params(self, B):
         """The vehicle parameters with the free ones taken from the state's p_free block."""
-        p = self.model.params
-        return symbolic_params(p, self.layout, ca.vertsplit(B["p_free"])) if self.layout.size else p
+        return symbolic_params(self.model.params, self.layout, ca.vertsplit(B["p_free"]))
 
     def entry(self, B, name: str):
         """p_free's entry ``name`` (a symbol), or None when it is not free."""

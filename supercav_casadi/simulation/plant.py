@@ -57,7 +57,7 @@ class Plant:
         mem = self.delay.read_selected(B["buffer"], self.n_tau - c / sc.dt)
         Dw, Dq = self.disturbance(B, self.free.params(B), t + c)
         dist = ca.vertcat(*({"D_w": Dw, "D_q": Dq}.get(n, 0.0) for n in DISTURBANCE.names))
-        return self.model.dynamics(x, delta, mem, t + c, dist, *self.free.args(B))
+        return self.model.dynamics(x, delta, mem, t + c, dist, self.free.of(B))
 
     def step(self):
         """The plant's advance over a step (:mod:`.plant_step`) and the layout of its held inputs."""
@@ -74,8 +74,8 @@ class Plant:
     def log(self, B, A, t, delta, adiag):
         """The log row of a step (the state at its start, the deflections applied over it)."""
         model, x = self.model, B["plant"]
-        f0 = model.forces(x=x, delta=delta, memory=self.delay.read(B["buffer"], self.n_tau), t=t, **self.free.kw(B))
-        tau_a, roll_a = model.actuators(x, delta, *self.free.args(B))
+        f0 = model.forces(x=x, delta=delta, memory=self.delay.read(B["buffer"], self.n_tau), t=t, p_free=self.free.of(B))
+        tau_a, roll_a = model.actuators(x, delta, self.free.of(B))
         Dw0, Dq0 = self.disturbance(B, self.free.params(B), t)
         return LOG.join(
             desired=A["desired"], achieved=tau_a, roll=roll_a, alloc=adiag,
@@ -97,7 +97,7 @@ class Plant:
         xc_next = layout.join(
             plant=x_next, applied=delta,
             controller=A["controller"], guidance=A["guidance"],
-            buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta, *self.free.args(B))),
+            buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta, self.free.of(B))),
             alloc=adiag, p_free=B["p_free"], p_free_ctrl=B["p_free_ctrl"])
         return ca.Function("cl_post", [xc, t, delta, a, adiag], [xc_next, self.log(B, A, t, delta, adiag)],
                            ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
@@ -107,5 +107,5 @@ class Plant:
         xc, t = layout.sym(), ca.SX.sym("t")
         B = layout.split(xc)
         h_p = self.model.forces(x=B["plant"], delta=B["applied"], memory=self.delay.read(B["buffer"], self.n_tau),
-                                t=t, **self.free.kw(B))["h_p"]
+                                t=t, p_free=self.free.of(B))["h_p"]
         return ca.Function("cl_h_p", [xc, t], [h_p], ["xc", "t"], ["h_p"])
