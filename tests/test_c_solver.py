@@ -4,6 +4,9 @@
   ``_solve_theta``) is a thin wrapper of ``supercav_alloc_solve_full``, the one that
   Python binds: called through ctypes on the same inputs, each gives the same status,
   deflections and diagnostics, bit for bit, as ``GeneratedAllocator.solve_raw``;
+* the CasADi externals: ``supercav_alloc_solve_ext`` (the one the closed loop calls) and its
+  thin wrappers ``supercav_alloc_ext``, ``_opt_ext``, ``_theta_ext`` give what ``solve_raw`` gives
+  on the same inputs, bit for bit, in both build variants;
 * a build without free model parameters does not read ``p_free`` (NaN there changes nothing);
 * the closed loop and its C solver are compiled by the one compile step with the same
   code flags, and both go to ``--build-dir`` when one is given (the cache stays empty).
@@ -101,6 +104,38 @@ def test_every_entry_point_is_the_one_python_binds(solvers, inputs, variant):
     assert n_called == len(inputs) * (6 if variant == "p_free" else 4)
     statuses = {c.solve_raw(x, t, d)[0] for x, t, d in inputs}
     assert statuses >= {0, 2}  # reachable and saturated targets both compared (else the test checks less)
+
+
+@pytest.mark.parametrize("variant", ["nominal", "p_free"])
+def test_every_casadi_external_is_the_one_solve_entry_point(solvers, inputs, variant):
+    import casadi as ca
+
+    c = solvers[variant]
+    ext = {n: ca.external(n, str(c.library)) for n in
+           ("supercav_alloc_solve_ext", "supercav_alloc_ext", "supercav_alloc_opt_ext", "supercav_alloc_theta_ext")
+           if variant == "p_free" or n != "supercav_alloc_theta_ext"}
+    one = ext["supercav_alloc_solve_ext"]
+    assert one.name_in()[-1] == "p_free" and one.size_in(6) == (c.n_theta, 1)
+    lim = np.full(6, math.radians(12.0))
+    th = c.p_free_nominal * (1.0 + 0.03 * np.array([1.0, -1.0, 0.5])[: c.n_theta])
+
+    def same(out, raw):
+        s, d, info = raw
+        assert np.array(out[0]).ravel().tobytes() == d.tobytes()
+        assert float(out[1]) == s and float(out[2]) == info.iterations
+        if len(out) > 3:
+            st = float(out[3])
+            assert st == info.stationarity or (math.isnan(st) and math.isnan(info.stationarity))
+
+    for k, (x, t, d) in enumerate(inputs[::3]):
+        n = k % 3  # converged, RTI with 1 and 2 iterations
+        raw = c.solve_raw(x, t, d, 1.0, delta_max=lim, rti=n > 0, max_iter=n, p_free=th if c.n_theta else None)
+        same(one(x, t, d, 1.0, lim, n, th), raw)
+        same(ext["supercav_alloc_opt_ext"](x, t, d, 1.0, lim, n), c.solve_raw(x, t, d, 1.0, delta_max=lim,
+                                                                             rti=n > 0, max_iter=n))
+        same(ext["supercav_alloc_ext"](x, t, d, 0.0), c.solve_raw(x, t, d))
+        if c.n_theta:
+            same(ext["supercav_alloc_theta_ext"](x, t, d, 1.0, lim, n, th), raw)
 
 
 def test_a_nominal_build_does_not_read_theta(solvers, inputs):

@@ -11,7 +11,8 @@ they satisfy :class:`~supercav_casadi.control.contracts.AllocatorBackend`.
   compiled step; ``rti_iter`` = 0 its converged mode, n >= 1 its real-time
   iteration mode with n SQP iterations a step. Free deflection limits are its
   run-time bounds and free model parameters (m0, sigma, C_x0) its run-time
-  p_free (``supercav_alloc_theta_ext``), so one build serves every sample.
+  p_free (``supercav_alloc_solve_ext``, the one solve entry point, with an empty
+  p_free in a build without them), so one build serves every sample.
 * :class:`SqpmethodBackend` (``"sqpmethod"``): CasADi's sqpmethod graph
   (:func:`~.sqp_allocator.sqp_solve_function`), ``sqp_max_iter`` iterations.
 """
@@ -35,7 +36,7 @@ def _max_scaled_residual(problem: AllocationProblem, d, P):
 
 
 class CBackend:
-    """The C solver in the step (``supercav_alloc_opt_ext``/``supercav_alloc_theta_ext``).
+    """The C solver in the step (``supercav_alloc_solve_ext``: limits, RTI iterations, free model parameters).
 
     ``alloc_ok``: status converged or clipped (the KKT conditions met);
     ``alloc_stationarity``: the C's KKT stationarity, capped at 1e300 so that
@@ -64,12 +65,10 @@ class CBackend:
         pr = self.problem
         x, tau_d, dprev, roll_d = pr.split(P)
         _, ub = pr.bounds(P)
-        args = [x, tau_d, dprev, roll_d, ub, float(self.rti_iter)]
-        if pr.p_free_model:
-            args.append(ca.vertcat(*(P[AllocationProblem.n_p + i] for i in pr.p_free_model)))
-        name = "supercav_alloc_theta_ext" if pr.p_free_model else "supercav_alloc_opt_ext"
-        ext = ca.external(name, str(self.solver(build_dir).library))
-        d, status, _, stat = ext(*args)
+        # the free model entries (m0, sigma, C_x0) only: the limits are ``ub``; (0,) when none
+        p_free_m = ca.vertcat(ca.MX(0, 1), *(P[AllocationProblem.n_p + i] for i in pr.p_free_model))
+        ext = ca.external("supercav_alloc_solve_ext", str(self.solver(build_dir).library))
+        d, status, _, stat = ext(x, tau_d, dprev, roll_d, ub, float(self.rti_iter), p_free_m)
         rmax = _max_scaled_residual(pr, d, P)
         ok = (status == 0) + (status == 2)
         stat = ca.if_else(stat <= 1e300, stat, 1e300)

@@ -164,9 +164,9 @@ class GeneratedAllocator:
         # NaN/inf limits or p_free reach the C, which reports them as a status
         lim = real_vector("delta_max", delta_max, 6, finite=False) if delta_max is not None else None
         th = None
-        if p_free is not None:
-            if not self.n_theta:
-                raise ValueError("p_free: this C allocator was built for a model without free model parameters")
+        if p_free is not None and not self.n_theta and np.size(p_free):
+            raise ValueError("p_free: this C allocator was built for a model without free model parameters")
+        if p_free is not None and self.n_theta:  # an empty p_free of a nominal build: nothing to pass
             th = real_vector("p_free", p_free, self.n_theta, finite=False)
         rti = flag("rti", rti)
         max_iter = count("max_iter", max_iter)

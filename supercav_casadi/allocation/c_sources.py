@@ -83,7 +83,7 @@ def write_library_sources(problem: AllocationProblem, out_dir: str | Path, max_i
     external entry points, with the problem's constants substituted. A model
     with free model parameters (m0, sigma, C_x0) gets the theta variant of the
     templates (:func:`select_variant`): ``supercav_alloc_solve_theta`` and
-    ``supercav_alloc_theta_ext`` take them at run time.
+    ``supercav_alloc_solve_ext`` (``supercav_alloc_theta_ext`` wraps it) take them at run time.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

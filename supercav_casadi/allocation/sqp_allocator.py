@@ -152,17 +152,14 @@ class SqpAllocator:
         free model parameters (m0, sigma, C_x0) its run-time ``p_free``
         (:meth:`AllocationProblem.model_p_free`).
         ``rti``: the real-time-iteration mode of the C (docs/allocation.md)."""
-        delta_max = p_free_m = None
         pr = self.problem
-        if pr.free_layout.size:
-            from ..free_params import check_p_free
-
-            th = pr.model.p_free_nominal if p_free is None else check_p_free(pr.free_layout, p_free, pr.model.p_free_nominal)
-            delta_max = pr.bounds_at(pr.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
-            if pr.p_free_model:
-                p_free_m = pr.model_p_free(th)
-        elif p_free is not None and np.size(p_free):
-            raise ValueError("this allocator's model has no free parameters (build it with free=(...))")
+        try:
+            th = pr.model.p_free_value(p_free)  # (0,) for the nominal model
+        except ValueError as exc:
+            raise ValueError(f"allocator: {exc}") from None
+        # the limits at p_free (the closed loop's C call passes them too); the model entries of p_free
+        delta_max = pr.bounds_at(pr.pack(np.zeros(12), np.zeros(4), np.zeros(6), 0.0, th))[1]
+        p_free_m = pr.model_p_free(th)
         r = self._c.solve(x, tau_d, delta_prev, delta_init, roll_d=roll_d, delta_max=delta_max, rti=rti,
                           p_free=p_free_m)
         r.solver = "sqp"

@@ -228,7 +228,7 @@ class ClosedLoop:
     def allocate_c(self, P, build_dir=None):
         """``(delta, status, alloc_diag)`` of the C solver for the allocation parameters P (MX),
         as the loop's step (and the generated controller) computes them. With free model
-        parameters the C's p_free is their entries of P's p_free (``supercav_alloc_theta_ext``)."""
+        parameters the C's p_free is their entries of P's p_free (``supercav_alloc_solve_ext``)."""
         if self.allocator != "c":
             raise ValueError("allocate_c needs a loop built with allocator='c'")
         return self.backend.allocate(P, None, build_dir)
