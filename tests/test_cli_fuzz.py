@@ -2,9 +2,9 @@
 test for each way it used to fail (a traceback, a hang, a NaN result, a folder left behind, a
 refusal on many lines, a run beyond the steady envelope without a word).
 
-The fuzz runs ``SUPERCAV_FUZZ_N`` invocations (default 150, mostly refused at argument or input
+The fuzz runs ``SUPERCAV_FUZZ_N`` invocations (default 80, mostly refused at argument or input
 checking; 2000, the long mode, under ``SUPERCAV_FULL_TESTS=1`` or ``SUPERCAV_FUZZ_N=2000``), each
-in a forked child under a timeout (``tests/cli_fuzz.py``), from one fixed seed: the first 150 of
+in a forked child under a timeout (``tests/cli_fuzz.py``), from one fixed seed: the first 80 of
 the long mode are the default run.
 """
 
@@ -28,7 +28,7 @@ from supercav_casadi.cli import main  # noqa: E402
 from supercav_casadi.guidance.path import MAX_SEGMENTS, PlanarPath, load_path  # noqa: E402
 from supercav_casadi.studies.runfolder import differences  # noqa: E402
 
-FUZZ_N = int(os.environ.get("SUPERCAV_FUZZ_N", fast_or_full(150, 2000)))
+FUZZ_N = int(os.environ.get("SUPERCAV_FUZZ_N", fast_or_full(80, 2000)))
 FUZZ_SEED = 20261217
 
 

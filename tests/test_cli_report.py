@@ -26,6 +26,8 @@ from supercav_casadi.studies import sweep as sweep_study
 from supercav_casadi.studies.options import RunOptions
 from supercav_casadi.studies.store import StudyStore
 
+from helpers import FULL_TESTS
+
 HAVE_CC = (shutil.which("gcc") or shutil.which("cc")) is not None
 needs_cc = pytest.mark.skipif(not HAVE_CC, reason="the studies run the compiled fast path: needs gcc or cc")
 
@@ -48,7 +50,15 @@ def batch_args(kind, out, build_dir, runs=2):
     }[kind]
 
 
-RUNS = {"montecarlo": 2, "robustness": 2, "sweep": 3, "envelope": sum(len(v) for v in env.ENVELOPE_AXES.values())}
+# the envelope's first and last value of every axis (6 points of the default 33: every axis, both
+# ends of each; the full grid under SUPERCAV_FULL_TESTS=1): the CLI reads ENVELOPE_AXES when it runs
+ENVELOPE_AXES = env.ENVELOPE_AXES if FULL_TESTS else {a: [v[0], v[-1]] for a, v in env.ENVELOPE_AXES.items()}
+RUNS = {"montecarlo": 2, "robustness": 2, "sweep": 3, "envelope": sum(len(v) for v in ENVELOPE_AXES.values())}
+
+
+@pytest.fixture(autouse=True)
+def _envelope_axes(monkeypatch):
+    monkeypatch.setattr(env, "ENVELOPE_AXES", ENVELOPE_AXES)
 
 
 def _stored(kind, out) -> dict:

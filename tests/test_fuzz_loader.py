@@ -1,6 +1,6 @@
 """Fuzz of the vehicle-file loader through the real command line.
 
-Seeded mutations (100 in the default run, the first 100 of the full run's 1,000 under
+Seeded mutations (40 in the default run, the first 40 of the full run's 1,000 under
 ``SUPERCAV_FULL_TESTS=1``) of the default file (values scaled, zeroed, negated,
 made tiny, huge, NaN, of the wrong type; keys removed or added; units
 changed; text truncated or bytes flipped) are each given to a separate
@@ -33,7 +33,7 @@ from test_params import dumps_toml
 
 pytestmark = pytest.mark.slow
 
-N_FILES = fast_or_full(100, 1000)
+N_FILES = fast_or_full(40, 1000)
 TIMEOUT_S = 60
 DEFAULT_TEXT = default_model_path().read_text(encoding="utf-8")
 DEFAULT = tomllib.loads(DEFAULT_TEXT)
