@@ -232,7 +232,7 @@ class ClosedLoop:
     def allocate_c(self, P, build_dir=None):
         """``(delta, status, alloc_diag)`` of the C solver for the allocation parameters P (MX),
         as the loop's step (and the generated controller) computes them. With free model
-        parameters the C's p_free is their entries of P's p_free (``supercav_alloc_theta_ext``)."""
+        parameters the C's p_free is their entries of P's p_free (``supercav_alloc_solve_ext``)."""
         if self.allocator != "c":
             raise ValueError("allocate_c needs a loop built with allocator='c'")
         return self.backend.allocate(P, None, build_dir)
@@ -290,14 +290,13 @@ class ClosedLoop:
         th_ctrl = th if p_free_ctrl is None else self.p_free_for(p_free_ctrl)
         x0 = np.asarray(STATE.pack(u=p.V) if x0 is None else x0, float)
         if delta0 is None:
-            delta0 = self.straight_trim(th if self.free_layout.size else None)
+            delta0 = self.straight_trim(th)
         delta0 = np.asarray(delta0, float)
-        targs = self.model.p_free_args(th)
         return self.layout.join(
             plant=x0, applied=delta0, controller=controller_at(self.scenario, self.free_layout, th_ctrl,
                                                                self.ctrl).initial_state(),
             guidance=self.guidance.initial_state(x0, self.scenario.yaw_rate if yaw_rate is None else yaw_rate),
-            buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, *targs)),
+            buffer=self.delay.fill(lambda age: self.model.past_memory(x0, delta0, age, th)),
             alloc=ALLOC_DIAG.pack(alloc_ok=1.0), p_free=th, p_free_ctrl=th_ctrl)
 
     # ------------------------------------------------------------------ views
