@@ -15,12 +15,14 @@ its wall time is the total over every call (:class:`.engine.WallClock`).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from ..allocation.trim import max_yaw_rate
+from ..free_params import FREE_PARAMETERS, params_with
 from ..model import VehicleModel
 from ..params import VehicleParams
 from . import runfolder as rf
@@ -30,24 +32,64 @@ from .options import RunOptions
 from .runfolder import write_csv
 from .store import StudyStore
 
-__all__ = ["ENVELOPE_AXES", "envelope", "envelope_study", "envelope_manifest", "envelope_order", "write_envelope_csv"]
+__all__ = ["EnvelopeAxis", "ENVELOPE_AXIS", "ENVELOPE_AXES", "envelope", "envelope_study", "envelope_manifest", "envelope_order", "write_envelope_csv"]
 
 ENVELOPE_CSV_KEYS = ["axis", "value", "max_yaw_rate_deg_s", "turn_radius_m", "binding", "status"]
-ENVELOPE_AXES = {
-    "fin_limit_deg": np.arange(10.0, 35.01, 2.5),
-    "speed_m_s": np.arange(50.0, 100.01, 5.0),
-    "sigma": np.round(np.arange(0.024, 0.0341, 0.001), 4),
-}
+
+
+@dataclass(frozen=True)
+class EnvelopeAxis:
+    """One axis of the envelope: a grid of one vehicle parameter.
+
+    Attributes
+    ----------
+    name : str
+        The axis's name in ``envelope.csv``/``envelope.json`` and the figures.
+    parameter : str
+        The :data:`~supercav_casadi.free_params.FREE_PARAMETERS` entry it varies (its unit,
+        its file unit and the factor to SI, the fields it sets come from that one declaration),
+        or ``"V"``: the speed, a vehicle parameter that is not a free parameter (it sets the
+        cavity-memory delay and so the closed loop's buffer length) but is one of the trim's.
+    grid : np.ndarray
+        The values, in the parameter's file unit (degrees for a limit).
+    """
+
+    name: str
+    parameter: str
+    grid: np.ndarray
+
+    def params(self, base: VehicleParams, value: float) -> VehicleParams:
+        """``base`` with this axis at ``value`` (file unit), re-validated."""
+        if self.parameter == "V":
+            return base.replace(V=float(value))
+        fp = FREE_PARAMETERS[self.parameter]
+        return params_with(base, **{fp.name: float(value) * fp.to_si})
+
+    def nominal(self, base: VehicleParams) -> float:
+        """The base vehicle's value on this axis, in the file unit."""
+        if self.parameter == "V":
+            return base.V
+        fp = FREE_PARAMETERS[self.parameter]
+        return getattr(base, fp.fields[0]) / fp.to_si
+
+
+_AXES = (
+    EnvelopeAxis("fin_limit_deg", "delta_f_max", np.arange(10.0, 35.01, 2.5)),  # all four fins
+    EnvelopeAxis("speed_m_s", "V", np.arange(50.0, 100.01, 5.0)),
+    EnvelopeAxis("sigma", "sigma", np.round(np.arange(0.024, 0.0341, 0.001), 4)),
+)
+for _a in _AXES:  # an axis varies a declared vehicle parameter (or the speed)
+    assert _a.parameter == "V" or FREE_PARAMETERS[_a.parameter].vehicle, _a
+#: The envelope's axes by name (the grid of each, in its parameter's file unit).
+ENVELOPE_AXIS = {a.name: a for a in _AXES}
+#: ``{axis name: grid}``, the default ``axes`` of :func:`envelope`.
+ENVELOPE_AXES = {a.name: a.grid for a in _AXES}
 
 
 def _params_for(base: VehicleParams, axis: str, value: float) -> VehicleParams:
-    if axis == "fin_limit_deg":
-        return base.replace(delta_r_max=math.radians(value), delta_e_max=math.radians(value))
-    if axis == "speed_m_s":
-        return base.replace(V=float(value))
-    if axis == "sigma":
-        return base.replace(sigma=float(value))
-    raise ValueError(f"unknown envelope axis {axis!r}; axes: {sorted(ENVELOPE_AXES)}")
+    if axis not in ENVELOPE_AXIS:
+        raise ValueError(f"unknown envelope axis {axis!r}; axes: {sorted(ENVELOPE_AXIS)}")
+    return ENVELOPE_AXIS[axis].params(base, value)
 
 
 def _point(base: VehicleParams, task) -> dict:
@@ -83,6 +125,9 @@ def envelope(base: VehicleParams, axes: dict | None = None, opts: RunOptions | N
     """
     opts = opts or RunOptions()
     axes = axes or ENVELOPE_AXES
+    unknown = [a for a in axes if a not in ENVELOPE_AXIS]
+    if unknown:  # refused before any point is solved (a point of a bad axis is no vehicle)
+        raise ValueError(f"unknown envelope axis {unknown[0]!r}; axes: {sorted(ENVELOPE_AXIS)}")
     tasks = [(f"{axis}-{k}", (axis, float(v))) for axis, values in axes.items() for k, v in enumerate(values)]
     st = None
     if opts.out is not None:  # the store's progress hears of the records set aside
@@ -120,8 +165,7 @@ def envelope_study(base: VehicleParams, opts: RunOptions, axes: dict | None = No
         from ..plotting.envelope import plot_envelope  # matplotlib only when figures are drawn
 
         opts.say(f"envelope: figures into {out}")
-        pngs = plot_envelope(rows, out, defaults={"fin_limit_deg": math.degrees(base.delta_r_max),
-                                                  "speed_m_s": base.V, "sigma": base.sigma})
+        pngs = plot_envelope(rows, out, defaults={a.name: a.nominal(base) for a in _AXES})
     walls = study_wall_time(out)
     walls.pop("wall_time_calls", None)
     summary = {"csv": str(csv_path), "figures": [str(x) for x in pngs], "rows": rows, **walls}
