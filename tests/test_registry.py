@@ -214,3 +214,19 @@ def test_the_parser_reads_the_registry_without_importing_the_studies():
             "print(sorted(m for m in sys.modules if m.startswith('supercav_casadi.studies.')))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "montecarlo" not in loaded and "robustness" not in loaded and "sweep" not in loaded, loaded
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["robustness", "--no-such-flag"], ["tune", "--help"],
+                                  ["export", "--help"]])
+def test_the_command_line_starts_without_casadi_numpy_or_matplotlib(argv):
+    """``supercav --help``, a command's help and a refused flag import none of CasADi, NumPy or
+    matplotlib (each a second or so of start-up): the commands import them when they run."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, sys\nfrom supercav_casadi.cli import main\n"
+            f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+            "print(json.dumps([m for m in ('casadi', 'numpy', 'matplotlib') if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == [], (argv, out[-300:])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..studies.export import FORMATS
+from ..studies.export_formats import FORMATS
 
 __all__ = ["opts_export", "opts_plot"]
 

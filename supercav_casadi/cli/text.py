@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from ..simulation.events import events_text
 from ..studies.paper import PAPER
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "disturbed_text",
@@ -109,6 +108,9 @@ def bench_text(res: dict, repeats: int) -> str:
 
 
 def disturbed_text(summ: dict, out, yaw_rate_deg: float, disturbance: str) -> str:
+    # deferred: events imports the closed loop (CasADi, 1.3 s), which `supercav --help` must not pay
+    from ..simulation.events import events_text
+
     lines = [f"wrote {out}: yaw rate {yaw_rate_deg:g} deg/s, disturbance {disturbance}"]
     for k in ("rbfnn", "smc"):
         lines.append(f"    {k:<6s} largest deviation {summ[k]['max_cross_track_m']:.4f} m "

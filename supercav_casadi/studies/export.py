@@ -43,11 +43,12 @@ from pathlib import Path
 import numpy as np
 
 from . import runfolder as rf
+from .export_formats import FORMATS
 from .reader import BLOCKS, TIME_UNIT, StudyData, need
 
 __all__ = ["FORMATS", "export", "companions", "mat_field"]
 
-FORMATS = ("csv", "parquet", "netcdf", "mat")
+
 _SUFFIX = {"csv": ".csv", "parquet": ".parquet", "netcdf": ".nc", "mat": ".mat"}
 
 
