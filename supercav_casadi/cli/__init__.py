@@ -83,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         rc = 130
         return _interrupted(args, exc)
     finally:
+        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
         from ..studies.lock import release_all
 
         release_all()  # the study folders this command locked (commands._study_out)

@@ -122,6 +122,7 @@ def created_by_us(args) -> Path | None:
 
 def remove_if_refused(top: Path | None) -> None:
     """Remove ``top`` (made by a command that was then refused) if it holds only folders and the study lock."""
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.lock import LOCK
 
     if top is None or not top.is_dir():
@@ -141,6 +142,7 @@ def remove_if_refused(top: Path | None) -> None:
 def warn_above_steady_max(model, yaw_rate_deg: float) -> None:
     """One line on stderr when |yaw_rate_deg| is above the steady-turn maximum of ``model`` (the trim NLP,
     about a second): the run still goes, as an experiment beyond the steady envelope."""
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..allocation.trim import max_yaw_rate
 
     res = max_yaw_rate(model, check=False)

@@ -18,6 +18,7 @@ def _result(paths) -> dict:
 
 
 def _read(folder):
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.reader import read_study
 
     data = read_study(folder)
@@ -27,6 +28,7 @@ def _read(folder):
 
 
 def cmd_export(args) -> int:
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.export import export
 
     data = _read(args.folder)

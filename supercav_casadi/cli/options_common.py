@@ -83,6 +83,7 @@ class _Disturbances:
     would otherwise pay for at start-up, even one refusing a bad file."""
 
     def _names(self):
+        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
         from ..simulation.disturbances import DISTURBANCES
 
         return DISTURBANCES

@@ -89,6 +89,7 @@ def opts_tune(p: argparse.ArgumentParser) -> None:
 
 
 def _study(args, model):
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.tune import TuneStudy, require_cma
     from ..studies.tune_space import parse_var
     from ..studies.uncertainty import load_uncertainty
@@ -101,6 +102,7 @@ def _study(args, model):
                      seed=args.seed, max_evals=args.max_evals, popsize=args.popsize, sigma0=args.sigma0,
                      known=args.controller_knows_vehicle, maneuver=args.maneuver)
     if args.minimise is None and args.validate is None:
+        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
         from ..studies.tune import check_budget
 
         check_budget(study)
@@ -108,6 +110,7 @@ def _study(args, model):
 
 
 def cmd_tune(args) -> int:
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies import robustness as rb
     from ..studies import tune_run
     from .commands import _check_duration, _model, _run_options, _scenario, _study_out
@@ -118,6 +121,7 @@ def cmd_tune(args) -> int:
 
     names = study.design_vars if args.minimise is None else (args.minimise,)
     design_bounds(names, args.bounds)
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..free_params import free_layout_of
 
     free_layout_of(study.unc.names + tuple(n for n in names if n not in study.unc.names))  # e.g. delta_f_max
@@ -131,6 +135,7 @@ def cmd_tune(args) -> int:
     _check_duration(model, sc)
     opts = _run_options(args, out)
     if args.minimise:
+        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
         from ..studies.tune_actuator import Search
 
         res = tune_run.minimise_actuator(model, sc, opts, study, args.minimise,

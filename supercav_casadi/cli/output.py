@@ -16,6 +16,7 @@ def progress(msg: str) -> None:
 def emit(args, result, as_text) -> None:
     """The one way a result leaves: JSON on stdout with ``--json``, else the text of ``as_text(result)``."""
     if args.json:
+        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
         from ..studies.runfolder import jsonable
 
         print(json.dumps(jsonable(result), indent=2))

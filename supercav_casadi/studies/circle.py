@@ -53,6 +53,7 @@ def disturbed_circle(model: VehicleModel, scenario: Scenario, opts: RunOptions, 
                         "smc_max_deviation_m": PAPER["disturbed_max_deviation_smc_m"]}
     rf.write_json(out / "summary.json", summary)
     if figures:
+        # deferred: matplotlib only when figures are drawn
         from ..plotting.sim import plot_comparison
 
         _say(progress, f"disturbed circle: figures into {out}")

@@ -20,6 +20,7 @@ __all__ = ["CONNECT_TIMEOUT_S", "import_distributed", "probe_scheduler"]
 def import_distributed():
     """The ``distributed`` package, or a one-line ValueError saying how to install it."""
     try:
+        # deferred: an optional extra, imported only when used
         import distributed
     except ImportError:
         raise ValueError("--scheduler needs Dask: pip install 'supercav_casadi[cluster]' "

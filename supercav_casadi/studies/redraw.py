@@ -48,6 +48,7 @@ def _montecarlo(data, out: Path) -> list:
 
 
 def _robustness(data, out: Path) -> list:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from .robustness_report import unstore_row
 
     summ = rf.read_json(data.folder / "summary.json")
@@ -59,6 +60,7 @@ def _robustness(data, out: Path) -> list:
 
 
 def _sweep(data, out: Path) -> list:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from .sweep import read_sweep
 
     got = read_sweep(data.folder)
@@ -69,6 +71,7 @@ def _sweep(data, out: Path) -> list:
 
 
 def _envelope(data, out: Path) -> list:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from .envelope import envelope_order
 
     p = data.config.get("model", {}).get("params", {})
@@ -97,6 +100,7 @@ def redraw(data, out: Path, ax=None) -> list:
 def draw_column(data, column: str, ax=None, **style) -> list:
     """Row ``column`` of every run against its run id on ``ax`` (default: new axes); the artists.
     The y label carries the column's declared unit."""
+    # deferred: matplotlib only when figures are drawn
     import matplotlib.pyplot as plt
     import numpy as np
 

@@ -113,6 +113,7 @@ def _kept(st: "Study", runs: int) -> list:
 
 
 def _montecarlo_summary(folder: Path, st: "Study", summ: dict) -> dict:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from .montecarlo import montecarlo_stats
 
     runs = int(summ.get("runs_requested", len(st.rows)))
@@ -121,6 +122,7 @@ def _montecarlo_summary(folder: Path, st: "Study", summ: dict) -> dict:
 
 
 def _robustness_summary(folder: Path, st: "Study", summ: dict) -> dict:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from .robustness_report import stored_report
 
     runs = int(st.manifest.get("config", {}).get("runs", len(st.rows)))
@@ -129,6 +131,7 @@ def _robustness_summary(folder: Path, st: "Study", summ: dict) -> dict:
 
 
 def _sweep_summary(folder: Path, st: "Study", summ: dict) -> dict | None:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from . import runfolder as rf
     from .engine import STORE_LAYOUT
     from .sweep import read_sweep
@@ -141,6 +144,7 @@ def _sweep_summary(folder: Path, st: "Study", summ: dict) -> dict | None:
 
 
 def _envelope_summary(folder: Path, st: "Study", summ: dict) -> dict | None:
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from .envelope import envelope_order
 
     if not st.rows:
@@ -195,6 +199,7 @@ def study_commands() -> list[StudyEntry]:
 def report_text(d: dict) -> str:
     """``supercav report``: the study, its store and its summary (:func:`.summary.study_summary`),
     in its entry's words, else its summary's numbers."""
+    # deferred: the registry is read at every start of `supercav`; the studies import CasADi
     from . import texts
 
     e = entry(d["study"])

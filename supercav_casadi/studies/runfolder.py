@@ -344,6 +344,7 @@ def figures_into(out: Path, draw) -> None:
 def write_run(out: str | Path, model: "VehicleModel", scenario: "Scenario", res: "SimResult", figures: bool = True,
               extra: dict | None = None) -> Path:
     """Write one run folder (see the module docstring). Returns its path."""
+    # deferred: CasADi/NumPy only on this path (start-up of the light modules that import this one)
     import casadi as ca
 
     from ..layout import DEFLECTIONS, STATE
@@ -371,6 +372,7 @@ def write_run(out: str | Path, model: "VehicleModel", scenario: "Scenario", res:
     write_csv(out / "timeseries.csv", ["t"] + list(STATE.names) + list(DEFLECTIONS.names) + list(LOG.names), rows)
     write_json(out / "summary.json", res.summary)
     if figures and n > 1:
+        # deferred: matplotlib only when figures are drawn
         from ..plotting.sim import plot_run
 
         figures_into(out, lambda d: plot_run(res, d, limits_deg=np.degrees(model.params.deflection_limits)))

@@ -60,6 +60,7 @@ DEFAULT_DESIGN_VARS = ("smc_C_psi", "smc_k_psi", "smc_eps_psi", "guidance_lookah
 def require_cma():
     """The ``cma`` module, or one line saying how to install it."""
     try:
+        # deferred: an optional extra, imported only when used
         import cma
     except ImportError:
         raise ValueError("supercav tune needs the CMA-ES package cma: pip install 'supercav_casadi[tune]' "
@@ -268,6 +269,7 @@ def _shown(path) -> str:
 
 
 def _provenance(st: TuneStudy, summ: dict, unc, scenario) -> list[str]:
+    # deferred: an optional extra, imported only when used
     import cma
 
     return [f"start scenario: {_shown(scenario.source)}; maneuver {st.maneuver}; controller {scenario.controller}; "

@@ -173,6 +173,7 @@ def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delt
     res.update(study="tune-actuator", scenario=str(scenario.source), controller=scenario.controller)
     rf.write_json(out / "summary.json", res)
     if opts.figures:
+        # deferred: matplotlib only when figures are drawn
         from ..plotting.tune import plot_actuator
 
         rf.figures_into(out, lambda d: plot_actuator(res, d))
