@@ -284,3 +284,25 @@ def test_the_shipped_tuned_scenario_loads_with_the_design_its_provenance_names()
     make_space(tuple(got), got)  # inside the bounds file's bounds
     assert sc.smc.k_w == paper.smc.k_w and sc.rbf_robust.leak == paper.rbf_robust.leak
     assert sc.controller == paper.controller and sc.filter_zeta == paper.filter_zeta
+
+
+def test_report_reads_a_tune_folder(tmp_path):
+    """``supercav report DIR`` on a tune output folder (no manifest of its own: its stores are
+    under it) prints the tune's text from its summary.json, by hand here."""
+    import json
+    import subprocess
+    import sys
+
+    summ = {"study": "tune-actuator", "variable": "delta_r_max", "success_required": 0.95, "runs_per_step": 73,
+            "verdict": "bracketed", "bracket": [16.0, 18.0], "unit": "deg",
+            "steps": [{"value": 18.0, "passed": 73, "runs": 73, "ci95_wilson": [0.95, 1.0], "holds": True},
+                      {"value": 16.0, "passed": 68, "runs": 73, "ci95_wilson": [0.849, 0.970], "holds": False}],
+            "calibrate": {"value": 14.145, "target_yaw_rate_deg_s": 21.49}}
+    (tmp_path / "summary.json").write_text(json.dumps(summ))
+    code = f"from supercav_casadi.cli import main; raise SystemExit(main(['report', {str(tmp_path)!r}]))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert "bracket [16.0, 18.0] deg" in lines[0]
+    assert lines[1].split()[:4] == ["16.000", "deg:", "68/73", "pass,"] and lines[1].endswith("fails")
+    assert "14.145 deg" in lines[-2] and lines[-1].strip() == f"folder {tmp_path}"

@@ -14,7 +14,7 @@ from .options_common import (DURATION, WORKERS, _build_arg, _fresh_arg, _model_a
                              _scheduler_arg, number)
 from .output import emit
 
-__all__ = ["opts_tune", "cmd_tune", "tune_text"]
+__all__ = ["opts_tune", "cmd_tune", "tune_text", "tune_report_text"]
 
 _DEFAULT_VARS = ("smc_C_psi", "smc_k_psi", "smc_eps_psi", "guidance_lookahead_m", "guidance_filter_omega",
                  "rbf_robust_gamma_q", "rbf_robust_leak")  # = studies.tune.DEFAULT_DESIGN_VARS (no CasADi here)
@@ -151,6 +151,12 @@ def cmd_tune(args) -> int:
 
 def _design_line(d: dict) -> str:
     return ", ".join(f"{k} = {v:.4g}" for k, v in d.items())
+
+
+def tune_report_text(d: dict) -> str:
+    """``supercav report`` of a tune folder (:func:`~supercav_casadi.studies.summary.study_summary`)."""
+    lines = tune_text(d["summary"], d["folder"]).splitlines()
+    return "\n".join(lines[:-1] + [f"  folder {d['folder']}"])  # read, not written
 
 
 def tune_text(r: dict, out) -> str:

@@ -21,7 +21,8 @@ def study_summary(folder) -> dict:
     from its ``summary.json``, its wall times from its
     :data:`.engine.WALL_TIME` record (:func:`.engine.study_wall_time`).
     A ``supercav reproduce`` folder (no manifest, a ``report.json``) gives
-    ``study = "reproduce"`` and its report. A folder that does not exist or
+    ``study = "reproduce"`` and its report; a ``supercav tune`` folder (its ``summary.json``
+    over the stores under it) ``study = "tune"`` and that summary. A folder that does not exist or
     holds neither is refused in one line (ValueError).
     """
     folder = Path(folder)
@@ -34,6 +35,11 @@ def study_summary(folder) -> dict:
         if isinstance(rep, dict) and isinstance(rep.get("table"), list):  # a `supercav reproduce` folder
             return {"study": "reproduce", "folder": str(folder), "manifest_hash": None, "rows": 0, "series": 0,
                     "report_md": str(folder / "report.md"), "summary": rep}
+        summ = rf.read_json(folder / "summary.json")
+        if isinstance(summ, dict) and summ.get("study") in ("tune", "tune-actuator"):  # a `supercav tune` folder
+            # its stores are the folders under it (train/, validation/*, actuator/): one report of them all
+            return {"study": "tune", "folder": str(folder), "manifest_hash": None, "rows": 0, "series": 0,
+                    "summary": summ}
         if (folder.parent / rf.MANIFEST).is_file() and (folder / "summary.json").is_file():
             raise ValueError(f"{folder}: one run of the study in {folder.parent}; run supercav report {folder.parent}")
         raise ValueError(f"{folder}: not a study folder (no {rf.MANIFEST}, no report.json of supercav reproduce)")
