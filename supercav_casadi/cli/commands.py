@@ -3,6 +3,9 @@
 Each command checks every place it will write (and the compiled-code cache
 when it compiles) before anything is computed, then loads the vehicle and
 scenario, then runs. Results go out through :func:`emit`.
+
+Every command imports what it runs inside its function: `supercav --help`, a command's help and
+a refused flag must import no CasADi, NumPy, matplotlib or study (tests/test_registry.py).
 """
 
 from __future__ import annotations
@@ -18,7 +21,6 @@ __all__ = ["COMMANDS", "command", "emit", "progress"]
 
 
 def _check_out(folder, flag: str = "--out") -> Path:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..build import check_writable
 
     return check_writable(folder, flag)
@@ -26,7 +28,6 @@ def _check_out(folder, flag: str = "--out") -> Path:
 
 def _check_build(args) -> None:
     """The folder of compiled code: made 0700, refused when another user owns it or others may write it."""
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..build import cache_folder
     from ..verify import secure_folder
 
@@ -42,7 +43,6 @@ def _check_scheduler(args) -> None:
     """A bad --scheduler, or one without Dask installed: one line before any work."""
     if getattr(args, "scheduler", None) is None:
         return
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.batch import check_scheduler
 
     check_scheduler(args.scheduler)
@@ -52,7 +52,6 @@ def _study_out(args, build: bool = True) -> Path:
     """A batch study's checks before any work, in this order: --scheduler (a refused command
     leaves no folder behind), --out and its lock (held to the end of the command, figures included:
     another process on it is refused, :mod:`..studies.lock`), then the compiled-code cache; the folder."""
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.lock import acquire
 
     _check_scheduler(args)
@@ -67,7 +66,6 @@ def _study_out(args, build: bool = True) -> Path:
 
 def _run_options(args, out):
     """The :class:`..studies.options.RunOptions` of a study command: its folder and the flags of how it runs."""
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.options import RunOptions
     from ..studies.series import MAX_SERIES
 
@@ -79,7 +77,6 @@ def _run_options(args, out):
 
 
 def _model(args):
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..params import load_params
 
     params = load_params(args.model)  # a bad file is refused before CasADi is imported
@@ -96,7 +93,6 @@ def _check_time(model, t: float, flag: str = "--time") -> None:
 
 
 def _scenario(args, **kw):
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..simulation.scenario import load_scenario
 
     if getattr(args, "disturbance_units", None):
@@ -111,7 +107,6 @@ def _scenario(args, **kw):
 
 
 def _check_duration(model, sc, flag: str = "--duration") -> None:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..simulation.scenario import check_duration
 
     check_duration(sc, model.params, what=flag)
@@ -127,7 +122,6 @@ def cmd_params(args) -> int:
 
 
 def cmd_trim(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..allocation.trim import TurnTrim
 
     model = _model(args)
@@ -140,7 +134,6 @@ def cmd_trim(args) -> int:
 
 
 def cmd_max_yaw_rate(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..allocation.trim import max_yaw_rate
 
     model = _model(args)
@@ -152,7 +145,6 @@ def cmd_max_yaw_rate(args) -> int:
 
 
 def cmd_envelope(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.envelope import envelope_study
     from ..studies.texts import wall_text
 
@@ -164,7 +156,6 @@ def cmd_envelope(args) -> int:
 
 
 def cmd_sensitivity(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..allocation.sensitivity import SENSITIVITY_PARAMETERS, format_sensitivity_table, sensitivity_table
     from ..params import load_params
 
@@ -177,7 +168,6 @@ def cmd_sensitivity(args) -> int:
 
 
 def cmd_calibrate(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..build import check_writable
     from ..params import load_params
     from ..studies.calibrate import calibrate, from_shown, write_calibration
@@ -198,7 +188,6 @@ def cmd_calibrate(args) -> int:
 
 
 def cmd_codegen(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..build import find_c_compiler
     from ..codegen.allocator import build_allocator, generate_allocator
 
@@ -209,8 +198,7 @@ def cmd_codegen(args) -> int:
         raise ValueError("--target cortex-m7 --build needs arm-none-eabi-gcc on PATH "
                          "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     if args.build and args.mex:
-        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
-        from ..codegen.mex import find_octave
+            from ..codegen.mex import find_octave
 
         if find_octave() is None:
             raise ValueError("--mex --build needs GNU Octave and mkoctfile on PATH "
@@ -233,8 +221,7 @@ def _codegen_done(args, out, build, what: str) -> int:
         build(out)
         msg["built"] = True
         if args.mex:
-            # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
-            from ..codegen.mex import build_mex
+                    from ..codegen.mex import build_mex
 
             progress(f"codegen: mkoctfile --mex in {out}")
             msg["mex"] = build_mex(out).name
@@ -245,7 +232,6 @@ def _codegen_done(args, out, build, what: str) -> int:
 def _codegen_controller(args, model, out) -> int:
     import math
 
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..codegen.controller import build_controller, generate_controller
 
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
@@ -256,14 +242,12 @@ def _codegen_controller(args, model, out) -> int:
 
 
 def cmd_bench(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.bench import bench_allocation
 
     model = _model(args)
     res = {"allocation": bench_allocation(model, n_cases=args.cases, repeats=args.repeats, progress=progress)}
     if not args.allocation_only:
-        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
-        from ..studies.bench_batch import bench_batch, bench_robustness
+            from ..studies.bench_batch import bench_batch, bench_robustness
         from ..studies.bench_loop import bench_closed_loop
         from ..studies.options import RunOptions
 
@@ -272,8 +256,7 @@ def cmd_bench(args) -> int:
         res["batch"] = bench_batch(model, opts, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
                                    dask_repeats=args.batch_repeats)
         if args.speed_runs > 0:
-            # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
-            from ..studies.bench_runs import bench_runs
+                    from ..studies.bench_runs import bench_runs
 
             res["runs"] = bench_runs(model, opts, runs=args.speed_runs)
         if args.robustness_runs > 0:
@@ -283,7 +266,6 @@ def cmd_bench(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..allocation.trim import default_disturbed_yaw_rate
     from ..studies import presets
     from ..studies.circle import circle, disturbed_circle
@@ -321,7 +303,6 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.sweep import sweep
     from ..studies.texts import sweep_text, wall_text
 
@@ -336,7 +317,6 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies import presets
     from ..studies.montecarlo import montecarlo
     from ..studies.texts import montecarlo_text
@@ -357,7 +337,6 @@ def cmd_montecarlo(args) -> int:
 def cmd_robustness(args) -> int:
     import dataclasses
 
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..simulation.maneuvers import load_maneuvers
     from ..studies import robustness as rb
     from ..studies.texts import robustness_text
@@ -386,7 +365,6 @@ def cmd_robustness(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.reproduce import reproduce
 
     out = _study_out(args)
@@ -396,7 +374,6 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_report(args) -> int:
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.lock import holder
     from ..studies.summary import study_summary
 
@@ -446,7 +423,6 @@ def command(name: str):
     """The function of a command: :data:`COMMANDS`', else the one its study registry entry names (``run``)."""
     if name in COMMANDS:
         return COMMANDS[name]
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.registry import resolve, study_commands
 
     e = next(e for e in study_commands() if e.command == name)
