@@ -198,7 +198,7 @@ def cmd_codegen(args) -> int:
         raise ValueError("--target cortex-m7 --build needs arm-none-eabi-gcc on PATH "
                          "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     if args.build and args.mex:
-            from ..codegen.mex import find_octave
+        from ..codegen.mex import find_octave
 
         if find_octave() is None:
             raise ValueError("--mex --build needs GNU Octave and mkoctfile on PATH "
@@ -221,7 +221,7 @@ def _codegen_done(args, out, build, what: str) -> int:
         build(out)
         msg["built"] = True
         if args.mex:
-                    from ..codegen.mex import build_mex
+            from ..codegen.mex import build_mex
 
             progress(f"codegen: mkoctfile --mex in {out}")
             msg["mex"] = build_mex(out).name
@@ -247,7 +247,7 @@ def cmd_bench(args) -> int:
     model = _model(args)
     res = {"allocation": bench_allocation(model, n_cases=args.cases, repeats=args.repeats, progress=progress)}
     if not args.allocation_only:
-            from ..studies.bench_batch import bench_batch, bench_robustness
+        from ..studies.bench_batch import bench_batch, bench_robustness
         from ..studies.bench_loop import bench_closed_loop
         from ..studies.options import RunOptions
 
@@ -256,7 +256,7 @@ def cmd_bench(args) -> int:
         res["batch"] = bench_batch(model, opts, montecarlo_runs=args.montecarlo_runs, dask_runs=args.batch_runs,
                                    dask_repeats=args.batch_repeats)
         if args.speed_runs > 0:
-                    from ..studies.bench_runs import bench_runs
+            from ..studies.bench_runs import bench_runs
 
             res["runs"] = bench_runs(model, opts, runs=args.speed_runs)
         if args.robustness_runs > 0:
