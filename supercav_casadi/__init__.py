@@ -15,6 +15,8 @@ They are imported on first use (PEP 562), so ``import supercav_casadi`` loads
 neither CasADi, numpy, matplotlib nor pandas.
 """
 
+import importlib
+
 __version__ = "0.1.0"
 
 # name -> the module (relative to this package) that defines it
@@ -48,8 +50,6 @@ def __getattr__(name):
         module = _LAZY[name]
     except KeyError:
         raise AttributeError(f"module 'supercav_casadi' has no attribute {name!r}") from None
-    import importlib
-
     value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
     globals()[name] = value  # once: later look-ups do not come back here
     return value

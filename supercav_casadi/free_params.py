@@ -56,7 +56,7 @@ import numpy as np
 
 from .checks import real_array, real_scalar
 from .layout import Layout
-from .params import VehicleParams
+from .params import PHYSICAL_RANGES, VehicleParams
 
 __all__ = ["FreeParameter", "FREE_PARAMETERS", "DESIGN_WHERE", "free_layout_of", "EMPTY_FREE", "symbolic_params",
            "nominal_p_free", "params_with", "check_p_free"]
@@ -124,8 +124,6 @@ class FreeParameter:
         entry, :attr:`file_range` for a scenario entry."""
         if not self.fields:
             return self.file_range
-        from .params import PHYSICAL_RANGES
-
         return next(r for k, r in PHYSICAL_RANGES.items() if k.split(".", 1)[1] == self.fields[0])
 
 

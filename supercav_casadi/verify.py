@@ -62,6 +62,7 @@ def _private_group(gid: int, uid: int) -> bool:
     """Whether ``gid`` is the user-private group of ``uid`` (its name the user's, its primary
     group, no other member): a home folder group-writable under umask 002 is still private."""
     try:
+        # deferred: POSIX only; the package imports on Windows
         import grp
         import pwd
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import sys
+import threading
 
 from . import checks
 from .commands import command
@@ -37,9 +39,6 @@ def main(argv: list[str] | None = None) -> int:
         # RuntimeError or a None result that then fails elsewhere
         interrupted.append(KeyboardInterrupt())
         raise interrupted[-1]
-
-    import signal
-    import threading
 
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, on_sigint) if in_main else None
@@ -83,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         rc = 130
         return _interrupted(args, exc)
     finally:
-        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
+        # deferred: studies.lock needs fcntl (POSIX only); `supercav --help` runs without it
         from ..studies.lock import release_all
 
         release_all()  # the study folders this command locked (commands._study_out)

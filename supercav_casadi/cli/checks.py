@@ -122,7 +122,7 @@ def created_by_us(args) -> Path | None:
 
 def remove_if_refused(top: Path | None) -> None:
     """Remove ``top`` (made by a command that was then refused) if it holds only folders and the study lock."""
-    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
+    # deferred: studies.lock needs fcntl (POSIX only); `supercav --help` runs without it
     from ..studies.lock import LOCK
 
     if top is None or not top.is_dir():

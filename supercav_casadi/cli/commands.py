@@ -4,17 +4,25 @@ Each command checks every place it will write (and the compiled-code cache
 when it compiles) before anything is computed, then loads the vehicle and
 scenario, then runs. Results go out through :func:`emit`.
 
-Every command imports what it runs inside its function: `supercav --help`, a command's help and
-a refused flag must import no CasADi, NumPy, matplotlib or study (tests/test_registry.py).
+Its function-level imports are deferred: `supercav --help`, a command's help and a refused flag
+must import no CasADi, NumPy, matplotlib or study (tests/test_registry.py), so every command imports
+what it runs inside its function; :mod:`..studies.lock` needs ``fcntl`` (POSIX only), and the help
+runs without it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 from pathlib import Path
 
-from . import checks, text
+from ..params import load_params
+from ..simulation.maneuvers import load_maneuvers
+from ..studies import presets
+from ..studies.registry import resolve, study_commands
+from ..verify import secure_folder
+from . import checks, data_commands, text
 from .output import emit, progress
 
 __all__ = ["COMMANDS", "command", "emit", "progress"]
@@ -29,7 +37,6 @@ def _check_out(folder, flag: str = "--out") -> Path:
 def _check_build(args) -> None:
     """The folder of compiled code: made 0700, refused when another user owns it or others may write it."""
     from ..build import cache_folder
-    from ..verify import secure_folder
 
     if getattr(args, "path", "fast") != "fast":
         return
@@ -77,8 +84,6 @@ def _run_options(args, out):
 
 
 def _model(args):
-    from ..params import load_params
-
     params = load_params(args.model)  # a bad file is refused before CasADi is imported
     from ..model import VehicleModel
 
@@ -157,7 +162,6 @@ def cmd_envelope(args) -> int:
 
 def cmd_sensitivity(args) -> int:
     from ..allocation.sensitivity import SENSITIVITY_PARAMETERS, format_sensitivity_table, sensitivity_table
-    from ..params import load_params
 
     params = load_params(args.model)
     progress("sensitivity: solving the max-yaw-rate NLP and its KKT system" + (" and finite differences"
@@ -169,7 +173,6 @@ def cmd_sensitivity(args) -> int:
 
 def cmd_calibrate(args) -> int:
     from ..build import check_writable
-    from ..params import load_params
     from ..studies.calibrate import calibrate, from_shown, write_calibration
 
     if args.write is not None:
@@ -230,8 +233,6 @@ def _codegen_done(args, out, build, what: str) -> int:
 
 
 def _codegen_controller(args, model, out) -> int:
-    import math
-
     from ..codegen.controller import build_controller, generate_controller
 
     sc = _scenario(args, yaw_rate=math.radians(args.yaw_rate), controller=args.kind)
@@ -267,7 +268,6 @@ def cmd_bench(args) -> int:
 
 def cmd_simulate(args) -> int:
     from ..allocation.trim import default_disturbed_yaw_rate
-    from ..studies import presets
     from ..studies.circle import circle, disturbed_circle
     from ..studies.texts import summary_text
 
@@ -317,7 +317,6 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from ..studies import presets
     from ..studies.montecarlo import montecarlo
     from ..studies.texts import montecarlo_text
 
@@ -335,9 +334,6 @@ def cmd_montecarlo(args) -> int:
 
 
 def cmd_robustness(args) -> int:
-    import dataclasses
-
-    from ..simulation.maneuvers import load_maneuvers
     from ..studies import robustness as rb
     from ..studies.texts import robustness_text
     from ..studies.uncertainty import load_uncertainty
@@ -393,15 +389,9 @@ def cmd_report(args) -> int:
     return 0
 
 
-def _data():
-    from . import data_commands  # pandas, xarray and the study reader only for export and plot
-
-    return data_commands
-
-
 COMMANDS = {
-    "export": lambda args: _data().cmd_export(args),
-    "plot": lambda args: _data().cmd_plot(args),
+    "export": data_commands.cmd_export,
+    "plot": data_commands.cmd_plot,
     "params": cmd_params,
     "trim": cmd_trim,
     "max-yaw-rate": cmd_max_yaw_rate,
@@ -423,8 +413,6 @@ def command(name: str):
     """The function of a command: :data:`COMMANDS`', else the one its study registry entry names (``run``)."""
     if name in COMMANDS:
         return COMMANDS[name]
-    from ..studies.registry import resolve, study_commands
-
     e = next(e for e in study_commands() if e.command == name)
     if e.run is None:  # a registry entry with a command needs a function to run it
         raise RuntimeError(f"study registry: {e.name!r} offers the command {name!r} but names no run function")

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 from ..studies import presets
 from ..studies.registry import entry
+from .checks import one_line
 
 YAW_RATE_MAX_DEG = math.degrees(10.0)  # the scenario's range, 10 rad/s
 
@@ -23,12 +25,10 @@ class _Parser(argparse.ArgumentParser):
     missing argument. The message is cut and kept on one line (a value may be 10 MB or hold newlines)."""
 
     def error(self, message):
-        from .checks import one_line
-
         if (message.startswith("argument ") and not message.startswith("argument COMMAND")
                 and ": expected " not in message):  # a bad value, not a wrong or missing flag
             self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
-        self.print_usage(__import__("sys").stderr)
+        self.print_usage(sys.stderr)
         self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
 
 

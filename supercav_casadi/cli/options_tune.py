@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from ..simulation.maneuvers import maneuver_names
+from .commands import _check_duration, _model, _run_options, _scenario, _study_out
 from .options_common import (DURATION, WORKERS, _build_arg, _fresh_arg, _model_arg, _out_arg, _path_controller_arg,
                              _scheduler_arg, number)
 from .output import emit
@@ -113,10 +114,10 @@ def cmd_tune(args) -> int:
     # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies import robustness as rb
     from ..studies import tune_run
-    from .commands import _check_duration, _model, _run_options, _scenario, _study_out
 
     model = _model(args)
     study = _study(args, model)  # bad names and bounds refused before the folder is made
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies.tune_space import design_bounds
 
     names = study.design_vars if args.minimise is None else (args.minimise,)
@@ -127,6 +128,7 @@ def cmd_tune(args) -> int:
     free_layout_of(study.unc.names + tuple(n for n in names if n not in study.unc.names))  # e.g. delta_f_max
     # with a sampled delta_r_max: two entries setting one limit, refused before the folder is made
     if args.validate:
+        # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
         from ..simulation.scenario import load_scenario
 
         load_scenario(args.validate)  # a missing or bad file refused in one line, naming it

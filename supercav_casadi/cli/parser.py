@@ -21,7 +21,7 @@ from .options_studies import (_opts_envelope, _opts_montecarlo, _opts_reproduce,
                               _opts_sweep)
 from .options_tools import (_opts_bench, _opts_calibrate, _opts_max_yaw_rate, _opts_params, _opts_report,
                             _opts_sensitivity, _opts_simulate, _opts_trim)
-from . import opts_data
+from . import options_studies, opts_data
 from .opts_mex import add_mex_option
 
 __all__ = ["build_parser", "YAW_RATE_MAX_DEG"]
@@ -82,8 +82,6 @@ COMMANDS = (
 def all_commands() -> list[tuple]:
     """:data:`COMMANDS` and then the registry's study commands, as (name, help, options function);
     a study entry naming no options function gets ``_opts_<command>`` of :mod:`.options_studies`."""
-    from . import options_studies
-
     studies = [(e.command, e.help, resolve(e.options) if e.options else
                 getattr(options_studies, "_opts_" + e.command.replace("-", "_"))) for e in study_commands()]
     return list(COMMANDS) + studies

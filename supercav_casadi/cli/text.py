@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..studies.paper import PAPER
+from ..studies.registry import report_text as study_report_text
 
 __all__ = ["params_text", "trim_text", "calibrate_text", "max_yaw_rate_text", "bench_text", "disturbed_text",
            "report_text"]
@@ -122,8 +123,4 @@ def disturbed_text(summ: dict, out, yaw_rate_deg: float, disturbance: str) -> st
 
 def report_text(d: dict) -> str:
     """``supercav report``: the study, its store and its summary, in the words of its registry entry."""
-    # here, not at the top: the registry imports the studies and CasADi, which a bad file's
-    # refusal (params, scenario) never needs
-    from ..studies.registry import report_text as study_report_text
-
     return study_report_text(d)

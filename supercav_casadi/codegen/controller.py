@@ -38,7 +38,7 @@ from ..allocation.c_sources import write_library_sources
 from ..layout import STATE, Composite, Layout
 from ..model import VehicleModel
 from ..simulation.closed_loop import APPLIED, ClosedLoop
-from ..simulation.runner import SimOptions, simulate
+from ..simulation.runner import SimOptions, _noise, simulate
 from ..simulation.scenario import Scenario
 from ..build import load_made, run_make
 from ..checks import real_scalar, real_vector
@@ -117,8 +117,6 @@ def _record_run(model, cl: ClosedLoop, scenario: Scenario, build_dir=None):
     controller's response to the noise: up to 1.2e-2 rad over the 4400 steps of the
     Section 4.3 path at 0.25 deg/s), although the controller computes the same numbers.
     """
-    from ..simulation.runner import _noise, simulate
-
     res = simulate(model, scenario, SimOptions(build_dir=build_dir), closed_loop=cl)
     if res.stopped:
         raise RuntimeError(f"the recorded run stopped: {res.stopped}")

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from . import tracks
-from .render import (DEG, Figure, Panel, Run, Series, check_result, draw_figure, draw_line, finish_axes, lost_label,
-                     parse_limits, save_all)
+from .render import (DEG, Figure, Panel, Ranges, Run, Series, check_result, draw_figure, draw_line, finish_axes,
+                     lost_label, parse_limits, save_all)
 from .run import FINS, GROUPS, controller_name
 
 __all__ = ["plot_sweep", "FIGURES", "PID_VELOCITIES", "overlay", "deflection_overlay", "colors"]
@@ -115,8 +115,6 @@ def _pid_trajectories(R, P, col, ref):
 
 def _pid_planing(R, P, col, ref):
     """Fig. 16: the full run (left) and the first second (right), where the transient planes."""
-    from .render import Ranges
-
     tmax = max(float(r.t[-1]) for r in P.values())
     tz = min(1.0, tmax)
     fig, axs = plt.subplots(2, 2, figsize=(12, 6), sharex="col", gridspec_kw={"width_ratios": (1.6, 1)})

@@ -104,7 +104,8 @@ class Maneuver:
         entry's (None: the entry's, then the base's). ``model``: the vehicle whose maximum steady
         yaw rate a circle without a yaw rate flies and whose speed V sets a path's duration.
         """
-        from .disturbances import DISTURBANCES  # CasADi: only when a run is built
+        # deferred: this module is read by `supercav --help`; the disturbances, laws, trim and path import CasADi
+        from .disturbances import DISTURBANCES
         from ..control.laws import CONTROLLERS
 
         for key, value, allowed in (("disturbance", self.disturbance, DISTURBANCES),
@@ -119,6 +120,7 @@ class Maneuver:
         if yaw_rate is None:
             yaw_rate = self.yaw_rate
         if yaw_rate is None:
+            # deferred: this module is read by `supercav --help`; the disturbances, laws, trim and path import CasADi
             from ..allocation.trim import default_disturbed_yaw_rate
 
             yaw_rate = default_disturbed_yaw_rate(model)
@@ -128,6 +130,7 @@ class Maneuver:
         return base.with_(yaw_rate=yaw_rate, duration=duration or self.duration, disturbance=dist, **kw)
 
     def _path(self, model, base, duration, kw):
+        # deferred: this module is read by `supercav --help`; the disturbances, laws, trim and path import CasADi
         from ..guidance.path import load_path
 
         path_file = self.path_file or base.path_file

@@ -19,6 +19,8 @@ simulation: the run itself needs none of them.
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from ..layout import DEFLECTIONS, STATE
@@ -62,8 +64,6 @@ def columns(res) -> dict:
 
 
 def _require(module: str):
-    import importlib
-
     try:
         return importlib.import_module(module)
     except ImportError:
@@ -135,7 +135,8 @@ def plot(res, ax=None, signals=("q",), degrees: bool = True, **style):
         raise ValueError(f"SimResult.plot: no signal named {bad[0]!r}; a signal is a STATE, DEFLECTIONS or LOG "
                          f"name (simulation.tabular.signal_table())" if bad else "SimResult.plot: signals is empty")
     if ax is None:
-        import matplotlib.pyplot as plt  # the user's backend: this module never selects one
+        # deferred: matplotlib only when a figure is drawn (the user's backend: this module never selects one)
+        import matplotlib.pyplot as plt
 
         _, ax = plt.subplots()
     n = len(res.t)

@@ -58,14 +58,21 @@ its hash and compiles its own, which needs a compiler there.
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import contextlib
 import ctypes
 import hashlib
+import importlib.util
+import logging
+import multiprocessing as mp
 import os
 import pickle
 import signal
 import sys
 import threading
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -217,9 +224,6 @@ def _run_local(tasks, make_worker, on_result, on_error, workers):
         for task_id, task in tasks:
             _deliver(task_id, _call(fn, task), on_result, on_error)
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
     # a process pool that says when a worker dies (multiprocessing.Pool would wait forever for its task)
     method = start_method()
     pool = ProcessPoolExecutor(workers, mp_context=mp.get_context(method), initializer=_pool_init,
@@ -236,9 +240,6 @@ def start_method() -> str:
 
 
 def _drain_pool(pool, tasks, on_result, on_error):
-    from concurrent.futures import FIRST_COMPLETED, wait
-    from concurrent.futures.process import BrokenProcessPool
-
     try:
         pending = {pool.submit(_pool_run, item) for item in tasks}
         while pending:
@@ -312,9 +313,6 @@ def _main_not_reimported():
 
 def _lost_types(distributed) -> tuple:
     """What a future raises when the cluster, not the task, failed (cancelled, its workers killed)."""
-    import asyncio
-    import concurrent.futures
-
     kinds = [concurrent.futures.CancelledError, asyncio.CancelledError, OSError]
     for mod, name in (("distributed.client", "FutureCancelledError"), ("distributed.scheduler", "KilledWorker"),
                       ("distributed.comm.core", "CommClosedError")):
@@ -326,8 +324,6 @@ def _lost_types(distributed) -> tuple:
 
 def _dashboard(cluster) -> str:
     """One line on the LocalCluster's dashboard: its address, or why there is none."""
-    import importlib.util
-
     if importlib.util.find_spec("bokeh") is None:
         return "Dask dashboard: none (bokeh is not installed; pip install bokeh for one)"
     return f"Dask dashboard: {cluster.dashboard_link}"
@@ -339,8 +335,6 @@ def _run_dask(tasks, make_worker, on_result, on_error, spec, retries, progress):
 
 
 def _run_dask_in(tasks, make_worker, on_result, on_error, spec, retries, progress):
-    import logging
-
     distributed = import_distributed()
     cluster = None
     if spec[0] == "local":

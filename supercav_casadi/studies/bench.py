@@ -23,10 +23,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from ..allocation.ipopt_allocator import IpoptAllocator
 from ..allocation.c_solver import GeneratedAllocator
+from ..allocation.problem import AllocationProblem
+from ..allocation.sqp_allocator import sqp_solve_function
 from ..codegen.allocator import AllocatorTuning, build_allocator, generate_allocator, random_cases
 from ..model import VehicleModel
 
@@ -110,11 +113,6 @@ def bench_allocation(model: VehicleModel, n_cases: int = 200, repeats: int = 5, 
 def _sqp_vm_times(model: VehicleModel, gen: GeneratedAllocator, xs, taus, prevs, repeats: int, progress) -> tuple:
     """The sqpmethod graph of the closed loop in CasADi's VM on the reachable and on saturated
     targets (2x to 1000x beyond reach, alternating signs), and the C on the saturated ones [s]."""
-    import casadi as ca  # only the benchmark times the VM graph
-
-    from ..allocation.problem import AllocationProblem
-    from ..allocation.sqp_allocator import sqp_solve_function
-
     pr = AllocationProblem(model)
     old = sqp_solve_function(pr)
     n_cases = len(xs)

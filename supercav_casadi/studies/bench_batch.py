@@ -5,6 +5,8 @@ path (:func:`bench_robustness`)."""
 
 from __future__ import annotations
 
+import os
+import platform
 import shutil
 import tempfile
 import time
@@ -30,6 +32,7 @@ __all__ = ["bench_batch", "bench_robustness"]
 
 def _cpu_s() -> float:
     """CPU seconds of this process and of its children reaped so far (user + system)."""
+    # deferred: POSIX only; the package imports on Windows
     import resource
 
     a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -37,9 +40,6 @@ def _cpu_s() -> float:
 
 
 def _machine() -> dict:
-    import os
-    import platform
-
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     return {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
             "python": platform.python_version(), "load_average_1_5_15": [round(v, 2) for v in load]}
@@ -85,7 +85,8 @@ def bench_batch(model: VehicleModel, opts: RunOptions | None = None, montecarlo_
     if montecarlo_runs > 0:
         out |= _montecarlo_walls(model, scm, montecarlo_runs, repeats, Path(tmp.name), opts)
     try:
-        import distributed  # noqa: F401  (only whether Dask is there)
+        # deferred: an optional extra (the cluster extra); only whether Dask is there
+        import distributed  # noqa: F401
     except ImportError:
         dask_runs = 0
         out["dask"] = "not installed"

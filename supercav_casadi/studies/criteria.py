@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 from ..inputs import show
 from ..schema import Key, SchemaError, Table, check_table, file_label
+from .runfolder import jsonable
+from .stats import clopper_pearson_interval, wilson_interval
 
 __all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "CRITERIA_KEYS", "CRITERIA_TABLES",
            "load_criteria",
@@ -176,9 +178,6 @@ def verdict(rows: list[dict], criteria: Criteria) -> dict:
     """The study under ``criteria``, recomputed from its rows: runs, passed, success probability with
     its 95 % Wilson and Clopper-Pearson intervals, failures by reason (a run may have several), and
     the pass flag of each row in order (``passed_by_run``)."""
-    from .runfolder import jsonable
-    from .stats import clopper_pearson_interval, wilson_interval
-
     flags, reasons = [], {}
     for r in rows:
         ok, why = evaluate(r, criteria)

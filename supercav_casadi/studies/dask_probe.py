@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import socket
 import threading
+from urllib.parse import urlsplit
 
 __all__ = ["CONNECT_TIMEOUT_S", "import_distributed", "probe_scheduler"]
 
@@ -83,9 +85,6 @@ def probe_scheduler(address: str, timeout: float | None = None) -> None:
 
 def _refuse_unreachable(address: str, timeout: float, what: str) -> None:
     """A tcp:// address nothing listens on is refused at once (the Client would retry until its timeout)."""
-    import socket
-    from urllib.parse import urlsplit
-
     try:
         u = urlsplit(address)
         host, port = u.hostname, u.port

@@ -162,7 +162,8 @@ def envelope_study(base: VehicleParams, opts: RunOptions, axes: dict | None = No
     csv_path = write_envelope_csv(rows, out / "envelope.csv")
     pngs = []
     if opts.figures:
-        from ..plotting.envelope import plot_envelope  # matplotlib only when figures are drawn
+        # deferred: matplotlib only when figures are drawn
+        from ..plotting.envelope import plot_envelope
 
         opts.say(f"envelope: figures into {out}")
         pngs = plot_envelope(rows, out, defaults={a.name: a.nominal(base) for a in _AXES})

@@ -10,6 +10,8 @@ import hashlib
 import json
 from pathlib import Path
 
+from .. import verify
+
 __all__ = ["LibraryBlob"]
 
 
@@ -21,8 +23,6 @@ class LibraryBlob:
     """
 
     def __init__(self, path: str | Path):
-        from .. import verify
-
         path = Path(path)
         self.name = path.name
         self.record = verify.read_record(path)
@@ -32,7 +32,7 @@ class LibraryBlob:
     def install(self, folder: str | Path | None = None) -> Path:
         """Write the library and its record into ``folder`` (default the worker's closed-loop
         cache, made private) unless a library matching the record is there already."""
-        from .. import verify
+        # deferred: build imports CasADi; batch imports this module, and the CLI's --scheduler check imports batch
         from ..build import cache_folder
 
         folder = verify.secure_folder(folder, "the worker's compiled-code folder") if folder is not None \

@@ -148,7 +148,8 @@ def montecarlo(model: VehicleModel, scenario: Scenario, opts: RunOptions, runs: 
 
 def _figures(store: StudyStore, cl: ClosedLoop, ordered: list[dict], kept: list[int], progress) -> None:
     """The Monte Carlo's figures from its kept series (run 0 in full, the others' tracks)."""
-    from ..plotting.sim import plot_montecarlo  # matplotlib only when figures are drawn
+    # deferred: matplotlib only when figures are drawn
+    from ..plotting.sim import plot_montecarlo
 
     out = store.folder
     _say(progress, f"montecarlo: figures into {out}")

@@ -68,6 +68,7 @@ def montecarlo_scenario(base: Scenario, speed: float, path_file: str | None = No
                         controller: str = PATH_CONTROLLER) -> Scenario:
     """Section 4.3: LOS path following with D_q1 and yaw-rate noise; default duration path length / V,
     default controller :data:`PATH_CONTROLLER` (the paper's: ``controller="rbfnn"``)."""
+    # deferred: `supercav --help` reads the presets; the path module imports CasADi
     from ..guidance.path import load_path
 
     path_file = str(path_file or default_path_file())

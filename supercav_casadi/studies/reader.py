@@ -27,6 +27,7 @@ when asked for (``pip install 'supercav_casadi[data]'``).
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -34,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.registry import build_law, gains_entries, resolve
 from ..layout import DEFLECTIONS, STATE, Layout
+from . import redraw
 from . import runfolder as rf
 from .row_units import columns as declared_columns
 from .store import Study, read_study as _read_store
@@ -49,8 +52,6 @@ EXTRA = "pip install 'supercav_casadi[data]'"
 
 def need(module: str):
     """Import an optional dependency of the data extra, or ImportError in one line naming the extra."""
-    import importlib
-
     try:
         return importlib.import_module(module)
     except ImportError:
@@ -80,8 +81,6 @@ class Signal:
 
 def _adaptive_layout(manifest: dict, kind: str) -> Layout:
     """The adaptive state layout of controller ``kind`` with the manifest's scenario gains."""
-    from ..control.registry import build_law, gains_entries, resolve
-
     cfg = manifest.get("config", {})
     sc = cfg.get("scenario") or {}
     stored = {**sc, **dict(sc.get("law_gains") or ())}  # a registered law's own table: a law_gains pair
@@ -280,8 +279,6 @@ class StudyData:
         ``max_cross_track_m``, else the first numeric column) or ``ax``: that row column against the run
         ids on ``ax`` (default: new axes), ``style`` passed to matplotlib; returns the artists.
         """
-        from . import redraw
-
         if ax is None and column is None:
             return redraw.redraw(self, Path(out) if out is not None else self.folder / "figures")
         if column is None:
@@ -292,6 +289,7 @@ class StudyData:
 
 def _signals(manifest: dict, kind: str) -> dict[str, Signal]:
     """The signals of a series of a run of controller ``kind``, in the order of :data:`BLOCKS`."""
+    # deferred: the closed loop's module (allocation, control, guidance: some 50 modules) only when a series is read
     from ..simulation.closed_loop import LOG
 
     layouts = {"x": STATE, "delta": DEFLECTIONS, "adaptive": _adaptive_layout(manifest, kind), "log": LOG}

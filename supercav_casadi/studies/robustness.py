@@ -288,7 +288,8 @@ def robustness(model, scenario, opts: RunOptions, study: RobustnessStudy | None 
     rf.write_json(out / "summary.json", summ)
     rf.atomic_write_text(out / "report.md", report_markdown(summ))
     if opts.figures and ordered:
-        from ..plotting.robustness import plot_robustness  # matplotlib only when figures are drawn
+        # deferred: matplotlib only when figures are drawn
+        from ..plotting.robustness import plot_robustness
 
         _say(progress, f"robustness: figures into {out}")
         rf.figures_into(out, lambda d: plot_robustness(ordered, summ, d))

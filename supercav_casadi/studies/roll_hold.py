@@ -61,7 +61,8 @@ def roll_hold_study(model: VehicleModel, out, duration: float | None = None, man
                          "tail_max_abs_roll_moment_Nm": float(np.max(np.abs(res.log[tail, LOG.index("roll_moment")]))),
                          "stopped": res.stopped}
         if figures:
-            from ..plotting.roll_hold import plot_roll_hold  # matplotlib only when figures are drawn
+            # deferred: matplotlib only when figures are drawn
+            from ..plotting.roll_hold import plot_roll_hold
 
             plot_roll_hold(runs, out / f"roll_rate_{name}.png",
                            f"{name.replace('_', ' ')} at {math.degrees(y):.0f} deg/s: roll rate, allocation at the "

@@ -297,6 +297,7 @@ def prepare_study_folder(out: str | Path, man: dict, fresh: bool = False) -> Pat
 # ---------------------------------------------------------------- run folders
 def run_arrays(res: "SimResult") -> dict:
     """The one NPZ layout of a run (run folders and Monte Carlo runs alike): the series and their names."""
+    # deferred: the layouts import CasADi and the closed loop its whole tree; the rows are read without them
     from ..layout import DEFLECTIONS, STATE
     from ..simulation.closed_loop import LOG
 
@@ -313,6 +314,7 @@ def read_run_arrays(path: str | Path, path_xz=None) -> "SimResult":
 
 def result_from_arrays(d: dict, path_xz=None) -> "SimResult":
     """A :class:`SimResult` from the arrays of :func:`run_arrays` (a run's NPZ, or a kept series of a study)."""
+    # deferred: the runner imports CasADi and the closed loop; the rows are read without them
     from ..simulation.runner import SimResult
 
     if path_xz is None and "path_xz" in d and len(d["path_xz"]):

@@ -229,6 +229,7 @@ class StudyStore:
         aside). Every line set aside and every damaged series is said through ``progress`` (one line
         each) and kept in :attr:`problems`; those runs are then missing, so a resume redoes them.
         """
+        # deferred: lock needs fcntl (POSIX only); a study is read (read_study) without it
         from . import lock
 
         folder = Path(folder)
@@ -370,6 +371,7 @@ class StudyStore:
     def close(self) -> None:
         """Close the table and release the folder's lock (once)."""
         if self._fd is not None:
+            # deferred: lock needs fcntl (POSIX only); a study is read (read_study) without it
             from . import lock
 
             os.close(self._fd)

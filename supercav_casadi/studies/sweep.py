@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -180,7 +181,8 @@ def sweep(model: VehicleModel, scenario: Scenario, opts: RunOptions, yaw_rates_d
         store.close()
     got = read_sweep(out, series=opts.figures)
     if opts.figures and got["results"]:
-        from ..plotting.sim import plot_sweep  # matplotlib only when figures are drawn
+        # deferred: matplotlib only when figures are drawn
+        from ..plotting.sim import plot_sweep
 
         opts.say(f"sweep: figures into {out}")
         figures_into(out, lambda d: plot_sweep(got["results"], d, pid_results=got["pid"] or None))
@@ -243,8 +245,6 @@ def read_sweep(folder, series: bool = True) -> dict:
     ``results`` and ``pid``: the kept runs as :class:`~supercav_casadi.simulation.runner.SimResult` (label
     ``"20 deg/s"``; the row as summary, its ``stopped``).
     """
-    import dataclasses
-
     st = read_study(folder)
     cfg = st.manifest.get("config", {})
     if cfg.get("study") != "sweep" or cfg.get("layout") != STORE_LAYOUT:

@@ -44,7 +44,7 @@ from .sampling import sample
 from .store import StudyStore
 from .tune_eval import DesignRunner
 from .tune_objective import default_penalty, fitness
-from .tune_space import make_space
+from .tune_space import design_bounds, make_space
 from .tune_toml import tuned_toml
 from .uncertainty import Uncertainty, load_uncertainty
 
@@ -216,8 +216,6 @@ def tune(model, scenario, opts: RunOptions, study: TuneStudy, start_text: str | 
 
 def _mid(name: str, st: TuneStudy) -> float:
     """A value inside the bounds, to build the loop before its nominal values are known."""
-    from .tune_space import design_bounds
-
     lo, hi, _ = design_bounds([name], st.bounds_file)[name]
     for n, a, b in st.narrower:
         if n == name:

@@ -27,7 +27,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..guidance.path import load_path
 from . import runfolder as rf
+from .calibrate import calibrate
 from .engine import STORE_LAYOUT, study_config
 from .sampling import sample
 from .stats import wilson_interval
@@ -60,16 +62,12 @@ def path_yaw_rate_deg(scenario, speed: float) -> float | None:
     """The largest yaw rate the scenario's path commands [deg/s] (V x max |curvature|); None without a path."""
     if not scenario.path_file:
         return None
-    from ..guidance.path import load_path
-
     kappa = max(abs(s.curvature) for s in load_path(scenario.path_file).segments)
     return math.degrees(speed * kappa) if kappa > 0 else None
 
 
 def steady_limit(params, name: str, target_deg_s: float) -> dict:
     """``supercav calibrate NAME --target-yaw-rate TARGET``'s answer for the same vehicle."""
-    from .calibrate import calibrate
-
     d = calibrate(params, name, target_deg_s)
     return {"target_yaw_rate_deg_s": target_deg_s, "value": d["value_shown"], "calibrate": d}
 

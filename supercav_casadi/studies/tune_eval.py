@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import os
 
+from ..free_params import FREE_PARAMETERS
 from .batch import LibraryBlob
 from .engine import run_into_store
 from .robustness import RobustnessMaker, RobustnessWorker
@@ -41,8 +42,6 @@ def augmented(unc: Uncertainty, space) -> Uncertainty:
 
 
 def _unit(name: str) -> str:
-    from ..free_params import FREE_PARAMETERS
-
     return FREE_PARAMETERS[name].file_unit
 
 

@@ -20,7 +20,7 @@ from .tune import TuneStudy, tune
 from .tune_actuator import Search, min_actuator, path_yaw_rate_deg, steady_limit
 from .tune_eval import DesignRunner
 from .tune_objective import Objective, default_penalty
-from .tune_space import make_space
+from .tune_space import design_bounds, make_space
 from .tune_toml import scenario_key
 from .tune_validate import held_out_seed, validate
 from .uncertainty import load_uncertainty
@@ -37,7 +37,8 @@ ACTUATOR_SEED_OFFSET = 2_000_000
 def _figures(out: Path, summ: dict, opts) -> None:
     if not opts.figures:
         return
-    from ..plotting.tune import plot_tune  # matplotlib only when figures are drawn
+    # deferred: matplotlib only when figures are drawn
+    from ..plotting.tune import plot_tune
 
     opts.say(f"tune: figures into {out}")
     rf.figures_into(out, lambda d: plot_tune(summ, d))
@@ -145,8 +146,6 @@ def validate_file(model, scenario, opts, study: TuneStudy, file, runs: int = VAL
 
 
 def _mids(study: TuneStudy) -> dict:
-    from .tune_space import design_bounds
-
     b = design_bounds(study.design_vars, study.bounds_file)
     return {n: 0.5 * (lo + hi) for n, (lo, hi, _) in b.items()}
 

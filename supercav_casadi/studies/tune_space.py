@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..design_vars import DESIGN_VARIABLES
+from ..design_vars import DESIGN_VARIABLES, read_design_bounds
 from ..free_params import FREE_PARAMETERS
 
 __all__ = ["LOG_RATIO", "DesignSpace", "design_bounds", "parse_var", "make_space"]
@@ -111,8 +111,6 @@ def design_bounds(names, bounds_file=None) -> dict[str, tuple[float, float, str]
 
 def _bounds_table(bounds_file) -> dict[str, tuple[float, float, str]]:
     """The design-bounds file (:func:`supercav_casadi.design_vars.read_design_bounds`), file units."""
-    from ..design_vars import read_design_bounds
-
     return {n: (b.low, b.high, b.source) for n, b in read_design_bounds(bounds_file).items()}
 
 

@@ -8,6 +8,7 @@ parameter values.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,9 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from ..inputs import show
-from ..params import data_file
+from ..model import model_validity
+from ..params import data_file, load_params
 from ..schema import Key, Schema, SchemaError, Table, check, check_table, file_label, read_toml
-from ..free_params import FREE_PARAMETERS
+from ..free_params import FREE_PARAMETERS, free_layout_of, params_with
 from .criteria import Criteria, load_criteria
 from .stats import norm_cdf, norm_ppf
 
@@ -163,12 +165,6 @@ def load_uncertainty(path: str | Path | None = None, params=None) -> Uncertainty
     fin limit); a vehicle at a corner of the ranges where the model does not
     hold (a sigma whose cavity is shorter than the body).
     """
-    import hashlib
-
-    from ..model import model_validity
-    from ..params import load_params
-    from ..free_params import params_with, free_layout_of
-
     path = Path(path) if path is not None else default_uncertainty_path()
     data, raw = read_toml(path, "uncertainty file")
     file = file_label(path)
