@@ -122,6 +122,18 @@ def _out_arg(p, default: str | None, what: str, default_text: str | None = None)
                                                        f" (default: {shown}, relative to the working directory)"))
 
 
+def _workers_arg(p, default: int | None = None):
+    """``--workers N``, 1 to 1024 (above the CPU count only with ``--oversubscribe``, added by the parser to
+    every command that has it); ``default`` None: the number of CPUs, 1: the runs go in this process."""
+    shown = "the number of CPUs" if default is None else "1, in this process" if default == 1 else str(default)
+    p.add_argument("--workers", type=WORKERS, default=default, metavar="N",
+                   help=f"parallel worker processes (default: {shown})")
+
+
+def _no_figures_arg(p):
+    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+
+
 def _fresh_arg(p):
     p.add_argument("--fresh", action="store_true",
                    help="start over: remove the study previously written into --out (without it, a folder "
@@ -179,7 +191,7 @@ def _sim_common(p, out_default: str | None, what: str, default_text: str | None 
                         "variable-step reference cvodes/idas (abstol 1e-16, reltol 1e-10; not compiled: "
                         "with --backend fast-vm or ipopt) (default: the scenario file's, rk)")
     _build_arg(p)
-    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    _no_figures_arg(p)
     p.add_argument("--disturbance-units", choices=("force", "acceleration"), default=None,
                    help="read the paper's disturbance numbers as N, N m or as m/s^2, rad/s^2 "
                         "(default: the scenario file's, force)")

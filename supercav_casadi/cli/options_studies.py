@@ -8,16 +8,16 @@ import argparse
 
 from ..simulation.maneuvers import maneuver_names
 from ..studies import presets
-from .options_common import (DURATION, WORKERS, _build_arg, _fresh_arg, _keep_series_arg, _model_arg, _out_arg,
-                             _path_controller_arg, _scheduler_arg, _series_args, _sim_common, number, yaw_rate)
+from .options_common import (DURATION, _build_arg, _fresh_arg, _keep_series_arg, _model_arg, _no_figures_arg, _out_arg,
+                             _path_controller_arg, _scheduler_arg, _series_args, _sim_common, _workers_arg, number,
+                             yaw_rate)
 
 
 def _opts_envelope(p: argparse.ArgumentParser) -> None:
     """Options of ``supercav envelope``."""
     _out_arg(p, "runs/envelope", "envelope.csv, envelope.json and the figures")
     _fresh_arg(p)
-    p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
-                   help="parallel worker processes (default: 1, in this process)")
+    _workers_arg(p, 1)
     _scheduler_arg(p)
     _model_arg(p)
 
@@ -31,8 +31,7 @@ def _opts_sweep(p: argparse.ArgumentParser) -> None:
                    metavar="DEG", help="yaw rates of the PID baseline [deg/s]")
     p.add_argument("--duration", type=DURATION, default=presets.SWEEP_DURATION_S, metavar="S",
                    help="simulated time of each turn [s]")
-    p.add_argument("--workers", type=WORKERS, default=1, metavar="N",
-                   help="parallel worker processes (default: 1, in this process)")
+    _workers_arg(p, 1)
     _scheduler_arg(p)
     _keep_series_arg(p, "all", "; the figures are drawn from the kept series", command="sweep")
     _sim_common(p, "runs/sweep", "the sweep (resumable)")
@@ -42,8 +41,7 @@ def _opts_montecarlo(p: argparse.ArgumentParser) -> None:
     """Options of ``supercav montecarlo``."""
     p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
                    help="number of runs (seeds seed, seed+1, ...)")
-    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
-                   help="parallel worker processes (default: the number of CPUs)")
+    _workers_arg(p)
     p.add_argument("--seed", type=number(0, 2**32 - 100001, integer=True), default=0, metavar="N",
                    help="seed of the first run")
     p.add_argument("--path-file", default=None, metavar="FILE",
@@ -83,14 +81,13 @@ def _opts_robustness(p: argparse.ArgumentParser) -> None:
                         "they use the nominal vehicle and the sampled deflection limits)")
     p.add_argument("--max-cross-track", type=number(0.0, None, "m", lo_open=True), default=None, metavar="M",
                    help="pass/fail limit on the max cross-track [m] (default: the uncertainty file's)")
-    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
-                   help="parallel worker processes (default: the number of CPUs)")
+    _workers_arg(p)
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="gains and settings (default: the package's scenarios/paper.toml)")
     _out_arg(p, "runs/robustness", "the study (resumable)")
     _build_arg(p)
-    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    _no_figures_arg(p)
     _fresh_arg(p)
     _scheduler_arg(p)
     _series_args(p, "robustness")
@@ -104,8 +101,7 @@ def _opts_reproduce(p: argparse.ArgumentParser) -> None:
     _out_arg(p, None, "the report and every study")
     p.add_argument("--runs", type=number(1, 100000, integer=True), default=presets.MONTECARLO_RUNS, metavar="N",
                    help="Monte Carlo runs")
-    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
-                   help="parallel worker processes (default: the number of CPUs)")
+    _workers_arg(p)
     _scheduler_arg(p)
     _series_args(p, "reproduce")
     _build_arg(p)

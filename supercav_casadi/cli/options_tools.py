@@ -7,8 +7,8 @@ from __future__ import annotations
 import argparse
 
 from ..studies import presets
-from .options_common import (DURATION, WORKERS, YAW_RATE_MAX_DEG, _Disturbances, _model_arg, _sim_common, number,
-                             yaw_rate)
+from .options_common import (DURATION, YAW_RATE_MAX_DEG, _Disturbances, _model_arg, _sim_common, _workers_arg,
+                             number, yaw_rate)
 
 
 def _opts_params(p: argparse.ArgumentParser) -> None:
@@ -98,8 +98,7 @@ def _opts_bench(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed-runs", type=number(0, 1000, integer=True), default=6, metavar="N",
                    help="samples per round of the runs-per-second bench (nominal, parametric, real time side by "
                         "side; 3 rounds); 0 skips it")
-    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
-                   help="parallel worker processes (default: the number of CPUs)")
+    _workers_arg(p)
     p.add_argument("--batch-runs", type=number(0, 100000, integer=True), default=200, metavar="N",
                    help="runs of the Dask speed-up study (1 against 2 LocalCluster workers; 0 skips it, as "
                         "does a missing Dask)")

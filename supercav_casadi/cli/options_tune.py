@@ -11,8 +11,8 @@ import argparse
 
 from ..simulation.maneuvers import maneuver_names
 from .commands import _check_duration, _model, _run_options, _scenario, _study_out
-from .options_common import (DURATION, WORKERS, _build_arg, _fresh_arg, _model_arg, _out_arg, _path_controller_arg,
-                             _scheduler_arg, number)
+from .options_common import (DURATION, _build_arg, _fresh_arg, _model_arg, _no_figures_arg, _out_arg,
+                             _path_controller_arg, _scheduler_arg, _workers_arg, number)
 from .output import emit
 
 __all__ = ["opts_tune", "cmd_tune", "tune_text", "tune_report_text"]
@@ -77,14 +77,13 @@ def opts_tune(p: argparse.ArgumentParser) -> None:
     _path_controller_arg(p)
     p.add_argument("--controller-knows-vehicle", action="store_true",
                    help="the controller uses the sampled vehicle (default: model mismatch, the nominal one)")
-    p.add_argument("--workers", type=WORKERS, default=None, metavar="N",
-                   help="parallel worker processes (default: the number of CPUs)")
+    _workers_arg(p)
     _model_arg(p)
     p.add_argument("--scenario", metavar="FILE", default=None,
                    help="the starting gains and settings (default: the package's scenarios/paper.toml)")
     _out_arg(p, "runs/tune", "the tuning run (resumable)")
     _build_arg(p)
-    p.add_argument("--no-figures", action="store_true", help="write no PNG figures")
+    _no_figures_arg(p)
     _fresh_arg(p)
     _scheduler_arg(p)
 

@@ -16,7 +16,8 @@ from ..studies import presets
 from ..studies.registry import resolve, study_commands
 from .options_common import (DURATION, MAX_SERIES, WORKERS, YAW_RATE_MAX_DEG, _build_arg, _Disturbances,  # noqa: F401
                              _fresh_arg, _Formatter, _keep_series_arg, _model_arg, _out_arg, _Parser,
-                             _path_controller_arg, _scheduler_arg, _series_args, _sim_common, number, yaw_rate)
+                             _no_figures_arg, _path_controller_arg, _scheduler_arg, _series_args, _sim_common,
+                             _workers_arg, number, yaw_rate)
 from .options_studies import (_opts_envelope, _opts_montecarlo, _opts_reproduce, _opts_robustness,  # noqa: F401
                               _opts_sweep)
 from .options_tools import (_opts_bench, _opts_calibrate, _opts_max_yaw_rate, _opts_params, _opts_report,
