@@ -2,9 +2,13 @@
 
 import os
 
+import numpy as np
 import pytest
+from sim_helpers import HAVE_CC
 
 from supercav_casadi.model import VehicleModel
+from supercav_casadi.simulation.runner import SimOptions, simulate
+from supercav_casadi.simulation.scenario import load_scenario
 
 
 @pytest.fixture(scope="session")
@@ -39,3 +43,22 @@ def _private_cache(tmp_path_factory):
     if "SUPERCAV_CACHE" not in os.environ:
         os.environ["SUPERCAV_CACHE"] = str(_session_root(tmp_path_factory) / "supercav_cache")
     yield
+
+
+@pytest.fixture(scope="module")
+def run(model, build_dir):
+    """``run(backend="fast", **scenario_overrides)``: simulate once per distinct input, cached.
+
+    Module-scoped: each test file keeps its own cache (test_run_physics.py and test_backends_agree.py,
+    whose runs differ, so no run is simulated twice); the compiled code is the session's (``build_dir``)."""
+    cache = {}
+
+    def _run(backend="fast", x0=None, **kw):
+        key = (backend, None if x0 is None else tuple(np.asarray(x0, float)), tuple(sorted(kw.items())))
+        if key not in cache:
+            if backend == "fast" and not HAVE_CC:
+                pytest.skip("the compiled fast path needs a C compiler (gcc or cc) on PATH")
+            cache[key] = simulate(model, load_scenario(**kw), SimOptions(backend=backend, x0=x0, build_dir=build_dir))
+        return cache[key]
+
+    return _run

@@ -217,7 +217,7 @@ def test_scenario_validates_directly():
 def test_every_field_is_run_time_or_loop_shaping():
     """RUNTIME names only real fields, and the loop shape is every other field: a new Scenario
     field shapes the loop unless it is added to RUNTIME (then test_run_time_fields_do_not_change_
-    the_compiled_loop in test_simulation.py checks the claim by building both loops)."""
+    the_compiled_loop in test_loop_blocks.py checks the claim by building both loops)."""
     from supercav_casadi.simulation.scenario import RUNTIME, LoopShape
 
     names = [f.name for f in dataclasses.fields(Scenario)]
