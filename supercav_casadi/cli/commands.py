@@ -21,7 +21,6 @@ from ..params import load_params
 from ..simulation.maneuvers import load_maneuvers
 from ..studies import presets
 from ..studies.registry import resolve, study_commands
-from ..verify import secure_folder
 from . import checks, data_commands, text
 from .output import emit, progress
 
@@ -37,6 +36,7 @@ def _check_out(folder, flag: str = "--out") -> Path:
 def _check_build(args) -> None:
     """The folder of compiled code: made 0700, refused when another user owns it or others may write it."""
     from ..build import cache_folder
+    from ..verify import secure_folder
 
     if getattr(args, "path", "fast") != "fast":
         return
