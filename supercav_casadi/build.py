@@ -90,7 +90,15 @@ def cache_folder(kind: str | None = None) -> Path:
 
 # -ffp-contract=off: no fused multiply-add where the target has one (aarch64): one rounding per
 # operation, as on x86-64. The flags that make the code, the same for every unit of every library.
-CC_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC")
+# None of the others lets the compiler change a value (no -ffast-math, no -march: a library of the
+# cache may be shipped to a batch worker on another machine): -fno-math-errno lets sqrt be the
+# one correctly rounded instruction instead of a libm call that may set errno; -fno-trapping-math
+# and -O3 schedule and if-convert without reassociating; -fno-semantic-interposition and -fno-plt
+# call the generated functions of one library directly, not through the PLT. Measured on the
+# Section 4.3 path's parametric loop: 48.1 -> 36.7 us per step (-24 %), rows bit for bit
+# (docs/control.md, "Runs per second for tuning").
+CC_FLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-fno-math-errno", "-fno-trapping-math",
+            "-fno-semantic-interposition", "-fno-plt")
 LINK_FLAGS = ("-shared",)
 # the checks of the generated Makefiles (codegen/templates): C99, and every warning an error in
 # hand-written C; CasADi's generator is known to leave unused `iw`, `w`, `mem` arguments
@@ -184,7 +192,7 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     if progress:
         if bad is not None:
             progress(f"{bad.path}: {bad.reason}: rebuilding it")
-        progress(f"compiling {label or name} with {Path(cc).name} -O2 (once per model and settings, "
+        progress(f"compiling {label or name} with {Path(cc).name} {CC_FLAGS[0]} (once per model and settings, "
                  f"cached in {folder}) ...")
     with tempfile.TemporaryDirectory(prefix=".build-", dir=folder) as tmp:
         work = Path(tmp) / "work"

@@ -97,14 +97,18 @@ def test_two_processes_building_the_same_library_at_once(tmp_path):
 UNUSED = b"#include \"a.h\"\nint a_twice(int v) { int unused; return 2 * v; }\n"
 
 
-def test_each_file_gets_its_checks_and_every_flag_is_in_the_name(tmp_path):
+def test_each_file_gets_its_checks_and_every_flag_is_in_the_name(tmp_path, monkeypatch):
     """A file is compiled with build.CC_FLAGS and its own checks (an unused variable is an
-    error under build.STRICT, not without it); the checks are part of the hash."""
+    error under build.STRICT, not without it); the checks and the code flags are part of the hash."""
     sources = {"a.h": b"int a_twice(int v);\n", "a.c": UNUSED}
     loose = build.compile_library("a", sources, tmp_path)
     assert loose.library == tmp_path / f"a-{loose.digest}.so"
     rec = build.verify.read_record(loose.library)
-    assert rec["source"] == loose.digest and rec["flags"][:3] == list(build.CC_FLAGS)
+    assert rec["source"] == loose.digest and rec["flags"][:len(build.CC_FLAGS)] == list(build.CC_FLAGS)
+    assert "-march=native" not in build.CC_FLAGS  # a cached library may be shipped to another machine
+    with monkeypatch.context() as m:  # a library of other code flags is another library
+        m.setattr(build, "CC_FLAGS", ("-O2", "-ffp-contract=off", "-fPIC"))
+        assert build._digest(sources, {}) != loose.digest
     with pytest.raises(RuntimeError, match="unused"):
         build.compile_library("a", sources, tmp_path, checks={"a.c": build.STRICT})
     assert build._digest(sources, {"a.c": build.STRICT}) != loose.digest

@@ -85,7 +85,7 @@ def test_library_and_record_written(tmp_path):
     rec = json.loads(verify.record_path(lib).read_text())
     assert rec["library"] == lib.name and rec["sha256"] == _sha(lib) and rec["bytes"] == lib.stat().st_size
     assert lib.name == f"sc_test_fn-{rec['source']}.so"  # the name is the hash of the sources
-    assert rec["compiler"] == build.find_c_compiler() and "-O2" in rec["flags"]
+    assert rec["compiler"] == build.find_c_compiler() and rec["flags"][:len(build.CC_FLAGS)] == list(build.CC_FLAGS)
 
 
 @pytest.mark.parametrize("damage", ["foreign", "truncated", "empty", "no_record", "record_of_other"])

@@ -4,7 +4,7 @@
 
 * ``backend="ipopt"``: Python steps ``pre``, :class:`IpoptAllocator`, ``post``.
 * ``backend="fast"``: the whole step (with the SQP allocator inside) generated as C and
-  stepped over chunks by a C loop (:mod:`.step_driver`), compiled with gcc -O2
+  stepped over chunks by a C loop (:mod:`.step_driver`), compiled with gcc -O3 (``build.CC_FLAGS``)
   and loaded by :mod:`supercav_casadi.build` (per-user cache, or
   ``build_dir``; the library name carries a hash of the generated code, so a
   changed model never reuses an old library).
