@@ -6,7 +6,8 @@ the provenance of supercav_casadi/studies/rti_rows.py's RTI_ROW_TOLERANCE.
 Usage: python scripts/rti_rows.py RUNS [FIRST] [OUT.json]   (samples FIRST..FIRST+RUNS-1 of the
 1000-sample Latin hypercube of seed 0 of models/uncertainty/yang2023.toml; two processes on
 halves and scripts/rti_rows.py --merge A.json B.json to join them). Prints the per-metric maxima,
-the verdict flips and the CPU seconds a run of each mode took (medians).
+the verdict flips (the real-time steps judged by allocation/rti_verdict.py), the failed
+allocation steps and the CPU seconds a run of each mode took (medians).
 """
 import json
 import sys
@@ -45,6 +46,13 @@ def report(data: dict) -> dict:
     return {"runs": len(rows[0]),
             "pass_fraction": {r: float(np.mean([x["passed"] for x in rows[r]])) for r in MODES},
             "max_difference_vs_converged": {r: row_differences(rows[0], rows[r]) for r in MODES[1:]},
+            # the real-time steps judged by allocation.rti_verdict (KKT residuals at physical tolerances)
+            "verdicts_agreeing": {r: sum(a["passed"] == b["passed"] for a, b in zip(rows[0], rows[r]))
+                                  for r in MODES[1:]},
+            "disagreeing_runs": {r: [a["run"] for a, b in zip(rows[0], rows[r]) if a["passed"] != b["passed"]][:20]
+                                 for r in MODES[1:]},
+            "allocation_failures_median_max": {r: [float(np.median([x["allocation_failures"] for x in rows[r]])),
+                                                   max(x["allocation_failures"] for x in rows[r])] for r in MODES},
             "cpu_s_per_run_median": {r: float(np.median(cpu[r])) for r in MODES}}
 
 

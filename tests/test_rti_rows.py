@@ -59,7 +59,8 @@ def test_a_bad_rti_iter_is_refused_by_name(model):
 def test_real_time_rows_are_within_the_stated_tolerance_of_converged(model, build_dir):
     """Three samples of the study's Latin hypercube on the full path, both modes, the same seeds:
     the trajectory metrics within the tolerance; the allocation counts are not comparable (a
-    real-time step that stops short of the KKT tolerance reports not converged)."""
+    real-time step is judged at physical tolerances, allocation/rti_verdict.py: measured on 100
+    runs, 13 to 3975 of the 21,000 steps miss a target the converged allocation meets)."""
     unc = load_uncertainty(params=model.params)
     sc = rb.robustness_scenario(model, load_scenario(), "path")
     S = sample(unc, 3, seed=0)
@@ -69,7 +70,9 @@ def test_real_time_rows_are_within_the_stated_tolerance_of_converged(model, buil
     assert within_tolerance(d) == [], d
     # the modes are different computations: a real-time row is not the converged one
     assert d["max_cross_track_m"] > 0.0 or d["rmse_cross_track_m"] > 0.0
-    assert all(r["allocation_failures"] > 1000 for r in rows[1])
+    # most real-time steps are answers (the strict KKT tolerance would fail nearly all 21,000),
+    # some are not: one iteration does not follow the noisy target everywhere
+    assert all(0 < r["allocation_failures"] < sc.n_steps // 4 for r in rows[1])
     assert all(r["allocation_failures"] == 0 for r in rows[0])
 
 

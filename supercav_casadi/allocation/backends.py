@@ -25,6 +25,7 @@ import numpy as np
 from .c_solver import compiled_allocator
 from .c_sources import LIBRARY_CHECKS
 from .problem import KKT_TOL, AllocationProblem
+from .rti_verdict import rti_answered
 from .sqp_allocator import sqp_solve_function
 
 __all__ = ["CBackend", "SqpmethodBackend", "BACKENDS", "make_backend"]
@@ -38,7 +39,8 @@ def _max_scaled_residual(problem: AllocationProblem, d, P):
 class CBackend:
     """The C solver in the step (``supercav_alloc_solve_ext``: limits, RTI iterations, free model parameters).
 
-    ``alloc_ok``: status converged or clipped (the KKT conditions met);
+    ``alloc_ok``: status converged or clipped (the KKT conditions met); in real-time
+    iteration the step answered at physical tolerances (:func:`.rti_verdict.rti_answered`);
     ``alloc_stationarity``: the C's KKT stationarity, capped at 1e300 so that
     the closed-loop state stays finite (inf before any QP, NaN if invalid).
     """
@@ -69,8 +71,13 @@ class CBackend:
         p_free_m = ca.vertcat(ca.MX(0, 1), *(P[AllocationProblem.n_p + i] for i in pr.p_free_model))
         ext = ca.external("supercav_alloc_solve_ext", str(self.solver(build_dir).library))
         d, status, _, stat = ext(x, tau_d, dprev, roll_d, ub, float(self.rti_iter), p_free_m)
-        rmax = _max_scaled_residual(pr, d, P)
-        ok = (status == 0) + (status == 2)
+        if self.rti_iter:  # a real-time step: judged at physical tolerances (.rti_verdict)
+            _, resid, roll = pr.residuals(d, P)
+            rmax = ca.mmax(ca.fabs(resid) / ca.DM(pr.scales))
+            ok = rti_answered(status, stat, rmax, ca.fabs(roll - roll_d) / pr.moment_scale)
+        else:
+            rmax = _max_scaled_residual(pr, d, P)
+            ok = (status == 0) + (status == 2)
         stat = ca.if_else(stat <= 1e300, stat, 1e300)
         return d, status, ca.vertcat(stat, rmax, ok)
 

@@ -11,11 +11,17 @@ seeds in both modes; 2-core Xeon VM):
   0.115 m (2), median 7e-5 m, the worst at the run with the largest excursion (0.88 m
   converged); RMSE of the cross-track by 0.012 / 0.013 m; planing fraction by 6e-4.
   :data:`RTI_ROW_TOLERANCE` bounds these, rounded up;
-* the allocation's own counts are not comparable: a real-time step that stops before the
-  KKT tolerance reports NOT_CONVERGED, so ``allocation_failures`` counts most steps (median
-  20,924 of 21,000 with 1 iteration, 15,682 with 2) and the saturation counts change with it;
-  every run's verdict under the shipped criteria flips to fail (99 of 100 pass converged).
-  These are :data:`RTI_NOT_COMPARABLE`.
+* the allocation's own counts are not comparable: a real-time step is judged by its KKT
+  residuals at physical tolerances (:mod:`supercav_casadi.allocation.rti_verdict`: the roll
+  equality and the force/moment targets within ``REACH_TOL``, 0.27 N and 0.49 N m, or a
+  stationary best fit), yet ``allocation_failures`` counts 13 to 3,975 steps a run (median
+  1,732 of 21,000 with 1 iteration; 149 to 1,124, median 752, with 2; with the solver's own
+  KKT tolerance it counted most steps): the desired moments jump by a few N m every step with
+  the sensor noise, and one or two iterations from the last step's deflections leave residuals
+  up to 1e-2 of the scales where the converged allocation meets every target. So every run's
+  verdict under the shipped criteria (``max_allocation_failures`` = 0) is fail: 1 of 100
+  verdicts agree (the run that fails converged too, on planing); without the allocation
+  criterion all 100 agree. These are :data:`RTI_NOT_COMPARABLE`.
 
 So real-time iteration is for evaluations that read the trajectory metrics (a tuning study's
 training cost on cross-track); a study's pass/fail verdict, every stored summary and the
