@@ -1,10 +1,11 @@
 """Runs per second of two checkouts side by side: the same robustness runs of the Section 4.3
 path, one process per checkout, the runs interleaved (one at a time, A then B), CPU time.
 
-    python scripts/bench_side_by_side.py BEFORE_PYTHON AFTER_PYTHON [--runs 6] [--repeats 2]
-        [--rti 0,1] [--build-dir DIR]
+    python scripts/bench_side_by_side.py BEFORE_PYTHON [MIDDLE_PYTHON ...] AFTER_PYTHON [--runs 6]
+        [--repeats 2] [--rti 0,1] [--build-dir DIR]
 
-Each ``*_PYTHON`` is the interpreter of a checkout's own environment (``/tmp/before/.venv/bin/python``).
+Each ``*_PYTHON`` is the interpreter of a checkout's own environment (``/tmp/before/.venv/bin/python``);
+the factors are over the first; a middle checkout is named ``mid1``, ``mid2``, ...
 A child builds the study's worker once (model mismatch, the shipped uncertainty file, samples
 of seed 1, ``RobustnessWorker.one`` as the study calls it) and then runs sample i when told, so
 the two checkouts share every change of the machine's load. ``--rti``: the allocation modes of
@@ -56,15 +57,17 @@ for line in sys.stdin:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("before")
-    ap.add_argument("after")
+    ap.add_argument("pythons", nargs="+", metavar="PYTHON")
     ap.add_argument("--runs", type=int, default=6)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--rti", default="0")
     ap.add_argument("--build-dir", default="/tmp/supercav-side-by-side")
     a = ap.parse_args(argv)
-    kids = {"before": (a.before, 0)}
-    kids.update({("after" if r == 0 else f"after_rti{r}"): (a.after, r) for r in map(int, a.rti.split(","))})
+    if len(a.pythons) < 2:
+        ap.error("give at least two interpreters: before and after")
+    kids = {"before": (a.pythons[0], 0)}
+    kids.update({f"mid{k}": (py, 0) for k, py in enumerate(a.pythons[1:-1], 1)})
+    kids.update({("after" if r == 0 else f"after_rti{r}"): (a.pythons[-1], r) for r in map(int, a.rti.split(","))})
     procs, steps = {}, 0
     for name, (py, r) in kids.items():
         p = subprocess.Popen([py, "-c", CHILD, str(r), str(a.runs), f"{a.build_dir}/{name}"], stdin=subprocess.PIPE,
