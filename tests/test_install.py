@@ -19,6 +19,7 @@ import subprocess
 import sys
 import sysconfig
 import tarfile
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -52,11 +53,15 @@ def installed(tmp_path_factory):
     with tarfile.open(sdists[0]) as tf:
         names = tf.getnames()
         assert any(n.endswith("supercav_casadi/models/yang2023.toml") for n in names)
+        # the licence travels with the source and with the wheel (BSD-3-Clause asks for its text)
+        assert any(n.count("/") == 1 and n.endswith("/LICENSE") for n in names), names[:20]
         tf.extractall(base / "unpacked")
     (unpacked,) = (base / "unpacked").iterdir()
     _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(dist),
           str(unpacked)], base, env)
     (wheel,) = dist.glob("*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        assert any(n.endswith(".dist-info/licenses/LICENSE") for n in zf.namelist())
     venv = base / "venv"
     _run([sys.executable, "-m", "venv", str(venv)], base, env)
     py = venv / "bin" / "python"
