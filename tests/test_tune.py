@@ -306,3 +306,51 @@ def test_report_reads_a_tune_folder(tmp_path):
     assert "bracket [16.0, 18.0] deg" in lines[0]
     assert lines[1].split()[:4] == ["16.000", "deg:", "68/73", "pass,"] and lines[1].endswith("fails")
     assert "14.145 deg" in lines[-2] and lines[-1].strip() == f"folder {tmp_path}"
+
+
+def _retuned_search(model, start_sc, build_dir, folder):
+    """The bisection of delta_r_max over the bounds file's [14, 30] deg with k_psi and the
+    lookahead re-tuned at each step (2 training samples, the start and one generation of 3),
+    2 runs a step (Wilson's lower end of 2/2 is 0.34: both ends hold at 0.3)."""
+    from supercav_casadi.studies.tune_retune import Retune
+
+    study = tn.TuneStudy(design_vars=VARS)
+    return tune_run.minimise_actuator(model, start_sc, RunOptions(folder, workers=1, build_dir=build_dir,
+                                                                  figures=False),
+                                      study, "delta_r_max", Search(2, success=0.3, tol=8.0),
+                                      Retune(train=2, max_evals=4, design_vars=VARS, popsize=3))
+
+
+def test_a_retuned_search_never_flies_worse_gains_than_the_fixed_and_resumes_to_the_same_bracket(
+        model, start_sc, build_dir, tmp_path, monkeypatch):
+    """Each step's tuning starts at the scenario's gains with the step's limit (candidate 0 of its
+    store) and flies the best candidate: its training fitness is at most the fixed gains'. A search
+    killed in step 1's tuning, then run again, gives the same bracket, gains and counts as an
+    uninterrupted one."""
+    ref = _retuned_search(model, start_sc, build_dir, tmp_path / "ref")
+    assert ref["retuned"] and [s["value"] for s in ref["steps"]] == [30.0, 14.0]
+    for s in ref["steps"]:
+        t = s["retune"]
+        assert t["tuned_fitness"] <= t["start_fitness"] and t["candidates"] == 4
+        rows = read_study(t["store"]).rows
+        start_rows = [rows[i] for i in range(2)]
+        assert [r["params.delta_r_max"] for r in start_rows] == [s["value"]] * 2
+        assert [(r["params.smc_k_psi"], r["params.guidance_lookahead_m"]) for r in start_rows] == [(10.0, 60.0)] * 2
+        flown = read_study(tmp_path / "ref" / "actuator").rows[s["step"] * 2]
+        assert [flown[f"params.{n}"] for n in VARS] == [t["gains"][n] for n in VARS]
+    real = DesignRunner.run
+
+    def killed(self, store, name, tasks, total):
+        if "retune" in str(store.folder) and str(store.folder).endswith("step_1") and name.endswith("generation 1"):
+            real(self, store, name, tasks[:2], total)
+            raise KeyboardInterrupt("killed")
+        return real(self, store, name, tasks, total)
+
+    monkeypatch.setattr(DesignRunner, "run", killed)
+    with pytest.raises(KeyboardInterrupt):
+        _retuned_search(model, start_sc, build_dir, tmp_path / "b")
+    monkeypatch.setattr(DesignRunner, "run", real)
+    again = _retuned_search(model, start_sc, build_dir, tmp_path / "b")
+    assert again["bracket"] == ref["bracket"] and again["verdict"] == ref["verdict"]
+    assert [(s["passed"], s["retune"]["gains"]) for s in again["steps"]] == \
+        [(s["passed"], s["retune"]["gains"]) for s in ref["steps"]]

@@ -69,6 +69,13 @@ def opts_tune(p: argparse.ArgumentParser) -> None:
                         "the default 120 holds with one failure)")
     p.add_argument("--tol", type=number(0.0, None, lo_open=True), default=0.5, metavar="X",
                    help="--minimise: stop when the bracket is narrower (file units: deg) (default: 0.5)")
+    p.add_argument("--retune", action="store_true",
+                   help="--minimise: re-tune the gains (--design-vars) at each limit tried, a small tuning of its "
+                        "own from --scenario's gains (default: the gains fixed)")
+    p.add_argument("--retune-train", type=number(2, 100000, integer=True), default=20, metavar="N",
+                   help="--retune: training samples of each step's tuning (default: 20)")
+    p.add_argument("--retune-evals", type=number(2, 100000, integer=True), default=12, metavar="N",
+                   help="--retune: candidates of each step's tuning, the start included (default: 12)")
     p.add_argument("--maneuver", choices=maneuver_names(), default="path",
                    help="an entry of the maneuver catalogue (default: path, Section 4.3)")
     p.add_argument("--duration", type=DURATION, default=None, metavar="S",
@@ -109,6 +116,28 @@ def _study(args, model):
     return study
 
 
+def _retune(args, study):
+    """``--retune``'s budget (a whole CMA-ES generation checked before any work), or None."""
+    if not args.retune:
+        if args.retune_train != 20 or args.retune_evals != 12:
+            raise ValueError("--retune-train and --retune-evals need --retune")
+        return None
+    if args.minimise is None:
+        raise ValueError("--retune re-tunes the gains of a --minimise search; give --minimise LIMIT")
+    # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
+    from ..studies.tune import TuneStudy, check_budget, require_cma
+    from ..studies.tune_retune import Retune
+
+    require_cma()
+    gains = tuple(n for n in study.design_vars if n != args.minimise)
+    try:
+        check_budget(TuneStudy(design_vars=gains, max_evals=args.retune_evals, popsize=args.popsize))
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("--max-evals", "--retune-evals")) from None
+    return Retune(train=args.retune_train, max_evals=args.retune_evals, design_vars=gains, popsize=args.popsize,
+                  sigma0=args.sigma0)
+
+
 def cmd_tune(args) -> int:
     # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..studies import robustness as rb
@@ -117,9 +146,10 @@ def cmd_tune(args) -> int:
 
     model = _model(args)
     study = _study(args, model)  # bad names and bounds refused before the folder is made
+    retune = _retune(args, study)
     from ..studies.tune_space import design_bounds
 
-    names = study.design_vars if args.minimise is None else (args.minimise,)
+    names = study.design_vars if args.minimise is None else (args.minimise,) + (retune.design_vars if retune else ())
     design_bounds(names, args.bounds)
     # deferred: `supercav --help` and a refused flag import no CasADi, NumPy or study (start-up)
     from ..free_params import free_layout_of
@@ -139,7 +169,7 @@ def cmd_tune(args) -> int:
         from ..studies.tune_actuator import Search
 
         res = tune_run.minimise_actuator(model, sc, opts, study, args.minimise,
-                                         Search(args.actuator_runs, args.success, args.tol))
+                                         Search(args.actuator_runs, args.success, args.tol), retune)
     elif args.validate:
         res = tune_run.validate_file(model, sc, opts, study, args.validate, args.validate_runs or 1000,
                                      args.validate_seed)
@@ -169,6 +199,10 @@ def tune_text(r: dict, out) -> str:
             lo, hi = s["ci95_wilson"]
             lines.append(f"  {s['value']:8.3f} {r['unit']}: {s['passed']}/{s['runs']} pass, Wilson [{lo:.3f}, "
                          f"{hi:.3f}] {'holds' if s['holds'] else 'fails'}")
+            if s.get("retune"):
+                t = s["retune"]
+                lines.append(f"           re-tuned ({t['candidates']} candidates x {t['train']}): training fitness "
+                             f"{t['start_fitness']:.4g} -> {t['tuned_fitness']:.4g} (candidate {t['tuned_candidate']})")
         cal = r.get("calibrate") or {}
         if "value" in cal:
             lines.append(f"  steady calibrate for the path's {cal['target_yaw_rate_deg_s']:.2f} deg/s: "

@@ -43,7 +43,8 @@ from .robustness import check_fuel
 from .sampling import sample
 from .store import StudyStore
 from .tune_eval import DesignRunner
-from .tune_objective import default_penalty, fitness
+from .tune_objective import Objective, default_penalty
+from .tune_search import search
 from .tune_space import make_space
 from .tune_toml import tuned_toml
 from .uncertainty import Uncertainty, load_uncertainty
@@ -181,28 +182,9 @@ def tune(model, scenario, opts: RunOptions, study: TuneStudy, start_text: str | 
     man = _manifest(model, scenario, st, unc, space, penalty, opt.popsize)
     store = StudyStore.open(out / "train", man, fresh=opts.fresh,
                             valid_id=lambda i: isinstance(i, int) and 0 <= i < n_cand * n, progress=opts.progress)
-    history: list[dict] = []
     try:
-        def evaluate(first: int, designs, generation: int) -> list[dict]:
-            tasks = [t for j, d in enumerate(designs) for t in runner.tasks((first + j) * n, samples, seeds, d)]
-            rows = runner.run(store, f"tune generation {generation}", tasks, len(tasks))
-            recs = []
-            for j, d in enumerate(designs):
-                k = first + j
-                rs = [rows[k * n + i] for i in range(n)]
-                _check_design(rs, space, d, k)
-                recs.append({"candidate": k, "generation": generation, "design": space.as_dict(d),
-                             **fitness(rs, st.metric, st.alpha, penalty)})
-                history.append(recs[-1])
-            opts.say(f"tune: generation {generation}: best {min(r['fitness'] for r in recs):.4g}, "
-                     f"candidates {first}-{first + len(designs) - 1}")
-            return recs
-
-        evaluate(0, [np.array(space.start)], 0)
-        for g in range(1, gens + 1):
-            us = opt.ask()
-            recs = evaluate(1 + (g - 1) * opt.popsize, [space.from_unit(u) for u in us], g)
-            opt.tell(us, [r["fitness"] for r in recs])
+        history = search(runner, space, opt, gens, store, samples, seeds, Objective(st.metric, st.alpha, penalty),
+                         opts.say)
     finally:
         store.close()
     summ = _summary(st, space, history, penalty, unc, opt.popsize, gens)
@@ -223,15 +205,6 @@ def _mid(name: str, st: TuneStudy) -> float:
         if n == name:
             lo, hi = a, b
     return 0.5 * (lo + hi)
-
-
-def _check_design(rows: list[dict], space, design, k: int) -> None:
-    for r in rows:
-        got = [r["params"].get(n) for n in space.names]
-        if any(g is None or float(g) != float(v) for g, v in zip(got, design)):
-            raise ValueError(f"tune: the stored runs of candidate {k} were made with another design "
-                             f"({dict(zip(space.names, got))}, now {space.as_dict(design)}): another optimiser "
-                             "version? Run with --fresh to start over")
 
 
 def _summary(st: TuneStudy, space, history: list[dict], penalty: float, unc, popsize: int, gens: int) -> dict:

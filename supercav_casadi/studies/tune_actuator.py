@@ -74,16 +74,24 @@ def steady_limit(params, name: str, target_deg_s: float) -> dict:
     return {"target_yaw_rate_deg_s": target_deg_s, "value": d["value_shown"], "calibrate": d}
 
 
-def min_actuator(runner, search: Search, seed_a: int, out, opts) -> dict:
-    """The bisection (module docstring) of the runner's one design variable; its record."""
-    (name,) = runner.space.names
+def min_actuator(runner, search: Search, seed_a: int, out, opts, retune=None) -> dict:
+    """The bisection (module docstring) of the runner's limit; its record.
+
+    ``retune``: None (the runner's one design variable is the limit; the scenario's gains), or a
+    :class:`.tune_retune.Retuner` (the runner's design variables are the gains, then the limit):
+    ``retune(step, value)`` gives the step's design, the gains tuned at that limit, and its record.
+    """
+    name = runner.space.names[-1]
+    if retune is None and runner.space.dim != 1:
+        raise ValueError(f"min_actuator: one design variable (the limit) without retune, got {list(runner.space.names)}")
+    extra = {"retune": retune.config} if retune is not None else {}
     runs, success, tol, max_steps = search.runs, search.success, search.tol, search.max_steps
-    lo, hi = runner.space.low[0], runner.space.high[0]
+    lo, hi = runner.space.low[-1], runner.space.high[-1]
     samples = sample(runner.sampled, runs, seed_a, "lhs")
     seeds = [seed_a + i for i in range(runs)]
     cfg = study_config(runner.model, runner.scenario.with_(seed=seed_a), runs=runs, variable=name, low=lo, high=hi,
                        success=success, tol=tol, max_steps=max_steps, uncertainty_sha256=runner.unc.digest,
-                       controller_knows_vehicle=bool(runner.known), layout=STORE_LAYOUT)
+                       controller_knows_vehicle=bool(runner.known), layout=STORE_LAYOUT, **extra)
     store = StudyStore.open(out, rf.manifest("tune-actuator", cfg), fresh=opts.fresh,
                             valid_id=lambda i: isinstance(i, int) and 0 <= i < max_steps * runs,
                             progress=opts.progress)
@@ -91,12 +99,14 @@ def min_actuator(runner, search: Search, seed_a: int, out, opts) -> dict:
     try:
         def judge(value: float) -> bool:
             k = len(steps)
+            design, tuned = retune(k, value) if retune is not None else ([value], None)
             rows = runner.run(store, f"actuator step {k} ({name} = {value:.4g})",
-                              runner.tasks(k * runs, samples, seeds, [value]), runs)
+                              runner.tasks(k * runs, samples, seeds, design), runs)
             passed = sum(bool(rows[k * runs + i]["passed"]) for i in range(runs))
             w = wilson_interval(passed, runs)
             steps.append({"step": k, "value": value, "passed": passed, "runs": runs, "ci95_wilson": list(w),
-                          "holds": w[0] >= success, "reasons": _reasons(rows.values())})
+                          "holds": w[0] >= success, "reasons": _reasons(rows.values()),
+                          **({"retune": tuned} if tuned is not None else {})})
             opts.say(f"tune: {name} = {value:.4g}: {passed}/{runs} pass, Wilson lower {w[0]:.3f} "
                      f"({'holds' if w[0] >= success else 'does not hold'})")
             return w[0] >= success
@@ -117,7 +127,7 @@ def min_actuator(runner, search: Search, seed_a: int, out, opts) -> dict:
     return {"variable": name, "unit": runner.unc.parameters[runner.unc.names.index(name)].unit,
             "success_required": success, "runs_per_step": runs, "seed": seed_a, "tol": tol, "verdict": verdict,
             "bracket": bracket, "minimum": bracket[1], "steps": steps,
-            "failing_end": at.get(bracket[0]), "holding_end": at.get(bracket[1])}
+            "failing_end": at.get(bracket[0]), "holding_end": at.get(bracket[1]), "retuned": retune is not None}
 
 
 def _reasons(rows) -> dict:

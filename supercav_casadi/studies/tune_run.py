@@ -20,6 +20,7 @@ from .tune import TuneStudy, tune
 from .tune_actuator import Search, min_actuator, path_yaw_rate_deg, steady_limit
 from .tune_eval import DesignRunner
 from .tune_objective import Objective, default_penalty
+from .tune_retune import Retune, Retuner
 from .tune_space import make_space
 from .tune_toml import scenario_key
 from .tune_validate import held_out_seed, validate
@@ -145,23 +146,35 @@ def validate_file(model, scenario, opts, study: TuneStudy, file, runs: int = VAL
 
 
 def _mids(study: TuneStudy) -> dict:
+    """The middle of each variable's bounds, narrowed by ``--var`` (a value the narrowed space accepts)."""
     from .tune_space import design_bounds
 
-    b = design_bounds(study.design_vars, study.bounds_file)
-    return {n: 0.5 * (lo + hi) for n, (lo, hi, _) in b.items()}
+    b = {n: (lo, hi) for n, (lo, hi, _) in design_bounds(study.design_vars, study.bounds_file).items()}
+    b.update({n: (lo, hi) for n, lo, hi in study.narrower if n in b})
+    return {n: 0.5 * (lo + hi) for n, (lo, hi) in b.items()}
 
 
 def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delta_r_max",
-                      search: Search = Search()) -> dict:
+                      search: Search = Search(), retune: Retune | None = None) -> dict:
     """The smallest ``name`` limit holding the mission (:func:`.tune_actuator.min_actuator`) with the
-    scenario's gains, beside the steady-state calibration for the path's largest yaw rate."""
+    scenario's gains (or, with ``retune``, the gains re-tuned at each step: :mod:`.tune_retune`),
+    beside the steady-state calibration for the path's largest yaw rate."""
     out = opts.folder("tune")
     unc = study.unc or load_uncertainty(params=model.params)
-    space = make_space((name,), _mids(TuneStudy(design_vars=(name,), bounds_file=study.bounds_file)),
-                       study.narrower, study.bounds_file)
+    names = (name,) if retune is None else tuple(n for n in retune.design_vars if n != name) + (name,)
+    mids = _mids(TuneStudy(design_vars=names, narrower=study.narrower, bounds_file=study.bounds_file))
+    space = make_space(names, mids, study.narrower, study.bounds_file)
     runner = DesignRunner(model, scenario, unc, space, study.known, opts)
+    retuner = None
+    if retune is not None:
+        start = runner.nominal() | {name: mids[name]}  # the scenario's gains; the limit is the step's
+        runner.space = space = make_space(names, start, study.narrower, study.bounds_file)
+        gains = make_space(names[:-1], start, tuple(v for v in study.narrower if v[0] != name), study.bounds_file)
+        penalty = study.failure_value if study.failure_value is not None else default_penalty(study.metric,
+                                                                                            unc.criteria)
+        retuner = Retuner(runner, gains, retune, study, penalty, out, opts)
     t0 = time.perf_counter()
-    res = min_actuator(runner, search, study.seed + ACTUATOR_SEED_OFFSET, out / "actuator", opts)
+    res = min_actuator(runner, search, study.seed + ACTUATOR_SEED_OFFSET, out / "actuator", opts, retuner)
     res["wall_s"] = time.perf_counter() - t0
     target = path_yaw_rate_deg(scenario, model.params.V)
     if target is not None:
