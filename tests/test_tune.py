@@ -354,3 +354,39 @@ def test_a_retuned_search_never_flies_worse_gains_than_the_fixed_and_resumes_to_
     assert again["bracket"] == ref["bracket"] and again["verdict"] == ref["verdict"]
     assert [(s["passed"], s["retune"]["gains"]) for s in again["steps"]] == \
         [(s["passed"], s["retune"]["gains"]) for s in ref["steps"]]
+
+
+def _report(folder) -> str:
+    """``supercav report FOLDER``'s text, in this process."""
+    from supercav_casadi.cli.text import report_text
+    from supercav_casadi.studies.summary import study_summary
+
+    return report_text(study_summary(folder))
+
+
+def test_report_of_the_train_store_names_its_rows_and_candidates(detuned):
+    """``supercav report DIR/train``: what the rows are (candidate x train + sample), the start's and
+    the best candidate's fitness, as the tuning's summary has them."""
+    s = detuned["summ"]
+    lines = _report(detuned["out"] / "train").splitlines()
+    assert lines[0].startswith("tune training store: 7 candidates x 3 runs (row candidate x 3 + sample")
+    assert lines[2].startswith(f"  start (candidate 0): fitness {s['start_fitness']:.4g}, {s['start_passed_train']}/3")
+    assert lines[3].startswith(f"  best (candidate {s['tuned_candidate']}): fitness {s['tuned_fitness']:.4g}")
+
+
+def test_report_of_the_validation_stores_is_a_robustness_report_with_the_design(model, detuned, build_dir, tmp_path):
+    """``supercav report DIR/validation/start`` and ``.../tuned``: success with its Wilson interval,
+    the metrics and the drivers recomputed from the rows (the design variables not ranked), the
+    design and its CVaR as the validation computed them."""
+    res = tune_run.validate_file(model, detuned["sc"], RunOptions(tmp_path, workers=1, build_dir=build_dir,
+                                                                  figures=False),
+                                 tn.TuneStudy(**SMALL), detuned["out"] / "tuned.toml", runs=2)
+    for label in ("start", "tuned"):
+        v = res["validation"][label]
+        text = _report(tmp_path / "validation" / label)
+        lo, hi = v["ci95_wilson"]
+        assert f"robustness (model mismatch: controller at the nominal vehicle): {v['passed']}/2 runs pass" in text
+        assert f"95 % CI Wilson [{lo:.3f}, {hi:.3f}]" in text and "max cross-track [m]" in text
+        assert "dist_amplitude: Spearman" in text and "smc_k_psi: Spearman" not in text
+        assert f"design ({label}): smc_k_psi = {res[label]['smc_k_psi']:.4g}" in text
+        assert f"CVaR90 of max_cross_track_m (a failed run counted as at least 6.0): {v['cvar']:.4g}" in text

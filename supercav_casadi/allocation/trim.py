@@ -111,6 +111,11 @@ class TurnTrim:
     ----------
     ubx : np.ndarray (6,)
         Nominal deflection limits [rad] (:meth:`limits` gives them for a p_free).
+    p_free_read : tuple of int
+        The entries of p_free (``model.free_layout`` order) the trim NLP depends on
+        (structurally: its objective, the accelerations and transom clearance, the bounds):
+        the vehicle's parameters and the deflection limits, never a controller gain or
+        guidance setting. Two p_free equal in these entries have the same trims.
     max_nlp : dict
         The max-yaw-rate NLP ``{"x": (delta, Omega), "f", "g", "p": p_free}``
         and its bounds ``lbx``/``ubx`` as expressions of p_free (for
@@ -159,6 +164,9 @@ class TurnTrim:
         self.max_nlp = {**max_nlp, "lbx": ca.vertcat(-ubx_expr, 0.0),
                         "ubx": ca.vertcat(ubx_expr, math.radians(180.0))}
         self.n_eq = 5
+        # the entries of p_free the straight trim's NLP reads: its objective, constraints and bounds
+        reads = ca.which_depends(ca.vertcat(ca.dot(step, step), g, ubx_expr), p_free, 1, False) if p_free.numel() else []
+        self.p_free_read = tuple(i for i, r in enumerate(reads) if r)
 
     def _p_free(self, p_free):
         """The checked p_free vector (default nominal, (0,) for the nominal model)."""

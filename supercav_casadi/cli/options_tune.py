@@ -189,16 +189,37 @@ def tune_report_text(d: dict) -> str:
     return "\n".join(lines[:-1] + [f"  folder {d['folder']}"])  # read, not written
 
 
+def _train_lines(r: dict) -> list[str]:
+    """A training store's candidates (:func:`~supercav_casadi.studies.tune_report.train_summary`)."""
+    n, cands = r["train"], r["candidates"]
+    seed = r.get("seed")
+    fixed = r.get("fixed_limit") or {}
+    lines = [f"tune training store: {len(cands)} candidates x {n} runs (row candidate x {n} + sample; the same "
+             f"{n} samples, seed {seed}, noise seeds {seed}..{seed + n - 1}, for every candidate)"
+             + "".join(f"; {k} fixed at {v:g}" for k, v in fixed.items()),
+             f"  objective: {r['risk']} of {r['metric']}, a failed run counted as max(metric, {r['failure_value']:g})"]
+    for c, what in ((cands[0] if cands else None, "start"), (r.get("best"), "best")):
+        if c:
+            lines.append(f"  {what} (candidate {c['candidate']}): fitness {c['fitness']:.4g}, {c['passed']}/{c['runs']} "
+                         f"pass: {_design_line(c['design'])}")
+    part = [c["candidate"] for c in cands if not c["complete"]]
+    if part:
+        lines.append(f"  incomplete (a stopped run; the same command resumes it): candidates {part}")
+    return lines
+
+
 def tune_text(r: dict, out) -> str:
     """The lines ``supercav tune`` prints."""
     lines = []
+    if r.get("study") == "tune-train":
+        return "\n".join(_train_lines(r) + [f"  wrote {out}"])
     if r.get("study") == "tune-actuator":
         lines.append(f"smallest {r['variable']} holding the mission (Wilson lower >= {r['success_required']:g}, "
                      f"{r['runs_per_step']} runs a step): {r['verdict']}, bracket {r['bracket']} {r['unit']}")
         for s in sorted(r["steps"], key=lambda s: s["value"]):
             lo, hi = s["ci95_wilson"]
             lines.append(f"  {s['value']:8.3f} {r['unit']}: {s['passed']}/{s['runs']} pass, Wilson [{lo:.3f}, "
-                         f"{hi:.3f}] {'holds' if s['holds'] else 'fails'}")
+                         f"{hi:.3f}] {'holds' if s['holds'] else 'fails' if s.get('complete', True) else 'incomplete'}")
             if s.get("retune"):
                 t = s["retune"]
                 lines.append(f"           re-tuned ({t['candidates']} candidates x {t['train']}): training fitness "

@@ -137,7 +137,8 @@ class ClosedLoop:
         self.free_values = FreeValues(model, scenario.noise_q, scenario_design_values(scenario, self.free_layout))
         self.p_free_nominal = self.free_values.nominal
         self._trim = None
-        self.straight_trim = TrimCache(lambda th: self.trim.solve(0.0, p_free=th).delta)  # once per vehicle
+        self.straight_trim = TrimCache(lambda th: self.trim.solve(0.0, p_free=th).delta,  # once per vehicle
+                                       reads=lambda: self.trim.p_free_read)
         p, sc = model.params, scenario
         self.ctrl = build_law(sc.controller, sc.gains())
         self.guidance = make_guidance(sc, p.V)

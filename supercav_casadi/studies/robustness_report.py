@@ -82,11 +82,12 @@ def _from_manifest(manifest: dict) -> tuple[Uncertainty, Criteria]:
     return Uncertainty("", "", dists, criteria), criteria
 
 
-def stored_report(study) -> dict:
-    """:func:`report` recomputed from a :class:`.store.Study`'s rows and manifest (``supercav report DIR``)."""
+def stored_report(study, inert: dict[str, str] | None = None) -> dict:
+    """:func:`report` recomputed from a :class:`.store.Study`'s rows and manifest (``supercav report DIR``);
+    ``inert``: ``{name: why}`` of more parameters not to rank (a tuning run's design variables)."""
     unc, criteria = _from_manifest(study.manifest)
     sc = study.manifest["config"].get("scenario") or {}
-    inert = no_effect(unc.names, disturbance=sc.get("disturbance"))
+    inert = no_effect(unc.names, disturbance=sc.get("disturbance")) | (inert or {})
     return report(_stored(study, study.manifest["config"].get("runs")), unc, criteria, inert)
 
 

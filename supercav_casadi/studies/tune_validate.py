@@ -64,7 +64,13 @@ def validate(runner, designs: dict, runs: int, seed_v: int, out, opts, obj: Obje
     for label, design in designs.items():
         cfg = study_config(runner.model, runner.scenario.with_(seed=seed_v), runs=runs, label=label,
                            design=runner.space.as_dict(design), uncertainty_sha256=runner.unc.digest,
-                           controller_knows_vehicle=bool(runner.known), layout=STORE_LAYOUT)
+                           controller_knows_vehicle=bool(runner.known), layout=STORE_LAYOUT,
+                           # what `supercav report` needs to recompute the report from the rows, as a robustness
+                           # study's manifest holds it (the loop's distributions: the design variables' too)
+                           criteria=rf.jsonable(runner.unc.criteria),
+                           uncertainty={"file_sha256": runner.unc.digest, "parameters": list(runner.unc.names),
+                                        "distributions": rf.jsonable(list(runner.unc.parameters))},
+                           objective={"metric": obj.metric, "alpha": obj.alpha, "failure_value": obj.penalty})
         store = StudyStore.open(out / label, rf.manifest("tune-validation", cfg), fresh=opts.fresh,
                                 valid_id=range(runs).__contains__, progress=opts.progress)
         try:
