@@ -64,9 +64,11 @@ def test_every_study_a_manifest_names_has_an_entry_and_its_figures_exist():
     """The names the studies write into their manifests (and reproduce's folder), each with its
     figures importable by name: a renamed plotting function fails here, not in a user's study."""
     assert set(registry.STUDIES) == {"circle", "disturbed-circle", "sweep", "montecarlo", "robustness",
-                                     "envelope", "reproduce", "tune"}
+                                     "envelope", "reproduce", "tune", "tune-validation", "tune-actuator"}
     for name, e in registry.STUDIES.items():
         assert e.name == name
+        for ref in (e._summary, e._text):  # the report's functions importable by name too
+            assert ref is None or callable(registry.resolve(ref)), ref
         for spec in e.figures:
             module, _, fn = spec.partition(":")
             assert callable(getattr(importlib.import_module(module), fn)), spec

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import sys
 
 import numpy as np
@@ -225,7 +226,8 @@ def test_a_killed_tuning_run_resumes_to_the_same_history_bit_for_bit(model, detu
 
 def test_the_tuned_file_loads_as_a_scenario_and_validates(model, start_sc, detuned, build_dir, tmp_path):
     """tuned.toml is a scenario file (the loader accepts it: provenance as comments) with the tuned
-    gains; ``validate_file`` runs it through the loop against the start."""
+    gains; ``validate_file`` runs it through the loop against the start, and ``supercav report`` of
+    each validation store is a robustness report with the design."""
     s = detuned["summ"]
     sc = load_scenario(detuned["out"] / "tuned.toml")
     assert sc.smc.k_psi == s["tuned"]["smc_k_psi"] and sc.lookahead == s["tuned"]["guidance_lookahead_m"]
@@ -234,6 +236,17 @@ def test_the_tuned_file_loads_as_a_scenario_and_validates(model, start_sc, detun
                                                                   figures=False),
                                  tn.TuneStudy(**SMALL), detuned["out"] / "tuned.toml", runs=2)
     assert res["tuned"] == s["tuned"] and res["validation"]["tuned"]["runs"] == 2
+    # supercav report of each validation store: success with its Wilson interval, the metrics and the
+    # drivers recomputed from the rows (the design variables not ranked), the design and its CVaR
+    for label in ("start", "tuned"):
+        v = res["validation"][label]
+        text = _report(tmp_path / "validation" / label)
+        lo, hi = v["ci95_wilson"]
+        assert f"robustness (model mismatch: controller at the nominal vehicle): {v['passed']}/2 runs pass" in text
+        assert f"95 % CI Wilson [{lo:.3f}, {hi:.3f}]" in text and "max cross-track [m]" in text
+        assert "dist_amplitude: Spearman" in text and "smc_k_psi: Spearman" not in text
+        assert f"design ({label}): smc_k_psi = {res[label]['smc_k_psi']:.4g}" in text
+        assert f"CVaR90 of max_cross_track_m (a failed run counted as at least 6.0): {v['cvar']:.4g}" in text
 
 
 def test_the_start_design_in_the_tuning_loop_is_the_robustness_run_bit_for_bit(model, start_sc, build_dir, tmp_path):
@@ -322,11 +335,12 @@ def _retuned_search(model, start_sc, build_dir, folder):
 
 
 def test_a_retuned_search_never_flies_worse_gains_than_the_fixed_and_resumes_to_the_same_bracket(
-        model, start_sc, build_dir, tmp_path, monkeypatch):
+        model, start_sc, build_dir, tmp_path):
     """Each step's tuning starts at the scenario's gains with the step's limit (candidate 0 of its
     store) and flies the best candidate: its training fitness is at most the fixed gains'. A search
     killed in step 1's tuning, then run again, gives the same bracket, gains and counts as an
-    uninterrupted one."""
+    uninterrupted one; ``supercav report`` of its actuator store gives the bracket, of a step's
+    tuning store its fixed limit."""
     ref = _retuned_search(model, start_sc, build_dir, tmp_path / "ref")
     assert ref["retuned"] and [s["value"] for s in ref["steps"]] == [30.0, 14.0]
     for s in ref["steps"]:
@@ -338,22 +352,19 @@ def test_a_retuned_search_never_flies_worse_gains_than_the_fixed_and_resumes_to_
         assert [(r["params.smc_k_psi"], r["params.guidance_lookahead_m"]) for r in start_rows] == [(10.0, 60.0)] * 2
         flown = read_study(tmp_path / "ref" / "actuator").rows[s["step"] * 2]
         assert [flown[f"params.{n}"] for n in VARS] == [t["gains"][n] for n in VARS]
-    real = DesignRunner.run
-
-    def killed(self, store, name, tasks, total):
-        if "retune" in str(store.folder) and str(store.folder).endswith("step_1") and name.endswith("generation 1"):
-            real(self, store, name, tasks[:2], total)
-            raise KeyboardInterrupt("killed")
-        return real(self, store, name, tasks, total)
-
-    monkeypatch.setattr(DesignRunner, "run", killed)
-    with pytest.raises(KeyboardInterrupt):
-        _retuned_search(model, start_sc, build_dir, tmp_path / "b")
-    monkeypatch.setattr(DesignRunner, "run", real)
+    # killed in step 1's tuning: the stores hold a prefix of their lines (the first 4 runs of step 1's
+    # tuning, none of its actuator runs); the same search on that folder runs the rest
+    shutil.copytree(tmp_path / "ref", tmp_path / "b")
+    for store, keep in (("retune/step_1", 4), ("actuator", 2)):
+        rows = tmp_path / "b" / store / "rows.jsonl"
+        rows.write_text("".join(rows.read_text().splitlines(keepends=True)[:keep]))
     again = _retuned_search(model, start_sc, build_dir, tmp_path / "b")
     assert again["bracket"] == ref["bracket"] and again["verdict"] == ref["verdict"]
     assert [(s["passed"], s["retune"]["gains"]) for s in again["steps"]] == \
         [(s["passed"], s["retune"]["gains"]) for s in ref["steps"]]
+    text = _report(tmp_path / "b" / "actuator").splitlines()
+    assert f"bracket {ref['bracket']} deg" in text[0] and text[1].split()[:3] == ["14.000", "deg:", "2/2"]
+    assert "; delta_r_max fixed at 14" in _report(tmp_path / "b" / "retune" / "step_1").splitlines()[0]
 
 
 def _report(folder) -> str:
@@ -372,21 +383,3 @@ def test_report_of_the_train_store_names_its_rows_and_candidates(detuned):
     assert lines[0].startswith("tune training store: 7 candidates x 3 runs (row candidate x 3 + sample")
     assert lines[2].startswith(f"  start (candidate 0): fitness {s['start_fitness']:.4g}, {s['start_passed_train']}/3")
     assert lines[3].startswith(f"  best (candidate {s['tuned_candidate']}): fitness {s['tuned_fitness']:.4g}")
-
-
-def test_report_of_the_validation_stores_is_a_robustness_report_with_the_design(model, detuned, build_dir, tmp_path):
-    """``supercav report DIR/validation/start`` and ``.../tuned``: success with its Wilson interval,
-    the metrics and the drivers recomputed from the rows (the design variables not ranked), the
-    design and its CVaR as the validation computed them."""
-    res = tune_run.validate_file(model, detuned["sc"], RunOptions(tmp_path, workers=1, build_dir=build_dir,
-                                                                  figures=False),
-                                 tn.TuneStudy(**SMALL), detuned["out"] / "tuned.toml", runs=2)
-    for label in ("start", "tuned"):
-        v = res["validation"][label]
-        text = _report(tmp_path / "validation" / label)
-        lo, hi = v["ci95_wilson"]
-        assert f"robustness (model mismatch: controller at the nominal vehicle): {v['passed']}/2 runs pass" in text
-        assert f"95 % CI Wilson [{lo:.3f}, {hi:.3f}]" in text and "max cross-track [m]" in text
-        assert "dist_amplitude: Spearman" in text and "smc_k_psi: Spearman" not in text
-        assert f"design ({label}): smc_k_psi = {res[label]['smc_k_psi']:.4g}" in text
-        assert f"CVaR90 of max_cross_track_m (a failed run counted as at least 6.0): {v['cvar']:.4g}" in text

@@ -165,7 +165,8 @@ class TurnTrim:
                         "ubx": ca.vertcat(ubx_expr, math.radians(180.0))}
         self.n_eq = 5
         # the entries of p_free the straight trim's NLP reads: its objective, constraints and bounds
-        reads = ca.which_depends(ca.vertcat(ca.dot(step, step), g, ubx_expr), p_free, 1, False) if p_free.numel() else []
+        nlp = ca.vertcat(ca.dot(step, step), g, ubx_expr)
+        reads = ca.which_depends(nlp, p_free, 1, False) if p_free.numel() else []
         self.p_free_read = tuple(i for i, r in enumerate(reads) if r)
 
     def _p_free(self, p_free):

@@ -200,8 +200,8 @@ def _train_lines(r: dict) -> list[str]:
              f"  objective: {r['risk']} of {r['metric']}, a failed run counted as max(metric, {r['failure_value']:g})"]
     for c, what in ((cands[0] if cands else None, "start"), (r.get("best"), "best")):
         if c:
-            lines.append(f"  {what} (candidate {c['candidate']}): fitness {c['fitness']:.4g}, {c['passed']}/{c['runs']} "
-                         f"pass: {_design_line(c['design'])}")
+            lines.append(f"  {what} (candidate {c['candidate']}): fitness {c['fitness']:.4g}, "
+                         f"{c['passed']}/{c['runs']} pass: {_design_line(c['design'])}")
     part = [c["candidate"] for c in cands if not c["complete"]]
     if part:
         lines.append(f"  incomplete (a stopped run; the same command resumes it): candidates {part}")

@@ -44,7 +44,7 @@ from .sampling import sample
 from .store import StudyStore
 from .tune_eval import DesignRunner
 from .tune_objective import Objective, default_penalty
-from .tune_search import search
+from .tune_search import Training, search
 from .tune_space import make_space
 from .tune_toml import tuned_toml
 from .uncertainty import Uncertainty, load_uncertainty
@@ -183,8 +183,8 @@ def tune(model, scenario, opts: RunOptions, study: TuneStudy, start_text: str | 
     store = StudyStore.open(out / "train", man, fresh=opts.fresh,
                             valid_id=lambda i: isinstance(i, int) and 0 <= i < n_cand * n, progress=opts.progress)
     try:
-        history = search(runner, space, opt, gens, store, samples, seeds, Objective(st.metric, st.alpha, penalty),
-                         opts.say)
+        training = Training(samples, seeds, Objective(st.metric, st.alpha, penalty))
+        history = search(runner, space, opt, gens, store, training, opts.say)
     finally:
         store.close()
     summ = _summary(st, space, history, penalty, unc, opt.popsize, gens)

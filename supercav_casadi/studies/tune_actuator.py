@@ -83,7 +83,8 @@ def min_actuator(runner, search: Search, seed_a: int, out, opts, retune=None) ->
     """
     name = runner.space.names[-1]
     if retune is None and runner.space.dim != 1:
-        raise ValueError(f"min_actuator: one design variable (the limit) without retune, got {list(runner.space.names)}")
+        raise ValueError(f"min_actuator: one design variable (the limit) without retune, got "
+                         f"{list(runner.space.names)}")
     extra = {"retune": retune.config} if retune is not None else {}
     runs, success, tol, max_steps = search.runs, search.success, search.tol, search.max_steps
     lo, hi = runner.space.low[-1], runner.space.high[-1]

@@ -27,7 +27,7 @@ from .sampling import sample
 from .store import StudyStore
 from .tune import DEFAULT_DESIGN_VARS, Optimiser, TuneStudy, _generations, _manifest
 from .tune_objective import Objective
-from .tune_search import search
+from .tune_search import Training, search
 
 __all__ = ["Retune", "Retuner"]
 
@@ -100,8 +100,8 @@ class Retuner:
         self.opts.say(f"tune: step {k}: re-tuning {len(self.gains.names)} gains at {name} = {value:.4g} "
                       f"({n_cand} candidates x {r.train} runs)")
         try:
-            history = search(runner, self.gains, opt, gens, store, samples, seeds, self.objective, self.opts.say,
-                             complete=lambda d: [*map(float, d), float(value)])
+            history = search(runner, self.gains, opt, gens, store, Training(samples, seeds, self.objective),
+                             self.opts.say, complete=lambda d: [*map(float, d), float(value)])
         finally:
             store.close()
         best = min(history, key=lambda h: (h["fitness"], h["candidate"]))

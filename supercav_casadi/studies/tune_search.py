@@ -10,14 +10,32 @@ resumed search replays the stored rows and runs only what is missing.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from .tune_objective import fitness
+from .tune_objective import Objective, fitness
 
-__all__ = ["search", "check_design"]
+__all__ = ["Training", "search", "check_design"]
 
 
-def search(runner, space, opt, gens: int, store, samples, seeds, objective, say, complete=None) -> list[dict]:
+@dataclass(frozen=True)
+class Training:
+    """What every candidate is judged on.
+
+    Attributes
+    ----------
+    samples : sequence, the training sample (file units, the sampled uncertainty's order)
+    seeds : sequence of int, each sample's noise seed
+    objective : Objective, the fitness (risk, metric, penalty)
+    """
+
+    samples: object
+    seeds: object
+    objective: Objective
+
+
+def search(runner, space, opt, gens: int, store, training: Training, say, complete=None) -> list[dict]:
     """The history (one record a candidate: design, generation, fitness, passes) of the search.
 
     Parameters
@@ -27,12 +45,12 @@ def search(runner, space, opt, gens: int, store, samples, seeds, objective, say,
     opt : :class:`.tune.Optimiser`, started at ``space.start``
     gens : int, whole generations after the start
     store : StudyStore, the runs (id ``candidate x len(seeds) + sample``)
-    samples, seeds : the training sample and its noise seeds
-    objective : :class:`.tune_objective.Objective`, the fitness
+    training : Training, the sample, its noise seeds and the objective
     say : callable, one line of progress a generation
     complete : callable or None, a searched design -> the runner's design (e.g. a fixed limit
         appended); None: the searched design itself
     """
+    samples, seeds, objective = training.samples, training.seeds, training.objective
     n = len(seeds)
     complete = complete or (lambda d: list(d))
     history: list[dict] = []
