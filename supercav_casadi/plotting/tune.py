@@ -136,7 +136,8 @@ def plot_actuator(res: dict, out_dir) -> list:
             ax.axvline(res["minimum"], color="k", lw=1.0, ls=":", label=f"minimum holding: {res['minimum']:.2f}")
         ax.set_xlabel(f"{res['variable']} [{res['unit']}]")
         ax.set_ylabel("success probability")
-        ax.set_title(f"smallest {res['variable']}: {res['verdict']}")
+        how = "gains re-tuned at each step" if res.get("retuned") else "gains fixed"
+        ax.set_title(f"smallest {res['variable']} ({how}): {res['verdict']}")
         ax.legend(fontsize=8, loc="lower right")
         yield "tune_actuator", fig
     return save_all(figs(), out_dir)
