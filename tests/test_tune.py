@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import sys
 
 import numpy as np
@@ -225,7 +226,8 @@ def test_a_killed_tuning_run_resumes_to_the_same_history_bit_for_bit(model, detu
 
 def test_the_tuned_file_loads_as_a_scenario_and_validates(model, start_sc, detuned, build_dir, tmp_path):
     """tuned.toml is a scenario file (the loader accepts it: provenance as comments) with the tuned
-    gains; ``validate_file`` runs it through the loop against the start."""
+    gains; ``validate_file`` runs it through the loop against the start, and ``supercav report`` of
+    each validation store is a robustness report with the design."""
     s = detuned["summ"]
     sc = load_scenario(detuned["out"] / "tuned.toml")
     assert sc.smc.k_psi == s["tuned"]["smc_k_psi"] and sc.lookahead == s["tuned"]["guidance_lookahead_m"]
@@ -234,6 +236,17 @@ def test_the_tuned_file_loads_as_a_scenario_and_validates(model, start_sc, detun
                                                                   figures=False),
                                  tn.TuneStudy(**SMALL), detuned["out"] / "tuned.toml", runs=2)
     assert res["tuned"] == s["tuned"] and res["validation"]["tuned"]["runs"] == 2
+    # supercav report of each validation store: success with its Wilson interval, the metrics and the
+    # drivers recomputed from the rows (the design variables not ranked), the design and its CVaR
+    for label in ("start", "tuned"):
+        v = res["validation"][label]
+        text = _report(tmp_path / "validation" / label)
+        lo, hi = v["ci95_wilson"]
+        assert f"robustness (model mismatch: controller at the nominal vehicle): {v['passed']}/2 runs pass" in text
+        assert f"95 % CI Wilson [{lo:.3f}, {hi:.3f}]" in text and "max cross-track [m]" in text
+        assert "dist_amplitude: Spearman" in text and "smc_k_psi: Spearman" not in text
+        assert f"design ({label}): smc_k_psi = {res[label]['smc_k_psi']:.4g}" in text
+        assert f"CVaR90 of max_cross_track_m (a failed run counted as at least 6.0): {v['cvar']:.4g}" in text
 
 
 def test_the_start_design_in_the_tuning_loop_is_the_robustness_run_bit_for_bit(model, start_sc, build_dir, tmp_path):
@@ -306,3 +319,67 @@ def test_report_reads_a_tune_folder(tmp_path):
     assert "bracket [16.0, 18.0] deg" in lines[0]
     assert lines[1].split()[:4] == ["16.000", "deg:", "68/73", "pass,"] and lines[1].endswith("fails")
     assert "14.145 deg" in lines[-2] and lines[-1].strip() == f"folder {tmp_path}"
+
+
+def _retuned_search(model, start_sc, build_dir, folder):
+    """The bisection of delta_r_max over the bounds file's [14, 30] deg with k_psi and the
+    lookahead re-tuned at each step (2 training samples, the start and one generation of 3),
+    2 runs a step (Wilson's lower end of 2/2 is 0.34: both ends hold at 0.3)."""
+    from supercav_casadi.studies.tune_retune import Retune
+
+    study = tn.TuneStudy(design_vars=VARS)
+    return tune_run.minimise_actuator(model, start_sc, RunOptions(folder, workers=1, build_dir=build_dir,
+                                                                  figures=False),
+                                      study, "delta_r_max", Search(2, success=0.3, tol=8.0),
+                                      Retune(train=2, max_evals=4, design_vars=VARS, popsize=3))
+
+
+def test_a_retuned_search_never_flies_worse_gains_than_the_fixed_and_resumes_to_the_same_bracket(
+        model, start_sc, build_dir, tmp_path):
+    """Each step's tuning starts at the scenario's gains with the step's limit (candidate 0 of its
+    store) and flies the best candidate: its training fitness is at most the fixed gains'. A search
+    killed in step 1's tuning, then run again, gives the same bracket, gains and counts as an
+    uninterrupted one; ``supercav report`` of its actuator store gives the bracket, of a step's
+    tuning store its fixed limit."""
+    ref = _retuned_search(model, start_sc, build_dir, tmp_path / "ref")
+    assert ref["retuned"] and [s["value"] for s in ref["steps"]] == [30.0, 14.0]
+    for s in ref["steps"]:
+        t = s["retune"]
+        assert t["tuned_fitness"] <= t["start_fitness"] and t["candidates"] == 4
+        rows = read_study(t["store"]).rows
+        start_rows = [rows[i] for i in range(2)]
+        assert [r["params.delta_r_max"] for r in start_rows] == [s["value"]] * 2
+        assert [(r["params.smc_k_psi"], r["params.guidance_lookahead_m"]) for r in start_rows] == [(10.0, 60.0)] * 2
+        flown = read_study(tmp_path / "ref" / "actuator").rows[s["step"] * 2]
+        assert [flown[f"params.{n}"] for n in VARS] == [t["gains"][n] for n in VARS]
+    # killed in step 1's tuning: the stores hold a prefix of their lines (the first 4 runs of step 1's
+    # tuning, none of its actuator runs); the same search on that folder runs the rest
+    shutil.copytree(tmp_path / "ref", tmp_path / "b")
+    for store, keep in (("retune/step_1", 4), ("actuator", 2)):
+        rows = tmp_path / "b" / store / "rows.jsonl"
+        rows.write_text("".join(rows.read_text().splitlines(keepends=True)[:keep]))
+    again = _retuned_search(model, start_sc, build_dir, tmp_path / "b")
+    assert again["bracket"] == ref["bracket"] and again["verdict"] == ref["verdict"]
+    assert [(s["passed"], s["retune"]["gains"]) for s in again["steps"]] == \
+        [(s["passed"], s["retune"]["gains"]) for s in ref["steps"]]
+    text = _report(tmp_path / "b" / "actuator").splitlines()
+    assert f"bracket {ref['bracket']} deg" in text[0] and text[1].split()[:3] == ["14.000", "deg:", "2/2"]
+    assert "; delta_r_max fixed at 14" in _report(tmp_path / "b" / "retune" / "step_1").splitlines()[0]
+
+
+def _report(folder) -> str:
+    """``supercav report FOLDER``'s text, in this process."""
+    from supercav_casadi.cli.text import report_text
+    from supercav_casadi.studies.summary import study_summary
+
+    return report_text(study_summary(folder))
+
+
+def test_report_of_the_train_store_names_its_rows_and_candidates(detuned):
+    """``supercav report DIR/train``: what the rows are (candidate x train + sample), the start's and
+    the best candidate's fitness, as the tuning's summary has them."""
+    s = detuned["summ"]
+    lines = _report(detuned["out"] / "train").splitlines()
+    assert lines[0].startswith("tune training store: 7 candidates x 3 runs (row candidate x 3 + sample")
+    assert lines[2].startswith(f"  start (candidate 0): fitness {s['start_fitness']:.4g}, {s['start_passed_train']}/3")
+    assert lines[3].startswith(f"  best (candidate {s['tuned_candidate']}): fitness {s['tuned_fitness']:.4g}")
