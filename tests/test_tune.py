@@ -316,7 +316,7 @@ def test_report_reads_a_tune_folder(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
-    assert "bracket [16.0, 18.0] deg" in lines[0]
+    assert "bracketed, (16, 18] deg" in lines[0]
     assert lines[1].split()[:4] == ["16.000", "deg:", "68/73", "pass,"] and lines[1].endswith("fails")
     assert "14.145 deg" in lines[-2] and lines[-1].strip() == f"folder {tmp_path}"
 

@@ -209,6 +209,12 @@ def _train_lines(r: dict) -> list[str]:
     return lines
 
 
+def _bracket(b) -> str:
+    """The minimum's interval: above the highest failing limit, at or below the lowest holding one."""
+    lo, hi = b
+    return f"({'-inf' if lo is None else f'{lo:g}'}, {'?' if hi is None else f'{hi:g}'}]"
+
+
 def tune_text(r: dict, out) -> str:
     """The lines ``supercav tune`` prints."""
     lines = []
@@ -216,7 +222,8 @@ def tune_text(r: dict, out) -> str:
         return "\n".join(_train_lines(r) + [f"  wrote {out}"])
     if r.get("study") == "tune-actuator":
         lines.append(f"smallest {r['variable']} holding the mission (Wilson lower >= {r['success_required']:g}, "
-                     f"{r['runs_per_step']} runs a step): {r['verdict']}, bracket {r['bracket']} {r['unit']}")
+                     f"{r['runs_per_step']} runs a step): {r['verdict']}, "
+                     f"{_bracket(r['bracket'])} {r['unit']}")
         for s in sorted(r["steps"], key=lambda s: s["value"]):
             lo, hi = s["ci95_wilson"]
             lines.append(f"  {s['value']:8.3f} {r['unit']}: {s['passed']}/{s['runs']} pass, Wilson [{lo:.3f}, "
