@@ -383,3 +383,16 @@ def test_report_of_the_train_store_names_its_rows_and_candidates(detuned):
     assert lines[0].startswith("tune training store: 7 candidates x 3 runs (row candidate x 3 + sample")
     assert lines[2].startswith(f"  start (candidate 0): fitness {s['start_fitness']:.4g}, {s['start_passed_train']}/3")
     assert lines[3].startswith(f"  best (candidate {s['tuned_candidate']}): fitness {s['tuned_fitness']:.4g}")
+
+
+def test_a_generation_says_its_progress_every_5_percent_and_at_its_end():
+    from supercav_casadi.studies.tune_eval import _batch_line
+
+    line = _batch_line("tune generation 1", 45)
+    said = [line(100 + k, k, {}, 0.5 * k) for k in range(1, 46)]
+    kept = [s for s in said if s]
+    assert kept[0] == "tune generation 1: 2/45 runs of this batch (1 s)"
+    assert kept[-1] == "tune generation 1: 45/45 runs of this batch (22 s)"
+    assert len(kept) == 23  # every second run (45 // 20 = 2) and the last
+    one = _batch_line("x", 1)
+    assert one(7, 0, {}, 3.0) == "x: 1/1 runs of this batch (3 s)"

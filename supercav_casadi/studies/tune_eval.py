@@ -104,6 +104,21 @@ class DesignRunner:
                                        keep="none", library=LibraryBlob(parent.runner.library) if opts.scheduler
                                        else None, prebuilt=None if opts.scheduler else parent)
 
-            run_into_store(store, name, total, todo, make_worker, None, opts.with_(workers=workers))
+            run_into_store(store, name, total, todo, make_worker, _batch_line(name, len(todo)),
+                           opts.with_(workers=workers))
         rows = store.rows()
         return {t[0]: unstore_row(rows[t[0]]) for t in tasks}
+
+
+def _batch_line(name: str, n_todo: int):
+    """The progress line of a batch (a generation's runs): every 5 % of its runs and at its end."""
+    said = [0]
+
+    def line(n, i, row, elapsed):
+        said[0] += 1
+        k = said[0]
+        if k == n_todo or k % max(1, n_todo // 20) == 0:
+            return f"{name}: {k}/{n_todo} runs of this batch ({elapsed:.0f} s)"
+        return None
+
+    return line
