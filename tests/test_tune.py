@@ -363,7 +363,9 @@ def test_a_retuned_search_never_flies_worse_gains_than_the_fixed_and_resumes_to_
     assert [(s["passed"], s["retune"]["gains"]) for s in again["steps"]] == \
         [(s["passed"], s["retune"]["gains"]) for s in ref["steps"]]
     text = _report(tmp_path / "b" / "actuator").splitlines()
-    assert f"bracket {ref['bracket']} deg" in text[0] and text[1].split()[:3] == ["14.000", "deg:", "2/2"]
+    lo, hi = ref["bracket"]
+    interval = f"({'-inf' if lo is None else f'{lo:g}'}, {hi:g}] deg"
+    assert interval in text[0] and text[1].split()[:3] == ["14.000", "deg:", "2/2"]
     assert "; delta_r_max fixed at 14" in _report(tmp_path / "b" / "retune" / "step_1").splitlines()[0]
 
 
