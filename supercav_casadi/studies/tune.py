@@ -49,7 +49,7 @@ from .tune_space import design_bounds, make_space
 from .tune_toml import tuned_toml
 from .uncertainty import Uncertainty, load_uncertainty
 
-__all__ = ["DEFAULT_DESIGN_VARS", "TuneStudy", "require_cma", "check_budget", "tune", "Optimiser"]
+__all__ = ["DEFAULT_DESIGN_VARS", "TuneStudy", "require_cma", "check_budget", "tune", "Optimiser", "design_mids"]
 
 #: The design variables when none are named: the yaw loop of the path controller (``rbfnn_robust``):
 #: the sliding surface's slope, its reaching and switching gains, the LOS lookahead, the heading
@@ -169,7 +169,7 @@ def tune(model, scenario, opts: RunOptions, study: TuneStudy, start_text: str | 
     check_budget(st)
     out = opts.folder("tune")
     # the start from the loop's nominal values needs the loop: its space is made in two steps
-    probe = make_space(st.design_vars, {n: _mid(n, st) for n in st.design_vars}, st.narrower, st.bounds_file)
+    probe = make_space(st.design_vars, design_mids(st), st.narrower, st.bounds_file)
     runner = DesignRunner(model, scenario, unc, probe, st.known, opts)
     space = make_space(st.design_vars, runner.nominal(), st.narrower, st.bounds_file)
     runner.space = space
@@ -196,13 +196,12 @@ def tune(model, scenario, opts: RunOptions, study: TuneStudy, start_text: str | 
     return summ
 
 
-def _mid(name: str, st: TuneStudy) -> float:
-    """A value inside the bounds, to build the loop before its nominal values are known."""
-    lo, hi, _ = design_bounds([name], st.bounds_file)[name]
-    for n, a, b in st.narrower:
-        if n == name:
-            lo, hi = a, b
-    return 0.5 * (lo + hi)
+def design_mids(st: TuneStudy) -> dict:
+    """The middle of each design variable's bounds, narrowed by ``--var``: a value the narrowed
+    space accepts, to build the loop before its nominal values are known."""
+    b = {n: (lo, hi) for n, (lo, hi, _) in design_bounds(st.design_vars, st.bounds_file).items()}
+    b.update({n: (lo, hi) for n, lo, hi in st.narrower if n in b})
+    return {n: 0.5 * (lo + hi) for n, (lo, hi) in b.items()}
 
 
 def _summary(st: TuneStudy, space, history: list[dict], penalty: float, unc, popsize: int, gens: int) -> dict:

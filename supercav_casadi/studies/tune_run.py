@@ -16,12 +16,12 @@ import tomllib
 from pathlib import Path
 
 from . import runfolder as rf
-from .tune import TuneStudy, tune
+from .tune import TuneStudy, design_mids, tune
 from .tune_actuator import Search, min_actuator, path_yaw_rate_deg, steady_limit
 from .tune_eval import DesignRunner
 from .tune_objective import Objective, default_penalty
 from .tune_retune import Retune, Retuner
-from .tune_space import design_bounds, make_space
+from .tune_space import make_space
 from .tune_toml import scenario_key
 from .tune_validate import held_out_seed, validate
 from .uncertainty import load_uncertainty
@@ -129,7 +129,7 @@ def validate_file(model, scenario, opts, study: TuneStudy, file, runs: int = VAL
     out = opts.folder("tune")
     unc = study.unc or load_uncertainty(params=model.params)
     seed_v = held_out_seed(study.seed, study.train, runs, validate_seed)
-    probe = DesignRunner(model, scenario, unc, make_space(study.design_vars, _mids(study), study.narrower,
+    probe = DesignRunner(model, scenario, unc, make_space(study.design_vars, design_mids(study), study.narrower,
                                                            study.bounds_file), study.known, opts)
     start = probe.nominal()
     probe.space = make_space(study.design_vars, start, study.narrower, study.bounds_file)
@@ -146,13 +146,6 @@ def validate_file(model, scenario, opts, study: TuneStudy, file, runs: int = VAL
     return summ
 
 
-def _mids(study: TuneStudy) -> dict:
-    """The middle of each variable's bounds, narrowed by ``--var`` (a value the narrowed space accepts)."""
-    b = {n: (lo, hi) for n, (lo, hi, _) in design_bounds(study.design_vars, study.bounds_file).items()}
-    b.update({n: (lo, hi) for n, lo, hi in study.narrower if n in b})
-    return {n: 0.5 * (lo + hi) for n, (lo, hi) in b.items()}
-
-
 def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delta_r_max",
                       search: Search = Search(), retune: Retune | None = None) -> dict:
     """The smallest ``name`` limit holding the mission (:func:`.tune_actuator.min_actuator`) with the
@@ -161,7 +154,7 @@ def minimise_actuator(model, scenario, opts, study: TuneStudy, name: str = "delt
     out = opts.folder("tune")
     unc = study.unc or load_uncertainty(params=model.params)
     names = (name,) if retune is None else tuple(n for n in retune.design_vars if n != name) + (name,)
-    mids = _mids(TuneStudy(design_vars=names, narrower=study.narrower, bounds_file=study.bounds_file))
+    mids = design_mids(TuneStudy(design_vars=names, narrower=study.narrower, bounds_file=study.bounds_file))
     space = make_space(names, mids, study.narrower, study.bounds_file)
     runner = DesignRunner(model, scenario, unc, space, study.known, opts)
     retuner = None
