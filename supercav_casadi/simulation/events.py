@@ -27,6 +27,13 @@ A **saturation episode** (:func:`episodes`) is a maximal run of consecutive
 unmet steps (a failed step inside a saturation does not end it: the fins
 deliver less than asked either way); its length is steps x dt.
 
+A **bridged saturation episode** (:func:`bridged`, ``longest_bridged_saturation_s``)
+joins saturation episodes separated by fewer met steps than
+:data:`SATURATION_BRIDGE_S` (10 ms): from the first unmet step to the last,
+the short gaps included. A fin chattering on and off its stop a few ms at a
+time is saturated all along (see :data:`SATURATION_BRIDGE_S`); the criterion
+``max_saturation_episode_s`` judges this length.
+
 **Planing** (:func:`planing_flags`): a step whose transom immersion h_p > 0
 (the afterbody touches the cavity wall; eqs. (12)-(14)).
 
@@ -48,9 +55,9 @@ from ..allocation.problem import REACH_TOL
 from ..layout import STATE
 from .closed_loop import LOG
 
-__all__ = ["REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S", "Episodes", "allocation_failed", "allocation_saturated",
-           "allocation_unmet", "episodes", "planing_flags", "loss_of_control_index", "loss_time", "run_events",
-           "EVENT_KEYS", "events_text", "events_over_runs", "events_over_runs_text"]
+__all__ = ["REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S", "SATURATION_BRIDGE_S", "Episodes", "allocation_failed",
+           "allocation_saturated", "allocation_unmet", "episodes", "bridged", "planing_flags", "loss_of_control_index", "loss_time",
+           "run_events", "EVENT_KEYS", "events_text", "events_over_runs", "events_over_runs_text"]
 
 # Loss of control: a body rate beyond this (172 deg/s, 4x the largest turn rate) means the
 # vehicle is lost, although the runner's VALIDITY lets the model run up to 10 rad/s. It stays
@@ -58,6 +65,16 @@ __all__ = ["REACH_TOL", "LOSS_OF_CONTROL_RATE_RAD_S", "Episodes", "allocation_fa
 # 35 deg/s (stopped by VALIDITY's immersion and sway limits) would be dated at their stop
 # instead of where their allocation stopped meeting its target for good.
 LOSS_OF_CONTROL_RATE_RAD_S = 3.0
+
+# The shortest run of met steps that ends a saturation episode [s]. A shorter gap is one the
+# fins cannot answer: a fin servo of about 20 Hz (125 rad/s, 8 ms) and the fastest yaw loop any
+# design may have (models/design/bounds.toml's BANDWIDTH bound, gains <= 100 1/s: 10 ms) need
+# longer than 10 ms to move off the stop and give back any of the moment lost; the model's
+# deflections are instantaneous, so without the bridge a demand dithering at the limit (1-6 ms
+# on, 1-3 ms off) would count as hundreds of short episodes, none of which the real fin would
+# leave its stop for. It is the hardware's and the loop's time scale, not a mission's choice,
+# hence a constant and not a criterion of the uncertainty file.
+SATURATION_BRIDGE_S = 0.010
 
 
 def _alloc_columns(log):
@@ -120,6 +137,23 @@ def episodes(flags, dt: float, t0: float = 0.0) -> Episodes:
                     float(t0 + starts[i] * dt))
 
 
+def bridged(flags, dt: float, gap_s: float = SATURATION_BRIDGE_S) -> np.ndarray:
+    """``flags`` (a per-step bool series of steps of ``dt`` seconds) with every gap of unflagged steps
+    shorter than ``gap_s`` between two flagged steps filled in; a gap of ``gap_s`` or more, and the
+    unflagged steps before the first and after the last flagged step, stay. The :func:`episodes` of
+    the result are the bridged episodes (:data:`SATURATION_BRIDGE_S`)."""
+    f = np.asarray(flags, bool).copy()
+    if not f.any() or not gap_s > 0.0:
+        return f
+    d = np.diff(np.r_[0, f.astype(np.int8), 0])
+    starts, ends = np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]
+    # a gap of n steps lasts n dt; the small tolerance counts a gap of exactly gap_s as one that ends
+    short = (starts[1:] - ends[:-1]) * dt < gap_s * (1.0 - 1e-9)
+    for a, b in zip(ends[:-1][short], starts[1:][short]):
+        f[a:b] = True
+    return f
+
+
 def planing_flags(log: np.ndarray) -> np.ndarray:
     """Per-step planing (N,): the transom immersed (h_p > 0)."""
     log = np.asarray(log, float)
@@ -175,7 +209,7 @@ def loss_time(t, index: int | None) -> float | None:
 #: The event keys of a run's summary (:func:`run_events`), in the order the reports show them.
 EVENT_KEYS = ("planing_time_s", "planing_episodes", "max_planing_force_N", "max_planing_force_t_s",
               "saturated_steps", "saturation_episodes", "longest_saturation_s", "saturation_time_s",
-              "allocation_failures", "loss_of_control_s")
+              "longest_bridged_saturation_s", "allocation_failures", "loss_of_control_s")
 
 
 def run_events(t, x, log, stopped: str = "", loss_index: int | None = None) -> dict:
@@ -189,6 +223,7 @@ def run_events(t, x, log, stopped: str = "", loss_index: int | None = None) -> d
     n = len(log)
     unmet, failed = allocation_unmet(log), allocation_failed(log)
     sat = episodes(unmet, dt)
+    sat_bridged = episodes(bridged(unmet, dt), dt)
     plan = planing_flags(log)
     pe = episodes(plan, dt)
     if loss_index is None:
@@ -201,6 +236,7 @@ def run_events(t, x, log, stopped: str = "", loss_index: int | None = None) -> d
         "max_planing_force_t_s": float(t[kmax]) if kmax is not None and force[kmax] > 0 else None,
         "saturated_steps": int(np.sum(allocation_saturated(log))),
         "saturation_episodes": sat.count, "longest_saturation_s": sat.longest_s, "saturation_time_s": sat.total_s,
+        "longest_bridged_saturation_s": sat_bridged.longest_s,
         "allocation_failures": int(np.sum(failed)),
         "loss_of_control_s": loss_time(t, loss_index) if len(t) else None,
     }
@@ -208,6 +244,13 @@ def run_events(t, x, log, stopped: str = "", loss_index: int | None = None) -> d
 
 def _g(v, fmt):
     return "n/a" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+
+
+def _bridged_text(s: dict) -> str:
+    b = s.get("longest_bridged_saturation_s")
+    if b is None or not b > s.get("longest_saturation_s", 0.0):
+        return ""
+    return f", longest bridged across gaps under {SATURATION_BRIDGE_S * 1e3:.0f} ms {b * 1e3:.0f} ms"
 
 
 def events_text(s: dict) -> str:
@@ -223,7 +266,8 @@ def events_text(s: dict) -> str:
     if s.get("saturation_episodes"):
         parts.append(f"{s['saturation_episodes']} saturation episode(s) ({s.get('saturated_steps', 'n/a')} saturated "
                      f"steps), longest {s['longest_saturation_s'] * 1e3:.0f} ms, total "
-                     f"{s['saturation_time_s'] * 1e3:.0f} ms")
+                     f"{s['saturation_time_s'] * 1e3:.0f} ms"
+                     + _bridged_text(s))
     elif "saturation_episodes" in s:
         parts.append("no saturation")
     if "allocation_failures" in s:

@@ -30,7 +30,7 @@ from ..schema import Key, SchemaError, Table, check_table, file_label
 from .runfolder import jsonable
 from .stats import clopper_pearson_interval, wilson_interval
 
-__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "CRITERIA_KEYS", "CRITERIA_TABLES",
+__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "EPISODE_KEY", "OLD_EPISODE_KEY", "CRITERIA_KEYS", "CRITERIA_TABLES",
            "load_criteria",
            "evaluate", "verdict", "criteria_text", "verdict_lines", "report_markdown"]
 
@@ -41,13 +41,16 @@ REASONS = {
     "cross_track": "cross-track error above max_cross_track_m",
     "planing": "planing fraction above max_planing_fraction",
     "allocation_failed": "failed allocations (not converged, non-finite) above max_allocation_failures",
-    "saturation_episode": "a saturation episode longer than max_saturation_episode_s",
+    "saturation_episode": "a saturation episode (gaps under 10 ms bridged) longer than max_saturation_episode_s",
     "target_unmet": "steps whose target was not met (saturated or failed) above max_unmet_steps",
 }
 
 #: What a row must carry for :func:`evaluate` under any criteria (:mod:`..simulation.events`).
 ROW_KEYS = ("max_cross_track_m", "planing_time_fraction", "allocation_failures", "saturated_steps",
-            "longest_saturation_s", "stopped", "error")
+            "longest_saturation_s", "longest_bridged_saturation_s", "stopped", "error")
+#: The row key a saturation episode is judged by, and the one of a row made before the bridge
+#: (:data:`~..simulation.events.SATURATION_BRIDGE_S`), judged by the raw maximal run (the old rule).
+EPISODE_KEY, OLD_EPISODE_KEY = "longest_bridged_saturation_s", "longest_saturation_s"
 
 
 @dataclass(frozen=True)
@@ -61,8 +64,9 @@ class Criteria:
     max_allocation_failures : int, largest allowed number of failed allocation steps (no answer:
         not converged, or non-finite; :func:`~..simulation.events.allocation_failed`)
     require_valid : bool, the run must never leave the model's validity (never stopped)
-    max_saturation_episode_s : float, longest allowed saturation episode [s]
-        (:func:`~..simulation.events.episodes` of the unmet steps); inf: no limit
+    max_saturation_episode_s : float, longest allowed saturation episode [s]: the unmet steps with
+        gaps shorter than :data:`~..simulation.events.SATURATION_BRIDGE_S` bridged
+        (:func:`~..simulation.events.bridged`; a row without it: the raw maximal run); inf: no limit
     max_unmet_steps : int or None, largest allowed number of steps whose target was not met
         (saturated best fits and failures); None: no limit
     sources : dict, ``{criterion: operational reason}`` as the file states it
@@ -149,7 +153,9 @@ def evaluate(row: dict, criteria: Criteria) -> tuple[bool, list[str]]:
 
     A row without ``saturated_steps`` is from a study made before saturation and failure were
     told apart: its ``allocation_failures`` counted every unmet step, and it is read so. A row
-    without a metric cannot fail on it (``_over``).
+    without ``longest_bridged_saturation_s`` is from a study made before short gaps were bridged:
+    its episode is judged by ``longest_saturation_s``, the raw maximal run (:func:`verdict` counts
+    them). A row without a metric cannot fail on it (``_over``).
     """
     if row.get("error"):
         return False, ["error"]
@@ -165,7 +171,8 @@ def evaluate(row: dict, criteria: Criteria) -> tuple[bool, list[str]]:
     unmet = failed if legacy else failed + int(row.get("saturated_steps") or 0)
     if not legacy and failed > criteria.max_allocation_failures:
         why.append("allocation_failed")
-    if not legacy and _over(row, "longest_saturation_s", criteria.max_saturation_episode_s):
+    if not legacy and _over(row, EPISODE_KEY if EPISODE_KEY in row else OLD_EPISODE_KEY,
+                            criteria.max_saturation_episode_s):
         why.append("saturation_episode")
     if legacy and criteria.max_unmet_steps is None and failed > criteria.max_allocation_failures:
         why.append("target_unmet")  # the old count: every unmet step was a "failure"
@@ -176,8 +183,9 @@ def evaluate(row: dict, criteria: Criteria) -> tuple[bool, list[str]]:
 
 def verdict(rows: list[dict], criteria: Criteria) -> dict:
     """The study under ``criteria``, recomputed from its rows: runs, passed, success probability with
-    its 95 % Wilson and Clopper-Pearson intervals, failures by reason (a run may have several), and
-    the pass flag of each row in order (``passed_by_run``)."""
+    its 95 % Wilson and Clopper-Pearson intervals, failures by reason (a run may have several), the
+    rows whose saturation episode was judged by the old rule, unbridged (``old_rule_rows``: made before
+    the bridge), and the pass flag of each row in order (``passed_by_run``)."""
     flags, reasons = [], {}
     for r in rows:
         ok, why = evaluate(r, criteria)
@@ -185,9 +193,10 @@ def verdict(rows: list[dict], criteria: Criteria) -> dict:
         for code in why:
             reasons[code] = reasons.get(code, 0) + 1
     n, k = len(rows), sum(flags)
+    old = sum(1 for r in rows if not r.get("error") and "saturated_steps" in r and EPISODE_KEY not in r)
     return {"runs": n, "passed": k, "failed": n - k, "success_probability": k / n if n else None,
             "ci95_wilson": list(wilson_interval(k, n)), "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
-            "failure_reasons": dict(sorted(reasons.items())), "criteria": jsonable(criteria),
+            "failure_reasons": dict(sorted(reasons.items())), "old_rule_rows": old, "criteria": jsonable(criteria),
             "passed_by_run": flags}
 
 
@@ -218,6 +227,9 @@ def verdict_lines(name: str, v: dict) -> list[str]:
     if v.get("failure_reasons"):
         lines.append("    failures by reason (a run may have several): "
                      + ", ".join(f"{k} {n}" for k, n in v["failure_reasons"].items()))
+    if v.get("old_rule_rows"):
+        lines.append(f"    {v['old_rule_rows']} row(s) made before saturation gaps were bridged: their saturation "
+                     "episode judged by the old rule, the raw longest run of unmet steps")
     return lines
 
 
@@ -234,6 +246,9 @@ def report_markdown(summ: dict) -> str:
         why = ", ".join(f"`{k}` {n}" for k, n in (v.get("failure_reasons") or {}).items()) or "none"
         lines.append(f"| {name} | {v.get('passed', 0)}/{v.get('runs', 0)} | {_f(v.get('success_probability'), '.3f')} "
                      f"| [{_f(lo, '.3f')}, {_f(hi, '.3f')}] | {why} |")
+    if summ.get("old_rule_rows"):
+        lines += ["", f"{summ['old_rule_rows']} row(s) were made before saturation gaps were bridged: their "
+                  "saturation episode is judged by the old rule (the raw longest run of unmet steps)."]
     c = summ.get("criteria") or {}
     if c:
         lines += ["", "## The study's criteria", "", "| criterion | value | reason |", "| --- | --- | --- |"]

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..model import VehicleModel
+from ..simulation.events import SATURATION_BRIDGE_S
 from ..simulation.runner import SimResult, SimOptions, simulate
 from ..simulation.scenario import Scenario, check_duration
 from . import runfolder as rf
@@ -87,6 +88,8 @@ def study_config(model: VehicleModel, scenario: Scenario, **extra) -> dict:
         "seed": scenario.seed,
         "noise_deg_s": math.degrees(scenario.noise_q),
         "controller": scenario.controller,
+        # the rows' saturation episodes depend on it (a store made before the bridge is not resumed)
+        "saturation_bridge_s": SATURATION_BRIDGE_S,
     }
     cfg.update(extra)
     return cfg

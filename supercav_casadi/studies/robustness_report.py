@@ -26,7 +26,7 @@ __all__ = ["METRICS", "WORST_METRIC", "WORST_RANKING", "DRIVER_BINS", "NO_EFFECT
 METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "max_abs_sway_m_s",
            "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
            "final_yaw_rate_deg_s", "saturated_steps", "saturation_episodes", "longest_saturation_s",
-           "saturation_time_s")
+           "saturation_time_s", "longest_bridged_saturation_s")
 WORST_METRIC = "max_cross_track_m"
 #: How the drivers' ``spearman_worst`` ranks a run that did not finish.
 WORST_RANKING = ("a run stopped early (left the model's validity) or refused ranks worst (+inf): "

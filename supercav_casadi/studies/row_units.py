@@ -74,6 +74,8 @@ SUMMARY_COLUMNS = _table(
     ("saturation_episodes", "1", "number of saturation episodes"),
     ("longest_saturation_s", "s", "longest saturation episode"),
     ("saturation_time_s", "s", "time spent saturated"),
+    ("longest_bridged_saturation_s", "s", "longest saturation episode with gaps under 10 ms bridged "
+     "(simulation.events.SATURATION_BRIDGE_S); absent in rows made before it"),
     ("allocation_failures", "1", "steps whose allocation did not converge"),
     ("loss_of_control_s", "s", "time from which a body rate stays beyond the loss-of-control rate (null: none)"),
     ("allocation_steps", "1", "allocation calls of the run (control steps)"),
@@ -101,7 +103,8 @@ _ROBUSTNESS = _RUN | _table(
     "max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s", "max_abs_sway_m_s",
     "planing_time_fraction", "max_planing_force_N", "allocation_failures", "max_allocation_residual",
     "final_yaw_rate_deg_s", "saturated_steps", "saturation_episodes", "longest_saturation_s",
-    "saturation_time_s", "estimator_collapses", "sim_time_s", "stopped", "wall_time_s")}
+    "saturation_time_s", "longest_bridged_saturation_s", "estimator_collapses", "sim_time_s", "stopped",
+    "wall_time_s")}
 
 _SWEEP = _table(
     ("yaw_rate_deg_s", "deg/s", "commanded yaw rate of the case"),

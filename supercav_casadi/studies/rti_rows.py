@@ -46,7 +46,7 @@ RTI_ROW_TOLERANCE = {
 
 #: Row entries that real-time iteration changes by construction (the solver's convergence status).
 RTI_NOT_COMPARABLE = ("allocation_failures", "saturated_steps", "saturation_episodes", "longest_saturation_s",
-                      "saturation_time_s", "passed")
+                      "saturation_time_s", "longest_bridged_saturation_s", "passed")
 
 
 def row_differences(a: list[dict], b: list[dict]) -> dict:
