@@ -9,11 +9,13 @@ episode longer than the limit: at least 2 episodes and
 the bridge). The screen lists those rows; ``--rerun`` re-runs them from their stored values
 and noise seed with the current code (the rows' other metrics must come back as stored:
 the script says when they do not) and prints the bridged episode and the new verdict;
-``--series DIR`` keeps each re-run's rudder deflections and yaw rate as ``.npz`` there.
+``--figure PNG --run ID`` re-runs one row and draws its rudder, yaw rate and unmet and bridged
+steps (docs/figures/saturation_chatter.png: run 475 of the fixed-gains search at 16-18 deg, docs/tuning.md).
 
 Usage::
 
-    python scripts/saturation_bridge_screen.py STORE [--scenario TOML] [--controller NAME] [--rerun] [--series DIR]
+    python scripts/saturation_bridge_screen.py STORE [--scenario TOML] [--controller NAME] [--rerun]
+        [--figure PNG --run ID]
 
 ``STORE``: a study folder with ``rows.jsonl`` (a robustness study, a tune run's
 ``validation/start``, ``validation/tuned``, ``actuator`` or ``train``); ``--scenario``: the
@@ -75,7 +77,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default=None)
     ap.add_argument("--controller", default=None, help="the study's --controller (default rbfnn_robust)")
     ap.add_argument("--rerun", action="store_true")
-    ap.add_argument("--series", type=Path, default=None)
+    ap.add_argument("--figure", type=Path, default=None, help="draw run --run (re-run) into this PNG")
+    ap.add_argument("--run", type=int, default=None)
     a = ap.parse_args(argv)
     unc = load_uncertainty()
     limit = unc.criteria.max_saturation_episode_s
@@ -85,9 +88,14 @@ def main(argv=None) -> int:
           f"{sum(1 for r in rows if (r.get('saturation_episodes') or 0) > 0)} saturate; "
           f"{len(cand)} passing row(s) could be bridged past {limit:g} s (bridge {SATURATION_BRIDGE_S * 1e3:g} ms): "
           + ", ".join(str(r["run"]) for r in cand))
-    if not (a.rerun and cand):
+    if not ((a.rerun and cand) or a.figure is not None):
         return 0
     w, names = worker_for(rows, a.scenario, unc, a.controller)
+    if a.figure is not None:
+        r = next(r for r in rows if r["run"] == a.run)
+        new, res = w.one_with_result(r["run"], r["seed"], [r["params." + n] for n in names])
+        draw(res, new, a.figure, f"{a.store.name}, run {r['run']}")
+        return 0
     flipped = 0
     for r in cand:
         new, res = w.one_with_result(r["run"], r["seed"], [r["params." + n] for n in names])
@@ -97,20 +105,51 @@ def main(argv=None) -> int:
         print(f"  run {r['run']}: {r['saturation_episodes']} episodes, {r['saturation_time_s']:.3f} s saturated, "
               f"longest {r['longest_saturation_s'] * 1e3:.0f} ms -> bridged {new['longest_bridged_saturation_s']:.3f} s: "
               f"{'pass' if ok else 'FAIL ' + ','.join(why)}" + ("" if same else "  (row NOT reproduced)"))
-        if a.series is not None and res is not None:
-            a.series.mkdir(parents=True, exist_ok=True)
-            unmet = allocation_unmet(res.log)
-            dt = float(res.t[1] - res.t[0])
-            ep = episodes(bridged(unmet, dt), dt)
-            n = len(res.log)
-            np.savez(a.series / f"run_{r['run']}.npz", t=res.t[:n], q=res.series("q")[:n], unmet=unmet,
-                     M_L_d=res.series("M_L_d"), M_L=res.series("M_L"),
-                     delta_r1=res.series("delta_r1")[1:n + 1], delta_r2=res.series("delta_r2")[1:n + 1],
-                     psi_d_dot=res.series("psi_d_dot"), limit_deg=float(new["params"].get("delta_r_max", np.nan)),
-                     bridged_start_s=ep.longest_start_s if ep.longest_start_s is not None else np.nan)
     print(f"  {flipped} of {len(cand)} re-run row(s) fail under the bridged criterion")
     return 0
 
+
+def draw(res, row: dict, png: Path, title: str) -> None:
+    """The rudders against their limit, the yaw rate against its command and the unmet and bridged
+    steps over the run, and a zoom of 0.3 s into the longest bridged episode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(res.log)
+    t, dt = res.t[:n], float(res.t[1] - res.t[0])
+    unmet = allocation_unmet(res.log)
+    joined = bridged(unmet, dt)
+    ep = episodes(joined, dt)
+    lim = float(row["params"]["delta_r_max"])
+    rud = np.degrees(res.series("delta_r1")[1:n + 1])
+    fig, ax = plt.subplots(3, 2, figsize=(12, 7.5), sharex="col", gridspec_kw={"width_ratios": [2, 1]})
+    zoom = (t >= ep.longest_start_s) & (t < ep.longest_start_s + 0.3)
+    for j, m in enumerate((np.ones(n, bool), zoom)):
+        ax[0, j].plot(t[m], rud[m], lw=0.6, label="delta_r1")
+        ax[0, j].axhline(lim, color="k", ls=":", lw=0.8, label=f"limit {lim:g} deg")
+        ax[0, j].axhline(-lim, color="k", ls=":", lw=0.8)
+        ax[1, j].plot(t[m], np.degrees(res.series("q")[:n][m]), lw=0.6, label="q")
+        ax[1, j].plot(t[m], np.degrees(res.series("psi_d_dot")[m]), lw=0.6, label="command psi_d_dot")
+        ax[2, j].step(t[m], unmet[m], where="post", lw=0.5, label="unmet step")
+        ax[2, j].step(t[m], 0.6 * joined[m], where="post", lw=1.0, label="bridged (x 0.6)")
+        for a in ax[:, j]:
+            a.axvspan(ep.longest_start_s, ep.longest_start_s + ep.longest_s, color="tab:red", alpha=0.12)
+    ax[2, 1].set_xlim(ep.longest_start_s, ep.longest_start_s + 0.3)
+    ax[0, 1].set_ylim(lim - 1.5, lim + 0.3)
+    ax[0, 0].set_ylabel("rudder [deg]")
+    ax[1, 0].set_ylabel("yaw rate [deg/s]")
+    ax[2, 0].set_ylabel("unmet")
+    ax[2, 0].set_xlabel("t [s]")
+    ax[2, 1].set_xlabel("t [s] (zoom)")
+    for a in ax[:, 0]:
+        a.legend(loc="upper right", fontsize=7)
+    ax[0, 0].set_title(f"{title}: {row['saturation_episodes']} episodes, longest {row['longest_saturation_s'] * 1e3:.0f} "
+                       f"ms; bridged {ep.longest_s:.3f} s (shaded)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(png, dpi=90)
+    plt.close(fig)
 
 if __name__ == "__main__":
     raise SystemExit(main())
