@@ -115,6 +115,7 @@ def test_the_chattering_row_fails_and_a_row_without_the_bridged_key_is_judged_by
     text = "\n".join(cr.verdict_lines("study", v))
     assert "1 row(s) made before saturation gaps were bridged" in text
     assert "old rule" in cr.report_markdown({"runs": 4, **v})
+    assert cr.verdict([legacy], cr.STRICT)["old_rule_rows"] == 0  # the strict criteria judge no episode
     assert "old rule" not in "\n".join(cr.verdict_lines("study", cr.verdict([chatter], c)))
 
 

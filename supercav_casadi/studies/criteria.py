@@ -32,7 +32,7 @@ from .stats import clopper_pearson_interval, wilson_interval
 
 __all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "EPISODE_KEY", "OLD_EPISODE_KEY", "CRITERIA_KEYS", "CRITERIA_TABLES",
            "load_criteria",
-           "evaluate", "verdict", "criteria_text", "verdict_lines", "report_markdown"]
+           "evaluate", "verdict", "criteria_text", "verdict_lines", "old_rule_text", "report_markdown"]
 
 #: The failure reasons of a run, code: meaning.
 REASONS = {
@@ -193,7 +193,8 @@ def verdict(rows: list[dict], criteria: Criteria) -> dict:
         for code in why:
             reasons[code] = reasons.get(code, 0) + 1
     n, k = len(rows), sum(flags)
-    old = sum(1 for r in rows if not r.get("error") and "saturated_steps" in r and EPISODE_KEY not in r)
+    judged = math.isfinite(criteria.max_saturation_episode_s)  # STRICT judges no episode
+    old = sum(1 for r in rows if judged and not r.get("error") and "saturated_steps" in r and EPISODE_KEY not in r)
     return {"runs": n, "passed": k, "failed": n - k, "success_probability": k / n if n else None,
             "ci95_wilson": list(wilson_interval(k, n)), "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
             "failure_reasons": dict(sorted(reasons.items())), "old_rule_rows": old, "criteria": jsonable(criteria),
@@ -227,10 +228,16 @@ def verdict_lines(name: str, v: dict) -> list[str]:
     if v.get("failure_reasons"):
         lines.append("    failures by reason (a run may have several): "
                      + ", ".join(f"{k} {n}" for k, n in v["failure_reasons"].items()))
-    if v.get("old_rule_rows"):
-        lines.append(f"    {v['old_rule_rows']} row(s) made before saturation gaps were bridged: their saturation "
-                     "episode judged by the old rule, the raw longest run of unmet steps")
+    if old_rule_text(v):
+        lines.append("    " + old_rule_text(v))
     return lines
+
+
+def old_rule_text(v: dict) -> str:
+    """The sentence on the rows of a verdict (:func:`verdict`) judged by the old, unbridged rule, or ""."""
+    n = v.get("old_rule_rows")
+    return (f"{n} row(s) made before saturation gaps were bridged: their saturation episode judged by the "
+            "old rule, the raw longest run of unmet steps" if n else "")
 
 
 def report_markdown(summ: dict) -> str:
@@ -246,9 +253,8 @@ def report_markdown(summ: dict) -> str:
         why = ", ".join(f"`{k}` {n}" for k, n in (v.get("failure_reasons") or {}).items()) or "none"
         lines.append(f"| {name} | {v.get('passed', 0)}/{v.get('runs', 0)} | {_f(v.get('success_probability'), '.3f')} "
                      f"| [{_f(lo, '.3f')}, {_f(hi, '.3f')}] | {why} |")
-    if summ.get("old_rule_rows"):
-        lines += ["", f"{summ['old_rule_rows']} row(s) were made before saturation gaps were bridged: their "
-                  "saturation episode is judged by the old rule (the raw longest run of unmet steps)."]
+    if old_rule_text(summ):
+        lines += ["", old_rule_text(summ) + "."]
     c = summ.get("criteria") or {}
     if c:
         lines += ["", "## The study's criteria", "", "| criterion | value | reason |", "| --- | --- | --- |"]

@@ -5,7 +5,7 @@ registry entry's (:mod:`.registry`)."""
 from __future__ import annotations
 
 from ..simulation.events import events_text
-from .criteria import criteria_text, verdict_lines
+from .criteria import criteria_text, old_rule_text, verdict_lines
 from .paper import PAPER
 from .store import flatten
 
@@ -155,6 +155,8 @@ def robustness_table(summ: dict) -> list[str]:
     if summ.get("failure_reasons"):
         lines.append("  failures by reason (a run may have several): "
                      + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
+    if old_rule_text(summ):
+        lines.append("  " + old_rule_text(summ))
     if summ.get("strict"):
         lines += verdict_lines("under the strict criteria (any unmet step fails)", summ["strict"])
     metrics = summ.get("metrics") or {}
