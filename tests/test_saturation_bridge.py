@@ -135,3 +135,19 @@ def test_a_store_made_before_the_bridge_is_refused_on_resume_naming_the_bridge(t
         rf.prepare_study_folder(tmp_path, rf.manifest("robustness", new), fresh=False)
     msg = str(exc.value)
     assert "saturation_bridge_s null there, 0.01 here" in msg and "\n" not in msg
+
+
+def test_a_tune_store_made_before_the_bridge_says_its_pass_flags_are_the_old_rules():
+    from types import SimpleNamespace
+
+    from supercav_casadi.cli.options_tune import tune_text
+    from supercav_casadi.studies.tune_report import _old_rule_rows
+
+    st = SimpleNamespace(rows={0: {"error": "", "longest_saturation_s": 0.006},
+                               1: {"error": "", "longest_saturation_s": 0.0, "longest_bridged_saturation_s": 0.0},
+                               2: {"error": "refused"}})
+    assert _old_rule_rows(st) == 1
+    r = {"study": "tune-actuator", "variable": "delta_r_max", "unit": "deg", "success_required": 0.95,
+         "runs_per_step": 1, "verdict": "bracketed", "bracket": [16.0, 17.0], "steps": [], "old_rule_rows": 1}
+    assert "1 row(s) made before saturation gaps were bridged: their pass flags are the old rule's" in tune_text(r, "X")
+    assert "bridged" not in tune_text(r | {"old_rule_rows": 0}, "X")

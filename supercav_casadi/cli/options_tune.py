@@ -206,7 +206,14 @@ def _train_lines(r: dict) -> list[str]:
     part = [c["candidate"] for c in cands if not c["complete"]]
     if part:
         lines.append(f"  incomplete (a stopped run; the same command resumes it): candidates {part}")
-    return lines
+    return lines + _old_rule_lines(r)
+
+
+def _old_rule_lines(r: dict) -> list[str]:
+    """A store's rows made before saturation gaps were bridged: their pass flags are the old rule's."""
+    n = r.get("old_rule_rows")
+    return [f"  {n} row(s) made before saturation gaps were bridged: their pass flags are the old rule's "
+            "(the raw longest run of unmet steps)"] if n else []
 
 
 def _bracket(b) -> str:
@@ -232,6 +239,7 @@ def tune_text(r: dict, out) -> str:
                 t = s["retune"]
                 lines.append(f"           re-tuned ({t['candidates']} candidates x {t['train']}): training fitness "
                              f"{t['start_fitness']:.4g} -> {t['tuned_fitness']:.4g} (candidate {t['tuned_candidate']})")
+        lines += _old_rule_lines(r)
         cal = r.get("calibrate") or {}
         if "value" in cal:
             lines.append(f"  steady calibrate for the path's {cal['target_yaw_rate_deg_s']:.2f} deg/s: "

@@ -16,6 +16,7 @@ and ``tune-actuator``):
 from __future__ import annotations
 
 from ..free_params import FREE_PARAMETERS
+from .criteria import EPISODE_KEY
 from .robustness_report import stored_report, unstore_row
 from .stats import wilson_interval
 from .texts import robustness_report_text
@@ -33,6 +34,12 @@ def _groups(st, size: int) -> dict[int, list[dict]]:
     return out
 
 
+def _old_rule_rows(st) -> int:
+    """The rows of a store made before saturation gaps were bridged (no ``longest_bridged_saturation_s``):
+    their stored pass flags, which the tuning's fitness and a bisection's counts read, are the old rule's."""
+    return sum(1 for r in st.rows.values() if not r.get("error") and EPISODE_KEY not in r)
+
+
 def train_summary(folder, st, summ: dict) -> dict:
     """The candidates of a training store: design, fitness and passes of each (complete or not)."""
     cfg = st.manifest["config"]
@@ -47,7 +54,7 @@ def train_summary(folder, st, summ: dict) -> dict:
     return summ | {"study": "tune-train", "train": n, "seed": cfg.get("seed"), "design_vars": t["design_vars"],
                    "metric": t["metric"], "risk": f"CVaR{round(100 * t['alpha'])}", "failure_value": t["failure_value"],
                    "max_evals": t["max_evals"], "popsize": t["popsize"], "fixed_limit": cfg.get("fixed_limit"),
-                   "candidates": cands, "best": best}
+                   "candidates": cands, "best": best, "old_rule_rows": _old_rule_rows(st)}
 
 
 def validation_summary(folder, st, summ: dict) -> dict | None:
@@ -102,4 +109,5 @@ def actuator_summary(folder, st, summ: dict) -> dict:
                else "no failing limit below the lowest holding one")
     return summ | {"study": "tune-actuator", "variable": name, "unit": FREE_PARAMETERS[name].file_unit,
                    "success_required": success, "runs_per_step": runs, "seed": cfg.get("seed"), "verdict": verdict,
-                   "bracket": [lo, hi], "minimum": hi, "steps": steps, "retuned": "retune" in cfg}
+                   "bracket": [lo, hi], "minimum": hi, "steps": steps, "retuned": "retune" in cfg,
+                   "old_rule_rows": _old_rule_rows(st)}
