@@ -228,14 +228,23 @@ class AllocationProblem:
         th = self.model.p_free_nominal if p_free is None else np.asarray(p_free, dtype=float).ravel()
         return np.array([th[i] for i in self.p_free_model], dtype=float)
 
-    def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+    def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function]:
         """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
 
         ``alloc_model_value -> (tau, roll)``, ``alloc_model_jac -> (tau,
-        jac_tau (4x6), roll, grad_roll (6))`` and ``alloc_model_hess -> hess
+        jac_tau (4x6), roll, grad_roll (6))``, ``alloc_model_hess -> hess
         (30x6)``: the Hessians of tau_0..3 and of the roll moment stacked
-        (block i = rows 6i..6i+5), all dense. They depend on the model only (no
+        (block i = rows 6i..6i+5), all dense, and ``alloc_model_roll -> (roll,
+        grad_roll)``, the roll moment [N m] and its slopes [N m / rad] alone
+        (the final projection on eq. 59). They depend on the model only (no
         target, weights or scales), so their generated C keeps no state.
+
+        Every function is built with common subexpressions merged (CasADi's
+        ``cse``): each sin/cos of a deflection or angle and each force term is
+        evaluated once per call. Merging repeats the same floating-point
+        operations on the same operands, so every output keeps its bits, and
+        the outputs a function shares with another (roll, grad_roll) come out
+        bit for bit the same from either.
 
         Free parameters: the deflection limits (and scenario entries) do not
         enter the forces; the C takes the limits at run time
@@ -261,10 +270,13 @@ class AllocationProblem:
         gr = ca.densify(ca.gradient(roll, d))
         hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]
         hs.append(ca.densify(ca.hessian(roll, d)[0]))
-        value = ca.Function("alloc_model_value", ins, [tau, roll], names, ["tau", "roll"])
-        jac = ca.Function("alloc_model_jac", ins, [tau, jt, roll, gr], names, ["tau", "jac_tau", "roll", "grad_roll"])
-        hess = ca.Function("alloc_model_hess", ins, [ca.vertcat(*hs)], names, ["hess"])
-        return value, jac, hess
+        cse = {"cse": True}
+        value = ca.Function("alloc_model_value", ins, [tau, roll], names, ["tau", "roll"], cse)
+        jac = ca.Function("alloc_model_jac", ins, [tau, jt, roll, gr], names, ["tau", "jac_tau", "roll", "grad_roll"],
+                          cse)
+        hess = ca.Function("alloc_model_hess", ins, [ca.vertcat(*hs)], names, ["hess"], cse)
+        roll_f = ca.Function("alloc_model_roll", ins, [roll, gr], names, ["roll", "grad_roll"], cse)
+        return value, jac, hess, roll_f
 
     def precondition(self, P, delta0):
         """The C solver's input rule, for the Python solvers.

@@ -89,24 +89,46 @@ static int eval_value(supercav_alloc_workspace* ws, const double* d, double* tau
   return !(all_finite(tau, NT) && isfinite(*roll));
 }
 
-/* tau, roll and their Jacobians at ws->d */
-static int eval_first(supercav_alloc_workspace* ws) {
+/* the slopes of the roll moment beyond the model's range (absurd states) */
+static int roll_slopes_out_of_range(const double* groll) {
   int i;
+  for (i = 0; i < N; ++i) {
+    if (fabs(groll[i]) / SUPERCAV_ALLOC_SCALE[1] > MODEL_RANGE) return 1;
+  }
+  return 0;
+}
+
+/* tau, roll and their Jacobians at d (into ws->tau, jtau, roll, groll); returns 0
+ * when all are finite and within the model's range, 2 when only tau and roll are
+ * (what eval_value would have accepted: the line search's trial point), 1 otherwise.
+ * tau and roll are bit for bit those of eval_value at d (the same operations). */
+static int eval_first_at(supercav_alloc_workspace* ws, const double* d) {
+  int i;
+  ++ws->evals;
+  ws->arg[0] = d; ws->arg[1] = ws->x; /*@nominal*/
+  ws->arg[0] = d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
+  ws->res[0] = ws->tau; ws->res[1] = ws->jtau; ws->res[2] = &ws->roll; ws->res[3] = ws->groll;
+  if (alloc_model_jac(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
+  if (!all_finite(ws->tau, NT) || !isfinite(ws->roll)) return 1;
+  if (!all_finite(ws->jtau, NT * N) || !all_finite(ws->groll, N)) return 2;
+  for (i = 0; i < NT * N; ++i) {
+    if (fabs(ws->jtau[i]) / SUPERCAV_ALLOC_SCALE[i % NT] > MODEL_RANGE) return 2;
+  }
+  return roll_slopes_out_of_range(ws->groll) ? 2 : 0;
+}
+
+/* tau, roll and their Jacobians at ws->d; returns 0 when finite and within the model's range */
+static int eval_first(supercav_alloc_workspace* ws) { return eval_first_at(ws, ws->d) != 0; }
+
+/* the roll moment and its gradient alone at ws->d (the projection's Newton steps, which read
+ * nothing else: about half of eval_first's operations), bit for bit eval_first's */
+static int eval_roll(supercav_alloc_workspace* ws) {
   ++ws->evals;
   ws->arg[0] = ws->d; ws->arg[1] = ws->x; /*@nominal*/
   ws->arg[0] = ws->d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
-  ws->res[0] = ws->tau; ws->res[1] = ws->jtau; ws->res[2] = &ws->roll; ws->res[3] = ws->groll;
-  if (alloc_model_jac(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
-  if (!all_finite(ws->tau, NT) || !all_finite(ws->jtau, NT * N) || !isfinite(ws->roll) ||
-      !all_finite(ws->groll, N))
-    return 1;
-  for (i = 0; i < NT * N; ++i) {
-    if (fabs(ws->jtau[i]) / SUPERCAV_ALLOC_SCALE[i % NT] > MODEL_RANGE) return 1;
-  }
-  for (i = 0; i < N; ++i) {
-    if (fabs(ws->groll[i]) / SUPERCAV_ALLOC_SCALE[1] > MODEL_RANGE) return 1;
-  }
-  return 0;
+  ws->res[0] = &ws->roll; ws->res[1] = ws->groll;
+  if (alloc_model_roll(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
+  return !isfinite(ws->roll) || !all_finite(ws->groll, N) || roll_slopes_out_of_range(ws->groll);
 }
 
 /* Hessians of tau_0..3 and roll at ws->d (5 dense 6x6 blocks) */
@@ -201,7 +223,7 @@ static double fit_nu(const double* H, const int* idx, int m, const double* g, co
  * least-squares fit of H p + g + nu a = 0 on the free set. */
 static int eqp(const double* H, const int* idx, int m, const double* g, const double* a, double* p, double* nu) {
   int i, j, k = -1, zi[N], mz = 0, kk;
-  double amax = 0.0, Hr[N * N], gr[N], y[N], L[N * N], v;
+  double amax = 0.0, Hr[N * N], gr[N], y[N], L[N * N], v, c[N];
   int ridx[N];
   for (j = 0; j < N; ++j) p[j] = 0.0;
   for (i = 0; i < m; ++i) {
@@ -213,12 +235,13 @@ static int eqp(const double* H, const int* idx, int m, const double* g, const do
     if (i != k) zi[mz++] = idx[i];
   }
   kk = k >= 0 ? idx[k] : -1;
+  for (i = 0; i < mz; ++i) c[i] = kk >= 0 ? a[zi[i]] / a[kk] : 0.0;
   /* Z columns: e_i - (a_i / a_k) e_k; Hr = Z'HZ, gr = Z'g */
   for (i = 0; i < mz; ++i) {
-    double ci = kk >= 0 ? a[zi[i]] / a[kk] : 0.0;
+    double ci = c[i];
     gr[i] = g[zi[i]] - (kk >= 0 ? ci * g[kk] : 0.0);
     for (j = 0; j < mz; ++j) {
-      double cj = kk >= 0 ? a[zi[j]] / a[kk] : 0.0;
+      double cj = c[j];
       double h = H[zi[i] * N + zi[j]];
       if (kk >= 0) h += -cj * H[zi[i] * N + kk] - ci * H[kk * N + zi[j]] + ci * cj * H[kk * N + kk];
       Hr[i * N + j] = h;
@@ -381,8 +404,9 @@ static double stationarity(const supercav_alloc_workspace* ws, double nu, double
   return s;
 }
 
-/* objective gradient, Gauss-Newton or exact Hessian at ws->d (first derivatives evaluated) */
-static void derivatives(supercav_alloc_workspace* ws, double* r) {
+/* objective, roll violation, gradient and (with_h) the Gauss-Newton Hessian at ws->d (first
+ * derivatives evaluated); the end point's call needs no Hessian, as no QP follows it */
+static void derivatives(supercav_alloc_workspace* ws, double* r, int with_h) {
   int i, j, k;
   double jij;
   ws->f = objective(ws, ws->d, ws->tau, r);
@@ -391,13 +415,13 @@ static void derivatives(supercav_alloc_workspace* ws, double* r) {
     double mj = ws->lim[j];
     ws->a[j] = ws->groll[j] / SUPERCAV_ALLOC_SCALE[1];
     ws->grad[j] = 2.0 * MU * (ws->d[j] - ws->prev[j]) / (mj * mj);
-    for (k = 0; k < N; ++k) ws->H[j * N + k] = j == k ? 2.0 * MU / (mj * mj) : 0.0;
+    for (k = 0; k < N && with_h; ++k) ws->H[j * N + k] = j == k ? 2.0 * MU / (mj * mj) : 0.0;
   }
   for (i = 0; i < NT; ++i) {
     for (j = 0; j < N; ++j) {
       jij = ws->jtau[j * NT + i] / SUPERCAV_ALLOC_SCALE[i];
       ws->grad[j] += 2.0 * W_TAU[i] * r[i] * jij;
-      for (k = 0; k < N; ++k) ws->H[j * N + k] += 2.0 * W_TAU[i] * jij * ws->jtau[k * NT + i] / SUPERCAV_ALLOC_SCALE[i];
+      for (k = 0; k < N && with_h; ++k) ws->H[j * N + k] += 2.0 * W_TAU[i] * jij * ws->jtau[k * NT + i] / SUPERCAV_ALLOC_SCALE[i];
     }
   }
 }
@@ -418,12 +442,17 @@ static void exact_hessian(const supercav_alloc_workspace* ws, const double* r, d
   }
 }
 
-/* minimum-norm Newton steps on the roll equality over the deflections not at a bound */
-static void roll_projection(supercav_alloc_workspace* ws) {
+/* minimum-norm Newton steps on the roll equality over the deflections not at a bound.
+ * current: ws->roll and ws->groll already hold the (valid) evaluation at ws->d, so the
+ * first step needs none.  The later steps evaluate the roll moment and its slopes alone:
+ * the forces' Jacobian they skip is checked by the caller's eval_first at the end point,
+ * within ~1e-12 rad of these. */
+static void roll_projection(supercav_alloc_workspace* ws, int current) {
   int it, j;
   double n2, gv, step;
   for (it = 0; it < SUPERCAV_ALLOC_PROJ_STEPS; ++it) {
-    if (eval_first(ws)) return;
+    if (it == 0 && !current && eval_first(ws)) return;
+    if (it > 0 && eval_roll(ws)) return;
     gv = roll_violation(ws, ws->roll);
     if (gv == 0.0) return;
     n2 = 0.0;
@@ -452,6 +481,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
                                         const double* start, double* delta, supercav_alloc_info* info,
                                         supercav_alloc_workspace* ws) {
   int i, j, it = 0, qp_iter = 0, ls, qp, converged = 0, flags = 0, exact_steps = 0, exact;
+  int current = 1, trial = 1; /* current: ws's model outputs are those at ws->d, valid */
   double r[NT], rt[NT], lo[N], hi[N], lam_x[N], He[N * N];
   double stat = INFINITY, tol_s, tol_g, jmax, rho = 0.0, phi, phi_t, dphi, alpha, b, s_lo, s_hi, ap, f_t, g_t;
   double emax, roll0, lm = 0.0, phist[NM_MEMORY], rho_hist = -1.0;
@@ -469,10 +499,13 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
   }
   for (i = 0; i < NX; ++i) ws->x[i] = x[i];
   for (i = 0; i < N; ++i) ws->prev[i] = delta_prev[i];
-  if (eval_value(ws, ws->d, ws->tau, &roll0)) {
+  /* from delta_prev (no start given) the Jacobian call at the warm start gives the value too,
+   * bit for bit, and its range checks are those the evaluation after the clip would make */
+  if (start ? eval_value(ws, ws->d, ws->tau, &roll0) : eval_first(ws)) {
     flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE;
     goto invalid;
   }
+  if (!start) roll0 = ws->roll;
   /* pull absurd targets in along their direction (see TARGET_CLIP) */
   emax = 0.0;
   for (i = 0; i < NT; ++i) emax = dmax(emax, fabs(tau_d[i] - ws->tau[i]) / SUPERCAV_ALLOC_SCALE[i]);
@@ -488,14 +521,14 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
   }
   if (start) {
     for (i = 0; i < N; ++i) ws->d[i] = clip(start[i], ws->lim[i]);
-  }
-  if (eval_first(ws)) {
-    flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE;
-    goto invalid;
+    if (eval_first(ws)) {
+      flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE;
+      goto invalid;
+    }
   }
 
   for (it = 0; it < ws->max_iter; ++it) {
-    derivatives(ws, r);
+    derivatives(ws, r, 1);
     jmax = 0.0;
     for (j = 0; j < N; ++j) jmax = dmax(jmax, fabs(ws->a[j]));
     for (j = 0; j < NT * N; ++j) jmax = dmax(jmax, fabs(ws->jtau[j]) / SUPERCAV_ALLOC_SCALE[j % NT]);
@@ -580,10 +613,21 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     for (ls = 0; ls < SUPERCAV_ALLOC_LS_MAX; ++ls) {
       if (ws->evals >= SUPERCAV_ALLOC_EVAL_BUDGET) { ls = SUPERCAV_ALLOC_LS_MAX + 1; break; }
       for (j = 0; j < N; ++j) ws->dt[j] = clip(ws->d[j] + alpha * ws->p[j], ws->lim[j]);
-      if (eval_value(ws, ws->dt, rt, &g_t) == 0) {
+      if (ls == 0) {
+        /* the full step is nearly always taken: evaluated with its Jacobian, which the next
+         * iteration then needs no call for (the model outputs at ws->d are given up) */
+        trial = eval_first_at(ws, ws->dt);
+        current = 0;
+        for (i = 0; i < NT; ++i) rt[i] = ws->tau[i];
+        g_t = ws->roll;
+      }
+      if (ls == 0 ? trial != 1 : eval_value(ws, ws->dt, rt, &g_t) == 0) {
         f_t = objective(ws, ws->dt, rt, r);
         phi_t = f_t + rho * fabs(roll_violation(ws, g_t));
-        if (phi_t <= phi + LS_C1 * alpha * (dphi < 0.0 ? dphi : 0.0) + 1e-15 * fabs(phi)) break;
+        if (phi_t <= phi + LS_C1 * alpha * (dphi < 0.0 ? dphi : 0.0) + 1e-15 * fabs(phi)) {
+          current = ls == 0; /* ws holds the model at the accepted point (trial 2: out of range) */
+          break;
+        }
         if (ls == 0 && soc(ws, roll_violation(ws, g_t), phi + LS_C1 * (dphi < 0.0 ? dphi : 0.0) + 1e-15 * fabs(phi),
                            rho)) break;
       }
@@ -593,16 +637,17 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     if (ls == SUPERCAV_ALLOC_LS_MAX) { flags |= SUPERCAV_ALLOC_FLAG_LINE_SEARCH; break; }
     lm = alpha < 1.0 ? dmax(10.0 * lm, 1e-8 * (1.0 + ws->f)) : 0.1 * lm;
     for (j = 0; j < N; ++j) ws->d[j] = ws->dt[j];
-    if (eval_first(ws)) { flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE; break; }
+    if (current ? trial != 0 : eval_first(ws)) { current = 0; flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE; break; }
+    current = 1;
   }
   if (it == ws->max_iter) flags |= SUPERCAV_ALLOC_FLAG_ITER_LIMIT;
   /* the roll equality to round-off, whatever happened above */
-  roll_projection(ws);
+  roll_projection(ws, current);
   if (eval_first(ws)) {
     flags |= SUPERCAV_ALLOC_FLAG_MODEL_RANGE;
     goto invalid;
   }
-  derivatives(ws, r);
+  derivatives(ws, r, 0);
   for (j = 0; j < N; ++j) delta[j] = ws->d[j];
   jmax = 0.0;
   for (j = 0; j < N; ++j) jmax = dmax(jmax, fabs(ws->a[j]));
