@@ -144,4 +144,5 @@ class FlightComputer:
             estimate=ca.vertcat(*(diag[k] for k in ESTIMATE.names)),
             surfaces=ca.vertcat(*(diag[k] for k in SURFACES.names)),
             reference=ca.vertcat(*(g[k] for k in REFERENCE.names)))
-        return ca.Function("cl_pre", [xc, t, noise], [P, a], ["xc", "t", "noise"], ["P", "aux"])
+        # common subexpressions merged, as in cl_post: the same bits, fewer operations
+        return ca.Function("cl_pre", [xc, t, noise], [P, a], ["xc", "t", "noise"], ["P", "aux"], {"cse": True})

@@ -99,8 +99,11 @@ class Plant:
             controller=A["controller"], guidance=A["guidance"],
             buffer=self.delay.push(B["buffer"], self.model.cavity_record(x_next, delta, self.free.of(B))),
             alloc=adiag, p_free=B["p_free"], p_free_ctrl=B["p_free_ctrl"])
+        # common subexpressions merged (the sin/cos of the same angles, the force model in the
+        # integrator's stages and the log): the same operations on the same operands, so the same bits
+        opts = {"cse": True} if sym is ca.SX else {}
         return ca.Function("cl_post", [xc, t, delta, a, adiag], [xc_next, self.log(B, A, t, delta, adiag)],
-                           ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"])
+                           ["xc", "t", "delta", "aux", "alloc_diag"], ["xc_next", "log"], opts)
 
     def h_p(self, layout: Composite) -> ca.Function:
         """Planing immersion h_p [m] of a closed-loop state (the validity check of a state at a chunk's end)."""
