@@ -103,7 +103,8 @@ static int roll_slopes_out_of_range(const double* groll) {
  * (what eval_value would have accepted: the line search's trial point), 1 otherwise.
  * tau and roll are bit for bit those of eval_value at d (the same operations). */
 static int eval_first_at(supercav_alloc_workspace* ws, const double* d) {
-  int i;
+  int i, k;
+  double m[NT];
   ++ws->evals;
   ws->arg[0] = d; ws->arg[1] = ws->x; /*@nominal*/
   ws->arg[0] = d; ws->arg[1] = ws->x; ws->arg[2] = ws->theta; /*@theta*/
@@ -111,9 +112,15 @@ static int eval_first_at(supercav_alloc_workspace* ws, const double* d) {
   if (alloc_model_jac(ws->arg, ws->res, ws->iw, ws->w, 0) != 0) return 1;
   if (!all_finite(ws->tau, NT) || !isfinite(ws->roll)) return 1;
   if (!all_finite(ws->jtau, NT * N) || !all_finite(ws->groll, N)) return 2;
-  for (i = 0; i < NT * N; ++i) {
-    if (fabs(ws->jtau[i]) / SUPERCAV_ALLOC_SCALE[i % NT] > MODEL_RANGE) return 2;
+  /* the largest scaled slope, kept for the iteration's tolerances: one maximum per output
+   * (independent chains; a maximum is exact in any order) */
+  for (i = 0; i < NT; ++i) m[i] = 0.0;
+  for (k = 0; k < N; ++k) {
+    for (i = 0; i < NT; ++i) m[i] = dmax(m[i], fabs(ws->jtau[k * NT + i]) / SUPERCAV_ALLOC_SCALE[i]);
   }
+  ws->jt_max = m[0];
+  for (i = 1; i < NT; ++i) ws->jt_max = dmax(ws->jt_max, m[i]);
+  if (ws->jt_max > MODEL_RANGE) return 2;
   return roll_slopes_out_of_range(ws->groll) ? 2 : 0;
 }
 
@@ -531,7 +538,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     derivatives(ws, r, 1);
     jmax = 0.0;
     for (j = 0; j < N; ++j) jmax = dmax(jmax, fabs(ws->a[j]));
-    for (j = 0; j < NT * N; ++j) jmax = dmax(jmax, fabs(ws->jtau[j]) / SUPERCAV_ALLOC_SCALE[j % NT]);
+    jmax = dmax(jmax, ws->jt_max);
     tol_s = SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, sqrt(ws->f) * dmax(1.0, jmax));
     tol_g = SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jmax);
     for (j = 0; j < N; ++j) {
@@ -663,7 +670,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
       }
     }
     nu_f = den > 0.0 ? -num / den : ws->nu;
-    for (j = 0; j < NT * N; ++j) jm2 = dmax(jm2, fabs(ws->jtau[j]) / SUPERCAV_ALLOC_SCALE[j % NT]);
+    jm2 = dmax(jm2, ws->jt_max);
     stat = stationarity(ws, nu_f, lam_x);
     if (stat <= SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, sqrt(ws->f) * dmax(1.0, jm2)) &&
         fabs(ws->g) <= SUPERCAV_ALLOC_KKT_TOL * dmax(1.0, jm2)) {

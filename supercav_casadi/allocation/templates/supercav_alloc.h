@@ -161,6 +161,7 @@ typedef struct {
   double x[SUPERCAV_ALLOC_NX], tau_d[SUPERCAV_ALLOC_NTAU], prev[SUPERCAV_ALLOC_NDELTA], roll_d;
   double d[SUPERCAV_ALLOC_NDELTA], dt[SUPERCAV_ALLOC_NDELTA], tau[SUPERCAV_ALLOC_NTAU], roll;
   double jtau[SUPERCAV_ALLOC_NTAU * SUPERCAV_ALLOC_NDELTA], groll[SUPERCAV_ALLOC_NDELTA];
+  double jt_max; /* max |jtau| / scale of the last Jacobian evaluation (valid when it was in range) */
   double hess[5 * SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
   double f, g, a[SUPERCAV_ALLOC_NDELTA], grad[SUPERCAV_ALLOC_NDELTA];
   double H[SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
