@@ -228,7 +228,7 @@ class AllocationProblem:
         th = self.model.p_free_nominal if p_free is None else np.asarray(p_free, dtype=float).ravel()
         return np.array([th[i] for i in self.p_free_model], dtype=float)
 
-    def model_functions(self) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function]:
+    def model_functions(self, cse: bool = True) -> tuple[ca.Function, ca.Function, ca.Function, ca.Function]:
         """Pure SX functions of ``(delta, x)`` for the hand-written C solver.
 
         ``alloc_model_value -> (tau, roll)``, ``alloc_model_jac -> (tau,
@@ -240,7 +240,7 @@ class AllocationProblem:
         target, weights or scales), so their generated C keeps no state.
 
         Every function is built with common subexpressions merged (CasADi's
-        ``cse``): each sin/cos of a deflection or angle and each force term is
+        ``cse``; ``cse=False``: as written, for comparison): each sin/cos of a deflection or angle and each force term is
         evaluated once per call. Merging repeats the same floating-point
         operations on the same operands, so every output keeps its bits, and
         the outputs a function shares with another (roll, grad_roll) come out
@@ -270,7 +270,7 @@ class AllocationProblem:
         gr = ca.densify(ca.gradient(roll, d))
         hs = [ca.densify(ca.hessian(tau[i], d)[0]) for i in range(TARGETS.size)]
         hs.append(ca.densify(ca.hessian(roll, d)[0]))
-        cse = {"cse": True}
+        cse = {"cse": bool(cse)}
         value = ca.Function("alloc_model_value", ins, [tau, roll], names, ["tau", "roll"], cse)
         jac = ca.Function("alloc_model_jac", ins, [tau, jt, roll, gr], names, ["tau", "jac_tau", "roll", "grad_roll"],
                           cse)
