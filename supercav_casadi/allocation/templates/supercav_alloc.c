@@ -47,6 +47,13 @@ const double SUPERCAV_ALLOC_THETA_NOMINAL[SUPERCAV_ALLOC_NTHETA] = {@THETA_NOMIN
 #define MODEL_RANGE 1e100
 /* exact-Hessian phase once the objective exceeds this (Gauss-Newton below) */
 #define F_EXACT 1e-6
+/* A converged-mode start whose objective is at most this (a residual of about 0.1 of the
+ * scales: a closed loop's warm start, whose target moved by less) stays Gauss-Newton while the
+ * objective stays below it: it converges in as few iterations as with an exact first step,
+ * without the Hessian call.  A farther start keeps F_EXACT (along the curved valley of
+ * near-exact fits Gauss-Newton creeps), and so does the real-time mode (its one or two
+ * iterations need the exact first step). */
+#define F_WARM 1e-2
 #define LS_C1 1e-4
 #define NM_MEMORY 4
 
@@ -491,7 +498,7 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
   int current = 1, trial = 1; /* current: ws's model outputs are those at ws->d, valid */
   double r[NT], rt[NT], lo[N], hi[N], lam_x[N], He[N * N];
   double stat = INFINITY, tol_s, tol_g, jmax, rho = 0.0, phi, phi_t, dphi, alpha, b, s_lo, s_hi, ap, f_t, g_t;
-  double emax, roll0, lm = 0.0, phist[NM_MEMORY], rho_hist = -1.0;
+  double emax, roll0, lm = 0.0, phist[NM_MEMORY], rho_hist = -1.0, f_exact = F_EXACT;
   supercav_alloc_status status;
 
   for (j = 0; j < N; ++j) lam_x[j] = 0.0;
@@ -560,7 +567,8 @@ static supercav_alloc_status solve_from(const double* x, const double* tau_d, do
     /* exact Hessian unless the objective is tiny (a start near a reachable
      * solution, where Gauss-Newton is fast and needs no second derivatives);
      * a far start otherwise creeps along the curved valley of near-exact fits */
-    exact = ws->f > F_EXACT;
+    if (it == 0) f_exact = ws->f <= ws->f_warm ? ws->f_warm : F_EXACT;
+    exact = ws->f > f_exact;
     if (exact && eval_second(ws) == 0) {
       /* the exact Hessian; where its reduced part on the QP's free set is not
        * positive definite, shifted by tau I, tau growing tenfold (bounded tries) */
@@ -737,6 +745,7 @@ static int set_options(const supercav_alloc_options* opt, supercav_alloc_workspa
     if (!(isfinite(lim[j]) && lim[j] > 0.0)) ok = 0;
   }
   ws->max_iter = SUPERCAV_ALLOC_MAX_ITER;
+  ws->f_warm = (opt && opt->rti) ? F_EXACT : F_WARM;
   if (opt && opt->rti) ws->max_iter = SUPERCAV_ALLOC_RTI_ITER;
   if (opt && opt->max_iter > 0 && opt->max_iter < SUPERCAV_ALLOC_MAX_ITER) ws->max_iter = opt->max_iter;
   return !ok;

@@ -169,6 +169,7 @@ typedef struct {
   int wset[SUPERCAV_ALLOC_NDELTA];
   double lim[SUPERCAV_ALLOC_NDELTA]; /* this call's deflection limits */
   int max_iter;                      /* this call's SQP iteration bound */
+  double f_warm;                     /* this call's warm-start Gauss-Newton threshold (objective) */
   int evals;                         /* model evaluations of this start */
   double theta[SUPERCAV_ALLOC_NTHETA]; /* this call's free model parameters */ /*@theta*/
 } supercav_alloc_workspace;
