@@ -23,6 +23,13 @@ kicks on the Section 4.3 path, docs/control.md): the roll states and, through th
 deflections and the rest change; the curvature preview added with it leaves these
 300 steps (22.5 m of the first straight, farther than 10 m from any join) unchanged.
 
+Regenerated with this script when the C allocator's converged mode kept its Gauss-Newton
+Hessian from a closed loop's warm start (objective at most 1e-2) instead of switching to the
+exact Hessian at 1e-6 (one SQP iteration fewer on most steps, docs/control.md "Runs per second
+for tuning"): no physics changed, the allocation's answer moves within its KKT tolerance. The
+largest changes against the file before: the deflections by <= 2.8e-7 rad, the states by
+<= 1.7e-9 in their units, the log's columns by <= 6e-6; the Ipopt runs are unchanged.
+
 Only public API is used (``ClosedLoop``, ``FastRunner``, ``simulate``), so the same script
 runs on the code before and after. Runs (default vehicle ``models/yang2023.toml``, default
 scenario ``models/scenarios/paper.toml``, RBFNN controller):
