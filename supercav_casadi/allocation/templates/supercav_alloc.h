@@ -161,6 +161,7 @@ typedef struct {
   double x[SUPERCAV_ALLOC_NX], tau_d[SUPERCAV_ALLOC_NTAU], prev[SUPERCAV_ALLOC_NDELTA], roll_d;
   double d[SUPERCAV_ALLOC_NDELTA], dt[SUPERCAV_ALLOC_NDELTA], tau[SUPERCAV_ALLOC_NTAU], roll;
   double jtau[SUPERCAV_ALLOC_NTAU * SUPERCAV_ALLOC_NDELTA], groll[SUPERCAV_ALLOC_NDELTA];
+  double jt_max; /* max |jtau| / scale of the last Jacobian evaluation (valid when it was in range) */
   double hess[5 * SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
   double f, g, a[SUPERCAV_ALLOC_NDELTA], grad[SUPERCAV_ALLOC_NDELTA];
   double H[SUPERCAV_ALLOC_NDELTA * SUPERCAV_ALLOC_NDELTA];
@@ -168,6 +169,7 @@ typedef struct {
   int wset[SUPERCAV_ALLOC_NDELTA];
   double lim[SUPERCAV_ALLOC_NDELTA]; /* this call's deflection limits */
   int max_iter;                      /* this call's SQP iteration bound */
+  double f_warm;                     /* this call's warm-start Gauss-Newton threshold (objective) */
   int evals;                         /* model evaluations of this start */
   double theta[SUPERCAV_ALLOC_NTHETA]; /* this call's free model parameters */ /*@theta*/
 } supercav_alloc_workspace;
