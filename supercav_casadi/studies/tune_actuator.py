@@ -32,8 +32,8 @@ from . import runfolder as rf
 from .calibrate import calibrate
 from .engine import STORE_LAYOUT, study_config
 from .sampling import sample
-from .stats import wilson_interval
 from .store import StudyStore
+from .tune_verdict import bracket_of, step_verdict
 
 __all__ = ["ACTUATOR_RUNS", "Search", "min_actuator", "path_yaw_rate_deg", "steady_limit"]
 
@@ -101,37 +101,29 @@ def min_actuator(runner, search: Search, seed_a: int, out, opts, retune=None) ->
             design, tuned = retune(k, value) if retune is not None else ([value], None)
             rows = runner.run(store, f"actuator step {k} ({name} = {value:.4g})",
                               runner.tasks(k * runs, samples, seeds, design), runs)
-            passed = sum(bool(rows[k * runs + i]["passed"]) for i in range(runs))
-            w = wilson_interval(passed, runs)
-            steps.append({"step": k, "value": value, "passed": passed, "runs": runs, "ci95_wilson": list(w),
-                          "holds": w[0] >= success, "reasons": _reasons(rows.values()),
-                          **({"retune": tuned} if tuned is not None else {})})
-            opts.say(f"tune: {name} = {value:.4g}: {passed}/{runs} pass, Wilson lower {w[0]:.3f} "
-                     f"({'holds' if w[0] >= success else 'does not hold'})")
-            return w[0] >= success
+            s = step_verdict(k, value, [rows[k * runs + i] for i in range(runs)], runs, success)
+            steps.append(s | ({"retune": tuned} if tuned is not None else {}))
+            opts.say(f"tune: {name} = {value:.4g}: {s['passed']}/{runs} pass, Wilson lower {s['ci95_wilson'][0]:.3f} "
+                     f"({'holds' if s['holds'] else 'does not hold'})")
+            return s["holds"]
 
         if not judge(hi):
-            verdict, bracket = "not within the bounds: the high end does not hold", [hi, None]
+            verdict = "not within the bounds: the high end does not hold"
         elif judge(lo):
-            verdict, bracket = "at or below the low end", [None, lo]
+            verdict = "at or below the low end"
         else:
             a, b = lo, hi  # a fails, b holds
             while b - a > tol and len(steps) < max_steps:
                 m = 0.5 * (a + b)
                 a, b = (a, m) if judge(m) else (m, b)
-            verdict, bracket = "bracketed", [a, b]
+            verdict = "bracketed"
     finally:
         store.close()
+    # the report's code (tune_report.actuator_summary): [hi, None], [None, lo] or the bisection's [a, b]
+    bracket = bracket_of(steps)
     at = {s["value"]: s for s in steps}
     return {"variable": name, "unit": runner.unc.parameters[runner.unc.names.index(name)].unit,
             "success_required": success, "runs_per_step": runs, "seed": seed_a, "tol": tol, "verdict": verdict,
             "bracket": bracket, "minimum": bracket[1], "steps": steps,
             "failing_end": at.get(bracket[0]), "holding_end": at.get(bracket[1]), "retuned": retune is not None}
 
-
-def _reasons(rows) -> dict:
-    out: dict[str, int] = {}
-    for r in rows:
-        for why in (r.get("reasons") or []):
-            out[why] = out.get(why, 0) + 1
-    return dict(sorted(out.items()))

@@ -17,10 +17,10 @@ from __future__ import annotations
 
 from ..free_params import FREE_PARAMETERS
 from .robustness_report import stored_report, unstore_row
-from .stats import wilson_interval
 from .texts import robustness_report_text
 from .tune_eval import DESIGN_SOURCE
 from .tune_objective import cvar, fitness, surrogate
+from .tune_verdict import bracket_of, step_verdict
 
 __all__ = ["train_summary", "validation_summary", "actuator_summary", "validation_report_text"]
 
@@ -85,19 +85,10 @@ def actuator_summary(folder, st, summ: dict) -> dict:
     name, runs, success = cfg["variable"], int(cfg["runs"]), float(cfg["success"])
     steps = []
     for k, rows in _groups(st, runs).items():
-        passed = sum(bool(r["passed"]) for r in rows)
-        w = wilson_interval(passed, len(rows))
-        reasons: dict[str, int] = {}
-        for r in rows:
-            for why in r.get("reasons") or []:
-                reasons[why] = reasons.get(why, 0) + 1
-        steps.append({"step": k, "value": float(rows[0]["params"][name]), "passed": passed, "runs": len(rows),
-                      "ci95_wilson": list(w), "holds": len(rows) == runs and w[0] >= success,
-                      "complete": len(rows) == runs, "reasons": dict(sorted(reasons.items()))})
-    holds = [s["value"] for s in steps if s["complete"] and s["holds"]]
-    fails = [s["value"] for s in steps if s["complete"] and not s["holds"]]
-    hi = min(holds) if holds else None
-    lo = max((v for v in fails if hi is None or v < hi), default=None)
+        s = step_verdict(k, float(rows[0]["params"][name]), rows, runs, success)
+        reasons = s.pop("reasons")  # after "complete", as this summary always listed them
+        steps.append(s | {"complete": len(rows) == runs, "reasons": reasons})
+    lo, hi = bracket_of(steps)
     verdict = ("bracketed" if lo is not None and hi is not None else "no holding limit yet" if hi is None
                else "no failing limit below the lowest holding one")
     return summ | {"study": "tune-actuator", "variable": name, "unit": FREE_PARAMETERS[name].file_unit,
