@@ -1,28 +1,27 @@
-"""Nothing compiled is loaded unchecked (supercav_casadi.verify): build records, private folders,
-compiler arguments, a full disk.
+"""Nothing compiled is loaded unchecked (supercav_casadi.verify): build records, damaged,
+foreign or planted libraries (the closed loop, the C allocator, a generated folder, a batch
+worker's copy) rebuilt or refused, never run.
 
 The foreign code is a valid shared library whose constructor writes a marker file
 (``$SUPERCAV_TEST_MARKER``): if it is ever loaded, the marker appears. The CLI tests
 run ``supercav simulate`` as a subprocess on a copy of one cache built once for the
-module, with no C compiler on PATH (so a refused library cannot be rebuilt and must
-be refused in one line) unless a rebuild is what is tested.
+session (tests/cache_helpers.py), with no C compiler on PATH (so a refused library cannot be
+rebuilt and must be refused in one line) unless a rebuild is what is tested. The cache's
+folders and a full disk: test_cache_folders.py.
 """
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
 import os
 import shutil
-import stat
 import subprocess
-import sys
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 import pytest
+from cache_helpers import SIM, built_cache, cache, check_sample, one_line, run_cli, sample_fn  # noqa: F401
 
 from supercav_casadi import build, verify
 
@@ -38,7 +37,6 @@ __attribute__((constructor)) static void foreign(void) {
 }
 int sc_test_fn(void) { return 0; }
 """
-SIM = ["simulate", "circle", "--yaw-rate", "20", "--duration", "0.5", "--no-figures"]
 
 
 @pytest.fixture(scope="module")
@@ -57,16 +55,6 @@ def marker(tmp_path, monkeypatch):
     return m
 
 
-def _fn(k: float) -> ca.Function:
-    x = ca.SX.sym("x", 3)
-    return ca.Function("sc_test_fn", [x], [k * ca.sin(x) + x**2], ["x"], ["y"])
-
-
-def _value(f, k):
-    x = np.array([0.1, -0.4, 2.0])
-    np.testing.assert_allclose(np.array(f(x)).ravel(), k * np.sin(x) + x**2, rtol=1e-14)
-
-
 def _sha(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
@@ -79,9 +67,10 @@ def _put(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+
 # --- build records: the closed-loop cache (build.compile_function) -----------------
 def test_library_and_record_written(tmp_path):
-    f, lib = build.build_function(_fn(2.0), tmp_path)
+    f, lib = build.build_function(sample_fn(2.0), tmp_path)
     rec = json.loads(verify.record_path(lib).read_text())
     assert rec["library"] == lib.name and rec["sha256"] == _sha(lib) and rec["bytes"] == lib.stat().st_size
     assert lib.name == f"sc_test_fn-{rec['source']}.so"  # the name is the hash of the sources
@@ -92,8 +81,8 @@ def test_library_and_record_written(tmp_path):
 def test_damaged_library_is_rebuilt_never_loaded(tmp_path, evil, marker, damage):
     """A replaced (foreign code), truncated or empty library, one without a record (the old
     cache layout) or with another library's record is rebuilt; the foreign code never runs."""
-    lib = build.compile_function(_fn(2.0), tmp_path)  # built, not loaded: the rebuilt one is loaded fresh
-    other = build.compile_function(_fn(3.0), tmp_path)
+    lib = build.compile_function(sample_fn(2.0), tmp_path)  # built, not loaded: the rebuilt one is loaded fresh
+    other = build.compile_function(sample_fn(3.0), tmp_path)
     good = lib.read_bytes()
     if damage == "foreign":
         _put(lib, evil)
@@ -107,9 +96,9 @@ def test_damaged_library_is_rebuilt_never_loaded(tmp_path, evil, marker, damage)
         shutil.copy(other, lib)
         shutil.copy(verify.record_path(other), verify.record_path(lib))
     msgs = []
-    f, lib2 = build.build_function(_fn(2.0), tmp_path, progress=msgs.append)
+    f, lib2 = build.build_function(sample_fn(2.0), tmp_path, progress=msgs.append)
     assert lib2 == lib
-    _value(f, 2.0)  # its own numbers, not the other function's
+    check_sample(f, 2.0)  # its own numbers, not the other function's
     assert not marker.exists()
     assert any(str(lib) in m and "rebuilding" in m for m in msgs), msgs
     verify.verify(lib, source=json.loads(verify.record_path(lib).read_text())["source"])
@@ -117,7 +106,7 @@ def test_damaged_library_is_rebuilt_never_loaded(tmp_path, evil, marker, damage)
 
 @pytest.mark.parametrize("damage", ["foreign", "truncated", "no_record"])
 def test_damaged_library_without_compiler_is_refused(tmp_path, evil, marker, monkeypatch, damage):
-    lib = build.compile_function(_fn(2.0), tmp_path)
+    lib = build.compile_function(sample_fn(2.0), tmp_path)
     if damage == "foreign":
         _put(lib, evil)
     elif damage == "truncated":
@@ -126,7 +115,7 @@ def test_damaged_library_without_compiler_is_refused(tmp_path, evil, marker, mon
         verify.record_path(lib).unlink()
     monkeypatch.setattr(build, "find_c_compiler", lambda: None)
     with pytest.raises(verify.Untrusted, match="not loaded") as exc:
-        build.build_function(_fn(2.0), tmp_path)
+        build.build_function(sample_fn(2.0), tmp_path)
     assert str(lib) in str(exc.value) and "\n" not in str(exc.value)
     with pytest.raises(verify.Untrusted):
         build.load_function("sc_test_fn", lib)  # the loader checks too
@@ -136,8 +125,8 @@ def test_damaged_library_without_compiler_is_refused(tmp_path, evil, marker, mon
 def test_name_must_match_the_record(tmp_path, evil, marker):
     """A library copied under another content name with its own record: the record names
     another library (or other sources), so it is not loaded."""
-    a = build.compile_function(_fn(2.0), tmp_path / "a")
-    b = build.compile_function(_fn(3.0), tmp_path / "b")
+    a = build.compile_function(sample_fn(2.0), tmp_path / "a")
+    b = build.compile_function(sample_fn(3.0), tmp_path / "b")
     shutil.copy(b, tmp_path / "a" / a.name)
     rec = json.loads(verify.record_path(b).read_text())
     rec["library"] = a.name  # a record edited to the new name still carries b's source hash
@@ -151,7 +140,7 @@ def test_planted_private_copy_is_replaced_not_loaded(tmp_path, evil, marker):
     foreign code: overwritten by the verified bytes before loading."""
     import ctypes
 
-    lib = build.compile_function(_fn(2.0), tmp_path)
+    lib = build.compile_function(sample_fn(2.0), tmp_path)
     planted = lib.parent / f".{lib.stem}-{_sha(lib)[:16]}.so"
     planted.write_bytes(evil)
     unique = build.content_named_copy(lib)
@@ -212,15 +201,15 @@ def test_generated_folder_is_rebuilt_when_its_library_is_foreign(model, tmp_path
 def test_library_blob_installs_library_and_record(tmp_path, monkeypatch, evil, marker):
     from supercav_casadi.studies.batch import LibraryBlob
 
-    lib = build.compile_function(_fn(2.0), tmp_path / "client")
+    lib = build.compile_function(sample_fn(2.0), tmp_path / "client")
     blob = LibraryBlob(lib)
     worker = tmp_path / "worker"
     installed = blob.install(worker)
     assert installed.read_bytes() == lib.read_bytes() and verify.record_path(installed).is_file()
     monkeypatch.setattr(build, "find_c_compiler", lambda: None)  # a worker without a compiler
-    f, again = build.build_function(_fn(2.0), worker)
+    f, again = build.build_function(sample_fn(2.0), worker)
     assert again == installed
-    _value(f, 2.0)
+    check_sample(f, 2.0)
     _put(installed, evil)  # damaged in the worker's cache: re-installed from the blob
     assert blob.install(worker).read_bytes() == lib.read_bytes()
     blob.data = evil  # damaged in transit: refused, nothing written
@@ -233,166 +222,6 @@ def test_library_blob_installs_library_and_record(tmp_path, monkeypatch, evil, m
         LibraryBlob(lib)
 
 
-# --- folders ---------------------------------------------------------------------------
-def test_cache_folders_are_0700_under_umask_000(tmp_path, monkeypatch):
-    monkeypatch.setenv("SUPERCAV_CACHE", str(tmp_path / "a" / "b" / "cache"))
-    old = os.umask(0)
-    try:
-        folder = build.cache_folder("closed_loop")
-        _, lib = build.build_function(_fn(2.0), tmp_path / "bd" / "x")
-    finally:
-        os.umask(old)
-    for d in (tmp_path / "a", tmp_path / "a" / "b", folder.parent, folder, tmp_path / "bd", lib.parent):
-        assert stat.S_IMODE(d.stat().st_mode) == 0o700, d
-
-
-@pytest.mark.parametrize("mode", [0o777, 0o770, 0o702, 0o1777])
-def test_cache_writable_by_others_is_refused(tmp_path, mode):
-    d = tmp_path / "shared"
-    d.mkdir()
-    d.chmod(mode)
-    with pytest.raises(ValueError, match="writable by group or others") as exc:
-        build.compile_function(_fn(2.0), d)
-    assert str(d) in str(exc.value) and "\n" not in str(exc.value)
-    assert list(d.iterdir()) == []
-
-
-def test_cache_of_another_user_is_refused(tmp_path):
-    if os.geteuid() != 0:
-        pytest.skip("chown to another uid needs root")
-    d = tmp_path / "theirs"
-    d.mkdir(mode=0o700)
-    os.chown(d, 65534, 65534)  # nobody
-    with pytest.raises(ValueError, match="owned by uid 65534, not by you"):
-        build.compile_function(_fn(2.0), d)
-
-
-def test_folder_under_a_writable_parent_is_refused(tmp_path):
-    parent = tmp_path / "open"
-    parent.mkdir()
-    parent.chmod(0o777)  # no sticky bit: anyone could swap the folder below
-    with pytest.raises(ValueError, match="the folder above it"):
-        verify.secure_folder(parent / "cache", "--build-dir")
-    parent.chmod(0o1777)  # sticky (like /tmp): a folder of one's own below it is fine
-    assert verify.secure_folder(parent / "cache", "--build-dir") == parent / "cache"
-    parent.chmod(0o775)  # group-writable: fine only when the group is the owner's private group
-    st = parent.stat()
-    if verify._private_group(st.st_gid, st.st_uid):
-        assert verify.secure_folder(parent / "cache2", "--build-dir") == parent / "cache2"
-    else:
-        with pytest.raises(ValueError, match="the folder above it"):
-            verify.secure_folder(parent / "cache2", "--build-dir")
-
-
-def test_build_dir_starting_with_a_dash_is_a_folder(tmp_path, monkeypatch):
-    """No path reaches the compiler as an option: ``-x`` is a folder called ``-x``."""
-    monkeypatch.chdir(tmp_path)
-    f, lib = build.build_function(_fn(2.0), "-x")
-    assert lib.parent == tmp_path / "-x" and lib.is_file()
-    _value(f, 2.0)
-    assert verify.secure_folder("-o", "--build-dir") == tmp_path / "-o"
-    with pytest.raises(ValueError, match="empty path"):
-        verify.secure_folder("", "--build-dir")
-
-
-# --- a full disk -----------------------------------------------------------------------
-def _tmpfs(d: Path, size: str) -> Path:
-    d.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size},mode=0700", "tmpfs", str(d)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a tmpfs here (needs root)")
-    return d
-
-
-@pytest.fixture
-def small_tmpfs(tmp_path):
-    """A 160 kB tmpfs."""
-    yield _tmpfs(tmp_path / "tmpfs", "160k")
-    subprocess.run(["umount", str(tmp_path / "tmpfs")], check=False)
-
-
-@pytest.fixture
-def run_tmpfs(tmp_path):
-    """An 800 kB tmpfs: room for a 0.5 s run's numbers (about 0.56 MB), not for its figures (about 1 MB)."""
-    yield _tmpfs(tmp_path / "tmpfs", "800k")
-    subprocess.run(["umount", str(tmp_path / "tmpfs")], check=False)
-
-
-def _fill(folder: Path, leave: int = 0) -> None:
-    """Fill the file system of ``folder`` up to ``leave`` bytes."""
-    with open(folder / "ballast", "wb") as fh:
-        try:
-            while True:
-                s = os.statvfs(folder)
-                room = s.f_bavail * s.f_frsize - leave
-                if room <= 0:
-                    break
-                fh.write(b"\0" * min(room, 1 << 16))
-                fh.flush()
-        except OSError as exc:
-            assert exc.errno == errno.ENOSPC
-
-
-@pytest.mark.parametrize("leave", [0, 12_000])
-def test_full_disk_while_compiling_is_enospc_and_leaves_nothing(small_tmpfs, leave):
-    """No room for the C (``leave`` 0) or for the library (12 kB: the C fits, the library
-    does not): OSError(ENOSPC), never a compiler error; no library, no record, no temporary."""
-    cache = small_tmpfs / "cache"
-    cache.mkdir(mode=0o700)
-    _fill(small_tmpfs, leave)
-    with pytest.raises(OSError) as exc:
-        build.compile_function(_fn(2.0), cache)
-    assert exc.value.errno == errno.ENOSPC
-    assert list(cache.iterdir()) == []
-
-
-def test_enospc_anywhere_is_one_line_exit_3(monkeypatch, capsys, tmp_path):
-    """The CLI's one line for a full disk, from a write anywhere (here: the build folder check)."""
-    from supercav_casadi.cli import main
-
-    def full(*a, **k):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "x"))
-
-    monkeypatch.setattr(verify, "secure_folder", full)
-    assert main(SIM + ["--build-dir", str(tmp_path / "bd"), "--out", str(tmp_path / "run")]) == 3
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "no space left on the device" in err and str(tmp_path / "x") in err
-
-
-# --- the CLI end to end ----------------------------------------------------------------
-@pytest.fixture(scope="module")
-def built_cache(tmp_path_factory):
-    """One compiled-code cache with the closed loop of ``SIM`` (compiled once for the module)."""
-    d = tmp_path_factory.mktemp("built")
-    cache = d / "cache"
-    r = _cli(SIM + ["--out", str(d / "run")], cache)
-    assert r.returncode == 0, r.stderr
-    return cache
-
-
-def _cli(args, cache, compiler=True, extra_env=None):
-    env = dict(os.environ, SUPERCAV_CACHE=str(cache), **(extra_env or {}))
-    if not compiler:
-        env["PATH"] = "/nonexistent"  # no gcc, no cc: a refused library cannot be rebuilt
-    return subprocess.run([sys.executable, "-m", "supercav_casadi", *args], env=env, capture_output=True,
-                          text=True, timeout=900)
-
-
-@pytest.fixture
-def cache(built_cache, tmp_path):
-    c = tmp_path / "cache"
-    shutil.copytree(built_cache, c, symlinks=True)
-    return c
-
-
-def _one_line(r, code, *words):
-    assert r.returncode == code, (r.returncode, r.stderr)
-    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("supercav:")]
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
-
-
 @pytest.mark.parametrize("damage", ["foreign", "truncated", "empty"])
 def test_cli_refuses_a_damaged_closed_loop_library(cache, tmp_path, evil, damage):
     """Without a compiler to rebuild it: one line naming the file, exit 3, no Bus error,
@@ -401,9 +230,9 @@ def test_cli_refuses_a_damaged_closed_loop_library(cache, tmp_path, evil, damage
     data = lib.read_bytes()
     lib.write_bytes({"foreign": evil, "truncated": data[: len(data) // 3], "empty": b""}[damage])
     m = tmp_path / "MARKER"
-    r = _cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False,
+    r = run_cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False,
              extra_env={"SUPERCAV_TEST_MARKER": str(m)})
-    _one_line(r, 3, str(lib), "not loaded")
+    one_line(r, 3, str(lib), "not loaded")
     assert not m.exists()
 
 
@@ -414,49 +243,10 @@ def test_cli_never_runs_a_foreign_allocator_or_planted_copy(cache, tmp_path, evi
     planted.write_bytes(evil)
     m = tmp_path / "MARKER"
     env = {"SUPERCAV_TEST_MARKER": str(m)}
-    r = _cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False, extra_env=env)
+    r = run_cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False, extra_env=env)
     assert r.returncode == 0, r.stderr  # the planted copy is overwritten by the verified bytes
     assert planted.read_bytes() == lib.read_bytes() and not m.exists()
     lib.write_bytes(evil)
-    r = _cli(SIM + ["--out", str(tmp_path / "run2")], cache, compiler=False, extra_env=env)
-    _one_line(r, 3, str(lib), "not loaded")
+    r = run_cli(SIM + ["--out", str(tmp_path / "run2")], cache, compiler=False, extra_env=env)
+    one_line(r, 3, str(lib), "not loaded")
     assert not m.exists()
-
-
-@pytest.mark.parametrize("how", ["world-writable", "group-writable", "other-user", "subfolder-writable"])
-def test_cli_refuses_an_unsafe_cache(cache, tmp_path, how):
-    target = cache
-    if how == "world-writable":
-        cache.chmod(0o777)
-    elif how == "group-writable":
-        cache.chmod(0o770)
-    elif how == "subfolder-writable":
-        target = cache / "closed_loop"
-        target.chmod(0o777)
-    else:
-        if os.geteuid() != 0:
-            pytest.skip("chown to another uid needs root")
-        os.chown(cache, 65534, 65534)
-    r = _cli(SIM + ["--out", str(tmp_path / "run")], cache, compiler=False)
-    _one_line(r, 2, str(target))
-
-
-def test_cli_build_dir_starting_with_a_dash(cache, tmp_path):
-    """``--build-dir=-x`` is the folder ``-x`` (checked like any other: here refused,
-    because it is writable by others, which proves the path was not taken as an option)."""
-    (tmp_path / "-x").mkdir()
-    (tmp_path / "-x").chmod(0o777)
-    r = subprocess.run([sys.executable, "-m", "supercav_casadi", *SIM, "--build-dir=-x", "--out", "run"],
-                       cwd=tmp_path, env=dict(os.environ, SUPERCAV_CACHE=str(cache)), capture_output=True,
-                       text=True, timeout=600)
-    _one_line(r, 2, "--build-dir", str(tmp_path / "-x"), "writable by group or others")
-
-
-def test_cli_full_disk_while_writing_figures(cache, run_tmpfs):
-    """The run folder on a disk that fills while the figures are drawn: one line, exit 3;
-    the numbers written before are kept, no PNG under its final name, no temporary folder left."""
-    out = run_tmpfs / "run"
-    r = _cli(SIM[:-1] + ["--out", str(out)], cache, compiler=False)
-    _one_line(r, 3, "no space left on the device")
-    assert (out / "summary.json").is_file() and json.loads((out / "summary.json").read_text())
-    assert not list(out.glob("*.png")) and not list(out.glob(".figures-*"))
