@@ -162,7 +162,11 @@ def test_the_loop_and_its_c_solver_follow_build_dir(model, tmp_path, monkeypatch
     fr = FastRunner(cl, chunk=5, build_dir=bd)
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("*.so"))
     (solver,) = bd.glob("alloc-*")
-    assert fr.library.parent == bd and fr.library.name.startswith("cl_chunk5-")
+    assert fr.library.parent == bd and fr.library.name.startswith("cl_loop-")
+    # the chunk is a run-time argument of the loop: another chunk is the same library, not compiled again
+    mtime = fr.library.stat().st_mtime_ns
+    assert FastRunner(cl, chunk=7, build_dir=bd).library == fr.library and fr.library.stat().st_mtime_ns == mtime
+    assert len(list(bd.glob("*.so"))) == 1
     assert cl.c_solver(bd).folder == solver and (solver / LIBRARY).is_file()
     for lib in (fr.library, solver / LIBRARY):
         rec = verify.read_record(lib)

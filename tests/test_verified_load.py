@@ -226,7 +226,7 @@ def test_library_blob_installs_library_and_record(tmp_path, monkeypatch, evil, m
 def test_cli_refuses_a_damaged_closed_loop_library(cache, tmp_path, evil, damage):
     """Without a compiler to rebuild it: one line naming the file, exit 3, no Bus error,
     the foreign constructor never runs."""
-    (lib,) = (cache / "closed_loop").glob("cl_chunk*.so")
+    (lib,) = (cache / "closed_loop").glob("cl_loop-*.so")
     data = lib.read_bytes()
     lib.write_bytes({"foreign": evil, "truncated": data[: len(data) // 3], "empty": b""}[damage])
     m = tmp_path / "MARKER"

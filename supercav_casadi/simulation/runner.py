@@ -199,9 +199,9 @@ class FastRunner:
         self.compiled = bool(compiled)
         if compiled:
             sources, checks = cl.alloc_sources(build_dir)
-            # the step and a C loop over it, not the mapaccum chunk (step_driver: the same numbers, no history)
-            self.library = compile_driven(self.step, fn.name(), build_dir, progress=progress,
-                                          label=f"the closed loop ({chunk} steps a call)",
+            # the step and a C loop over it, not the mapaccum chunk (step_driver: the same numbers, no history);
+            # the chunk is an argument of the loop, not in its name: runs of any length share one library
+            self.library = compile_driven(self.step, "cl_loop", build_dir, progress=progress, label="the closed loop",
                                           extra_sources=sources, checks=checks)
             self._direct = DrivenChunk(self.library, cl.layout.size, keep, LOG.size, chunk)
 
