@@ -31,9 +31,12 @@ def _session_root(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def build_dir(tmp_path_factory):
-    """One build folder for every compiled closed loop of the session (compiled once, cached by hash)."""
-    d = _session_root(tmp_path_factory) / "closed_loop_build"
-    d.mkdir(mode=0o700, exist_ok=True)
+    """One build folder for every compiled closed loop of the session (compiled once, cached by hash):
+    the closed-loop folder of the session's cache (``_private_cache``), so a test passing ``build_dir``
+    and a CLI subprocess using the default cache find each other's libraries."""
+    d = _session_root(tmp_path_factory) / "supercav_cache" / "closed_loop"
+    d.mkdir(mode=0o700, parents=True, exist_ok=True)
+    d.parent.chmod(0o700)
     return d
 
 
