@@ -220,9 +220,18 @@ def _batch(kind):
 
 
 def _reproduce(tmp_path, build_dir, monkeypatch):
-    """``supercav reproduce`` with its studies shortened (0.3 s, one yaw rate each, 2 Monte Carlo runs)."""
+    """``supercav reproduce`` with its studies shortened (0.3 s, one yaw rate each, 2 Monte Carlo runs)
+    and its figures made but not rendered (not rendered: below). The report shows every row of its
+    table; report.md links the figures of every study."""
+    from matplotlib.figure import Figure
+
     from supercav_casadi.studies import reproduce as rp
 
+    # every study makes its figures from its data (axes, lines, labels: what can fail on a study's
+    # numbers) and names its files; the pixels are not drawn: about half of the test's time went to
+    # tight_layout and Agg rendering, which test_plotting.py does for every kind of figure
+    monkeypatch.setattr(Figure, "tight_layout", lambda self, *a, **k: None)
+    monkeypatch.setattr(Figure, "savefig", lambda self, fname, *a, **k: open(fname, "wb").close())
     real_sweep = sweep_study.sweep
     monkeypatch.setattr(rp, "SWEEP_DURATION_S", 0.5)
     monkeypatch.setattr(rp, "disturbed_scenario",
@@ -235,7 +244,12 @@ def _reproduce(tmp_path, build_dir, monkeypatch):
     table = json.loads((out / "report.json").read_text())["table"]
     mc = [r["ours"] for r in table if "mean max cross-track" in r["quantity"]]
     assert len(mc) == 1
-    return out, mc + ["report.md"]
+    md = (out / "report.md").read_text()
+    for sub in ("sweep", "disturbed_circle", "montecarlo", f"montecarlo_{presets.PATH_CONTROLLER}"):
+        pngs = sorted((out / sub).rglob("*.png"))
+        assert pngs, sub
+        assert all(f"]({p.relative_to(out).as_posix()})" in md for p in pngs), sub
+    return out, mc + ["report.md"] + [f"{r['quantity']}: {r['ours']} (paper: {r['paper']})" for r in table]
 
 
 KINDS = {"circle": _circle, "disturbed-circle": _disturbed, "sweep": _batch("sweep"),
