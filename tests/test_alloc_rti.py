@@ -39,16 +39,17 @@ CL_STRIDE = 20  # 150 + 150 closed-loop cases: enough to see saturation, quick t
 
 
 @pytest.fixture(scope="module")
-def cl_gen(model, tmp_path_factory):
+def cl_gen(model, tmp_path_factory, build_dir):
+    # the recorded runs' closed loops: the session's (test_verified_load.py records the same two)
     out = tmp_path_factory.mktemp("alloc_rti")
-    generate_allocator(model, out, n_cases=10, tuning=AllocatorTuning(cl_stride=CL_STRIDE), build_dir=out / "build")
+    generate_allocator(model, out, n_cases=10, tuning=AllocatorTuning(cl_stride=CL_STRIDE), build_dir=build_dir)
     build_allocator(out)
     return out
 
 
 @pytest.fixture(scope="module")
-def cases(model, cl_gen):
-    return closed_loop_cases(model, CL_STRIDE, build_dir=cl_gen / "build")
+def cases(model, cl_gen, build_dir):
+    return closed_loop_cases(model, CL_STRIDE, build_dir=build_dir)
 
 
 def test_c_program_closed_loop_modes(cl_gen, cases):
