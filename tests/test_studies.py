@@ -218,7 +218,7 @@ def test_montecarlo_keep_series_and_the_figures_from_the_kept_series(tmp_path, m
         assert d["x"].dtype == np.float64 and len(d["t"]) == 501
     # the kept series is the run: its metric recomputed from the series is the row's
     x = st.series(2)["x"]
-    assert np.max(np.abs(x[:, STATE.index("p")])) * 180 / math.pi == st.rows[2]["max_abs_roll_rate_deg_s"]
+    assert float(np.degrees(np.max(np.abs(x[:, STATE.index("p")])))) == st.rows[2]["max_abs_roll_rate_deg_s"]
     assert sorted(p.name for p in out.glob("mc_*.png")) == sorted(
         ["mc_paths.png", "mc_errors.png", "mc_actuators.png", "mc_fin_efficiency.png", "mc_velocities.png",
          "mc_disturbance.png", "mc_sliding_surface.png"])
