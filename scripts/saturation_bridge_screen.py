@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -39,19 +39,19 @@ from supercav_casadi.simulation.events import SATURATION_BRIDGE_S, allocation_un
 from supercav_casadi.simulation.scenario import load_scenario
 from supercav_casadi.studies import robustness as rb
 from supercav_casadi.studies.criteria import evaluate
+from supercav_casadi.studies.store import read_study
 from supercav_casadi.studies.uncertainty import Distribution, load_uncertainty
 
 CHECKED = ("max_cross_track_m", "saturation_episodes", "longest_saturation_s", "saturation_time_s")
 
 
 def rows_of(store: Path) -> list[dict]:
-    """The last stored row of every run id, in id order."""
-    by_id = {}
-    for line in (store / "rows.jsonl").read_text().splitlines():
-        if line.strip():
-            d = json.loads(line)
-            by_id[d["id"]] = d.get("row") or {}
-    return [by_id[k] for k in sorted(by_id, key=lambda k: (str(type(k)), k))]
+    """The rows in force of every run id, in id order, read through the study store (its manifest
+    checked, only whole checksummed lines; a line set aside is said on stderr)."""
+    st = read_study(store)
+    for problem in st.problems:
+        print(f"{store}: {problem}", file=sys.stderr)
+    return [st.rows[k] for k in sorted(st.rows, key=lambda k: (str(type(k)), k))]
 
 
 def could_move(row: dict, limit: float, gap: float) -> bool:
