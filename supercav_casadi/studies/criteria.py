@@ -30,7 +30,7 @@ from ..schema import Key, SchemaError, Table, check_table, file_label
 from .runfolder import jsonable
 from .stats import clopper_pearson_interval, wilson_interval
 
-__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "EPISODE_KEY", "OLD_EPISODE_KEY", "CRITERIA_KEYS", "CRITERIA_TABLES",
+__all__ = ["Criteria", "STRICT", "STRICT_SOURCE", "REASONS", "ROW_KEYS", "EPISODE_KEY", "OLD_EPISODE_KEY", "old_rule", "CRITERIA_KEYS", "CRITERIA_TABLES",
            "load_criteria",
            "evaluate", "verdict", "criteria_text", "verdict_lines", "old_rule_text", "report_markdown"]
 
@@ -51,6 +51,13 @@ ROW_KEYS = ("max_cross_track_m", "planing_time_fraction", "allocation_failures",
 #: The row key a saturation episode is judged by, and the one of a row made before the bridge
 #: (:data:`~..simulation.events.SATURATION_BRIDGE_S`), judged by the raw maximal run (the old rule).
 EPISODE_KEY, OLD_EPISODE_KEY = "longest_bridged_saturation_s", "longest_saturation_s"
+
+
+def old_rule(row: dict) -> bool:
+    """Whether a row's saturation episode is judged by the old, unbridged rule: a finished row made
+    after saturation and failure were told apart (it has ``saturated_steps``) but before short gaps
+    were bridged (no :data:`EPISODE_KEY`)."""
+    return not row.get("error") and "saturated_steps" in row and EPISODE_KEY not in row
 
 
 @dataclass(frozen=True)
@@ -171,7 +178,7 @@ def evaluate(row: dict, criteria: Criteria) -> tuple[bool, list[str]]:
     unmet = failed if legacy else failed + int(row.get("saturated_steps") or 0)
     if not legacy and failed > criteria.max_allocation_failures:
         why.append("allocation_failed")
-    if not legacy and _over(row, EPISODE_KEY if EPISODE_KEY in row else OLD_EPISODE_KEY,
+    if not legacy and _over(row, OLD_EPISODE_KEY if old_rule(row) else EPISODE_KEY,
                             criteria.max_saturation_episode_s):
         why.append("saturation_episode")
     if legacy and criteria.max_unmet_steps is None and failed > criteria.max_allocation_failures:
@@ -194,7 +201,7 @@ def verdict(rows: list[dict], criteria: Criteria) -> dict:
             reasons[code] = reasons.get(code, 0) + 1
     n, k = len(rows), sum(flags)
     judged = math.isfinite(criteria.max_saturation_episode_s)  # STRICT judges no episode
-    old = sum(1 for r in rows if judged and not r.get("error") and "saturated_steps" in r and EPISODE_KEY not in r)
+    old = sum(1 for r in rows if judged and old_rule(r))
     return {"runs": n, "passed": k, "failed": n - k, "success_probability": k / n if n else None,
             "ci95_wilson": list(wilson_interval(k, n)), "ci95_clopper_pearson": list(clopper_pearson_interval(k, n)),
             "failure_reasons": dict(sorted(reasons.items())), "old_rule_rows": old, "criteria": jsonable(criteria),
