@@ -12,7 +12,12 @@ on macOS, ``%LOCALAPPDATA%\\supercav`` on Windows). A library is named after a
 hash of its generated C source, so a changed model never reuses an old one,
 and it is written under a temporary name and renamed into place, so two
 processes building the same library at once both succeed and load the same
-file. Nothing is written to the working directory.
+file. A builder holds a lock named after the library (``.<name>-<digest>.lock``
+in the folder, removed when it is done) so that a second process wanting the
+same library waits and loads the first one's instead of compiling it again;
+the lock saves the work only, correctness never rests on it (without ``fcntl``,
+or in a folder where the lock file cannot be made, both compile). Nothing is
+written to the working directory.
 
 Nothing is loaded unchecked (:mod:`supercav_casadi.verify`): the cache folders
 are private (created 0700; one of another user or writable by others is
@@ -23,6 +28,7 @@ match its record is rebuilt, or refused in one line when no compiler is there.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import shutil
@@ -35,6 +41,11 @@ from typing import Callable, Mapping, NamedTuple, Sequence
 import casadi as ca
 
 from . import verify
+
+try:
+    import fcntl
+except ImportError:  # Windows: no flock; concurrent builders then both compile (still correct)
+    fcntl = None
 
 __all__ = ["cache_dir", "cache_folder", "find_c_compiler", "check_writable", "compile_library", "compile_function",
            "load_function", "content_named_copy", "build_function", "run_make", "Built", "BuildWords", "CACHE_WHAT", "CC_FLAGS",
@@ -173,49 +184,97 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     digest = _digest(sources, checks)
     out = folder / f"{name}-{digest}"
     lib = out / library if library else folder / f"{name}-{digest}.so"
-    bad = None
-    if os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)) or (library and os.path.lexists(out)):
-        # found by its content hash (compiled here, or installed by a batch worker): used
-        # only if its bytes are the ones recorded when it was built, else rebuilt
-        try:
-            if library:
-                _check_folder(out, sources, checks, digest)
-            verify.verify(lib, source=digest)
-            return Built(lib, digest)
-        except verify.Untrusted as exc:
-            bad = exc
+    bad = _cached(lib, out if library else None, sources, checks, digest)
+    if bad is None:
+        return Built(lib, digest)
     cc = find_c_compiler()  # needed only when the library is not cached (a batch worker may have none)
     if cc is None:
-        if bad is not None:
+        if bad is not True:
             raise verify.Untrusted(bad.path, f"{bad.reason}; no C compiler (gcc or cc) on PATH to rebuild it")
         raise RuntimeError(missing)
-    if progress:
-        if bad is not None:
-            progress(f"{bad.path}: {bad.reason}: rebuilding it")
-        progress(f"compiling {label or name} with {Path(cc).name} {CC_FLAGS[0]} (once per model and settings, "
-                 f"cached in {folder}) ...")
+    with _build_lock(folder, out.name, progress, label or name):
+        # another process may have built it while this one waited for the lock
+        if _cached(lib, out if library else None, sources, checks, digest) is None:
+            return Built(lib, digest)
+        if progress:
+            if bad is not True:
+                progress(f"{bad.path}: {bad.reason}: rebuilding it")
+            progress(f"compiling {label or name} with {Path(cc).name} {CC_FLAGS[0]} (once per model and settings, "
+                     f"cached in {folder}) ...")
+        data = _build(cc, folder, sources, units, lib, out if library else None, label or name)
+        verify.write_record(lib, digest, cc, [*CC_FLAGS, *LINK_FLAGS, "-lm"]
+                            + [f"{n}: {' '.join(flags)}" for n, flags in units if flags], data=data)
+    return Built(lib, digest)
+
+
+def _cached(lib: Path, out: Path | None, sources, checks, digest: str):
+    """None if ``lib`` (in its build folder ``out``, if any) is cached and matches its record; else
+    the :class:`~supercav_casadi.verify.Untrusted` that says why it is not used, or True when
+    there is nothing under its name."""
+    if not (os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)) or (out and os.path.lexists(out))):
+        return True
+    # found by its content hash (compiled here, or installed by a batch worker): used
+    # only if its bytes are the ones recorded when it was built, else rebuilt
+    try:
+        if out:
+            _check_folder(out, sources, checks, digest)
+        verify.verify(lib, source=digest)
+        return None
+    except verify.Untrusted as exc:
+        return exc
+
+
+@contextlib.contextmanager
+def _build_lock(folder: Path, stem: str, progress, what: str):
+    """Hold the lock of the library ``stem`` in ``folder`` (waiting for another builder, saying so)."""
+    path = folder / f".{stem}.lock"
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600) if fcntl else None
+    except OSError:  # e.g. a full disk: the build itself says so
+        fd = None
+    if fd is None:
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if progress:
+                progress(f"waiting for another process compiling {what} into {folder} ...")
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        # removed while held, only if it is still the file this process locked (a waiter that
+        # opened it before gets the lock of a removed file, finds the library and returns)
+        with contextlib.suppress(OSError):
+            if os.stat(path).st_ino == os.fstat(fd).st_ino:
+                os.unlink(path)
+        os.close(fd)
+
+
+def _build(cc: str, folder: Path, sources, units, lib: Path, out: Path | None, what: str) -> bytes:
+    """Compile ``sources`` in a temporary folder of ``folder``, rename the result into place
+    (``lib``, or the build folder ``out`` holding it) and return the library's bytes as made."""
     with tempfile.TemporaryDirectory(prefix=".build-", dir=folder) as tmp:
         work = Path(tmp) / "work"
-        made = work / (library or lib.name)
+        made = work / lib.name
         try:
             work.mkdir()
-            for n, data in sources.items():
-                (work / n).write_bytes(data)
+            for n, text in sources.items():
+                (work / n).write_bytes(text)
         except OSError:
             verify.raise_if_disk_full(folder)
             raise
-        _compile_units(cc, work, units, made.name, folder, label or name)
+        _compile_units(cc, work, units, made.name, folder, what)
         data = made.read_bytes()
         # rename into place: atomic, so a concurrent build of the same code either finds the
         # finished library or replaces it by an identical one; the record comes after: a reader
         # in between sees a mismatch and rebuilds, never loads
-        if library:
+        if out:
             _into_place(work, out)
         else:
             os.replace(made, lib)
-    verify.write_record(lib, digest, cc, [*CC_FLAGS, *LINK_FLAGS, "-lm"]
-                        + [f"{n}: {' '.join(flags)}" for n, flags in units if flags], data=data)
-    return Built(lib, digest)
+    return data
 
 
 def _compile_units(cc: str, work: Path, units, library: str, folder: Path, what: str) -> None:

@@ -66,17 +66,23 @@ CHILD = textwrap.dedent("""
     for i in range(60):  # enough code that the two compilations overlap
         y = ca.sin(y) * (1.0 + 0.01 * i) + ca.cos(y[::-1])
     fn = ca.Function("sc_race", [x], [y])
+    compile_units = build._compile_units
+    def counted(*a):  # says on stderr that this process compiled
+        print("compiled", file=sys.stderr, flush=True)
+        return compile_units(*a)
+    build._compile_units = counted
     t_start = float(sys.argv[1])
     while time.time() < t_start:
         time.sleep(0.001)
-    f, lib = build.build_function(fn)
+    f, lib = build.build_function(fn, progress=lambda m: print(m, file=sys.stderr, flush=True))
     print(lib, float(f(ca.DM.ones(40))[0]))
 """)
 
 
 def test_two_processes_building_the_same_library_at_once(tmp_path):
     """Into an empty cache, two processes build the same loop at the same moment: both
-    succeed and load the same library (written under a temporary name, renamed)."""
+    succeed and load the same library (written under a temporary name, renamed); one compiles
+    it, the other waits for the library's lock and loads that one."""
     import time
 
     env = dict(os.environ, SUPERCAV_CACHE=str(tmp_path / "cache"))
@@ -88,8 +94,10 @@ def test_two_processes_building_the_same_library_at_once(tmp_path):
         assert p.returncode == 0, err
     (lib_a, val_a), (lib_b, val_b) = (o[0].split() for o in outs)
     assert lib_a == lib_b and val_a == val_b
+    errs = [e.splitlines() for _, e in outs]
+    assert sum(e.count("compiled") for e in errs) == 1, errs  # the other waited (or came after): loaded it
     names = sorted(p.name for p in (tmp_path / "cache" / "closed_loop").iterdir())
-    assert names == [Path(lib_a).name, Path(lib_a).name + ".json"]  # one library, its record, no temporary
+    assert names == [Path(lib_a).name, Path(lib_a).name + ".json"]  # one library, its record, no lock, no temporary
     build.verify.verify(lib_a)  # whichever process renamed last, library and record agree
 
 

@@ -283,19 +283,24 @@ def test_the_shipped_tuned_scenario_loads_with_the_design_its_provenance_names()
     untuned gains are paper.toml's."""
     import re
 
+    from supercav_casadi.free_params import FREE_PARAMETERS
     from supercav_casadi.params import data_file
 
     path = data_file("scenarios", "paper_tuned.toml")
     sc, paper = load_scenario(path), load_scenario()
     line = next(ln for ln in path.read_text().splitlines() if ln.startswith("# tuned design:"))
     named = {k: float(v) for k, v in re.findall(r"(\w+) = ([-+.\deE]+)", line)}
-    got = {"smc_C_psi": sc.smc.C_psi, "smc_k_psi": sc.smc.k_psi, "guidance_lookahead_m": sc.lookahead,
-           "guidance_filter_omega": sc.filter_omega, "rbf_robust_gamma_q": sc.rbf_robust.gamma_q}
-    assert set(named) == set(got)
+    assert len(named) >= 5 and set(named) <= set(FREE_PARAMETERS)
+
+    def value(s, target):  # a design variable's Scenario field, dotted into a gains table
+        for part in target.split("."):
+            s = getattr(s, part)
+        return s
+
     for k, v in named.items():
-        assert got[k] == pytest.approx(v, rel=1e-5), k  # the comment shows 6 digits
-    make_space(tuple(got), got)  # inside the bounds file's bounds
-    assert sc.smc.k_w == paper.smc.k_w and sc.rbf_robust.leak == paper.rbf_robust.leak
+        assert value(sc, FREE_PARAMETERS[k].target) == pytest.approx(v, rel=1e-5), k  # the comment shows 6 digits
+    make_space(tuple(named), named)  # inside the bounds file's bounds
+    assert sc.smc.k_w == paper.smc.k_w and sc.rbf.lambda_q == paper.rbf.lambda_q
     assert sc.controller == paper.controller and sc.filter_zeta == paper.filter_zeta
 
 
@@ -385,6 +390,36 @@ def test_report_of_the_train_store_names_its_rows_and_candidates(detuned):
     assert lines[0].startswith("tune training store: 7 candidates x 3 runs (row candidate x 3 + sample")
     assert lines[2].startswith(f"  start (candidate 0): fitness {s['start_fitness']:.4g}, {s['start_passed_train']}/3")
     assert lines[3].startswith(f"  best (candidate {s['tuned_candidate']}): fitness {s['tuned_fitness']:.4g}")
+
+
+def test_the_train_store_reads_as_data_with_a_unit_for_every_column(detuned):
+    """The data API (``read_study``, pandas, ``supercav export``) reads a tune store: the design
+    variables' columns in their study-file units, the sampled ones in the uncertainty file's, none
+    undeclared; candidate 0's rows carry the detuned start."""
+    from supercav_casadi.studies import reader
+    from supercav_casadi.studies.row_units import undeclared
+
+    data = reader.read_study(detuned["out"] / "train")
+    assert data.study == "tune" and sorted(data.rows) == list(range(7 * 3))
+    assert undeclared("tune", data.rows.values(), data.manifest) == []
+    u = data.units()
+    assert (u["params.smc_k_psi"], u["params.guidance_lookahead_m"]) == ("1/s", "m")
+    assert (u["params.m0"], u["params.delta_r_max"], u["longest_bridged_saturation_s"]) == ("kg", "deg", "s")
+    df = data.to_pandas()
+    assert list(df.loc[[0, 1, 2], "params.smc_k_psi"]) == [5.0, 5.0, 5.0]
+
+
+def test_an_actuator_store_declares_its_columns_without_the_distributions():
+    """A bisection's manifest keeps only the uncertainty file's hash: its sampled columns and the
+    limit it flies are still declared, in the study files' units."""
+    from supercav_casadi.studies.row_units import columns
+
+    cols = columns("tune-actuator", {"config": {"study": "tune-actuator", "uncertainty_sha256": "0" * 64}})
+    assert (cols["params.delta_r_max"].unit, cols["params.noise_q"].unit, cols["params.sigma"].unit) == \
+        ("deg", "deg/s", "1")
+    assert cols["passed"].unit == "1" and cols["longest_bridged_saturation_s"].unit == "s"
+    with pytest.raises(ValueError, match="no row columns are declared"):
+        columns("tune-something")
 
 
 def test_a_generation_says_its_progress_every_5_percent_and_at_its_end():

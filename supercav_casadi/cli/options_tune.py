@@ -28,8 +28,8 @@ _METRICS = ("max_cross_track_m", "rmse_cross_track_m", "max_abs_roll_rate_deg_s"
 def opts_tune(p: argparse.ArgumentParser) -> None:
     """Options of ``supercav tune``."""
     p.add_argument("--design-vars", nargs="+", default=list(_DEFAULT_VARS), metavar="NAME",
-                   help="the design variables (free parameters of where controller, guidance or bounds; "
-                        "models/design/bounds.toml) (default: %(default)s)")
+                   help="the design variables (free parameters of the controller, the guidance or the deflection "
+                        "bounds; models/design/bounds.toml) (default: %(default)s)")
     p.add_argument("--var", action="append", default=[], metavar="NAME=LOW:HIGH",
                    help="narrow a design variable's bounds (file units, inside the bounds file's); repeatable "
                         "(default: the bounds file's)")

@@ -12,7 +12,13 @@ count or a flag), ``""`` a text column.
 
 The robustness study's sampled parameters (``params.<name>``) take the unit
 of their distribution in the uncertainty file, which the manifest keeps
-(``config.uncertainty.distributions``): that file is their declaration.
+(``config.uncertainty.distributions``): that file is their declaration. The
+stores of ``supercav tune`` (:data:`ROBUSTNESS_ROWS`: training, held-out
+validation and actuator bisection) hold robustness rows; their other
+``params.<name>`` columns (a candidate's design variables, the limit a
+bisection step flies, the sampled values of a store whose manifest keeps only
+the uncertainty file's hash) are free parameters of the closed loop, each with
+the unit of its study files (:data:`~supercav_casadi.free_params.FREE_PARAMETERS`).
 
 :func:`columns` gives the table of a study; :func:`undeclared` the keys of
 rows that it lacks (a test runs it over real studies, so a new row key
@@ -25,7 +31,7 @@ from dataclasses import dataclass
 
 from .registry import entry, resolve
 
-__all__ = ["Column", "SUMMARY_COLUMNS", "STUDY_COLUMNS", "PARAMS_PREFIX", "columns", "undeclared"]
+__all__ = ["Column", "SUMMARY_COLUMNS", "STUDY_COLUMNS", "ROBUSTNESS_ROWS", "PARAMS_PREFIX", "columns", "undeclared"]
 
 PARAMS_PREFIX = "params."
 
@@ -123,10 +129,13 @@ _ENVELOPE = _table(
     ("status", "", "solver status of the maximum-yaw-rate NLP"),
 )
 
+#: The studies whose rows are robustness rows: the robustness study and the stores of ``supercav tune``.
+ROBUSTNESS_ROWS = ("robustness", "tune", "tune-validation", "tune-actuator")
+
 #: Every stored study's row columns by study name (the ``study`` of its manifest).
 STUDY_COLUMNS: dict[str, dict[str, Column]] = {
     "montecarlo": _RUN | SUMMARY_COLUMNS,
-    "robustness": _ROBUSTNESS,
+    **{name: _ROBUSTNESS for name in ROBUSTNESS_ROWS},
     "sweep": _SWEEP,
     "envelope": _ENVELOPE,
 }
@@ -134,14 +143,26 @@ STUDY_COLUMNS: dict[str, dict[str, Column]] = {
 
 def columns(study: str, manifest: dict | None = None) -> dict[str, Column]:
     """The declared row columns of ``study``; ``manifest``: the study's, for the robustness study's
-    sampled parameters (``params.<name>``, unit and source from the uncertainty file's distributions)."""
+    sampled parameters (``params.<name>``, unit and source from the uncertainty file's distributions);
+    a tune store's other ``params.<name>`` are free parameters, in their study-file unit."""
     out = _declared(study)
+    if study in ROBUSTNESS_ROWS[1:]:
+        out |= _free_parameter_columns()
     cfg = (manifest or {}).get("config", {})
-    for d in cfg.get("uncertainty", {}).get("distributions", []) if study == "robustness" else []:
+    for d in cfg.get("uncertainty", {}).get("distributions", []) if study in ROBUSTNESS_ROWS else []:
         name = PARAMS_PREFIX + d["name"]
         out[name] = Column(name, str(d.get("unit", "")), f"sampled {d['name']} ({d.get('kind', '')} "
                            f"{d.get('low')} .. {d.get('high')}): {d.get('source', '')}".strip())
     return out
+
+
+def _free_parameter_columns() -> dict[str, Column]:
+    """``params.<name>`` of every free parameter of the closed loop: its study-file unit and meaning."""
+    # deferred: free_params builds CasADi symbols; reading a study of another kind needs no CasADi
+    from ..free_params import FREE_PARAMETERS
+
+    return {PARAMS_PREFIX + n: Column(PARAMS_PREFIX + n, f.file_unit, f"{f.doc} (the run's value, a free "
+                                      f"parameter of its closed loop)") for n, f in FREE_PARAMETERS.items()}
 
 
 def _declared(study: str) -> dict[str, Column]:
