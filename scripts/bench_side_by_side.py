@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     for name, (py, r) in kids.items():
         p = subprocess.Popen([py, "-c", CHILD, str(r), str(a.runs), f"{build_dir}/{name}"], stdin=subprocess.PIPE,
                              stdout=subprocess.PIPE, text=True, cwd=empty)
-        head = p.stdout.readline().split(maxsplit=2)
+        head = p.stdout.readline().rstrip("\n").split(maxsplit=2)
         if len(head) != 3 or head[0] != "ready":
             raise SystemExit(f"{name}: the child did not start")
         procs[name], steps = p, int(head[1])
