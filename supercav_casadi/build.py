@@ -184,20 +184,20 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     digest = _digest(sources, checks)
     out = folder / f"{name}-{digest}"
     lib = out / library if library else folder / f"{name}-{digest}.so"
-    bad = _cached(lib, out if library else None, sources, checks, digest)
-    if bad is None:
+    usable, bad = _cached(lib, out if library else None, sources, checks, digest)
+    if usable:
         return Built(lib, digest)
     cc = find_c_compiler()  # needed only when the library is not cached (a batch worker may have none)
     if cc is None:
-        if bad is not True:
+        if bad is not None:
             raise verify.Untrusted(bad.path, f"{bad.reason}; no C compiler (gcc or cc) on PATH to rebuild it")
         raise RuntimeError(missing)
     with _build_lock(folder, out.name, progress, label or name):
         # another process may have built it while this one waited for the lock
-        if _cached(lib, out if library else None, sources, checks, digest) is None:
+        if _cached(lib, out if library else None, sources, checks, digest)[0]:
             return Built(lib, digest)
         if progress:
-            if bad is not True:
+            if bad is not None:
                 progress(f"{bad.path}: {bad.reason}: rebuilding it")
             progress(f"compiling {label or name} with {Path(cc).name} {CC_FLAGS[0]} (once per model and settings, "
                      f"cached in {folder}) ...")
@@ -207,21 +207,21 @@ def compile_library(name: str, sources: Mapping[str, bytes], build_dir: str | Pa
     return Built(lib, digest)
 
 
-def _cached(lib: Path, out: Path | None, sources, checks, digest: str):
-    """None if ``lib`` (in its build folder ``out``, if any) is cached and matches its record; else
-    the :class:`~supercav_casadi.verify.Untrusted` that says why it is not used, or True when
-    there is nothing under its name."""
+def _cached(lib: Path, out: Path | None, sources, checks, digest: str) -> tuple[bool, verify.Untrusted | None]:
+    """``(usable, why not)``: whether ``lib`` (in its build folder ``out``, if any) is cached and
+    matches its record, and if something under its name is not used, the
+    :class:`~supercav_casadi.verify.Untrusted` that says why (None when nothing is there)."""
     if not (os.path.lexists(lib) or os.path.lexists(verify.record_path(lib)) or (out and os.path.lexists(out))):
-        return True
+        return False, None
     # found by its content hash (compiled here, or installed by a batch worker): used
     # only if its bytes are the ones recorded when it was built, else rebuilt
     try:
         if out:
             _check_folder(out, sources, checks, digest)
         verify.verify(lib, source=digest)
-        return None
+        return True, None
     except verify.Untrusted as exc:
-        return exc
+        return False, exc
 
 
 @contextlib.contextmanager
