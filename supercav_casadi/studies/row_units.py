@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from .registry import entry, resolve
 
-__all__ = ["Column", "SUMMARY_COLUMNS", "STUDY_COLUMNS", "ROBUSTNESS_ROWS", "PARAMS_PREFIX", "columns", "undeclared"]
+__all__ = ["Column", "SUMMARY_COLUMNS", "STUDY_COLUMNS", "ROBUSTNESS_ROWS", "TUNE_STORES", "PARAMS_PREFIX", "columns", "undeclared"]
 
 PARAMS_PREFIX = "params."
 
@@ -129,8 +129,10 @@ _ENVELOPE = _table(
     ("status", "", "solver status of the maximum-yaw-rate NLP"),
 )
 
+#: The stores of ``supercav tune``: training, held-out validation, actuator bisection.
+TUNE_STORES = ("tune", "tune-validation", "tune-actuator")
 #: The studies whose rows are robustness rows: the robustness study and the stores of ``supercav tune``.
-ROBUSTNESS_ROWS = ("robustness", "tune", "tune-validation", "tune-actuator")
+ROBUSTNESS_ROWS = ("robustness", *TUNE_STORES)
 
 #: Every stored study's row columns by study name (the ``study`` of its manifest).
 STUDY_COLUMNS: dict[str, dict[str, Column]] = {
@@ -146,7 +148,7 @@ def columns(study: str, manifest: dict | None = None) -> dict[str, Column]:
     sampled parameters (``params.<name>``, unit and source from the uncertainty file's distributions);
     a tune store's other ``params.<name>`` are free parameters, in their study-file unit."""
     out = _declared(study)
-    if study in ROBUSTNESS_ROWS[1:]:
+    if study in TUNE_STORES:
         out |= _free_parameter_columns()
     cfg = (manifest or {}).get("config", {})
     for d in cfg.get("uncertainty", {}).get("distributions", []) if study in ROBUSTNESS_ROWS else []:
