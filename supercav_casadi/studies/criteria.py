@@ -235,8 +235,8 @@ def verdict_lines(name: str, v: dict) -> list[str]:
     if v.get("failure_reasons"):
         lines.append("    failures by reason (a run may have several): "
                      + ", ".join(f"{k} {n}" for k, n in v["failure_reasons"].items()))
-    if old_rule_text(v):
-        lines.append("    " + old_rule_text(v))
+    if old := old_rule_text(v):
+        lines.append("    " + old)
     return lines
 
 
@@ -260,8 +260,8 @@ def report_markdown(summ: dict) -> str:
         why = ", ".join(f"`{k}` {n}" for k, n in (v.get("failure_reasons") or {}).items()) or "none"
         lines.append(f"| {name} | {v.get('passed', 0)}/{v.get('runs', 0)} | {_f(v.get('success_probability'), '.3f')} "
                      f"| [{_f(lo, '.3f')}, {_f(hi, '.3f')}] | {why} |")
-    if old_rule_text(summ):
-        lines += ["", old_rule_text(summ) + "."]
+    if old := old_rule_text(summ):
+        lines += ["", old + "."]
     c = summ.get("criteria") or {}
     if c:
         lines += ["", "## The study's criteria", "", "| criterion | value | reason |", "| --- | --- | --- |"]

@@ -155,8 +155,8 @@ def robustness_table(summ: dict) -> list[str]:
     if summ.get("failure_reasons"):
         lines.append("  failures by reason (a run may have several): "
                      + ", ".join(f"{k} {v}" for k, v in summ["failure_reasons"].items()))
-    if old_rule_text(summ):
-        lines.append("  " + old_rule_text(summ))
+    if old := old_rule_text(summ):
+        lines.append("  " + old)
     if summ.get("strict"):
         lines += verdict_lines("under the strict criteria (any unmet step fails)", summ["strict"])
     metrics = summ.get("metrics") or {}
